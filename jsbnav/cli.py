@@ -1,0 +1,126 @@
+"""The command line: a thin layer over :mod:`jsbnav.runner` and :mod:`jsbnav.scenario`.
+
+``main(argv) -> int`` never lets a traceback out for a known error: every
+:class:`~jsbnav.errors.JsbnavError` becomes one line on stderr and a non-zero exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__
+from .errors import JsbnavError, RunInterrupted
+from .flight import available_aircraft
+from .scenario import load_scenario
+
+__all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
+
+SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+DEFAULT_SCENARIO = SCENARIOS_DIR / "cruise_mean_jump.toml"
+
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="jsbnav", description="Fault-aware satellite-navigation errors for JSBSim flights.")
+    p.add_argument("--version", action="version", version=f"jsbnav {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    run = sub.add_parser("run", help="fly a scenario and write its run folder")
+    run.add_argument("scenario", nargs="?", type=Path, default=DEFAULT_SCENARIO,
+                     help=f"scenario file (default: {DEFAULT_SCENARIO.relative_to(SCENARIOS_DIR.parent)})")
+    run.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
+    run.add_argument("--out", type=Path, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
+    run.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
+    run.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
+
+    val = sub.add_parser("validate", help="check scenario files without flying them")
+    val.add_argument("scenarios", nargs="+", type=Path)
+
+    sub.add_parser("list", help="show the bundled scenarios and the aircraft that can be used")
+    return p
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
+    return value
+
+
+def _cmd_run(args) -> int:
+    from .runner import run_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.seed is not None:
+        scenario = scenario.with_seed(args.seed)
+    try:
+        result = run_scenario(scenario, args.out, plot=False if args.no_plot else None,
+                              progress=None if args.quiet else sys.stderr)
+    except RunInterrupted as exc:
+        print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not args.quiet:
+        s = result.summary
+        gt = s["ground_truth"]
+        print(
+            f"{scenario.name}: {gt['samples']} samples over {gt['simulated_s']:.1f} s "
+            f"({s['timing']['speedup_vs_real_time']:.0f}x real time), "
+            f"{gt['failures']} failure(s), {gt['time_failed_s']:.1f} s failed -> {result.run_dir}"
+        )
+    return 0
+
+
+def _cmd_validate(args) -> int:
+    for path in args.scenarios:
+        s = load_scenario(path)
+        p = s.ground_speed
+        print(
+            f"ok: {path}: {s.name}: {s.flight.script_as_written} at {s.flight.receiver_rate_hz:g} Hz, "
+            f"{len(p.variance_states)} variance state(s), "
+            f"P(failed) = {p.stationary_failure_probability():.3g}, {len(p.schedule)} scheduled fault(s)"
+        )
+    return 0
+
+
+def _cmd_list(args) -> int:
+    print("Scenarios (scenarios/):")
+    for path in sorted(SCENARIOS_DIR.glob("*.toml")):
+        try:
+            s = load_scenario(path)
+            print(f"  {path.name:34s} {s.description.splitlines()[0] if s.description else s.name}")
+        except JsbnavError as exc:
+            print(f"  {path.name:34s} INVALID: {exc}")
+    print("Aircraft (aircraft_configs/ first, then JSBSim's bundled aircraft):")
+    for name, folder in available_aircraft():
+        origin = "aircraft_configs" if folder.parent == SCENARIOS_DIR.parent else "jsbsim"
+        print(f"  {name:20s} {origin}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse has printed its usage line already
+        return EXIT_USAGE if exc.code else 0
+    handler = {"run": _cmd_run, "validate": _cmd_validate, "list": _cmd_list}[args.command]
+    try:
+        return handler(args)
+    except KeyboardInterrupt:
+        print("jsbnav: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except JsbnavError as exc:
+        print(f"jsbnav: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,299 @@
+"""The JSBSim adapter: fly a JSBSim script and sample the true navigation state at the receiver rate.
+
+This is the one place that talks to JSBSim. JSBSim's boolean failures and log messages become
+:class:`~jsbnav.errors.FlightError`; its imperial units become SI right here (ft -> m, fps -> m/s,
+rad -> deg), so nothing downstream sees a foot.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import jsbsim
+
+from .errors import FlightError
+from .units import FPS_TO_MPS, FT_TO_M, RAD_TO_DEG
+
+__all__ = [
+    "PROJECT_AIRCRAFT_DIR",
+    "TruthSample",
+    "Flight",
+    "jsbsim_root",
+    "resolve_script",
+    "script_aircraft",
+    "find_aircraft",
+    "available_aircraft",
+]
+
+PROJECT_AIRCRAFT_DIR = Path(__file__).resolve().parent.parent / "aircraft_configs"
+"""Aircraft of this project; searched before JSBSim's bundled aircraft."""
+
+WHOLE_STEPS_TOLERANCE = 1e-6  # relative: how far a receiver period may be from whole FDM steps
+
+
+def jsbsim_root() -> Path:
+    return Path(jsbsim.get_default_root_dir())
+
+
+class TruthSample(NamedTuple):
+    """The true navigation state at one receiver sample (SI, NED, WGS-84)."""
+
+    time_s: float
+    ground_speed_mps: float  # W(k) of (5): horizontal speed over ground
+    v_north_mps: float
+    v_east_mps: float
+    v_down_mps: float
+    course_deg: float  # course over ground, [0, 360) from north
+    latitude_deg: float  # geodetic
+    longitude_deg: float
+    altitude_m: float  # above the WGS-84 ellipsoid
+    altitude_msl_m: float  # above JSBSim's sea level
+
+
+# JSBSim property -> factor to SI, in TruthSample's order after time_s.
+_TRUTH_PROPERTIES = (
+    ("velocities/vg-fps", FPS_TO_MPS),
+    ("velocities/v-north-fps", FPS_TO_MPS),
+    ("velocities/v-east-fps", FPS_TO_MPS),
+    ("velocities/v-down-fps", FPS_TO_MPS),
+    ("flight-path/psi-gt-rad", RAD_TO_DEG),
+    ("position/lat-geod-deg", 1.0),
+    ("position/long-gc-deg", 1.0),
+    ("position/geod-alt-ft", FT_TO_M),
+    ("position/h-sl-ft", FT_TO_M),
+)
+
+
+def resolve_script(script: str | Path, base_dir: Path | None = None) -> Path:
+    """Find a JSBSim script: as given (absolute), relative to ``base_dir``, then in JSBSim's root.
+
+    So ``scripts/c1723.xml`` finds the script bundled with the jsbsim package, and a scenario can
+    name ``scripts/my_flight.xml`` beside itself.
+    """
+    p = Path(script).expanduser()
+    candidates = [p] if p.is_absolute() else ([base_dir / p] if base_dir else []) + [jsbsim_root() / p]
+    for c in candidates:
+        if c.is_file():
+            return c.resolve()
+    raise FlightError(f"JSBSim script {str(script)!r} not found (looked in: {', '.join(str(c) for c in candidates)})")
+
+
+def script_aircraft(script: Path) -> str:
+    """The aircraft a JSBSim script flies: its ``<use aircraft="...">``."""
+    try:
+        root = ET.parse(script).getroot()
+    except ET.ParseError as exc:
+        raise FlightError(f"{script}: not a readable JSBSim script: {exc}") from None
+    except OSError as exc:
+        raise FlightError(f"{script}: cannot read: {exc.strerror}") from None
+    use = root.find("use")
+    if root.tag != "runscript" or use is None or not use.get("aircraft"):
+        raise FlightError(f"{script}: not a JSBSim script (no <runscript> with <use aircraft=...>)")
+    return use.get("aircraft")
+
+
+def _aircraft_dirs() -> tuple[Path, ...]:
+    return (PROJECT_AIRCRAFT_DIR, jsbsim_root() / "aircraft")
+
+
+def find_aircraft(name: str) -> Path:
+    """The aircraft folder holding NAME/NAME.xml: this project's ``aircraft_configs/`` first."""
+    for d in _aircraft_dirs():
+        if (d / name / f"{name}.xml").is_file():
+            return d
+    raise FlightError(f"aircraft {name!r} not found (looked for {name}/{name}.xml in: {', '.join(map(str, _aircraft_dirs()))})")
+
+
+def available_aircraft() -> list[tuple[str, Path]]:
+    """(name, folder) of every aircraft, project ones first; a bundled one of the same name is shadowed."""
+    seen: dict[str, Path] = {}
+    for d in _aircraft_dirs():
+        if d.is_dir():
+            for sub in sorted(d.iterdir()):
+                if (sub / f"{sub.name}.xml").is_file() and sub.name not in seen:
+                    seen[sub.name] = d
+    return list(seen.items())
+
+
+class _Log(jsbsim.FGLogger):
+    """Collects JSBSim's log records instead of letting them reach the terminal."""
+
+    def __init__(self):
+        super().__init__()
+        self.records: list[tuple[int, str]] = []
+        self._level = 0
+        self._parts: list[str] = []
+
+    def set_level(self, level):
+        self._level = int(level)
+        self._parts = []
+
+    def file_location(self, filename, line):
+        self._parts.append(f"{filename}:{line}: ")
+
+    def message(self, message):
+        self._parts.append(message)
+
+    def format(self, format):  # colours and emphasis mean nothing in a log file
+        pass
+
+    def flush(self):
+        text = "".join(self._parts).strip()
+        if text:
+            self.records.append((self._level, text))
+        self._parts = []
+
+    def last_error(self) -> str | None:
+        for level, text in reversed(self.records):
+            if level >= int(jsbsim.LogLevel.WARN):
+                return " ".join(text.split())
+        return None
+
+    def text(self) -> str:
+        names = {int(v): v.name for v in jsbsim.LogLevel}
+        return "".join(f"[{names.get(level, level)}] {text}\n" for level, text in self.records)
+
+
+@dataclass(frozen=True)
+class FlightInfo:
+    script: Path
+    aircraft: str
+    aircraft_dir: Path
+    fdm_rate_hz: float
+    receiver_rate_hz: float
+    steps_per_sample: int
+    script_end_s: float
+
+
+class Flight:
+    """One JSBSim run of a script, sampled at the receiver rate.
+
+    ``samples()`` yields the truth at t = 0 (after the initial conditions) and then every receiver
+    period, until the script ends or ``duration_s`` is reached. Between two samples a caller may
+    read or write JSBSim properties through :attr:`fdm` (the closed loop does).
+    JSBSim's own output files (the aircraft's and script's <output> directives) are off unless
+    ``jsbsim_output``; when on they go to ``output_dir``, as does anything else JSBSim writes.
+    """
+
+    def __init__(self, script: Path, receiver_rate_hz: float, *, output_dir: Path, duration_s: float | None = None,
+                 jsbsim_output: bool = False):
+        if not (math.isfinite(receiver_rate_hz) and receiver_rate_hz > 0):
+            raise FlightError(f"receiver rate must be > 0 Hz, got {receiver_rate_hz!r}")
+        script = Path(script)
+        if not script.is_file():
+            raise FlightError(f"JSBSim script {script} not found")
+        aircraft = script_aircraft(script)
+        aircraft_dir = find_aircraft(aircraft)
+        self.log = _Log()
+        self._scratch: tempfile.TemporaryDirectory | None = None
+        self._previous_logger = jsbsim.get_logger()
+        jsbsim.set_logger(self.log)
+        try:
+            fdm = jsbsim.FGFDMExec(None)
+            fdm.set_debug_level(0)
+            if jsbsim_output:
+                output_dir.mkdir(parents=True, exist_ok=True)
+                fdm.set_output_path(str(output_dir))
+            else:
+                # JSBSim opens its output files while loading, before they can be disabled.
+                self._scratch = tempfile.TemporaryDirectory(prefix="jsbnav-jsbsim-")
+                fdm.set_output_path(self._scratch.name)
+            fdm.set_aircraft_path(str(aircraft_dir))
+            try:
+                loaded = fdm.load_script(str(script))
+            except (jsbsim.BaseError, OSError) as exc:
+                raise FlightError(f"{script}: JSBSim could not load it: {' '.join(str(exc).split())}") from None
+            if not loaded:
+                raise FlightError(f"{script}: JSBSim could not load it: {self.log.last_error() or 'no reason given'}")
+            if not jsbsim_output:
+                fdm.disable_output()
+            if not fdm.run_ic():
+                raise FlightError(f"{script}: JSBSim could not apply the initial conditions: {self.log.last_error() or 'no reason given'}")
+        except BaseException:
+            self.close()
+            raise
+        self.fdm = fdm
+        dt = fdm.get_delta_t()
+        steps = 1.0 / (receiver_rate_hz * dt)
+        whole = round(steps)
+        if whole < 1 or abs(steps - whole) > WHOLE_STEPS_TOLERANCE * steps:
+            self.close()
+            raise FlightError(
+                f"{script}: a receiver period of {1.0 / receiver_rate_hz!r} s is {steps:.6g} FDM steps of {dt!r} s; "
+                "it must be a whole number (choose a receiver rate that divides the FDM rate "
+                f"{1.0 / dt:.6g} Hz)"
+            )
+        self.info = FlightInfo(
+            script=script,
+            aircraft=aircraft,
+            aircraft_dir=aircraft_dir,
+            fdm_rate_hz=1.0 / dt,
+            receiver_rate_hz=float(receiver_rate_hz),
+            steps_per_sample=int(whole),
+            script_end_s=_script_end_s(script),
+        )
+        if duration_s is not None and not (duration_s > 0):
+            self.close()
+            raise FlightError(f"flight duration must be > 0 s, got {duration_s!r}")
+        self.duration_s = duration_s
+        pm = fdm.get_property_manager()
+        self._nodes = tuple(pm.get_node(name) for name, _ in _TRUTH_PROPERTIES)
+        self._factors = tuple(f for _, f in _TRUTH_PROPERTIES)
+
+    @property
+    def expected_samples(self) -> int:
+        """Samples the flight gives if JSBSim flies it to the end (or to ``duration_s``)."""
+        end = self.info.script_end_s if self.duration_s is None else min(self.duration_s, self.info.script_end_s)
+        return int(math.floor(end * self.info.receiver_rate_hz + 1e-9)) + 1
+
+    def _truth(self, k: int) -> TruthSample:
+        vg, vn, ve, vd, course, lat, lon, alt, alt_msl = (n.get_double_value() * f for n, f in zip(self._nodes, self._factors))
+        t = k / self.info.receiver_rate_hz
+        if not math.isfinite(vg + vn + ve + vd + course + lat + lon + alt + alt_msl):
+            raise FlightError(
+                f"{self.info.script}: the JSBSim run diverged (a non-finite state) at t = {t:.3f} s; "
+                f"the {k} samples before it are kept"
+            )
+        return TruthSample(t, vg, vn, ve, vd, course % 360.0, lat, lon, alt, alt_msl)
+
+    def samples(self) -> Iterator[TruthSample]:
+        run = self.fdm.run
+        steps = self.info.steps_per_sample
+        last = None if self.duration_s is None else int(math.floor(self.duration_s * self.info.receiver_rate_hz + 1e-9))
+        k = 0
+        yield self._truth(0)
+        while last is None or k < last:
+            for _ in range(steps):
+                if not run():
+                    return
+            k += 1
+            yield self._truth(k)
+
+    def close(self) -> None:
+        """Give JSBSim's logger back and drop its scratch output; safe to call twice."""
+        if self._scratch is not None:
+            self._scratch.cleanup()
+            self._scratch = None
+        if self._previous_logger is not None:
+            jsbsim.set_logger(self._previous_logger)
+            self._previous_logger = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _script_end_s(script: Path) -> float:
+    run = ET.parse(script).getroot().find("run")
+    try:
+        return float(run.get("end"))
+    except (AttributeError, TypeError, ValueError):
+        raise FlightError(f"{script}: the <run> element has no numeric end time") from None

@@ -1,0 +1,211 @@
+"""``jsbnav run``: fly a scenario, corrupt its truth with the error model, write the run folder.
+
+The run folder holds ``samples.csv`` (one row per receiver sample, :mod:`jsbnav.records`),
+``summary.json``, ``ground_speed.png`` and ``jsbsim/`` (JSBSim's own log and output files).
+Whatever stops a run (the end of the script, Ctrl-C or SIGTERM, a JSBSim divergence), the rows
+recorded so far and a summary saying how it ended are written before the error goes up.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import platform
+import signal
+import sys
+import time
+from collections.abc import Callable
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+from . import __version__
+from .errors import FlightError, JsbnavError, RunInterrupted
+from .flight import Flight
+from .model import SNSErrorModel
+from .records import SamplesWriter, RunStats, write_json
+from .scenario import Scenario
+
+__all__ = ["RunResult", "run_scenario", "default_run_dir", "package_versions"]
+
+SAMPLES_FILE = "samples.csv"
+SUMMARY_FILE = "summary.json"
+PLOT_FILE = "ground_speed.png"
+JSBSIM_DIR = "jsbsim"
+
+
+@dataclass(frozen=True)
+class RunResult:
+    run_dir: Path
+    summary: dict[str, Any]
+
+    @property
+    def samples_path(self) -> Path:
+        return self.run_dir / SAMPLES_FILE
+
+
+def default_run_dir(scenario: Scenario) -> Path:
+    return Path(scenario.output.dir) if scenario.output.dir else Path("runs") / f"{scenario.name}-seed{scenario.seed}"
+
+
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version(), "jsbnav": __version__}
+    for name in ("jsbsim", "numpy", "pymavlink", "matplotlib"):
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+@contextmanager
+def _sigterm_interrupts():
+    """Turn SIGTERM into :class:`RunInterrupted` for the duration of a run (main thread only)."""
+
+    def handler(signum, frame):
+        raise RunInterrupted("terminated by SIGTERM")
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class _Progress:
+    """A one-line progress indicator on a terminal; silent elsewhere."""
+
+    def __init__(self, stream: TextIO | None, total_s: float):
+        self.stream = stream if stream is not None and stream.isatty() else None
+        self.total_s = total_s
+        self.start = time.perf_counter()
+        self.next_update = self.start
+
+    def update(self, sim_s: float) -> None:
+        now = time.perf_counter()
+        if now < self.next_update:
+            return
+        self.next_update = now + 0.25
+        wall = now - self.start
+        speed = f"{sim_s / wall:6.0f}x real time" if wall > 0 else ""
+        pct = 100.0 * sim_s / self.total_s if self.total_s > 0 else 100.0
+        self.stream.write(f"\r  t = {sim_s:8.1f} / {self.total_s:.1f} s  {pct:5.1f}%  {speed}")
+        self.stream.flush()
+
+    def finish(self) -> None:
+        if self.stream is not None:
+            self.stream.write("\r" + " " * 60 + "\r")
+            self.stream.flush()
+
+
+def run_scenario(
+    scenario: Scenario,
+    run_dir: Path | None = None,
+    *,
+    plot: bool | None = None,
+    progress: TextIO | None = None,
+    on_sample: Callable[[int], None] | None = None,
+) -> RunResult:
+    """Fly ``scenario`` and write its run folder; returns the folder and the summary.
+
+    Raises :class:`RunInterrupted` (Ctrl-C, SIGTERM) or :class:`FlightError` after writing what was
+    recorded. ``on_sample(k)`` is called after each sample is recorded (tests use it to interrupt).
+    """
+    run_dir = Path(run_dir) if run_dir is not None else default_run_dir(scenario)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise JsbnavError(f"{run_dir}: cannot create the run folder: {exc.strerror}") from None
+    plot = scenario.output.plot if plot is None else plot
+    params = scenario.ground_speed
+    started = time.perf_counter()
+    flight = Flight(
+        scenario.flight.script,
+        scenario.flight.receiver_rate_hz,
+        output_dir=run_dir / JSBSIM_DIR,
+        duration_s=scenario.flight.duration_s,
+        jsbsim_output=scenario.flight.jsbsim_output,
+    )
+    model = SNSErrorModel(params, scenario.seed, channel="ground_speed")
+    stats = RunStats(sample_period_s=params.sample_period_s, n_states=len(params.variance_states))
+    writer = SamplesWriter(run_dir / SAMPLES_FILE)
+    expected = flight.expected_samples
+    meter = _Progress(progress, (expected - 1) / flight.info.receiver_rate_hz)
+    status, error_text, failure = "completed", None, None
+    try:
+        with flight, _sigterm_interrupts():
+            step, write, add = model.step, writer.write, stats.add
+            for truth in flight.samples():
+                error = step()
+                measured = truth.ground_speed_mps + error.error  # W_m(k) = W(k) + eps(k) (5)
+                write(truth, error, measured)
+                add(truth, error, measured)
+                if meter.stream is not None and not (writer.rows & 63):
+                    meter.update(truth.time_s)
+                if on_sample is not None:
+                    on_sample(writer.rows - 1)
+    except KeyboardInterrupt:
+        status, error_text = "interrupted", "interrupted by Ctrl-C (SIGINT)"
+        failure = RunInterrupted(error_text)
+    except RunInterrupted as exc:
+        status, error_text, failure = "interrupted", str(exc), exc
+    except FlightError as exc:
+        status, error_text, failure = "failed", str(exc), exc
+    finally:
+        writer.close()
+        meter.finish()
+    flown = time.perf_counter()
+    (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
+    (run_dir / JSBSIM_DIR / "jsbsim.log").write_text(flight.log.text(), encoding="utf-8")
+
+    plot_s = None
+    if plot and stats.samples >= 2 and status != "interrupted":
+        from .plot import plot_run
+
+        plot_started = time.perf_counter()
+        plot_run(
+            run_dir / PLOT_FILE,
+            f"{scenario.name} (seed {scenario.seed})",
+            stats.time_s, stats.true_mps, stats.measured_mps, stats.failure, stats.state,
+            params.variance_states, params.sample_period_s,
+        )
+        plot_s = time.perf_counter() - plot_started
+
+    simulated_s = max(stats.samples - 1, 0) * params.sample_period_s
+    flight_wall_s = flown - started
+    summary = {
+        "status": status,
+        "error": error_text,
+        "seed": scenario.seed,
+        "scenario": scenario.resolved(),
+        "flight": {
+            "script": str(flight.info.script),
+            "aircraft": flight.info.aircraft,
+            "aircraft_dir": str(flight.info.aircraft_dir),
+            "fdm_rate_hz": flight.info.fdm_rate_hz,
+            "receiver_rate_hz": flight.info.receiver_rate_hz,
+            "fdm_steps_per_sample": flight.info.steps_per_sample,
+            "samples_expected": expected,
+        },
+        "ground_truth": stats.summary(params.variance_states),
+        "timing": {
+            "flight_wall_s": flight_wall_s,
+            "speedup_vs_real_time": simulated_s / flight_wall_s if flight_wall_s > 0 else None,
+            "plot_s": plot_s,
+        },
+        "files": {
+            "samples": SAMPLES_FILE,
+            "plot": PLOT_FILE if plot_s is not None else None,
+            "jsbsim_log": f"{JSBSIM_DIR}/jsbsim.log",
+        },
+        "versions": package_versions(),
+        "command": sys.argv,
+    }
+    write_json(run_dir / SUMMARY_FILE, summary)
+    if failure is not None:
+        raise failure
+    return RunResult(run_dir, summary)

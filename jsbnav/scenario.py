@@ -1,0 +1,414 @@
+"""Scenario files: TOML, validated whole at load time into frozen configs.
+
+Every key is documented in README.md ("Scenario reference"). An unknown key, a wrong type or an
+out-of-range value is a :class:`~jsbnav.errors.ScenarioError` naming the file, the key, the bound
+and the value, e.g. ``cruise.toml: sns.ground_speed.tau_s must be > 0, got -1.0``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import markov
+from .errors import ConfigError, FlightError, ScenarioError
+from .flight import resolve_script
+from .model import MarkovChainParams, NO_FAILURES, FIXED_VARIANCE, ScheduledFailure, ScheduledVariance, SNSErrorParams
+
+__all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "DEFAULT_RECEIVER_RATE_HZ", "CHANNELS"]
+
+DEFAULT_RECEIVER_RATE_HZ = 10.0
+CHANNELS = ("ground_speed",)  # channels with an error model; position and vertical speed come later
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    script: Path  # resolved
+    script_as_written: str
+    receiver_rate_hz: float
+    duration_s: float | None
+    jsbsim_output: bool = False
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    dir: str | None  # None: runs/<name>-seed<seed>
+    plot: bool
+
+
+@dataclass(frozen=True)
+class Scenario:
+    path: Path
+    name: str
+    description: str
+    seed: int
+    flight: FlightConfig
+    ground_speed: SNSErrorParams
+    output: OutputConfig
+
+    def with_seed(self, seed: int) -> "Scenario":
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ScenarioError(f"seed must be a non-negative integer, got {seed!r}")
+        return Scenario(self.path, self.name, self.description, seed, self.flight, self.ground_speed, self.output)
+
+    def resolved(self) -> dict[str, Any]:
+        """The scenario as the run uses it: paths resolved, chains as per-step matrices."""
+        p = self.ground_speed
+        return {
+            "file": str(self.path),
+            "name": self.name,
+            "description": self.description,
+            "seed": self.seed,
+            "flight": {
+                "script": str(self.flight.script),
+                "script_as_written": self.flight.script_as_written,
+                "receiver_rate_hz": self.flight.receiver_rate_hz,
+                "duration_s": self.flight.duration_s,
+                "jsbsim_output": self.flight.jsbsim_output,
+            },
+            "sns": {"ground_speed": _params_dict(p)},
+            "output": {"dir": self.output.dir, "plot": self.output.plot},
+        }
+
+
+def _params_dict(p: SNSErrorParams) -> dict[str, Any]:
+    pv = np.array(p.variance_chain.transition_matrix)
+    pf = np.array(p.failure_chain.transition_matrix)
+    return {
+        "sample_period_s": p.sample_period_s,
+        "tau_s": p.tau_s,
+        "f": p.f,
+        "initial_error_mps": p.initial_fluctuation,
+        "variance": {
+            "variance_m2ps2": list(p.variance_states),
+            "std_mps": [math.sqrt(v) for v in p.variance_states],
+            "transition_matrix": pv.tolist(),
+            "initial_distribution": list(p.variance_chain.initial_distribution) if p.variance_chain.initial_distribution else None,
+            "stationary_distribution": _maybe_stationary(pv),
+        },
+        "failure": {
+            "transition_matrix": pf.tolist(),
+            "initial_distribution": list(p.failure_chain.initial_distribution) if p.failure_chain.initial_distribution else None,
+            "stationary_distribution": _maybe_stationary(pf),
+            "jump_std_mps": p.jump_intensity,
+        },
+        "scheduled_failure": [
+            {"start_s": w.start_s, "end_s": _json_time(w.end_s), "jump_mps": w.jump} for w in p.schedule if isinstance(w, ScheduledFailure)
+        ],
+        "scheduled_variance": [
+            {"start_s": w.start_s, "end_s": _json_time(w.end_s), "state": w.state} for w in p.schedule if isinstance(w, ScheduledVariance)
+        ],
+    }
+
+
+def _json_time(t: float) -> float | str:
+    return t if math.isfinite(t) else "inf"  # JSON has no infinity
+
+
+def _maybe_stationary(matrix: np.ndarray) -> list[float] | None:
+    try:
+        return markov.stationary_distribution(matrix).tolist()
+    except ConfigError:
+        return None  # reducible: no unique stationary distribution
+
+
+class _Table:
+    """A TOML table being read: typed getters that name the key, and a final unknown-key check."""
+
+    def __init__(self, data: Any, key: str, file: str):
+        self.key = key
+        self.file = file
+        if not isinstance(data, dict):
+            raise self.error(f"{key or 'the file'} must be a table, got {type(data).__name__}")
+        self.data = data
+        self.used: set[str] = set()
+
+    def name(self, k: str) -> str:
+        return f"{self.key}.{k}" if self.key else k
+
+    def error(self, message: str) -> ScenarioError:
+        return ScenarioError(f"{self.file}: {message}")
+
+    def has(self, k: str) -> bool:
+        return k in self.data
+
+    def raw(self, k: str, default: Any = None) -> Any:
+        self.used.add(k)
+        return self.data.get(k, default)
+
+    def table(self, k: str, required: bool = False) -> "_Table | None":
+        if k not in self.data:
+            if required:
+                raise self.error(f"missing table [{self.name(k)}]")
+            return None
+        return _Table(self.raw(k), self.name(k), self.file)
+
+    def tables(self, k: str) -> list["_Table"]:
+        value = self.raw(k, [])
+        if not isinstance(value, list):
+            raise self.error(f"{self.name(k)} must be an array of tables ([[{self.name(k)}]]), got {type(value).__name__}")
+        return [_Table(v, f"{self.name(k)}[{i}]", self.file) for i, v in enumerate(value)]
+
+    def string(self, k: str, default: str | None = None, required: bool = False) -> str | None:
+        if k not in self.data:
+            if required:
+                raise self.error(f"missing key {self.name(k)}")
+            return default
+        v = self.raw(k)
+        if not isinstance(v, str):
+            raise self.error(f"{self.name(k)} must be a string, got {v!r}")
+        return v
+
+    def boolean(self, k: str, default: bool) -> bool:
+        v = self.raw(k, default)
+        if not isinstance(v, bool):
+            raise self.error(f"{self.name(k)} must be true or false, got {v!r}")
+        return v
+
+    def number(self, k: str, default: float | None = None, required: bool = False, minimum: float | None = None,
+               positive: bool = False, allow_inf: bool = False) -> float | None:
+        if k not in self.data:
+            if required:
+                raise self.error(f"missing key {self.name(k)}")
+            return default
+        v = self.raw(k)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.error(f"{self.name(k)} must be a number, got {v!r}")
+        v = float(v)
+        if math.isnan(v) or (math.isinf(v) and not allow_inf):
+            raise self.error(f"{self.name(k)} must be a finite number, got {v!r}")
+        if positive and not v > 0:
+            raise self.error(f"{self.name(k)} must be > 0, got {v!r}")
+        if minimum is not None and v < minimum:
+            raise self.error(f"{self.name(k)} must be >= {minimum:g}, got {v!r}")
+        return v
+
+    def integer(self, k: str, default: int | None = None, required: bool = False, minimum: int | None = None) -> int | None:
+        if k not in self.data:
+            if required:
+                raise self.error(f"missing key {self.name(k)}")
+            return default
+        v = self.raw(k)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.error(f"{self.name(k)} must be an integer, got {v!r}")
+        if minimum is not None and v < minimum:
+            raise self.error(f"{self.name(k)} must be >= {minimum}, got {v!r}")
+        return v
+
+    def numbers(self, k: str, minimum: float | None = None, positive: bool = False, allow_inf: bool = False) -> list[float]:
+        v = self.raw(k)
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            v = [v]
+        if not isinstance(v, list) or not v or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
+            raise self.error(f"{self.name(k)} must be a non-empty list of numbers, got {v!r}")
+        out = [float(x) for x in v]
+        for i, x in enumerate(out):
+            if math.isnan(x) or (math.isinf(x) and not allow_inf):
+                raise self.error(f"{self.name(k)}[{i}] must be a finite number, got {x!r}")
+            if positive and not x > 0:
+                raise self.error(f"{self.name(k)}[{i}] must be > 0, got {x!r}")
+            if minimum is not None and x < minimum:
+                raise self.error(f"{self.name(k)}[{i}] must be >= {minimum:g}, got {x!r}")
+        return out
+
+    def matrix(self, k: str) -> list[list[float]]:
+        v = self.raw(k)
+        if not isinstance(v, list) or not all(isinstance(row, list) for row in v):
+            raise self.error(f"{self.name(k)} must be a matrix: a list of rows, e.g. [[0.99, 0.01], [0.1, 0.9]]; got {v!r}")
+        for i, row in enumerate(v):
+            if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in row):
+                raise self.error(f"{self.name(k)} row {i} must hold numbers only, got {row!r}")
+        return [[float(x) for x in row] for row in v]
+
+    def exclusive(self, *keys: str) -> str | None:
+        present = [k for k in keys if k in self.data]
+        if len(present) > 1:
+            raise self.error(f"give only one of {', '.join(self.name(k) for k in present)}")
+        return present[0] if present else None
+
+    def done(self) -> None:
+        unknown = [k for k in self.data if k not in self.used]
+        if unknown:
+            k = unknown[0]
+            close = difflib.get_close_matches(k, list(self.used) or [], n=1)
+            hint = f" (did you mean {self.name(close[0])}?)" if close else ""
+            raise self.error(f"unknown key {self.name(k)}{hint}")
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read, resolve and validate a scenario file; raises :class:`ScenarioError`."""
+    path = Path(path)
+    label = str(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ScenarioError(f"{label}: scenario file not found") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{label}: is a directory, not a scenario file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{label}: cannot read: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{label}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{label}: not valid TOML: not UTF-8 text") from None
+
+    top = _Table(data, "", label)
+    meta = top.table("scenario") or _Table({}, "scenario", label)
+    name = meta.string("name", default=path.stem)
+    description = meta.string("description", default="")
+    seed = meta.integer("seed", default=0, minimum=0)
+    meta.done()
+
+    flight_t = top.table("flight", required=True)
+    script_text = flight_t.string("script", required=True)
+    rate = flight_t.number("receiver_rate_hz", default=DEFAULT_RECEIVER_RATE_HZ, positive=True)
+    duration = flight_t.number("duration_s", positive=True)
+    jsbsim_output = flight_t.boolean("jsbsim_output", False)
+    flight_t.done()
+    try:
+        script = resolve_script(script_text, base_dir=path.resolve().parent)
+    except FlightError as exc:
+        raise ScenarioError(f"{label}: flight.script: {exc}") from None
+    flight = FlightConfig(script, script_text, rate, duration, jsbsim_output)
+
+    sns = top.table("sns", required=True)
+    gs = sns.table("ground_speed", required=True)
+    ground_speed = _channel(gs, 1.0 / rate, label)
+    sns.done()
+
+    out_t = top.table("output") or _Table({}, "output", label)
+    output = OutputConfig(dir=out_t.string("dir"), plot=out_t.boolean("plot", True))
+    out_t.done()
+    top.done()
+    return Scenario(path, name, description, seed, flight, ground_speed, output)
+
+
+# Model field names -> the scenario keys they come from (below the channel table).
+_MODEL_FIELD_KEYS = {
+    "failure.jump_std": "failure.jump_std_mps",
+    "initial_error": "initial_error_mps",
+    "scheduled_failure.jump": "scheduled_failure.jump_mps",
+}
+
+
+def _channel(t: _Table, dt: float, label: str) -> SNSErrorParams:
+    """One channel's error model (m/s for ground speed), with chains converted for dt."""
+    tau = t.number("tau_s", required=True, positive=True)
+    initial = t.number("initial_error_mps")
+
+    var_t = t.table("variance", required=True)
+    which = var_t.exclusive("std_mps", "variance_m2ps2")
+    if which is None:
+        raise var_t.error(f"{var_t.key} needs std_mps (standard deviations, m/s) or variance_m2ps2 (variances, (m/s)^2)")
+    values = var_t.numbers(which, minimum=0.0)
+    states = tuple(v * v for v in values) if which == "std_mps" else tuple(values)
+    states_key = f"{var_t.key}.{which}"
+    variance_chain = _chain(var_t, len(states), dt, dwell_key="mean_dwell_s", default=FIXED_VARIANCE, states_key=states_key)
+    var_t.done()
+
+    fail_t = t.table("failure")
+    if fail_t is None:
+        failure_chain, jump = NO_FAILURES, 0.0
+    else:
+        jump = fail_t.number("jump_std_mps", default=0.0, minimum=0.0)
+        failure_chain = _failure_chain(fail_t, dt)
+        fail_t.done()
+
+    schedule: list[ScheduledFailure | ScheduledVariance] = []
+    for w in t.tables("scheduled_failure"):
+        start = w.number("start_s", required=True, minimum=0.0)
+        end = w.number("end_s", required=True, allow_inf=True)
+        if not end > start:
+            raise w.error(f"{w.name('end_s')} must be > start_s ({start!r}), got {end!r}")
+        schedule.append(ScheduledFailure(start, end, w.number("jump_mps")))
+        w.done()
+    for w in t.tables("scheduled_variance"):
+        start = w.number("start_s", required=True, minimum=0.0)
+        end = w.number("end_s", required=True, allow_inf=True)
+        if not end > start:
+            raise w.error(f"{w.name('end_s')} must be > start_s ({start!r}), got {end!r}")
+        state = w.integer("state", required=True, minimum=0)
+        if state >= len(states):
+            raise w.error(f"{w.name('state')} must be a variance state index in 0..{len(states) - 1} (0-based into {states_key}), got {state}")
+        schedule.append(ScheduledVariance(start, end, state))
+        w.done()
+    t.done()
+
+    try:
+        return SNSErrorParams(
+            sample_period_s=dt,
+            tau_s=tau,
+            variance_states=states,
+            variance_chain=variance_chain,
+            failure_chain=failure_chain,
+            jump_intensity=jump,
+            initial_fluctuation=initial,
+            schedule=tuple(schedule),
+        )
+    except ConfigError as exc:
+        key = _MODEL_FIELD_KEYS.get(exc.field, states_key if exc.field == "variance.states" else exc.field)
+        raise ScenarioError(f"{label}: {t.key}.{key} {exc.detail}") from None
+
+
+def _chain(t: _Table, n: int, dt: float, dwell_key: str, default: MarkovChainParams, states_key: str) -> MarkovChainParams:
+    which = t.exclusive("transition_matrix", dwell_key)
+    try:
+        if which == "transition_matrix":
+            matrix = markov.validate_transition_matrix(t.matrix(which), t.name(which), n_states=n)
+        elif which == dwell_key:
+            jumps = t.matrix("jump_matrix") if t.has("jump_matrix") else None
+            dwell = t.numbers(dwell_key, positive=True, allow_inf=True)
+            if len(dwell) != n:
+                raise t.error(f"{t.name(dwell_key)} must have {n} entries, one per state of {states_key}, got {len(dwell)}")
+            matrix = markov.transition_matrix_from_dwell_times(dwell, dt, t.name(dwell_key), jump_matrix=jumps)
+        else:
+            if n > 1:
+                raise t.error(f"{t.key} has {n} states: give transition_matrix (per step) or {dwell_key} (seconds)")
+            matrix = np.array(default.transition_matrix)
+        if which != dwell_key and t.has("jump_matrix"):
+            raise t.error(f"{t.name('jump_matrix')} goes with {t.name(dwell_key)}")
+        initial = None
+        if t.has("initial_distribution"):
+            initial = markov.validate_distribution(t.numbers("initial_distribution", minimum=0.0), t.name("initial_distribution"), n)
+        else:
+            markov.stationary_distribution(matrix, t.name(which or "transition_matrix"))
+    except ConfigError as exc:
+        raise t.error(str(exc)) from None
+    return MarkovChainParams(tuple(map(tuple, matrix.tolist())), None if initial is None else tuple(initial.tolist()))
+
+
+def _failure_chain(t: _Table, dt: float) -> MarkovChainParams:
+    dwell_keys = ("mean_time_between_failures_s", "mean_time_to_recover_s")
+    given = [k for k in dwell_keys if t.has(k)]
+    if t.has("transition_matrix") and given:
+        raise t.error(f"give either {t.name('transition_matrix')} or {' and '.join(t.name(k) for k in dwell_keys)}, not both")
+    if given and len(given) != 2:
+        missing = next(k for k in dwell_keys if k not in given)
+        raise t.error(f"{t.name(given[0])} needs {t.name(missing)} too")
+    if given:
+        between = t.number(dwell_keys[0], positive=True, allow_inf=True)
+        recover = t.number(dwell_keys[1], positive=True)
+        matrix = markov.transition_matrix_from_dwell_times([between, recover], dt, t.name(dwell_keys[0]))
+    elif t.has("transition_matrix"):
+        try:
+            matrix = markov.validate_transition_matrix(t.matrix("transition_matrix"), t.name("transition_matrix"), n_states=2)
+        except ConfigError as exc:
+            raise t.error(str(exc)) from None
+    else:
+        matrix = np.array(NO_FAILURES.transition_matrix)
+    initial = None
+    try:
+        if t.has("initial_distribution"):
+            initial = markov.validate_distribution(t.numbers("initial_distribution", minimum=0.0), t.name("initial_distribution"), 2)
+        else:
+            markov.stationary_distribution(matrix, t.name("transition_matrix"))
+    except ConfigError as exc:
+        raise t.error(str(exc)) from None
+    return MarkovChainParams(tuple(map(tuple, matrix.tolist())), None if initial is None else tuple(initial.tolist()))
