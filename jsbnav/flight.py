@@ -185,7 +185,7 @@ class Flight:
                  jsbsim_output: bool = False):
         if not (math.isfinite(receiver_rate_hz) and receiver_rate_hz > 0):
             raise FlightError(f"receiver rate must be > 0 Hz, got {receiver_rate_hz!r}")
-        script = Path(script)
+        script = Path(script).resolve()  # JSBSim reads relative paths against its own root
         if not script.is_file():
             raise FlightError(f"JSBSim script {script} not found")
         aircraft = script_aircraft(script)

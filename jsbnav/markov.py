@@ -54,11 +54,11 @@ def validate_transition_matrix(matrix, field: str, n_states: int | None = None) 
     bad = np.argwhere((p < 0.0) | (p > 1.0))
     if bad.size:
         i, j = bad[0]
-        raise ConfigError(field, f"entry [{i}][{j}] must be a probability in [0, 1], got {p[i, j]!r}")
+        raise ConfigError(field, f"entry [{i}][{j}] must be a probability in [0, 1], got {float(p[i, j])!r}")
     sums = p.sum(axis=1)
     for i, s in enumerate(sums):
         if abs(s - 1.0) > ROW_SUM_TOLERANCE:
-            raise ConfigError(field, f"row {i} must sum to 1 (within {ROW_SUM_TOLERANCE:g}), got {s!r}")
+            raise ConfigError(field, f"row {i} must sum to 1 (within {ROW_SUM_TOLERANCE:g}), got {float(s)!r}")
     return p
 
 
@@ -73,7 +73,7 @@ def validate_distribution(dist, field: str, n_states: int) -> np.ndarray:
     if not np.all(np.isfinite(p)) or np.any((p < 0.0) | (p > 1.0)):
         raise ConfigError(field, f"entries must be probabilities in [0, 1], got {p.tolist()}")
     if abs(p.sum() - 1.0) > ROW_SUM_TOLERANCE:
-        raise ConfigError(field, f"must sum to 1 (within {ROW_SUM_TOLERANCE:g}), got {p.sum()!r}")
+        raise ConfigError(field, f"must sum to 1 (within {ROW_SUM_TOLERANCE:g}), got {float(p.sum())!r}")
     return p
 
 

@@ -158,6 +158,10 @@ def run_scenario(
     finally:
         writer.close()
         meter.finish()
+    if stats.samples < writer.rows:
+        # A signal landed between writing the last row and counting it: count it, so that the
+        # summary describes exactly the table.
+        stats.add(truth, error, measured)
     flown = time.perf_counter()
     (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
     (run_dir / JSBSIM_DIR / "jsbsim.log").write_text(flight.log.text(), encoding="utf-8")
