@@ -56,17 +56,17 @@ class TruthSample(NamedTuple):
     altitude_msl_m: float  # above JSBSim's sea level
 
 
-# JSBSim property -> factor to SI, in TruthSample's order after time_s.
+# The JSBSim properties behind TruthSample, in its order after time_s (converted in _truth).
 _TRUTH_PROPERTIES = (
-    ("velocities/vg-fps", FPS_TO_MPS),
-    ("velocities/v-north-fps", FPS_TO_MPS),
-    ("velocities/v-east-fps", FPS_TO_MPS),
-    ("velocities/v-down-fps", FPS_TO_MPS),
-    ("flight-path/psi-gt-rad", RAD_TO_DEG),
-    ("position/lat-geod-deg", 1.0),
-    ("position/long-gc-deg", 1.0),
-    ("position/geod-alt-ft", FT_TO_M),
-    ("position/h-sl-ft", FT_TO_M),
+    "velocities/vg-fps",
+    "velocities/v-north-fps",
+    "velocities/v-east-fps",
+    "velocities/v-down-fps",
+    "flight-path/psi-gt-rad",
+    "position/lat-geod-deg",
+    "position/long-gc-deg",
+    "position/geod-alt-ft",
+    "position/h-sl-ft",
 )
 
 
@@ -243,8 +243,7 @@ class Flight:
             raise FlightError(f"flight duration must be > 0 s, got {duration_s!r}")
         self.duration_s = duration_s
         pm = fdm.get_property_manager()
-        self._nodes = tuple(pm.get_node(name) for name, _ in _TRUTH_PROPERTIES)
-        self._factors = tuple(f for _, f in _TRUTH_PROPERTIES)
+        self._nodes = tuple(pm.get_node(name) for name in _TRUTH_PROPERTIES)
 
     @property
     def expected_samples(self) -> int:
@@ -253,14 +252,26 @@ class Flight:
         return int(math.floor(end * self.info.receiver_rate_hz + 1e-9)) + 1
 
     def _truth(self, k: int) -> TruthSample:
-        vg, vn, ve, vd, course, lat, lon, alt, alt_msl = (n.get_double_value() * f for n, f in zip(self._nodes, self._factors))
+        vg, vn, ve, vd, psi, lat, lon, alt, alt_msl = self._nodes  # in _TRUTH_PROPERTIES' order
         t = k / self.info.receiver_rate_hz
-        if not math.isfinite(vg + vn + ve + vd + course + lat + lon + alt + alt_msl):
+        truth = TruthSample(
+            t,
+            vg.get_double_value() * FPS_TO_MPS,
+            vn.get_double_value() * FPS_TO_MPS,
+            ve.get_double_value() * FPS_TO_MPS,
+            vd.get_double_value() * FPS_TO_MPS,
+            (psi.get_double_value() * RAD_TO_DEG) % 360.0,
+            lat.get_double_value(),
+            lon.get_double_value(),
+            alt.get_double_value() * FT_TO_M,
+            alt_msl.get_double_value() * FT_TO_M,
+        )
+        if not math.isfinite(sum(truth)):  # inf - inf is nan: one test catches both
             raise FlightError(
                 f"{self.info.script}: the JSBSim run diverged (a non-finite state) at t = {t:.3f} s; "
                 f"the {k} samples before it are kept"
             )
-        return TruthSample(t, vg, vn, ve, vd, course % 360.0, lat, lon, alt, alt_msl)
+        return truth
 
     def samples(self) -> Iterator[TruthSample]:
         run = self.fdm.run

@@ -10,7 +10,8 @@ with generator Q_ii = -1/T_i, Q_ij = J_ij / T_i. Its exact discretisation for th
 is P(dt) = expm(Q dt). That makes a scenario mean the same at every receiver rate: the chain
 sampled at 5 Hz is the 10 Hz chain observed every second step (P(0.2) = P(0.1)^2), the
 stationary distribution is the same, and the mean dwell measured in steps, dt / (1 - P_ii), tends to
-T_i as dt -> 0 (it exceeds T_i by about dt/2 when dt << T_i).
+T_i as dt -> 0 (for two states it exceeds T_0 by about (1 + T_0/T_1) dt/2: the discrete chain misses
+the excursions shorter than a step).
 """
 
 from __future__ import annotations

@@ -93,9 +93,17 @@ class MarkovChainParams:
     initial_distribution: tuple[float, ...] | None = None
 
     def __post_init__(self):
-        object.__setattr__(self, "transition_matrix", tuple(tuple(float(x) for x in row) for row in self.transition_matrix))
+        try:
+            matrix = tuple(tuple(float(x) for x in row) for row in self.transition_matrix)
+        except (TypeError, ValueError):
+            raise ConfigError("transition_matrix", f"must be a square matrix of numbers, got {self.transition_matrix!r}") from None
+        object.__setattr__(self, "transition_matrix", matrix)
         if self.initial_distribution is not None:
-            object.__setattr__(self, "initial_distribution", tuple(float(x) for x in self.initial_distribution))
+            try:
+                initial = tuple(float(x) for x in self.initial_distribution)
+            except (TypeError, ValueError):
+                raise ConfigError("initial_distribution", f"must be a list of probabilities, got {self.initial_distribution!r}") from None
+            object.__setattr__(self, "initial_distribution", initial)
 
     @property
     def n_states(self) -> int:
@@ -175,7 +183,7 @@ class SNSErrorParams:
                 markov.stationary_distribution(p, f"{name}.transition_matrix")
             else:
                 markov.validate_distribution(chain.initial_distribution, f"{name}.initial_distribution", p.shape[0])
-        if not math.isfinite(self.jump_intensity) or self.jump_intensity < 0.0:
+        if isinstance(self.jump_intensity, bool) or not isinstance(self.jump_intensity, (int, float)) or not math.isfinite(self.jump_intensity) or self.jump_intensity < 0.0:
             raise ConfigError("failure.jump_std", f"must be a finite number >= 0, got {self.jump_intensity!r}")
         if self.initial_fluctuation is not None and not math.isfinite(self.initial_fluctuation):
             raise ConfigError("initial_error", f"must be finite, got {self.initial_fluctuation!r}")
@@ -496,7 +504,7 @@ def iter_simulate(
             np.copyto(lam[i], stay_failed[i], where=latent_f)
             latent_f = lam[i]
             if n_states > 1:
-                np.multiply(latent_s, np.intp(r), out=flat_index)
+                np.multiply(latent_s, r, out=flat_index, dtype=np.intp)  # in intp: int8 * R would overflow
                 flat_index += column
                 np.take(next_state[i].reshape(-1), flat_index, out=state[i], mode="clip")
                 latent_s = state[i]

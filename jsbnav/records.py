@@ -3,7 +3,8 @@
 The samples table has one row per receiver sample; its columns are :data:`SAMPLE_COLUMNS`
 (documented in README.md, "Output columns"). Floats are written with Python's ``repr``, the
 shortest text that reads back to the same double, so a table is exact and the same run gives the
-same bytes. Rows are written as they come: an interrupted or failed run keeps every row it had.
+same bytes. Rows are handed to a formatting helper process as they come (see
+:mod:`jsbnav._csvwriter` for why): an interrupted or failed run keeps every row it had.
 """
 
 from __future__ import annotations
@@ -11,55 +12,53 @@ from __future__ import annotations
 import json
 import math
 import os
+import subprocess
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
+from ._csvwriter import COLUMNS, ROW
+from .errors import JsbnavError
 from .flight import TruthSample
 from .model import ErrorSample
 
 __all__ = ["SAMPLE_COLUMNS", "SamplesWriter", "RunStats", "write_json", "read_samples"]
 
-# (name, is_integer): the order of the columns in samples.csv.
-SAMPLE_COLUMNS: tuple[tuple[str, bool], ...] = (
-    ("time_s", False),
-    ("true_ground_speed_mps", False),
-    ("measured_ground_speed_mps", False),
-    ("error_mps", False),
-    ("failure_indicator", True),
-    ("mean_jump_mps", False),
-    ("variance_state", True),
-    ("variance_m2ps2", False),
-    ("fluctuation_mps", False),
-    ("failure_scheduled", True),
-    ("variance_scheduled", True),
-    ("true_v_north_mps", False),
-    ("true_v_east_mps", False),
-    ("true_v_down_mps", False),
-    ("true_course_deg", False),
-    ("true_latitude_deg", False),
-    ("true_longitude_deg", False),
-    ("true_altitude_m", False),
-    ("true_altitude_msl_m", False),
-)
+_PACKAGE_PARENT = str(Path(__file__).resolve().parent.parent)
 
-_ROW_FORMAT = ",".join("%d" if is_int else "%r" for _, is_int in SAMPLE_COLUMNS) + "\n"
+SAMPLE_COLUMNS: tuple[tuple[str, bool], ...] = tuple((name, fmt == "%d") for name, _, fmt in COLUMNS)
+"""(name, is_integer) of each column of samples.csv, in order."""
+
+ROWS_PER_SEND = 256  # rows packed before they go to the helper: 25.6 s of data at 10 Hz
 
 
 class SamplesWriter:
-    """Appends rows to samples.csv; ``close()`` flushes, and is safe to call twice."""
+    """Appends rows to samples.csv through the formatting helper (:mod:`jsbnav._csvwriter`).
+
+    ``close()`` hands over the last rows and waits until the helper has written them all; it is
+    safe to call twice. A helper that fails is a :class:`~jsbnav.errors.JsbnavError`.
+    """
 
     def __init__(self, path: Path):
         self.path = path
-        self._fh: TextIO | None = path.open("w", encoding="ascii", newline="\n", buffering=1 << 20)
-        self._fh.write(",".join(name for name, _ in SAMPLE_COLUMNS) + "\n")
         self.rows = 0
+        self._pack = ROW.pack
+        self._pending: list[bytes] = []
+        try:
+            self._helper: subprocess.Popen | None = subprocess.Popen(
+                [sys.executable, "-m", "jsbnav._csvwriter", str(path.resolve())],
+                stdin=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                cwd=_PACKAGE_PARENT,  # so that -m finds this jsbnav, installed or not
+            )
+        except OSError as exc:
+            raise JsbnavError(f"{path}: cannot start the table writer: {exc.strerror}") from None
 
     def write(self, truth: TruthSample, error: ErrorSample, measured_mps: float) -> None:
-        self._fh.write(
-            _ROW_FORMAT
-            % (
+        self._pending.append(
+            self._pack(
                 truth.time_s,
                 truth.ground_speed_mps,
                 measured_mps,
@@ -82,16 +81,44 @@ class SamplesWriter:
             )
         )
         self.rows += 1
+        if len(self._pending) >= ROWS_PER_SEND:
+            self._send()
+
+    def _send(self) -> None:
+        data = b"".join(self._pending)
+        self._pending.clear()
+        try:
+            self._helper.stdin.write(data)
+            self._helper.stdin.flush()
+        except (BrokenPipeError, OSError):
+            self._fail("stopped accepting rows")
+
+    def _fail(self, what: str) -> None:
+        helper, self._helper = self._helper, None
+        helper.kill()
+        _, err = helper.communicate()
+        detail = err.decode("utf-8", "replace").strip().splitlines()
+        raise JsbnavError(f"{self.path}: the table writer {what}{': ' + detail[-1] if detail else ''}")
 
     def close(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+        if self._helper is None:
+            return
+        if self._pending:
+            self._send()
+        helper = self._helper
+        try:
+            _, err = helper.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            self._fail("did not finish within 60 s")
+        self._helper = None
+        if helper.returncode != 0:
+            detail = err.decode("utf-8", "replace").strip().splitlines()
+            raise JsbnavError(f"{self.path}: the table writer failed (exit {helper.returncode}){': ' + detail[-1] if detail else ''}")
 
 
 @dataclass
 class RunStats:
-    """Ground-truth statistics gathered sample by sample, and the series the plot needs."""
+    """Ground-truth counts gathered sample by sample (the plot reads its series from the table)."""
 
     sample_period_s: float
     n_states: int
@@ -100,17 +127,12 @@ class RunStats:
     failed_samples: int = 0
     scheduled_failure_samples: int = 0
     state_samples: list[int] = field(default_factory=list)
-    time_s: list[float] = field(default_factory=list)
-    true_mps: list[float] = field(default_factory=list)
-    measured_mps: list[float] = field(default_factory=list)
-    failure: list[int] = field(default_factory=list)
-    state: list[int] = field(default_factory=list)
     _last_failure: int = 0
 
     def __post_init__(self):
         self.state_samples = [0] * self.n_states
 
-    def add(self, truth: TruthSample, error: ErrorSample, measured_mps: float) -> None:
+    def add(self, error: ErrorSample) -> None:
         lam = error.failure_indicator
         if lam and not self._last_failure:
             self.failures += 1
@@ -119,11 +141,6 @@ class RunStats:
         self.scheduled_failure_samples += error.failure_scheduled
         self.state_samples[error.variance_state] += 1
         self.samples += 1
-        self.time_s.append(truth.time_s)
-        self.true_mps.append(truth.ground_speed_mps)
-        self.measured_mps.append(measured_mps)
-        self.failure.append(lam)
-        self.state.append(error.variance_state)
 
     def summary(self, variance_states: Sequence[float]) -> dict[str, Any]:
         n = max(self.samples, 1)

@@ -23,7 +23,7 @@ from . import __version__
 from .errors import FlightError, JsbnavError, RunInterrupted
 from .flight import Flight
 from .model import SNSErrorModel
-from .records import SamplesWriter, RunStats, write_json
+from .records import RunStats, SamplesWriter, read_samples, write_json
 from .scenario import Scenario
 
 __all__ = ["RunResult", "run_scenario", "default_run_dir", "package_versions"]
@@ -143,7 +143,7 @@ def run_scenario(
                 error = step()
                 measured = truth.ground_speed_mps + error.error  # W_m(k) = W(k) + eps(k) (5)
                 write(truth, error, measured)
-                add(truth, error, measured)
+                add(error)
                 if meter.stream is not None and not (writer.rows & 63):
                     meter.update(truth.time_s)
                 if on_sample is not None:
@@ -161,7 +161,7 @@ def run_scenario(
     if stats.samples < writer.rows:
         # A signal landed between writing the last row and counting it: count it, so that the
         # summary describes exactly the table.
-        stats.add(truth, error, measured)
+        stats.add(error)
     flown = time.perf_counter()
     (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
     (run_dir / JSBSIM_DIR / "jsbsim.log").write_text(flight.log.text(), encoding="utf-8")
@@ -171,11 +171,12 @@ def run_scenario(
         from .plot import plot_run
 
         plot_started = time.perf_counter()
+        cols = read_samples(run_dir / SAMPLES_FILE)
         plot_run(
             run_dir / PLOT_FILE,
             f"{scenario.name} (seed {scenario.seed})",
-            stats.time_s, stats.true_mps, stats.measured_mps, stats.failure, stats.state,
-            params.variance_states, params.sample_period_s,
+            cols["time_s"], cols["true_ground_speed_mps"], cols["measured_ground_speed_mps"],
+            cols["failure_indicator"], cols["variance_state"], params.variance_states, params.sample_period_s,
         )
         plot_s = time.perf_counter() - plot_started
 

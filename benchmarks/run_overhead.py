@@ -1,0 +1,68 @@
+"""`jsbnav run` on an hour-long flight against a bare loop of fdm.run() over the same script.
+
+Both run in this process, alternating, on the same script with JSBSim's output files off; the
+figure is the median over the repeats. The run's PNG plot is excluded from the ratio and its time
+reported separately. Target (issue 2): run / bare <= 1.10.
+
+    python benchmarks/run_overhead.py [--repeats 3] [--scenario scenarios/long_stochastic_failures.toml]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import jsbsim
+
+from jsbnav.runner import run_scenario
+from jsbnav.scenario import load_scenario
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def bare_loop(script: Path, scratch: str) -> tuple[float, int]:
+    jsbsim.set_logger(jsbsim.DefaultLogger(jsbsim.LogLevel.FATAL))
+    start = time.perf_counter()  # loading counts on both sides: jsbnav run's time includes it too
+    fdm = jsbsim.FGFDMExec(None)
+    fdm.set_debug_level(0)
+    fdm.set_output_path(scratch)
+    fdm.load_script(str(script))
+    fdm.disable_output()
+    fdm.run_ic()
+    steps = 0
+    run = fdm.run
+    while run():
+        steps += 1
+    return time.perf_counter() - start, steps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--scenario", type=Path, default=REPO / "scenarios" / "long_stochastic_failures.toml")
+    a = ap.parse_args()
+    scenario = load_scenario(a.scenario)
+    bare, runs, plots = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(a.repeats):
+            t, steps = bare_loop(scenario.flight.script, tmp)
+            bare.append(t)
+            result = run_scenario(scenario, Path(tmp) / f"run{i}", plot=(i == 0))
+            runs.append(result.summary["timing"]["flight_wall_s"])
+            if result.summary["timing"]["plot_s"] is not None:
+                plots.append(result.summary["timing"]["plot_s"])
+    b, r = statistics.median(bare), statistics.median(runs)
+    sim_s = result.summary["ground_truth"]["simulated_s"]
+    print(f"{a.scenario.name}: {sim_s:.0f} s simulated, {steps} FDM steps at {result.summary['flight']['fdm_rate_hz']:.0f} Hz, "
+          f"{result.summary['ground_truth']['samples']} receiver samples; median of {a.repeats}")
+    print(f"bare fdm.run() loop: {b:6.2f} s  ({sim_s / b:5.0f}x real time, {b / steps * 1e6:.1f} us/step)")
+    print(f"jsbnav run         : {r:6.2f} s  ({sim_s / r:5.0f}x real time), plot excluded")
+    print(f"PNG plot           : {plots[0]:6.2f} s  (separately)")
+    print(f"run / bare = {r / b:.3f}  (target <= 1.10: {'met' if r / b <= 1.10 else 'NOT met'})")
+
+
+if __name__ == "__main__":
+    main()
