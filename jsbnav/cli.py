@@ -12,7 +12,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import JsbnavError, RunInterrupted
-from .flight import available_aircraft
+from .flight import PROJECT_AIRCRAFT_DIR, available_aircraft
 from .scenario import load_scenario
 
 __all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
@@ -100,7 +100,7 @@ def _cmd_list(args) -> int:
             print(f"  {path.name:34s} INVALID: {exc}")
     print("Aircraft (aircraft_configs/ first, then JSBSim's bundled aircraft):")
     for name, folder in available_aircraft():
-        origin = "aircraft_configs" if folder.parent == SCENARIOS_DIR.parent else "jsbsim"
+        origin = "aircraft_configs" if folder == PROJECT_AIRCRAFT_DIR else "jsbsim"
         print(f"  {name:20s} {origin}")
     return 0
 

@@ -84,8 +84,8 @@ def resolve_script(script: str | Path, base_dir: Path | None = None) -> Path:
     raise FlightError(f"JSBSim script {str(script)!r} not found (looked in: {', '.join(str(c) for c in candidates)})")
 
 
-def script_aircraft(script: Path) -> str:
-    """The aircraft a JSBSim script flies: its ``<use aircraft="...">``."""
+def _read_script(script: Path) -> tuple[str, float]:
+    """(aircraft, end time in s) of a JSBSim script: its ``<use aircraft>`` and ``<run end>``."""
     try:
         root = ET.parse(script).getroot()
     except ET.ParseError as exc:
@@ -95,7 +95,17 @@ def script_aircraft(script: Path) -> str:
     use = root.find("use")
     if root.tag != "runscript" or use is None or not use.get("aircraft"):
         raise FlightError(f"{script}: not a JSBSim script (no <runscript> with <use aircraft=...>)")
-    return use.get("aircraft")
+    run = root.find("run")
+    try:
+        end_s = float(run.get("end"))
+    except (AttributeError, TypeError, ValueError):
+        raise FlightError(f"{script}: the <run> element has no numeric end time") from None
+    return use.get("aircraft"), end_s
+
+
+def script_aircraft(script: Path) -> str:
+    """The aircraft a JSBSim script flies: its ``<use aircraft="...">``."""
+    return _read_script(script)[0]
 
 
 def _aircraft_dirs() -> tuple[Path, ...]:
@@ -188,7 +198,9 @@ class Flight:
         script = Path(script).resolve()  # JSBSim reads relative paths against its own root
         if not script.is_file():
             raise FlightError(f"JSBSim script {script} not found")
-        aircraft = script_aircraft(script)
+        if duration_s is not None and not (duration_s > 0):
+            raise FlightError(f"flight duration must be > 0 s, got {duration_s!r}")
+        aircraft, script_end_s = _read_script(script)
         aircraft_dir = find_aircraft(aircraft)
         self.log = _Log()
         self._scratch: tempfile.TemporaryDirectory | None = None
@@ -236,11 +248,8 @@ class Flight:
             fdm_rate_hz=1.0 / dt,
             receiver_rate_hz=float(receiver_rate_hz),
             steps_per_sample=int(whole),
-            script_end_s=_script_end_s(script),
+            script_end_s=script_end_s,
         )
-        if duration_s is not None and not (duration_s > 0):
-            self.close()
-            raise FlightError(f"flight duration must be > 0 s, got {duration_s!r}")
         self.duration_s = duration_s
         pm = fdm.get_property_manager()
         self._nodes = tuple(pm.get_node(name) for name in _TRUTH_PROPERTIES)
@@ -300,11 +309,3 @@ class Flight:
 
     def __exit__(self, *exc):
         self.close()
-
-
-def _script_end_s(script: Path) -> float:
-    run = ET.parse(script).getroot().find("run")
-    try:
-        return float(run.get("end"))
-    except (AttributeError, TypeError, ValueError):
-        raise FlightError(f"{script}: the <run> element has no numeric end time") from None

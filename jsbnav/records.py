@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -27,6 +28,7 @@ from .model import ErrorSample
 __all__ = ["SAMPLE_COLUMNS", "SamplesWriter", "RunStats", "write_json", "read_samples"]
 
 _PACKAGE_PARENT = str(Path(__file__).resolve().parent.parent)
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 SAMPLE_COLUMNS: tuple[tuple[str, bool], ...] = tuple((name, fmt == "%d") for name, _, fmt in COLUMNS)
 """(name, is_integer) of each column of samples.csv, in order."""
@@ -44,6 +46,10 @@ class SamplesWriter:
     def __init__(self, path: Path):
         self.path = path
         self.rows = 0
+        try:
+            path.open("w").close()  # fail here, clearly, rather than in the helper
+        except OSError as exc:
+            raise JsbnavError(f"{path}: cannot write the samples table: {exc.strerror}") from None
         self._pack = ROW.pack
         self._pending: list[bytes] = []
         try:
@@ -87,11 +93,16 @@ class SamplesWriter:
     def _send(self) -> None:
         data = b"".join(self._pending)
         self._pending.clear()
+        # Ctrl-C or SIGTERM is held back until the block is written: a block cut in the middle
+        # would leave half a row in the pipe.
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
         try:
             self._helper.stdin.write(data)
             self._helper.stdin.flush()
         except (BrokenPipeError, OSError):
             self._fail("stopped accepting rows")
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
     def _fail(self, what: str) -> None:
         helper, self._helper = self._helper, None

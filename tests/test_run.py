@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from jsbnav.errors import FlightError, RunInterrupted
+from jsbnav.errors import FlightError, JsbnavError, RunInterrupted
 from jsbnav.model import simulate
 from jsbnav.records import SAMPLE_COLUMNS, read_samples
 from jsbnav.runner import run_scenario
@@ -113,21 +113,32 @@ def test_a_diverging_flight_keeps_its_rows_and_fails_clearly(tmp_path, write_sce
     assert summary["status"] == "failed" and "diverged" in summary["error"]
 
 
-def test_sigterm_ends_the_run_cleanly_with_a_complete_table(tmp_path):
+@pytest.mark.parametrize(
+    "how, message",
+    [
+        ("sigterm", "jsbnav: terminated by SIGTERM; the samples recorded so far are kept"),
+        # Ctrl-C on a terminal signals the whole process group, the table's helper included.
+        ("ctrl-c", "jsbnav: interrupted by Ctrl-C (SIGINT); the samples recorded so far are kept"),
+    ],
+)
+def test_a_signal_ends_the_run_cleanly_with_a_complete_table(tmp_path, how, message):
     out = tmp_path / "run"
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen(
         [sys.executable, "-m", "jsbnav", "run", str(SCENARIOS / "long_stochastic_failures.toml"), "--out", str(out), "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
     )
     deadline = time.monotonic() + 60
     while not (out / "samples.csv").exists() or (out / "samples.csv").stat().st_size < 200_000:
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
+    if how == "sigterm":
+        proc.send_signal(signal.SIGTERM)
+    else:
+        os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
-    assert err.strip().splitlines() == ["jsbnav: terminated by SIGTERM; the samples recorded so far are kept"]
+    assert err.strip().splitlines() == [message]
     text = (out / "samples.csv").read_text()
     assert text.endswith("\n")
     lines = text.splitlines()
@@ -135,3 +146,37 @@ def test_sigterm_ends_the_run_cleanly_with_a_complete_table(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted"
     assert summary["ground_truth"]["samples"] == len(lines) - 1 < 36001
+
+
+def test_an_unwritable_run_folder_is_one_clear_error(tmp_path, write_scenario):
+    scenario = load_scenario(write_scenario(MINIMAL))
+    blocked = tmp_path / "ro"
+    blocked.mkdir()
+    (blocked / "samples.csv").mkdir()  # a folder where the table should go
+    with pytest.raises(JsbnavError, match=r"samples.csv: cannot write the samples table"):
+        run_scenario(scenario, blocked)
+
+
+def test_progress_is_shown_on_a_terminal(tmp_path):
+    import pty
+
+    leader, follower = pty.openpty()
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jsbnav", "run", str(SCENARIOS / "long_stochastic_failures.toml"), "--out", str(tmp_path / "r"), "--no-plot"],
+        stdout=subprocess.PIPE, stderr=follower, env=env,
+    )
+    os.close(follower)
+    seen = b""
+    while True:
+        try:
+            chunk = os.read(leader, 4096)
+        except OSError:  # the terminal closed with the process
+            break
+        if not chunk:
+            break
+        seen += chunk
+    proc.wait(timeout=120)
+    os.close(leader)
+    assert proc.returncode == 0
+    assert b"\r  t = " in seen and b"/ 3600.0 s" in seen and b"x real time" in seen
