@@ -1,0 +1,197 @@
+"""MAVLink 2 encoding of the receiver's fixes and of the ground truth: pure, no transport.
+
+Every builder returns the packed bytes of one message, built with pymavlink's MAVLink 2 dialect
+(``pymavlink.dialects.v20.common``, chosen here explicitly: MAVLink 1 has no extension fields).
+SI values become MAVLink units right here, and only here (degE7, mm, cm/s, cdeg, us, ms).
+Integers are rounded to nearest (ties to even, Python's ``round``); a value outside its field's
+range is clamped to the range and counted in :attr:`Encoder.clamped` under "MESSAGE.field",
+never wrapped.
+
+The ground truth travels on the same link from its own component (:data:`TRUTH_COMPONENT_ID`) as
+NAMED_VALUE_FLOAT messages (:data:`TRUTH_NAMES`), so a test can be scored from the telemetry log.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from .model import ErrorSample
+from .receiver import Fix, ReceiverConfig
+
+__all__ = [
+    "TRUTH_COMPONENT_ID",
+    "TRUTH_NAMES",
+    "GPS_EPOCH_UNIX_S",
+    "GPS_LEAP_SECONDS",
+    "gps_week_and_ms",
+    "Encoder",
+]
+
+TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER1  # 25: jsbnav's ground-truth component
+TRUTH_NAMES = {
+    "gt_lambda": "failure indicator lambda(k), 0 or 1 (7)",
+    "gt_mean": "mean jump m(k) of the ground-speed error, m/s (9)",
+    "gt_vstate": "variance state index, 0-based (10)",
+    "gt_error": "ground-speed error eps(k), m/s (7)",
+}
+GPS_EPOCH_UNIX_S = 315964800  # 1980-01-06T00:00:00Z
+GPS_LEAP_SECONDS = 18  # GPS - UTC since 2017-01-01
+SECONDS_PER_WEEK = 604800
+
+_U16_UNKNOWN = 65535  # UINT16_MAX: "unknown" in GPS_RAW_INT and HIL_GPS
+
+
+def _pack(message, mav: mavlink2.MAVLink) -> bytes:
+    """Pack with ``mav``'s ids and sequence number, and advance it (pymavlink does that only in send)."""
+    packet = message.pack(mav)
+    mav.seq = (mav.seq + 1) % 256
+    return packet
+
+
+def gps_week_and_ms(unix_s: float) -> tuple[int, int]:
+    """GPS week number and milliseconds into the week for a UTC time given as Unix seconds."""
+    gps_ms = round((unix_s - GPS_EPOCH_UNIX_S + GPS_LEAP_SECONDS) * 1000.0)
+    week, ms = divmod(gps_ms, SECONDS_PER_WEEK * 1000)
+    return int(week), int(ms)
+
+
+class Encoder:
+    """Packs messages for one source (system, component) plus the ground-truth component.
+
+    ``start_unix_s`` is the UTC time of simulated t = 0: GPS times and Unix timestamps are derived
+    from it, so a run's messages do not depend on the wall clock.
+    """
+
+    def __init__(self, system_id: int, component_id: int, start_unix_s: float, quality: ReceiverConfig,
+                 truth_component_id: int = TRUTH_COMPONENT_ID):
+        self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._truth = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=truth_component_id)
+        self.start_unix_s = start_unix_s
+        self.quality = quality
+        self.clamped: Counter[str] = Counter()
+
+    # -- quantisation -------------------------------------------------------------------------
+    def _int(self, value: float, lo: int, hi: int, field: str) -> int:
+        q = round(value)
+        if q < lo:
+            self.clamped[field] += 1
+            return lo
+        if q > hi:
+            self.clamped[field] += 1
+            return hi
+        return q
+
+    def _time_us(self, t_s: float) -> int:
+        return round((self.start_unix_s + t_s) * 1e6)
+
+    # -- messages -----------------------------------------------------------------------------
+    def heartbeat(self) -> bytes:
+        return _pack(mavlink2.MAVLink_heartbeat_message(
+            mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_GENERIC, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
+        ), self._mav)
+
+    def truth_heartbeat(self) -> bytes:
+        return _pack(mavlink2.MAVLink_heartbeat_message(
+            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
+        ), self._truth)
+
+    def system_time(self, t_s: float) -> bytes:
+        boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "SYSTEM_TIME.time_boot_ms")
+        return _pack(mavlink2.MAVLink_system_time_message(self._time_us(t_s), boot_ms), self._mav)
+
+    def gps_raw_int(self, fix: Fix) -> bytes:
+        q = self.quality
+        m = "GPS_RAW_INT"
+        return _pack(mavlink2.MAVLink_gps_raw_int_message(
+            time_usec=self._time_us(fix.time_s),
+            fix_type=q.fix_type,
+            lat=self._int(fix.latitude_deg * 1e7, -900000000, 900000000, f"{m}.lat"),
+            lon=self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, f"{m}.lon"),
+            alt=self._int(fix.altitude_msl_m * 1e3, -(2**31), 2**31 - 1, f"{m}.alt"),
+            eph=self._int(q.hdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
+            epv=self._int(q.vdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
+            vel=self._int(fix.ground_speed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
+            cog=self._cdeg(fix.course_deg),
+            satellites_visible=q.satellites,
+            alt_ellipsoid=self._int(fix.altitude_m * 1e3, -(2**31), 2**31 - 1, f"{m}.alt_ellipsoid"),
+            h_acc=self._int(q.horizontal_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.h_acc"),
+            v_acc=self._int(q.vertical_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.v_acc"),
+            vel_acc=self._int(fix.speed_accuracy_mps * 1e3, 0, 2**32 - 1, f"{m}.vel_acc"),
+            hdg_acc=0,
+            yaw=0,  # 0: the receiver has no yaw (GPS_RAW_INT: 0 means not available)
+        ), self._mav)
+
+    def gps_input(self, fix: Fix, gps_id: int = 0) -> bytes:
+        q = self.quality
+        week, week_ms = gps_week_and_ms(self.start_unix_s + fix.time_s)
+        return _pack(mavlink2.MAVLink_gps_input_message(
+            time_usec=self._time_us(fix.time_s),
+            gps_id=gps_id,
+            ignore_flags=0,
+            time_week_ms=week_ms,
+            time_week=week,
+            fix_type=q.fix_type,
+            lat=self._int(fix.latitude_deg * 1e7, -900000000, 900000000, "GPS_INPUT.lat"),
+            lon=self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, "GPS_INPUT.lon"),
+            alt=fix.altitude_msl_m,
+            hdop=q.hdop,
+            vdop=q.vdop,
+            vn=fix.v_north_mps,
+            ve=fix.v_east_mps,
+            vd=fix.v_down_mps,
+            speed_accuracy=fix.speed_accuracy_mps,
+            horiz_accuracy=q.horizontal_accuracy_m,
+            vert_accuracy=q.vertical_accuracy_m,
+            satellites_visible=q.satellites,
+            yaw=0,
+        ), self._mav)
+
+    def hil_gps(self, fix: Fix, gps_id: int = 0) -> bytes:
+        """HIL_GPS as PX4's simulator_mavlink reads it: eph/epv are accuracies in cm."""
+        q = self.quality
+        m = "HIL_GPS"
+        return _pack(mavlink2.MAVLink_hil_gps_message(
+            time_usec=self._time_us(fix.time_s),
+            fix_type=q.fix_type,
+            lat=self._int(fix.latitude_deg * 1e7, -900000000, 900000000, f"{m}.lat"),
+            lon=self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, f"{m}.lon"),
+            alt=self._int(fix.altitude_msl_m * 1e3, -(2**31), 2**31 - 1, f"{m}.alt"),
+            eph=self._int(q.horizontal_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
+            epv=self._int(q.vertical_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
+            vel=self._int(fix.ground_speed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
+            vn=self._int(fix.v_north_mps * 100.0, -32767, 32767, f"{m}.vn"),
+            ve=self._int(fix.v_east_mps * 100.0, -32767, 32767, f"{m}.ve"),
+            vd=self._int(fix.v_down_mps * 100.0, -32767, 32767, f"{m}.vd"),
+            cog=self._cdeg(fix.course_deg),
+            satellites_visible=q.satellites,
+            id=gps_id,
+            yaw=0,
+        ), self._mav)
+
+    def global_position_int(self, fix: Fix, home_altitude_msl_m: float) -> bytes:
+        m = "GLOBAL_POSITION_INT"
+        return _pack(mavlink2.MAVLink_global_position_int_message(
+            time_boot_ms=self._int(fix.time_s * 1e3, 0, 2**32 - 1, f"{m}.time_boot_ms"),
+            lat=self._int(fix.latitude_deg * 1e7, -900000000, 900000000, f"{m}.lat"),
+            lon=self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, f"{m}.lon"),
+            alt=self._int(fix.altitude_msl_m * 1e3, -(2**31), 2**31 - 1, f"{m}.alt"),
+            relative_alt=self._int((fix.altitude_msl_m - home_altitude_msl_m) * 1e3, -(2**31), 2**31 - 1, f"{m}.relative_alt"),
+            vx=self._int(fix.v_north_mps * 100.0, -32767, 32767, f"{m}.vx"),
+            vy=self._int(fix.v_east_mps * 100.0, -32767, 32767, f"{m}.vy"),
+            vz=self._int(fix.v_down_mps * 100.0, -32767, 32767, f"{m}.vz"),
+            hdg=_U16_UNKNOWN,  # the receiver has no heading
+        ), self._mav)
+
+    def ground_truth(self, t_s: float, error: ErrorSample) -> list[bytes]:
+        boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
+        values = (float(error.failure_indicator), error.mean_jump, float(error.variance_state), error.error)
+        return [
+            _pack(mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode("ascii"), value), self._truth)
+            for name, value in zip(TRUTH_NAMES, values)
+        ]
+
+    def _cdeg(self, course_deg: float) -> int:
+        q = round(course_deg * 100.0) % 36000  # 359.996 deg rounds to 36000, which is 0
+        return int(q)

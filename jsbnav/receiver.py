@@ -1,0 +1,82 @@
+"""What the SNS receiver reports: the truth corrupted by the channels' errors, as one fix.
+
+Only ground speed has an error model so far (5); position and vertical speed pass through from the
+truth. The measured ground speed W_m goes into the horizontal velocity along the true course,
+vn = W_m cos(course), ve = W_m sin(course), so that every velocity field of every message agrees
+with W_m. A receiver never reports a negative speed: where W_m < 0 (near standstill) the fix
+carries 0 and ``speed_clamped`` says so; the samples table keeps the model's W_m.
+
+The accuracies a receiver reports are, by default, the nominal ones: the paper's failures are the
+kind the receiver does not flag, which is what a monitor must catch. With ``accuracy_follows_variance``
+the speed accuracy follows the current variance state instead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from .flight import TruthSample
+from .model import ErrorSample
+from .units import DEG_TO_RAD
+
+__all__ = ["ReceiverConfig", "Fix", "make_fix"]
+
+
+@dataclass(frozen=True)
+class ReceiverConfig:
+    """The receiver's self-reported quality (all nominal: it does not see the failures)."""
+
+    fix_type: int = 3  # GPS_FIX_TYPE_3D_FIX
+    satellites: int = 12
+    hdop: float = 0.8
+    vdop: float = 1.2
+    horizontal_accuracy_m: float = 1.5
+    vertical_accuracy_m: float = 2.5
+    speed_accuracy_mps: float | None = None  # None: the std of variance state 0 of the speed channel
+    accuracy_follows_variance: bool = False
+
+
+class Fix(NamedTuple):
+    """One receiver fix, SI: what the MAVLink messages encode."""
+
+    time_s: float
+    latitude_deg: float
+    longitude_deg: float
+    altitude_msl_m: float
+    altitude_m: float  # WGS-84 ellipsoid
+    ground_speed_mps: float  # max(W_m, 0)
+    course_deg: float  # the true course over ground
+    v_north_mps: float
+    v_east_mps: float
+    v_down_mps: float
+    speed_accuracy_mps: float
+    speed_clamped: bool
+
+
+def make_fix(truth: TruthSample, error: ErrorSample, config: ReceiverConfig, nominal_speed_std_mps: float) -> Fix:
+    measured = truth.ground_speed_mps + error.error  # W_m(k) = W(k) + eps(k) (5)
+    clamped = measured < 0.0
+    speed = 0.0 if clamped else measured
+    course = truth.course_deg * DEG_TO_RAD
+    if config.accuracy_follows_variance:
+        accuracy = math.sqrt(error.variance)
+    elif config.speed_accuracy_mps is not None:
+        accuracy = config.speed_accuracy_mps
+    else:
+        accuracy = nominal_speed_std_mps
+    return Fix(
+        truth.time_s,
+        truth.latitude_deg,
+        truth.longitude_deg,
+        truth.altitude_msl_m,
+        truth.altitude_m,
+        speed,
+        truth.course_deg,
+        speed * math.cos(course),
+        speed * math.sin(course),
+        truth.v_down_mps,
+        accuracy,
+        clamped,
+    )

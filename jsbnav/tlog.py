@@ -1,0 +1,39 @@
+"""Telemetry logs in the .tlog format that pymavlink, mavlogdump and MAVExplorer read.
+
+A record is an 8-byte big-endian timestamp in microseconds (Unix time) followed by one raw MAVLink
+packet. pymavlink's own log writer stamps only received messages, so jsbnav writes the records
+itself, for what it sends and what it receives alike. The timestamps are the simulated time's
+(the run's start epoch plus t), so the same run gives the same log.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+from .errors import JsbnavError
+
+__all__ = ["TlogWriter"]
+
+_STAMP = struct.Struct(">Q")
+
+
+class TlogWriter:
+    def __init__(self, path: Path):
+        self.path = path
+        try:
+            self._fh = path.open("wb", buffering=1 << 16)
+        except OSError as exc:
+            raise JsbnavError(f"{path}: cannot write the telemetry log: {exc.strerror}") from None
+        self.records = 0
+
+    def write(self, unix_us: int, packet: bytes) -> None:
+        self._fh.write(_STAMP.pack(unix_us) + packet)
+        self.records += 1
+
+    def flush(self) -> None:
+        self._fh.flush()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
