@@ -37,6 +37,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
     run.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     run.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
+    run.add_argument("--mavlink", action="append", metavar="URL",
+                     help="stream MAVLink to this connection string (repeatable; replaces the scenario's outputs): "
+                          "udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, a serial device")
+    run.add_argument("--profile", choices=("generic", "ardupilot", "px4"), help="the MAVLink message set (overrides the scenario's)")
+    run.add_argument("--realtime", nargs="?", const=1.0, type=_factor, metavar="FACTOR",
+                     help="lock simulated time to the wall clock (default factor 1; 2 is twice as fast)")
 
     val = sub.add_parser("validate", help="check scenario files without flying them")
     val.add_argument("scenarios", nargs="+", type=Path)
@@ -55,15 +61,27 @@ def _seed(text: str) -> int:
     return value
 
 
+def _factor(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}")
+    return value
+
+
 def _cmd_run(args) -> int:
     from .runner import run_scenario
 
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
         scenario = scenario.with_seed(args.seed)
+    if args.mavlink or args.profile:
+        scenario = scenario.with_mavlink(args.mavlink, args.profile)
     try:
         result = run_scenario(scenario, args.out, plot=False if args.no_plot else None,
-                              progress=None if args.quiet else sys.stderr)
+                              progress=None if args.quiet else sys.stderr, realtime=args.realtime)
     except RunInterrupted as exc:
         print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -1,7 +1,8 @@
 """``jsbnav run``: fly a scenario, corrupt its truth with the error model, write the run folder.
 
 The run folder holds ``samples.csv`` (one row per receiver sample, :mod:`jsbnav.records`),
-``summary.json``, ``ground_speed.png`` and ``jsbsim/`` (JSBSim's own log and output files).
+``summary.json``, ``ground_speed.png``, ``jsbsim/`` (JSBSim's own log and output files) and, when
+the run streams MAVLink (:mod:`jsbnav.stream`), ``telemetry.tlog``.
 Whatever stops a run (the end of the script, Ctrl-C or SIGTERM, a JSBSim divergence), the rows
 recorded so far and a summary saying how it ended are written before the error goes up.
 """
@@ -9,6 +10,7 @@ recorded so far and a summary saying how it ended are written before the error g
 from __future__ import annotations
 
 import importlib.metadata
+import math
 import platform
 import signal
 import sys
@@ -25,12 +27,14 @@ from .flight import Flight
 from .model import SNSErrorModel
 from .records import RunStats, SamplesWriter, read_samples, write_json
 from .scenario import Scenario
+from .stream import Streamer
 
 __all__ = ["RunResult", "run_scenario", "default_run_dir", "package_versions"]
 
 SAMPLES_FILE = "samples.csv"
 SUMMARY_FILE = "summary.json"
 PLOT_FILE = "ground_speed.png"
+TLOG_FILE = "telemetry.tlog"
 JSBSIM_DIR = "jsbsim"
 
 
@@ -76,6 +80,36 @@ def _sigterm_interrupts():
         signal.signal(signal.SIGTERM, previous)
 
 
+def _warn_stderr(line: str) -> None:
+    print(f"jsbnav: {line}", file=sys.stderr, flush=True)
+
+
+class _Pacing:
+    """Locks simulated time to the wall clock: sample t goes out at start + t / factor."""
+
+    def __init__(self, factor: float):
+        self.factor = factor
+        self.start: float | None = None
+        self.lateness_s: list[float] = []
+
+    def wait(self, t_s: float) -> None:
+        now = time.perf_counter()
+        if self.start is None:
+            self.start = now - t_s / self.factor
+        target = self.start + t_s / self.factor
+        if target - now > 0.002:
+            time.sleep(target - now - 0.001)  # sleep most of the way, then spin: sleep overshoots
+        while (now := time.perf_counter()) < target:
+            pass
+        self.lateness_s.append(now - target)
+
+    def summary(self) -> dict[str, Any]:
+        late = sorted(self.lateness_s)
+        pick = (lambda q: late[min(len(late) - 1, int(q * len(late)))]) if late else (lambda q: None)
+        return {"factor": self.factor, "samples": len(late), "lateness_p50_s": pick(0.5), "lateness_p99_s": pick(0.99),
+                "lateness_max_s": late[-1] if late else None}
+
+
 class _Progress:
     """A one-line progress indicator on a terminal; silent elsewhere."""
 
@@ -109,12 +143,18 @@ def run_scenario(
     plot: bool | None = None,
     progress: TextIO | None = None,
     on_sample: Callable[[int], None] | None = None,
+    realtime: float | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> RunResult:
     """Fly ``scenario`` and write its run folder; returns the folder and the summary.
 
     Raises :class:`RunInterrupted` (Ctrl-C, SIGTERM) or :class:`FlightError` after writing what was
     recorded. ``on_sample(k)`` is called after each sample is recorded (tests use it to interrupt).
+    ``realtime`` locks simulated time to the wall clock at that factor (2.0: twice as fast);
+    None runs as fast as possible. ``warn`` receives one line per link problem (default: stderr).
     """
+    if realtime is not None and not (realtime > 0 and math.isfinite(realtime)):
+        raise JsbnavError(f"the real-time factor must be > 0, got {realtime!r}")
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(scenario)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -131,17 +171,35 @@ def run_scenario(
         jsbsim_output=scenario.flight.jsbsim_output,
     )
     model = SNSErrorModel(params, scenario.seed, channel="ground_speed")
+    streamer = None
+    if scenario.mavlink.outputs or scenario.mavlink.writes_tlog:
+        try:
+            streamer = Streamer(
+                scenario.mavlink, scenario.receiver, math.sqrt(params.variance_states[0]),
+                flight.info.receiver_rate_hz,
+                run_dir / TLOG_FILE if scenario.mavlink.writes_tlog else None,
+                warn or _warn_stderr,
+            )
+        except BaseException:
+            flight.close()
+            raise
     stats = RunStats(sample_period_s=params.sample_period_s, n_states=len(params.variance_states))
     writer = SamplesWriter(run_dir / SAMPLES_FILE)
     expected = flight.expected_samples
     meter = _Progress(progress, (expected - 1) / flight.info.receiver_rate_hz)
     status, error_text, failure = "completed", None, None
+    pacing = _Pacing(realtime) if realtime is not None else None
     try:
         with flight, _sigterm_interrupts():
             step, write, add = model.step, writer.write, stats.add
             for truth in flight.samples():
                 error = step()
                 measured = truth.ground_speed_mps + error.error  # W_m(k) = W(k) + eps(k) (5)
+                if pacing is not None:
+                    pacing.wait(truth.time_s)
+                if streamer is not None:
+                    streamer.emit(writer.rows, truth, error)
+                    streamer.poll(truth.time_s)
                 write(truth, error, measured)
                 add(error)
                 if meter.stream is not None and not (writer.rows & 63):
@@ -158,6 +216,8 @@ def run_scenario(
     finally:
         writer.close()
         meter.finish()
+        if streamer is not None:
+            streamer.close()
     if stats.samples < writer.rows:
         # A signal landed between writing the last row and counting it: count it, so that the
         # summary describes exactly the table.
@@ -201,11 +261,14 @@ def run_scenario(
             "flight_wall_s": flight_wall_s,
             "speedup_vs_real_time": simulated_s / flight_wall_s if flight_wall_s > 0 else None,
             "plot_s": plot_s,
+            "realtime": pacing.summary() if pacing is not None else None,
         },
+        "mavlink": streamer.summary() if streamer is not None else None,
         "files": {
             "samples": SAMPLES_FILE,
             "plot": PLOT_FILE if plot_s is not None else None,
             "jsbsim_log": f"{JSBSIM_DIR}/jsbsim.log",
+            "telemetry_log": TLOG_FILE if streamer is not None and streamer.tlog is not None else None,
         },
         "versions": package_versions(),
         "command": sys.argv,

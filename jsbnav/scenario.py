@@ -7,6 +7,7 @@ and the value, e.g. ``cruise.toml: sns.ground_speed.tau_s must be > 0, got -1.0`
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import tomllib
@@ -20,6 +21,8 @@ from . import markov
 from .errors import ConfigError, FlightError, ScenarioError
 from .flight import resolve_script
 from .model import MarkovChainParams, NO_FAILURES, FIXED_VARIANCE, ScheduledFailure, ScheduledVariance, SNSErrorParams
+from .receiver import ReceiverConfig
+from .stream import MESSAGES, MavlinkConfig
 
 __all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "DEFAULT_RECEIVER_RATE_HZ", "CHANNELS"]
 
@@ -51,11 +54,27 @@ class Scenario:
     flight: FlightConfig
     ground_speed: SNSErrorParams
     output: OutputConfig
+    receiver: ReceiverConfig = ReceiverConfig()
+    mavlink: MavlinkConfig = MavlinkConfig()
 
     def with_seed(self, seed: int) -> "Scenario":
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ScenarioError(f"seed must be a non-negative integer, got {seed!r}")
-        return Scenario(self.path, self.name, self.description, seed, self.flight, self.ground_speed, self.output)
+        return dataclasses.replace(self, seed=seed)
+
+    def with_mavlink(self, outputs: list[str] | None = None, profile: str | None = None) -> "Scenario":
+        """The command line's --mavlink (replacing the scenario's outputs) and --profile."""
+        changes: dict[str, Any] = {}
+        if outputs:
+            changes["outputs"] = tuple(outputs)
+        if profile is not None:
+            changes["profile"] = profile
+        try:
+            mavlink = dataclasses.replace(self.mavlink, **changes)
+            mavlink.decimation(self.flight.receiver_rate_hz)
+        except ConfigError as exc:
+            raise ScenarioError(f"mavlink.{exc.field} {exc.detail}") from None
+        return dataclasses.replace(self, mavlink=mavlink)
 
     def resolved(self) -> dict[str, Any]:
         """The scenario as the run uses it: paths resolved, chains as per-step matrices."""
@@ -74,6 +93,9 @@ class Scenario:
             },
             "sns": {"ground_speed": _params_dict(p)},
             "output": {"dir": self.output.dir, "plot": self.output.plot},
+            "receiver": dataclasses.asdict(self.receiver),
+            "mavlink": {**dataclasses.asdict(self.mavlink), "rates_hz": dict(self.mavlink.rates_hz),
+                        "every_nth_sample": self.mavlink.decimation(self.flight.receiver_rate_hz)},
         }
 
 
@@ -286,8 +308,60 @@ def load_scenario(path: str | Path) -> Scenario:
     out_t = top.table("output") or _Table({}, "output", label)
     output = OutputConfig(dir=out_t.string("dir"), plot=out_t.boolean("plot", True))
     out_t.done()
+    receiver = _receiver(top.table("receiver") or _Table({}, "receiver", label))
+    mavlink = _mavlink(top.table("mavlink") or _Table({}, "mavlink", label), rate)
     top.done()
-    return Scenario(path, name, description, seed, flight, ground_speed, output)
+    return Scenario(path, name, description, seed, flight, ground_speed, output, receiver, mavlink)
+
+
+def _receiver(t: _Table) -> ReceiverConfig:
+    d = ReceiverConfig()
+    config = ReceiverConfig(
+        fix_type=t.integer("fix_type", d.fix_type, minimum=0),
+        satellites=t.integer("satellites", d.satellites, minimum=0),
+        hdop=t.number("hdop", d.hdop, minimum=0.0),
+        vdop=t.number("vdop", d.vdop, minimum=0.0),
+        horizontal_accuracy_m=t.number("horizontal_accuracy_m", d.horizontal_accuracy_m, minimum=0.0),
+        vertical_accuracy_m=t.number("vertical_accuracy_m", d.vertical_accuracy_m, minimum=0.0),
+        speed_accuracy_mps=t.number("speed_accuracy_mps", None, minimum=0.0),
+        accuracy_follows_variance=t.boolean("accuracy_follows_variance", d.accuracy_follows_variance),
+    )
+    if config.fix_type > 8:
+        raise t.error(f"{t.name('fix_type')} must be a GPS_FIX_TYPE in 0..8, got {config.fix_type}")
+    if config.satellites > 255:
+        raise t.error(f"{t.name('satellites')} must be <= 255, got {config.satellites}")
+    t.done()
+    return config
+
+
+def _mavlink(t: _Table, receiver_rate_hz: float) -> MavlinkConfig:
+    outputs = t.raw("outputs", [])
+    if not isinstance(outputs, list) or not all(isinstance(u, str) and u for u in outputs):
+        raise t.error(f"{t.name('outputs')} must be a list of connection strings, e.g. [\"udpout:127.0.0.1:14550\"], got {outputs!r}")
+    rates_t = t.table("rates_hz")
+    rates = []
+    if rates_t is not None:
+        for name in list(rates_t.data):
+            if name not in MESSAGES:
+                raise rates_t.error(f"{rates_t.name(name)} is not a message jsbnav sends (one of {', '.join(MESSAGES)})")
+            rates.append((name, rates_t.number(name, minimum=0.0)))
+        rates_t.done()
+    try:
+        config = MavlinkConfig(
+            profile=t.string("profile", "generic"),
+            outputs=tuple(outputs),
+            system_id=t.integer("system_id", 1),
+            component_id=t.integer("component_id"),
+            start_time_utc=t.string("start_time_utc", MavlinkConfig.start_time_utc),
+            ground_truth=t.boolean("ground_truth", True),
+            rates_hz=tuple(rates),
+            tlog=t.boolean("tlog", None) if t.has("tlog") else None,
+        )
+        config.decimation(receiver_rate_hz)
+    except ConfigError as exc:
+        raise t.error(f"{t.key}.{exc.field} {exc.detail}") from None
+    t.done()
+    return config
 
 
 # Model field names -> the scenario keys they come from (below the channel table).

@@ -1,0 +1,354 @@
+"""MAVLink transports: pymavlink's connection-string grammar at the edge, faults reported once.
+
+``open_link(url)`` accepts ``udpout:HOST:PORT``, ``udpin:HOST:PORT`` (or ``udp:``), ``tcp:HOST:PORT`` (client;
+connects late and reconnects), ``tcpin:HOST:PORT`` (server; any number of clients) and, through
+pymavlink's mavutil, a serial device (``/dev/ttyUSB0`` or ``/dev/ttyUSB0,57600``).
+A link never blocks the simulation and never raises for a peer's fault: no listener, a refused or
+dropped connection, garbage on the wire. Each kind of problem is reported once per link through
+the ``report`` callback (and again only after the link has recovered from it).
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+from collections.abc import Callable
+
+from .errors import JsbnavError
+
+__all__ = ["Link", "open_link", "LinkError"]
+
+Report = Callable[[str, str], None]  # (url, message)
+
+
+class LinkError(JsbnavError):
+    """A connection string that cannot be opened at all (bad syntax, address in use)."""
+
+
+def _host_port(url: str, rest: str) -> tuple[str, int]:
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
+        raise LinkError(f"{url}: expected HOST:PORT after the scheme, e.g. udpout:127.0.0.1:14550")
+    return host or "0.0.0.0", int(port)
+
+
+class Link:
+    """One transport. ``send`` and ``receive`` never block; ``receive`` returns b"" when idle."""
+
+    def __init__(self, url: str, report: Report):
+        self.url = url
+        self._report = report
+        self._reported: set[str] = set()
+        self.bytes_sent = 0
+        self.bytes_received = 0
+
+    def problem(self, kind: str, message: str) -> None:
+        if kind not in self._reported:
+            self._reported.add(kind)
+            self._report(self.url, message)
+
+    def recovered(self, kind: str) -> None:
+        self._reported.discard(kind)
+
+    def send(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    def receive(self) -> bytes:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class _UdpOut(Link):
+    """Sends to a fixed address; replies from the peer are read from the same socket."""
+
+    def __init__(self, url: str, report: Report, host: str, port: int):
+        super().__init__(url, report)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+        try:
+            self._sock.connect((host, port))  # connected: ICMP "port unreachable" comes back as ECONNREFUSED
+        except OSError as exc:
+            self._sock.close()
+            raise LinkError(f"{url}: {exc.strerror}") from None
+
+    def send(self, data: bytes) -> None:
+        try:
+            self._sock.send(data)
+            self.bytes_sent += len(data)
+        except ConnectionRefusedError:  # an earlier datagram found no listener; only a reply proves one
+            self.problem("refused", "no listener (port unreachable); still sending")
+        except BlockingIOError:
+            self.problem("full", "send buffer full; dropping packets")
+        except OSError as exc:
+            self.problem("error", f"send failed: {exc.strerror}")
+
+    def receive(self) -> bytes:
+        try:
+            data = self._sock.recv(65536)
+        except (BlockingIOError, ConnectionRefusedError):
+            return b""
+        except OSError as exc:
+            self.problem("error", f"receive failed: {exc.strerror}")
+            return b""
+        self.recovered("refused")
+        self.bytes_received += len(data)
+        return data
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class _UdpIn(Link):
+    """Listens; sends to every peer it has heard from (none yet: nothing goes out)."""
+
+    def __init__(self, url: str, report: Report, host: str, port: int):
+        super().__init__(url, report)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+        try:
+            self._sock.bind((host, port))
+        except OSError as exc:
+            self._sock.close()
+            raise LinkError(f"{url}: cannot listen: {exc.strerror}") from None
+        self._peers: list[tuple[str, int]] = []
+
+    def send(self, data: bytes) -> None:
+        if not self._peers:
+            self.problem("no-peer", "no peer has sent anything yet; nothing is sent until one does")
+            return
+        for peer in self._peers:
+            try:
+                self._sock.sendto(data, peer)
+                self.bytes_sent += len(data)
+            except OSError as exc:
+                self.problem("error", f"send to {peer[0]}:{peer[1]} failed: {exc.strerror}")
+
+    def receive(self) -> bytes:
+        try:
+            data, peer = self._sock.recvfrom(65536)
+        except (BlockingIOError, ConnectionRefusedError):
+            return b""
+        except OSError as exc:
+            self.problem("error", f"receive failed: {exc.strerror}")
+            return b""
+        if peer not in self._peers:
+            self._peers.append(peer)
+            self.recovered("no-peer")
+        self.bytes_received += len(data)
+        return data
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class _TcpClient(Link):
+    """Connects without blocking; while not connected, data is dropped and a retry made each second."""
+
+    RETRY_S = 1.0
+
+    def __init__(self, url: str, report: Report, host: str, port: int, clock: Callable[[], float]):
+        super().__init__(url, report)
+        self._address = (host, port)
+        self._clock = clock
+        self._sock: socket.socket | None = None
+        self._connected = False
+        self._next_try = 0.0
+        self._connect()
+
+    def _connect(self) -> None:
+        self._next_try = self._clock() + self.RETRY_S
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        code = sock.connect_ex(self._address)
+        if code not in (0, errno.EINPROGRESS):
+            sock.close()
+            self.problem("down", f"cannot connect ({errno.errorcode.get(code, code)}); retrying every {self.RETRY_S:g} s")
+            return
+        self._sock, self._connected = sock, code == 0
+
+    def _ready(self) -> bool:
+        if self._sock is None:
+            if self._clock() >= self._next_try:
+                self._connect()
+            return False
+        if not self._connected:
+            code = self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+            if code == errno.EINPROGRESS or code == 0 and not _writable(self._sock):
+                return False
+            if code != 0:
+                self._drop(f"cannot connect ({errno.errorcode.get(code, code)}); retrying every {self.RETRY_S:g} s")
+                return False
+            self._connected = True
+            if "down" in self._reported:
+                self._report(self.url, "connected")
+            self.recovered("down")
+        return True
+
+    def _drop(self, message: str) -> None:
+        if self._sock is not None:
+            self._sock.close()
+        self._sock, self._connected = None, False
+        self._next_try = self._clock() + self.RETRY_S
+        self.problem("down", message)
+
+    def send(self, data: bytes) -> None:
+        if not self._ready():
+            return
+        try:
+            self._sock.sendall(data)  # non-blocking: a full buffer raises
+            self.bytes_sent += len(data)
+        except BlockingIOError:
+            self.problem("full", "peer is not reading; dropping data")
+        except OSError as exc:
+            self._drop(f"connection lost ({exc.strerror}); reconnecting")
+
+    def receive(self) -> bytes:
+        if not self._ready():
+            return b""
+        try:
+            data = self._sock.recv(65536)
+        except BlockingIOError:
+            return b""
+        except OSError as exc:
+            self._drop(f"connection lost ({exc.strerror}); reconnecting")
+            return b""
+        if not data:
+            self._drop("peer closed the connection; reconnecting")
+            return b""
+        self.bytes_received += len(data)
+        return data
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+
+
+class _TcpServer(Link):
+    """Listens; every accepted client gets every packet; a client that leaves is dropped."""
+
+    def __init__(self, url: str, report: Report, host: str, port: int):
+        super().__init__(url, report)
+        self._server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._server.setblocking(False)
+        try:
+            self._server.bind((host, port))
+            self._server.listen(8)
+        except OSError as exc:
+            self._server.close()
+            raise LinkError(f"{url}: cannot listen: {exc.strerror}") from None
+        self._clients: list[socket.socket] = []
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, _ = self._server.accept()
+            except (BlockingIOError, OSError):
+                return
+            client.setblocking(False)
+            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._clients.append(client)
+            self.recovered("no-client")
+
+    def send(self, data: bytes) -> None:
+        self._accept()
+        if not self._clients:
+            self.problem("no-client", "no client connected yet; nothing is sent until one does")
+            return
+        for client in list(self._clients):
+            try:
+                client.sendall(data)
+                self.bytes_sent += len(data)
+            except BlockingIOError:
+                self.problem("full", "a client is not reading; dropping data")
+            except OSError:
+                self._clients.remove(client)
+                client.close()
+                self.problem("left", "a client left")
+
+    def receive(self) -> bytes:
+        self._accept()
+        chunks = []
+        for client in list(self._clients):
+            try:
+                data = client.recv(65536)
+            except BlockingIOError:
+                continue
+            except OSError:
+                data = b""
+            if not data:
+                self._clients.remove(client)
+                client.close()
+                self.problem("left", "a client left")
+                continue
+            chunks.append(data)
+        data = b"".join(chunks)
+        self.bytes_received += len(data)
+        return data
+
+    def close(self) -> None:
+        for client in self._clients:
+            client.close()
+        self._server.close()
+
+
+class _Mavutil(Link):
+    """Anything else pymavlink opens (serial devices): raw bytes through mavutil's file object."""
+
+    def __init__(self, url: str, report: Report):
+        super().__init__(url, report)
+        from pymavlink import mavutil
+
+        device, _, baud = url.partition(",")
+        try:
+            self._conn = mavutil.mavlink_connection(device, baud=int(baud) if baud else 115200, autoreconnect=True)
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"{url}: cannot open: {exc}") from None
+
+    def send(self, data: bytes) -> None:
+        try:
+            self._conn.write(data)
+            self.bytes_sent += len(data)
+        except OSError as exc:
+            self.problem("error", f"write failed: {exc}")
+
+    def receive(self) -> bytes:
+        try:
+            data = self._conn.recv(65536)
+        except OSError as exc:
+            self.problem("error", f"read failed: {exc}")
+            return b""
+        data = data.encode("latin-1") if isinstance(data, str) else bytes(data or b"")
+        self.bytes_received += len(data)
+        return data
+
+    def close(self) -> None:
+        self._conn.close()
+
+
+def _writable(sock: socket.socket) -> bool:
+    import select
+
+    return bool(select.select([], [sock], [], 0)[1])
+
+
+def open_link(url: str, report: Report, clock: Callable[[], float]) -> Link:
+    """Open one link from a pymavlink-style connection string (see the module docstring)."""
+    scheme, sep, rest = url.partition(":")
+    if sep and scheme == "udpout":
+        return _UdpOut(url, report, *_host_port(url, rest))
+    if sep and scheme in ("udpin", "udp"):  # pymavlink reads a bare udp: as listening
+        return _UdpIn(url, report, *_host_port(url, rest))
+    if sep and scheme == "tcp":
+        return _TcpClient(url, report, *_host_port(url, rest), clock=clock)
+    if sep and scheme == "tcpin":
+        return _TcpServer(url, report, *_host_port(url, rest))
+    if url.startswith("/dev/") or url.upper().startswith("COM"):
+        return _Mavutil(url, report)
+    raise LinkError(
+        f"{url}: not a connection string jsbnav can open "
+        "(udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or a serial device)"
+    )

@@ -1,0 +1,223 @@
+"""Streaming a run as MAVLink: which messages at which rates, to which links, and the telemetry log.
+
+A profile chooses the message set (:data:`PROFILES`); each message's rate can be overridden
+(0 turns it off). Rates are in Hz and must divide the receiver rate: a message goes out on every
+n-th receiver sample, n = receiver_rate_hz / rate_hz. Everything sent, and every valid message
+received from a consumer, goes into the run's ``telemetry.tlog`` with the simulated time as its
+timestamp. Bytes that do not parse as MAVLink are counted and reported once per link.
+"""
+
+from __future__ import annotations
+
+import calendar
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from .errors import ConfigError
+from .flight import TruthSample
+from .link import Link, open_link
+from .mavlink import Encoder
+from .model import ErrorSample
+from .receiver import ReceiverConfig, make_fix
+from .tlog import TlogWriter
+
+__all__ = ["PROFILES", "MESSAGES", "MavlinkConfig", "Streamer", "parse_utc"]
+
+RECEIVER_RATE = None  # in PROFILES: "at the receiver rate"
+PROFILES: dict[str, dict[str, float | None]] = {
+    # A ground station, an integrity monitor, MAVSDK: raw GPS and a position.
+    "generic": {"HEARTBEAT": 1.0, "SYSTEM_TIME": 1.0, "GPS_RAW_INT": RECEIVER_RATE, "GLOBAL_POSITION_INT": RECEIVER_RATE},
+    # ArduPilot's external GPS (GPS1_TYPE = 14): healthy only at about 5 Hz or faster.
+    "ardupilot": {"HEARTBEAT": 1.0, "SYSTEM_TIME": 1.0, "GPS_INPUT": RECEIVER_RATE},
+    # PX4 SITL/HIL: HIL_GPS as simulator_mavlink reads it.
+    "px4": {"HEARTBEAT": 1.0, "SYSTEM_TIME": 1.0, "HIL_GPS": RECEIVER_RATE},
+}
+MESSAGES = ("HEARTBEAT", "SYSTEM_TIME", "GPS_RAW_INT", "GPS_INPUT", "HIL_GPS", "GLOBAL_POSITION_INT")
+# The source component each profile speaks as: the vehicle itself, or a GPS inside it.
+DEFAULT_COMPONENT = {"generic": mavlink2.MAV_COMP_ID_AUTOPILOT1, "ardupilot": mavlink2.MAV_COMP_ID_GPS, "px4": mavlink2.MAV_COMP_ID_GPS}
+DEFAULT_START_UTC = "2026-01-01T00:00:00Z"
+
+
+def parse_utc(text: str, field_name: str = "start_time_utc") -> float:
+    """Unix seconds of an ISO-8601 UTC time such as 2026-01-01T00:00:00Z."""
+    try:
+        return float(calendar.timegm(time.strptime(text, "%Y-%m-%dT%H:%M:%SZ")))
+    except (TypeError, ValueError):
+        raise ConfigError(field_name, f"must be a UTC time like {DEFAULT_START_UTC}, got {text!r}") from None
+
+
+@dataclass(frozen=True)
+class MavlinkConfig:
+    profile: str = "generic"
+    outputs: tuple[str, ...] = ()
+    system_id: int = 1
+    component_id: int | None = None  # None: the profile's
+    start_time_utc: str = DEFAULT_START_UTC
+    ground_truth: bool = True
+    rates_hz: tuple[tuple[str, float], ...] = ()  # overrides of the profile's rates
+    tlog: bool | None = None  # None: write the log when there are outputs
+
+    def __post_init__(self):
+        if self.profile not in PROFILES:
+            raise ConfigError("profile", f"must be one of {', '.join(PROFILES)}, got {self.profile!r}")
+        if not 1 <= self.system_id <= 255:
+            raise ConfigError("system_id", f"must be in 1..255, got {self.system_id!r}")
+        if self.component_id is not None and not 1 <= self.component_id <= 255:
+            raise ConfigError("component_id", f"must be in 1..255, got {self.component_id!r}")
+        parse_utc(self.start_time_utc)
+        for name, rate in self.rates_hz:
+            if name not in MESSAGES:
+                raise ConfigError(f"rates_hz.{name}", f"is not a message jsbnav sends (one of {', '.join(MESSAGES)})")
+            if not rate >= 0:
+                raise ConfigError(f"rates_hz.{name}", f"must be >= 0 Hz (0 turns it off), got {rate!r}")
+
+    @property
+    def writes_tlog(self) -> bool:
+        return bool(self.outputs) if self.tlog is None else self.tlog
+
+    def decimation(self, receiver_rate_hz: float) -> dict[str, int]:
+        """Message -> send on every n-th receiver sample; messages turned off are left out."""
+        rates = dict(PROFILES[self.profile])
+        rates.update(self.rates_hz)
+        out = {}
+        for name, rate in rates.items():
+            rate = receiver_rate_hz if rate is None else rate
+            if rate == 0:
+                continue
+            n = receiver_rate_hz / rate
+            if n < 1 - 1e-9 or abs(n - round(n)) > 1e-9 * n:
+                raise ConfigError(
+                    f"rates_hz.{name}",
+                    f"must divide the receiver rate {receiver_rate_hz:g} Hz (a message goes out on every n-th sample), got {rate:g} Hz",
+                )
+            out[name] = int(round(n))
+        return out
+
+
+@dataclass
+class StreamStats:
+    sent: Counter = field(default_factory=Counter)
+    received: Counter = field(default_factory=Counter)
+    garbage_bytes: int = 0
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+
+class Streamer:
+    """Encodes each receiver sample's messages, sends them on every link, logs both directions."""
+
+    def __init__(self, config: MavlinkConfig, receiver: ReceiverConfig, nominal_speed_std_mps: float,
+                 receiver_rate_hz: float, tlog_path: Path | None, report: Callable[[str], None],
+                 clock: Callable[[], float] = time.monotonic):
+        self.config = config
+        self.receiver = receiver
+        self.nominal_std = nominal_speed_std_mps
+        self.start_unix_s = parse_utc(config.start_time_utc)
+        component = config.component_id or DEFAULT_COMPONENT[config.profile]
+        self.encoder = Encoder(config.system_id, component, self.start_unix_s, receiver)
+        self.every = config.decimation(receiver_rate_hz)
+        self.stats = StreamStats()
+        self._report_line = report
+        self._sim_t = 0.0
+        self.system_id, self.component_id = config.system_id, component
+        self.tlog = TlogWriter(tlog_path) if tlog_path is not None else None
+        self.links: list[Link] = []
+        try:
+            for url in config.outputs:
+                self.links.append(open_link(url, self._report, clock))
+        except BaseException:
+            self.close()
+            raise
+        self._parsers = [mavlink2.MAVLink(None) for _ in self.links]
+        for p in self._parsers:
+            p.robust_parsing = True
+        self._home_alt_msl_m: float | None = None
+
+    def _report(self, url: str, message: str) -> None:
+        self.stats.events.append({"time_s": self._sim_t, "link": url, "event": message})
+        self._report_line(f"{url}: {message}")
+
+    def _stamp(self, t_s: float) -> int:
+        return round((self.start_unix_s + t_s) * 1e6)
+
+    def _send(self, name: str, packet: bytes, stamp: int) -> None:
+        for link in self.links:
+            link.send(packet)
+        if self.tlog is not None:
+            self.tlog.write(stamp, packet)
+        self.stats.sent[name] += 1
+
+    def emit(self, k: int, truth: TruthSample, error: ErrorSample) -> None:
+        t = truth.time_s
+        self._sim_t = t
+        stamp = self._stamp(t)
+        if self._home_alt_msl_m is None:
+            self._home_alt_msl_m = truth.altitude_msl_m
+        fix = make_fix(truth, error, self.receiver, self.nominal_std)
+        enc, every = self.encoder, self.every
+        for name, n in every.items():
+            if k % n:
+                continue
+            if name == "HEARTBEAT":
+                self._send(name, enc.heartbeat(), stamp)
+                if self.config.ground_truth:
+                    self._send(name, enc.truth_heartbeat(), stamp)
+            elif name == "SYSTEM_TIME":
+                self._send(name, enc.system_time(t), stamp)
+            elif name == "GPS_RAW_INT":
+                self._send(name, enc.gps_raw_int(fix), stamp)
+            elif name == "GPS_INPUT":
+                self._send(name, enc.gps_input(fix), stamp)
+            elif name == "HIL_GPS":
+                self._send(name, enc.hil_gps(fix), stamp)
+            elif name == "GLOBAL_POSITION_INT":
+                self._send(name, enc.global_position_int(fix, self._home_alt_msl_m), stamp)
+        if self.config.ground_truth:
+            for packet in enc.ground_truth(t, error):
+                self._send("NAMED_VALUE_FLOAT", packet, stamp)
+
+    def poll(self, t_s: float) -> None:
+        """Read what the consumers sent, without blocking; log the valid messages."""
+        stamp = self._stamp(t_s)
+        for link, parser in zip(self.links, self._parsers):
+            while data := link.receive():
+                try:
+                    messages = parser.parse_buffer(data) or []
+                except mavlink2.MAVError:
+                    messages = []
+                    self.stats.garbage_bytes += len(data)
+                for msg in messages:
+                    if msg.get_type() == "BAD_DATA":
+                        self.stats.garbage_bytes += len(msg.data)
+                        link.problem("garbage", "bytes that are not MAVLink arrived; ignoring them")
+                        continue
+                    self.stats.received[msg.get_type()] += 1
+                    if self.tlog is not None:
+                        self.tlog.write(stamp, msg.get_msgbuf())
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "profile": self.config.profile,
+            "outputs": list(self.config.outputs),
+            "system_id": self.system_id,
+            "component_id": self.component_id,
+            "start_time_utc": self.config.start_time_utc,
+            "sent": dict(self.stats.sent),
+            "received": dict(self.stats.received),
+            "garbage_bytes": self.stats.garbage_bytes,
+            "clamped": dict(self.encoder.clamped),
+            "link_events": self.stats.events,
+            "links": [{"url": l.url, "bytes_sent": l.bytes_sent, "bytes_received": l.bytes_received} for l in self.links],
+        }
+
+    def close(self) -> None:
+        """Close the links and the log; safe to call twice (the summary stays available)."""
+        for link in self.links:
+            link.close()
+        if self.tlog is not None:
+            self.tlog.close()

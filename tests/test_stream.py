@@ -1,0 +1,208 @@
+"""Streaming to a real MAVLink consumer in another process: every field against the samples table."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from jsbnav.errors import ScenarioError
+from jsbnav.mavlink import gps_week_and_ms
+from jsbnav.records import read_samples
+from jsbnav.runner import run_scenario
+from jsbnav.scenario import load_scenario
+from jsbnav.stream import parse_utc
+
+from .conftest import MINIMAL, REPO
+
+START = parse_utc("2026-01-01T00:00:00Z")
+JUMP = MINIMAL + """
+[[sns.ground_speed.scheduled_failure]]
+start_s = 5.0
+end_s = 10.0
+jump_mps = 4.0
+"""
+
+
+def free_port(kind=socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_receiver(url: str, out: Path, *extra: str) -> subprocess.Popen:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tests.peers.mavlink_receiver", url, str(out), "--idle-s", "1.5", *extra],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
+    return proc
+
+
+def received(proc: subprocess.Popen, out: Path) -> list[dict]:
+    proc.wait(timeout=60)
+    assert proc.returncode == 0, proc.stderr.read()
+    return [json.loads(line) for line in out.read_text().splitlines()]
+
+
+def by_type(msgs, kind):
+    return [m for m in msgs if m["msg"] == kind]
+
+
+def test_every_gps_field_matches_the_samples_table_over_tcp(tmp_path, write_scenario):
+    port = free_port(socket.SOCK_STREAM)
+    proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl")
+    scenario = load_scenario(write_scenario(JUMP)).with_mavlink([f"tcp:127.0.0.1:{port}"], "generic")
+    result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lambda line: None)
+    msgs = received(proc, tmp_path / "rx.jsonl")
+    cols = read_samples(result.samples_path)
+    n = len(cols["time_s"])
+    raw = by_type(msgs, "GPS_RAW_INT")
+    pos = by_type(msgs, "GLOBAL_POSITION_INT")
+    assert len(raw) == len(pos) == n == 201  # TCP: nothing lost
+    for k, (r, p) in enumerate(zip(raw, pos)):
+        w = max(cols["measured_ground_speed_mps"][k], 0.0)
+        course = cols["true_course_deg"][k]
+        assert r["time_usec"] == round((START + cols["time_s"][k]) * 1e6)
+        assert r["vel"] == round(w * 100)
+        assert r["cog"] == round(course * 100) % 36000
+        assert r["lat"] == round(cols["true_latitude_deg"][k] * 1e7)
+        assert r["lon"] == round(cols["true_longitude_deg"][k] * 1e7)
+        assert r["alt"] == round(cols["true_altitude_msl_m"][k] * 1e3)
+        assert r["alt_ellipsoid"] == round(cols["true_altitude_m"][k] * 1e3)
+        assert (r["fix_type"], r["satellites_visible"], r["vel_acc"], r["h_acc"]) == (3, 12, 100, 1500)
+        assert (r["sys"], r["comp"]) == (1, 1)
+        assert p["vx"] == round(w * math.cos(math.radians(course)) * 100)
+        assert p["vy"] == round(w * math.sin(math.radians(course)) * 100)
+        assert p["vz"] == round(cols["true_v_down_mps"][k] * 100)
+        assert p["time_boot_ms"] == round(cols["time_s"][k] * 1e3)
+    # The scheduled +4 m/s is in the speed the consumer sees, and in the ground truth beside it.
+    truth = {}
+    for m in by_type(msgs, "NAMED_VALUE_FLOAT"):
+        assert m["comp"] == 25
+        truth.setdefault(m["time_boot_ms"], {})[m["name"]] = m["value"]
+    assert len(truth) == n
+    for k in range(n):
+        gt = truth[round(cols["time_s"][k] * 1e3)]
+        assert gt["gt_lambda"] == cols["failure_indicator"][k]
+        assert gt["gt_mean"] == cols["mean_jump_mps"][k]  # 0.0 and 4.0 are exact in float32
+        assert gt["gt_vstate"] == cols["variance_state"][k]
+        assert gt["gt_error"] == pytest.approx(cols["error_mps"][k], rel=1e-6, abs=1e-6)
+    inside = [k for k in range(n) if 5.0 <= cols["time_s"][k] < 10.0]
+    assert all(truth[round(cols["time_s"][k] * 1e3)]["gt_lambda"] == 1.0 for k in inside) and len(inside) == 50
+    assert len(by_type(msgs, "HEARTBEAT")) == 2 * 21  # 1 Hz from the vehicle and from the truth component
+    assert len(by_type(msgs, "SYSTEM_TIME")) == 21
+
+
+def test_ardupilot_profile_sends_gps_input_with_gps_time(tmp_path, write_scenario):
+    port = free_port(socket.SOCK_STREAM)
+    proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl")
+    scenario = load_scenario(write_scenario(JUMP)).with_mavlink([f"tcp:127.0.0.1:{port}"], "ardupilot")
+    result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lambda line: None)
+    msgs = received(proc, tmp_path / "rx.jsonl")
+    cols = read_samples(result.samples_path)
+    gi = by_type(msgs, "GPS_INPUT")
+    assert len(gi) == 201 and not by_type(msgs, "GPS_RAW_INT")
+    for k, m in enumerate(gi):
+        assert (m["time_week"], m["time_week_ms"]) == gps_week_and_ms(START + cols["time_s"][k])
+        w = max(cols["measured_ground_speed_mps"][k], 0.0)
+        assert math.hypot(m["vn"], m["ve"]) == pytest.approx(w, rel=1e-6)
+        assert (m["ignore_flags"], m["comp"]) == (0, 220)
+    jumped = [math.hypot(m["vn"], m["ve"]) - cols["true_ground_speed_mps"][k] for k, m in enumerate(gi) if 5.0 <= cols["time_s"][k] < 10.0]
+    assert min(jumped) > 3.0  # +4 m/s with xi of sigma 0.1
+
+
+def test_px4_profile_sends_hil_gps_with_cm_accuracies(tmp_path, write_scenario):
+    port = free_port(socket.SOCK_STREAM)
+    proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl")
+    scenario = load_scenario(write_scenario(MINIMAL)).with_mavlink([f"tcp:127.0.0.1:{port}"], "px4")
+    run_scenario(scenario, tmp_path / "run", plot=False, warn=lambda line: None)
+    hil = by_type(received(proc, tmp_path / "rx.jsonl"), "HIL_GPS")
+    assert len(hil) == 201 and {(m["eph"], m["epv"]) for m in hil} == {(150, 250)}
+
+
+def test_udp_in_real_time_with_replies_and_garbage(tmp_path, write_scenario):
+    port = free_port()
+    proc = start_receiver(f"udpin:127.0.0.1:{port}", tmp_path / "rx.jsonl", "--reply")
+    scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 4.0")))
+    scenario = scenario.with_mavlink([f"udpout:127.0.0.1:{port}"])
+    lines = []
+    started = time.monotonic()
+    result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=2.0, warn=lines.append)
+    wall = time.monotonic() - started
+    msgs = received(proc, tmp_path / "rx.jsonl")
+    assert 1.9 < wall < 3.5  # 4 s of flight at twice real time
+    assert len(by_type(msgs, "GPS_RAW_INT")) == 41
+    s = result.summary
+    assert s["timing"]["realtime"]["lateness_p99_s"] < 0.005
+    assert s["mavlink"]["received"].get("HEARTBEAT", 0) >= 3  # the consumer's replies were read
+    assert s["mavlink"]["garbage_bytes"] > 0
+    assert [l for l in lines if "not MAVLink" in l] == [f"udpout:127.0.0.1:{port}: bytes that are not MAVLink arrived; ignoring them"]
+    # Both directions are in the telemetry log, which mavutil reads to the last message.
+    log = mavutil.mavlink_connection(str(result.run_dir / "telemetry.tlog"), dialect="common")
+    kinds = []
+    while (m := log.recv_match()) is not None:
+        kinds.append((m.get_type(), m.get_srcSystem()))
+    assert kinds.count(("GPS_RAW_INT", 1)) == 41 and ("HEARTBEAT", 255) in kinds
+    assert sum(s["mavlink"]["sent"].values()) + sum(s["mavlink"]["received"].values()) == len(kinds)
+
+
+def test_no_listener_is_reported_once_and_the_run_completes(tmp_path, write_scenario):
+    lines = []
+    port = free_port()
+    tcp_port = free_port(socket.SOCK_STREAM)
+    scenario = load_scenario(write_scenario(MINIMAL)).with_mavlink([f"udpout:127.0.0.1:{port}", f"tcp:127.0.0.1:{tcp_port}"])
+    result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lines.append)
+    assert result.summary["status"] == "completed"
+    assert sorted(lines) == sorted([
+        f"tcp:127.0.0.1:{tcp_port}: cannot connect (ECONNREFUSED); retrying every 1 s",
+        f"udpout:127.0.0.1:{port}: no listener (port unreachable); still sending",
+    ])
+    assert len(read_samples(result.samples_path)["time_s"]) == 201
+
+
+def test_a_late_tcp_consumer_gets_the_rest_of_the_stream(tmp_path, write_scenario):
+    port = free_port(socket.SOCK_STREAM)
+    scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 6.0")))
+    scenario = scenario.with_mavlink([f"tcp:127.0.0.1:{port}"])
+    lines = []
+    proc = None
+
+    def connect_late(k):
+        nonlocal proc
+        if k == 10:  # 1 s of flight, 0.5 s of wall clock at 2x
+            proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl")
+
+    result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=2.0, warn=lines.append, on_sample=connect_late)
+    msgs = received(proc, tmp_path / "rx.jsonl")
+    raw = by_type(msgs, "GPS_RAW_INT")
+    assert 20 < len(raw) < 61 and raw[-1]["time_usec"] == round((START + 6.0) * 1e6)
+    assert lines[0].endswith("cannot connect (ECONNREFUSED); retrying every 1 s") and lines[-1].endswith("connected")
+    assert result.summary["status"] == "completed"
+
+
+@pytest.mark.parametrize(
+    "urls, fragment",
+    [(["bogus:thing"], "not a connection string"), (["udpout:127.0.0.1"], "expected HOST:PORT")],
+)
+def test_bad_connection_strings_fail_clearly(tmp_path, write_scenario, urls, fragment):
+    from jsbnav.errors import JsbnavError
+
+    scenario = load_scenario(write_scenario(MINIMAL)).with_mavlink(urls)
+    with pytest.raises(JsbnavError, match=fragment):
+        run_scenario(scenario, tmp_path / "run", plot=False)
+
+
+def test_rates_must_divide_the_receiver_rate(write_scenario):
+    with pytest.raises(ScenarioError, match=r"mavlink.rates_hz.GPS_RAW_INT must divide the receiver rate 10 Hz"):
+        load_scenario(write_scenario(MINIMAL + '\n[mavlink]\noutputs = ["udpout:127.0.0.1:14550"]\n[mavlink.rates_hz]\nGPS_RAW_INT = 3\n'))
+    s = load_scenario(write_scenario(MINIMAL + '\n[mavlink]\nprofile = "px4"\n[mavlink.rates_hz]\nHIL_GPS = 5\nHEARTBEAT = 0\n'))
+    assert s.mavlink.decimation(10.0) == {"SYSTEM_TIME": 10, "HIL_GPS": 2}
