@@ -34,7 +34,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", nargs="?", type=Path, default=DEFAULT_SCENARIO,
                      help=f"scenario file (default: {DEFAULT_SCENARIO.relative_to(SCENARIOS_DIR.parent)})")
     run.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
-    run.add_argument("--out", type=Path, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
+    run.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
     run.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     run.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
     run.add_argument("--mavlink", action="append", metavar="URL",
@@ -59,6 +59,12 @@ def _seed(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {text!r}")
     return value
+
+
+def _folder(text: str) -> Path:
+    if not text or "\x00" in text:
+        raise argparse.ArgumentTypeError(f"must name a folder, got {text!r}")
+    return Path(text)
 
 
 def _factor(text: str) -> float:
@@ -103,9 +109,16 @@ def _cmd_validate(args) -> int:
         print(
             f"ok: {path}: {s.name}: {s.flight.script_as_written} at {s.flight.receiver_rate_hz:g} Hz, "
             f"{len(p.variance_states)} variance state(s), "
-            f"P(failed) = {p.stationary_failure_probability():.3g}, {len(p.schedule)} scheduled fault(s)"
+            f"P(failed) = {_failure_probability(p)}, {len(p.schedule)} scheduled fault(s)"
         )
     return 0
+
+
+def _failure_probability(params) -> str:
+    try:
+        return f"{params.stationary_failure_probability():.3g}"
+    except JsbnavError:  # a reducible failure chain: it has no single stationary probability
+        return "set by its initial distribution"
 
 
 def _cmd_list(args) -> int:

@@ -34,7 +34,7 @@ __all__ = [
 PROJECT_AIRCRAFT_DIR = Path(__file__).resolve().parent.parent / "aircraft_configs"
 """Aircraft of this project; searched before JSBSim's bundled aircraft."""
 
-WHOLE_STEPS_TOLERANCE = 1e-6  # relative: how far a receiver period may be from whole FDM steps
+WHOLE_STEPS_TOLERANCE = 1e-9  # relative: how far a receiver period may be from whole FDM steps
 
 
 def jsbsim_root() -> Path:
@@ -76,16 +76,50 @@ def resolve_script(script: str | Path, base_dir: Path | None = None) -> Path:
     So ``scripts/c1723.xml`` finds the script bundled with the jsbsim package, and a scenario can
     name ``scripts/my_flight.xml`` beside itself.
     """
-    p = Path(script).expanduser()
+    try:
+        p = Path(script).expanduser()
+    except RuntimeError:  # ~user that does not exist
+        p = Path(script)
     candidates = [p] if p.is_absolute() else ([base_dir / p] if base_dir else []) + [jsbsim_root() / p]
     for c in candidates:
-        if c.is_file():
-            return c.resolve()
-    raise FlightError(f"JSBSim script {str(script)!r} not found (looked in: {', '.join(str(c) for c in candidates)})")
+        try:
+            if c.is_file():
+                return c.resolve()
+        except (OSError, ValueError):  # a name the file system cannot hold (NUL, too long)
+            continue
+    raise FlightError(f"JSBSim script {str(script)!r} not found (looked in: {', '.join(repr(str(c)) for c in candidates)})")
 
 
-def _read_script(script: Path) -> tuple[str, float]:
-    """(aircraft, end time in s) of a JSBSim script: its ``<use aircraft>`` and ``<run end>``."""
+@dataclass(frozen=True)
+class ScriptInfo:
+    """What jsbnav needs to know of a JSBSim script before flying it."""
+
+    path: Path
+    aircraft: str
+    start_s: float
+    end_s: float
+    dt_s: float  # the FDM step
+
+    @property
+    def fdm_rate_hz(self) -> float:
+        return 1.0 / self.dt_s
+
+    def steps_per_sample(self, receiver_rate_hz: float) -> int:
+        """FDM steps in one receiver period; a FlightError unless it is a whole number."""
+        if not (math.isfinite(receiver_rate_hz) and receiver_rate_hz > 0):
+            raise FlightError(f"receiver rate must be > 0 Hz, got {receiver_rate_hz!r}")
+        steps = 1.0 / (receiver_rate_hz * self.dt_s)
+        whole = round(steps) if math.isfinite(steps) else 0
+        if whole < 1 or abs(steps - whole) > WHOLE_STEPS_TOLERANCE * steps:
+            raise FlightError(
+                f"{self.path}: a receiver period of {1.0 / receiver_rate_hz:.6g} s is {steps:.6g} FDM steps of {self.dt_s!r} s; "
+                f"it must be a whole number (choose a receiver rate that divides the FDM rate {self.fdm_rate_hz:.6g} Hz)"
+            )
+        return int(whole)
+
+
+def read_script(script: Path) -> ScriptInfo:
+    """Parse a JSBSim script's ``<use aircraft>`` and ``<run start end dt>`` and check them."""
     try:
         root = ET.parse(script).getroot()
     except ET.ParseError as exc:
@@ -96,28 +130,41 @@ def _read_script(script: Path) -> tuple[str, float]:
     if root.tag != "runscript" or use is None or not use.get("aircraft"):
         raise FlightError(f"{script}: not a JSBSim script (no <runscript> with <use aircraft=...>)")
     run = root.find("run")
-    try:
-        end_s = float(run.get("end"))
-    except (AttributeError, TypeError, ValueError):
-        raise FlightError(f"{script}: the <run> element has no numeric end time") from None
-    return use.get("aircraft"), end_s
+    if run is None:
+        raise FlightError(f"{script}: not a JSBSim script (no <run start=... end=... dt=...>)")
+    values = {}
+    for attr, default in (("start", "0"), ("end", None), ("dt", None)):
+        try:
+            values[attr] = float(run.get(attr, default))
+        except (TypeError, ValueError):
+            raise FlightError(f"{script}: <run> needs a numeric {attr}=, got {run.get(attr)!r}") from None
+        if not math.isfinite(values[attr]):
+            raise FlightError(f"{script}: <run {attr}=...> must be finite, got {values[attr]!r}")
+    if not values["dt"] > 0:
+        raise FlightError(f"{script}: <run dt=...> must be > 0 s, got {values['dt']!r}")
+    if not values["end"] > values["start"]:
+        raise FlightError(f"{script}: <run end=...> must be after start={values['start']!r}, got {values['end']!r}")
+    if values["start"] != 0.0:
+        raise FlightError(f"{script}: <run start=...> must be 0 (jsbnav's times count from the start of the simulation), got {values['start']!r}")
+    return ScriptInfo(script, use.get("aircraft"), values["start"], values["end"], values["dt"])
 
 
 def script_aircraft(script: Path) -> str:
     """The aircraft a JSBSim script flies: its ``<use aircraft="...">``."""
-    return _read_script(script)[0]
+    return read_script(script).aircraft
 
 
 def _aircraft_dirs() -> tuple[Path, ...]:
     return (PROJECT_AIRCRAFT_DIR, jsbsim_root() / "aircraft")
 
 
-def find_aircraft(name: str) -> Path:
+def find_aircraft(name: str, script: Path | None = None) -> Path:
     """The aircraft folder holding NAME/NAME.xml: this project's ``aircraft_configs/`` first."""
     for d in _aircraft_dirs():
         if (d / name / f"{name}.xml").is_file():
             return d
-    raise FlightError(f"aircraft {name!r} not found (looked for {name}/{name}.xml in: {', '.join(map(str, _aircraft_dirs()))})")
+    where = f"{script}: " if script is not None else ""
+    raise FlightError(f"{where}aircraft {name!r} not found (looked for {name}/{name}.xml in: {', '.join(map(str, _aircraft_dirs()))})")
 
 
 def available_aircraft() -> list[tuple[str, Path]]:
@@ -193,15 +240,14 @@ class Flight:
 
     def __init__(self, script: Path, receiver_rate_hz: float, *, output_dir: Path, duration_s: float | None = None,
                  jsbsim_output: bool = False):
-        if not (math.isfinite(receiver_rate_hz) and receiver_rate_hz > 0):
-            raise FlightError(f"receiver rate must be > 0 Hz, got {receiver_rate_hz!r}")
         script = Path(script).resolve()  # JSBSim reads relative paths against its own root
         if not script.is_file():
             raise FlightError(f"JSBSim script {script} not found")
         if duration_s is not None and not (duration_s > 0):
             raise FlightError(f"flight duration must be > 0 s, got {duration_s!r}")
-        aircraft, script_end_s = _read_script(script)
-        aircraft_dir = find_aircraft(aircraft)
+        info = read_script(script)
+        steps = info.steps_per_sample(receiver_rate_hz)
+        aircraft_dir = find_aircraft(info.aircraft, script)
         self.log = _Log()
         self._scratch: tempfile.TemporaryDirectory | None = None
         self._previous_logger = jsbsim.get_logger()
@@ -227,32 +273,25 @@ class Flight:
                 fdm.disable_output()
             if not fdm.run_ic():
                 raise FlightError(f"{script}: JSBSim could not apply the initial conditions: {self.log.last_error() or 'no reason given'}")
+            if abs(fdm.get_delta_t() - info.dt_s) > 1e-12 * info.dt_s:
+                raise FlightError(f"{script}: JSBSim flies it at dt = {fdm.get_delta_t()!r} s, not the script's {info.dt_s!r} s")
+            self.fdm = fdm
+            self.info = FlightInfo(
+                script=script,
+                aircraft=info.aircraft,
+                aircraft_dir=aircraft_dir,
+                fdm_rate_hz=info.fdm_rate_hz,
+                receiver_rate_hz=float(receiver_rate_hz),
+                steps_per_sample=steps,
+                script_end_s=info.end_s,
+            )
+            # A duration past the script's end means the script's end.
+            self.duration_s = None if duration_s is None or duration_s >= info.end_s else duration_s
+            pm = fdm.get_property_manager()
+            self._nodes = tuple(pm.get_node(name) for name in _TRUTH_PROPERTIES)
         except BaseException:
             self.close()
             raise
-        self.fdm = fdm
-        dt = fdm.get_delta_t()
-        steps = 1.0 / (receiver_rate_hz * dt)
-        whole = round(steps)
-        if whole < 1 or abs(steps - whole) > WHOLE_STEPS_TOLERANCE * steps:
-            self.close()
-            raise FlightError(
-                f"{script}: a receiver period of {1.0 / receiver_rate_hz!r} s is {steps:.6g} FDM steps of {dt!r} s; "
-                "it must be a whole number (choose a receiver rate that divides the FDM rate "
-                f"{1.0 / dt:.6g} Hz)"
-            )
-        self.info = FlightInfo(
-            script=script,
-            aircraft=aircraft,
-            aircraft_dir=aircraft_dir,
-            fdm_rate_hz=1.0 / dt,
-            receiver_rate_hz=float(receiver_rate_hz),
-            steps_per_sample=int(whole),
-            script_end_s=script_end_s,
-        )
-        self.duration_s = duration_s
-        pm = fdm.get_property_manager()
-        self._nodes = tuple(pm.get_node(name) for name in _TRUTH_PROPERTIES)
 
     @property
     def expected_samples(self) -> int:
@@ -288,12 +327,18 @@ class Flight:
         last = None if self.duration_s is None else int(math.floor(self.duration_s * self.info.receiver_rate_hz + 1e-9))
         k = 0
         yield self._truth(0)
-        while last is None or k < last:
-            for _ in range(steps):
-                if not run():
-                    return
-            k += 1
-            yield self._truth(k)
+        try:
+            while last is None or k < last:
+                for _ in range(steps):
+                    if not run():
+                        return
+                k += 1
+                yield self._truth(k)
+        except jsbsim.BaseError as exc:
+            raise FlightError(
+                f"{self.info.script}: JSBSim failed at t = {(k + 1) / self.info.receiver_rate_hz:.3f} s: "
+                f"{' '.join(str(exc).split())}; the {k + 1} samples before it are kept"
+            ) from None
 
     def close(self) -> None:
         """Give JSBSim's logger back and drop its scratch output; safe to call twice."""

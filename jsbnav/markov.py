@@ -112,6 +112,8 @@ def transition_matrix_from_generator(generator: np.ndarray, sample_period_s: flo
     a = np.asarray(generator, dtype=float) * sample_period_s
     n = a.shape[0]
     norm = np.abs(a).sum(axis=1).max()
+    if not np.isfinite(norm) or norm > 1e12:
+        return np.full((n, n), np.nan)  # beyond any meaningful rate: the caller reports it
     squarings = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0 else 0
     a = a / (2.0**squarings)
     result = np.eye(n)
@@ -154,10 +156,14 @@ def transition_matrix_from_dwell_times(
         jumps = validate_transition_matrix(jump_matrix, jump_field, n_states=n)
         if np.any(np.diag(jumps) != 0.0):
             raise ConfigError(jump_field, "must have a zero diagonal (it says where the chain goes when it leaves a state)")
-    rates = 1.0 / dwell  # 0 for inf
-    generator = jumps * rates[:, None]
-    np.fill_diagonal(generator, -rates)
-    return transition_matrix_from_generator(generator, sample_period_s)
+    with np.errstate(all="ignore"):  # overflow for absurdly short dwell times is caught below
+        rates = 1.0 / dwell  # 0 for inf
+        generator = jumps * rates[:, None]
+        np.fill_diagonal(generator, -rates)
+        matrix = transition_matrix_from_generator(generator, sample_period_s) if np.all(np.isfinite(generator)) else None
+    if matrix is None or not np.all(np.isfinite(matrix)):
+        raise ConfigError(field, f"mean dwell times are too short to convert for a sample period of {sample_period_s!r} s, got {dwell.tolist()}")
+    return matrix
 
 
 def thresholds(matrix: np.ndarray) -> np.ndarray:

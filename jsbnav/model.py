@@ -183,12 +183,12 @@ class SNSErrorParams:
                 markov.stationary_distribution(p, f"{name}.transition_matrix")
             else:
                 markov.validate_distribution(chain.initial_distribution, f"{name}.initial_distribution", p.shape[0])
-        if isinstance(self.jump_intensity, bool) or not isinstance(self.jump_intensity, (int, float)) or not math.isfinite(self.jump_intensity) or self.jump_intensity < 0.0:
+        if not _is_number(self.jump_intensity) or not math.isfinite(self.jump_intensity) or self.jump_intensity < 0.0:
             raise ConfigError("failure.jump_std", f"must be a finite number >= 0, got {self.jump_intensity!r}")
-        if self.initial_fluctuation is not None and not math.isfinite(self.initial_fluctuation):
+        if self.initial_fluctuation is not None and not (_is_number(self.initial_fluctuation) and math.isfinite(self.initial_fluctuation)):
             raise ConfigError("initial_error", f"must be finite, got {self.initial_fluctuation!r}")
         object.__setattr__(self, "schedule", tuple(self.schedule))
-        _validate_schedule(self.schedule, n)
+        _validate_schedule(self.schedule, n, self.sample_period_s)
 
     @property
     def f(self) -> float:
@@ -204,7 +204,7 @@ class SNSErrorParams:
 
 
 def _positive_finite(value, name: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    if not _is_number(value) or not math.isfinite(value) or value <= 0:
         raise ConfigError(name, f"must be > 0, got {value!r}")
 
 
@@ -215,7 +215,20 @@ def _float_tuple(values, name: str) -> tuple[float, ...]:
         raise ConfigError(name, f"must be a list of numbers, got {values!r}") from None
 
 
-def _validate_schedule(schedule: Sequence[Scheduled], n_states: int) -> None:
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+
+
+def _validate_schedule(schedule: Sequence[Scheduled], n_states: int, dt: float) -> None:
+    for w in schedule:
+        if not isinstance(w, (ScheduledFailure, ScheduledVariance)):
+            raise ConfigError("schedule", f"entries must be ScheduledFailure or ScheduledVariance, got {type(w).__name__}")
+        label = "scheduled_failure" if isinstance(w, ScheduledFailure) else "scheduled_variance"
+        for name in ("start_s", "end_s"):
+            if not _is_number(getattr(w, name)):
+                raise ConfigError(f"{label}.{name}", f"must be a number of seconds, got {getattr(w, name)!r}")
+        if isinstance(w, ScheduledFailure) and w.jump is not None and not _is_number(w.jump):
+            raise ConfigError(f"{label}.jump", f"must be a number or None (drawn), got {w.jump!r}")
     for kind in (ScheduledFailure, ScheduledVariance):
         windows = sorted((w for w in schedule if isinstance(w, kind)), key=lambda w: w.start_s)
         label = "scheduled_failure" if kind is ScheduledFailure else "scheduled_variance"
@@ -228,12 +241,11 @@ def _validate_schedule(schedule: Sequence[Scheduled], n_states: int) -> None:
                 raise ConfigError(f"{label}.jump", f"must be finite, got {w.jump!r}")
             if kind is ScheduledVariance and (isinstance(w.state, bool) or not isinstance(w.state, (int, np.integer)) or not 0 <= w.state < n_states):
                 raise ConfigError(f"{label}.state", f"must be a variance state index in 0..{n_states - 1}, got {w.state!r}")
+            if math.isfinite(w.end_s) and math.ceil(w.start_s / dt - 1e-9) >= math.ceil(w.end_s / dt - 1e-9):
+                raise ConfigError(label, f"window [{w.start_s}, {w.end_s}) holds no sample at a period of {dt!r} s")
         for a, b in zip(windows, windows[1:]):
             if b.start_s < a.end_s:
                 raise ConfigError(label, f"windows [{a.start_s}, {a.end_s}) and [{b.start_s}, {b.end_s}) overlap")
-    for w in schedule:
-        if not isinstance(w, (ScheduledFailure, ScheduledVariance)):
-            raise ConfigError("schedule", f"entries must be ScheduledFailure or ScheduledVariance, got {type(w).__name__}")
 
 
 class ErrorSample(NamedTuple):
@@ -404,7 +416,7 @@ class SNSErrorModel:
             if failure_window is not None and not math.isnan(failure_window[2]):
                 m = failure_window[2]
             elif k == 0 or not self._lam:
-                m = t.jump_intensity * nm  # onset: m(k-1) + r n_m(k-1), with m(k-1) = 0
+                m = t.jump_intensity * nm + 0.0  # onset: m(k-1) + r n_m(k-1), with m(k-1) = 0 (+0.0: no -0.0 when r = 0)
             else:
                 m = self._m
         else:
@@ -519,6 +531,7 @@ def iter_simulate(
         given = ~np.isnan(forced_jump)
         candidate = nm[:n]
         candidate *= t.jump_intensity
+        candidate += 0.0  # as the streaming form: no -0.0 when r = 0
         candidate[given] = forced_jump[given][:, None]
         np.greater(lam[0], lam_prev, out=enters[0])
         np.greater(lam[1:], lam[:-1], out=enters[1:n])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -25,6 +26,13 @@ def failure_intervals(time_s: Sequence[float], failure: Sequence[int], sample_pe
 
 
 def plot_run(path: Path, title: str, time_s, true_mps, measured_mps, failure, state, variance_states, sample_period_s: float) -> None:
+    """Draw the run; on data matplotlib cannot draw it raises (ValueError, OverflowError...) quietly."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # overflow chatter on extreme data; the caller reports failures
+        _plot(path, title, time_s, true_mps, measured_mps, failure, state, variance_states, sample_period_s)
+
+
+def _plot(path: Path, title: str, time_s, true_mps, measured_mps, failure, state, variance_states, sample_period_s: float) -> None:
     import matplotlib
 
     matplotlib.use("Agg")  # files only; never a window

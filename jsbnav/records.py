@@ -91,12 +91,12 @@ class SamplesWriter:
             self._send()
 
     def _send(self) -> None:
-        data = b"".join(self._pending)
-        self._pending.clear()
-        # Ctrl-C or SIGTERM is held back until the block is written: a block cut in the middle
-        # would leave half a row in the pipe.
+        # Ctrl-C or SIGTERM is held back until the block is handed over: a block cut in the
+        # middle would leave half a row in the pipe, or rows counted but never written.
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
         try:
+            data = b"".join(self._pending)
+            self._pending.clear()
             self._helper.stdin.write(data)
             self._helper.stdin.flush()
         except (BrokenPipeError, OSError):

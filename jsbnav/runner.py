@@ -158,8 +158,8 @@ def run_scenario(
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(scenario)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise JsbnavError(f"{run_dir}: cannot create the run folder: {exc.strerror}") from None
+    except (OSError, ValueError) as exc:
+        raise JsbnavError(f"{str(run_dir)!r}: cannot create the run folder: {getattr(exc, 'strerror', None) or exc}") from None
     plot = scenario.output.plot if plot is None else plot
     params = scenario.ground_speed
     started = time.perf_counter()
@@ -170,75 +170,63 @@ def run_scenario(
         duration_s=scenario.flight.duration_s,
         jsbsim_output=scenario.flight.jsbsim_output,
     )
-    model = SNSErrorModel(params, scenario.seed, channel="ground_speed")
-    streamer = None
-    if scenario.mavlink.outputs or scenario.mavlink.writes_tlog:
-        try:
+    with flight:  # from here on, JSBSim's logger and scratch folder are given back whatever happens
+        model = SNSErrorModel(params, scenario.seed, channel="ground_speed")
+        streamer = None
+        if scenario.mavlink.outputs or scenario.mavlink.writes_tlog:
             streamer = Streamer(
                 scenario.mavlink, scenario.receiver, math.sqrt(params.variance_states[0]),
                 flight.info.receiver_rate_hz,
                 run_dir / TLOG_FILE if scenario.mavlink.writes_tlog else None,
                 warn or _warn_stderr,
             )
+        try:
+            writer = SamplesWriter(run_dir / SAMPLES_FILE)
         except BaseException:
-            flight.close()
+            if streamer is not None:
+                streamer.close()
             raise
-    stats = RunStats(sample_period_s=params.sample_period_s, n_states=len(params.variance_states))
-    writer = SamplesWriter(run_dir / SAMPLES_FILE)
-    expected = flight.expected_samples
-    meter = _Progress(progress, (expected - 1) / flight.info.receiver_rate_hz)
-    status, error_text, failure = "completed", None, None
-    pacing = _Pacing(realtime) if realtime is not None else None
-    try:
-        with flight, _sigterm_interrupts():
-            step, write, add = model.step, writer.write, stats.add
-            for truth in flight.samples():
-                error = step()
-                measured = truth.ground_speed_mps + error.error  # W_m(k) = W(k) + eps(k) (5)
-                if pacing is not None:
-                    pacing.wait(truth.time_s)
-                if streamer is not None:
-                    streamer.emit(writer.rows, truth, error)
-                    streamer.poll(truth.time_s)
-                write(truth, error, measured)
-                add(error)
-                if meter.stream is not None and not (writer.rows & 63):
-                    meter.update(truth.time_s)
-                if on_sample is not None:
-                    on_sample(writer.rows - 1)
-    except KeyboardInterrupt:
-        status, error_text = "interrupted", "interrupted by Ctrl-C (SIGINT)"
-        failure = RunInterrupted(error_text)
-    except RunInterrupted as exc:
-        status, error_text, failure = "interrupted", str(exc), exc
-    except FlightError as exc:
-        status, error_text, failure = "failed", str(exc), exc
-    finally:
-        writer.close()
-        meter.finish()
-        if streamer is not None:
-            streamer.close()
-    if stats.samples < writer.rows:
-        # A signal landed between writing the last row and counting it: count it, so that the
-        # summary describes exactly the table.
-        stats.add(error)
-    flown = time.perf_counter()
-    (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
-    (run_dir / JSBSIM_DIR / "jsbsim.log").write_text(flight.log.text(), encoding="utf-8")
-
-    plot_s = None
-    if plot and stats.samples >= 2 and status != "interrupted":
-        from .plot import plot_run
-
-        plot_started = time.perf_counter()
-        cols = read_samples(run_dir / SAMPLES_FILE)
-        plot_run(
-            run_dir / PLOT_FILE,
-            f"{scenario.name} (seed {scenario.seed})",
-            cols["time_s"], cols["true_ground_speed_mps"], cols["measured_ground_speed_mps"],
-            cols["failure_indicator"], cols["variance_state"], params.variance_states, params.sample_period_s,
-        )
-        plot_s = time.perf_counter() - plot_started
+        stats = RunStats(sample_period_s=params.sample_period_s, n_states=len(params.variance_states))
+        expected = flight.expected_samples
+        meter = _Progress(progress, (expected - 1) / flight.info.receiver_rate_hz)
+        status, error_text, failure = "completed", None, None
+        pacing = _Pacing(realtime) if realtime is not None else None
+        try:
+            with _sigterm_interrupts():
+                step, write, add = model.step, writer.write, stats.add
+                for truth in flight.samples():
+                    error = step()
+                    measured = truth.ground_speed_mps + error.error  # W_m(k) = W(k) + eps(k) (5)
+                    if pacing is not None:
+                        pacing.wait(truth.time_s)
+                    if streamer is not None:
+                        streamer.emit(writer.rows, truth, error)
+                        streamer.poll(truth.time_s)
+                    write(truth, error, measured)
+                    add(error)
+                    if meter.stream is not None and not (writer.rows & 63):
+                        meter.update(truth.time_s)
+                    if on_sample is not None:
+                        on_sample(writer.rows - 1)
+        except KeyboardInterrupt:
+            status, error_text = "interrupted", "interrupted by Ctrl-C (SIGINT)"
+            failure = RunInterrupted(error_text)
+        except RunInterrupted as exc:
+            status, error_text, failure = "interrupted", str(exc), exc
+        except FlightError as exc:
+            status, error_text, failure = "failed", str(exc), exc
+        finally:
+            meter.finish()
+            if streamer is not None:
+                streamer.close()
+            writer.close()
+        if stats.samples < writer.rows:
+            # A signal landed between writing the last row and counting it: count it, so that the
+            # summary describes exactly the table.
+            stats.add(error)
+        flown = time.perf_counter()
+        (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
+        (run_dir / JSBSIM_DIR / "jsbsim.log").write_text(flight.log.text(), encoding="utf-8")
 
     simulated_s = max(stats.samples - 1, 0) * params.sample_period_s
     flight_wall_s = flown - started
@@ -260,20 +248,40 @@ def run_scenario(
         "timing": {
             "flight_wall_s": flight_wall_s,
             "speedup_vs_real_time": simulated_s / flight_wall_s if flight_wall_s > 0 else None,
-            "plot_s": plot_s,
+            "plot_s": None,
             "realtime": pacing.summary() if pacing is not None else None,
         },
         "mavlink": streamer.summary() if streamer is not None else None,
         "files": {
             "samples": SAMPLES_FILE,
-            "plot": PLOT_FILE if plot_s is not None else None,
+            "plot": None,
             "jsbsim_log": f"{JSBSIM_DIR}/jsbsim.log",
             "telemetry_log": TLOG_FILE if streamer is not None and streamer.tlog is not None else None,
         },
         "versions": package_versions(),
         "command": sys.argv,
     }
-    write_json(run_dir / SUMMARY_FILE, summary)
+    write_json(run_dir / SUMMARY_FILE, summary)  # before the plot: nothing the plot does can lose it
+
+    if plot and stats.samples >= 2 and status != "interrupted":
+        from .plot import plot_run
+
+        plot_started = time.perf_counter()
+        cols = read_samples(run_dir / SAMPLES_FILE)
+        try:
+            plot_run(
+                run_dir / PLOT_FILE,
+                f"{scenario.name} (seed {scenario.seed})",
+                cols["time_s"], cols["true_ground_speed_mps"], cols["measured_ground_speed_mps"],
+                cols["failure_indicator"], cols["variance_state"], params.variance_states, params.sample_period_s,
+            )
+        except (ValueError, OverflowError, RuntimeError, MemoryError) as exc:  # matplotlib on extreme data
+            summary["files"]["plot_error"] = f"{type(exc).__name__}: {exc}"
+            (warn or _warn_stderr)(f"{run_dir / PLOT_FILE}: no plot ({type(exc).__name__}: {' '.join(str(exc).split())})")
+        else:
+            summary["timing"]["plot_s"] = time.perf_counter() - plot_started
+            summary["files"]["plot"] = PLOT_FILE
+        write_json(run_dir / SUMMARY_FILE, summary)
     if failure is not None:
         raise failure
     return RunResult(run_dir, summary)

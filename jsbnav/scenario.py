@@ -19,7 +19,7 @@ import numpy as np
 
 from . import markov
 from .errors import ConfigError, FlightError, ScenarioError
-from .flight import resolve_script
+from .flight import find_aircraft, read_script, resolve_script
 from .model import MarkovChainParams, NO_FAILURES, FIXED_VARIANCE, ScheduledFailure, ScheduledVariance, SNSErrorParams
 from .receiver import ReceiverConfig
 from .stream import MESSAGES, MavlinkConfig
@@ -150,21 +150,26 @@ class _Table:
             raise self.error(f"{key or 'the file'} must be a table, got {type(data).__name__}")
         self.data = data
         self.used: set[str] = set()
+        self.known: set[str] = set()  # every key asked for, present or not: the hints for typos
 
     def name(self, k: str) -> str:
-        return f"{self.key}.{k}" if self.key else k
+        shown = k if k.isidentifier() else repr(k)  # a key with a newline must not break the line
+        return f"{self.key}.{shown}" if self.key else shown
 
     def error(self, message: str) -> ScenarioError:
         return ScenarioError(f"{self.file}: {message}")
 
     def has(self, k: str) -> bool:
+        self.known.add(k)
         return k in self.data
 
     def raw(self, k: str, default: Any = None) -> Any:
         self.used.add(k)
+        self.known.add(k)
         return self.data.get(k, default)
 
     def table(self, k: str, required: bool = False) -> "_Table | None":
+        self.known.add(k)
         if k not in self.data:
             if required:
                 raise self.error(f"missing table [{self.name(k)}]")
@@ -178,6 +183,7 @@ class _Table:
         return [_Table(v, f"{self.name(k)}[{i}]", self.file) for i, v in enumerate(value)]
 
     def string(self, k: str, default: str | None = None, required: bool = False) -> str | None:
+        self.known.add(k)
         if k not in self.data:
             if required:
                 raise self.error(f"missing key {self.name(k)}")
@@ -185,6 +191,8 @@ class _Table:
         v = self.raw(k)
         if not isinstance(v, str):
             raise self.error(f"{self.name(k)} must be a string, got {v!r}")
+        if "\x00" in v:
+            raise self.error(f"{self.name(k)} must not contain a NUL character, got {v!r}")
         return v
 
     def boolean(self, k: str, default: bool) -> bool:
@@ -194,7 +202,8 @@ class _Table:
         return v
 
     def number(self, k: str, default: float | None = None, required: bool = False, minimum: float | None = None,
-               positive: bool = False, allow_inf: bool = False) -> float | None:
+               positive: bool = False, allow_inf: bool = False, maximum: float | None = None) -> float | None:
+        self.known.add(k)
         if k not in self.data:
             if required:
                 raise self.error(f"missing key {self.name(k)}")
@@ -209,9 +218,12 @@ class _Table:
             raise self.error(f"{self.name(k)} must be > 0, got {v!r}")
         if minimum is not None and v < minimum:
             raise self.error(f"{self.name(k)} must be >= {minimum:g}, got {v!r}")
+        if maximum is not None and v > maximum:
+            raise self.error(f"{self.name(k)} must be <= {maximum:g}, got {v!r}")
         return v
 
     def integer(self, k: str, default: int | None = None, required: bool = False, minimum: int | None = None) -> int | None:
+        self.known.add(k)
         if k not in self.data:
             if required:
                 raise self.error(f"missing key {self.name(k)}")
@@ -249,6 +261,7 @@ class _Table:
         return [[float(x) for x in row] for row in v]
 
     def exclusive(self, *keys: str) -> str | None:
+        self.known.update(keys)
         present = [k for k in keys if k in self.data]
         if len(present) > 1:
             raise self.error(f"give only one of {', '.join(self.name(k) for k in present)}")
@@ -258,7 +271,7 @@ class _Table:
         unknown = [k for k in self.data if k not in self.used]
         if unknown:
             k = unknown[0]
-            close = difflib.get_close_matches(k, list(self.used) or [], n=1)
+            close = difflib.get_close_matches(k, sorted(self.known), n=1)
             hint = f" (did you mean {self.name(close[0])}?)" if close else ""
             raise self.error(f"unknown key {self.name(k)}{hint}")
 
@@ -277,25 +290,32 @@ def load_scenario(path: str | Path) -> Scenario:
     except OSError as exc:
         raise ScenarioError(f"{label}: cannot read: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{label}: not valid TOML: {exc}") from None
+        raise ScenarioError(f"{label}: not valid TOML: {' '.join(str(exc).split())}") from None
+    except RecursionError:
+        raise ScenarioError(f"{label}: not valid TOML: nested too deeply") from None
     except UnicodeDecodeError:
         raise ScenarioError(f"{label}: not valid TOML: not UTF-8 text") from None
 
     top = _Table(data, "", label)
     meta = top.table("scenario") or _Table({}, "scenario", label)
     name = meta.string("name", default=path.stem)
+    if not name or "/" in name or "\\" in name or name in (".", ".."):
+        raise meta.error(f"{meta.name('name')} must be a plain name (it names the run folder), got {name!r}")
     description = meta.string("description", default="")
     seed = meta.integer("seed", default=0, minimum=0)
     meta.done()
 
     flight_t = top.table("flight", required=True)
     script_text = flight_t.string("script", required=True)
-    rate = flight_t.number("receiver_rate_hz", default=DEFAULT_RECEIVER_RATE_HZ, positive=True)
+    rate = flight_t.number("receiver_rate_hz", default=DEFAULT_RECEIVER_RATE_HZ, positive=True, maximum=10000.0)
     duration = flight_t.number("duration_s", positive=True)
     jsbsim_output = flight_t.boolean("jsbsim_output", False)
     flight_t.done()
     try:
         script = resolve_script(script_text, base_dir=path.resolve().parent)
+        info = read_script(script)
+        find_aircraft(info.aircraft, script)
+        info.steps_per_sample(rate)
     except FlightError as exc:
         raise ScenarioError(f"{label}: flight.script: {exc}") from None
     flight = FlightConfig(script, script_text, rate, duration, jsbsim_output)
@@ -307,6 +327,8 @@ def load_scenario(path: str | Path) -> Scenario:
 
     out_t = top.table("output") or _Table({}, "output", label)
     output = OutputConfig(dir=out_t.string("dir"), plot=out_t.boolean("plot", True))
+    if output.dir == "":
+        raise out_t.error(f"{out_t.name('dir')} must not be empty (leave it out for runs/NAME-seedSEED)")
     out_t.done()
     receiver = _receiver(top.table("receiver") or _Table({}, "receiver", label))
     mavlink = _mavlink(top.table("mavlink") or _Table({}, "mavlink", label), rate)
@@ -383,7 +405,7 @@ def _channel(t: _Table, dt: float, label: str) -> SNSErrorParams:
         raise var_t.error(f"{var_t.key} needs std_mps (standard deviations, m/s) or variance_m2ps2 (variances, (m/s)^2)")
     values = var_t.numbers(which, minimum=0.0)
     states = tuple(v * v for v in values) if which == "std_mps" else tuple(values)
-    states_key = f"{var_t.key}.{which}"
+    states_key = f"variance.{which}"  # below the channel table, like the model's field names
     variance_chain = _chain(var_t, len(states), dt, dwell_key="mean_dwell_s", default=FIXED_VARIANCE, states_key=states_key)
     var_t.done()
 
@@ -401,8 +423,14 @@ def _channel(t: _Table, dt: float, label: str) -> SNSErrorParams:
         end = w.number("end_s", required=True, allow_inf=True)
         if not end > start:
             raise w.error(f"{w.name('end_s')} must be > start_s ({start!r}), got {end!r}")
-        schedule.append(ScheduledFailure(start, end, w.number("jump_mps")))
+        jump_given = w.number("jump_mps")
         w.done()
+        if jump_given is None and jump == 0.0:
+            raise w.error(
+                f"{w.name('jump_mps')} is not given, so the jump would be drawn as r n_m (9), "
+                f"but {t.key}.failure.jump_std_mps is 0: give jump_mps, or jump_std_mps > 0"
+            )
+        schedule.append(ScheduledFailure(start, end, jump_given))
     for w in t.tables("scheduled_variance"):
         start = w.number("start_s", required=True, minimum=0.0)
         end = w.number("end_s", required=True, allow_inf=True)
@@ -410,7 +438,7 @@ def _channel(t: _Table, dt: float, label: str) -> SNSErrorParams:
             raise w.error(f"{w.name('end_s')} must be > start_s ({start!r}), got {end!r}")
         state = w.integer("state", required=True, minimum=0)
         if state >= len(states):
-            raise w.error(f"{w.name('state')} must be a variance state index in 0..{len(states) - 1} (0-based into {states_key}), got {state}")
+            raise w.error(f"{w.name('state')} must be a variance state index in 0..{len(states) - 1} (0-based into {t.key}.{states_key}), got {state}")
         schedule.append(ScheduledVariance(start, end, state))
         w.done()
     t.done()

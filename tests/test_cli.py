@@ -64,3 +64,96 @@ def test_python_dash_m_runs_the_default_scenario_in_a_real_process(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "cruise_mean_jump: 3001 samples over 300.0 s" in done.stdout
     assert "1 failure(s), 60.0 s failed" in done.stdout
+
+
+CRUISE = str(SCENARIOS / "scripts" / "c172x_cruise_box.xml")
+BAD_SCENARIOS = {
+    "tiny receiver rate": (MINIMAL.replace("duration_s = 20.0", "duration_s = 20.0\nreceiver_rate_hz = 1e-308"), "FDM steps"),
+    "rate off the FDM grid": (MINIMAL.replace("duration_s = 20.0", "duration_s = 20.0\nreceiver_rate_hz = 7.0"), "whole number"),
+    "denormal dwell time": (MINIMAL.replace("std_mps = [0.1]", "std_mps = [0.1, 0.2]\nmean_dwell_s = [5e-324, 1.0]"), "too short"),
+    "tiny dwell times": (MINIMAL.replace("std_mps = [0.1]", "std_mps = [0.1, 0.2]\nmean_dwell_s = [1e-160, 1e-160]"), "too short"),
+    "infinite variance": (MINIMAL.replace("std_mps = [0.1]", "std_mps = [1e200]"), "sns.ground_speed.variance.std_mps entry 0 must be a finite variance"),
+    "NUL in the run folder": (MINIMAL + '\n[output]\ndir = "a\\u0000b"\n', "must not contain a NUL"),
+    "a path as the name": ('[scenario]\nname = "../../x"\n' + MINIMAL, "scenario.name must be a plain name"),
+    "nested too deeply": ("x = " + "[" * 100000 + "]" * 100000 + "\n", "nested too deeply"),
+    "a key with a newline": (MINIMAL + '\n"evil\\nsecond" = 1\n', "'evil\\nsecond'"),
+    "unknown user's home": (MINIMAL.replace(CRUISE, "~nonexistentuser/x.xml"), "not found"),
+    "a typo gets a hint": (MINIMAL.replace("duration_s", "duraton_s"), "(did you mean flight.duration_s?)"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_SCENARIOS))
+def test_bad_scenarios_give_one_line_and_exit_1_never_a_traceback(name, write_scenario, capsys):
+    text, fragment = BAD_SCENARIOS[name]
+    path = write_scenario(text)
+    for command in ("validate", "run"):
+        assert main([command, str(path), "--out", str(path.parent / "r")] if command == "run" else [command, str(path)]) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("jsbnav: ") and fragment in err, err
+
+
+BAD_SCRIPTS = {
+    "zero dt": ('<run start="0.0" end="20" dt="0">', "<run dt=...> must be > 0 s"),
+    "negative dt": ('<run start="0.0" end="20" dt="-0.01">', "<run dt=...> must be > 0 s"),
+    "late start": ('<run start="5.0" end="20" dt="0.00833333333333333333">', "<run start=...> must be 0"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_SCRIPTS))
+def test_bad_scripts_are_caught_at_load_time(name, tmp_path, write_scenario, capsys):
+    run_tag, fragment = BAD_SCRIPTS[name]
+    script = tmp_path / "s.xml"
+    script.write_text(f'<runscript name="x"><use aircraft="c172x" initialize="reset01"/>{run_tag}</run></runscript>')
+    path = write_scenario(MINIMAL.replace(CRUISE, str(script)))
+    assert main(["validate", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and fragment in err, err
+
+
+def test_a_jsbsim_exception_mid_flight_is_one_line_and_keeps_the_rows(tmp_path, write_scenario, capsys):
+    script = tmp_path / "s.xml"
+    script.write_text(
+        '<runscript name="x"><use aircraft="c172x" initialize="reset01"/>'
+        '<run start="0.0" end="20" dt="0.00833333333333333333"><event name="bad">'
+        "<condition> nonsense/prop ge 0.0 </condition>"
+        '<set name="fcs/throttle-cmd-norm" value="1"/></event></run></runscript>'
+    )
+    path = write_scenario(MINIMAL.replace(CRUISE, str(script)))
+    assert main(["run", str(path), "--out", str(tmp_path / "r"), "--no-plot"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "JSBSim failed at t = 0.100 s" in err and "nonsense/prop does not exist" in err, err
+    import json
+
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["ground_truth"]["samples"] == 1
+
+
+def test_an_unplottable_run_still_writes_its_summary(tmp_path, write_scenario, capsys):
+    text = MINIMAL + "\n[sns.ground_speed.failure]\ntransition_matrix = [[0.5, 0.5], [0.5, 0.5]]\njump_std_mps = 1e308\n"
+    path = write_scenario(text)
+    assert main(["run", str(path), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    import json
+
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["status"] == "completed"
+    if summary["files"]["plot"] is None:  # matplotlib gave up on the data: said once, not fatal
+        assert err.count("\n") == 1 and "no plot" in err and "plot_error" in summary["files"]
+
+
+def test_validate_reports_a_reducible_failure_chain_with_its_initial_distribution(write_scenario, capsys):
+    text = MINIMAL + "\n[sns.ground_speed.failure]\ntransition_matrix = [[1.0, 0.0], [0.0, 1.0]]\ninitial_distribution = [0.5, 0.5]\njump_std_mps = 1.0\n"
+    assert main(["validate", str(write_scenario(text))]) == 0
+    assert "P(failed) = set by its initial distribution" in capsys.readouterr().out
+
+
+def test_the_table_is_the_same_in_another_process_with_another_hash_seed(tmp_path):
+    tables = []
+    for hash_seed in ("1", "2"):
+        env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONHASHSEED=hash_seed)
+        out = tmp_path / hash_seed
+        done = subprocess.run([sys.executable, "-m", "jsbnav", "run", str(SCENARIOS / "climb_variance_switching.toml"),
+                               "--out", str(out), "--no-plot", "--quiet"], capture_output=True, text=True, env=env, timeout=120)
+        assert done.returncode == 0, done.stderr
+        tables.append((out / "samples.csv").read_bytes())
+    assert tables[0] == tables[1]

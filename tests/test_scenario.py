@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from jsbnav.errors import ScenarioError
-from jsbnav.model import ScheduledFailure, ScheduledVariance
+from jsbnav.model import ScheduledFailure, ScheduledVariance, simulate
 from jsbnav.scenario import load_scenario
 
 from .conftest import MINIMAL, SCENARIOS
@@ -24,8 +24,15 @@ def test_there_are_three_scenarios_each_showing_something_different():
     by_name = {p.stem: load_scenario(p) for p in SCENARIOS.glob("*.toml")}
     jump = by_name["cruise_mean_jump"].ground_speed
     assert any(isinstance(w, ScheduledFailure) and w.jump == 3.0 for w in jump.schedule)
-    climb = by_name["climb_variance_switching"].ground_speed
+    climb_scenario = by_name["climb_variance_switching"]
+    climb = climb_scenario.ground_speed
     assert len(climb.variance_states) == 3 and any(isinstance(w, ScheduledVariance) for w in climb.schedule)
+    # With its own seed the chain switches on its own too, outside the forced window, through every state.
+    states = simulate(climb, 2001, 1, seed=climb_scenario.seed).variance_state[:, 0]
+    t = np.arange(2001) / 10.0
+    free = ~((t >= 120.0) & (t < 140.0))
+    switches = np.flatnonzero((np.diff(states) != 0) & free[1:] & free[:-1])
+    assert len(switches) >= 5 and set(states[free]) == {0, 1, 2}
     long = by_name["long_stochastic_failures"]
     assert long.ground_speed.stationary_failure_probability() > 0 and long.flight.duration_s is None
 
@@ -120,11 +127,14 @@ def test_schedule_is_validated(write_scenario):
     base = MINIMAL + "\n[[sns.ground_speed.scheduled_failure]]\n"
     expect(write_scenario, base + "start_s = 10.0\nend_s = 5.0\n", "scheduled_failure[0].end_s must be > start_s (10.0), got 5.0")
     expect(write_scenario, base + "start_s = 1.0\nend_s = 5.0\njump = 3\n", "unknown key sns.ground_speed.scheduled_failure[0].jump")
-    text = base + "start_s = 1.0\nend_s = 5.0\n\n[[sns.ground_speed.scheduled_failure]]\nstart_s = 4.0\nend_s = 6.0\n"
+    text = base + "start_s = 1.0\nend_s = 5.0\njump_mps = 1.0\n\n[[sns.ground_speed.scheduled_failure]]\nstart_s = 4.0\nend_s = 6.0\njump_mps = 2.0\n"
     expect(write_scenario, text, "scheduled_failure windows [1.0, 5.0) and [4.0, 6.0) overlap")
     text = MINIMAL + "\n[[sns.ground_speed.scheduled_variance]]\nstart_s = 1.0\nend_s = 5.0\nstate = 1\n"
     expect(write_scenario, text, "scheduled_variance[0].state must be a variance state index in 0..0")
-    load_scenario(write_scenario(MINIMAL + "\n[[sns.ground_speed.scheduled_failure]]\nstart_s = 1.0\nend_s = inf\n"))
+    load_scenario(write_scenario(MINIMAL + "\n[[sns.ground_speed.scheduled_failure]]\nstart_s = 1.0\nend_s = inf\njump_mps = 1.0\n"))
+    # A drawn jump needs a jump intensity, and a window must hold a sample: else the fault is invisible.
+    expect(write_scenario, base + "start_s = 1.0\nend_s = 5.0\n", "jump_mps is not given, so the jump would be drawn")
+    expect(write_scenario, base + "start_s = 1.01\nend_s = 1.02\njump_mps = 1.0\n", "window [1.01, 1.02) holds no sample")
 
 
 def test_types_are_checked(write_scenario):
