@@ -105,6 +105,7 @@ class StreamStats:
     sent: Counter = field(default_factory=Counter)
     received: Counter = field(default_factory=Counter)
     garbage_bytes: int = 0
+    speed_clamped_samples: int = 0  # W_m < 0 sent as 0 (near standstill)
     events: list[dict[str, Any]] = field(default_factory=list)
 
 
@@ -159,6 +160,7 @@ class Streamer:
         if self._home_alt_msl_m is None:
             self._home_alt_msl_m = truth.altitude_msl_m
         fix = make_fix(truth, error, self.receiver, self.nominal_std)
+        self.stats.speed_clamped_samples += fix.speed_clamped
         enc, every = self.encoder, self.every
         for name, n in every.items():
             if k % n:
@@ -211,6 +213,7 @@ class Streamer:
             "received": dict(self.stats.received),
             "garbage_bytes": self.stats.garbage_bytes,
             "clamped": dict(self.encoder.clamped),
+            "speed_clamped_samples": self.stats.speed_clamped_samples,
             "link_events": self.stats.events,
             "links": [{"url": l.url, "bytes_sent": l.bytes_sent, "bytes_received": l.bytes_received} for l in self.links],
         }

@@ -206,3 +206,103 @@ def test_rates_must_divide_the_receiver_rate(write_scenario):
         load_scenario(write_scenario(MINIMAL + '\n[mavlink]\noutputs = ["udpout:127.0.0.1:14550"]\n[mavlink.rates_hz]\nGPS_RAW_INT = 3\n'))
     s = load_scenario(write_scenario(MINIMAL + '\n[mavlink]\nprofile = "px4"\n[mavlink.rates_hz]\nHIL_GPS = 5\nHEARTBEAT = 0\n'))
     assert s.mavlink.decimation(10.0) == {"SYSTEM_TIME": 10, "HIL_GPS": 2}
+
+
+def test_accuracy_follows_the_variance_state_when_asked_and_truth_can_be_switched_off(tmp_path, write_scenario):
+    text = MINIMAL.replace("std_mps = [0.1]", "std_mps = [0.1, 0.5]\ntransition_matrix = [[0.9, 0.1], [0.1, 0.9]]")
+    text += "\n[receiver]\naccuracy_follows_variance = true\n\n[mavlink]\nground_truth = false\n"
+    port = free_port(socket.SOCK_STREAM)
+    proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl")
+    scenario = load_scenario(write_scenario(text)).with_mavlink([f"tcp:127.0.0.1:{port}"])
+    result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lambda line: None)
+    msgs = received(proc, tmp_path / "rx.jsonl")
+    cols = read_samples(result.samples_path)
+    raw = by_type(msgs, "GPS_RAW_INT")
+    assert [r["vel_acc"] for r in raw] == [round(math.sqrt(v) * 1e3) for v in cols["variance_m2ps2"]]
+    assert {r["vel_acc"] for r in raw} == {100, 500}
+    assert not by_type(msgs, "NAMED_VALUE_FLOAT") and {m["comp"] for m in msgs} == {1}
+
+
+def test_negative_measured_speed_on_the_ground_is_sent_as_zero_and_counted(tmp_path, write_scenario):
+    # c1723 waits on the runway at W = 0 for 3 s: xi makes W_m negative half of the time.
+    text = MINIMAL.replace(str(REPO / "scenarios" / "scripts" / "c172x_cruise_box.xml"), "scripts/c1723.xml").replace("duration_s = 20.0", "duration_s = 2.0")
+    text += '\n[mavlink]\ntlog = true\n'
+    result = run_scenario(load_scenario(write_scenario(text)), tmp_path / "run", plot=False)
+    cols = read_samples(result.samples_path)
+    negative = sum(1 for w in cols["measured_ground_speed_mps"] if w < 0)
+    assert negative > 0 and result.summary["mavlink"]["speed_clamped_samples"] == negative
+    log = mavutil.mavlink_connection(str(result.run_dir / "telemetry.tlog"), dialect="common")
+    vel = []
+    while (m := log.recv_match(type="GPS_RAW_INT")) is not None:
+        vel.append(m.vel)
+    assert vel == [round(max(w, 0.0) * 100) for w in cols["measured_ground_speed_mps"]]
+
+
+def test_a_tcp_consumer_that_leaves_and_comes_back_is_served_again(tmp_path, write_scenario):
+    port = free_port(socket.SOCK_STREAM)
+    scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 12.0")))
+    scenario = scenario.with_mavlink([f"tcp:127.0.0.1:{port}"])
+    lines = []
+    peers = {}
+
+    def churn(k):
+        if k == 0:
+            peers["first"] = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "first.jsonl")
+        elif k == 30:  # 3 s of flight: the consumer dies
+            peers["first"].kill()
+            peers["first"].wait()
+        elif k == 60:  # 6 s: a new one listens on the same port
+            peers["second"] = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "second.jsonl")
+
+    result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=3.0, warn=lines.append, on_sample=churn)
+    second = by_type(received(peers["second"], tmp_path / "second.jsonl"), "GPS_RAW_INT")
+    assert result.summary["status"] == "completed"
+    assert second and second[-1]["time_usec"] == round((START + 12.0) * 1e6)
+    assert second[0]["time_usec"] > round((START + 6.0) * 1e6)
+    assert any("reconnecting" in line for line in lines) and lines[-1].endswith(": connected"), lines
+    assert len(lines) <= 4  # each problem once: refused at first, lost, (refused while down), connected
+
+
+def test_jsbnav_as_a_tcp_server_serves_a_late_client(tmp_path, write_scenario):
+    port = free_port(socket.SOCK_STREAM)
+    scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 6.0")))
+    scenario = scenario.with_mavlink([f"tcpin:127.0.0.1:{port}"])
+    lines = []
+    peers = {}
+
+    def connect_late(k):
+        if k == 20:
+            peers["client"] = start_receiver(f"tcp:127.0.0.1:{port}", tmp_path / "rx.jsonl", "--reply")
+
+    result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=3.0, warn=lines.append, on_sample=connect_late)
+    raw = by_type(received(peers["client"], tmp_path / "rx.jsonl"), "GPS_RAW_INT")
+    assert raw and raw[-1]["time_usec"] == round((START + 6.0) * 1e6)
+    assert lines[0] == f"tcpin:127.0.0.1:{port}: no client connected yet; nothing is sent until one does"
+    assert result.summary["mavlink"]["received"].get("HEARTBEAT", 0) >= 1
+    assert result.summary["mavlink"]["garbage_bytes"] > 0
+
+
+def test_sigterm_while_streaming_keeps_table_and_telemetry_log_whole(tmp_path, write_scenario):
+    import signal
+
+    port = free_port()
+    path = write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 60.0"))
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jsbnav", "run", str(path), "--out", str(out), "--quiet", "--no-plot",
+         "--mavlink", f"udpout:127.0.0.1:{port}", "--realtime", "10"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    cols = read_samples(out / "samples.csv")
+    log = mavutil.mavlink_connection(str(out / "telemetry.tlog"), dialect="common")
+    times = []
+    while (m := log.recv_match(type="GPS_RAW_INT")) is not None:
+        times.append(m.time_usec)
+    assert 5 < len(cols["time_s"]) < 601
+    assert times == [round((START + t) * 1e6) for t in cols["time_s"]]
+    assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"

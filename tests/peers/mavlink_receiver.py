@@ -26,13 +26,21 @@ def main() -> int:
     ap.add_argument("--reply", action="store_true")
     a = ap.parse_args()
     conn = mavutil.mavlink_connection(a.url, source_system=255, source_component=190, dialect="common")
+
+    def peer_gone():  # mavutil's TCP client would reconnect for ever; a consumer that lost its source stops
+        raise EOFError
+
+    conn.handle_eof = conn.handle_disconnect = peer_gone
     print("ready", flush=True)
     last = None
     replied = False
     deadline = time.monotonic() + 120
     with open(a.out, "w") as out:
         while time.monotonic() < deadline:
-            msg = conn.recv_match(blocking=True, timeout=0.2)
+            try:
+                msg = conn.recv_match(blocking=True, timeout=0.2)
+            except EOFError:
+                break
             if msg is None:
                 if last is not None and time.monotonic() - last > a.idle_s:
                     break
