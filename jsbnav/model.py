@@ -109,6 +109,21 @@ class MarkovChainParams:
     def n_states(self) -> int:
         return len(self.transition_matrix)
 
+    @classmethod
+    def from_dwell_times(cls, mean_dwell_s, sample_period_s: float, jump_matrix=None,
+                         initial_distribution=None) -> "MarkovChainParams":
+        """A chain given by the mean time in each state, discretised exactly for the sample period
+        (:func:`jsbnav.markov.transition_matrix_from_dwell_times`)."""
+        matrix = markov.transition_matrix_from_dwell_times(mean_dwell_s, sample_period_s, "mean_dwell_s", jump_matrix)
+        return cls(tuple(map(tuple, matrix.tolist())), initial_distribution)
+
+    @classmethod
+    def failures(cls, mean_time_between_failures_s: float, mean_time_to_recover_s: float, sample_period_s: float,
+                 initial_distribution=None) -> "MarkovChainParams":
+        """The failure chain (7) from its mean normal stretch and mean failure, in seconds."""
+        return cls.from_dwell_times((mean_time_between_failures_s, mean_time_to_recover_s), sample_period_s,
+                                    initial_distribution=initial_distribution)
+
 
 NO_FAILURES = MarkovChainParams(((1.0, 0.0), (1.0, 0.0)))
 """A failure chain that never fails and leaves a (scheduled) failure at once."""

@@ -661,3 +661,14 @@ def test_invalid_run_arguments_raise_config_error_naming_the_argument(kwargs, fi
 def test_zero_steps_give_an_empty_trace():
     trace = simulate(make_params(), 0, 3, seed=0)
     assert trace.n_steps == 0 and trace.error.shape == (0, 3)
+
+
+def test_chains_from_dwell_times_for_library_users():
+    from jsbnav.model import MarkovChainParams
+
+    chain = MarkovChainParams.failures(600.0, 30.0, 0.1)
+    a, b = 1 / 600.0, 1 / 30.0
+    p01 = a / (a + b) * (1 - np.exp(-(a + b) * 0.1))
+    assert chain.transition_matrix[0][1] == pytest.approx(p01, rel=1e-12)
+    three = MarkovChainParams.from_dwell_times((40.0, 15.0, 8.0), 0.1)
+    assert three.n_states == 3 and all(abs(sum(row) - 1.0) < 1e-12 for row in three.transition_matrix)

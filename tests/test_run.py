@@ -180,3 +180,21 @@ def test_progress_is_shown_on_a_terminal(tmp_path):
     os.close(leader)
     assert proc.returncode == 0
     assert b"\r  t = " in seen and b"/ 3600.0 s" in seen and b"x real time" in seen
+
+
+def test_the_summary_counts_what_the_table_holds_for_a_stochastic_flight(tmp_path):
+    scenario = load_scenario(SCENARIOS / "climb_variance_switching.toml")
+    text = (SCENARIOS / "climb_variance_switching.toml").read_text()
+    text += "\n[sns.ground_speed.failure]\nmean_time_between_failures_s = 40.0\nmean_time_to_recover_s = 5.0\njump_std_mps = 2.0\n"
+    path = tmp_path / "climb_failing.toml"
+    path.write_text(text)  # its script is found in JSBSim's bundled data from anywhere
+    result = run_scenario(load_scenario(path), tmp_path / "run", plot=False)
+    cols = read_samples(result.samples_path)
+    lam = np.array(cols["failure_indicator"])
+    onsets = int(lam[0]) + int(np.sum((lam[1:] == 1) & (lam[:-1] == 0)))
+    gt = result.summary["ground_truth"]
+    assert onsets >= 2 and gt["failures"] == onsets
+    assert gt["time_failed_s"] == pytest.approx(lam.sum() * 0.1)
+    states = np.bincount(cols["variance_state"], minlength=3)
+    assert [o["samples"] for o in gt["variance_state_occupancy"]] == states.tolist()
+    assert scenario.seed == result.summary["seed"]
