@@ -5,11 +5,15 @@ everything else the simulation loop does per sample together, and JSBSim holds t
 while it runs. So the loop only packs each row into 8-byte binary fields (a fraction of a
 microsecond) and a helper process, on the other core, formats and writes them:
 
-    python -m jsbnav._csvwriter PATH   < packed rows on stdin
+    python -m jsbnav._csvwriter PATH [TLOG CONFIG.json SUMMARY.json]   < packed rows on stdin
+
+With the three extra paths it also writes the run's telemetry log from the same rows (a run
+that streams live writes its log itself, with what it really sent and received).
 
 The helper ignores SIGINT and SIGTERM (Ctrl-C reaches the whole process group): it writes every
 row it was sent and exits when its input closes, so an interrupted run keeps its table whole.
-This module imports nothing heavy, so the helper starts in a few tens of milliseconds.
+This module imports nothing heavy unless asked for the telemetry log, so the helper starts in a
+few tens of milliseconds.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from __future__ import annotations
 import signal
 import struct
 import sys
+from pathlib import Path
 
 # (name, struct code, text format), in the table's order. "d": a double written with repr (the
 # shortest text that reads back to the same double); "B"/"?": small integers and flags.
@@ -54,19 +59,60 @@ def format_rows(packed: bytes) -> str:
     return "".join([fmt % row for row in ROW.iter_unpack(packed)])
 
 
+class _TelemetryLog:
+    """The run's telemetry log when nothing streams live: the helper encodes every row's messages
+    exactly as a streaming run would send them (jsbnav.stream, loaded only for this)."""
+
+    def __init__(self, tlog_path: str, config_path: str, summary_path: str):
+        import json
+
+        from .flight import TruthSample
+        from .model import ErrorSample
+        from .receiver import ReceiverConfig
+        from .stream import MavlinkConfig, Streamer
+
+        with open(config_path, encoding="utf-8") as fh:
+            c = json.load(fh)
+        m = c["mavlink"]
+        mavlink = MavlinkConfig(**{**m, "outputs": tuple(m["outputs"]), "rates_hz": tuple(tuple(r) for r in m["rates_hz"])})
+        self._streamer = Streamer(mavlink, ReceiverConfig(**c["receiver"]), c["nominal_speed_std_mps"],
+                                  c["receiver_rate_hz"], Path(tlog_path), report=lambda line: None)
+        self._truth, self._error = TruthSample, ErrorSample
+        self._summary_path = summary_path
+        self.k = 0
+
+    def add(self, packed: bytes) -> None:
+        truth, error, emit = self._truth, self._error, self._streamer.emit
+        for (t, w, _measured, eps, lam, m, state, theta, xi, f_sched, v_sched,
+             vn, ve, vd, course, lat, lon, alt, alt_msl) in ROW.iter_unpack(packed):
+            emit(self.k, truth(t, w, vn, ve, vd, course, lat, lon, alt, alt_msl),
+                 error(lam, m, state, theta, xi, eps, f_sched, v_sched))
+            self.k += 1
+
+    def close(self) -> None:
+        import json
+
+        self._streamer.close()
+        with open(self._summary_path, "w", encoding="utf-8") as fh:
+            json.dump(self._streamer.summary(), fh)
+
+
 def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    if len(argv) != 1:
-        print("usage: python -m jsbnav._csvwriter PATH < packed rows", file=sys.stderr)
+    if len(argv) not in (1, 4):
+        print("usage: python -m jsbnav._csvwriter PATH [TLOG CONFIG.json SUMMARY.json] < packed rows", file=sys.stderr)
         return 2
     source = sys.stdin.buffer
     pending = b""
+    telemetry = None
     with open(argv[0], "w", encoding="ascii", newline="\n") as out:
         out.write(HEADER)
         out.flush()
+        if len(argv) == 4:
+            telemetry = _TelemetryLog(*argv[1:])
         while True:
-            chunk = source.read1(ROW.size * ROWS_PER_READ) if hasattr(source, "read1") else source.read(ROW.size * ROWS_PER_READ)
+            chunk = source.read1(ROW.size * ROWS_PER_READ)
             if not chunk:
                 break
             pending += chunk
@@ -74,7 +120,11 @@ def main(argv: list[str]) -> int:
             if whole:
                 out.write(format_rows(pending[:whole]))
                 out.flush()  # a reader (or a crash) sees every row the run has handed over
+                if telemetry is not None:
+                    telemetry.add(pending[:whole])
                 pending = pending[whole:]
+    if telemetry is not None:
+        telemetry.close()
     if pending:
         print(f"jsbnav._csvwriter: input ended inside a row ({len(pending)} of {ROW.size} bytes)", file=sys.stderr)
         return 1

@@ -41,6 +41,7 @@ GPS_LEAP_SECONDS = 18  # GPS - UTC since 2017-01-01
 SECONDS_PER_WEEK = 604800
 
 _U16_UNKNOWN = 65535  # UINT16_MAX: "unknown" in GPS_RAW_INT and HIL_GPS
+_F32_MAX = 3.4028234663852886e38  # the largest finite float32
 
 
 def _pack(message, mav: mavlink2.MAVLink) -> bytes:
@@ -74,14 +75,24 @@ class Encoder:
 
     # -- quantisation -------------------------------------------------------------------------
     def _int(self, value: float, lo: int, hi: int, field: str) -> int:
-        q = round(value)
-        if q < lo:
-            self.clamped[field] += 1
-            return lo
-        if q > hi:
+        if value >= hi + 0.5:  # before rounding: an infinite value cannot be rounded
             self.clamped[field] += 1
             return hi
-        return q
+        if not value > lo - 0.5:  # below the range, or nan
+            self.clamped[field] += 1
+            return lo
+        q = round(value)
+        return hi if q > hi else lo if q < lo else q
+
+    def _f32(self, value: float, field: str) -> float:
+        """A float32 field: values beyond its range are clamped and counted (struct would refuse them)."""
+        if value > _F32_MAX:
+            self.clamped[field] += 1
+            return _F32_MAX
+        if value < -_F32_MAX:
+            self.clamped[field] += 1
+            return -_F32_MAX
+        return value
 
     def _time_us(self, t_s: float) -> int:
         return round((self.start_unix_s + t_s) * 1e6)
@@ -135,15 +146,15 @@ class Encoder:
             fix_type=q.fix_type,
             lat=self._int(fix.latitude_deg * 1e7, -900000000, 900000000, "GPS_INPUT.lat"),
             lon=self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, "GPS_INPUT.lon"),
-            alt=fix.altitude_msl_m,
-            hdop=q.hdop,
-            vdop=q.vdop,
-            vn=fix.v_north_mps,
-            ve=fix.v_east_mps,
-            vd=fix.v_down_mps,
-            speed_accuracy=fix.speed_accuracy_mps,
-            horiz_accuracy=q.horizontal_accuracy_m,
-            vert_accuracy=q.vertical_accuracy_m,
+            alt=self._f32(fix.altitude_msl_m, "GPS_INPUT.alt"),
+            hdop=self._f32(q.hdop, "GPS_INPUT.hdop"),
+            vdop=self._f32(q.vdop, "GPS_INPUT.vdop"),
+            vn=self._f32(fix.v_north_mps, "GPS_INPUT.vn"),
+            ve=self._f32(fix.v_east_mps, "GPS_INPUT.ve"),
+            vd=self._f32(fix.v_down_mps, "GPS_INPUT.vd"),
+            speed_accuracy=self._f32(fix.speed_accuracy_mps, "GPS_INPUT.speed_accuracy"),
+            horiz_accuracy=self._f32(q.horizontal_accuracy_m, "GPS_INPUT.horiz_accuracy"),
+            vert_accuracy=self._f32(q.vertical_accuracy_m, "GPS_INPUT.vert_accuracy"),
             satellites_visible=q.satellites,
             yaw=0,
         ), self._mav)
@@ -188,7 +199,7 @@ class Encoder:
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         values = (float(error.failure_indicator), error.mean_jump, float(error.variance_state), error.error)
         return [
-            _pack(mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode("ascii"), value), self._truth)
+            _pack(mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode("ascii"), self._f32(value, f"NAMED_VALUE_FLOAT.{name}")), self._truth)
             for name, value in zip(TRUTH_NAMES, values)
         ]
 

@@ -9,6 +9,7 @@ same bytes. Rows are handed to a formatting helper process as they come (see
 
 from __future__ import annotations
 
+import fcntl
 import json
 import math
 import os
@@ -29,6 +30,7 @@ __all__ = ["SAMPLE_COLUMNS", "SamplesWriter", "RunStats", "write_json", "read_sa
 
 _PACKAGE_PARENT = str(Path(__file__).resolve().parent.parent)
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+_F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)  # Linux
 
 SAMPLE_COLUMNS: tuple[tuple[str, bool], ...] = tuple((name, fmt == "%d") for name, _, fmt in COLUMNS)
 """(name, is_integer) of each column of samples.csv, in order."""
@@ -43,7 +45,8 @@ class SamplesWriter:
     safe to call twice. A helper that fails is a :class:`~jsbnav.errors.JsbnavError`.
     """
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, telemetry: tuple[Path, Path, Path] | None = None):
+        """``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too."""
         self.path = path
         self.rows = 0
         try:
@@ -54,13 +57,18 @@ class SamplesWriter:
         self._pending: list[bytes] = []
         try:
             self._helper: subprocess.Popen | None = subprocess.Popen(
-                [sys.executable, "-m", "jsbnav._csvwriter", str(path.resolve())],
+                [sys.executable, "-m", "jsbnav._csvwriter", str(path.resolve()),
+                 *(str(Path(p).resolve()) for p in telemetry or ())],
                 stdin=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 cwd=_PACKAGE_PARENT,  # so that -m finds this jsbnav, installed or not
             )
         except OSError as exc:
             raise JsbnavError(f"{path}: cannot start the table writer: {exc.strerror}") from None
+        try:  # room for ~9000 rows: the loop runs on while the helper starts up (it imports pymavlink)
+            fcntl.fcntl(self._helper.stdin.fileno(), _F_SETPIPE_SZ, 1 << 20)
+        except OSError:
+            pass  # a smaller pipe only means the loop may wait for the helper at the start
 
     def write(self, truth: TruthSample, error: ErrorSample, measured_mps: float) -> None:
         self._pending.append(

@@ -1,15 +1,18 @@
 """``jsbnav run``: fly a scenario, corrupt its truth with the error model, write the run folder.
 
 The run folder holds ``samples.csv`` (one row per receiver sample, :mod:`jsbnav.records`),
-``summary.json``, ``ground_speed.png``, ``jsbsim/`` (JSBSim's own log and output files) and, when
-the run streams MAVLink (:mod:`jsbnav.stream`), ``telemetry.tlog``.
+``summary.json``, ``ground_speed.png``, ``jsbsim/`` (JSBSim's own log and output files) and
+``telemetry.tlog`` (:mod:`jsbnav.stream`): written by this process when it streams live, by the
+table's helper process otherwise.
 Whatever stops a run (the end of the script, Ctrl-C or SIGTERM, a JSBSim divergence), the rows
 recorded so far and a summary saying how it ended are written before the error goes up.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.metadata
+import json
 import math
 import platform
 import signal
@@ -172,16 +175,26 @@ def run_scenario(
     )
     with flight:  # from here on, JSBSim's logger and scratch folder are given back whatever happens
         model = SNSErrorModel(params, scenario.seed, channel="ground_speed")
+        nominal_std_mps = math.sqrt(params.variance_states[0])
         streamer = None
-        if scenario.mavlink.outputs or scenario.mavlink.writes_tlog:
+        offline_log = None
+        if scenario.mavlink.outputs:  # live: this process sends, and logs what it sent and received
             streamer = Streamer(
-                scenario.mavlink, scenario.receiver, math.sqrt(params.variance_states[0]),
-                flight.info.receiver_rate_hz,
+                scenario.mavlink, scenario.receiver, nominal_std_mps, flight.info.receiver_rate_hz,
                 run_dir / TLOG_FILE if scenario.mavlink.writes_tlog else None,
                 warn or _warn_stderr,
             )
+        elif scenario.mavlink.writes_tlog:  # nothing live: the table's helper encodes the log, on the other core
+            offline_log = (run_dir / TLOG_FILE, run_dir / JSBSIM_DIR / ".telemetry-config.json", run_dir / JSBSIM_DIR / ".telemetry-summary.json")
+            (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
+            write_json(offline_log[1], {
+                "mavlink": dataclasses.asdict(scenario.mavlink),
+                "receiver": dataclasses.asdict(scenario.receiver),
+                "nominal_speed_std_mps": nominal_std_mps,
+                "receiver_rate_hz": flight.info.receiver_rate_hz,
+            })
         try:
-            writer = SamplesWriter(run_dir / SAMPLES_FILE)
+            writer = SamplesWriter(run_dir / SAMPLES_FILE, telemetry=offline_log)
         except BaseException:
             if streamer is not None:
                 streamer.close()
@@ -225,6 +238,11 @@ def run_scenario(
             # summary describes exactly the table.
             stats.add(error)
         flown = time.perf_counter()
+        mavlink_summary = streamer.summary() if streamer is not None else None
+        if offline_log is not None:
+            mavlink_summary = json.loads(offline_log[2].read_text(encoding="utf-8"))
+            for helper_file in offline_log[1:]:
+                helper_file.unlink()
         (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
         (run_dir / JSBSIM_DIR / "jsbsim.log").write_text(flight.log.text(), encoding="utf-8")
 
@@ -251,12 +269,12 @@ def run_scenario(
             "plot_s": None,
             "realtime": pacing.summary() if pacing is not None else None,
         },
-        "mavlink": streamer.summary() if streamer is not None else None,
+        "mavlink": mavlink_summary,
         "files": {
             "samples": SAMPLES_FILE,
             "plot": None,
             "jsbsim_log": f"{JSBSIM_DIR}/jsbsim.log",
-            "telemetry_log": TLOG_FILE if streamer is not None and streamer.tlog is not None else None,
+            "telemetry_log": TLOG_FILE if scenario.mavlink.writes_tlog else None,
         },
         "versions": package_versions(),
         "command": sys.argv,

@@ -377,7 +377,7 @@ def _mavlink(t: _Table, receiver_rate_hz: float) -> MavlinkConfig:
             start_time_utc=t.string("start_time_utc", MavlinkConfig.start_time_utc),
             ground_truth=t.boolean("ground_truth", True),
             rates_hz=tuple(rates),
-            tlog=t.boolean("tlog", None) if t.has("tlog") else None,
+            tlog=t.boolean("tlog", True),
         )
         config.decimation(receiver_rate_hz)
     except ConfigError as exc:

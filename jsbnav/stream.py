@@ -61,7 +61,7 @@ class MavlinkConfig:
     start_time_utc: str = DEFAULT_START_UTC
     ground_truth: bool = True
     rates_hz: tuple[tuple[str, float], ...] = ()  # overrides of the profile's rates
-    tlog: bool | None = None  # None: write the log when there are outputs
+    tlog: bool = True  # every run writes telemetry.tlog unless this is false
 
     def __post_init__(self):
         if self.profile not in PROFILES:
@@ -79,7 +79,7 @@ class MavlinkConfig:
 
     @property
     def writes_tlog(self) -> bool:
-        return bool(self.outputs) if self.tlog is None else self.tlog
+        return self.tlog
 
     def decimation(self, receiver_rate_hz: float) -> dict[str, int]:
         """Message -> send on every n-th receiver sample; messages turned off are left out."""

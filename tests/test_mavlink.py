@@ -109,3 +109,10 @@ def test_a_tlog_round_trips_through_mavutil(tmp_path, enc):
     assert len(got) == len(sent) == 50 * 6
     assert got[-1] == ("NAMED_VALUE_FLOAT", pytest.approx(START + 4.9))
     assert sum(1 for t, _ in got if t == "GPS_RAW_INT") == 50
+
+
+def test_float32_fields_are_clamped_and_counted_too(enc):
+    sample = ErrorSample(1, 1e308, 0, 0.01, 0.0, 1e308, False, False)
+    values = [decode(p).value for p in enc.ground_truth(1.0, sample)]
+    assert values[1] == values[3] == pytest.approx(3.4028234663852886e38)
+    assert enc.clamped == {"NAMED_VALUE_FLOAT.gt_mean": 1, "NAMED_VALUE_FLOAT.gt_error": 1}
