@@ -7,17 +7,18 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
 from . import __version__
 from .errors import JsbnavError, RunInterrupted
-from .flight import PROJECT_AIRCRAFT_DIR, available_aircraft
+from .flight import PROJECT_AIRCRAFT_DIR, available_aircraft, data_dir
 from .scenario import load_scenario
 
 __all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
 
-SCENARIOS_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS_DIR = data_dir("scenarios")
 DEFAULT_SCENARIO = SCENARIOS_DIR / "cruise_mean_jump.toml"
 
 EXIT_ERROR = 1
@@ -32,7 +33,7 @@ def _parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="fly a scenario and write its run folder")
     run.add_argument("scenario", nargs="?", type=Path, default=DEFAULT_SCENARIO,
-                     help=f"scenario file (default: {DEFAULT_SCENARIO.relative_to(SCENARIOS_DIR.parent)})")
+                     help="scenario file (default: the bundled scenarios/cruise_mean_jump.toml)")
     run.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
     run.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
     run.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
@@ -145,6 +146,10 @@ def main(argv: list[str] | None = None) -> int:
     handler = {"run": _cmd_run, "validate": _cmd_validate, "list": _cmd_list}[args.command]
     try:
         return handler(args)
+    except BrokenPipeError:  # `jsbnav list | head`: the reader has all it wanted
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so that the interpreter's final flush stays quiet
+        return 0
     except KeyboardInterrupt:
         print("jsbnav: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -31,7 +31,15 @@ __all__ = [
     "available_aircraft",
 ]
 
-PROJECT_AIRCRAFT_DIR = Path(__file__).resolve().parent.parent / "aircraft_configs"
+def data_dir(name: str) -> Path:
+    """A folder the project ships (``scenarios``, ``aircraft_configs``): inside the installed
+    package, or at the top of the repository when running from a checkout (editable install)."""
+    here = Path(__file__).resolve().parent
+    installed = here / name
+    return installed if installed.is_dir() else here.parent / name
+
+
+PROJECT_AIRCRAFT_DIR = data_dir("aircraft_configs")
 """Aircraft of this project; searched before JSBSim's bundled aircraft."""
 
 WHOLE_STEPS_TOLERANCE = 1e-9  # relative: how far a receiver period may be from whole FDM steps

@@ -157,3 +157,26 @@ def test_the_table_is_the_same_in_another_process_with_another_hash_seed(tmp_pat
         assert done.returncode == 0, done.stderr
         tables.append((out / "samples.csv").read_bytes())
     assert tables[0] == tables[1]
+
+
+def test_output_into_a_closed_pipe_is_not_a_traceback():
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "list"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    proc.stdout.close()  # like `jsbnav list | head -0`: closed long before jsbnav has imported and writes
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=30) == 0 and "Traceback" not in err, err
+
+
+def test_an_installed_copy_carries_and_finds_its_bundled_scenarios(tmp_path):
+    target = tmp_path / "site"
+    build = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(REPO)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert build.returncode == 0, build.stderr
+    assert (target / "jsbnav" / "scenarios" / "scripts" / "c172x_cruise_box.xml").is_file()
+    probe = subprocess.run(
+        [sys.executable, "-c", "from jsbnav.flight import data_dir; print(data_dir('scenarios'))"],
+        capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(target)), cwd=tmp_path, timeout=60,
+    )
+    assert probe.stdout.strip() == str(target / "jsbnav" / "scenarios"), probe.stderr
