@@ -155,6 +155,7 @@ class _TcpClient(Link):
         self._sock: socket.socket | None = None
         self._connected = False
         self._next_try = 0.0
+        self._out = _StreamOut()
         self._connect()
 
     def _connect(self) -> None:
@@ -191,6 +192,7 @@ class _TcpClient(Link):
         if self._sock is not None:
             self._sock.close()
         self._sock, self._connected = None, False
+        self._out.clear()  # a new connection starts at a packet boundary
         self._next_try = self._clock() + self.RETRY_S
         self.problem("down", message)
 
@@ -198,10 +200,10 @@ class _TcpClient(Link):
         if not self._ready():
             return
         try:
-            self._sock.sendall(data)  # non-blocking: a full buffer raises
-            self.bytes_sent += len(data)
-        except BlockingIOError:
-            self.problem("full", "peer is not reading; dropping data")
+            if self._out.push(self._sock, data):
+                self.bytes_sent += len(data)
+            else:
+                self.problem("full", "peer is not reading; dropping whole packets")
         except OSError as exc:
             self._drop(f"connection lost ({exc.strerror}); reconnecting")
 
@@ -241,6 +243,7 @@ class _TcpServer(Link):
             self._server.close()
             raise LinkError(f"{url}: cannot listen: {exc.strerror}") from None
         self._clients: list[socket.socket] = []
+        self._out: dict[socket.socket, _StreamOut] = {}
 
     def _accept(self) -> None:
         while True:
@@ -251,7 +254,14 @@ class _TcpServer(Link):
             client.setblocking(False)
             client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._clients.append(client)
+            self._out[client] = _StreamOut()
             self.recovered("no-client")
+
+    def _remove(self, client: socket.socket) -> None:
+        self._clients.remove(client)
+        self._out.pop(client, None)
+        client.close()
+        self.problem("left", "a client left")
 
     def send(self, data: bytes) -> None:
         self._accept()
@@ -260,14 +270,12 @@ class _TcpServer(Link):
             return
         for client in list(self._clients):
             try:
-                client.sendall(data)
-                self.bytes_sent += len(data)
-            except BlockingIOError:
-                self.problem("full", "a client is not reading; dropping data")
+                if self._out[client].push(client, data):
+                    self.bytes_sent += len(data)
+                else:
+                    self.problem("full", "a client is not reading; dropping whole packets")
             except OSError:
-                self._clients.remove(client)
-                client.close()
-                self.problem("left", "a client left")
+                self._remove(client)
 
     def receive(self) -> bytes:
         self._accept()
@@ -280,9 +288,7 @@ class _TcpServer(Link):
             except OSError:
                 data = b""
             if not data:
-                self._clients.remove(client)
-                client.close()
-                self.problem("left", "a client left")
+                self._remove(client)
                 continue
             chunks.append(data)
         data = b"".join(chunks)
@@ -327,6 +333,38 @@ class _Mavutil(Link):
 
     def close(self) -> None:
         self._conn.close()
+
+
+class _StreamOut:
+    """Outgoing bytes of one TCP connection, sent without blocking and never cut inside a packet.
+
+    What the socket does not take now waits here; past ``LIMIT`` (the peer is not reading) new
+    packets are dropped whole, so the peer's parser never sees half a message.
+    """
+
+    LIMIT = 1 << 20
+
+    def __init__(self):
+        self._buffer = bytearray()
+
+    def push(self, sock: socket.socket, data: bytes) -> bool:
+        """Queue ``data`` and send what the socket takes; False when ``data`` was dropped."""
+        dropped = len(self._buffer) + len(data) > self.LIMIT
+        if not dropped:
+            self._buffer += data
+        self.flush(sock)
+        return not dropped
+
+    def flush(self, sock: socket.socket) -> None:
+        while self._buffer:
+            try:
+                n = sock.send(self._buffer)
+            except BlockingIOError:
+                return
+            del self._buffer[:n]  # OSError (peer gone) goes to the caller
+
+    def clear(self) -> None:
+        self._buffer.clear()
 
 
 def _writable(sock: socket.socket) -> bool:
