@@ -5,10 +5,11 @@ everything else the simulation loop does per sample together, and JSBSim holds t
 while it runs. So the loop only packs each row into 8-byte binary fields (a fraction of a
 microsecond) and a helper process, on the other core, formats and writes them:
 
-    python -m jsbnav._csvwriter PATH [TLOG CONFIG.json SUMMARY.json]   < packed rows on stdin
+    python -m jsbnav._csvwriter PATH [--channels CH,...] [--tlog TLOG CONFIG.json SUMMARY.json]   < rows
 
-With the three extra paths it also writes the run's telemetry log from the same rows (a run
-that streams live writes its log itself, with what it really sent and received).
+``--channels`` names the extra channels whose columns follow the ground-speed ones. With
+``--tlog`` it also writes the run's telemetry log from the same rows (a run that streams live
+writes its log itself, with what it really sent and received).
 
 The helper ignores SIGINT and SIGTERM (Ctrl-C reaches the whole process group): it writes every
 row it was sent and exits when its input closes, so an interrupted run keeps its table whole.
@@ -22,6 +23,8 @@ import signal
 import struct
 import sys
 from pathlib import Path
+
+from .channels import CHANNELS, Channel
 
 # (name, struct code, text format), in the table's order. "d": a double written with repr (the
 # shortest text that reads back to the same double); "B"/"?": small integers and flags.
@@ -46,24 +49,49 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("true_altitude_m", "d", "%r"),
     ("true_altitude_msl_m", "d", "%r"),
 )
+INTEGER_SUFFIXES = ("failure_indicator", "variance_state", "failure_scheduled", "variance_scheduled")
 
-ROW = struct.Struct("<" + "".join(code for _, code, _ in COLUMNS))
-HEADER = ",".join(name for name, _, _ in COLUMNS) + "\n"
-ROW_FORMAT = ",".join(fmt for _, _, fmt in COLUMNS) + "\n"
+
+def channel_columns(c: Channel) -> tuple[tuple[str, str, str], ...]:
+    """The columns an extra channel adds: its measured value, then its error with every label."""
+    u, n = c.unit, c.name
+    return (
+        (f"measured_{c.corrupts}", "d", "%r"),
+        (f"{n}_error_{u}", "d", "%r"),
+        (f"{n}_failure_indicator", "B", "%d"),
+        (f"{n}_mean_jump_{u}", "d", "%r"),
+        (f"{n}_variance_state", "B", "%d"),
+        (f"{n}_variance_{c.squared}", "d", "%r"),
+        (f"{n}_fluctuation_{u}", "d", "%r"),
+        (f"{n}_failure_scheduled", "?", "%d"),
+        (f"{n}_variance_scheduled", "?", "%d"),
+    )
+
+
+class Layout:
+    """The table's columns for a run with these extra channels (beyond ground speed), and their packing."""
+
+    def __init__(self, extra_channels: tuple[str, ...] = ()):
+        self.extra_channels = tuple(extra_channels)
+        self.columns = COLUMNS + tuple(col for name in self.extra_channels for col in channel_columns(CHANNELS[name]))
+        self.row = struct.Struct("<" + "".join(code for _, code, _ in self.columns))
+        self.header = ",".join(name for name, _, _ in self.columns) + "\n"
+        self.row_format = ",".join(fmt for _, _, fmt in self.columns) + "\n"
+
+    def format_rows(self, packed: bytes) -> str:
+        """CSV lines for a whole number of packed rows."""
+        fmt = self.row_format
+        return "".join([fmt % row for row in self.row.iter_unpack(packed)])
+
+
 ROWS_PER_READ = 512
-
-
-def format_rows(packed: bytes) -> str:
-    """CSV lines for a whole number of packed rows."""
-    fmt = ROW_FORMAT
-    return "".join([fmt % row for row in ROW.iter_unpack(packed)])
 
 
 class _TelemetryLog:
     """The run's telemetry log when nothing streams live: the helper encodes every row's messages
     exactly as a streaming run would send them (jsbnav.stream, loaded only for this)."""
 
-    def __init__(self, tlog_path: str, config_path: str, summary_path: str):
+    def __init__(self, layout: Layout, tlog_path: str, config_path: str, summary_path: str):
         import json
 
         from .flight import TruthSample
@@ -78,15 +106,21 @@ class _TelemetryLog:
         self._streamer = Streamer(mavlink, ReceiverConfig(**c["receiver"]), c["nominal_speed_std_mps"],
                                   c["receiver_rate_hz"], Path(tlog_path), report=lambda line: None)
         self._truth, self._error = TruthSample, ErrorSample
+        self._layout = layout
         self._summary_path = summary_path
         self.k = 0
 
     def add(self, packed: bytes) -> None:
-        truth, error, emit = self._truth, self._error, self._streamer.emit
-        for (t, w, _measured, eps, lam, m, state, theta, xi, f_sched, v_sched,
-             vn, ve, vd, course, lat, lon, alt, alt_msl) in ROW.iter_unpack(packed):
-            emit(self.k, truth(t, w, vn, ve, vd, course, lat, lon, alt, alt_msl),
-                 error(lam, m, state, theta, xi, eps, f_sched, v_sched))
+        truth_sample, error_sample, emit = self._truth, self._error, self._streamer.emit
+        extras = self._layout.extra_channels
+        for row in self._layout.row.iter_unpack(packed):
+            (t, w, _measured, eps, lam, m, state, theta, xi, f_sched, v_sched,
+             vn, ve, vd, course, lat, lon, alt, alt_msl) = row[:19]
+            errors = {"ground_speed": error_sample(lam, m, state, theta, xi, eps, f_sched, v_sched)}
+            for i, name in enumerate(extras):
+                e_eps, e_lam, e_m, e_state, e_theta, e_xi, e_f, e_v = row[20 + 9 * i: 28 + 9 * i]
+                errors[name] = error_sample(e_lam, e_m, e_state, e_theta, e_xi, e_eps, e_f, e_v)
+            emit(self.k, truth_sample(t, w, vn, ve, vd, course, lat, lon, alt, alt_msl), errors)
             self.k += 1
 
     def close(self) -> None:
@@ -100,25 +134,31 @@ class _TelemetryLog:
 def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    if len(argv) not in (1, 4):
-        print("usage: python -m jsbnav._csvwriter PATH [TLOG CONFIG.json SUMMARY.json] < packed rows", file=sys.stderr)
-        return 2
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m jsbnav._csvwriter", description="packed rows on stdin -> CSV (and a .tlog)")
+    ap.add_argument("path")
+    ap.add_argument("--channels", default="", help="extra channels, comma-separated, in the table's order")
+    ap.add_argument("--tlog", nargs=3, metavar=("TLOG", "CONFIG", "SUMMARY"))
+    a = ap.parse_args(argv)
+    layout = Layout(tuple(c for c in a.channels.split(",") if c))
     source = sys.stdin.buffer
     pending = b""
     telemetry = None
-    with open(argv[0], "w", encoding="ascii", newline="\n") as out:
-        out.write(HEADER)
+    size = layout.row.size
+    with open(a.path, "w", encoding="ascii", newline="\n") as out:
+        out.write(layout.header)
         out.flush()
-        if len(argv) == 4:
-            telemetry = _TelemetryLog(*argv[1:])
+        if a.tlog:
+            telemetry = _TelemetryLog(layout, *a.tlog)
         while True:
-            chunk = source.read1(ROW.size * ROWS_PER_READ)
+            chunk = source.read1(size * ROWS_PER_READ)
             if not chunk:
                 break
             pending += chunk
-            whole = len(pending) - len(pending) % ROW.size
+            whole = len(pending) - len(pending) % size
             if whole:
-                out.write(format_rows(pending[:whole]))
+                out.write(layout.format_rows(pending[:whole]))
                 out.flush()  # a reader (or a crash) sees every row the run has handed over
                 if telemetry is not None:
                     telemetry.add(pending[:whole])
@@ -126,7 +166,7 @@ def main(argv: list[str]) -> int:
     if telemetry is not None:
         telemetry.close()
     if pending:
-        print(f"jsbnav._csvwriter: input ended inside a row ({len(pending)} of {ROW.size} bytes)", file=sys.stderr)
+        print(f"jsbnav._csvwriter: input ended inside a row ({len(pending)} of {size} bytes)", file=sys.stderr)
         return 1
     return 0
 

@@ -14,15 +14,18 @@ NAMED_VALUE_FLOAT messages (:data:`TRUTH_NAMES`), so a test can be scored from t
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Mapping
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from .channels import CHANNELS, GROUND_SPEED
 from .model import ErrorSample
 from .receiver import Fix, ReceiverConfig
 
 __all__ = [
     "TRUTH_COMPONENT_ID",
     "TRUTH_NAMES",
+    "TRUTH_FIELDS",
     "GPS_EPOCH_UNIX_S",
     "GPS_LEAP_SECONDS",
     "gps_week_and_ms",
@@ -30,12 +33,13 @@ __all__ = [
 ]
 
 TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER1  # 25: jsbnav's ground-truth component
-TRUTH_NAMES = {
-    "gt_lambda": "failure indicator lambda(k), 0 or 1 (7)",
-    "gt_mean": "mean jump m(k) of the ground-speed error, m/s (9)",
-    "gt_vstate": "variance state index, 0-based (10)",
-    "gt_error": "ground-speed error eps(k), m/s (7)",
+TRUTH_FIELDS = {
+    "lambda": "failure indicator lambda(k), 0 or 1 (7)",
+    "mean": "mean jump m(k) of the channel's error, in its unit (9)",
+    "vstate": "variance state index, 0-based (10)",
+    "error": "the channel's error eps(k), in its unit (7)",
 }
+TRUTH_NAMES = {f"{GROUND_SPEED.truth_prefix}_{k}": v for k, v in TRUTH_FIELDS.items()}  # ground speed: gt_lambda ...
 GPS_EPOCH_UNIX_S = 315964800  # 1980-01-06T00:00:00Z
 GPS_LEAP_SECONDS = 18  # GPS - UTC since 2017-01-01
 SECONDS_PER_WEEK = 604800
@@ -195,13 +199,18 @@ class Encoder:
             hdg=_U16_UNKNOWN,  # the receiver has no heading
         ), self._mav)
 
-    def ground_truth(self, t_s: float, error: ErrorSample) -> list[bytes]:
+    def ground_truth(self, t_s: float, errors: Mapping[str, ErrorSample]) -> list[bytes]:
+        """Four NAMED_VALUE_FLOAT per channel, named PREFIX_lambda, _mean, _vstate, _error."""
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
-        values = (float(error.failure_indicator), error.mean_jump, float(error.variance_state), error.error)
-        return [
-            _pack(mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode("ascii"), self._f32(value, f"NAMED_VALUE_FLOAT.{name}")), self._truth)
-            for name, value in zip(TRUTH_NAMES, values)
-        ]
+        packets = []
+        for channel, error in errors.items():
+            prefix = CHANNELS[channel].truth_prefix
+            values = (float(error.failure_indicator), error.mean_jump, float(error.variance_state), error.error)
+            for field, value in zip(TRUTH_FIELDS, values):
+                name = f"{prefix}_{field}"
+                message = mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode("ascii"), self._f32(value, f"NAMED_VALUE_FLOAT.{name}"))
+                packets.append(_pack(message, self._truth))
+        return packets
 
     def _cdeg(self, course_deg: float) -> int:
         q = round(course_deg * 100.0) % 36000  # 359.996 deg rounds to 36000, which is 0

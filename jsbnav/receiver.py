@@ -1,7 +1,8 @@
 """What the SNS receiver reports: the truth corrupted by the channels' errors, as one fix.
 
-Only ground speed has an error model so far (5); position and vertical speed pass through from the
-truth. The measured ground speed W_m goes into the horizontal velocity along the true course,
+Ground speed always has an error model (5); vertical speed and altitude take theirs when the
+scenario gives one (:mod:`jsbnav.channels`), and otherwise, like the horizontal position, pass
+through from the truth. The measured ground speed W_m goes into the horizontal velocity along the true course,
 vn = W_m cos(course), ve = W_m sin(course), so that every velocity field of every message agrees
 with W_m. A receiver never reports a negative speed: where W_m < 0 (near standstill) the fix
 carries 0 and ``speed_clamped`` says so; the samples table keeps the model's W_m.
@@ -14,6 +15,7 @@ the speed accuracy follows the current variance state instead.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -55,28 +57,33 @@ class Fix(NamedTuple):
     speed_clamped: bool
 
 
-def make_fix(truth: TruthSample, error: ErrorSample, config: ReceiverConfig, nominal_speed_std_mps: float) -> Fix:
-    measured = truth.ground_speed_mps + error.error  # W_m(k) = W(k) + eps(k) (5)
+def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: ReceiverConfig, nominal_speed_std_mps: float) -> Fix:
+    """The fix for one sample; ``errors`` maps channel names to their error samples."""
+    speed_error = errors["ground_speed"]
+    measured = truth.ground_speed_mps + speed_error.error  # W_m(k) = W(k) + eps(k) (5)
     clamped = measured < 0.0
     speed = 0.0 if clamped else measured
     course = truth.course_deg * DEG_TO_RAD
     if config.accuracy_follows_variance:
-        accuracy = math.sqrt(error.variance)
+        accuracy = math.sqrt(speed_error.variance)
     elif config.speed_accuracy_mps is not None:
         accuracy = config.speed_accuracy_mps
     else:
         accuracy = nominal_speed_std_mps
+    vertical = errors.get("vertical_speed")
+    altitude = errors.get("altitude")
+    altitude_error = altitude.error if altitude is not None else 0.0
     return Fix(
         truth.time_s,
         truth.latitude_deg,
         truth.longitude_deg,
-        truth.altitude_msl_m,
-        truth.altitude_m,
+        truth.altitude_msl_m + altitude_error,
+        truth.altitude_m + altitude_error,
         speed,
         truth.course_deg,
         speed * math.cos(course),
         speed * math.sin(course),
-        truth.v_down_mps,
+        truth.v_down_mps + vertical.error if vertical is not None else truth.v_down_mps,
         accuracy,
         clamped,
     )

@@ -16,12 +16,13 @@ import os
 import signal
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ._csvwriter import COLUMNS, ROW
+from ._csvwriter import COLUMNS, INTEGER_SUFFIXES, Layout
+from .channels import CHANNELS
 from .errors import JsbnavError
 from .flight import TruthSample
 from .model import ErrorSample
@@ -33,7 +34,7 @@ _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)  # Linux
 
 SAMPLE_COLUMNS: tuple[tuple[str, bool], ...] = tuple((name, fmt == "%d") for name, _, fmt in COLUMNS)
-"""(name, is_integer) of each column of samples.csv, in order."""
+"""(name, is_integer) of the columns every samples.csv has, in order; extra channels add theirs after."""
 
 ROWS_PER_SEND = 256  # rows packed before they go to the helper: 25.6 s of data at 10 Hz
 
@@ -45,20 +46,24 @@ class SamplesWriter:
     safe to call twice. A helper that fails is a :class:`~jsbnav.errors.JsbnavError`.
     """
 
-    def __init__(self, path: Path, telemetry: tuple[Path, Path, Path] | None = None):
-        """``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too."""
+    def __init__(self, path: Path, extra_channels: tuple[str, ...] = (), telemetry: tuple[Path, Path, Path] | None = None):
+        """``extra_channels``: channels beyond ground speed whose columns follow;
+        ``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too."""
         self.path = path
         self.rows = 0
+        self._extra = tuple((name, CHANNELS[name].corrupts) for name in extra_channels)
         try:
             path.open("w").close()  # fail here, clearly, rather than in the helper
         except OSError as exc:
             raise JsbnavError(f"{path}: cannot write the samples table: {exc.strerror}") from None
-        self._pack = ROW.pack
+        self._pack = Layout(extra_channels).row.pack
         self._pending: list[bytes] = []
+        options = ["--channels", ",".join(extra_channels)] if extra_channels else []
+        if telemetry:
+            options += ["--tlog", *(str(Path(p).resolve()) for p in telemetry)]
         try:
             self._helper: subprocess.Popen | None = subprocess.Popen(
-                [sys.executable, "-m", "jsbnav._csvwriter", str(path.resolve()),
-                 *(str(Path(p).resolve()) for p in telemetry or ())],
+                [sys.executable, "-m", "jsbnav._csvwriter", str(path.resolve()), *options],
                 stdin=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 cwd=_PACKAGE_PARENT,  # so that -m finds this jsbnav, installed or not
@@ -70,7 +75,13 @@ class SamplesWriter:
         except OSError:
             pass  # a smaller pipe only means the loop may wait for the helper at the start
 
-    def write(self, truth: TruthSample, error: ErrorSample, measured_mps: float) -> None:
+    def write(self, truth: TruthSample, errors: Mapping[str, ErrorSample], measured_mps: float) -> None:
+        error = errors["ground_speed"]
+        extra = []
+        for name, corrupts in self._extra:
+            e = errors[name]
+            extra += (getattr(truth, corrupts) + e.error, e.error, e.failure_indicator, e.mean_jump, e.variance_state,
+                      e.variance, e.fluctuation, e.failure_scheduled, e.variance_scheduled)
         self._pending.append(
             self._pack(
                 truth.time_s,
@@ -92,6 +103,7 @@ class SamplesWriter:
                 truth.longitude_deg,
                 truth.altitude_m,
                 truth.altitude_msl_m,
+                *extra,
             )
         )
         self.rows += 1
@@ -161,7 +173,7 @@ class RunStats:
         self.state_samples[error.variance_state] += 1
         self.samples += 1
 
-    def summary(self, variance_states: Sequence[float]) -> dict[str, Any]:
+    def summary(self, variance_states: Sequence[float], unit: str = "mps") -> dict[str, Any]:
         n = max(self.samples, 1)
         return {
             "samples": self.samples,
@@ -173,7 +185,7 @@ class RunStats:
             "variance_state_occupancy": [
                 {
                     "state": i,
-                    "std_mps": math.sqrt(v),
+                    f"std_{unit}": math.sqrt(v),
                     "samples": c,
                     "time_s": c * self.sample_period_s,
                     "fraction": c / n,
@@ -197,8 +209,8 @@ def read_samples(path: Path) -> dict[str, list[float]]:
     with Path(path).open(encoding="ascii") as fh:
         header = fh.readline().rstrip("\n").split(",")
         columns: dict[str, list[float]] = {name: [] for name in header}
-        kinds = dict(SAMPLE_COLUMNS)
+        integer = [name.endswith(INTEGER_SUFFIXES) for name in header]
         for line in fh:
-            for name, text in zip(header, line.rstrip("\n").split(",")):
-                columns[name].append(int(text) if kinds.get(name) else float(text))
+            for name, is_int, text in zip(header, integer, line.rstrip("\n").split(",")):
+                columns[name].append(int(text) if is_int else float(text))
     return columns

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from . import __version__
+from .channels import CHANNELS, GROUND_SPEED
 from .errors import FlightError, JsbnavError, RunInterrupted
 from .flight import Flight
 from .model import SNSErrorModel
@@ -174,7 +175,9 @@ def run_scenario(
         jsbsim_output=scenario.flight.jsbsim_output,
     )
     with flight:  # from here on, JSBSim's logger and scratch folder are given back whatever happens
-        model = SNSErrorModel(params, scenario.seed, channel="ground_speed")
+        # One model per channel, each with its own random streams (the channel name is in their seed).
+        models = {name: SNSErrorModel(p, scenario.seed, channel=name) for name, p in scenario.sns.items()}
+        extra_channels = tuple(name for name in scenario.sns if name != GROUND_SPEED.name)
         nominal_std_mps = math.sqrt(params.variance_states[0])
         streamer = None
         offline_log = None
@@ -194,29 +197,32 @@ def run_scenario(
                 "receiver_rate_hz": flight.info.receiver_rate_hz,
             })
         try:
-            writer = SamplesWriter(run_dir / SAMPLES_FILE, telemetry=offline_log)
+            writer = SamplesWriter(run_dir / SAMPLES_FILE, extra_channels, telemetry=offline_log)
         except BaseException:
             if streamer is not None:
                 streamer.close()
             raise
-        stats = RunStats(sample_period_s=params.sample_period_s, n_states=len(params.variance_states))
+        stats = {name: RunStats(sample_period_s=p.sample_period_s, n_states=len(p.variance_states)) for name, p in scenario.sns.items()}
         expected = flight.expected_samples
         meter = _Progress(progress, (expected - 1) / flight.info.receiver_rate_hz)
         status, error_text, failure = "completed", None, None
         pacing = _Pacing(realtime) if realtime is not None else None
         try:
             with _sigterm_interrupts():
-                step, write, add = model.step, writer.write, stats.add
+                steps = tuple((name, m.step) for name, m in models.items())
+                adds = tuple((name, s.add) for name, s in stats.items())
+                write = writer.write
                 for truth in flight.samples():
-                    error = step()
-                    measured = truth.ground_speed_mps + error.error  # W_m(k) = W(k) + eps(k) (5)
+                    errors = {name: step() for name, step in steps}
+                    measured = truth.ground_speed_mps + errors["ground_speed"].error  # W_m(k) = W(k) + eps(k) (5)
                     if pacing is not None:
                         pacing.wait(truth.time_s)
                     if streamer is not None:
-                        streamer.emit(writer.rows, truth, error)
+                        streamer.emit(writer.rows, truth, errors)
                         streamer.poll(truth.time_s)
-                    write(truth, error, measured)
-                    add(error)
+                    write(truth, errors, measured)
+                    for name, add in adds:
+                        add(errors[name])
                     if meter.stream is not None and not (writer.rows & 63):
                         meter.update(truth.time_s)
                     if on_sample is not None:
@@ -233,10 +239,11 @@ def run_scenario(
             if streamer is not None:
                 streamer.close()
             writer.close()
-        if stats.samples < writer.rows:
-            # A signal landed between writing the last row and counting it: count it, so that the
-            # summary describes exactly the table.
-            stats.add(error)
+        for name, s in stats.items():
+            if s.samples < writer.rows:
+                # A signal landed between writing the last row and counting it: count it, so that
+                # the summary describes exactly the table.
+                s.add(errors[name])
         flown = time.perf_counter()
         mavlink_summary = streamer.summary() if streamer is not None else None
         if offline_log is not None:
@@ -246,7 +253,8 @@ def run_scenario(
         (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
         (run_dir / JSBSIM_DIR / "jsbsim.log").write_text(flight.log.text(), encoding="utf-8")
 
-    simulated_s = max(stats.samples - 1, 0) * params.sample_period_s
+    speed_stats = stats[GROUND_SPEED.name]
+    simulated_s = max(speed_stats.samples - 1, 0) * params.sample_period_s
     flight_wall_s = flown - started
     summary = {
         "status": status,
@@ -262,7 +270,10 @@ def run_scenario(
             "fdm_steps_per_sample": flight.info.steps_per_sample,
             "samples_expected": expected,
         },
-        "ground_truth": stats.summary(params.variance_states),
+        "ground_truth": speed_stats.summary(params.variance_states),
+        "ground_truth_other_channels": {
+            name: stats[name].summary(scenario.sns[name].variance_states, CHANNELS[name].unit) for name in extra_channels
+        },
         "timing": {
             "flight_wall_s": flight_wall_s,
             "speedup_vs_real_time": simulated_s / flight_wall_s if flight_wall_s > 0 else None,
@@ -281,7 +292,7 @@ def run_scenario(
     }
     write_json(run_dir / SUMMARY_FILE, summary)  # before the plot: nothing the plot does can lose it
 
-    if plot and stats.samples >= 2 and status != "interrupted":
+    if plot and speed_stats.samples >= 2 and status != "interrupted":
         from .plot import plot_run
 
         plot_started = time.perf_counter()

@@ -19,15 +19,15 @@ import numpy as np
 
 from . import markov
 from .errors import ConfigError, FlightError, ScenarioError
+from .channels import CHANNELS, GROUND_SPEED, Channel
 from .flight import find_aircraft, read_script, resolve_script
 from .model import MarkovChainParams, NO_FAILURES, FIXED_VARIANCE, ScheduledFailure, ScheduledVariance, SNSErrorParams
 from .receiver import ReceiverConfig
 from .stream import MESSAGES, MavlinkConfig
 
-__all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "DEFAULT_RECEIVER_RATE_HZ", "CHANNELS"]
+__all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "DEFAULT_RECEIVER_RATE_HZ"]
 
 DEFAULT_RECEIVER_RATE_HZ = 10.0
-CHANNELS = ("ground_speed",)  # channels with an error model; position and vertical speed come later
 
 
 @dataclass(frozen=True)
@@ -52,10 +52,14 @@ class Scenario:
     description: str
     seed: int
     flight: FlightConfig
-    ground_speed: SNSErrorParams
+    sns: dict[str, SNSErrorParams]  # channel name -> its error model; ground_speed always, first
     output: OutputConfig
     receiver: ReceiverConfig = ReceiverConfig()
     mavlink: MavlinkConfig = MavlinkConfig()
+
+    @property
+    def ground_speed(self) -> SNSErrorParams:
+        return self.sns[GROUND_SPEED.name]
 
     def with_seed(self, seed: int) -> "Scenario":
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -78,7 +82,6 @@ class Scenario:
 
     def resolved(self) -> dict[str, Any]:
         """The scenario as the run uses it: paths resolved, chains as per-step matrices."""
-        p = self.ground_speed
         return {
             "file": str(self.path),
             "name": self.name,
@@ -91,7 +94,7 @@ class Scenario:
                 "duration_s": self.flight.duration_s,
                 "jsbsim_output": self.flight.jsbsim_output,
             },
-            "sns": {"ground_speed": _params_dict(p)},
+            "sns": {name: _params_dict(p, CHANNELS[name]) for name, p in self.sns.items()},
             "output": {"dir": self.output.dir, "plot": self.output.plot},
             "receiver": dataclasses.asdict(self.receiver),
             "mavlink": {**dataclasses.asdict(self.mavlink), "rates_hz": dict(self.mavlink.rates_hz),
@@ -99,17 +102,17 @@ class Scenario:
         }
 
 
-def _params_dict(p: SNSErrorParams) -> dict[str, Any]:
+def _params_dict(p: SNSErrorParams, c: Channel) -> dict[str, Any]:
     pv = np.array(p.variance_chain.transition_matrix)
     pf = np.array(p.failure_chain.transition_matrix)
     return {
         "sample_period_s": p.sample_period_s,
         "tau_s": p.tau_s,
         "f": p.f,
-        "initial_error_mps": p.initial_fluctuation,
+        f"initial_error_{c.unit}": p.initial_fluctuation,
         "variance": {
-            "variance_m2ps2": list(p.variance_states),
-            "std_mps": [math.sqrt(v) for v in p.variance_states],
+            f"variance_{c.squared}": list(p.variance_states),
+            f"std_{c.unit}": [math.sqrt(v) for v in p.variance_states],
             "transition_matrix": pv.tolist(),
             "initial_distribution": list(p.variance_chain.initial_distribution) if p.variance_chain.initial_distribution else None,
             "stationary_distribution": _maybe_stationary(pv),
@@ -118,10 +121,10 @@ def _params_dict(p: SNSErrorParams) -> dict[str, Any]:
             "transition_matrix": pf.tolist(),
             "initial_distribution": list(p.failure_chain.initial_distribution) if p.failure_chain.initial_distribution else None,
             "stationary_distribution": _maybe_stationary(pf),
-            "jump_std_mps": p.jump_intensity,
+            f"jump_std_{c.unit}": p.jump_intensity,
         },
         "scheduled_failure": [
-            {"start_s": w.start_s, "end_s": _json_time(w.end_s), "jump_mps": w.jump} for w in p.schedule if isinstance(w, ScheduledFailure)
+            {"start_s": w.start_s, "end_s": _json_time(w.end_s), f"jump_{c.unit}": w.jump} for w in p.schedule if isinstance(w, ScheduledFailure)
         ],
         "scheduled_variance": [
             {"start_s": w.start_s, "end_s": _json_time(w.end_s), "state": w.state} for w in p.schedule if isinstance(w, ScheduledVariance)
@@ -320,10 +323,13 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{label}: flight.script: {exc}") from None
     flight = FlightConfig(script, script_text, rate, duration, jsbsim_output)
 
-    sns = top.table("sns", required=True)
-    gs = sns.table("ground_speed", required=True)
-    ground_speed = _channel(gs, 1.0 / rate, label)
-    sns.done()
+    sns_t = top.table("sns", required=True)
+    sns = {}
+    for channel in CHANNELS.values():
+        t = sns_t.table(channel.name, required=channel is GROUND_SPEED)
+        if t is not None:
+            sns[channel.name] = _channel(t, 1.0 / rate, label, channel)
+    sns_t.done()
 
     out_t = top.table("output") or _Table({}, "output", label)
     output = OutputConfig(dir=out_t.string("dir"), plot=out_t.boolean("plot", True))
@@ -333,7 +339,7 @@ def load_scenario(path: str | Path) -> Scenario:
     receiver = _receiver(top.table("receiver") or _Table({}, "receiver", label))
     mavlink = _mavlink(top.table("mavlink") or _Table({}, "mavlink", label), rate)
     top.done()
-    return Scenario(path, name, description, seed, flight, ground_speed, output, receiver, mavlink)
+    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink)
 
 
 def _receiver(t: _Table) -> ReceiverConfig:
@@ -386,25 +392,18 @@ def _mavlink(t: _Table, receiver_rate_hz: float) -> MavlinkConfig:
     return config
 
 
-# Model field names -> the scenario keys they come from (below the channel table).
-_MODEL_FIELD_KEYS = {
-    "failure.jump_std": "failure.jump_std_mps",
-    "initial_error": "initial_error_mps",
-    "scheduled_failure.jump": "scheduled_failure.jump_mps",
-}
-
-
-def _channel(t: _Table, dt: float, label: str) -> SNSErrorParams:
-    """One channel's error model (m/s for ground speed), with chains converted for dt."""
+def _channel(t: _Table, dt: float, label: str, c: Channel) -> SNSErrorParams:
+    """One channel's error model, its keys in the channel's unit, with chains converted for dt."""
+    u, u2 = c.unit, c.squared
     tau = t.number("tau_s", required=True, positive=True)
-    initial = t.number("initial_error_mps")
+    initial = t.number(f"initial_error_{u}")
 
     var_t = t.table("variance", required=True)
-    which = var_t.exclusive("std_mps", "variance_m2ps2")
+    which = var_t.exclusive(f"std_{u}", f"variance_{u2}")
     if which is None:
-        raise var_t.error(f"{var_t.key} needs std_mps (standard deviations, m/s) or variance_m2ps2 (variances, (m/s)^2)")
+        raise var_t.error(f"{var_t.key} needs std_{u} (standard deviations, {c.unit_text}) or variance_{u2} (variances, ({c.unit_text})^2)")
     values = var_t.numbers(which, minimum=0.0)
-    states = tuple(v * v for v in values) if which == "std_mps" else tuple(values)
+    states = tuple(v * v for v in values) if which == f"std_{u}" else tuple(values)
     states_key = f"variance.{which}"  # below the channel table, like the model's field names
     variance_chain = _chain(var_t, len(states), dt, dwell_key="mean_dwell_s", default=FIXED_VARIANCE, states_key=states_key)
     var_t.done()
@@ -413,7 +412,7 @@ def _channel(t: _Table, dt: float, label: str) -> SNSErrorParams:
     if fail_t is None:
         failure_chain, jump = NO_FAILURES, 0.0
     else:
-        jump = fail_t.number("jump_std_mps", default=0.0, minimum=0.0)
+        jump = fail_t.number(f"jump_std_{u}", default=0.0, minimum=0.0)
         failure_chain = _failure_chain(fail_t, dt)
         fail_t.done()
 
@@ -423,12 +422,12 @@ def _channel(t: _Table, dt: float, label: str) -> SNSErrorParams:
         end = w.number("end_s", required=True, allow_inf=True)
         if not end > start:
             raise w.error(f"{w.name('end_s')} must be > start_s ({start!r}), got {end!r}")
-        jump_given = w.number("jump_mps")
+        jump_given = w.number(f"jump_{u}")
         w.done()
         if jump_given is None and jump == 0.0:
             raise w.error(
-                f"{w.name('jump_mps')} is not given, so the jump would be drawn as r n_m (9), "
-                f"but {t.key}.failure.jump_std_mps is 0: give jump_mps, or jump_std_mps > 0"
+                f"{w.name(f'jump_{u}')} is not given, so the jump would be drawn as r n_m (9), "
+                f"but {t.key}.failure.jump_std_{u} is 0: give jump_{u}, or jump_std_{u} > 0"
             )
         schedule.append(ScheduledFailure(start, end, jump_given))
     for w in t.tables("scheduled_variance"):
@@ -455,8 +454,14 @@ def _channel(t: _Table, dt: float, label: str) -> SNSErrorParams:
             schedule=tuple(schedule),
         )
     except ConfigError as exc:
-        key = _MODEL_FIELD_KEYS.get(exc.field, states_key if exc.field == "variance.states" else exc.field)
-        raise ScenarioError(f"{label}: {t.key}.{key} {exc.detail}") from None
+        # The model's field names -> the scenario keys they come from (below the channel table).
+        keys = {
+            "variance.states": states_key,
+            "failure.jump_std": f"failure.jump_std_{u}",
+            "initial_error": f"initial_error_{u}",
+            "scheduled_failure.jump": f"scheduled_failure.jump_{u}",
+        }
+        raise ScenarioError(f"{label}: {t.key}.{keys.get(exc.field, exc.field)} {exc.detail}") from None
 
 
 def _chain(t: _Table, n: int, dt: float, dwell_key: str, default: MarkovChainParams, states_key: str) -> MarkovChainParams:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import calendar
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -153,13 +153,14 @@ class Streamer:
             self.tlog.write(stamp, packet)
         self.stats.sent[name] += 1
 
-    def emit(self, k: int, truth: TruthSample, error: ErrorSample) -> None:
+    def emit(self, k: int, truth: TruthSample, errors: Mapping[str, ErrorSample]) -> None:
+        """Send sample k's messages; ``errors`` maps channel names to their error samples."""
         t = truth.time_s
         self._sim_t = t
         stamp = self._stamp(t)
         if self._home_alt_msl_m is None:
             self._home_alt_msl_m = truth.altitude_msl_m
-        fix = make_fix(truth, error, self.receiver, self.nominal_std)
+        fix = make_fix(truth, errors, self.receiver, self.nominal_std)
         self.stats.speed_clamped_samples += fix.speed_clamped
         enc, every = self.encoder, self.every
         for name, n in every.items():
@@ -180,7 +181,7 @@ class Streamer:
             elif name == "GLOBAL_POSITION_INT":
                 self._send(name, enc.global_position_int(fix, self._home_alt_msl_m), stamp)
         if self.config.ground_truth:
-            for packet in enc.ground_truth(t, error):
+            for packet in enc.ground_truth(t, errors):
                 self._send("NAMED_VALUE_FLOAT", packet, stamp)
 
     def poll(self, t_s: float) -> None:

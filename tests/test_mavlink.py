@@ -81,7 +81,7 @@ def test_course_rounds_into_0_to_35999(enc):
 
 def test_ground_truth_comes_from_its_own_component(enc):
     sample = ErrorSample(1, 3.0, 2, 1.0, 0.25, 3.25, True, False)
-    msgs = [decode(p) for p in enc.ground_truth(12.3, sample)]
+    msgs = [decode(p) for p in enc.ground_truth(12.3, {"ground_speed": sample})]
     assert [m.name for m in msgs] == list(TRUTH_NAMES)
     assert [m.value for m in msgs] == [1.0, 3.0, 2.0, 3.25]
     assert {m.get_srcComponent() for m in msgs} == {TRUTH_COMPONENT_ID}
@@ -98,7 +98,7 @@ def test_a_tlog_round_trips_through_mavutil(tmp_path, enc):
     sent = []
     for k in range(50):
         t = k / 10.0
-        for packet in (enc.heartbeat(), enc.gps_raw_int(FIX._replace(time_s=t)), *enc.ground_truth(t, ErrorSample(0, 0.0, 0, 0.01, 0.1, 0.1, False, False))):
+        for packet in (enc.heartbeat(), enc.gps_raw_int(FIX._replace(time_s=t)), *enc.ground_truth(t, {"ground_speed": ErrorSample(0, 0.0, 0, 0.01, 0.1, 0.1, False, False)})):
             log.write(round((START + t) * 1e6), packet)
             sent.append(packet)
     log.close()
@@ -113,6 +113,6 @@ def test_a_tlog_round_trips_through_mavutil(tmp_path, enc):
 
 def test_float32_fields_are_clamped_and_counted_too(enc):
     sample = ErrorSample(1, 1e308, 0, 0.01, 0.0, 1e308, False, False)
-    values = [decode(p).value for p in enc.ground_truth(1.0, sample)]
+    values = [decode(p).value for p in enc.ground_truth(1.0, {"ground_speed": sample})]
     assert values[1] == values[3] == pytest.approx(3.4028234663852886e38)
     assert enc.clamped == {"NAMED_VALUE_FLOAT.gt_mean": 1, "NAMED_VALUE_FLOAT.gt_error": 1}

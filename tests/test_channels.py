@@ -1,0 +1,105 @@
+"""Vertical speed and altitude with their own instances of the error model, beside ground speed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from jsbnav.errors import ScenarioError
+from jsbnav.model import simulate
+from jsbnav.records import read_samples
+from jsbnav.runner import run_scenario
+from jsbnav.scenario import load_scenario
+
+from .conftest import MINIMAL
+
+EXTRA = MINIMAL + """
+[sns.vertical_speed]
+tau_s = 5.0
+[sns.vertical_speed.variance]
+std_mps = [0.2]
+[[sns.vertical_speed.scheduled_failure]]
+start_s = 5.0
+end_s = 10.0
+jump_mps = 1.5
+
+[sns.altitude]
+tau_s = 60.0
+initial_error_m = 0.5
+[sns.altitude.variance]
+std_m = [2.0, 6.0]
+mean_dwell_s = [10.0, 5.0]
+[sns.altitude.failure]
+mean_time_between_failures_s = 8.0
+mean_time_to_recover_s = 3.0
+jump_std_m = 10.0
+"""
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("channels")
+    (d / "extra.toml").write_text(EXTRA)
+    (d / "plain.toml").write_text(MINIMAL)
+    extra = run_scenario(load_scenario(d / "extra.toml"), d / "extra", plot=False)
+    plain = run_scenario(load_scenario(d / "plain.toml"), d / "plain", plot=False)
+    return extra, plain
+
+
+def test_each_channel_is_its_own_model_and_leaves_the_others_alone(runs):
+    extra, plain = runs
+    a, b = read_samples(extra.samples_path), read_samples(plain.samples_path)
+    for column in b:  # every ground-speed and truth column: the same numbers, channels or not
+        assert a[column] == b[column], column
+    scenario = load_scenario(extra.run_dir.parent / "extra.toml")
+    n = len(a["time_s"])
+    for name, unit in (("vertical_speed", "mps"), ("altitude", "m")):
+        trace = simulate(scenario.sns[name], n, 1, seed=scenario.seed, channel=name)
+        assert np.array_equal(trace.error[:, 0], a[f"{name}_error_{unit}"])
+        assert np.array_equal(trace.failure_indicator[:, 0], a[f"{name}_failure_indicator"])
+        assert np.array_equal(trace.variance_state[:, 0], a[f"{name}_variance_state"])
+    assert a["altitude_fluctuation_m"][0] == 0.5  # initial_error_m is xi(0)
+
+
+def test_measured_values_and_labels_of_the_extra_channels(runs):
+    extra, _ = runs
+    a = read_samples(extra.samples_path)
+    assert np.array_equal(np.array(a["measured_v_down_mps"]), np.array(a["true_v_down_mps"]) + np.array(a["vertical_speed_error_mps"]))
+    assert np.array_equal(np.array(a["measured_altitude_msl_m"]), np.array(a["true_altitude_msl_m"]) + np.array(a["altitude_error_m"]))
+    t = np.array(a["time_s"])
+    inside = (t >= 5.0) & (t < 10.0)
+    assert np.array_equal(np.array(a["vertical_speed_failure_scheduled"]) == 1, inside)
+    assert np.all(np.array(a["vertical_speed_mean_jump_mps"])[inside] == 1.5)
+    others = extra.summary["ground_truth_other_channels"]
+    assert others["vertical_speed"]["failures"] == 1
+    assert others["altitude"]["failures"] == int(a["altitude_failure_indicator"][0]) + int(
+        np.sum(np.diff(a["altitude_failure_indicator"]) == 1))
+    assert [o["std_m"] for o in others["altitude"]["variance_state_occupancy"]] == [2.0, 6.0]
+
+
+def test_the_messages_carry_the_channels_and_their_ground_truth(runs):
+    extra, _ = runs
+    a = read_samples(extra.samples_path)
+    log = mavutil.mavlink_connection(str(extra.run_dir / "telemetry.tlog"), dialect="common")
+    raw, pos, truth = [], [], {}
+    while (m := log.recv_match()) is not None:
+        if m.get_type() == "GPS_RAW_INT":
+            raw.append(m)
+        elif m.get_type() == "GLOBAL_POSITION_INT":
+            pos.append(m)
+        elif m.get_type() == "NAMED_VALUE_FLOAT":
+            truth.setdefault(m.name, []).append(m.value)
+    assert [r.alt for r in raw] == [round(v * 1e3) for v in a["measured_altitude_msl_m"]]
+    assert [p.vz for p in pos] == [round(v * 100) for v in a["measured_v_down_mps"]]
+    assert truth["vs_lambda"] == [float(x) for x in a["vertical_speed_failure_indicator"]]
+    assert truth["alt_vstate"] == [float(x) for x in a["altitude_variance_state"]]
+    assert len(truth["gt_error"]) == len(truth["alt_error"]) == len(a["time_s"])
+
+
+def test_channel_keys_are_in_the_channels_unit(write_scenario):
+    text = MINIMAL + "\n[sns.altitude]\ntau_s = 10.0\n[sns.altitude.variance]\nstd_mps = [1.0]\n"
+    with pytest.raises(ScenarioError, match=r"sns.altitude.variance needs std_m \(standard deviations, m\) or variance_m2"):
+        load_scenario(write_scenario(text))
+    with pytest.raises(ScenarioError, match=r"unknown key sns.position"):
+        load_scenario(write_scenario(MINIMAL + "\n[sns.position]\ntau_s = 1.0\n"))
