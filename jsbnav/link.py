@@ -4,14 +4,15 @@
 connects late and reconnects), ``tcpin:HOST:PORT`` (server; any number of clients) and, through
 pymavlink's mavutil, a serial device (``/dev/ttyUSB0`` or ``/dev/ttyUSB0,57600``).
 A link never blocks the simulation and never raises for a peer's fault: no listener, a refused or
-dropped connection, garbage on the wire. Each kind of problem is reported once per link through
-the ``report`` callback (and again only after the link has recovered from it).
+dropped connection, garbage on the wire. Each kind of problem is reported once per link and run
+through the ``report`` callback, however often it comes back; the summary counts every occurrence.
 """
 
 from __future__ import annotations
 
 import errno
 import socket
+import time
 from collections.abc import Callable
 
 from .errors import JsbnavError
@@ -26,10 +27,15 @@ class LinkError(JsbnavError):
 
 
 def _host_port(url: str, rest: str) -> tuple[str, int]:
+    """HOST:PORT, the host resolved once here (a lookup that fails is a clear error, not a retry)."""
     host, sep, port = rest.rpartition(":")
     if not sep or not port.isdigit() or not 0 < int(port) < 65536:
         raise LinkError(f"{url}: expected HOST:PORT after the scheme, e.g. udpout:127.0.0.1:14550")
-    return host or "0.0.0.0", int(port)
+    try:
+        address = socket.gethostbyname(host or "0.0.0.0")  # IPv4, as pymavlink's links
+    except (OSError, UnicodeError) as exc:
+        raise LinkError(f"{url}: cannot resolve host {host!r}: {getattr(exc, 'strerror', None) or exc}") from None
+    return address, int(port)
 
 
 class Link:
@@ -38,17 +44,19 @@ class Link:
     def __init__(self, url: str, report: Report):
         self.url = url
         self._report = report
-        self._reported: set[str] = set()
+        self.problem_counts: dict[str, int] = {}
         self.bytes_sent = 0
         self.bytes_received = 0
 
     def problem(self, kind: str, message: str) -> None:
-        if kind not in self._reported:
-            self._reported.add(kind)
+        self.problem_counts[kind] = self.problem_counts.get(kind, 0) + 1
+        if self.problem_counts[kind] == 1:
             self._report(self.url, message)
 
-    def recovered(self, kind: str) -> None:
-        self._reported.discard(kind)
+    def receive_chunks(self) -> list[tuple[object, bytes]]:
+        """What arrived, as (peer, bytes) pairs: one parser per peer keeps streams apart."""
+        data = self.receive()
+        return [(None, data)] if data else []
 
     def send(self, data: bytes) -> None:
         raise NotImplementedError
@@ -92,7 +100,6 @@ class _UdpOut(Link):
         except OSError as exc:
             self.problem("error", f"receive failed: {exc.strerror}")
             return b""
-        self.recovered("refused")
         self.bytes_received += len(data)
         return data
 
@@ -135,9 +142,24 @@ class _UdpIn(Link):
             return b""
         if peer not in self._peers:
             self._peers.append(peer)
-            self.recovered("no-peer")
         self.bytes_received += len(data)
         return data
+
+    def receive_chunks(self) -> list[tuple[object, bytes]]:
+        chunks = []
+        for _ in range(64):  # one datagram per call; a bounded batch per poll
+            try:
+                data, peer = self._sock.recvfrom(65536)
+            except (BlockingIOError, ConnectionRefusedError):
+                break
+            except OSError as exc:
+                self.problem("error", f"receive failed: {exc.strerror}")
+                break
+            if peer not in self._peers:
+                self._peers.append(peer)
+            self.bytes_received += len(data)
+            chunks.append((peer, data))
+        return chunks
 
     def close(self) -> None:
         self._sock.close()
@@ -156,6 +178,7 @@ class _TcpClient(Link):
         self._connected = False
         self._next_try = 0.0
         self._out = _StreamOut()
+        self._announced = False
         self._connect()
 
     def _connect(self) -> None:
@@ -180,32 +203,33 @@ class _TcpClient(Link):
             if code == errno.EINPROGRESS or code == 0 and not _writable(self._sock):
                 return False
             if code != 0:
-                self._drop(f"cannot connect ({errno.errorcode.get(code, code)}); retrying every {self.RETRY_S:g} s")
+                self._drop("down", f"cannot connect ({errno.errorcode.get(code, code)}); retrying every {self.RETRY_S:g} s")
                 return False
             self._connected = True
-            if "down" in self._reported:
+            if (self.problem_counts.get("down") or self.problem_counts.get("lost")) and not self._announced:
+                self._announced = True  # once: a peer that comes and goes is counted, not narrated
                 self._report(self.url, "connected")
-            self.recovered("down")
         return True
 
-    def _drop(self, message: str) -> None:
+    def _drop(self, kind: str, message: str) -> None:
         if self._sock is not None:
             self._sock.close()
         self._sock, self._connected = None, False
         self._out.clear()  # a new connection starts at a packet boundary
         self._next_try = self._clock() + self.RETRY_S
-        self.problem("down", message)
+        self.problem(kind, message)
 
     def send(self, data: bytes) -> None:
         if not self._ready():
             return
         try:
-            if self._out.push(self._sock, data):
-                self.bytes_sent += len(data)
-            else:
-                self.problem("full", "peer is not reading; dropping whole packets")
+            taken, dropped = self._out.push(self._sock, data)
         except OSError as exc:
-            self._drop(f"connection lost ({exc.strerror}); reconnecting")
+            self._drop("lost", f"connection lost ({exc.strerror}); reconnecting")
+            return
+        self.bytes_sent += taken  # what the socket accepted, not what waits in the queue
+        if dropped:
+            self.problem("full", "peer is not reading; dropping whole packets")
 
     def receive(self) -> bytes:
         if not self._ready():
@@ -215,16 +239,17 @@ class _TcpClient(Link):
         except BlockingIOError:
             return b""
         except OSError as exc:
-            self._drop(f"connection lost ({exc.strerror}); reconnecting")
+            self._drop("lost", f"connection lost ({exc.strerror}); reconnecting")
             return b""
         if not data:
-            self._drop("peer closed the connection; reconnecting")
+            self._drop("lost", "peer closed the connection; reconnecting")
             return b""
         self.bytes_received += len(data)
         return data
 
     def close(self) -> None:
         if self._sock is not None:
+            self._out.drain(self._sock)
             self._sock.close()
 
 
@@ -255,7 +280,6 @@ class _TcpServer(Link):
             client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._clients.append(client)
             self._out[client] = _StreamOut()
-            self.recovered("no-client")
 
     def _remove(self, client: socket.socket) -> None:
         self._clients.remove(client)
@@ -270,14 +294,18 @@ class _TcpServer(Link):
             return
         for client in list(self._clients):
             try:
-                if self._out[client].push(client, data):
-                    self.bytes_sent += len(data)
-                else:
-                    self.problem("full", "a client is not reading; dropping whole packets")
+                taken, dropped = self._out[client].push(client, data)
             except OSError:
                 self._remove(client)
+                continue
+            self.bytes_sent += taken
+            if dropped:
+                self.problem("full", "a client is not reading; dropping whole packets")
 
     def receive(self) -> bytes:
+        return b"".join(data for _, data in self.receive_chunks())
+
+    def receive_chunks(self) -> list[tuple[object, bytes]]:
         self._accept()
         chunks = []
         for client in list(self._clients):
@@ -290,13 +318,13 @@ class _TcpServer(Link):
             if not data:
                 self._remove(client)
                 continue
-            chunks.append(data)
-        data = b"".join(chunks)
-        self.bytes_received += len(data)
-        return data
+            self.bytes_received += len(data)
+            chunks.append((client.fileno(), data))
+        return chunks
 
     def close(self) -> None:
         for client in self._clients:
+            self._out[client].drain(client)
             client.close()
         self._server.close()
 
@@ -308,17 +336,26 @@ class _Mavutil(Link):
         super().__init__(url, report)
         from pymavlink import mavutil
 
+        try:
+            import serial  # noqa: F401  (pyserial: what mavutil opens serial devices with)
+        except ImportError:
+            raise LinkError(f"{url}: serial links need pyserial (pip install pyserial)") from None
         device, _, baud = url.partition(",")
         try:
             self._conn = mavutil.mavlink_connection(device, baud=int(baud) if baud else 115200, autoreconnect=True)
+            self._conn.port.write_timeout = 0  # never block the simulation on a device nobody reads
         except (OSError, ValueError) as exc:
             raise LinkError(f"{url}: cannot open: {exc}") from None
 
     def send(self, data: bytes) -> None:
+        import serial
+
         try:
             self._conn.write(data)
             self.bytes_sent += len(data)
-        except OSError as exc:
+        except serial.SerialTimeoutException:
+            self.problem("full", "the device is not taking data; dropping packets")
+        except (OSError, serial.SerialException) as exc:
             self.problem("error", f"write failed: {exc}")
 
     def receive(self) -> bytes:
@@ -347,21 +384,36 @@ class _StreamOut:
     def __init__(self):
         self._buffer = bytearray()
 
-    def push(self, sock: socket.socket, data: bytes) -> bool:
-        """Queue ``data`` and send what the socket takes; False when ``data`` was dropped."""
+    def push(self, sock: socket.socket, data: bytes) -> tuple[int, bool]:
+        """Queue ``data`` and send what the socket takes now: (bytes it took, whether ``data``
+        was dropped because the queue is full)."""
         dropped = len(self._buffer) + len(data) > self.LIMIT
         if not dropped:
             self._buffer += data
-        self.flush(sock)
-        return not dropped
+        return self.flush(sock), dropped
 
-    def flush(self, sock: socket.socket) -> None:
+    def flush(self, sock: socket.socket) -> int:
+        taken = 0
         while self._buffer:
             try:
                 n = sock.send(self._buffer)
             except BlockingIOError:
-                return
+                break
             del self._buffer[:n]  # OSError (peer gone) goes to the caller
+            taken += n
+        return taken
+
+    def drain(self, sock: socket.socket, seconds: float = 1.0) -> None:
+        """At the end: give a reading peer up to ``seconds`` to take what is queued."""
+        import select
+
+        deadline = time.monotonic() + seconds
+        try:
+            while self._buffer and time.monotonic() < deadline:
+                if select.select([], [sock], [], max(0.0, deadline - time.monotonic()))[1]:
+                    self.flush(sock)
+        except OSError:
+            pass  # the peer is gone: nothing more can reach it
 
     def clear(self) -> None:
         self._buffer.clear()

@@ -13,6 +13,7 @@ NAMED_VALUE_FLOAT messages (:data:`TRUTH_NAMES`), so a test can be scored from t
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Mapping
 
@@ -98,14 +99,18 @@ class Encoder:
             return -_F32_MAX
         return value
 
-    def _time_us(self, t_s: float) -> int:
+    def unix_us(self, t_s: float) -> int:
+        """Unix time in microseconds of simulated time t."""
         return round((self.start_unix_s + t_s) * 1e6)
 
     # -- messages -----------------------------------------------------------------------------
     def heartbeat(self) -> bytes:
-        return _pack(mavlink2.MAVLink_heartbeat_message(
-            mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_GENERIC, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
-        ), self._mav)
+        """As the vehicle itself from component 1; as a GPS (not a second autopilot) from any other."""
+        if self._mav.srcComponent == mavlink2.MAV_COMP_ID_AUTOPILOT1:
+            kind, autopilot = mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_GENERIC
+        else:
+            kind, autopilot = mavlink2.MAV_TYPE_GPS, mavlink2.MAV_AUTOPILOT_INVALID
+        return _pack(mavlink2.MAVLink_heartbeat_message(kind, autopilot, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3), self._mav)
 
     def truth_heartbeat(self) -> bytes:
         return _pack(mavlink2.MAVLink_heartbeat_message(
@@ -114,13 +119,13 @@ class Encoder:
 
     def system_time(self, t_s: float) -> bytes:
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "SYSTEM_TIME.time_boot_ms")
-        return _pack(mavlink2.MAVLink_system_time_message(self._time_us(t_s), boot_ms), self._mav)
+        return _pack(mavlink2.MAVLink_system_time_message(self.unix_us(t_s), boot_ms), self._mav)
 
     def gps_raw_int(self, fix: Fix) -> bytes:
         q = self.quality
         m = "GPS_RAW_INT"
         return _pack(mavlink2.MAVLink_gps_raw_int_message(
-            time_usec=self._time_us(fix.time_s),
+            time_usec=self.unix_us(fix.time_s),
             fix_type=q.fix_type,
             lat=self._int(fix.latitude_deg * 1e7, -900000000, 900000000, f"{m}.lat"),
             lon=self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, f"{m}.lon"),
@@ -134,7 +139,9 @@ class Encoder:
             h_acc=self._int(q.horizontal_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.h_acc"),
             v_acc=self._int(q.vertical_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.v_acc"),
             vel_acc=self._int(fix.speed_accuracy_mps * 1e3, 0, 2**32 - 1, f"{m}.vel_acc"),
-            hdg_acc=0,
+            # Track uncertainty from the speed's: atan(vel_acc / W); unknown (180 deg) at standstill.
+            hdg_acc=self._int(math.degrees(math.atan2(fix.speed_accuracy_mps, fix.ground_speed_mps)) * 1e5 if fix.ground_speed_mps > 0 else 180e5,
+                              0, 2**32 - 1, f"{m}.hdg_acc"),
             yaw=0,  # 0: the receiver has no yaw (GPS_RAW_INT: 0 means not available)
         ), self._mav)
 
@@ -142,7 +149,7 @@ class Encoder:
         q = self.quality
         week, week_ms = gps_week_and_ms(self.start_unix_s + fix.time_s)
         return _pack(mavlink2.MAVLink_gps_input_message(
-            time_usec=self._time_us(fix.time_s),
+            time_usec=self.unix_us(fix.time_s),
             gps_id=gps_id,
             ignore_flags=0,
             time_week_ms=week_ms,
@@ -168,7 +175,7 @@ class Encoder:
         q = self.quality
         m = "HIL_GPS"
         return _pack(mavlink2.MAVLink_hil_gps_message(
-            time_usec=self._time_us(fix.time_s),
+            time_usec=self.unix_us(fix.time_s),
             fix_type=q.fix_type,
             lat=self._int(fix.latitude_deg * 1e7, -900000000, 900000000, f"{m}.lat"),
             lon=self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, f"{m}.lon"),

@@ -19,7 +19,6 @@ import signal
 import sys
 import time
 from collections.abc import Callable
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -66,22 +65,36 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
-@contextmanager
-def _sigterm_interrupts():
-    """Turn SIGTERM into :class:`RunInterrupted` for the duration of a run (main thread only)."""
+class _StopRequests:
+    """Ctrl-C and SIGTERM during a run, taken between samples rather than in the middle of one.
 
-    def handler(signum, frame):
-        raise RunInterrupted("terminated by SIGTERM")
+    The first signal only sets :attr:`reason`; the loop checks it before each sample, so the
+    table, the summary and the telemetry log always end on the same whole sample. A second Ctrl-C
+    interrupts at once (the way out of anything that hangs). Main thread only; elsewhere signals
+    are left alone.
+    """
 
-    try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread: leave signals alone
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    def __init__(self):
+        self.reason: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def _handler(self, signum, frame):
+        if self.reason is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        if self.reason is None:
+            self.reason = "interrupted by Ctrl-C (SIGINT)" if signum == signal.SIGINT else "terminated by SIGTERM"
+
+    def __enter__(self) -> "_StopRequests":
+        try:
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._handler)
+        except ValueError:  # not the main thread
+            pass
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous)
 
 
 def _warn_stderr(line: str) -> None:
@@ -95,23 +108,31 @@ class _Pacing:
         self.factor = factor
         self.start: float | None = None
         self.lateness_s: list[float] = []
+        self.last: tuple[float, float] = (0.0, 0.0)  # (simulated t, wall clock) of the last sample
 
-    def wait(self, t_s: float) -> None:
+    def wait(self, t_s: float, stop: "_StopRequests") -> None:
         now = time.perf_counter()
         if self.start is None:
             self.start = now - t_s / self.factor
         target = self.start + t_s / self.factor
-        if target - now > 0.002:
-            time.sleep(target - now - 0.001)  # sleep most of the way, then spin: sleep overshoots
-        while (now := time.perf_counter()) < target:
+        while target - now > 0.002 and stop.reason is None:
+            time.sleep(min(target - now - 0.001, 0.05))  # sleep most of the way, then spin: sleep overshoots
+            now = time.perf_counter()
+        while (now := time.perf_counter()) < target and stop.reason is None:
             pass
         self.lateness_s.append(now - target)
+        self.last = (t_s, now)
 
     def summary(self) -> dict[str, Any]:
+        achieved = None
+        if len(self.lateness_s) > 1:
+            (t_last, wall_last), wall_first = self.last, self.start + self.lateness_s[0]
+            achieved = t_last / (wall_last - wall_first) if wall_last > wall_first else None
         late = sorted(self.lateness_s)
         pick = (lambda q: late[min(len(late) - 1, int(q * len(late)))]) if late else (lambda q: None)
-        return {"factor": self.factor, "samples": len(late), "lateness_p50_s": pick(0.5), "lateness_p99_s": pick(0.99),
-                "lateness_max_s": late[-1] if late else None}
+        # Lateness: how far after its due time each sample was released to be encoded and sent.
+        return {"factor": self.factor, "achieved_factor": achieved, "samples": len(late), "lateness_p50_s": pick(0.5),
+                "lateness_p99_s": pick(0.99), "lateness_max_s": late[-1] if late else None}
 
 
 class _Progress:
@@ -184,10 +205,10 @@ def run_scenario(
         if scenario.mavlink.outputs:  # live: this process sends, and logs what it sent and received
             streamer = Streamer(
                 scenario.mavlink, scenario.receiver, nominal_std_mps, flight.info.receiver_rate_hz,
-                run_dir / TLOG_FILE if scenario.mavlink.writes_tlog else None,
+                run_dir / TLOG_FILE if scenario.mavlink.tlog else None,
                 warn or _warn_stderr,
             )
-        elif scenario.mavlink.writes_tlog:  # nothing live: the table's helper encodes the log, on the other core
+        elif scenario.mavlink.tlog:  # nothing live: the table's helper encodes the log, on the other core
             offline_log = (run_dir / TLOG_FILE, run_dir / JSBSIM_DIR / ".telemetry-config.json", run_dir / JSBSIM_DIR / ".telemetry-summary.json")
             (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
             write_json(offline_log[1], {
@@ -208,15 +229,17 @@ def run_scenario(
         status, error_text, failure = "completed", None, None
         pacing = _Pacing(realtime) if realtime is not None else None
         try:
-            with _sigterm_interrupts():
+            with _StopRequests() as stop:
                 steps = tuple((name, m.step) for name, m in models.items())
                 adds = tuple((name, s.add) for name, s in stats.items())
                 write = writer.write
                 for truth in flight.samples():
+                    if stop.reason is not None:
+                        raise RunInterrupted(stop.reason)
                     errors = {name: step() for name, step in steps}
                     measured = truth.ground_speed_mps + errors["ground_speed"].error  # W_m(k) = W(k) + eps(k) (5)
                     if pacing is not None:
-                        pacing.wait(truth.time_s)
+                        pacing.wait(truth.time_s, stop)
                     if streamer is not None:
                         streamer.emit(writer.rows, truth, errors)
                         streamer.poll(truth.time_s)
@@ -232,18 +255,15 @@ def run_scenario(
             failure = RunInterrupted(error_text)
         except RunInterrupted as exc:
             status, error_text, failure = "interrupted", str(exc), exc
-        except FlightError as exc:
+        except JsbnavError as exc:  # JSBSim failed, or a record could not be written (a full disk)
             status, error_text, failure = "failed", str(exc), exc
         finally:
             meter.finish()
-            if streamer is not None:
-                streamer.close()
-            writer.close()
-        for name, s in stats.items():
-            if s.samples < writer.rows:
-                # A signal landed between writing the last row and counting it: count it, so that
-                # the summary describes exactly the table.
-                s.add(errors[name])
+            try:
+                if streamer is not None:
+                    streamer.close()
+            finally:
+                writer.close()  # whatever the links or the log did, the table gets its last rows
         flown = time.perf_counter()
         mavlink_summary = streamer.summary() if streamer is not None else None
         if offline_log is not None:
@@ -285,7 +305,7 @@ def run_scenario(
             "samples": SAMPLES_FILE,
             "plot": None,
             "jsbsim_log": f"{JSBSIM_DIR}/jsbsim.log",
-            "telemetry_log": TLOG_FILE if scenario.mavlink.writes_tlog else None,
+            "telemetry_log": TLOG_FILE if scenario.mavlink.tlog else None,
         },
         "versions": package_versions(),
         "command": sys.argv,

@@ -75,7 +75,7 @@ class Scenario:
             changes["profile"] = profile
         try:
             mavlink = dataclasses.replace(self.mavlink, **changes)
-            mavlink.decimation(self.flight.receiver_rate_hz)
+            mavlink.rates(self.flight.receiver_rate_hz)
         except ConfigError as exc:
             raise ScenarioError(f"mavlink.{exc.field} {exc.detail}") from None
         return dataclasses.replace(self, mavlink=mavlink)
@@ -98,7 +98,7 @@ class Scenario:
             "output": {"dir": self.output.dir, "plot": self.output.plot},
             "receiver": dataclasses.asdict(self.receiver),
             "mavlink": {**dataclasses.asdict(self.mavlink), "rates_hz": dict(self.mavlink.rates_hz),
-                        "every_nth_sample": self.mavlink.decimation(self.flight.receiver_rate_hz)},
+                        "effective_rates_hz": self.mavlink.rates(self.flight.receiver_rate_hz)},
         }
 
 
@@ -385,7 +385,7 @@ def _mavlink(t: _Table, receiver_rate_hz: float) -> MavlinkConfig:
             rates_hz=tuple(rates),
             tlog=t.boolean("tlog", True),
         )
-        config.decimation(receiver_rate_hz)
+        config.rates(receiver_rate_hz)
     except ConfigError as exc:
         raise t.error(f"{t.key}.{exc.field} {exc.detail}") from None
     t.done()

@@ -1,8 +1,8 @@
 """Streaming a run as MAVLink: which messages at which rates, to which links, and the telemetry log.
 
 A profile chooses the message set (:data:`PROFILES`); each message's rate can be overridden
-(0 turns it off). Rates are in Hz and must divide the receiver rate: a message goes out on every
-n-th receiver sample, n = receiver_rate_hz / rate_hz. Everything sent, and every valid message
+(0 turns it off). Rates are in Hz, at most the receiver rate: a message goes out on the first
+receiver sample at or after the start of each of its periods. Everything sent, and every valid message
 received from a consumer, goes into the run's ``telemetry.tlog`` with the simulated time as its
 timestamp. Bytes that do not parse as MAVLink are counted and reported once per link.
 """
@@ -45,11 +45,18 @@ DEFAULT_START_UTC = "2026-01-01T00:00:00Z"
 
 
 def parse_utc(text: str, field_name: str = "start_time_utc") -> float:
-    """Unix seconds of an ISO-8601 UTC time such as 2026-01-01T00:00:00Z."""
+    """Unix seconds of an ISO-8601 UTC time such as 2026-01-01T00:00:00Z, from 2017 to 2099.
+
+    2017 on: GPS time is UTC + 18 s only since the leap second of 2017-01-01 (no later one is
+    announced); before 2100: far from the 16-bit GPS week's end, and from leap seconds unknown today.
+    """
     try:
-        return float(calendar.timegm(time.strptime(text, "%Y-%m-%dT%H:%M:%SZ")))
+        parsed = time.strptime(text, "%Y-%m-%dT%H:%M:%SZ")
     except (TypeError, ValueError):
         raise ConfigError(field_name, f"must be a UTC time like {DEFAULT_START_UTC}, got {text!r}") from None
+    if not 2017 <= parsed.tm_year <= 2099:
+        raise ConfigError(field_name, f"must be between 2017 and 2099 (GPS = UTC + 18 s holds only there), got {text!r}")
+    return float(calendar.timegm(parsed))
 
 
 @dataclass(frozen=True)
@@ -77,34 +84,26 @@ class MavlinkConfig:
             if not rate >= 0:
                 raise ConfigError(f"rates_hz.{name}", f"must be >= 0 Hz (0 turns it off), got {rate!r}")
 
-    @property
-    def writes_tlog(self) -> bool:
-        return self.tlog
+    def rates(self, receiver_rate_hz: float) -> dict[str, float]:
+        """Message -> rate in Hz after the profile and the overrides; messages turned off are left out.
 
-    def decimation(self, receiver_rate_hz: float) -> dict[str, int]:
-        """Message -> send on every n-th receiver sample; messages turned off are left out."""
-        rates = dict(PROFILES[self.profile])
-        rates.update(self.rates_hz)
-        out = {}
-        for name, rate in rates.items():
-            rate = receiver_rate_hz if rate is None else rate
-            if rate == 0:
-                continue
-            n = receiver_rate_hz / rate
-            if n < 1 - 1e-9 or abs(n - round(n)) > 1e-9 * n:
-                raise ConfigError(
-                    f"rates_hz.{name}",
-                    f"must divide the receiver rate {receiver_rate_hz:g} Hz (a message goes out on every n-th sample), got {rate:g} Hz",
-                )
-            out[name] = int(round(n))
-        return out
+        A message is sent on the first receiver sample at or after each multiple of its period, so
+        a rate need not divide the receiver rate, but it cannot exceed it.
+        """
+        # The profile's rates, capped at the receiver rate (a 0.5 Hz receiver beats at 0.5 Hz) ...
+        rates = {name: receiver_rate_hz if rate is None else min(rate, receiver_rate_hz) for name, rate in PROFILES[self.profile].items()}
+        for name, rate in self.rates_hz:  # ... and the overrides, which must fit
+            if rate > receiver_rate_hz * (1 + 1e-9):
+                raise ConfigError(f"rates_hz.{name}", f"cannot exceed the receiver rate {receiver_rate_hz:g} Hz (there is no newer fix to send), got {rate:g} Hz")
+            rates[name] = rate
+        return {name: float(rate) for name, rate in rates.items() if rate > 0}
 
 
 @dataclass
 class StreamStats:
     sent: Counter = field(default_factory=Counter)
     received: Counter = field(default_factory=Counter)
-    garbage_bytes: int = 0
+    garbage_bytes: int = 0  # bytes that did not parse, and frames of unknown messages (no CRC check possible)
     speed_clamped_samples: int = 0  # W_m < 0 sent as 0 (near standstill)
     events: list[dict[str, Any]] = field(default_factory=list)
 
@@ -121,30 +120,27 @@ class Streamer:
         self.start_unix_s = parse_utc(config.start_time_utc)
         component = config.component_id or DEFAULT_COMPONENT[config.profile]
         self.encoder = Encoder(config.system_id, component, self.start_unix_s, receiver)
-        self.every = config.decimation(receiver_rate_hz)
+        self.rates_hz = config.rates(receiver_rate_hz)
+        self._sent_periods = {name: 0 for name in self.rates_hz}  # periods started so far, per message
         self.stats = StreamStats()
         self._report_line = report
         self._sim_t = 0.0
         self.system_id, self.component_id = config.system_id, component
-        self.tlog = TlogWriter(tlog_path) if tlog_path is not None else None
         self.links: list[Link] = []
-        try:
+        self.tlog = None
+        try:  # the links first: a bad connection string leaves no half-made log behind
             for url in config.outputs:
                 self.links.append(open_link(url, self._report, clock))
+            self.tlog = TlogWriter(tlog_path) if tlog_path is not None else None
         except BaseException:
             self.close()
             raise
-        self._parsers = [mavlink2.MAVLink(None) for _ in self.links]
-        for p in self._parsers:
-            p.robust_parsing = True
+        self._parsers: dict[tuple[int, object], mavlink2.MAVLink] = {}  # per link and peer: streams never mix
         self._home_alt_msl_m: float | None = None
 
     def _report(self, url: str, message: str) -> None:
         self.stats.events.append({"time_s": self._sim_t, "link": url, "event": message})
         self._report_line(f"{url}: {message}")
-
-    def _stamp(self, t_s: float) -> int:
-        return round((self.start_unix_s + t_s) * 1e6)
 
     def _send(self, name: str, packet: bytes, stamp: int) -> None:
         for link in self.links:
@@ -153,18 +149,26 @@ class Streamer:
             self.tlog.write(stamp, packet)
         self.stats.sent[name] += 1
 
+    def _due(self, name: str, t_s: float) -> bool:
+        """True on the first sample at or after the start of each of the message's periods."""
+        n = self._sent_periods[name]
+        if t_s + 1e-9 < n / self.rates_hz[name]:
+            return False
+        self._sent_periods[name] = int(t_s * self.rates_hz[name] + 1e-9) + 1
+        return True
+
     def emit(self, k: int, truth: TruthSample, errors: Mapping[str, ErrorSample]) -> None:
         """Send sample k's messages; ``errors`` maps channel names to their error samples."""
         t = truth.time_s
         self._sim_t = t
-        stamp = self._stamp(t)
+        stamp = self.encoder.unix_us(t)
         if self._home_alt_msl_m is None:
             self._home_alt_msl_m = truth.altitude_msl_m
         fix = make_fix(truth, errors, self.receiver, self.nominal_std)
         self.stats.speed_clamped_samples += fix.speed_clamped
-        enc, every = self.encoder, self.every
-        for name, n in every.items():
-            if k % n:
+        enc = self.encoder
+        for name in self.rates_hz:
+            if not self._due(name, t):
                 continue
             if name == "HEARTBEAT":
                 self._send(name, enc.heartbeat(), stamp)
@@ -184,24 +188,42 @@ class Streamer:
             for packet in enc.ground_truth(t, errors):
                 self._send("NAMED_VALUE_FLOAT", packet, stamp)
 
+    READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
+
     def poll(self, t_s: float) -> None:
         """Read what the consumers sent, without blocking; log the valid messages."""
-        stamp = self._stamp(t_s)
-        for link, parser in zip(self.links, self._parsers):
-            while data := link.receive():
-                try:
-                    messages = parser.parse_buffer(data) or []
-                except mavlink2.MAVError:
-                    messages = []
-                    self.stats.garbage_bytes += len(data)
-                for msg in messages:
-                    if msg.get_type() == "BAD_DATA":
-                        self.stats.garbage_bytes += len(msg.data)
-                        link.problem("garbage", "bytes that are not MAVLink arrived; ignoring them")
-                        continue
-                    self.stats.received[msg.get_type()] += 1
-                    if self.tlog is not None:
-                        self.tlog.write(stamp, msg.get_msgbuf())
+        stamp = self.encoder.unix_us(t_s)
+        for index, link in enumerate(self.links):
+            budget = self.READ_BUDGET
+            while budget > 0:
+                chunks = link.receive_chunks()
+                if not chunks:
+                    break
+                for peer, data in chunks:
+                    budget -= len(data)
+                    self._parse(index, link, peer, data, stamp)
+            if budget <= 0:
+                link.problem("flood", f"a consumer sends more than jsbnav reads ({self.READ_BUDGET // 1024} KiB per sample); the rest waits")
+
+    def _parse(self, index: int, link: Link, peer: object, data: bytes, stamp: int) -> None:
+        parser = self._parsers.get((index, peer))
+        if parser is None:
+            parser = self._parsers[(index, peer)] = mavlink2.MAVLink(None)
+            parser.robust_parsing = True
+        try:
+            messages = parser.parse_buffer(data) or []
+        except mavlink2.MAVError:
+            messages = []
+            self.stats.garbage_bytes += len(data)
+        for msg in messages:
+            kind = msg.get_type()
+            if kind == "BAD_DATA" or kind.startswith("UNKNOWN_"):  # an unknown id's CRC cannot be checked
+                self.stats.garbage_bytes += len(msg.get_msgbuf())
+                link.problem("garbage", "bytes that are not MAVLink arrived; ignoring them")
+                continue
+            self.stats.received[kind] += 1
+            if self.tlog is not None:
+                self.tlog.write(stamp, msg.get_msgbuf())
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -215,8 +237,10 @@ class Streamer:
             "garbage_bytes": self.stats.garbage_bytes,
             "clamped": dict(self.encoder.clamped),
             "speed_clamped_samples": self.stats.speed_clamped_samples,
+            "rates_hz": self.rates_hz,
             "link_events": self.stats.events,
-            "links": [{"url": l.url, "bytes_sent": l.bytes_sent, "bytes_received": l.bytes_received} for l in self.links],
+            "links": [{"url": l.url, "bytes_sent": l.bytes_sent, "bytes_received": l.bytes_received,
+                       "problems": dict(l.problem_counts)} for l in self.links],
         }
 
     def close(self) -> None:

@@ -28,12 +28,15 @@ class TlogWriter:
         self.records = 0
 
     def write(self, unix_us: int, packet: bytes) -> None:
-        self._fh.write(_STAMP.pack(unix_us) + packet)
+        try:
+            self._fh.write(_STAMP.pack(unix_us) + packet)
+        except OSError as exc:
+            raise JsbnavError(f"{self.path}: cannot write the telemetry log: {exc.strerror}") from None
         self.records += 1
-
-    def flush(self) -> None:
-        self._fh.flush()
 
     def close(self) -> None:
         if not self._fh.closed:
-            self._fh.close()
+            try:
+                self._fh.close()
+            except OSError as exc:
+                raise JsbnavError(f"{self.path}: cannot write the telemetry log: {exc.strerror}") from None

@@ -201,11 +201,23 @@ def test_bad_connection_strings_fail_clearly(tmp_path, write_scenario, urls, fra
         run_scenario(scenario, tmp_path / "run", plot=False)
 
 
-def test_rates_must_divide_the_receiver_rate(write_scenario):
-    with pytest.raises(ScenarioError, match=r"mavlink.rates_hz.GPS_RAW_INT must divide the receiver rate 10 Hz"):
-        load_scenario(write_scenario(MINIMAL + '\n[mavlink]\noutputs = ["udpout:127.0.0.1:14550"]\n[mavlink.rates_hz]\nGPS_RAW_INT = 3\n'))
-    s = load_scenario(write_scenario(MINIMAL + '\n[mavlink]\nprofile = "px4"\n[mavlink.rates_hz]\nHIL_GPS = 5\nHEARTBEAT = 0\n'))
-    assert s.mavlink.decimation(10.0) == {"SYSTEM_TIME": 10, "HIL_GPS": 2}
+def test_rates_go_by_time_up_to_the_receiver_rate(tmp_path, write_scenario):
+    with pytest.raises(ScenarioError, match=r"mavlink.rates_hz.GPS_RAW_INT cannot exceed the receiver rate 10 Hz"):
+        load_scenario(write_scenario(MINIMAL + '\n[mavlink.rates_hz]\nGPS_RAW_INT = 20\n'))
+    text = MINIMAL + '\n[mavlink]\nprofile = "px4"\n[mavlink.rates_hz]\nHIL_GPS = 3\nHEARTBEAT = 0\n'
+    s = load_scenario(write_scenario(text))
+    assert s.mavlink.rates(10.0) == {"SYSTEM_TIME": 1.0, "HIL_GPS": 3.0}
+    result = run_scenario(s, tmp_path / "run", plot=False)
+    log = mavutil.mavlink_connection(str(result.run_dir / "telemetry.tlog"), dialect="common")
+    sent = {}
+    while (m := log.recv_match()) is not None:
+        sent.setdefault(m.get_type(), []).append(round(m._timestamp - START, 6))
+    assert "HEARTBEAT" not in sent and len(sent["SYSTEM_TIME"]) == 21
+    # 3 Hz on a 10 Hz receiver: the first sample of each third of a second.
+    assert sent["HIL_GPS"][:7] == [0.0, 0.4, 0.7, 1.0, 1.4, 1.7, 2.0] and len(sent["HIL_GPS"]) == 61
+    # A receiver slower than 1 Hz still gets its heartbeat on every sample.
+    slow = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 20.0\nreceiver_rate_hz = 0.5"), "slow.toml"))
+    assert slow.mavlink.rates(0.5) == {"HEARTBEAT": 0.5, "SYSTEM_TIME": 0.5, "GPS_RAW_INT": 0.5, "GLOBAL_POSITION_INT": 0.5}
 
 
 def test_accuracy_follows_the_variance_state_when_asked_and_truth_can_be_switched_off(tmp_path, write_scenario):
@@ -248,19 +260,23 @@ def test_a_tcp_consumer_that_leaves_and_comes_back_is_served_again(tmp_path, wri
     def churn(k):
         if k == 0:
             peers["first"] = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "first.jsonl")
-        elif k == 30:  # 3 s of flight: the consumer dies
+        elif k == 60:  # 6 s of flight, 2 s of wall clock: jsbnav has connected (it retries each second); the consumer dies
             peers["first"].kill()
             peers["first"].wait()
-        elif k == 60:  # 6 s: a new one listens on the same port
+        elif k == 90:  # 9 s: a new one listens on the same port
             peers["second"] = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "second.jsonl")
 
     result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=3.0, warn=lines.append, on_sample=churn)
     second = by_type(received(peers["second"], tmp_path / "second.jsonl"), "GPS_RAW_INT")
     assert result.summary["status"] == "completed"
     assert second and second[-1]["time_usec"] == round((START + 24.0) * 1e6)
-    assert second[0]["time_usec"] > round((START + 6.0) * 1e6)
-    assert any("reconnecting" in line for line in lines) and lines[-1].endswith(": connected"), lines
-    assert len(lines) <= 4  # each problem once: refused at first, lost, (refused while down), connected
+    assert second[0]["time_usec"] > round((START + 9.0) * 1e6)
+    # Each kind of event is said once, however often it recurs; the summary counts them all.
+    said = [line.split(": ", 1)[1] for line in lines]
+    assert said[0] == "cannot connect (ECONNREFUSED); retrying every 1 s" and said.count("connected") == 1, said
+    assert len(said) == 3 and said[2].endswith("; reconnecting") and said[2].startswith(("connection lost", "peer closed")), said
+    problems = result.summary["mavlink"]["links"][0]["problems"]
+    assert problems["down"] >= 1 and problems["lost"] == 1
 
 
 def test_jsbnav_as_a_tcp_server_serves_a_late_client(tmp_path, write_scenario):
