@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -15,6 +16,7 @@ from . import __version__
 from .errors import JsbnavError, RunInterrupted
 from .flight import PROJECT_AIRCRAFT_DIR, available_aircraft, data_dir
 from .scenario import load_scenario
+from .stream import PROFILES
 
 __all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
 
@@ -41,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--mavlink", action="append", metavar="URL",
                      help="stream MAVLink to this connection string (repeatable; replaces the scenario's outputs): "
                           "udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, a serial device")
-    run.add_argument("--profile", choices=("generic", "ardupilot", "px4"), help="the MAVLink message set (overrides the scenario's)")
+    run.add_argument("--profile", choices=tuple(PROFILES), help="the MAVLink message set (overrides the scenario's)")
     run.add_argument("--realtime", nargs="?", const=1.0, type=_factor, metavar="FACTOR",
                      help="lock simulated time to the wall clock (default factor 1; 2 is twice as fast)")
 
@@ -144,6 +146,10 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse has printed its usage line already
         return EXIT_USAGE if exc.code else 0
     handler = {"run": _cmd_run, "validate": _cmd_validate, "list": _cmd_list}[args.command]
+    try:  # SIGTERM before a run has taken over the signals (loading, checking) ends like Ctrl-C
+        previous_sigterm = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread
+        previous_sigterm = None
     try:
         return handler(args)
     except BrokenPipeError:  # `jsbnav list | head`: the reader has all it wanted
@@ -156,6 +162,13 @@ def main(argv: list[str] | None = None) -> int:
     except JsbnavError as exc:
         print(f"jsbnav: {exc}", file=sys.stderr)
         return EXIT_ERROR
+    finally:
+        if previous_sigterm is not None:
+            signal.signal(signal.SIGTERM, previous_sigterm)
+
+
+def _terminate(signum, frame):
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

@@ -97,6 +97,15 @@ class _StopRequests:
             signal.signal(signum, previous)
 
 
+def _warn_about_ardupilot(scenario: Scenario, realtime: float | None, warn: Callable[[str], None]) -> None:
+    """What ArduPilot's GPS_INPUT handling needs: about 5 Hz or more, and GPS time at wall-clock pace."""
+    rates = scenario.mavlink.rates(scenario.flight.receiver_rate_hz)
+    if "GPS_INPUT" in rates and rates["GPS_INPUT"] < 5.0:
+        warn(f"GPS_INPUT at {rates['GPS_INPUT']:g} Hz: ArduPilot counts such a GPS healthy only at about 5 Hz or faster")
+    if scenario.mavlink.profile == "ardupilot" and realtime != 1.0:
+        warn("the ardupilot profile streams GPS time from the simulation; ArduPilot expects it at wall-clock pace: use --realtime 1")
+
+
 def _warn_stderr(line: str) -> None:
     print(f"jsbnav: {line}", file=sys.stderr, flush=True)
 
@@ -203,6 +212,7 @@ def run_scenario(
         streamer = None
         offline_log = None
         if scenario.mavlink.outputs:  # live: this process sends, and logs what it sent and received
+            _warn_about_ardupilot(scenario, realtime, warn or _warn_stderr)
             streamer = Streamer(
                 scenario.mavlink, scenario.receiver, nominal_std_mps, flight.info.receiver_rate_hz,
                 run_dir / TLOG_FILE if scenario.mavlink.tlog else None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import textwrap
 from pathlib import Path
 
@@ -10,6 +11,14 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = REPO / "scenarios"
 CRUISE_SCRIPT = SCENARIOS / "scripts" / "c172x_cruise_box.xml"
+
+
+def free_port(kind=socket.SOCK_DGRAM) -> int:
+    """A loopback port free a moment ago (bind-then-close: another process could take it first,
+    which on a test machine does not happen in practice)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 @pytest.fixture

@@ -88,8 +88,13 @@ def test_ground_truth_comes_from_its_own_component(enc):
 
 
 def test_sequence_numbers_advance_per_component(enc):
-    seqs = [decode(enc.heartbeat()).get_seq() for _ in range(3)]
-    assert seqs == [0, 1, 2]
+    sample = {"ground_speed": ErrorSample(0, 0.0, 0, 0.01, 0.1, 0.1, False, False)}
+    seqs = []
+    for _ in range(3):
+        seqs.append(("gps", decode(enc.heartbeat()).get_seq()))
+        seqs += [("truth", decode(p).get_seq()) for p in enc.ground_truth(0.0, sample)]
+    assert [s for c, s in seqs if c == "gps"] == [0, 1, 2]  # each component counts its own
+    assert [s for c, s in seqs if c == "truth"] == list(range(12))
 
 
 def test_a_tlog_round_trips_through_mavutil(tmp_path, enc):

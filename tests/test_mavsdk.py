@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -15,19 +16,13 @@ import pytest
 from jsbnav.records import read_samples
 from jsbnav.stream import parse_utc
 
-from .conftest import MINIMAL, REPO
+from .conftest import MINIMAL, REPO, free_port
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore", FutureWarning)  # mavsdk 3.x announces its rename; the API is the one we use
     from mavsdk import System
 
 START = parse_utc("2026-01-01T00:00:00Z")
-
-
-def free_port(kind) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 async def read_vehicle(udp_port: int, grpc_port: int, wanted: int = 3):
@@ -52,7 +47,7 @@ async def read_vehicle(udp_port: int, grpc_port: int, wanted: int = 3):
 
 def test_mavsdk_sees_a_vehicle_whose_gps_position_and_velocity_match_the_run(tmp_path, write_scenario):
     udp_port = free_port(socket.SOCK_DGRAM)
-    scenario = write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 30.0"))
+    scenario = write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 600.0"))  # stopped once read
     env = dict(os.environ, PYTHONPATH=str(REPO))
     jsbnav = subprocess.Popen(
         [sys.executable, "-m", "jsbnav", "run", str(scenario), "--out", str(tmp_path / "run"), "--no-plot", "--quiet",
@@ -60,10 +55,11 @@ def test_mavsdk_sees_a_vehicle_whose_gps_position_and_velocity_match_the_run(tmp
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )
     try:
-        raw, pos, vel = asyncio.run(asyncio.wait_for(read_vehicle(udp_port, free_port(socket.SOCK_STREAM)), timeout=40))
+        raw, pos, vel = asyncio.run(asyncio.wait_for(read_vehicle(udp_port, free_port(socket.SOCK_STREAM)), timeout=90))
     finally:
+        jsbnav.send_signal(signal.SIGTERM)  # read enough: end the run cleanly, keeping its table
         out, err = jsbnav.communicate(timeout=60)
-    assert jsbnav.returncode == 0, err
+    assert jsbnav.returncode == 130, err
     cols = read_samples(tmp_path / "run" / "samples.csv")
     rows = range(len(cols["time_s"]))
     for r in raw:

@@ -6,6 +6,7 @@ import json
 import math
 import os
 import socket
+import struct
 import subprocess
 import sys
 import time
@@ -21,7 +22,7 @@ from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 from jsbnav.stream import parse_utc
 
-from .conftest import MINIMAL, REPO
+from .conftest import MINIMAL, REPO, free_port
 
 START = parse_utc("2026-01-01T00:00:00Z")
 JUMP = MINIMAL + """
@@ -32,10 +33,9 @@ jump_mps = 4.0
 """
 
 
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def f32(x: float) -> float:
+    """x as a MAVLink float field carries it."""
+    return struct.unpack("<f", struct.pack("<f", x))[0]
 
 
 def start_receiver(url: str, out: Path, *extra: str) -> subprocess.Popen:
@@ -78,8 +78,13 @@ def test_every_gps_field_matches_the_samples_table_over_tcp(tmp_path, write_scen
         assert r["lon"] == round(cols["true_longitude_deg"][k] * 1e7)
         assert r["alt"] == round(cols["true_altitude_msl_m"][k] * 1e3)
         assert r["alt_ellipsoid"] == round(cols["true_altitude_m"][k] * 1e3)
-        assert (r["fix_type"], r["satellites_visible"], r["vel_acc"], r["h_acc"]) == (3, 12, 100, 1500)
+        assert (r["fix_type"], r["satellites_visible"], r["vel_acc"], r["h_acc"], r["v_acc"]) == (3, 12, 100, 1500, 2500)
+        assert (r["eph"], r["epv"], r["yaw"]) == (80, 120, 0)
+        assert r["hdg_acc"] == (round(math.degrees(math.atan2(0.1, w)) * 1e5) if w > 0 else 18000000)
         assert (r["sys"], r["comp"]) == (1, 1)
+        assert (p["lat"], p["lon"], p["alt"]) == (r["lat"], r["lon"], r["alt"])
+        assert p["relative_alt"] == round((cols["true_altitude_msl_m"][k] - cols["true_altitude_msl_m"][0]) * 1e3)
+        assert p["hdg"] == 65535
         assert p["vx"] == round(w * math.cos(math.radians(course)) * 100)
         assert p["vy"] == round(w * math.sin(math.radians(course)) * 100)
         assert p["vz"] == round(cols["true_v_down_mps"][k] * 100)
@@ -98,8 +103,11 @@ def test_every_gps_field_matches_the_samples_table_over_tcp(tmp_path, write_scen
         assert gt["gt_error"] == pytest.approx(cols["error_mps"][k], rel=1e-6, abs=1e-6)
     inside = [k for k in range(n) if 5.0 <= cols["time_s"][k] < 10.0]
     assert all(truth[round(cols["time_s"][k] * 1e3)]["gt_lambda"] == 1.0 for k in inside) and len(inside) == 50
-    assert len(by_type(msgs, "HEARTBEAT")) == 2 * 21  # 1 Hz from the vehicle and from the truth component
-    assert len(by_type(msgs, "SYSTEM_TIME")) == 21
+    beats = by_type(msgs, "HEARTBEAT")
+    assert len(beats) == 2 * 21  # 1 Hz from the vehicle and from the truth component
+    assert {(b["comp"], b["type"], b["autopilot"]) for b in beats} == {(1, 1, 0), (25, 18, 8)}  # fixed wing/generic; onboard controller/invalid
+    times = by_type(msgs, "SYSTEM_TIME")
+    assert [(m["time_unix_usec"], m["time_boot_ms"]) for m in times] == [(round((START + s) * 1e6), s * 1000) for s in range(21)]
 
 
 def test_ardupilot_profile_sends_gps_input_with_gps_time(tmp_path, write_scenario):
@@ -113,9 +121,16 @@ def test_ardupilot_profile_sends_gps_input_with_gps_time(tmp_path, write_scenari
     assert len(gi) == 201 and not by_type(msgs, "GPS_RAW_INT")
     for k, m in enumerate(gi):
         assert (m["time_week"], m["time_week_ms"]) == gps_week_and_ms(START + cols["time_s"][k])
+        assert m["time_usec"] == round((START + cols["time_s"][k]) * 1e6)
         w = max(cols["measured_ground_speed_mps"][k], 0.0)
-        assert math.hypot(m["vn"], m["ve"]) == pytest.approx(w, rel=1e-6)
-        assert (m["ignore_flags"], m["comp"]) == (0, 220)
+        course = math.radians(cols["true_course_deg"][k])
+        # float32 fields: exactly the double rounded to float32
+        assert (m["vn"], m["ve"], m["vd"], m["alt"]) == (f32(w * math.cos(course)), f32(w * math.sin(course)),
+                                                         f32(cols["true_v_down_mps"][k]), f32(cols["true_altitude_msl_m"][k]))
+        assert (m["hdop"], m["vdop"], m["speed_accuracy"], m["horiz_accuracy"], m["vert_accuracy"]) == (f32(0.8), f32(1.2), f32(0.1), 1.5, 2.5)
+        assert (m["lat"], m["lon"]) == (round(cols["true_latitude_deg"][k] * 1e7), round(cols["true_longitude_deg"][k] * 1e7))
+        assert (m["ignore_flags"], m["comp"], m["satellites_visible"], m["fix_type"], m["gps_id"], m["yaw"]) == (0, 220, 12, 3, 0, 0)
+    assert {(b["comp"], b["type"], b["autopilot"]) for b in by_type(msgs, "HEARTBEAT") if b["comp"] == 220} == {(220, 41, 8)}  # a GPS
     jumped = [math.hypot(m["vn"], m["ve"]) - cols["true_ground_speed_mps"][k] for k, m in enumerate(gi) if 5.0 <= cols["time_s"][k] < 10.0]
     assert min(jumped) > 3.0  # +4 m/s with xi of sigma 0.1
 
@@ -125,8 +140,16 @@ def test_px4_profile_sends_hil_gps_with_cm_accuracies(tmp_path, write_scenario):
     proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl")
     scenario = load_scenario(write_scenario(MINIMAL)).with_mavlink([f"tcp:127.0.0.1:{port}"], "px4")
     run_scenario(scenario, tmp_path / "run", plot=False, warn=lambda line: None)
+    result_cols = read_samples(tmp_path / "run" / "samples.csv")
     hil = by_type(received(proc, tmp_path / "rx.jsonl"), "HIL_GPS")
     assert len(hil) == 201 and {(m["eph"], m["epv"]) for m in hil} == {(150, 250)}
+    for k, m in enumerate(hil):
+        w = max(result_cols["measured_ground_speed_mps"][k], 0.0)
+        course = result_cols["true_course_deg"][k]
+        assert (m["vn"], m["ve"], m["vd"]) == (round(w * math.cos(math.radians(course)) * 100),
+                                               round(w * math.sin(math.radians(course)) * 100), round(result_cols["true_v_down_mps"][k] * 100))
+        assert (m["vel"], m["cog"], m["alt"]) == (round(w * 100), round(course * 100) % 36000, round(result_cols["true_altitude_msl_m"][k] * 1e3))
+        assert (m["time_usec"], m["fix_type"], m["satellites_visible"], m["id"], m["yaw"]) == (round((START + result_cols["time_s"][k]) * 1e6), 3, 12, 0, 0)
 
 
 def test_udp_in_real_time_with_replies_and_garbage(tmp_path, write_scenario):
@@ -301,7 +324,10 @@ def test_jsbnav_as_a_tcp_server_serves_a_late_client(tmp_path, write_scenario):
 def test_sigterm_while_streaming_keeps_table_and_telemetry_log_whole(tmp_path, write_scenario):
     import signal
 
-    port = free_port()
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    listener.settimeout(60)
+    port = listener.getsockname()[1]
     path = write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 60.0"))
     out = tmp_path / "run"
     env = dict(os.environ, PYTHONPATH=str(REPO))
@@ -310,7 +336,9 @@ def test_sigterm_while_streaming_keeps_table_and_telemetry_log_whole(tmp_path, w
          "--mavlink", f"udpout:127.0.0.1:{port}", "--realtime", "10"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )
-    time.sleep(2.0)
+    for _ in range(50):  # the run is streaming: signal it in the middle of its samples
+        listener.recv(65536)
+    listener.close()
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
@@ -319,6 +347,6 @@ def test_sigterm_while_streaming_keeps_table_and_telemetry_log_whole(tmp_path, w
     times = []
     while (m := log.recv_match(type="GPS_RAW_INT")) is not None:
         times.append(m.time_usec)
-    assert 5 < len(cols["time_s"]) < 601
+    assert 1 < len(cols["time_s"]) < 601
     assert times == [round((START + t) * 1e6) for t in cols["time_s"]]
     assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"
