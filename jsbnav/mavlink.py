@@ -99,6 +99,13 @@ class Encoder:
             return -_F32_MAX
         return value
 
+    def _lat_lon(self, fix: Fix, message: str) -> tuple[int, int]:
+        return (self._int(fix.latitude_deg * 1e7, -900000000, 900000000, f"{message}.lat"),
+                self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, f"{message}.lon"))
+
+    def _mm(self, metres: float, field: str) -> int:
+        return self._int(metres * 1e3, -(2**31), 2**31 - 1, field)
+
     def unix_us(self, t_s: float) -> int:
         """Unix time in microseconds of simulated time t."""
         return round((self.start_unix_s + t_s) * 1e6)
@@ -124,18 +131,19 @@ class Encoder:
     def gps_raw_int(self, fix: Fix) -> bytes:
         q = self.quality
         m = "GPS_RAW_INT"
+        lat, lon = self._lat_lon(fix, m)
         return _pack(mavlink2.MAVLink_gps_raw_int_message(
             time_usec=self.unix_us(fix.time_s),
             fix_type=q.fix_type,
-            lat=self._int(fix.latitude_deg * 1e7, -900000000, 900000000, f"{m}.lat"),
-            lon=self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, f"{m}.lon"),
-            alt=self._int(fix.altitude_msl_m * 1e3, -(2**31), 2**31 - 1, f"{m}.alt"),
+            lat=lat,
+            lon=lon,
+            alt=self._mm(fix.altitude_msl_m, f"{m}.alt"),
             eph=self._int(q.hdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
             epv=self._int(q.vdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
             vel=self._int(fix.ground_speed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
             cog=self._cdeg(fix.course_deg),
             satellites_visible=q.satellites,
-            alt_ellipsoid=self._int(fix.altitude_m * 1e3, -(2**31), 2**31 - 1, f"{m}.alt_ellipsoid"),
+            alt_ellipsoid=self._mm(fix.altitude_m, f"{m}.alt_ellipsoid"),
             h_acc=self._int(q.horizontal_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.h_acc"),
             v_acc=self._int(q.vertical_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.v_acc"),
             vel_acc=self._int(fix.speed_accuracy_mps * 1e3, 0, 2**32 - 1, f"{m}.vel_acc"),
@@ -148,6 +156,7 @@ class Encoder:
     def gps_input(self, fix: Fix, gps_id: int = 0) -> bytes:
         q = self.quality
         week, week_ms = gps_week_and_ms(self.start_unix_s + fix.time_s)
+        lat, lon = self._lat_lon(fix, "GPS_INPUT")
         return _pack(mavlink2.MAVLink_gps_input_message(
             time_usec=self.unix_us(fix.time_s),
             gps_id=gps_id,
@@ -155,8 +164,8 @@ class Encoder:
             time_week_ms=week_ms,
             time_week=week,
             fix_type=q.fix_type,
-            lat=self._int(fix.latitude_deg * 1e7, -900000000, 900000000, "GPS_INPUT.lat"),
-            lon=self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, "GPS_INPUT.lon"),
+            lat=lat,
+            lon=lon,
             alt=self._f32(fix.altitude_msl_m, "GPS_INPUT.alt"),
             hdop=self._f32(q.hdop, "GPS_INPUT.hdop"),
             vdop=self._f32(q.vdop, "GPS_INPUT.vdop"),
@@ -174,12 +183,13 @@ class Encoder:
         """HIL_GPS as PX4's simulator_mavlink reads it: eph/epv are accuracies in cm."""
         q = self.quality
         m = "HIL_GPS"
+        lat, lon = self._lat_lon(fix, m)
         return _pack(mavlink2.MAVLink_hil_gps_message(
             time_usec=self.unix_us(fix.time_s),
             fix_type=q.fix_type,
-            lat=self._int(fix.latitude_deg * 1e7, -900000000, 900000000, f"{m}.lat"),
-            lon=self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, f"{m}.lon"),
-            alt=self._int(fix.altitude_msl_m * 1e3, -(2**31), 2**31 - 1, f"{m}.alt"),
+            lat=lat,
+            lon=lon,
+            alt=self._mm(fix.altitude_msl_m, f"{m}.alt"),
             eph=self._int(q.horizontal_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
             epv=self._int(q.vertical_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
             vel=self._int(fix.ground_speed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
@@ -194,12 +204,13 @@ class Encoder:
 
     def global_position_int(self, fix: Fix, home_altitude_msl_m: float) -> bytes:
         m = "GLOBAL_POSITION_INT"
+        lat, lon = self._lat_lon(fix, m)
         return _pack(mavlink2.MAVLink_global_position_int_message(
             time_boot_ms=self._int(fix.time_s * 1e3, 0, 2**32 - 1, f"{m}.time_boot_ms"),
-            lat=self._int(fix.latitude_deg * 1e7, -900000000, 900000000, f"{m}.lat"),
-            lon=self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, f"{m}.lon"),
-            alt=self._int(fix.altitude_msl_m * 1e3, -(2**31), 2**31 - 1, f"{m}.alt"),
-            relative_alt=self._int((fix.altitude_msl_m - home_altitude_msl_m) * 1e3, -(2**31), 2**31 - 1, f"{m}.relative_alt"),
+            lat=lat,
+            lon=lon,
+            alt=self._mm(fix.altitude_msl_m, f"{m}.alt"),
+            relative_alt=self._mm(fix.altitude_msl_m - home_altitude_msl_m, f"{m}.relative_alt"),
             vx=self._int(fix.v_north_mps * 100.0, -32767, 32767, f"{m}.vx"),
             vy=self._int(fix.v_east_mps * 100.0, -32767, 32767, f"{m}.vy"),
             vz=self._int(fix.v_down_mps * 100.0, -32767, 32767, f"{m}.vz"),

@@ -185,11 +185,17 @@ class _Table:
             raise self.error(f"{self.name(k)} must be an array of tables ([[{self.name(k)}]]), got {type(value).__name__}")
         return [_Table(v, f"{self.name(k)}[{i}]", self.file) for i, v in enumerate(value)]
 
-    def string(self, k: str, default: str | None = None, required: bool = False) -> str | None:
+    def _absent(self, k: str, required: bool) -> bool:
+        """True when ``k`` is not given (an error if it must be)."""
         self.known.add(k)
-        if k not in self.data:
-            if required:
-                raise self.error(f"missing key {self.name(k)}")
+        if k in self.data:
+            return False
+        if required:
+            raise self.error(f"missing key {self.name(k)}")
+        return True
+
+    def string(self, k: str, default: str | None = None, required: bool = False) -> str | None:
+        if self._absent(k, required):
             return default
         v = self.raw(k)
         if not isinstance(v, str):
@@ -206,10 +212,7 @@ class _Table:
 
     def number(self, k: str, default: float | None = None, required: bool = False, minimum: float | None = None,
                positive: bool = False, allow_inf: bool = False, maximum: float | None = None) -> float | None:
-        self.known.add(k)
-        if k not in self.data:
-            if required:
-                raise self.error(f"missing key {self.name(k)}")
+        if self._absent(k, required):
             return default
         v = self.raw(k)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -226,10 +229,7 @@ class _Table:
         return v
 
     def integer(self, k: str, default: int | None = None, required: bool = False, minimum: int | None = None) -> int | None:
-        self.known.add(k)
-        if k not in self.data:
-            if required:
-                raise self.error(f"missing key {self.name(k)}")
+        if self._absent(k, required):
             return default
         v = self.raw(k)
         if isinstance(v, bool) or not isinstance(v, int):
