@@ -68,15 +68,48 @@ def channel_columns(c: Channel) -> tuple[tuple[str, str, str], ...]:
     )
 
 
+_TRUTH_AFTER_ERROR = ("v_north_mps", "v_east_mps", "v_down_mps", "course_deg", "latitude_deg", "longitude_deg",
+                      "altitude_m", "altitude_msl_m")  # TruthSample fields in the columns after the error's
+
+
 class Layout:
-    """The table's columns for a run with these extra channels (beyond ground speed), and their packing."""
+    """The table's columns for a run with these extra channels (beyond ground speed), and the one
+    place that maps a sample (TruthSample, {channel: ErrorSample}) to a row and back."""
 
     def __init__(self, extra_channels: tuple[str, ...] = ()):
         self.extra_channels = tuple(extra_channels)
+        self._corrupts = tuple(CHANNELS[name].corrupts for name in self.extra_channels)
         self.columns = COLUMNS + tuple(col for name in self.extra_channels for col in channel_columns(CHANNELS[name]))
         self.row = struct.Struct("<" + "".join(code for _, code, _ in self.columns))
         self.header = ",".join(name for name, _, _ in self.columns) + "\n"
         self.row_format = ",".join(fmt for _, _, fmt in self.columns) + "\n"
+
+    def pack(self, truth, errors, measured_mps: float) -> bytes:
+        """One packed row: ``truth`` a TruthSample, ``errors`` channel -> ErrorSample (duck-typed:
+        this module stays free of jsbsim and numpy)."""
+        e = errors["ground_speed"]
+        extra = []
+        for name, corrupts in zip(self.extra_channels, self._corrupts):
+            c = errors[name]
+            extra += (getattr(truth, corrupts) + c.error, c.error, c.failure_indicator, c.mean_jump, c.variance_state,
+                      c.variance, c.fluctuation, c.failure_scheduled, c.variance_scheduled)
+        return self.row.pack(
+            truth.time_s, truth.ground_speed_mps, measured_mps,
+            e.error, e.failure_indicator, e.mean_jump, e.variance_state, e.variance, e.fluctuation,
+            e.failure_scheduled, e.variance_scheduled,
+            *(getattr(truth, f) for f in _TRUTH_AFTER_ERROR),
+            *extra,
+        )
+
+    def split(self, row: tuple) -> tuple[tuple, dict[str, tuple]]:
+        """The inverse of :meth:`pack` for an unpacked row: (TruthSample fields, {channel: ErrorSample fields})."""
+        t, w, _measured, eps, lam, m, state, theta, xi, f_sched, v_sched = row[:11]
+        truth = (t, w, *row[11:19])
+        errors = {"ground_speed": (lam, m, state, theta, xi, eps, f_sched, v_sched)}
+        for i, name in enumerate(self.extra_channels):
+            c_eps, c_lam, c_m, c_state, c_theta, c_xi, c_f, c_v = row[20 + 9 * i: 28 + 9 * i]
+            errors[name] = (c_lam, c_m, c_state, c_theta, c_xi, c_eps, c_f, c_v)
+        return truth, errors
 
     def format_rows(self, packed: bytes) -> str:
         """CSV lines for a whole number of packed rows."""
@@ -111,16 +144,10 @@ class _TelemetryLog:
         self.k = 0
 
     def add(self, packed: bytes) -> None:
-        truth_sample, error_sample, emit = self._truth, self._error, self._streamer.emit
-        extras = self._layout.extra_channels
+        truth_sample, error_sample, emit, split = self._truth, self._error, self._streamer.emit, self._layout.split
         for row in self._layout.row.iter_unpack(packed):
-            (t, w, _measured, eps, lam, m, state, theta, xi, f_sched, v_sched,
-             vn, ve, vd, course, lat, lon, alt, alt_msl) = row[:19]
-            errors = {"ground_speed": error_sample(lam, m, state, theta, xi, eps, f_sched, v_sched)}
-            for i, name in enumerate(extras):
-                e_eps, e_lam, e_m, e_state, e_theta, e_xi, e_f, e_v = row[20 + 9 * i: 28 + 9 * i]
-                errors[name] = error_sample(e_lam, e_m, e_state, e_theta, e_xi, e_eps, e_f, e_v)
-            emit(self.k, truth_sample(t, w, vn, ve, vd, course, lat, lon, alt, alt_msl), errors)
+            truth, errors = split(row)
+            emit(self.k, truth_sample(*truth), {name: error_sample(*e) for name, e in errors.items()})
             self.k += 1
 
     def close(self) -> None:

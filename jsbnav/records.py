@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 from ._csvwriter import COLUMNS, INTEGER_SUFFIXES, Layout
-from .channels import CHANNELS
 from .errors import JsbnavError
 from .flight import TruthSample
 from .model import ErrorSample
@@ -51,12 +50,11 @@ class SamplesWriter:
         ``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too."""
         self.path = path
         self.rows = 0
-        self._extra = tuple((name, CHANNELS[name].corrupts) for name in extra_channels)
         try:
             path.open("w").close()  # fail here, clearly, rather than in the helper
         except OSError as exc:
             raise JsbnavError(f"{path}: cannot write the samples table: {exc.strerror}") from None
-        self._pack = Layout(extra_channels).row.pack
+        self._pack = Layout(extra_channels).pack
         self._pending: list[bytes] = []
         options = ["--channels", ",".join(extra_channels)] if extra_channels else []
         if telemetry:
@@ -76,36 +74,7 @@ class SamplesWriter:
             pass  # a smaller pipe only means the loop may wait for the helper at the start
 
     def write(self, truth: TruthSample, errors: Mapping[str, ErrorSample], measured_mps: float) -> None:
-        error = errors["ground_speed"]
-        extra = []
-        for name, corrupts in self._extra:
-            e = errors[name]
-            extra += (getattr(truth, corrupts) + e.error, e.error, e.failure_indicator, e.mean_jump, e.variance_state,
-                      e.variance, e.fluctuation, e.failure_scheduled, e.variance_scheduled)
-        self._pending.append(
-            self._pack(
-                truth.time_s,
-                truth.ground_speed_mps,
-                measured_mps,
-                error.error,
-                error.failure_indicator,
-                error.mean_jump,
-                error.variance_state,
-                error.variance,
-                error.fluctuation,
-                error.failure_scheduled,
-                error.variance_scheduled,
-                truth.v_north_mps,
-                truth.v_east_mps,
-                truth.v_down_mps,
-                truth.course_deg,
-                truth.latitude_deg,
-                truth.longitude_deg,
-                truth.altitude_m,
-                truth.altitude_msl_m,
-                *extra,
-            )
-        )
+        self._pending.append(self._pack(truth, errors, measured_mps))
         self.rows += 1
         if len(self._pending) >= ROWS_PER_SEND:
             self._send()

@@ -103,3 +103,21 @@ def test_channel_keys_are_in_the_channels_unit(write_scenario):
         load_scenario(write_scenario(text))
     with pytest.raises(ScenarioError, match=r"unknown key sns.position"):
         load_scenario(write_scenario(MINIMAL + "\n[sns.position]\ntau_s = 1.0\n"))
+
+
+def test_a_row_packs_and_splits_back_to_the_same_sample():
+    from jsbnav._csvwriter import Layout
+    from jsbnav.flight import TruthSample
+    from jsbnav.model import ErrorSample
+
+    truth = TruthSample(1.5, 50.1, -3.2, 49.9, 0.7, 93.6, 29.1, -95.2, 1219.1, 1219.2)
+    errors = {
+        "ground_speed": ErrorSample(1, 3.0, 2, 0.25, -0.1, 2.9, True, False),
+        "altitude": ErrorSample(0, 0.0, 1, 36.0, 4.2, 4.2, False, True),
+    }
+    layout = Layout(("altitude",))
+    row = layout.row.unpack(layout.pack(truth, errors, 53.0))
+    back_truth, back_errors = layout.split(row)
+    assert TruthSample(*back_truth) == truth
+    assert {n: ErrorSample(*e) for n, e in back_errors.items()} == errors
+    assert row[19] == 1219.2 + 4.2  # measured_altitude_msl_m
