@@ -16,7 +16,7 @@ from . import __version__
 from .errors import JsbnavError, RunInterrupted
 from .flight import PROJECT_AIRCRAFT_DIR, available_aircraft, data_dir
 from .scenario import load_scenario
-from .stream import PROFILES
+from .stream import MESSAGES, PROFILES
 
 __all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
 
@@ -44,6 +44,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="stream MAVLink to this connection string (repeatable; replaces the scenario's outputs): "
                           "udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, a serial device")
     run.add_argument("--profile", choices=tuple(PROFILES), help="the MAVLink message set (overrides the scenario's)")
+    run.add_argument("--rate", action="append", type=_rate, metavar="MESSAGE=HZ", default=[],
+                     help="override one message's rate, e.g. GPS_RAW_INT=5 or HEARTBEAT=0 (off); repeatable")
     run.add_argument("--realtime", nargs="?", const=1.0, type=_factor, metavar="FACTOR",
                      help="lock simulated time to the wall clock (default factor 1; 2 is twice as fast)")
 
@@ -70,6 +72,17 @@ def _folder(text: str) -> Path:
     return Path(text)
 
 
+def _rate(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        rate = float(value)
+    except ValueError:
+        rate = float("nan")
+    if not sep or name not in MESSAGES or not rate >= 0 or rate == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be MESSAGE=HZ with MESSAGE one of {', '.join(MESSAGES)} and HZ >= 0, got {text!r}")
+    return name, rate
+
+
 def _factor(text: str) -> float:
     try:
         value = float(text)
@@ -86,8 +99,8 @@ def _cmd_run(args) -> int:
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
         scenario = scenario.with_seed(args.seed)
-    if args.mavlink or args.profile:
-        scenario = scenario.with_mavlink(args.mavlink, args.profile)
+    if args.mavlink or args.profile or args.rate:
+        scenario = scenario.with_mavlink(args.mavlink, args.profile, args.rate)
     try:
         result = run_scenario(scenario, args.out, plot=False if args.no_plot else None,
                               progress=None if args.quiet else sys.stderr, realtime=args.realtime)

@@ -66,13 +66,19 @@ class Scenario:
             raise ScenarioError(f"seed must be a non-negative integer, got {seed!r}")
         return dataclasses.replace(self, seed=seed)
 
-    def with_mavlink(self, outputs: list[str] | None = None, profile: str | None = None) -> "Scenario":
-        """The command line's --mavlink (replacing the scenario's outputs) and --profile."""
+    def with_mavlink(self, outputs: list[str] | None = None, profile: str | None = None,
+                     rates: list[tuple[str, float]] | None = None) -> "Scenario":
+        """The command line's --mavlink (replacing the scenario's outputs), --profile and --rate
+        (added to the scenario's rate overrides, the command line's winning)."""
         changes: dict[str, Any] = {}
         if outputs:
             changes["outputs"] = tuple(outputs)
         if profile is not None:
             changes["profile"] = profile
+        if rates:
+            merged = dict(self.mavlink.rates_hz)
+            merged.update(rates)
+            changes["rates_hz"] = tuple(merged.items())
         try:
             mavlink = dataclasses.replace(self.mavlink, **changes)
             mavlink.rates(self.flight.receiver_rate_hz)

@@ -54,6 +54,8 @@ def test_a_bad_scenario_fails_validate_naming_the_key(write_scenario, capsys):
 def test_usage_errors_exit_2(capsys):
     assert main(["run", "--seed", "-3"]) == 2
     assert main(["fly"]) == 2
+    assert main(["run", "--rate", "GPS_RAW=5"]) == 2
+    assert main(["run", "--rate", "GPS_RAW_INT=-1"]) == 2
     assert "usage:" in capsys.readouterr().err
 
 

@@ -238,6 +238,8 @@ def test_rates_go_by_time_up_to_the_receiver_rate(tmp_path, write_scenario):
     assert "HEARTBEAT" not in sent and len(sent["SYSTEM_TIME"]) == 21
     # 3 Hz on a 10 Hz receiver: the first sample of each third of a second.
     assert sent["HIL_GPS"][:7] == [0.0, 0.4, 0.7, 1.0, 1.4, 1.7, 2.0] and len(sent["HIL_GPS"]) == 61
+    # The command line's --rate is added to the scenario's overrides.
+    assert s.with_mavlink(rates=[("HIL_GPS", 5.0), ("HEARTBEAT", 1.0)]).mavlink.rates(10.0) == {"HEARTBEAT": 1.0, "SYSTEM_TIME": 1.0, "HIL_GPS": 5.0}
     # A receiver slower than 1 Hz still gets its heartbeat on every sample.
     slow = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 20.0\nreceiver_rate_hz = 0.5"), "slow.toml"))
     assert slow.mavlink.rates(0.5) == {"HEARTBEAT": 0.5, "SYSTEM_TIME": 0.5, "GPS_RAW_INT": 0.5, "GLOBAL_POSITION_INT": 0.5}
