@@ -25,7 +25,7 @@ from typing import Any, TextIO
 
 from . import __version__
 from .channels import CHANNELS, GROUND_SPEED
-from .errors import FlightError, JsbnavError, RunInterrupted
+from .errors import JsbnavError, RunInterrupted
 from .flight import Flight
 from .model import SNSErrorModel
 from .records import RunStats, SamplesWriter, read_samples, write_json

@@ -146,7 +146,7 @@ def test_types_are_checked(write_scenario):
 
 def test_missing_pieces_and_unreadable_files(write_scenario, tmp_path):
     expect(write_scenario, "[sns.ground_speed]\ntau_s = 1\n", "missing table [flight]")
-    expect(write_scenario, MINIMAL.replace(f'script = ', 'scrip = '), "missing key flight.script")
+    expect(write_scenario, MINIMAL.replace('script = ', 'scrip = '), "missing key flight.script")
     expect(write_scenario, MINIMAL.replace("[sns.ground_speed.variance]\nstd_mps = [0.1]\n", ""), "missing table [sns.ground_speed.variance]")
     expect(write_scenario, MINIMAL + "\n[flight\n", "not valid TOML")
     expect(write_scenario, MINIMAL.replace("c172x_cruise_box.xml", "nope.xml"), "flight.script: JSBSim script")
