@@ -73,8 +73,8 @@ class NoiseSource(IntEnum):
 def noise_generators(seed: int, channel: str) -> dict[NoiseSource, np.random.Generator]:
     """One PCG64 generator per noise source, keyed by (seed, channel, source).
 
-    The channel name enters through its CRC-32, so every channel (ground speed now, position or
-    vertical speed later) has its own streams, and adding a channel leaves the others unchanged.
+    The channel name enters through its CRC-32, so every channel (ground speed, vertical speed,
+    altitude: :mod:`jsbnav.channels`) has its own streams, and adding one leaves the others unchanged.
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError("seed", f"must be a non-negative integer, got {seed!r}")
