@@ -53,6 +53,11 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("scenarios", nargs="+", type=Path)
 
     sub.add_parser("list", help="show the bundled scenarios and the aircraft that can be used")
+
+    sc = sub.add_parser("score", help="score a monitor's alarms against a run's ground truth")
+    sc.add_argument("run", type=Path, help="a run folder (samples.csv, summary.json, telemetry.tlog)")
+    sc.add_argument("--alarms", type=Path, help="a CSV of alarm times (column time_s); default: the alarms in the run's telemetry log")
+    sc.add_argument("--grace", type=float, default=0.0, metavar="S", help="an alarm up to S seconds after a failure ended still detects it")
     return p
 
 
@@ -130,6 +135,35 @@ def _cmd_validate(args) -> int:
     return 0
 
 
+def _cmd_score(args) -> int:
+    import json
+
+    from .records import read_samples
+    from .score import read_alarm_csv, read_alarm_tlog, score
+    from .stream import parse_utc
+
+    samples, summary_path = args.run / "samples.csv", args.run / "summary.json"
+    if not samples.is_file() or not summary_path.is_file():
+        raise JsbnavError(f"{args.run}: not a run folder (needs samples.csv and summary.json)")
+    try:
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+        period = summary["scenario"]["sns"]["ground_speed"]["sample_period_s"]
+        start = parse_utc(summary["scenario"]["mavlink"]["start_time_utc"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise JsbnavError(f"{summary_path}: not a jsbnav summary ({type(exc).__name__}: {exc})") from None
+    cols = read_samples(samples)
+    alarms = read_alarm_csv(args.alarms) if args.alarms else read_alarm_tlog(args.run / "telemetry.tlog", start)
+    result = score(cols["time_s"], cols["failure_indicator"], cols["variance_state"], alarms, period, args.grace)
+    f = result["failures"]
+    print(json.dumps(result, indent=2))
+    print(
+        f"{f['detected']}/{f['episodes']} failures detected, {f['missed']} missed, "
+        f"{result['false_alarms']} false alarm(s) ({result['false_alarms_per_flight_hour']:.3g} per flight hour)",
+        file=sys.stderr,
+    )
+    return 0
+
+
 def _failure_probability(params) -> str:
     try:
         return f"{params.stationary_failure_probability():.3g}"
@@ -158,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse has printed its usage line already
         return EXIT_USAGE if exc.code else 0
-    handler = {"run": _cmd_run, "validate": _cmd_validate, "list": _cmd_list}[args.command]
+    handler = {"run": _cmd_run, "validate": _cmd_validate, "list": _cmd_list, "score": _cmd_score}[args.command]
     try:  # SIGTERM before a run has taken over the signals (loading, checking) ends like Ctrl-C
         previous_sigterm = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread

@@ -352,3 +352,19 @@ def test_sigterm_while_streaming_keeps_table_and_telemetry_log_whole(tmp_path, w
     assert 1 < len(cols["time_s"]) < 601
     assert times == [round((START + t) * 1e6) for t in cols["time_s"]]
     assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"
+
+
+def test_a_monitor_reporting_over_the_link_is_scored_from_the_telemetry_log(tmp_path, write_scenario, capsys):
+    from jsbnav.cli import main
+
+    port = free_port(socket.SOCK_STREAM)
+    proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl", "--alarm")
+    scenario = load_scenario(write_scenario(JUMP)).with_mavlink([f"tcp:127.0.0.1:{port}"])
+    result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=4.0, warn=lambda line: None)
+    received(proc, tmp_path / "rx.jsonl")
+    assert result.summary["mavlink"]["received"].get("NAMED_VALUE_INT") == 1
+    assert main(["score", str(tmp_path / "run")]) == 0
+    r = json.loads(capsys.readouterr().out)
+    # Both reports land in the failure [5, 10) s; the NAMED_VALUE_INT carries the onset's own time.
+    assert r["alarms"] == 2 and r["failures"]["detected"] == 1 and r["false_alarms"] == 0
+    assert r["failures"]["delay_max_s"] == 0.0

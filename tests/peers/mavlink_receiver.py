@@ -24,6 +24,8 @@ def main() -> int:
     ap.add_argument("out")
     ap.add_argument("--idle-s", type=float, default=3.0)
     ap.add_argument("--reply", action="store_true")
+    ap.add_argument("--alarm", action="store_true",
+                    help="act as a (clairvoyant) monitor: report an alarm when the ground truth first says failed")
     a = ap.parse_args()
     conn = mavutil.mavlink_connection(a.url, source_system=255, source_component=190, dialect="common")
 
@@ -34,6 +36,7 @@ def main() -> int:
     print("ready", flush=True)
     last = None
     replied = False
+    alarmed = False
     deadline = time.monotonic() + 120
     with open(a.out, "w") as out:
         while time.monotonic() < deadline:
@@ -53,6 +56,10 @@ def main() -> int:
             if isinstance(fields.get("name"), bytes):
                 fields["name"] = fields["name"].decode()
             out.write(json.dumps({"msg": msg.get_type(), "sys": msg.get_srcSystem(), "comp": msg.get_srcComponent(), **fields}) + "\n")
+            if a.alarm and not alarmed and msg.get_type() == "NAMED_VALUE_FLOAT" and fields["name"] == "gt_lambda" and msg.value == 1.0:
+                alarmed = True  # as jsbnav.score reads monitors: NAMED_VALUE_INT sns_alarm = 1, and a STATUSTEXT
+                conn.mav.named_value_int_send(msg.time_boot_ms, b"sns_alarm", 1)
+                conn.mav.statustext_send(mavutil.mavlink.MAV_SEVERITY_WARNING, b"JSBNAV ALARM ground speed")
             if a.reply and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() != 25:
                 if not replied:
                     conn.write(b"garbage, not MAVLink")

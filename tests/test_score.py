@@ -1,0 +1,76 @@
+"""Scoring arithmetic on hand-made truth and alarms with known answers, and `jsbnav score` on a run."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from jsbnav.cli import main
+from jsbnav.errors import JsbnavError
+from jsbnav.score import Episode, episodes, score
+
+T = [k / 10 for k in range(100)]  # 10 s at 10 Hz
+
+
+def lam(*windows):
+    return [1 if any(a <= t < b for a, b in windows) else 0 for t in T]
+
+
+def test_episodes_are_maximal_stretches():
+    assert episodes(T, lam((2.0, 3.0), (5.0, 5.5)), 0.1) == [Episode(2.0, 3.0), Episode(5.0, 5.5)]
+    assert episodes(T, lam((9.5, 99.0)), 0.1) == [Episode(9.5, pytest.approx(10.0))]
+
+
+def test_detections_delays_misses_and_false_alarms():
+    failure = lam((2.0, 3.0), (5.0, 5.5), (7.0, 8.0))
+    alarms = [0.5, 2.4, 2.6, 5.2, 9.0]  # 0.5 and 9.0 false; 2.4 detects the first, 5.2 the second; the third is missed
+    r = score(T, failure, [0] * 100, alarms, 0.1)
+    f = r["failures"]
+    assert (f["episodes"], f["detected"], f["missed"]) == (3, 2, 1)
+    assert f["detection_probability"] == pytest.approx(2 / 3)
+    assert [e["delay_s"] for e in f["per_episode"]] == [pytest.approx(0.4), pytest.approx(0.2), None]
+    assert f["delay_mean_s"] == pytest.approx(0.3) and f["delay_max_s"] == pytest.approx(0.4)
+    assert f["delay_p95_s"] == pytest.approx(0.4)  # nearest rank of [0.2, 0.4]
+    assert r["false_alarms"] == 2 and r["false_alarm_times_s"] == [0.5, 9.0]
+    assert r["flight_hours"] == pytest.approx(10.0 / 3600) and r["false_alarms_per_flight_hour"] == pytest.approx(720.0)
+
+
+def test_grace_lets_a_late_alarm_detect():
+    failure = lam((2.0, 3.0))
+    assert score(T, failure, [0] * 100, [3.2], 0.1)["failures"]["detected"] == 0
+    r = score(T, failure, [0] * 100, [3.2], 0.1, grace_s=0.5)
+    assert r["failures"]["detected"] == 1 and r["failures"]["delay_max_s"] == pytest.approx(1.2) and r["false_alarms"] == 0
+
+
+def test_variance_failures_are_scored_per_state():
+    states = [2 if 1.0 <= t < 2.0 else 1 if 4.0 <= t < 6.0 else 0 for t in T]
+    r = score(T, [0] * 100, states, [1.5, 4.1, 8.0], 0.1)
+    assert r["variance_states"]["2"]["detected"] == 1 and r["variance_states"]["2"]["delay_max_s"] == pytest.approx(0.5)
+    assert r["variance_states"]["1"]["detected"] == 1 and r["variance_states"]["1"]["delay_max_s"] == pytest.approx(0.1)
+    assert r["false_alarms"] == 1 and r["failures"]["episodes"] == 0 and r["failures"]["detection_probability"] is None
+
+
+def test_bad_inputs_are_clear_errors(tmp_path):
+    with pytest.raises(JsbnavError, match="grace"):
+        score(T, [0] * 100, [0] * 100, [], 0.1, grace_s=-1)
+    with pytest.raises(JsbnavError, match="no samples"):
+        score([], [], [], [], 0.1)
+
+
+def test_jsbnav_score_on_a_run_with_an_alarm_table(tmp_path, capsys):
+    assert main(["run", "--out", str(tmp_path / "run"), "--no-plot", "--quiet"]) == 0  # the scheduled jump over [120, 180) s
+    (tmp_path / "alarms.csv").write_text("time_s,note\n30.0,false\n121.5,caught\n150.0,again\n")
+    assert main(["score", str(tmp_path / "run"), "--alarms", str(tmp_path / "alarms.csv")]) == 0
+    out = capsys.readouterr()
+    r = json.loads(out.out)
+    assert r["failures"]["detected"] == 1 and r["failures"]["delay_max_s"] == pytest.approx(1.5) and r["false_alarms"] == 1
+    assert out.err.strip() == f"1/1 failures detected, 0 missed, 1 false alarm(s) ({1 / (300.1 / 3600):.3g} per flight hour)"
+    # No alarms in its telemetry log: the failure is missed.
+    assert main(["score", str(tmp_path / "run")]) == 0
+    assert json.loads(capsys.readouterr().out)["failures"]["missed"] == 1
+    (tmp_path / "bad.csv").write_text("when\n1\n")
+    assert main(["score", str(tmp_path / "run"), "--alarms", str(tmp_path / "bad.csv")]) == 1
+    assert "needs a time_s column" in capsys.readouterr().err
+    assert main(["score", str(tmp_path)]) == 1
+    assert "not a run folder" in capsys.readouterr().err
