@@ -141,14 +141,12 @@ class _TelemetryLog:
         self._truth, self._error = TruthSample, ErrorSample
         self._layout = layout
         self._summary_path = summary_path
-        self.k = 0
 
     def add(self, packed: bytes) -> None:
         truth_sample, error_sample, emit, split = self._truth, self._error, self._streamer.emit, self._layout.split
         for row in self._layout.row.iter_unpack(packed):
             truth, errors = split(row)
-            emit(self.k, truth_sample(*truth), {name: error_sample(*e) for name, e in errors.items()})
-            self.k += 1
+            emit(truth_sample(*truth), {name: error_sample(*e) for name, e in errors.items()})
 
     def close(self) -> None:
         import json

@@ -251,7 +251,7 @@ def run_scenario(
                     if pacing is not None:
                         pacing.wait(truth.time_s, stop)
                     if streamer is not None:
-                        streamer.emit(writer.rows, truth, errors)
+                        streamer.emit(truth, errors)
                         streamer.poll(truth.time_s)
                     write(truth, errors, measured)
                     for name, add in adds:

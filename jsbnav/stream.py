@@ -157,8 +157,8 @@ class Streamer:
         self._sent_periods[name] = int(t_s * self.rates_hz[name] + 1e-9) + 1
         return True
 
-    def emit(self, k: int, truth: TruthSample, errors: Mapping[str, ErrorSample]) -> None:
-        """Send sample k's messages; ``errors`` maps channel names to their error samples."""
+    def emit(self, truth: TruthSample, errors: Mapping[str, ErrorSample]) -> None:
+        """Send the messages due at this sample; ``errors`` maps channel names to their error samples."""
         t = truth.time_s
         self._sim_t = t
         stamp = self.encoder.unix_us(t)
