@@ -133,17 +133,7 @@ class _UdpIn(Link):
                 self.problem("error", f"send to {peer[0]}:{peer[1]} failed: {exc.strerror}")
 
     def receive(self) -> bytes:
-        try:
-            data, peer = self._sock.recvfrom(65536)
-        except (BlockingIOError, ConnectionRefusedError):
-            return b""
-        except OSError as exc:
-            self.problem("error", f"receive failed: {exc.strerror}")
-            return b""
-        if peer not in self._peers:
-            self._peers.append(peer)
-        self.bytes_received += len(data)
-        return data
+        return b"".join(data for _, data in self.receive_chunks())
 
     def receive_chunks(self) -> list[tuple[object, bytes]]:
         chunks = []
