@@ -8,9 +8,7 @@ and the value, e.g. ``cruise.toml: sns.ground_speed.tau_s must be > 0, got -1.0`
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +22,7 @@ from .flight import find_aircraft, read_script, resolve_script
 from .model import MarkovChainParams, NO_FAILURES, FIXED_VARIANCE, ScheduledFailure, ScheduledVariance, SNSErrorParams
 from .receiver import ReceiverConfig
 from .stream import MESSAGES, MavlinkConfig
+from .tomltable import Table, load_toml
 
 __all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "DEFAULT_RECEIVER_RATE_HZ"]
 
@@ -149,164 +148,14 @@ def _maybe_stationary(matrix: np.ndarray) -> list[float] | None:
         return None  # reducible: no unique stationary distribution
 
 
-class _Table:
-    """A TOML table being read: typed getters that name the key, and a final unknown-key check."""
-
-    def __init__(self, data: Any, key: str, file: str):
-        self.key = key
-        self.file = file
-        if not isinstance(data, dict):
-            raise self.error(f"{key or 'the file'} must be a table, got {type(data).__name__}")
-        self.data = data
-        self.used: set[str] = set()
-        self.known: set[str] = set()  # every key asked for, present or not: the hints for typos
-
-    def name(self, k: str) -> str:
-        shown = k if k.isidentifier() else repr(k)  # a key with a newline must not break the line
-        return f"{self.key}.{shown}" if self.key else shown
-
-    def error(self, message: str) -> ScenarioError:
-        return ScenarioError(f"{self.file}: {message}")
-
-    def has(self, k: str) -> bool:
-        self.known.add(k)
-        return k in self.data
-
-    def raw(self, k: str, default: Any = None) -> Any:
-        self.used.add(k)
-        self.known.add(k)
-        return self.data.get(k, default)
-
-    def table(self, k: str, required: bool = False) -> "_Table | None":
-        self.known.add(k)
-        if k not in self.data:
-            if required:
-                raise self.error(f"missing table [{self.name(k)}]")
-            return None
-        return _Table(self.raw(k), self.name(k), self.file)
-
-    def tables(self, k: str) -> list["_Table"]:
-        value = self.raw(k, [])
-        if not isinstance(value, list):
-            raise self.error(f"{self.name(k)} must be an array of tables ([[{self.name(k)}]]), got {type(value).__name__}")
-        return [_Table(v, f"{self.name(k)}[{i}]", self.file) for i, v in enumerate(value)]
-
-    def _absent(self, k: str, required: bool) -> bool:
-        """True when ``k`` is not given (an error if it must be)."""
-        self.known.add(k)
-        if k in self.data:
-            return False
-        if required:
-            raise self.error(f"missing key {self.name(k)}")
-        return True
-
-    def string(self, k: str, default: str | None = None, required: bool = False) -> str | None:
-        if self._absent(k, required):
-            return default
-        v = self.raw(k)
-        if not isinstance(v, str):
-            raise self.error(f"{self.name(k)} must be a string, got {v!r}")
-        if "\x00" in v:
-            raise self.error(f"{self.name(k)} must not contain a NUL character, got {v!r}")
-        return v
-
-    def boolean(self, k: str, default: bool) -> bool:
-        v = self.raw(k, default)
-        if not isinstance(v, bool):
-            raise self.error(f"{self.name(k)} must be true or false, got {v!r}")
-        return v
-
-    def number(self, k: str, default: float | None = None, required: bool = False, minimum: float | None = None,
-               positive: bool = False, allow_inf: bool = False, maximum: float | None = None) -> float | None:
-        if self._absent(k, required):
-            return default
-        v = self.raw(k)
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.error(f"{self.name(k)} must be a number, got {v!r}")
-        v = float(v)
-        if math.isnan(v) or (math.isinf(v) and not allow_inf):
-            raise self.error(f"{self.name(k)} must be a finite number, got {v!r}")
-        if positive and not v > 0:
-            raise self.error(f"{self.name(k)} must be > 0, got {v!r}")
-        if minimum is not None and v < minimum:
-            raise self.error(f"{self.name(k)} must be >= {minimum:g}, got {v!r}")
-        if maximum is not None and v > maximum:
-            raise self.error(f"{self.name(k)} must be <= {maximum:g}, got {v!r}")
-        return v
-
-    def integer(self, k: str, default: int | None = None, required: bool = False, minimum: int | None = None) -> int | None:
-        if self._absent(k, required):
-            return default
-        v = self.raw(k)
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise self.error(f"{self.name(k)} must be an integer, got {v!r}")
-        if minimum is not None and v < minimum:
-            raise self.error(f"{self.name(k)} must be >= {minimum}, got {v!r}")
-        return v
-
-    def numbers(self, k: str, minimum: float | None = None, positive: bool = False, allow_inf: bool = False) -> list[float]:
-        v = self.raw(k)
-        if isinstance(v, (int, float)) and not isinstance(v, bool):
-            v = [v]
-        if not isinstance(v, list) or not v or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
-            raise self.error(f"{self.name(k)} must be a non-empty list of numbers, got {v!r}")
-        out = [float(x) for x in v]
-        for i, x in enumerate(out):
-            if math.isnan(x) or (math.isinf(x) and not allow_inf):
-                raise self.error(f"{self.name(k)}[{i}] must be a finite number, got {x!r}")
-            if positive and not x > 0:
-                raise self.error(f"{self.name(k)}[{i}] must be > 0, got {x!r}")
-            if minimum is not None and x < minimum:
-                raise self.error(f"{self.name(k)}[{i}] must be >= {minimum:g}, got {x!r}")
-        return out
-
-    def matrix(self, k: str) -> list[list[float]]:
-        v = self.raw(k)
-        if not isinstance(v, list) or not all(isinstance(row, list) for row in v):
-            raise self.error(f"{self.name(k)} must be a matrix: a list of rows, e.g. [[0.99, 0.01], [0.1, 0.9]]; got {v!r}")
-        for i, row in enumerate(v):
-            if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in row):
-                raise self.error(f"{self.name(k)} row {i} must hold numbers only, got {row!r}")
-        return [[float(x) for x in row] for row in v]
-
-    def exclusive(self, *keys: str) -> str | None:
-        self.known.update(keys)
-        present = [k for k in keys if k in self.data]
-        if len(present) > 1:
-            raise self.error(f"give only one of {', '.join(self.name(k) for k in present)}")
-        return present[0] if present else None
-
-    def done(self) -> None:
-        unknown = [k for k in self.data if k not in self.used]
-        if unknown:
-            k = unknown[0]
-            close = difflib.get_close_matches(k, sorted(self.known), n=1)
-            hint = f" (did you mean {self.name(close[0])}?)" if close else ""
-            raise self.error(f"unknown key {self.name(k)}{hint}")
-
-
 def load_scenario(path: str | Path) -> Scenario:
     """Read, resolve and validate a scenario file; raises :class:`ScenarioError`."""
     path = Path(path)
     label = str(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ScenarioError(f"{label}: scenario file not found") from None
-    except IsADirectoryError:
-        raise ScenarioError(f"{label}: is a directory, not a scenario file") from None
-    except OSError as exc:
-        raise ScenarioError(f"{label}: cannot read: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{label}: not valid TOML: {' '.join(str(exc).split())}") from None
-    except RecursionError:
-        raise ScenarioError(f"{label}: not valid TOML: nested too deeply") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(f"{label}: not valid TOML: not UTF-8 text") from None
+    data = load_toml(path)
 
-    top = _Table(data, "", label)
-    meta = top.table("scenario") or _Table({}, "scenario", label)
+    top = Table(data, "", label)
+    meta = top.table("scenario") or Table({}, "scenario", label)
     name = meta.string("name", default=path.stem)
     if not name or "/" in name or "\\" in name or name in (".", ".."):
         raise meta.error(f"{meta.name('name')} must be a plain name (it names the run folder), got {name!r}")
@@ -337,18 +186,18 @@ def load_scenario(path: str | Path) -> Scenario:
             sns[channel.name] = _channel(t, 1.0 / rate, label, channel)
     sns_t.done()
 
-    out_t = top.table("output") or _Table({}, "output", label)
+    out_t = top.table("output") or Table({}, "output", label)
     output = OutputConfig(dir=out_t.string("dir"), plot=out_t.boolean("plot", True))
     if output.dir == "":
         raise out_t.error(f"{out_t.name('dir')} must not be empty (leave it out for runs/NAME-seedSEED)")
     out_t.done()
-    receiver = _receiver(top.table("receiver") or _Table({}, "receiver", label))
-    mavlink = _mavlink(top.table("mavlink") or _Table({}, "mavlink", label), rate)
+    receiver = _receiver(top.table("receiver") or Table({}, "receiver", label))
+    mavlink = _mavlink(top.table("mavlink") or Table({}, "mavlink", label), rate)
     top.done()
     return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink)
 
 
-def _receiver(t: _Table) -> ReceiverConfig:
+def _receiver(t: Table) -> ReceiverConfig:
     d = ReceiverConfig()
     config = ReceiverConfig(
         fix_type=t.integer("fix_type", d.fix_type, minimum=0),
@@ -368,7 +217,7 @@ def _receiver(t: _Table) -> ReceiverConfig:
     return config
 
 
-def _mavlink(t: _Table, receiver_rate_hz: float) -> MavlinkConfig:
+def _mavlink(t: Table, receiver_rate_hz: float) -> MavlinkConfig:
     outputs = t.raw("outputs", [])
     if not isinstance(outputs, list) or not all(isinstance(u, str) and u for u in outputs):
         raise t.error(f"{t.name('outputs')} must be a list of connection strings, e.g. [\"udpout:127.0.0.1:14550\"], got {outputs!r}")
@@ -398,7 +247,7 @@ def _mavlink(t: _Table, receiver_rate_hz: float) -> MavlinkConfig:
     return config
 
 
-def _channel(t: _Table, dt: float, label: str, c: Channel) -> SNSErrorParams:
+def _channel(t: Table, dt: float, label: str, c: Channel) -> SNSErrorParams:
     """One channel's error model, its keys in the channel's unit, with chains converted for dt."""
     u, u2 = c.unit, c.squared
     tau = t.number("tau_s", required=True, positive=True)
@@ -470,7 +319,7 @@ def _channel(t: _Table, dt: float, label: str, c: Channel) -> SNSErrorParams:
         raise ScenarioError(f"{label}: {t.key}.{keys.get(exc.field, exc.field)} {exc.detail}") from None
 
 
-def _chain(t: _Table, n: int, dt: float, dwell_key: str, default: MarkovChainParams, states_key: str) -> MarkovChainParams:
+def _chain(t: Table, n: int, dt: float, dwell_key: str, default: MarkovChainParams, states_key: str) -> MarkovChainParams:
     which = t.exclusive("transition_matrix", dwell_key)
     try:
         if which == "transition_matrix":
@@ -497,7 +346,7 @@ def _chain(t: _Table, n: int, dt: float, dwell_key: str, default: MarkovChainPar
     return MarkovChainParams(tuple(map(tuple, matrix.tolist())), None if initial is None else tuple(initial.tolist()))
 
 
-def _failure_chain(t: _Table, dt: float) -> MarkovChainParams:
+def _failure_chain(t: Table, dt: float) -> MarkovChainParams:
     dwell_keys = ("mean_time_between_failures_s", "mean_time_to_recover_s")
     given = [k for k in dwell_keys if t.has(k)]
     if t.has("transition_matrix") and given:
