@@ -8,17 +8,24 @@ rad -> deg), so nothing downstream sees a foot.
 from __future__ import annotations
 
 import math
+import re
+import shutil
 import tempfile
 import xml.etree.ElementTree as ET
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jsbsim
 
+from .controls import CONTROLS_FILE, ControlMap
 from .errors import FlightError
-from .units import FPS_TO_MPS, FT_TO_M, RAD_TO_DEG
+from .tomltable import Table, load_toml
+from .units import FPS_TO_MPS, FT_TO_M, M_TO_FT, MPS_TO_FPS, RAD_TO_DEG
+
+if TYPE_CHECKING:
+    from .receiver import Fix
 
 __all__ = [
     "PROJECT_AIRCRAFT_DIR",
@@ -29,6 +36,11 @@ __all__ = [
     "script_aircraft",
     "find_aircraft",
     "available_aircraft",
+    "AircraftVariant",
+    "read_variant",
+    "materialize_aircraft",
+    "GNSS_PROPERTIES",
+    "BoundControls",
 ]
 
 def data_dir(name: str) -> Path:
@@ -166,10 +178,57 @@ def _aircraft_dirs() -> tuple[Path, ...]:
     return (PROJECT_AIRCRAFT_DIR, jsbsim_root() / "aircraft")
 
 
+VARIANT_FILE = "variant.toml"
+
+
+@dataclass(frozen=True)
+class AircraftVariant:
+    """An aircraft of ``aircraft_configs/`` that is another aircraft plus systems of its own.
+
+    ``aircraft_configs/NAME/variant.toml`` names the ``base`` aircraft and the ``systems`` (files
+    in the same folder) to add. At load time jsbnav writes NAME.xml: the base's XML with
+    ``<system file=...>`` elements for them before ``</fdm_config>``; every other file the base
+    refers to (its engines, systems, autopilot and initial conditions) is reused from the base by
+    reference, never copied into the project. Files of the variant's folder (its own initial
+    conditions, :mod:`jsbnav.controls` mapping) shadow the base's files of the same name.
+    """
+
+    name: str
+    folder: Path  # aircraft_configs/NAME
+    base: str
+    base_dir: Path  # the folder holding BASE/BASE.xml
+    systems: tuple[str, ...]
+    description: str
+
+
+def read_variant(folder: Path) -> AircraftVariant:
+    path = folder / VARIANT_FILE
+    top = Table(load_toml(path, "aircraft variant", FlightError), "", str(path), FlightError)
+    base = top.string("base", required=True)
+    description = top.string("description", default="")
+    raw = top.raw("systems", [])
+    if not isinstance(raw, list) or not all(isinstance(x, str) and x for x in raw):
+        raise top.error(f"systems must be a list of file names in {folder}, got {raw!r}")
+    top.done()
+    if base == folder.name:
+        raise top.error(f"base must be another aircraft, got its own name {base!r}")
+    base_dir = find_aircraft(base)
+    if (base_dir / base / VARIANT_FILE).is_file() and not (base_dir / base / f"{base}.xml").is_file():
+        raise top.error(f"base {base!r} is itself a variant; give the aircraft it is built on")
+    for name in raw:
+        if Path(name).name != name or not (folder / name).is_file():
+            raise top.error(f"systems: {name!r} is not a file in {folder}")
+    return AircraftVariant(folder.name, folder, base, base_dir, tuple(raw), description)
+
+
+def _has_aircraft(d: Path, name: str) -> bool:
+    return (d / name / f"{name}.xml").is_file() or (d == PROJECT_AIRCRAFT_DIR and (d / name / VARIANT_FILE).is_file())
+
+
 def find_aircraft(name: str, script: Path | None = None) -> Path:
-    """The aircraft folder holding NAME/NAME.xml: this project's ``aircraft_configs/`` first."""
+    """The aircraft folder holding NAME/NAME.xml (or a NAME/variant.toml): ``aircraft_configs/`` first."""
     for d in _aircraft_dirs():
-        if (d / name / f"{name}.xml").is_file():
+        if _has_aircraft(d, name):
             return d
     where = f"{script}: " if script is not None else ""
     raise FlightError(f"{where}aircraft {name!r} not found (looked for {name}/{name}.xml in: {', '.join(map(str, _aircraft_dirs()))})")
@@ -181,9 +240,54 @@ def available_aircraft() -> list[tuple[str, Path]]:
     for d in _aircraft_dirs():
         if d.is_dir():
             for sub in sorted(d.iterdir()):
-                if (sub / f"{sub.name}.xml").is_file() and sub.name not in seen:
+                if sub.is_dir() and _has_aircraft(d, sub.name) and sub.name not in seen:
                     seen[sub.name] = d
     return list(seen.items())
+
+
+def _link_or_copy(target: Path, link: Path) -> None:
+    try:
+        link.symlink_to(target, target_is_directory=target.is_dir())
+    except OSError:  # a file system without symbolic links
+        if target.is_dir():
+            shutil.copytree(target, link)
+        else:
+            shutil.copy2(target, link)
+
+
+def materialize_aircraft(name: str, aircraft_dir: Path, into: Path) -> Path:
+    """The folder to give JSBSim for aircraft ``name`` found in ``aircraft_dir``.
+
+    A plain aircraft is used where it is. A variant is written to ``into/NAME/`` (see
+    :class:`AircraftVariant`), so the run folder shows exactly what JSBSim flew.
+    """
+    folder = aircraft_dir / name
+    if (folder / f"{name}.xml").is_file():
+        return aircraft_dir
+    variant = read_variant(folder)
+    base_folder = variant.base_dir / variant.base
+    base_xml = (base_folder / f"{variant.base}.xml").read_text(encoding="utf-8")
+    close = base_xml.rfind("</fdm_config>")
+    if close < 0:
+        raise FlightError(f"{base_folder / variant.base}.xml: not a JSBSim aircraft (no </fdm_config>)")
+    added = "".join(
+        f'    <system file="{Path(s).stem}"/>  <!-- jsbnav variant {name}: {folder / s} -->\n' for s in variant.systems
+    )
+    header = f"<!-- jsbnav: aircraft variant {name}, written from {folder / VARIANT_FILE}; base {base_folder}. -->\n"
+    text = base_xml[:close] + added + base_xml[close:]
+    text = re.sub(r"^(<\?xml[^>]*\?>\s*)?", lambda m: (m.group(0) or "") + header, text, count=1)
+    out = into / name
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    own = {p.name for p in folder.iterdir()} - {VARIANT_FILE}
+    for entry in base_folder.iterdir():
+        if entry.name != f"{variant.base}.xml" and entry.name not in own:
+            _link_or_copy(entry, out / entry.name)
+    for entry in sorted(own):
+        _link_or_copy(folder / entry, out / entry)
+    (out / f"{name}.xml").write_text(text, encoding="utf-8")
+    return into
 
 
 class _Log(jsbsim.FGLogger):
@@ -229,7 +333,7 @@ class _Log(jsbsim.FGLogger):
 class FlightInfo:
     script: Path
     aircraft: str
-    aircraft_dir: Path
+    aircraft_dir: Path  # where the aircraft was found (aircraft_configs/ or JSBSim's)
     fdm_rate_hz: float
     receiver_rate_hz: float
     steps_per_sample: int
@@ -247,7 +351,7 @@ class Flight:
     """
 
     def __init__(self, script: Path, receiver_rate_hz: float, *, output_dir: Path, duration_s: float | None = None,
-                 jsbsim_output: bool = False):
+                 jsbsim_output: bool = False, properties: Iterable[tuple[str, float]] = ()):
         script = Path(script).resolve()  # JSBSim reads relative paths against its own root
         if not script.is_file():
             raise FlightError(f"JSBSim script {script} not found")
@@ -256,6 +360,7 @@ class Flight:
         info = read_script(script)
         steps = info.steps_per_sample(receiver_rate_hz)
         aircraft_dir = find_aircraft(info.aircraft, script)
+        load_dir = materialize_aircraft(info.aircraft, aircraft_dir, Path(output_dir) / "aircraft")
         self.log = _Log()
         self._scratch: tempfile.TemporaryDirectory | None = None
         self._previous_logger = jsbsim.get_logger()
@@ -270,7 +375,7 @@ class Flight:
                 # JSBSim opens its output files while loading, before they can be disabled.
                 self._scratch = tempfile.TemporaryDirectory(prefix="jsbnav-jsbsim-")
                 fdm.set_output_path(self._scratch.name)
-            fdm.set_aircraft_path(str(aircraft_dir))
+            fdm.set_aircraft_path(str(load_dir))
             try:
                 loaded = fdm.load_script(str(script))
             except (jsbsim.BaseError, OSError) as exc:
@@ -281,6 +386,11 @@ class Flight:
                 fdm.disable_output()
             if not fdm.run_ic():
                 raise FlightError(f"{script}: JSBSim could not apply the initial conditions: {self.log.last_error() or 'no reason given'}")
+            pm = fdm.get_property_manager()
+            for name, value in properties:  # the scenario's [flight.properties], after the ICs
+                if not pm.hasNode(name):
+                    raise FlightError(f"flight.properties: aircraft {info.aircraft!r} has no JSBSim property {name!r}")
+                fdm.set_property_value(name, value)
             if abs(fdm.get_delta_t() - info.dt_s) > 1e-12 * info.dt_s:
                 raise FlightError(f"{script}: JSBSim flies it at dt = {fdm.get_delta_t()!r} s, not the script's {info.dt_s!r} s")
             self.fdm = fdm
@@ -295,8 +405,9 @@ class Flight:
             )
             # A duration past the script's end means the script's end.
             self.duration_s = None if duration_s is None or duration_s >= info.end_s else duration_s
-            pm = fdm.get_property_manager()
             self._nodes = tuple(pm.get_node(name) for name in _TRUTH_PROPERTIES)
+            self._gnss_nodes = tuple(pm.get_node(name, True) for name in GNSS_PROPERTIES)
+            self._fixes = 0
         except BaseException:
             self.close()
             raise
@@ -329,17 +440,69 @@ class Flight:
             )
         return truth
 
-    def samples(self) -> Iterator[TruthSample]:
+    def publish(self, fix: "Fix") -> None:
+        """Write the receiver's fix into JSBSim's property tree (:data:`GNSS_PROPERTIES`), so that
+        the aircraft's systems can fly on what the receiver says. The truth stays where JSBSim keeps it."""
+        self._fixes += 1
+        t, count, gs_mps, gs_fps, course, vn, ve, vd, lat, lon, alt = self._gnss_nodes  # GNSS_PROPERTIES' order
+        t.set_double_value(fix.time_s)
+        count.set_double_value(self._fixes)
+        gs_mps.set_double_value(fix.ground_speed_mps)
+        gs_fps.set_double_value(fix.ground_speed_mps * MPS_TO_FPS)
+        course.set_double_value(fix.course_deg)
+        vn.set_double_value(fix.v_north_mps * MPS_TO_FPS)
+        ve.set_double_value(fix.v_east_mps * MPS_TO_FPS)
+        vd.set_double_value(fix.v_down_mps * MPS_TO_FPS)
+        lat.set_double_value(fix.latitude_deg)
+        lon.set_double_value(fix.longitude_deg)
+        alt.set_double_value(fix.altitude_msl_m * M_TO_FT)
+
+    def controls_file(self) -> Path | None:
+        """The aircraft's :mod:`jsbnav.controls` mapping (``controls.toml`` in its folder), if it has one."""
+        path = self.info.aircraft_dir / self.info.aircraft / CONTROLS_FILE
+        return path if path.is_file() else None
+
+    def bind_controls(self, mapping: ControlMap) -> "BoundControls":
+        """``mapping``'s properties looked up in this aircraft; a FlightError names any it lacks."""
+        pm = self.fdm.get_property_manager()
+        missing = [p for p in mapping.properties() if not pm.hasNode(p)]
+        if missing:
+            raise FlightError(f"{mapping.path}: {self.info.aircraft} has no JSBSim property {missing[0]!r}")
+        return BoundControls(mapping, {p: pm.get_node(p) for p in mapping.properties()})
+
+    def property(self, name: str) -> float:
+        return self.fdm.get_property_value(name)
+
+    def samples(self, frame: Callable[[], None] | None = None, steps_per_frame: int = 1) -> Iterator[TruthSample]:
+        """The truth at t = 0 and then every receiver period.
+
+        With ``frame``, the FDM advances in frames of ``steps_per_frame`` steps and ``frame()`` is
+        called before each one (a lockstep controller answers there); a receiver period must then
+        be a whole number of frames.
+        """
         run = self.fdm.run
         steps = self.info.steps_per_sample
+        frames, rest = divmod(steps, steps_per_frame)
+        if frame is not None and (steps_per_frame < 1 or rest):
+            raise FlightError(
+                f"a frame of {steps_per_frame} FDM steps does not divide the receiver period of {steps} steps "
+                f"({self.info.fdm_rate_hz:.6g} Hz FDM, {self.info.receiver_rate_hz:g} Hz receiver)"
+            )
         last = None if self.duration_s is None else int(math.floor(self.duration_s * self.info.receiver_rate_hz + 1e-9))
         k = 0
         yield self._truth(0)
         try:
             while last is None or k < last:
-                for _ in range(steps):
-                    if not run():
-                        return
+                if frame is None:
+                    for _ in range(steps):
+                        if not run():
+                            return
+                else:
+                    for _ in range(frames):
+                        frame()
+                        for _ in range(steps_per_frame):
+                            if not run():
+                                return
                 k += 1
                 yield self._truth(k)
         except jsbsim.BaseError as exc:
@@ -362,3 +525,42 @@ class Flight:
 
     def __exit__(self, *exc):
         self.close()
+
+
+# The receiver's fix in JSBSim's property tree, written by Flight.publish every receiver sample.
+# JSBSim's own units (ft, ft/s) except where the name says otherwise; in Flight.publish's order.
+GNSS_PROPERTIES = (
+    "jsbnav/gnss/time-sec",  # simulated time of the fix
+    "jsbnav/gnss/fix-count",  # fixes so far: a system can tell a new fix from a held one
+    "jsbnav/gnss/ground-speed-mps",  # W_m(k) of (5), never negative
+    "jsbnav/gnss/ground-speed-fps",
+    "jsbnav/gnss/course-deg",  # course over ground (the true course: the model corrupts the speed)
+    "jsbnav/gnss/v-north-fps",
+    "jsbnav/gnss/v-east-fps",
+    "jsbnav/gnss/v-down-fps",
+    "jsbnav/gnss/latitude-deg",
+    "jsbnav/gnss/longitude-deg",
+    "jsbnav/gnss/altitude-msl-ft",
+)
+
+
+class BoundControls:
+    """A :class:`~jsbnav.controls.ControlMap` bound to one loaded aircraft's property nodes."""
+
+    def __init__(self, mapping: ControlMap, nodes: Mapping[str, object]):
+        self.mapping = mapping
+        self._by_source = {
+            source: tuple((i.index, i.value, nodes[i.property]) for i in mapping.of(source))
+            for source in {i.source for i in mapping.inputs}
+        }
+
+    def apply(self, source: str, values: Callable[[int], float | None]) -> int:
+        """Set every property mapped from ``source``; ``values(index)`` gives the raw input or None
+        for "leave it". Returns how many properties were set."""
+        n = 0
+        for index, convert, node in self._by_source.get(source, ()):
+            raw = values(index)
+            if raw is not None:
+                node.set_double_value(convert(raw))
+                n += 1
+        return n

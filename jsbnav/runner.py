@@ -28,6 +28,7 @@ from .channels import CHANNELS, GROUND_SPEED
 from .errors import JsbnavError, RunInterrupted
 from .flight import Flight
 from .model import SNSErrorModel
+from .receiver import make_fix
 from .records import RunStats, SamplesWriter, read_samples, write_json
 from .scenario import Scenario
 from .stream import Streamer
@@ -203,6 +204,7 @@ def run_scenario(
         output_dir=run_dir / JSBSIM_DIR,
         duration_s=scenario.flight.duration_s,
         jsbsim_output=scenario.flight.jsbsim_output,
+        properties=scenario.flight.properties,
     )
     with flight:  # from here on, JSBSim's logger and scratch folder are given back whatever happens
         # One model per channel, each with its own random streams (the channel name is in their seed).
@@ -243,15 +245,19 @@ def run_scenario(
                 steps = tuple((name, m.step) for name, m in models.items())
                 adds = tuple((name, s.add) for name, s in stats.items())
                 write = writer.write
+                publish = flight.publish
+                receiver = scenario.receiver
                 for truth in flight.samples():
                     if stop.reason is not None:
                         raise RunInterrupted(stop.reason)
                     errors = {name: step() for name, step in steps}
                     measured = truth.ground_speed_mps + errors["ground_speed"].error  # W_m(k) = W(k) + eps(k) (5)
+                    fix = make_fix(truth, errors, receiver, nominal_std_mps)
+                    publish(fix)  # the embedded closed loop: the aircraft's systems read jsbnav/gnss/*
                     if pacing is not None:
                         pacing.wait(truth.time_s, stop)
                     if streamer is not None:
-                        streamer.emit(truth, errors)
+                        streamer.emit(truth, errors, fix)
                         streamer.poll(truth.time_s)
                     write(truth, errors, measured)
                     for name, add in adds:

@@ -36,6 +36,7 @@ class FlightConfig:
     receiver_rate_hz: float
     duration_s: float | None
     jsbsim_output: bool = False
+    properties: tuple[tuple[str, float], ...] = ()  # JSBSim properties set after the initial conditions
 
 
 @dataclass(frozen=True)
@@ -98,6 +99,7 @@ class Scenario:
                 "receiver_rate_hz": self.flight.receiver_rate_hz,
                 "duration_s": self.flight.duration_s,
                 "jsbsim_output": self.flight.jsbsim_output,
+                "properties": dict(self.flight.properties),
             },
             "sns": {name: _params_dict(p, CHANNELS[name]) for name, p in self.sns.items()},
             "output": {"dir": self.output.dir, "plot": self.output.plot},
@@ -168,6 +170,15 @@ def load_scenario(path: str | Path) -> Scenario:
     rate = flight_t.number("receiver_rate_hz", default=DEFAULT_RECEIVER_RATE_HZ, positive=True, maximum=10000.0)
     duration = flight_t.number("duration_s", positive=True)
     jsbsim_output = flight_t.boolean("jsbsim_output", False)
+    properties_t = flight_t.table("properties")
+    properties = ()
+    if properties_t is not None:
+        for prop in list(properties_t.data):
+            if not prop or any(c.isspace() for c in prop):
+                raise properties_t.error(f"{properties_t.name(prop)}: not a JSBSim property name")
+            properties_t.number(prop, required=True)
+        properties = tuple((prop, float(properties_t.data[prop])) for prop in properties_t.data)
+        properties_t.done()
     flight_t.done()
     try:
         script = resolve_script(script_text, base_dir=path.resolve().parent)
@@ -176,7 +187,7 @@ def load_scenario(path: str | Path) -> Scenario:
         info.steps_per_sample(rate)
     except FlightError as exc:
         raise ScenarioError(f"{label}: flight.script: {exc}") from None
-    flight = FlightConfig(script, script_text, rate, duration, jsbsim_output)
+    flight = FlightConfig(script, script_text, rate, duration, jsbsim_output, properties)
 
     sns_t = top.table("sns", required=True)
     sns = {}

@@ -24,7 +24,7 @@ from .flight import TruthSample
 from .link import Link, open_link
 from .mavlink import Encoder
 from .model import ErrorSample
-from .receiver import ReceiverConfig, make_fix
+from .receiver import Fix, ReceiverConfig, make_fix
 from .tlog import TlogWriter
 
 __all__ = ["PROFILES", "MESSAGES", "MavlinkConfig", "Streamer", "parse_utc"]
@@ -157,14 +157,16 @@ class Streamer:
         self._sent_periods[name] = int(t_s * self.rates_hz[name] + 1e-9) + 1
         return True
 
-    def emit(self, truth: TruthSample, errors: Mapping[str, ErrorSample]) -> None:
-        """Send the messages due at this sample; ``errors`` maps channel names to their error samples."""
+    def emit(self, truth: TruthSample, errors: Mapping[str, ErrorSample], fix: Fix | None = None) -> None:
+        """Send the messages due at this sample; ``errors`` maps channel names to their error samples,
+        ``fix`` is the receiver's fix made from them (made here when not given)."""
         t = truth.time_s
         self._sim_t = t
         stamp = self.encoder.unix_us(t)
         if self._home_alt_msl_m is None:
             self._home_alt_msl_m = truth.altitude_msl_m
-        fix = make_fix(truth, errors, self.receiver, self.nominal_std)
+        if fix is None:
+            fix = make_fix(truth, errors, self.receiver, self.nominal_std)
         self.stats.speed_clamped_samples += fix.speed_clamped
         enc = self.encoder
         for name in self.rates_hz:
