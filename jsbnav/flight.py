@@ -22,7 +22,7 @@ import jsbsim
 from .controls import CONTROLS_FILE, ControlMap
 from .errors import FlightError
 from .tomltable import Table, load_toml
-from .units import FPS_TO_MPS, FT_TO_M, M_TO_FT, MPS_TO_FPS, RAD_TO_DEG
+from .units import FPS_TO_MPS, FT_TO_M, M_TO_FT, MPS_TO_FPS, PSF_TO_PA, RAD_TO_DEG, RANKINE_TO_K
 
 if TYPE_CHECKING:
     from .receiver import Fix
@@ -41,6 +41,7 @@ __all__ = [
     "materialize_aircraft",
     "GNSS_PROPERTIES",
     "BoundControls",
+    "BodyState",
 ]
 
 def data_dir(name: str) -> Path:
@@ -74,6 +75,67 @@ class TruthSample(NamedTuple):
     longitude_deg: float
     altitude_m: float  # above the WGS-84 ellipsoid
     altitude_msl_m: float  # above JSBSim's sea level
+
+
+class BodyState(NamedTuple):
+    """What the aircraft's inertial and air-data sensors would see, SI, at one instant.
+
+    Body axes are JSBSim's (x forward, y right, z down); angles are radians; the accelerations are
+    the specific force (what an accelerometer measures: about (0, 0, -9.81) m/s^2 in level flight),
+    at the pilot's eye point. The simulators of the closed loops (:mod:`jsbnav.hil`,
+    :mod:`jsbnav.ardupilot`) build their sensor messages from this.
+    """
+
+    time_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float  # true heading
+    p_rad_s: float  # body rates
+    q_rad_s: float
+    r_rad_s: float
+    accel_x_mps2: float  # specific force, body axes
+    accel_y_mps2: float
+    accel_z_mps2: float
+    latitude_deg: float
+    longitude_deg: float
+    altitude_m: float  # WGS-84 ellipsoid
+    altitude_msl_m: float
+    v_north_mps: float
+    v_east_mps: float
+    v_down_mps: float
+    true_airspeed_mps: float
+    calibrated_airspeed_mps: float
+    static_pressure_pa: float
+    dynamic_pressure_pa: float  # qbar
+    temperature_k: float
+    pressure_altitude_m: float
+
+
+# JSBSim's properties behind BodyState after time_s, with the factor that makes each SI.
+_BODY_PROPERTIES = (
+    ("attitude/phi-rad", 1.0),
+    ("attitude/theta-rad", 1.0),
+    ("attitude/psi-rad", 1.0),
+    ("velocities/p-rad_sec", 1.0),
+    ("velocities/q-rad_sec", 1.0),
+    ("velocities/r-rad_sec", 1.0),
+    ("accelerations/a-pilot-x-ft_sec2", FT_TO_M),
+    ("accelerations/a-pilot-y-ft_sec2", FT_TO_M),
+    ("accelerations/a-pilot-z-ft_sec2", FT_TO_M),
+    ("position/lat-geod-deg", 1.0),
+    ("position/long-gc-deg", 1.0),
+    ("position/geod-alt-ft", FT_TO_M),
+    ("position/h-sl-ft", FT_TO_M),
+    ("velocities/v-north-fps", FPS_TO_MPS),
+    ("velocities/v-east-fps", FPS_TO_MPS),
+    ("velocities/v-down-fps", FPS_TO_MPS),
+    ("velocities/vtrue-fps", FPS_TO_MPS),
+    ("velocities/vc-fps", FPS_TO_MPS),
+    ("atmosphere/P-psf", PSF_TO_PA),
+    ("aero/qbar-psf", PSF_TO_PA),
+    ("atmosphere/T-R", RANKINE_TO_K),
+    ("atmosphere/pressure-altitude", FT_TO_M),
+)
 
 
 # The JSBSim properties behind TruthSample, in its order after time_s (converted in _truth).
@@ -407,6 +469,8 @@ class Flight:
             self.duration_s = None if duration_s is None or duration_s >= info.end_s else duration_s
             self._nodes = tuple(pm.get_node(name) for name in _TRUTH_PROPERTIES)
             self._gnss_nodes = tuple(pm.get_node(name, True) for name in GNSS_PROPERTIES)
+            self._body_nodes = tuple((pm.get_node(name).get_double_value, factor) for name, factor in _BODY_PROPERTIES)
+            self._time_node = pm.get_node("simulation/sim-time-sec")
             self._fixes = 0
         except BaseException:
             self.close()
@@ -439,6 +503,10 @@ class Flight:
                 f"the {k} samples before it are kept"
             )
         return truth
+
+    def body_state(self) -> BodyState:
+        """The sensors' view of the aircraft now (at JSBSim's current time, between any two steps)."""
+        return BodyState(self._time_node.get_double_value(), *[get() * factor for get, factor in self._body_nodes])
 
     def publish(self, fix: "Fix") -> None:
         """Write the receiver's fix into JSBSim's property tree (:data:`GNSS_PROPERTIES`), so that
