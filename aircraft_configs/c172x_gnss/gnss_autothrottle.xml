@@ -14,14 +14,17 @@
     jsbnav/autothrottle/bias           the throttle the PI acts around (about the cruise setting)
     jsbnav/autothrottle/kp             throttle per m/s of error
     jsbnav/autothrottle/ki             throttle per m/s of error per second
-  Tuned on c172x at 4000 ft and 40-50 m/s: a step of the measured speed settles in about a minute.
+  Tuned on c172x at 4000 ft near 54 m/s (about 100 kt true airspeed): a step of the measured speed
+  settles in about a minute. The loop keeps a slow oscillation of about 0.6 m/s rms with a period
+  near 100 s: the speed couples with c172x's own altitude hold (elevator), which was tuned at a fixed
+  throttle. Averaged over a few minutes the true speed sits within 0.1 m/s of what it should.
 -->
 <system name="jsbnav GNSS autothrottle">
   <property value="0">jsbnav/autothrottle/engage</property>
-  <property value="45.0">jsbnav/autothrottle/setpoint-mps</property>
-  <property value="0.75">jsbnav/autothrottle/bias</property>
-  <property value="0.05">jsbnav/autothrottle/kp</property>
-  <property value="0.01">jsbnav/autothrottle/ki</property>
+  <property value="54.0">jsbnav/autothrottle/setpoint-mps</property>
+  <property value="0.72">jsbnav/autothrottle/bias</property>
+  <property value="0.1">jsbnav/autothrottle/kp</property>
+  <property value="0.005">jsbnav/autothrottle/ki</property>
   <property value="0.0">jsbnav/gnss/ground-speed-mps</property>
 
   <channel name="GNSS autothrottle">

@@ -1,0 +1,204 @@
+"""The embedded closed loop: the receiver's fix in JSBSim's property tree, the c172x_gnss variant
+flying on it, and the control mappings the external loops use."""
+
+from __future__ import annotations
+
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+from jsbnav import flight as flight_mod
+from jsbnav.controls import load_controls
+from jsbnav.errors import FlightError
+from jsbnav.flight import GNSS_PROPERTIES, Flight, available_aircraft, find_aircraft, materialize_aircraft
+from jsbnav.receiver import Fix
+from jsbnav.records import read_samples
+from jsbnav.runner import run_scenario
+from jsbnav.scenario import load_scenario
+from jsbnav.units import FT_TO_M
+
+from .conftest import CRUISE_SCRIPT, MINIMAL, REPO, SCENARIOS
+
+SPEED_HOLD = SCENARIOS / "closed_loop_speed_hold.toml"
+VARIANT = REPO / "aircraft_configs" / "c172x_gnss"
+
+
+def test_every_fix_is_in_the_property_tree_in_jsbsims_units(tmp_path):
+    fix = Fix(12.5, 28.1, -90.2, 1219.2, 1200.0, 50.0, 30.0, 43.30127, 25.0, -1.524, 0.1, False)
+    with Flight(CRUISE_SCRIPT, 10.0, output_dir=tmp_path, duration_s=1.0) as f:
+        f.publish(fix)
+        f.publish(fix._replace(time_s=12.6))
+        got = {name.removeprefix("jsbnav/gnss/"): f.property(name) for name in GNSS_PROPERTIES}
+        truth_vg_fps = f.property("velocities/vg-fps")
+    assert got["time-sec"] == pytest.approx(12.6)
+    assert got["fix-count"] == 2
+    assert got["ground-speed-mps"] == pytest.approx(50.0)
+    assert got["ground-speed-fps"] * FT_TO_M == pytest.approx(50.0)
+    assert got["course-deg"] == pytest.approx(30.0)
+    assert got["v-north-fps"] * FT_TO_M == pytest.approx(43.30127)
+    assert got["v-east-fps"] * FT_TO_M == pytest.approx(25.0)
+    assert got["v-down-fps"] * FT_TO_M == pytest.approx(-1.524)
+    assert (got["latitude-deg"], got["longitude-deg"]) == pytest.approx((28.1, -90.2))
+    assert got["altitude-msl-ft"] * FT_TO_M == pytest.approx(1219.2)
+    assert truth_vg_fps * FT_TO_M != pytest.approx(50.0, abs=1.0)  # the truth is where JSBSim keeps it
+
+
+def test_a_run_publishes_the_measured_fix_of_each_sample(tmp_path, write_scenario, monkeypatch):
+    seen = []
+    scenario = load_scenario(write_scenario(MINIMAL + """
+[[sns.ground_speed.scheduled_failure]]
+start_s = 5.0
+end_s = 10.0
+jump_mps = 4.0
+"""))
+    original = Flight.publish
+
+    def spy(self, fix):  # what the aircraft's systems read, right after jsbnav wrote it
+        original(self, fix)
+        seen.append((fix.time_s, self.property("jsbnav/gnss/ground-speed-mps"), self.property("velocities/vg-fps") * FT_TO_M))
+
+    monkeypatch.setattr(Flight, "publish", spy)
+    result = run_scenario(scenario, tmp_path / "run", plot=False)
+    cols = read_samples(result.samples_path)
+    assert [t for t, _, _ in seen] == cols["time_s"]
+    assert [m for _, m, _ in seen] == pytest.approx([max(w, 0.0) for w in cols["measured_ground_speed_mps"]], abs=1e-12)
+    jump = [m - w for t, m, w in seen if 5.0 <= t < 10.0]
+    assert min(jump) > 3.0  # 4 m/s of mean, 0.1 m/s of noise: the published value carries the failure
+
+
+def test_the_variant_reuses_its_base_by_reference(tmp_path):
+    assert find_aircraft("c172x_gnss") == flight_mod.PROJECT_AIRCRAFT_DIR
+    assert ("c172x_gnss", flight_mod.PROJECT_AIRCRAFT_DIR) in available_aircraft()
+    folder = materialize_aircraft("c172x_gnss", flight_mod.PROJECT_AIRCRAFT_DIR, tmp_path) / "c172x_gnss"
+    base = flight_mod.jsbsim_root() / "aircraft" / "c172x"
+    xml = (folder / "c172x_gnss.xml").read_text()
+    assert xml.count('<system file="gnss_autothrottle"/>') == 1
+    assert xml.index('<system file="gnss_autothrottle"/>') < xml.index("</fdm_config>")
+    assert (folder / "c172ap.xml").resolve() == (base / "c172ap.xml").resolve()  # the base's autopilot, linked
+    assert (folder / "gnss_autothrottle.xml").resolve() == (VARIANT / "gnss_autothrottle.xml").resolve()
+    assert not list(VARIANT.glob("c172x*.xml"))  # nothing of the base is copied into the project
+
+
+@pytest.mark.parametrize(("variant", "message"), [
+    ('base = "c172x"\nsystems = ["missing.xml"]', r"systems: 'missing.xml' is not a file in"),
+    ('base = "no_such_aircraft"', r"aircraft 'no_such_aircraft' not found"),
+    ('base = "c172x"\nsytems = []', r"unknown key sytems \(did you mean systems\?\)"),
+    ('systems = []', r"missing key base"),
+])
+def test_a_broken_variant_is_a_clear_error(tmp_path, monkeypatch, variant, message):
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "variant.toml").write_text(variant)
+    monkeypatch.setattr(flight_mod, "PROJECT_AIRCRAFT_DIR", tmp_path)
+    with pytest.raises(FlightError, match=message):
+        materialize_aircraft("broken", tmp_path, tmp_path / "out")
+
+
+def test_scenario_properties_are_set_and_unknown_ones_refused(tmp_path, write_scenario):
+    scenario = load_scenario(write_scenario(MINIMAL + '\n[flight.properties]\n"ap/altitude_setpoint" = 4321.0\n'))
+    assert scenario.flight.properties == (("ap/altitude_setpoint", 4321.0),)
+    with Flight(CRUISE_SCRIPT, 10.0, output_dir=tmp_path, duration_s=1.0, properties=scenario.flight.properties) as f:
+        assert f.property("ap/altitude_setpoint") == 4321.0
+    with pytest.raises(FlightError, match=r"flight.properties: aircraft 'c172x' has no JSBSim property 'fcs/no-such-thing'"):
+        Flight(CRUISE_SCRIPT, 10.0, output_dir=tmp_path, duration_s=1.0, properties=[("fcs/no-such-thing", 1.0)])
+
+
+def test_the_aircraft_holds_the_measured_speed_and_the_mean_jump_moves_the_true_one(tmp_path):
+    """Issue 4's figure: a +X m/s mean jump leaves the measured speed on the command and settles the
+    true speed X m/s below it; the aircraft comes back after the failure. All figures come from
+    the scenario. The loop settles in about a minute (the autothrottle's note); averages are taken
+    from 200 s after each change to its end, where the loop's slow 0.6-0.8 m/s rms oscillation
+    (period about 100 s, c172x's altitude hold) averages to within 0.1 m/s: 0.3 m/s is the bound."""
+    scenario = load_scenario(SPEED_HOLD)
+    command = dict(scenario.flight.properties)["jsbnav/autothrottle/setpoint-mps"]
+    (failure,) = scenario.ground_speed.schedule
+    jump = failure.jump
+    settle_s, bound = 200.0, 0.3
+    result = run_scenario(scenario, tmp_path / "run", plot=False)
+    assert result.summary["status"] == "completed"
+    cols = {k: np.asarray(v) for k, v in read_samples(result.samples_path).items()}
+    t, true, measured = cols["time_s"], cols["true_ground_speed_mps"], cols["measured_ground_speed_mps"]
+
+    def mean(x, a, b):
+        return float(x[(t >= a) & (t < b)].mean())
+
+    before = (settle_s, failure.start_s)
+    during = (failure.start_s + settle_s, failure.end_s)
+    after = (failure.end_s + settle_s, scenario.flight.duration_s)
+    assert mean(true, *before) == pytest.approx(command, abs=bound)
+    assert mean(measured, *during) == pytest.approx(command, abs=bound)
+    assert mean(true, *during) == pytest.approx(command - jump, abs=bound)
+    assert mean(true, *after) == pytest.approx(command, abs=bound)
+    assert np.all(cols["failure_indicator"][(t >= failure.start_s) & (t < failure.end_s)] == 1)
+
+
+def test_control_mappings_are_linear_clipped_and_reversible(tmp_path):
+    path = tmp_path / "controls.toml"
+    path.write_text(textwrap.dedent("""
+        [[hil_actuator]]
+        index = 3
+        property = "fcs/throttle-cmd-norm"
+        min = 0.0
+        max = 1.0
+        [[rc_override]]
+        index = 2
+        property = "fcs/elevator-cmd-norm"
+        scale = -0.002
+        offset = 3.0
+        [[servo]]
+        channel = 1
+        property = "fcs/aileron-cmd-norm"
+        pwm_min = 1100
+        pwm_max = 1900
+        min = -1.0
+        max = 1.0
+        [[servo]]
+        channel = 2
+        property = "fcs/elevator-cmd-norm"
+        pwm_min = 1100
+        pwm_max = 1900
+        min = -1.0
+        max = 1.0
+        reversed = true
+    """))
+    m = load_controls(path)
+    (thr,) = m.of("hil_actuator")
+    assert (thr.value(-0.5), thr.value(0.25), thr.value(7.0)) == (0.0, 0.25, 1.0)
+    (elev,) = m.of("rc_override")
+    assert elev.value(1000) == pytest.approx(1.0) and elev.value(2000) == pytest.approx(-1.0)
+    ail, rev = m.of("servo")
+    assert [ail.value(p) for p in (1100, 1500, 1900, 2100)] == pytest.approx([-1.0, 0.0, 1.0, 1.0])
+    assert [rev.value(p) for p in (1100, 1500, 1900)] == pytest.approx([1.0, 0.0, -1.0])
+    assert math.isinf(elev.maximum)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ('[[hil_actuator]]\nindex = 16\nproperty = "fcs/x"', r"hil_actuator\[0\].index must be in 0..15, got 16"),
+    ('[[hil_actuator]]\nindex = 1\nproperty = "a"\n[[hil_actuator]]\nindex = 1\nproperty = "b"',
+     r"hil_actuator index 1 is mapped twice"),
+    ('[[servo]]\nchannel = 1\nproperty = "a"\nmin = -1.0\nmax = 1.0\npwm_min = 1900\npwm_max = 1100',
+     r"servo\[0\].pwm_max must be > pwm_min = 1900, got 1100"),
+    ('[[servo]]\nchannel = 1\nproperty = "a"', r"are required for a servo"),
+    ('[[manual_control]]\nindex = 0\nproprety = "a"', r"missing key manual_control\[0\].property"),
+    ('[[rc_override]]\nindex = 1\nproperty = "a"\nscael = 2.0', r"unknown key rc_override\[0\].scael \(did you mean rc_override\[0\].scale\?\)"),
+    ("[[hil_actuator]\n", r"not valid TOML"),
+])
+def test_a_broken_control_mapping_is_a_clear_error(tmp_path, text, message):
+    path = tmp_path / "controls.toml"
+    path.write_text(text)
+    with pytest.raises(FlightError, match=message):
+        load_controls(path)
+
+
+def test_the_shipped_mapping_binds_to_its_aircraft(tmp_path):
+    script = tmp_path / "s.xml"
+    script.write_text(CRUISE_SCRIPT.read_text().replace('aircraft="c172x"', 'aircraft="c172x_gnss"'))
+    with Flight(script, 10.0, output_dir=tmp_path, duration_s=1.0) as f:
+        mapping = load_controls(f.controls_file())
+        bound = f.bind_controls(mapping)
+        assert bound.apply("hil_actuator", lambda i: [0.5, -0.25, 0.1, 0.8][i]) == 4
+        assert f.property("fcs/aileron-cmd-norm") == 0.5
+        assert f.property("fcs/throttle-cmd-norm") == 0.8
+        assert bound.apply("rc_override", lambda i: None) == 0  # "no change" leaves the properties
+        assert f.property("fcs/elevator-cmd-norm") == -0.25
