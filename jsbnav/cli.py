@@ -16,6 +16,7 @@ from . import __version__
 from .errors import JsbnavError, RunInterrupted
 from .flight import PROJECT_AIRCRAFT_DIR, available_aircraft, data_dir
 from .scenario import load_scenario
+from .hil import DEFAULT_HIL_URL
 from .stream import MESSAGES, PROFILES
 
 __all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
@@ -48,6 +49,12 @@ def _parser() -> argparse.ArgumentParser:
                      help="override one message's rate, e.g. GPS_RAW_INT=5 or HEARTBEAT=0 (off); repeatable")
     run.add_argument("--realtime", nargs="?", const=1.0, type=_factor, metavar="FACTOR",
                      help="lock simulated time to the wall clock (default factor 1; 2 is twice as fast)")
+    run.add_argument("--hil", nargs="?", const=DEFAULT_HIL_URL, metavar="URL",
+                     help=f"be the simulator of a HIL autopilot (PX4) on URL (default {DEFAULT_HIL_URL}); "
+                          "also on when the scenario has a [hil] table")
+    run.add_argument("--free-run", action="store_true", help="HIL without lockstep: do not wait for the controller's answers")
+    run.add_argument("--hil-timeout", type=_factor, metavar="S",
+                     help="HIL lockstep: end the run when the controller has not answered for S seconds (default 5)")
 
     val = sub.add_parser("validate", help="check scenario files without flying them")
     val.add_argument("scenarios", nargs="+", type=Path)
@@ -106,6 +113,11 @@ def _cmd_run(args) -> int:
         scenario = scenario.with_seed(args.seed)
     if args.mavlink or args.profile or args.rate:
         scenario = scenario.with_mavlink(args.mavlink, args.profile, args.rate)
+    if (args.free_run or args.hil_timeout is not None) and args.hil is None and scenario.hil is None:
+        print("jsbnav run: --free-run and --hil-timeout need --hil or a scenario with a [hil] table", file=sys.stderr)
+        return EXIT_USAGE
+    if args.hil is not None or args.free_run or args.hil_timeout is not None:
+        scenario = scenario.with_hil(args.hil, False if args.free_run else None, args.hil_timeout)
     try:
         result = run_scenario(scenario, args.out, plot=False if args.no_plot else None,
                               progress=None if args.quiet else sys.stderr, realtime=args.realtime)

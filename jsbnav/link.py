@@ -58,6 +58,15 @@ class Link:
         data = self.receive()
         return [(None, data)] if data else []
 
+    def selectables(self) -> list:
+        """What ``select`` can wait on until something arrives (a lockstep waits on it)."""
+        return []
+
+    @property
+    def peers(self) -> int:
+        """Peers connected now (TCP) or heard from (udpin); 1 for links that always have their peer."""
+        return 1
+
     def send(self, data: bytes) -> None:
         raise NotImplementedError
 
@@ -102,6 +111,9 @@ class _UdpOut(Link):
             return b""
         self.bytes_received += len(data)
         return data
+
+    def selectables(self) -> list:
+        return [self._sock]
 
     def close(self) -> None:
         self._sock.close()
@@ -150,6 +162,13 @@ class _UdpIn(Link):
             self.bytes_received += len(data)
             chunks.append((peer, data))
         return chunks
+
+    def selectables(self) -> list:
+        return [self._sock]
+
+    @property
+    def peers(self) -> int:
+        return len(self._peers)
 
     def close(self) -> None:
         self._sock.close()
@@ -237,6 +256,13 @@ class _TcpClient(Link):
         self.bytes_received += len(data)
         return data
 
+    def selectables(self) -> list:
+        return [self._sock] if self._sock is not None and self._connected else []
+
+    @property
+    def peers(self) -> int:
+        return int(self._connected)
+
     def close(self) -> None:
         if self._sock is not None:
             self._out.drain(self._sock)
@@ -259,6 +285,7 @@ class _TcpServer(Link):
             raise LinkError(f"{url}: cannot listen: {exc.strerror}") from None
         self._clients: list[socket.socket] = []
         self._out: dict[socket.socket, _StreamOut] = {}
+        self.accepted = 0  # clients accepted so far: a new one can be told apart from one that stayed
 
     def _accept(self) -> None:
         while True:
@@ -270,6 +297,7 @@ class _TcpServer(Link):
             client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._clients.append(client)
             self._out[client] = _StreamOut()
+            self.accepted += 1
 
     def _remove(self, client: socket.socket) -> None:
         self._clients.remove(client)
@@ -311,6 +339,14 @@ class _TcpServer(Link):
             self.bytes_received += len(data)
             chunks.append((client.fileno(), data))
         return chunks
+
+    def selectables(self) -> list:
+        return [self._server, *self._clients]
+
+    @property
+    def peers(self) -> int:
+        self._accept()
+        return len(self._clients)
 
     def close(self) -> None:
         for client in self._clients:
@@ -357,6 +393,10 @@ class _Mavutil(Link):
         data = data.encode("latin-1") if isinstance(data, str) else bytes(data or b"")
         self.bytes_received += len(data)
         return data
+
+    def selectables(self) -> list:
+        fd = getattr(self._conn, "fd", None)
+        return [fd] if fd is not None else []
 
     def close(self) -> None:
         self._conn.close()

@@ -7,6 +7,8 @@ Integers are rounded to nearest (ties to even, Python's ``round``); a value outs
 range is clamped to the range and counted in :attr:`Encoder.clamped` under "MESSAGE.field",
 never wrapped.
 
+The simulator's side of PX4's HIL (HIL_SENSOR, HIL_STATE_QUATERNION) is here too (:mod:`jsbnav.hil`).
+
 The ground truth travels on the same link from its own component (:data:`TRUTH_COMPONENT_ID`) as
 NAMED_VALUE_FLOAT messages (:data:`TRUTH_NAMES`), so a test can be scored from the telemetry log.
 """
@@ -16,12 +18,18 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from .channels import CHANNELS, GROUND_SPEED
 from .model import ErrorSample
 from .receiver import Fix, ReceiverConfig
+from .units import STANDARD_GRAVITY_MPS2
+
+if TYPE_CHECKING:
+    from .flight import BodyState
+    from .sensors import SensorReading
 
 __all__ = [
     "TRUTH_COMPONENT_ID",
@@ -30,6 +38,8 @@ __all__ = [
     "GPS_EPOCH_UNIX_S",
     "GPS_LEAP_SECONDS",
     "gps_week_and_ms",
+    "quaternion_from_euler",
+    "HIL_SENSOR_ALL_FIELDS",
     "Encoder",
 ]
 
@@ -56,6 +66,17 @@ def _pack(message, mav: mavlink2.MAVLink) -> bytes:
     return packet
 
 
+HIL_SENSOR_ALL_FIELDS = 0x1FFF  # fields_updated: accel, gyro, mag (3 bits each), 2 pressures, altitude, temperature
+
+
+def quaternion_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of the body-from-NED rotation for 3-2-1 (yaw, pitch, roll) Euler angles."""
+    cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
+    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
+    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
 def gps_week_and_ms(unix_s: float) -> tuple[int, int]:
     """GPS week number and milliseconds into the week for a UTC time given as Unix seconds."""
     gps_ms = round((unix_s - GPS_EPOCH_UNIX_S + GPS_LEAP_SECONDS) * 1000.0)
@@ -75,6 +96,7 @@ class Encoder:
         self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._truth = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=truth_component_id)
         self.start_unix_s = start_unix_s
+        self._start_us = round(start_unix_s * 1e6)
         self.quality = quality
         self.clamped: Counter[str] = Counter()
 
@@ -99,7 +121,7 @@ class Encoder:
             return -_F32_MAX
         return value
 
-    def _lat_lon(self, fix: Fix, message: str) -> tuple[int, int]:
+    def _lat_lon(self, fix: "Fix | BodyState", message: str) -> tuple[int, int]:
         return (self._int(fix.latitude_deg * 1e7, -900000000, 900000000, f"{message}.lat"),
                 self._int(fix.longitude_deg * 1e7, -1800000000, 1800000000, f"{message}.lon"))
 
@@ -107,8 +129,11 @@ class Encoder:
         return self._int(metres * 1e3, -(2**31), 2**31 - 1, field)
 
     def unix_us(self, t_s: float) -> int:
-        """Unix time in microseconds of simulated time t."""
-        return round((self.start_unix_s + t_s) * 1e6)
+        """Unix time in microseconds of simulated time t.
+
+        Summed in whole microseconds: a double holds a Unix time in seconds only to about 0.24 us,
+        which would make consecutive stamps of a 120 Hz frame 8332 to 8335 us apart."""
+        return self._start_us + round(t_s * 1e6)
 
     # -- messages -----------------------------------------------------------------------------
     def heartbeat(self) -> bytes:
@@ -229,6 +254,45 @@ class Encoder:
                 message = mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode("ascii"), self._f32(value, f"NAMED_VALUE_FLOAT.{name}"))
                 packets.append(_pack(message, self._truth))
         return packets
+
+    # -- the simulator side of PX4's HIL (jsbnav.hil) ------------------------------------------------
+    def hil_sensor(self, t_s: float, r: "SensorReading", sensor_id: int = 0) -> bytes:
+        """HIL_SENSOR: accelerations m/s^2, rates rad/s, field gauss, pressures hPa, temperature degC."""
+        m = "HIL_SENSOR"
+        f = self._f32
+        return _pack(mavlink2.MAVLink_hil_sensor_message(
+            time_usec=self.unix_us(t_s),
+            xacc=f(r.accel_mps2[0], f"{m}.xacc"), yacc=f(r.accel_mps2[1], f"{m}.yacc"), zacc=f(r.accel_mps2[2], f"{m}.zacc"),
+            xgyro=f(r.gyro_rad_s[0], f"{m}.xgyro"), ygyro=f(r.gyro_rad_s[1], f"{m}.ygyro"), zgyro=f(r.gyro_rad_s[2], f"{m}.zgyro"),
+            xmag=f(r.mag_gauss[0], f"{m}.xmag"), ymag=f(r.mag_gauss[1], f"{m}.ymag"), zmag=f(r.mag_gauss[2], f"{m}.zmag"),
+            abs_pressure=f(r.abs_pressure_hpa, f"{m}.abs_pressure"),
+            diff_pressure=f(r.diff_pressure_hpa, f"{m}.diff_pressure"),
+            pressure_alt=f(r.pressure_alt_m, f"{m}.pressure_alt"),
+            temperature=f(r.temperature_c, f"{m}.temperature"),
+            fields_updated=HIL_SENSOR_ALL_FIELDS,
+            id=sensor_id,
+        ), self._mav)
+
+    def hil_state_quaternion(self, t_s: float, s: "BodyState") -> bytes:
+        """HIL_STATE_QUATERNION: the true state (attitude quaternion w, x, y, z; NED cm/s; mG)."""
+        m = "HIL_STATE_QUATERNION"
+        g = 1000.0 / STANDARD_GRAVITY_MPS2  # m/s^2 -> milli-g
+        lat, lon = self._lat_lon(s, m)
+        return _pack(mavlink2.MAVLink_hil_state_quaternion_message(
+            time_usec=self.unix_us(t_s),
+            attitude_quaternion=quaternion_from_euler(s.roll_rad, s.pitch_rad, s.yaw_rad),
+            rollspeed=s.p_rad_s, pitchspeed=s.q_rad_s, yawspeed=s.r_rad_s,
+            lat=lat, lon=lon,
+            alt=self._mm(s.altitude_msl_m, f"{m}.alt"),
+            vx=self._int(s.v_north_mps * 100.0, -32767, 32767, f"{m}.vx"),
+            vy=self._int(s.v_east_mps * 100.0, -32767, 32767, f"{m}.vy"),
+            vz=self._int(s.v_down_mps * 100.0, -32767, 32767, f"{m}.vz"),
+            ind_airspeed=self._int(s.calibrated_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.ind_airspeed"),
+            true_airspeed=self._int(s.true_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.true_airspeed"),
+            xacc=self._int(s.accel_x_mps2 * g, -32767, 32767, f"{m}.xacc"),
+            yacc=self._int(s.accel_y_mps2 * g, -32767, 32767, f"{m}.yacc"),
+            zacc=self._int(s.accel_z_mps2 * g, -32767, 32767, f"{m}.zacc"),
+        ), self._mav)
 
     def _cdeg(self, course_deg: float) -> int:
         q = round(course_deg * 100.0) % 36000  # 359.996 deg rounds to 36000, which is 0

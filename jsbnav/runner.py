@@ -25,8 +25,10 @@ from typing import Any, TextIO
 
 from . import __version__
 from .channels import CHANNELS, GROUND_SPEED
-from .errors import JsbnavError, RunInterrupted
-from .flight import Flight
+from .controls import CONTROLS_FILE, load_controls
+from .errors import FlightError, JsbnavError, RunInterrupted
+from .flight import BoundControls, Flight
+from .hil import HilSimulator
 from .model import SNSErrorModel
 from .receiver import make_fix
 from .records import RunStats, SamplesWriter, read_samples, write_json
@@ -105,6 +107,17 @@ def _warn_about_ardupilot(scenario: Scenario, realtime: float | None, warn: Call
         warn(f"GPS_INPUT at {rates['GPS_INPUT']:g} Hz: ArduPilot counts such a GPS healthy only at about 5 Hz or faster")
     if scenario.mavlink.profile == "ardupilot" and realtime != 1.0:
         warn("the ardupilot profile streams GPS time from the simulation; ArduPilot expects it at wall-clock pace: use --realtime 1")
+
+
+def _hil_controls(scenario: Scenario, flight: Flight) -> BoundControls:
+    """The HIL controller's mapping: the scenario's hil.controls, else the aircraft's controls.toml."""
+    path = Path(scenario.hil.controls) if scenario.hil.controls else flight.controls_file()
+    if path is None:
+        raise FlightError(
+            f"HIL: aircraft {flight.info.aircraft!r} has no {CONTROLS_FILE} in {flight.info.aircraft_dir / flight.info.aircraft} "
+            "to map the controller's outputs; give one as hil.controls"
+        )
+    return flight.bind_controls(load_controls(path))
 
 
 def _warn_stderr(line: str) -> None:
@@ -213,13 +226,23 @@ def run_scenario(
         nominal_std_mps = math.sqrt(params.variance_states[0])
         streamer = None
         offline_log = None
-        if scenario.mavlink.outputs:  # live: this process sends, and logs what it sent and received
-            _warn_about_ardupilot(scenario, realtime, warn or _warn_stderr)
+        hil = None
+        if scenario.mavlink.outputs or scenario.hil is not None:  # live: this process sends, and logs what it sent and received
+            if scenario.mavlink.outputs:
+                _warn_about_ardupilot(scenario, realtime, warn or _warn_stderr)
+            controls = _hil_controls(scenario, flight) if scenario.hil is not None else None
             streamer = Streamer(
                 scenario.mavlink, scenario.receiver, nominal_std_mps, flight.info.receiver_rate_hz,
                 run_dir / TLOG_FILE if scenario.mavlink.tlog else None,
                 warn or _warn_stderr,
+                hil_url=scenario.hil.url if scenario.hil is not None else None,
             )
+            if scenario.hil is not None:
+                try:
+                    hil = HilSimulator(scenario.hil, flight, streamer, controls, scenario.seed)
+                except BaseException:
+                    streamer.close()
+                    raise
         elif scenario.mavlink.tlog:  # nothing live: the table's helper encodes the log, on the other core
             offline_log = (run_dir / TLOG_FILE, run_dir / JSBSIM_DIR / ".telemetry-config.json", run_dir / JSBSIM_DIR / ".telemetry-summary.json")
             (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
@@ -247,7 +270,14 @@ def run_scenario(
                 write = writer.write
                 publish = flight.publish
                 receiver = scenario.receiver
-                for truth in flight.samples():
+                if hil is not None:
+                    hil.stop_reason = lambda: stop.reason
+                    if pacing is not None and not scenario.hil.lockstep:
+                        hil.pace = lambda t: pacing.wait(t, stop)
+                    samples = flight.samples(frame=hil.frame, steps_per_frame=hil.steps_per_frame)
+                else:
+                    samples = flight.samples()
+                for truth in samples:
                     if stop.reason is not None:
                         raise RunInterrupted(stop.reason)
                     errors = {name: step() for name, step in steps}
@@ -258,6 +288,8 @@ def run_scenario(
                         pacing.wait(truth.time_s, stop)
                     if streamer is not None:
                         streamer.emit(truth, errors, fix)
+                        if hil is not None:
+                            hil.on_sample(fix)
                         streamer.poll(truth.time_s)
                     write(truth, errors, measured)
                     for name, add in adds:
@@ -317,6 +349,7 @@ def run_scenario(
             "realtime": pacing.summary() if pacing is not None else None,
         },
         "mavlink": mavlink_summary,
+        "hil": hil.summary() if hil is not None else None,
         "files": {
             "samples": SAMPLES_FILE,
             "plot": None,

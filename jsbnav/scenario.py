@@ -19,6 +19,8 @@ from . import markov
 from .errors import ConfigError, FlightError, ScenarioError
 from .channels import CHANNELS, GROUND_SPEED, Channel
 from .flight import find_aircraft, read_script, resolve_script
+from .hil import HilConfig, steps_per_frame
+from .sensors import SensorNoise, field_from_angles
 from .model import MarkovChainParams, NO_FAILURES, FIXED_VARIANCE, ScheduledFailure, ScheduledVariance, SNSErrorParams
 from .receiver import ReceiverConfig
 from .stream import MESSAGES, MavlinkConfig
@@ -56,6 +58,7 @@ class Scenario:
     output: OutputConfig
     receiver: ReceiverConfig = ReceiverConfig()
     mavlink: MavlinkConfig = MavlinkConfig()
+    hil: HilConfig | None = None  # None: no external controller (the [hil] table or --hil turn it on)
 
     @property
     def ground_speed(self) -> SNSErrorParams:
@@ -86,6 +89,20 @@ class Scenario:
             raise ScenarioError(f"mavlink.{exc.field} {exc.detail}") from None
         return dataclasses.replace(self, mavlink=mavlink)
 
+    def with_hil(self, url: str | None = None, lockstep: bool | None = None, timeout_s: float | None = None) -> "Scenario":
+        """The command line's --hil [URL], --free-run and --hil-timeout over the scenario's [hil]."""
+        hil = self.hil or HilConfig()
+        changes: dict[str, Any] = {}
+        if url is not None:
+            changes["url"] = url
+        if lockstep is not None:
+            changes["lockstep"] = lockstep
+        if timeout_s is not None:
+            if not (math.isfinite(timeout_s) and timeout_s > 0):
+                raise ScenarioError(f"the HIL timeout must be > 0 s, got {timeout_s!r}")
+            changes["timeout_s"] = timeout_s
+        return dataclasses.replace(self, hil=dataclasses.replace(hil, **changes))
+
     def resolved(self) -> dict[str, Any]:
         """The scenario as the run uses it: paths resolved, chains as per-step matrices."""
         return {
@@ -106,6 +123,7 @@ class Scenario:
             "receiver": dataclasses.asdict(self.receiver),
             "mavlink": {**dataclasses.asdict(self.mavlink), "rates_hz": dict(self.mavlink.rates_hz),
                         "effective_rates_hz": self.mavlink.rates(self.flight.receiver_rate_hz)},
+            "hil": None if self.hil is None else dataclasses.asdict(self.hil),
         }
 
 
@@ -204,8 +222,55 @@ def load_scenario(path: str | Path) -> Scenario:
     out_t.done()
     receiver = _receiver(top.table("receiver") or Table({}, "receiver", label))
     mavlink = _mavlink(top.table("mavlink") or Table({}, "mavlink", label), rate)
+    hil_t = top.table("hil")
+    hil = None
+    if hil_t is not None:
+        hil = _hil(hil_t, path.resolve().parent)
+        try:
+            steps_per_frame(info.fdm_rate_hz, info.steps_per_sample(rate), hil.sensor_rate_hz)
+        except FlightError as exc:
+            raise hil_t.error(str(exc)) from None
     top.done()
-    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink)
+    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil)
+
+
+def _hil(t: Table, base_dir: Path) -> HilConfig:
+    d = HilConfig()
+    controls = t.string("controls")
+    noise_t = t.table("noise") or Table({}, f"{t.key}.noise", t.file)
+    dn = d.noise
+    noise = SensorNoise(
+        accel_mps2=noise_t.number("accel_mps2", dn.accel_mps2, minimum=0.0),
+        gyro_rad_s=noise_t.number("gyro_rad_s", dn.gyro_rad_s, minimum=0.0),
+        mag_gauss=noise_t.number("mag_gauss", dn.mag_gauss, minimum=0.0),
+        pressure_hpa=noise_t.number("pressure_hpa", dn.pressure_hpa, minimum=0.0),
+        temperature_c=noise_t.number("temperature_c", dn.temperature_c, minimum=0.0),
+    )
+    noise_t.done()
+    field = None
+    mag_t = t.table("magnetometer")
+    if mag_t is not None:
+        field = field_from_angles(
+            mag_t.number("declination_deg", required=True, minimum=-180.0, maximum=180.0),
+            mag_t.number("inclination_deg", required=True, minimum=-90.0, maximum=90.0),
+            mag_t.number("strength_gauss", required=True, positive=True, maximum=1.0),
+        )
+        mag_t.done()
+    config = HilConfig(
+        url=t.string("url", d.url),
+        lockstep=t.boolean("lockstep", d.lockstep),
+        timeout_s=t.number("timeout_s", d.timeout_s, positive=True),
+        connect_timeout_s=t.number("connect_timeout_s", d.connect_timeout_s, positive=True),
+        sensor_rate_hz=t.number("sensor_rate_hz", None, positive=True),
+        state_quaternion=t.boolean("state_quaternion", d.state_quaternion),
+        controls=str((base_dir / controls).resolve()) if controls else None,
+        noise=noise,
+        magnetic_field_ned_gauss=field,
+    )
+    if config.controls is not None and not Path(config.controls).is_file():
+        raise t.error(f"{t.name('controls')}: no controls file {config.controls!r}")
+    t.done()
+    return config
 
 
 def _receiver(t: Table) -> ReceiverConfig:

@@ -10,6 +10,7 @@ timestamp. Bytes that do not parse as MAVLink are counted and reported once per 
 from __future__ import annotations
 
 import calendar
+import select
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping
@@ -113,7 +114,7 @@ class Streamer:
 
     def __init__(self, config: MavlinkConfig, receiver: ReceiverConfig, nominal_speed_std_mps: float,
                  receiver_rate_hz: float, tlog_path: Path | None, report: Callable[[str], None],
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, hil_url: str | None = None):
         self.config = config
         self.receiver = receiver
         self.nominal_std = nominal_speed_std_mps
@@ -127,10 +128,15 @@ class Streamer:
         self._sim_t = 0.0
         self.system_id, self.component_id = config.system_id, component
         self.links: list[Link] = []
+        # The simulator link of PX4's HIL (jsbnav.hil): its own messages, not the profile's.
+        self.hil_link: Link | None = None
+        self.on_hil_message: Callable[[Any], None] | None = None
         self.tlog = None
         try:  # the links first: a bad connection string leaves no half-made log behind
             for url in config.outputs:
                 self.links.append(open_link(url, self._report, clock))
+            if hil_url is not None:
+                self.hil_link = open_link(hil_url, self._report, clock)
             self.tlog = TlogWriter(tlog_path) if tlog_path is not None else None
         except BaseException:
             self.close()
@@ -192,10 +198,28 @@ class Streamer:
 
     READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
 
+    def send_hil(self, name: str, packet: bytes, t_s: float) -> None:
+        """Send on the HIL link only (HIL_SENSOR and company), and log it."""
+        self.hil_link.send(packet)
+        if self.tlog is not None:
+            self.tlog.write(self.encoder.unix_us(t_s), packet)
+        self.stats.sent[name] += 1
+
+    def wait_hil(self, timeout_s: float) -> None:
+        """Block until the HIL link has something to read, or ``timeout_s`` passes."""
+        waitables = self.hil_link.selectables()
+        if waitables:
+            select.select(waitables, [], [], timeout_s)
+        else:  # a TCP client not connected yet: nothing to wait on but the clock
+            time.sleep(timeout_s)
+
+    def _all_links(self) -> list[Link]:
+        return self.links if self.hil_link is None else [*self.links, self.hil_link]
+
     def poll(self, t_s: float) -> None:
         """Read what the consumers sent, without blocking; log the valid messages."""
         stamp = self.encoder.unix_us(t_s)
-        for index, link in enumerate(self.links):
+        for index, link in enumerate(self._all_links()):
             budget = self.READ_BUDGET
             while budget > 0:
                 chunks = link.receive_chunks()
@@ -226,6 +250,8 @@ class Streamer:
             self.stats.received[kind] += 1
             if self.tlog is not None:
                 self.tlog.write(stamp, msg.get_msgbuf())
+            if link is self.hil_link and self.on_hil_message is not None:
+                self.on_hil_message(msg)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -243,11 +269,14 @@ class Streamer:
             "link_events": self.stats.events,
             "links": [{"url": l.url, "bytes_sent": l.bytes_sent, "bytes_received": l.bytes_received,
                        "problems": dict(l.problem_counts)} for l in self.links],
+            "hil_link": None if self.hil_link is None else {
+                "url": self.hil_link.url, "bytes_sent": self.hil_link.bytes_sent,
+                "bytes_received": self.hil_link.bytes_received, "problems": dict(self.hil_link.problem_counts)},
         }
 
     def close(self) -> None:
         """Close the links and the log; safe to call twice (the summary stays available)."""
-        for link in self.links:
+        for link in self._all_links():
             link.close()
         if self.tlog is not None:
             self.tlog.close()

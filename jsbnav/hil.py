@@ -1,0 +1,246 @@
+"""The external closed loop: jsbnav as the simulator of a HIL autopilot, the way PX4 uses one.
+
+jsbnav serves PX4's simulator link (a TCP server on port 4560 by default, or any connection
+string :mod:`jsbnav.link` opens) and speaks the simulator's side of PX4's HIL protocol:
+
+* every **frame** (``sensor_rate_hz``, the FDM rate or a divisor of it) it sends HIL_SENSOR
+  (``id`` 0, uint64 microsecond time: :mod:`jsbnav.sensors` from JSBSim's state with noise) and,
+  when asked, HIL_STATE_QUATERNION with the truth;
+* every **receiver sample** HIL_GPS carrying the fault-aware fix (:mod:`jsbnav.model`), the same
+  fix the samples table records and the aircraft's property tree holds;
+* a HEARTBEAT once a second of simulated time.
+
+It takes HIL_ACTUATOR_CONTROLS, MANUAL_CONTROL and RC_CHANNELS_OVERRIDE and sets JSBSim's control
+properties through the aircraft's mapping file (:mod:`jsbnav.controls`).
+
+**Lockstep** (the default): after a frame's HIL_SENSOR the simulation waits for the controller's
+answer, the first HIL_ACTUATOR_CONTROLS stamped with that frame's time or later (or unstamped,
+``time_usec`` 0). Older answers still set the controls but do not release the frame, so a
+controller can never get a frame ahead. What happens when it does not answer:
+
+* **not connected yet**: jsbnav waits up to ``connect_timeout_s`` for the first answer, sending
+  the first frame again to every controller that connects; the flight starts when one answers.
+* **silent** for ``timeout_s``: the run ends as failed, with a one-line error naming the time;
+  every sample recorded up to then is kept, as with any failed run.
+* **disconnected**: jsbnav waits ``timeout_s`` for it (or another controller) to connect again,
+  sends it the frame it is waiting on, and goes on where the flight stopped; otherwise as silent.
+
+**Free-running** (``lockstep = false``): frames go out at the simulation's pace (locked to the
+wall clock with ``--realtime``), the newest controls are applied whenever they arrive, and a silent
+controller only leaves the controls where they were.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+
+from .errors import FlightError, RunInterrupted
+from .flight import BoundControls, Flight
+from .receiver import Fix
+from .sensors import SensorModel, SensorNoise
+from .stream import Streamer
+
+__all__ = ["DEFAULT_HIL_URL", "HilConfig", "HilSimulator", "steps_per_frame"]
+
+DEFAULT_HIL_URL = "tcpin:0.0.0.0:4560"  # PX4's simulator_mavlink connects here
+_INT16_MAX = 32767  # MANUAL_CONTROL: an axis that is not used
+_RC_NO_CHANGE = (0, 65535)  # RC_CHANNELS_OVERRIDE: release / ignore
+_WAIT_SLICE_S = 0.1  # how long one wait blocks before the stop request and the peers are looked at
+
+
+@dataclass(frozen=True)
+class HilConfig:
+    url: str = DEFAULT_HIL_URL
+    lockstep: bool = True
+    timeout_s: float = 5.0  # lockstep: a controller silent (or gone) this long ends the run
+    connect_timeout_s: float = 60.0  # lockstep: how long to wait for the first answer
+    sensor_rate_hz: float | None = None  # None: every FDM step
+    state_quaternion: bool = False  # also send the truth as HIL_STATE_QUATERNION every frame
+    controls: str | None = None  # a controls file; None: the aircraft's controls.toml
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    magnetic_field_ned_gauss: tuple[float, float, float] | None = None  # None: IGRF-2020's dipole
+
+
+def steps_per_frame(fdm_rate_hz: float, steps_per_sample: int, sensor_rate_hz: float | None) -> int:
+    """FDM steps in one HIL frame; a FlightError unless the sensor rate divides the FDM rate and a
+    receiver period is a whole number of frames."""
+    if sensor_rate_hz is None:
+        return 1
+    steps = fdm_rate_hz / sensor_rate_hz
+    whole = round(steps)
+    if whole < 1 or abs(steps - whole) > 1e-9 * steps:
+        raise FlightError(f"hil.sensor_rate_hz = {sensor_rate_hz:g} Hz must be the FDM rate {fdm_rate_hz:.6g} Hz or a divisor of it")
+    if steps_per_sample % whole:
+        raise FlightError(f"hil.sensor_rate_hz = {sensor_rate_hz:g} Hz: a receiver period of {steps_per_sample} "
+                          f"FDM steps is not a whole number of {whole}-step frames")
+    return int(whole)
+
+
+class HilSimulator:
+    """The HIL side of one run: call :meth:`frame` before every frame and :meth:`on_sample` every sample."""
+
+    def __init__(self, config: HilConfig, flight: Flight, streamer: Streamer, controls: BoundControls, seed: int,
+                 clock: Callable[[], float] = time.monotonic):
+        if streamer.hil_link is None:
+            raise ValueError("the streamer has no HIL link")
+        self.config = config
+        self.flight = flight
+        self.streamer = streamer
+        self.controls = controls
+        self.sensors = SensorModel(config.noise, seed, config.magnetic_field_ned_gauss)
+        self.encoder = streamer.encoder
+        self.link = streamer.hil_link
+        self.clock = clock
+        self.steps_per_frame = steps_per_frame(flight.info.fdm_rate_hz, flight.info.steps_per_sample, config.sensor_rate_hz)
+        self.stop_reason: Callable[[], str | None] = lambda: None
+        self.pace: Callable[[float], None] | None = None  # free-running with --realtime: wait for a frame's time
+        streamer.on_hil_message = self._on_message
+        self.frames = 0
+        self.received: Counter[str] = Counter()
+        self.stale_answers = 0
+        self.resent_frames = 0
+        self.wait_s: list[float] = []  # lockstep: wall time each frame waited for its answer
+        self.events: list[dict[str, Any]] = []
+        self._frame_usec = 0
+        self._frame_packets: list[tuple[str, bytes]] = []
+        self._last_gps: tuple[float, bytes] = (-1.0, b"")
+        self._answered = False
+        self._ever_answered = False
+        self._next_heartbeat_s = 0.0
+        self._peers = 0
+
+    # -- per frame and per sample --------------------------------------------------------------
+    def frame(self) -> None:
+        """Send this frame's sensors and, in lockstep, wait until the controller has answered them."""
+        state = self.flight.body_state()
+        t = state.time_s
+        if self.pace is not None:
+            self.pace(t)
+        enc = self.encoder
+        packets = []
+        if t + 1e-9 >= self._next_heartbeat_s:
+            self._next_heartbeat_s = math.floor(t + 1e-9) + 1.0
+            packets.append(("HEARTBEAT", enc.heartbeat()))
+        packets.append(("HIL_SENSOR", enc.hil_sensor(t, self.sensors.read(state))))
+        if self.config.state_quaternion:
+            packets.append(("HIL_STATE_QUATERNION", enc.hil_state_quaternion(t, state)))
+        self._frame_usec = enc.unix_us(t)
+        self._frame_packets = packets
+        self._answered = False
+        for name, packet in packets:
+            self.streamer.send_hil(name, packet, t)
+        self._peers = self._peer_key()  # whoever is connected now has this frame
+        self.frames += 1
+        if self.config.lockstep:
+            self._await_answer(t)
+        else:
+            self.streamer.poll(t)
+
+    def on_sample(self, fix: Fix) -> None:
+        """HIL_GPS with the receiver's fault-aware fix, at the receiver rate."""
+        packet = self.encoder.hil_gps(fix)
+        self.streamer.send_hil("HIL_GPS", packet, fix.time_s)
+        self._last_gps = (fix.time_s, packet)
+
+    def _await_answer(self, t: float) -> None:
+        started = self.clock()
+        self.streamer.poll(t)
+        while not self._answered:
+            if (reason := self.stop_reason()) is not None:
+                raise RunInterrupted(reason)
+            self._resend_to_new_peers(t)
+            now = self.clock()
+            waited = now - started
+            limit = self.config.timeout_s if self._ever_answered else self.config.connect_timeout_s
+            if waited >= limit:
+                raise FlightError(self._timeout_message(t, limit))
+            self.streamer.wait_hil(min(_WAIT_SLICE_S, limit - waited))
+            self.streamer.poll(t)
+        self.wait_s.append(self.clock() - started)
+
+    def _peer_key(self) -> int:
+        """Changes whenever a controller connects: accepted clients (TCP server), else peers."""
+        return getattr(self.link, "accepted", None) or self.link.peers
+
+    def _resend_to_new_peers(self, t: float) -> None:
+        """A controller that connected while we waited has not seen the frame it is to answer."""
+        key = self._peer_key()
+        if key != self._peers:
+            self._peers = key
+            if self.link.peers:
+                self.resent_frames += 1
+                gps_t, gps = self._last_gps
+                if gps and abs(gps_t - t) < 1e-9:  # the fix of this very time went out before it connected
+                    self.streamer.send_hil("HIL_GPS", gps, t)
+                for name, packet in self._frame_packets:
+                    self.streamer.send_hil(name, packet, t)
+                self._event(t, "a controller connected; it was sent the frame being waited on")
+
+    def _timeout_message(self, t: float, limit: float) -> str:
+        url = self.link.url
+        if not self._ever_answered:
+            return (f"HIL: no controller answered the first frame on {url} within {limit:g} s "
+                    "(hil.connect_timeout_s); is the autopilot running and pointed at it?")
+        gone = " (it disconnected and did not come back)" if self.link.peers == 0 else ""
+        return (f"HIL lockstep: the controller stopped answering at t = {t:.3f} s: no HIL_ACTUATOR_CONTROLS for "
+                f"{limit:g} s (hil.timeout_s){gone}; the samples before it are kept")
+
+    def _event(self, t: float, text: str) -> None:
+        self.events.append({"time_s": t, "event": text})
+
+    # -- what the controller sends ------------------------------------------------------------
+    def _on_message(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            controls = msg.controls
+            self.controls.apply("hil_actuator", lambda i: controls[i])
+            self.received[kind] += 1
+            if msg.time_usec == 0 or msg.time_usec >= self._frame_usec:
+                if not self._answered:
+                    self._answered = True
+                    if not self._ever_answered:
+                        self._ever_answered = True
+                        self._event(self.flight.body_state().time_s, "the controller answered; lockstep running")
+            else:
+                self.stale_answers += 1
+        elif kind == "MANUAL_CONTROL":
+            axes = (msg.x, msg.y, msg.z, msg.r)
+            self.controls.apply("manual_control", lambda i: None if axes[i] == _INT16_MAX else axes[i])
+            self.received[kind] += 1
+        elif kind == "RC_CHANNELS_OVERRIDE":
+            if msg.target_system not in (0, self.streamer.system_id):
+                return  # meant for another vehicle
+            self.controls.apply("rc_override", lambda i: _rc_value(msg, i))
+            self.received[kind] += 1
+
+    def summary(self) -> dict[str, Any]:
+        waits = sorted(self.wait_s)
+        pick = (lambda q: waits[min(len(waits) - 1, int(q * len(waits)))]) if waits else (lambda q: None)
+        return {
+            "url": self.config.url,
+            "lockstep": self.config.lockstep,
+            "timeout_s": self.config.timeout_s,
+            "connect_timeout_s": self.config.connect_timeout_s,
+            "sensor_rate_hz": self.flight.info.fdm_rate_hz / self.steps_per_frame,
+            "fdm_steps_per_frame": self.steps_per_frame,
+            "frames": self.frames,
+            "received": dict(self.received),
+            "stale_answers": self.stale_answers,
+            "frames_resent_to_new_controllers": self.resent_frames,
+            # wall time a frame waited for its answer (the controller's own time plus the round trip)
+            "answer_wait_p50_s": pick(0.5),
+            "answer_wait_p99_s": pick(0.99),
+            "answer_wait_max_s": waits[-1] if waits else None,
+            "events": self.events,
+        }
+
+
+def _rc_value(msg, channel: int) -> float | None:
+    raw = getattr(msg, f"chan{channel}_raw", 0)
+    return None if raw in _RC_NO_CHANGE else float(raw)
