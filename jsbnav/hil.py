@@ -110,6 +110,7 @@ class HilSimulator:
         self._frame_usec = 0
         self._frame_packets: list[tuple[str, bytes]] = []
         self._last_gps: tuple[float, bytes] = (-1.0, b"")
+        self._pending: list[tuple[str, bytes]] = []  # HIL_GPS waiting for the next frame's write
         self._answered = False
         self._ever_answered = False
         self._next_heartbeat_s = 0.0
@@ -133,8 +134,8 @@ class HilSimulator:
         self._frame_usec = enc.unix_us(t)
         self._frame_packets = packets
         self._answered = False
-        for name, packet in packets:
-            self.streamer.send_hil(name, packet, t)
+        self.streamer.send_hil(self._pending + packets, t)  # the fix of this time first, as it was made first
+        self._pending = []
         self._peers = self._peer_key()  # whoever is connected now has this frame
         self.frames += 1
         if self.config.lockstep:
@@ -143,10 +144,17 @@ class HilSimulator:
             self.streamer.poll(t)
 
     def on_sample(self, fix: Fix) -> None:
-        """HIL_GPS with the receiver's fault-aware fix, at the receiver rate."""
+        """HIL_GPS with the receiver's fault-aware fix, at the receiver rate; it goes out with the
+        frame that follows (in the same write), or with :meth:`flush` after the last sample."""
         packet = self.encoder.hil_gps(fix)
-        self.streamer.send_hil("HIL_GPS", packet, fix.time_s)
+        self._pending.append(("HIL_GPS", packet))
         self._last_gps = (fix.time_s, packet)
+
+    def flush(self) -> None:
+        """Send what waits for a frame that will not come (the last sample's HIL_GPS)."""
+        if self._pending:
+            self.streamer.send_hil(self._pending, self._last_gps[0])
+            self._pending = []
 
     def _await_answer(self, t: float) -> None:
         started = self.clock()
@@ -176,10 +184,10 @@ class HilSimulator:
             if self.link.peers:
                 self.resent_frames += 1
                 gps_t, gps = self._last_gps
+                again = list(self._frame_packets)
                 if gps and abs(gps_t - t) < 1e-9:  # the fix of this very time went out before it connected
-                    self.streamer.send_hil("HIL_GPS", gps, t)
-                for name, packet in self._frame_packets:
-                    self.streamer.send_hil(name, packet, t)
+                    again.insert(0, ("HIL_GPS", gps))
+                self.streamer.send_hil(again, t)
                 self._event(t, "a controller connected; it was sent the frame being waited on")
 
     def _timeout_message(self, t: float, limit: float) -> str:

@@ -286,8 +286,15 @@ class _TcpServer(Link):
         self._clients: list[socket.socket] = []
         self._out: dict[socket.socket, _StreamOut] = {}
         self.accepted = 0  # clients accepted so far: a new one can be told apart from one that stayed
+        self._next_accept_s = 0.0
+
+    ACCEPT_EVERY_S = 0.01  # a lockstep calls in here thousands of times a second; clients come rarely
 
     def _accept(self) -> None:
+        now = time.monotonic()
+        if now < self._next_accept_s:
+            return
+        self._next_accept_s = now + self.ACCEPT_EVERY_S
         while True:
             try:
                 client, _ = self._server.accept()

@@ -308,6 +308,8 @@ def run_scenario(
         finally:
             meter.finish()
             try:
+                if hil is not None and status == "completed":
+                    hil.flush()  # the last sample's HIL_GPS, which no frame follows
                 if streamer is not None:
                     streamer.close()
             finally:

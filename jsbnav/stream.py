@@ -198,12 +198,15 @@ class Streamer:
 
     READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
 
-    def send_hil(self, name: str, packet: bytes, t_s: float) -> None:
-        """Send on the HIL link only (HIL_SENSOR and company), and log it."""
-        self.hil_link.send(packet)
-        if self.tlog is not None:
-            self.tlog.write(self.encoder.unix_us(t_s), packet)
-        self.stats.sent[name] += 1
+    def send_hil(self, packets: list[tuple[str, bytes]], t_s: float) -> None:
+        """Send (name, packet) pairs on the HIL link only (HIL_SENSOR and company), in one write,
+        and log each: a lockstep frame's messages cost one system call, not three."""
+        self.hil_link.send(b"".join(packet for _, packet in packets))
+        stamp = self.encoder.unix_us(t_s)
+        for name, packet in packets:
+            if self.tlog is not None:
+                self.tlog.write(stamp, packet)
+            self.stats.sent[name] += 1
 
     def wait_hil(self, timeout_s: float) -> None:
         """Block until the HIL link has something to read, or ``timeout_s`` passes."""
