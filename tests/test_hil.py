@@ -60,9 +60,9 @@ connect_timeout_s = 20.0
 """))
 
 
-def controller(port: int, tmp_path, *args: str) -> subprocess.Popen:
+def controller(port: int, tmp_path, *args: str, scheme: str = "") -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "tests.peers.hil_controller", f"127.0.0.1:{port}", "--report", str(tmp_path / "report.json"),
+        [sys.executable, "-m", "tests.peers.hil_controller", f"{scheme}127.0.0.1:{port}", "--report", str(tmp_path / "report.json"),
          "--gps-log", str(tmp_path / "gps.csv"), *args],
         cwd=REPO,
     )
@@ -196,6 +196,18 @@ def test_a_controller_that_disconnects_and_comes_back_continues_the_flight(tmp_p
     assert hil["frames"] == 2400
     assert hil["frames_resent_to_new_controllers"] == 2  # the first connection and the second
     assert len(read_samples(result.samples_path)["time_s"]) == 201
+
+
+def test_any_link_serves_a_udp_controller_in_lockstep(tmp_path, write_scenario):
+    """hil.url takes any connection string: here udpin, where the controller speaks first."""
+    port = free_port()
+    scenario = hil_scenario(write_scenario, port, 10.0).with_hil(url=f"udpin:127.0.0.1:{port}")
+    proc = controller(port, tmp_path, "--connect-after", "0.5", scheme="udp:")
+    result = run_scenario(scenario, tmp_path / "run", plot=False)
+    report = finish(proc, tmp_path)
+    assert result.summary["status"] == "completed"
+    assert report["answered"] == result.summary["hil"]["frames"] == 1200
+    assert report["gps_messages"] == 101
 
 
 def test_a_controller_that_disconnects_for_good_ends_the_run(tmp_path, write_scenario):

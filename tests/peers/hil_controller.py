@@ -1,8 +1,9 @@
 """A small reference autopilot in its own process, speaking only MAVLink HIL, as PX4 does to a simulator.
 
-    python -m tests.peers.hil_controller HOST:PORT --report OUT.json [options]
+    python -m tests.peers.hil_controller [udp:]HOST:PORT --report OUT.json [options]
 
-Connects to jsbnav's simulator link over TCP (retrying, as PX4 does), answers every HIL_SENSOR with
+Connects to jsbnav's simulator link over TCP (retrying, as PX4 does), or with udp: sends a
+HEARTBEAT to a jsbnav listening on udpin so that it learns where to send, then answers every HIL_SENSOR with
 one HIL_ACTUATOR_CONTROLS stamped with the sensor's time (lockstep), and flies the aircraft:
 
 * heading hold: roll command from the heading error, ailerons from the roll error and roll rate;
@@ -112,10 +113,17 @@ def main() -> int:
     ap.add_argument("--disconnect-at", type=float, help="simulated time at which to close the connection")
     ap.add_argument("--reconnect-after", type=float, help="wall seconds after a disconnect to connect again")
     a = ap.parse_args()
-    host, _, port = a.address.rpartition(":")
+    udp = a.address.startswith("udp:")
+    host, _, port = a.address.removeprefix("udp:").rpartition(":")
     time.sleep(a.connect_after)
-    sock = connect(host, int(port))
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    if udp:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.connect((host, int(port)))
+        sock.settimeout(2.0)  # UDP has no end of stream: silence this long is the end of the run
+        sock.send(mavlink2.MAVLink_heartbeat_message(1, 0, 0, 0, 4, 3).pack(mav))
+    else:
+        sock = connect(host, int(port))
     parser = mavlink2.MAVLink(None)
     pilot = Autopilot(a.heading_deg, a.altitude_ft * FEET, a.speed_mps)
     gps_rows = []
@@ -130,7 +138,7 @@ def main() -> int:
     while True:
         try:
             data = sock.recv(65536)
-        except OSError:
+        except (TimeoutError, OSError):
             data = b""
         if not data:
             break
