@@ -312,3 +312,20 @@ def test_free_run_without_hil_is_a_usage_error(tmp_path):
     out = subprocess.run([sys.executable, "-m", "jsbnav", "run", "--free-run", "--out", str(tmp_path)], capture_output=True, text=True,
                          cwd=REPO, timeout=30)
     assert out.returncode == 2 and "--free-run and --hil-timeout need --hil" in out.stderr
+
+
+def test_ctrl_c_while_waiting_for_the_controller_ends_cleanly(tmp_path, write_scenario):
+    import signal
+
+    port = free_port(socket.SOCK_STREAM)
+    path = hil_scenario(write_scenario, port, 10.0).path
+    proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "run", str(path), "--out", str(tmp_path / "run"), "--quiet", "--no-plot"],
+                            stderr=subprocess.PIPE, text=True, cwd=REPO)
+    deadline = time.monotonic() + 20
+    while not (tmp_path / "run" / "samples.csv").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)  # waiting for a controller that never comes
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 130 and "Traceback" not in err
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "interrupted"
