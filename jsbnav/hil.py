@@ -34,10 +34,13 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 
 from .errors import FlightError, RunInterrupted
@@ -105,7 +108,7 @@ class HilSimulator:
         self.received: Counter[str] = Counter()
         self.stale_answers = 0
         self.resent_frames = 0
-        self.wait_s: list[float] = []  # lockstep: wall time each frame waited for its answer
+        self.wait_s = array("d")  # lockstep: wall time each frame waited for its answer (8 bytes a frame)
         self.events: list[dict[str, Any]] = []
         self._frame_usec = 0
         self._frame_packets: list[tuple[str, bytes]] = []
@@ -228,8 +231,8 @@ class HilSimulator:
             self.received[kind] += 1
 
     def summary(self) -> dict[str, Any]:
-        waits = sorted(self.wait_s)
-        pick = (lambda q: waits[min(len(waits) - 1, int(q * len(waits)))]) if waits else (lambda q: None)
+        waits = np.sort(np.frombuffer(self.wait_s, dtype=float)) if len(self.wait_s) else None
+        pick = (lambda q: float(waits[min(len(waits) - 1, int(q * len(waits)))])) if waits is not None else (lambda q: None)
         return {
             "url": self.config.url,
             "lockstep": self.config.lockstep,
@@ -244,7 +247,7 @@ class HilSimulator:
             # wall time a frame waited for its answer (the controller's own time plus the round trip)
             "answer_wait_p50_s": pick(0.5),
             "answer_wait_p99_s": pick(0.99),
-            "answer_wait_max_s": waits[-1] if waits else None,
+            "answer_wait_max_s": float(waits[-1]) if waits is not None else None,
             "events": self.events,
         }
 
