@@ -449,7 +449,8 @@ class Flight:
             if not fdm.run_ic():
                 raise FlightError(f"{script}: JSBSim could not apply the initial conditions: {self.log.last_error() or 'no reason given'}")
             pm = fdm.get_property_manager()
-            for name, value in properties:  # the scenario's [flight.properties], after the ICs
+            self._properties = tuple(properties)
+            for name, value in self._properties:  # the scenario's [flight.properties], after the ICs
                 if not pm.hasNode(name):
                     raise FlightError(f"flight.properties: aircraft {info.aircraft!r} has no JSBSim property {name!r}")
                 fdm.set_property_value(name, value)
@@ -541,12 +542,25 @@ class Flight:
     def property(self, name: str) -> float:
         return self.fdm.get_property_value(name)
 
+    def reset(self) -> None:
+        """Back to the initial conditions, as when the flight was loaded: JSBSim's
+        ``reset_to_initial_conditions`` (JSBSim's clock back to 0, the script's events armed again)
+        and the scenario's properties set again. A lockstep controller that restarted calls this
+        between two frames; the samples keep counting (their times are the run's, not JSBSim's)."""
+        try:
+            self.fdm.reset_to_initial_conditions(0)
+        except jsbsim.BaseError as exc:
+            raise FlightError(f"{self.info.script}: JSBSim could not reset to the initial conditions: {' '.join(str(exc).split())}") from None
+        for name, value in self._properties:
+            self.fdm.set_property_value(name, value)
+
     def samples(self, frame: Callable[[], None] | None = None, steps_per_frame: int = 1) -> Iterator[TruthSample]:
         """The truth at t = 0 and then every receiver period.
 
         With ``frame``, the FDM advances in frames of ``steps_per_frame`` steps and ``frame()`` is
         called before each one (a lockstep controller answers there); a receiver period must then
-        be a whole number of frames.
+        be a whole number of frames. ``frame()`` returning False ends the flight there, as the
+        script's end does (the controller has gone).
         """
         run = self.fdm.run
         steps = self.info.steps_per_sample
@@ -567,7 +581,8 @@ class Flight:
                             return
                 else:
                     for _ in range(frames):
-                        frame()
+                        if frame() is False:
+                            return
                         for _ in range(steps_per_frame):
                             if not run():
                                 return
