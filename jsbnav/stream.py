@@ -4,7 +4,9 @@ A profile chooses the message set (:data:`PROFILES`); each message's rate can be
 (0 turns it off). Rates are in Hz, at most the receiver rate: a message goes out on the first
 receiver sample at or after the start of each of its periods. Everything sent, and every valid message
 received from a consumer, goes into the run's ``telemetry.tlog`` with the simulated time as its
-timestamp. Bytes that do not parse as MAVLink are counted and reported once per link.
+timestamp. Received messages are parsed with pymavlink's ``ardupilotmega`` dialect (``common`` and
+ArduPilot's own messages, such as EKF_STATUS_REPORT), so an autopilot's telemetry is logged rather
+than counted as garbage. Bytes that do not parse as MAVLink are counted and reported once per link.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2_received
 from pymavlink.dialects.v20 import common as mavlink2
 
 from .errors import ConfigError
@@ -106,6 +109,7 @@ class StreamStats:
     garbage_bytes: int = 0  # bytes that did not parse, and frames of unknown messages (no CRC check possible)
     speed_clamped_samples: int = 0  # W_m < 0 sent as 0 (near standstill)
     events: list[dict[str, Any]] = field(default_factory=list)
+    statustext: list[dict[str, Any]] = field(default_factory=list)  # the first STATUSTEXT_KEPT received
 
 
 class Streamer:
@@ -135,7 +139,7 @@ class Streamer:
         except BaseException:
             self.close()
             raise
-        self._parsers: dict[tuple[int, object], mavlink2.MAVLink] = {}  # per link and peer: streams never mix
+        self._parsers: dict[tuple[int, object], mavlink2_received.MAVLink] = {}  # per link and peer: streams never mix
         self._home_alt_msl_m: float | None = None
 
     def _report(self, url: str, message: str) -> None:
@@ -191,9 +195,11 @@ class Streamer:
                 self._send("NAMED_VALUE_FLOAT", packet, stamp)
 
     READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
+    STATUSTEXT_KEPT = 200  # received STATUSTEXT kept in the summary (an autopilot's pre-arm reasons)
 
     def poll(self, t_s: float) -> None:
-        """Read what the consumers sent, without blocking; log the valid messages."""
+        """Read what the consumers sent, without blocking; log the valid messages, stamped t_s."""
+        self._sim_t = t_s
         stamp = self.encoder.unix_us(t_s)
         for index, link in enumerate(self.links):
             budget = self.READ_BUDGET
@@ -210,11 +216,11 @@ class Streamer:
     def _parse(self, index: int, link: Link, peer: object, data: bytes, stamp: int) -> None:
         parser = self._parsers.get((index, peer))
         if parser is None:
-            parser = self._parsers[(index, peer)] = mavlink2.MAVLink(None)
+            parser = self._parsers[(index, peer)] = mavlink2_received.MAVLink(None)
             parser.robust_parsing = True
         try:
             messages = parser.parse_buffer(data) or []
-        except mavlink2.MAVError:
+        except mavlink2_received.MAVError:
             messages = []
             self.stats.garbage_bytes += len(data)
         for msg in messages:
@@ -224,6 +230,9 @@ class Streamer:
                 link.problem("garbage", "bytes that are not MAVLink arrived; ignoring them")
                 continue
             self.stats.received[kind] += 1
+            if kind == "STATUSTEXT" and len(self.stats.statustext) < self.STATUSTEXT_KEPT:
+                self.stats.statustext.append({"time_s": self._sim_t, "system": msg.get_srcSystem(), "severity": msg.severity,
+                                              "text": _text(msg.text)})
             if self.tlog is not None:
                 self.tlog.write(stamp, msg.get_msgbuf())
 
@@ -241,6 +250,7 @@ class Streamer:
             "speed_clamped_samples": self.stats.speed_clamped_samples,
             "rates_hz": self.rates_hz,
             "link_events": self.stats.events,
+            "statustext": self.stats.statustext,
             "links": [{"url": l.url, "bytes_sent": l.bytes_sent, "bytes_received": l.bytes_received,
                        "problems": dict(l.problem_counts)} for l in self.links],
         }
@@ -251,3 +261,10 @@ class Streamer:
             link.close()
         if self.tlog is not None:
             self.tlog.close()
+
+
+def _text(value: bytes | str) -> str:
+    """A MAVLink char[] field as text (pymavlink gives bytes or str, NUL-padded)."""
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", errors="replace")
+    return value.rstrip("\x00")
