@@ -11,8 +11,10 @@ microsecond) and a helper process, on the other core, formats and writes them:
 ``--tlog`` it also writes the run's telemetry log from the same rows (a run that streams live
 writes its log itself, with what it really sent and received).
 
-The helper ignores SIGINT and SIGTERM (Ctrl-C reaches the whole process group): it writes every
-row it was sent and exits when its input closes, so an interrupted run keeps its table whole.
+The helper runs in a session of its own, so a Ctrl-C on the terminal (which signals the whole
+foreground process group) does not reach it, not even in the milliseconds before it can ignore
+signals; it also ignores SIGINT and SIGTERM sent to it. It writes every row it was sent and exits
+when its input closes, so an interrupted run keeps its table whole.
 This module imports nothing heavy unless asked for the telemetry log, so the helper starts in a
 few tens of milliseconds.
 """

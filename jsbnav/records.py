@@ -65,6 +65,7 @@ class SamplesWriter:
                 stdin=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 cwd=_PACKAGE_PARENT,  # so that -m finds this jsbnav, installed or not
+                start_new_session=True,  # a Ctrl-C on the terminal must not reach it while it starts up
             )
         except OSError as exc:
             raise JsbnavError(f"{path}: cannot start the table writer: {exc.strerror}") from None
