@@ -6,6 +6,11 @@ The run folder holds ``samples.csv`` (one row per receiver sample, :mod:`jsbnav.
 table's helper process otherwise.
 Whatever stops a run (the end of the script, Ctrl-C or SIGTERM, a JSBSim divergence), the rows
 recorded so far and a summary saying how it ended are written before the error goes up.
+
+A :class:`FrameDriver` (ArduPilot's JSON SITL, :mod:`jsbnav.ardupilot`) flies the same loop in
+lockstep with an outside controller: it is called before every FDM step and decides when the
+flight may advance, so the receiver samples, the error models and the records are those of a
+scripted run, timed by the flight.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Protocol, TextIO
 
 from . import __version__
 from .channels import CHANNELS, GROUND_SPEED
@@ -33,7 +38,7 @@ from .records import RunStats, SamplesWriter, read_samples, write_json
 from .scenario import Scenario
 from .stream import Streamer
 
-__all__ = ["RunResult", "run_scenario", "default_run_dir", "package_versions"]
+__all__ = ["RunResult", "FrameDriver", "run_scenario", "default_run_dir", "package_versions"]
 
 SAMPLES_FILE = "samples.csv"
 SUMMARY_FILE = "summary.json"
@@ -50,6 +55,25 @@ class RunResult:
     @property
     def samples_path(self) -> Path:
         return self.run_dir / SAMPLES_FILE
+
+
+class FrameDriver(Protocol):
+    """An outside controller in lockstep with the flight.
+
+    ``start(flight, stop_reason)`` is called once, after the flight is loaded and before its first
+    step, and returns the hook :meth:`Flight.samples` calls before each frame together with the
+    frame's size in FDM steps. The hook blocks until the controller lets the flight advance,
+    returns False to end the flight (the controller has gone), and raises
+    :class:`~jsbnav.errors.RunInterrupted` when ``stop_reason()`` says so while it waits.
+    ``finish()`` is called when the flight has ended normally (answer what is owed);
+    ``summary()`` goes into the run's summary under ``driver``.
+    """
+
+    def start(self, flight: Flight, stop_reason: Callable[[], str | None]) -> tuple[Callable[[], bool | None], int]: ...
+
+    def finish(self) -> None: ...
+
+    def summary(self) -> dict[str, Any]: ...
 
 
 def default_run_dir(scenario: Scenario) -> Path:
@@ -98,12 +122,13 @@ class _StopRequests:
             signal.signal(signum, previous)
 
 
-def _warn_about_ardupilot(scenario: Scenario, realtime: float | None, warn: Callable[[str], None]) -> None:
-    """What ArduPilot's GPS_INPUT handling needs: about 5 Hz or more, and GPS time at wall-clock pace."""
+def _warn_about_ardupilot(scenario: Scenario, realtime: float | None, warn: Callable[[str], None], lockstep: bool = False) -> None:
+    """What ArduPilot's GPS_INPUT handling needs: about 5 Hz or more, and GPS time at the pace of
+    ArduPilot's clock: the wall clock, unless ArduPilot runs in lockstep with this flight."""
     rates = scenario.mavlink.rates(scenario.flight.receiver_rate_hz)
     if "GPS_INPUT" in rates and rates["GPS_INPUT"] < 5.0:
         warn(f"GPS_INPUT at {rates['GPS_INPUT']:g} Hz: ArduPilot counts such a GPS healthy only at about 5 Hz or faster")
-    if scenario.mavlink.profile == "ardupilot" and realtime != 1.0:
+    if scenario.mavlink.profile == "ardupilot" and realtime != 1.0 and not lockstep:
         warn("the ardupilot profile streams GPS time from the simulation; ArduPilot expects it at wall-clock pace: use --realtime 1")
 
 
@@ -180,6 +205,7 @@ def run_scenario(
     on_sample: Callable[[int], None] | None = None,
     realtime: float | None = None,
     warn: Callable[[str], None] | None = None,
+    driver: FrameDriver | None = None,
 ) -> RunResult:
     """Fly ``scenario`` and write its run folder; returns the folder and the summary.
 
@@ -187,9 +213,13 @@ def run_scenario(
     recorded. ``on_sample(k)`` is called after each sample is recorded (tests use it to interrupt).
     ``realtime`` locks simulated time to the wall clock at that factor (2.0: twice as fast);
     None runs as fast as possible. ``warn`` receives one line per link problem (default: stderr).
+    ``driver`` flies the run in lockstep with an outside controller (:class:`FrameDriver`); the
+    caller owns it (opens and closes it).
     """
     if realtime is not None and not (realtime > 0 and math.isfinite(realtime)):
         raise JsbnavError(f"the real-time factor must be > 0, got {realtime!r}")
+    if realtime is not None and driver is not None:
+        raise JsbnavError("a lockstep controller sets the pace of the run: it cannot also be locked to the wall clock")
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(scenario)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -214,7 +244,7 @@ def run_scenario(
         streamer = None
         offline_log = None
         if scenario.mavlink.outputs:  # live: this process sends, and logs what it sent and received
-            _warn_about_ardupilot(scenario, realtime, warn or _warn_stderr)
+            _warn_about_ardupilot(scenario, realtime, warn or _warn_stderr, lockstep=driver is not None)
             streamer = Streamer(
                 scenario.mavlink, scenario.receiver, nominal_std_mps, flight.info.receiver_rate_hz,
                 run_dir / TLOG_FILE if scenario.mavlink.tlog else None,
@@ -247,7 +277,8 @@ def run_scenario(
                 write = writer.write
                 publish = flight.publish
                 receiver = scenario.receiver
-                for truth in flight.samples():
+                frame, steps_per_frame = driver.start(flight, lambda: stop.reason) if driver is not None else (None, 1)
+                for truth in flight.samples(frame, steps_per_frame):
                     if stop.reason is not None:
                         raise RunInterrupted(stop.reason)
                     errors = {name: step() for name, step in steps}
@@ -266,6 +297,8 @@ def run_scenario(
                         meter.update(truth.time_s)
                     if on_sample is not None:
                         on_sample(writer.rows - 1)
+                if driver is not None:
+                    driver.finish()
         except KeyboardInterrupt:
             status, error_text = "interrupted", "interrupted by Ctrl-C (SIGINT)"
             failure = RunInterrupted(error_text)
@@ -317,6 +350,7 @@ def run_scenario(
             "realtime": pacing.summary() if pacing is not None else None,
         },
         "mavlink": mavlink_summary,
+        "driver": driver.summary() if driver is not None else None,
         "files": {
             "samples": SAMPLES_FILE,
             "plot": None,
