@@ -1,0 +1,452 @@
+"""ArduPilot's JSON SITL physics backend: JSBSim is the world an ArduPilot SITL binary flies in.
+
+ArduPilot started with ``--model JSON:HOST`` sends its servo outputs to UDP port 9002 of HOST once
+per physics frame and waits for the state of the world in reply (lockstep). The protocol, as
+ArduPilot's ``libraries/SITL/examples/JSON/readme.md`` and ``libraries/SITL/SIM_JSON.{h,cpp}``
+define it:
+
+Servo packet, little-endian, no padding (SIM_JSON.h ``servo_packet_16`` / ``servo_packet_32``)::
+
+    uint16 magic        18458 with 16 channels; 29569 with 32 (SERVO_32_ENABLE = 1)
+    uint16 frame_rate   Hz: the time step ArduPilot asks for
+    uint32 frame_count  +1 per frame; from 0 again when ArduPilot restarts
+    uint16 pwm[16|32]   microseconds; 0 for an output ArduPilot does not drive
+
+Reply: one JSON object between two newlines, ``\\n{...}\\n``. SIM_JSON turns every newline into a
+NUL and parses the text between the last two NULs, so the leading newline lets the first reply
+parse too. Its parser finds each key with ``strstr`` and reads the value right after ``"key":``:
+so the JSON is compact (no space after a colon), no key name is part of another, and it is strict
+(no NaN or Infinity). Keys and units (readme; SIM_JSON.h ``keytable``):
+
+    ``timestamp``       s, physics time: JSBSim's clock since the flight (re)started
+    ``imu.gyro``        rad/s, body axes (x forward, y right, z down): JSBSim's p, q, r
+    ``imu.accel_body``  m/s^2, body axes, specific force: what an accelerometer reads, about
+                        (0, 0, -9.81) in level flight (SIM_JSON's examples subtract g this way)
+    ``position``        m, north, east, down from the start point (:func:`ned_from_origin`)
+    ``velocity``        m/s, north, east, down
+    ``attitude``        rad, roll, pitch, yaw (yaw from true north)
+    ``airspeed``        m/s, equivalent airspeed sqrt(2 qbar / 1.225): what ArduPilot's SITL
+                        pitot reads (:func:`equivalent_airspeed_mps`)
+    ``latitude``, ``longitude`` (deg, WGS-84), ``altitude`` (m, MSL): newer SIM_JSON takes its
+                        location, and its home when none is set, from these; older ones ignore them
+
+SIM_JSON advances ArduPilot's clock by the difference of two timestamps, so the flight's time is
+ArduPilot's time: GPS_INPUT streamed from the same flight (:mod:`jsbnav.stream`) is on its clock.
+
+Lockstep policy (:class:`FrameClock`). A frame asks for 1 / frame_rate seconds; the flight moves in
+whole FDM steps. After the frames since the flight (re)started it has made round(sum of
+1 / (frame_rate dt)) steps: the remainder is carried, so the flight's time is never more than half
+a step from the time the frames asked for, and a frame rate that divides the FDM rate gives exactly
+that many steps every frame. A frame rate above the FDM rate leaves some frames without a step;
+they are answered at once with the same state and timestamp (ArduPilot's clock then waits for the
+next step). Set SIM_RATE_HZ to the FDM rate or a whole divisor of it (the bundled ``ardupilot.parm``
+of ``c172x_gnss``: 400 for its 400 Hz script). ArduPilot echoes the rate of our timestamps back in
+frame_rate (SIM_JSON: ``adjust_frame_time(1 / deltat)``, then 1 Hz towards SIM_RATE_HZ per frame),
+so frame_rate may change by 1 Hz from frame to frame; the carried remainder absorbs that.
+
+Frames out of order:
+
+- the same frame_count again (ArduPilot resends a frame whose reply is late or lost): answered
+  again, without a step, and counted;
+- frame_count jumping ahead (frames lost on the way): counted; the frame received gets its own
+  period only, as every frame does (ArduPilot's clock follows our timestamps: catching up would
+  only make it jump);
+- frame_count going back: ArduPilot restarted. The flight is reset to its initial conditions
+  (:meth:`~jsbnav.flight.Flight.reset`), said in one line, and listed in the summary; the samples,
+  the error models (the receiver has not restarted) and GPS time go on;
+- a datagram that is not a servo packet: ignored, counted, reported once.
+
+ArduPilot silent: the backend blocks on its socket in slices of :attr:`ArduPilotJSON.WAIT_SLICE_S`
+(no busy loop; Ctrl-C and SIGTERM are taken between slices), says so in one line after
+``silence_report_s`` and again when frames come back, and after ``timeout_s`` (if given) ends the
+flight: the run completes with everything it recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import struct
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from .controls import CONTROLS_FILE, load_controls
+from .errors import ConfigError, FlightError, JsbnavError, RunInterrupted
+from .flight import WHOLE_STEPS_TOLERANCE, BodyState, BoundControls, Flight
+from .link import LinkError
+
+__all__ = [
+    "DEFAULT_PORT",
+    "MAGIC_16",
+    "MAGIC_32",
+    "ServoFrame",
+    "ServoPacketError",
+    "decode_servo_packet",
+    "Origin",
+    "ned_from_origin",
+    "equivalent_airspeed_mps",
+    "state_json",
+    "FrameClock",
+    "JsonBackendConfig",
+    "ArduPilotJSON",
+    "home_argument",
+]
+
+DEFAULT_PORT = 9002
+MAGIC_16 = 18458
+MAGIC_32 = 29569
+_PACKETS = {MAGIC_16: struct.Struct("<HHI16H"), MAGIC_32: struct.Struct("<HHI32H")}  # 40 and 72 bytes
+_MAGIC = struct.Struct("<H")
+
+# ArduPilot's Location: 1e-7 degree of latitude is LOCATION_SCALING_FACTOR = 0.011131884502145034 m
+# (a sphere of radius 6378100 m); a degree is 1e7 of them.
+LOCATION_SCALING_M_PER_DEG = 0.011131884502145034e7
+SEA_LEVEL_DENSITY_KGPM3 = 1.225  # ISA; the air_density of ArduPilot's own SITL models
+
+
+class ServoPacketError(JsbnavError):
+    """A datagram on the servo port that is not one of ArduPilot's servo packets."""
+
+
+class ServoFrame(NamedTuple):
+    frame_rate_hz: int
+    frame_count: int
+    pwm_us: tuple[int, ...]  # 16 or 32 channels; pwm_us[0] is SERVO1
+
+
+def decode_servo_packet(data: bytes) -> ServoFrame:
+    """One servo packet; a :class:`ServoPacketError` saying what is wrong otherwise."""
+    magic = _MAGIC.unpack_from(data)[0] if len(data) >= _MAGIC.size else None
+    layout = _PACKETS.get(magic)
+    if layout is None or len(data) != layout.size:
+        raise ServoPacketError(
+            f"a {len(data)}-byte datagram (magic {magic}) that is not a servo packet "
+            f"(40 bytes with magic {MAGIC_16}, or 72 with {MAGIC_32})"
+        )
+    _, frame_rate, frame_count, *pwm = layout.unpack(data)
+    if frame_rate == 0:
+        raise ServoPacketError("a servo packet with frame_rate 0 (no time step to take)")
+    return ServoFrame(frame_rate, frame_count, tuple(pwm))
+
+
+class Origin(NamedTuple):
+    """The start point ``position`` is measured from: where the flight's initial conditions put it."""
+
+    latitude_deg: float
+    longitude_deg: float
+    altitude_msl_m: float
+
+
+def ned_from_origin(latitude_deg: float, longitude_deg: float, altitude_msl_m: float, origin: Origin) -> tuple[float, float, float]:
+    """North, east, down in metres from ``origin``, as ArduPilot's ``Location::get_distance_NED``
+    measures them: latitude difference times LOCATION_SCALING_FACTOR, longitude difference times
+    the same and the cosine of the mean latitude (at least 0.01).
+
+    SIM_JSON turns ``position`` back into its location with the inverse (``Location::offset``), so
+    ArduPilot's simulated location is JSBSim's to well under a millimetre; a metric tangent plane
+    would put it some 0.3 % of the distance flown away (the sphere against WGS-84), apart from the
+    GPS_INPUT fixes made from the same flight.
+    """
+    lat0, lon0, alt0 = origin
+    d_lon = (longitude_deg - lon0 + 180.0) % 360.0 - 180.0  # across the antimeridian the short way
+    scale = max(math.cos(math.radians((latitude_deg + lat0) / 2.0)), 0.01)
+    return ((latitude_deg - lat0) * LOCATION_SCALING_M_PER_DEG,
+            d_lon * LOCATION_SCALING_M_PER_DEG * scale,
+            -(altitude_msl_m - alt0))
+
+
+def equivalent_airspeed_mps(dynamic_pressure_pa: float) -> float:
+    """EAS = sqrt(2 qbar / rho0): the speed a pitot's pressure stands for at sea-level density.
+    ArduPilot's SITL airspeed sensor turns the ``airspeed`` it is given back into that pressure."""
+    return math.sqrt(2.0 * dynamic_pressure_pa / SEA_LEVEL_DENSITY_KGPM3) if dynamic_pressure_pa > 0.0 else 0.0
+
+
+def state_json(body: BodyState, origin: Origin) -> bytes:
+    """The reply to one servo frame: ``\\n{...}\\n``, compact, strict JSON (see the module docstring)."""
+    north, east, down = ned_from_origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m, origin)
+    state = {
+        "timestamp": body.time_s,
+        "imu": {"gyro": [body.p_rad_s, body.q_rad_s, body.r_rad_s],
+                "accel_body": [body.accel_x_mps2, body.accel_y_mps2, body.accel_z_mps2]},
+        "position": [north, east, down],
+        "velocity": [body.v_north_mps, body.v_east_mps, body.v_down_mps],
+        "attitude": [body.roll_rad, body.pitch_rad, body.yaw_rad],
+        "airspeed": equivalent_airspeed_mps(body.dynamic_pressure_pa),
+        "latitude": body.latitude_deg,
+        "longitude": body.longitude_deg,
+        "altitude": body.altitude_msl_m,
+    }
+    try:
+        text = json.dumps(state, separators=(",", ":"), allow_nan=False)
+    except ValueError:
+        raise FlightError(f"the flight's state at t = {body.time_s:.3f} s is not finite; ArduPilot's JSON cannot carry it") from None
+    return b"\n" + text.encode("ascii") + b"\n"
+
+
+class FrameClock:
+    """How many whole FDM steps each servo frame gets: the remainder carried (module docstring)."""
+
+    def __init__(self, fdm_dt_s: float):
+        self.fdm_dt_s = fdm_dt_s
+        self.reset()
+
+    def reset(self) -> None:
+        self.steps = 0  # steps made since the (re)start
+        self._due = 0.0  # steps the frames asked for since then, fractional
+
+    def advance(self, frame_rate_hz: float) -> int:
+        """Steps for one frame of 1 / frame_rate_hz s: round(sum asked for) minus the steps made."""
+        exact = 1.0 / (frame_rate_hz * self.fdm_dt_s)
+        whole = round(exact)
+        if whole >= 1 and abs(exact - whole) <= WHOLE_STEPS_TOLERANCE * exact:
+            exact = float(whole)  # a rate that divides the FDM rate: whole steps, no drift
+        self._due += exact
+        steps = math.floor(self._due + 0.5) - self.steps
+        self.steps += steps
+        return steps
+
+
+@dataclass(frozen=True)
+class JsonBackendConfig:
+    """Where to listen, how long to wait, which control mapping to use."""
+
+    host: str = "127.0.0.1"
+    port: int = DEFAULT_PORT  # 0: any free port (see ArduPilotJSON.address)
+    silence_report_s: float = 5.0  # say so when ArduPilot has been silent this long
+    timeout_s: float | None = None  # end the flight when ArduPilot has been silent this long
+    controls: Path | None = None  # None: the aircraft's controls.toml
+
+    def __post_init__(self):
+        if not 0 <= self.port <= 65535:
+            raise ConfigError("port", f"must be in 0..65535, got {self.port!r}")
+        if not (self.silence_report_s > 0 and math.isfinite(self.silence_report_s)):
+            raise ConfigError("silence_report_s", f"must be > 0 s, got {self.silence_report_s!r}")
+        if self.timeout_s is not None and not (self.timeout_s > 0 and math.isfinite(self.timeout_s)):
+            raise ConfigError("timeout_s", f"must be > 0 s, got {self.timeout_s!r}")
+
+
+class ArduPilotJSON:
+    """The JSON physics backend as a :class:`~jsbnav.runner.FrameDriver`: its socket is bound
+    when it is made (a port in use fails here, before any flight); close it when done."""
+
+    WAIT_SLICE_S = 0.25
+    RECEIVE_BYTES = 2048  # a servo packet is 72 bytes at most: anything longer is garbage anyway
+
+    def __init__(self, config: JsonBackendConfig, report: Callable[[str], None]):
+        self.config = config
+        self._report = report
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind((config.host, config.port))
+        except (OSError, UnicodeError, OverflowError) as exc:
+            self._sock.close()
+            raise LinkError(f"udp {config.host}:{config.port}: cannot listen for ArduPilot's servo frames: "
+                            f"{getattr(exc, 'strerror', None) or exc}") from None
+        self.address: tuple[str, int] = self._sock.getsockname()
+        self._flight: Flight | None = None
+        self._controls: BoundControls | None = None
+        self._controls_path: Path | None = None
+        self._clock: FrameClock | None = None
+        self._origin: Origin | None = None
+        self._stop_reason: Callable[[], str | None] = lambda: None
+        self._peer: tuple[str, int] | None = None
+        self._last_count: int | None = None
+        self._owed = False  # the last frame's steps are made and its reply not yet sent
+        self._remaining = 0  # steps of the current frame still to make
+        self._said: set[str] = set()
+        self.steps = 0  # FDM steps made under this backend, over restarts: the run's time base
+        self.frames = 0  # frames that moved the flight on (not duplicates)
+        self.replies = 0
+        self.duplicates = 0
+        self.lost = 0
+        self.stepless = 0
+        self.garbage = 0
+        self.frame_rates: Counter[int] = Counter()
+        self.restarts: list[dict[str, Any]] = []
+        self.silences: list[dict[str, Any]] = []
+        self.longest_silence_s = 0.0
+        self.ended: str | None = None
+
+    @property
+    def listen(self) -> str:
+        return f"udp {self.address[0]}:{self.address[1]}"
+
+    # -- FrameDriver ----------------------------------------------------------------------------
+    def start(self, flight: Flight, stop_reason: Callable[[], str | None]) -> tuple[Callable[[], bool | None], int]:
+        path = self.config.controls or flight.controls_file()
+        if path is None:
+            raise JsbnavError(f"aircraft {flight.info.aircraft!r} has no {CONTROLS_FILE} to map ArduPilot's servo outputs "
+                              f"(looked in {flight.info.aircraft_dir / flight.info.aircraft}); give one with --controls")
+        mapping = load_controls(path)
+        if not mapping.of("servo"):
+            raise JsbnavError(f"{path}: no [[servo]] entries: ArduPilot's servo outputs would move nothing")
+        self._controls = flight.bind_controls(mapping)
+        self._controls_path = Path(path)
+        self._flight = flight
+        self._clock = FrameClock(1.0 / flight.info.fdm_rate_hz)
+        self._stop_reason = stop_reason
+        body = flight.body_state()
+        self._origin = Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
+        host, port = self.address
+        where = "HOST" if host == "0.0.0.0" else host
+        self._report(f"waiting for ArduPilot's servo frames on {self.listen} (arduplane --model JSON:{where} "
+                     f"{'' if port == DEFAULT_PORT else f'--sim-port-out {port} '}--home {home_argument(body)})")
+        return self._frame, 1
+
+    def finish(self) -> None:
+        """The flight has ended: answer the last frame, so that ArduPilot is not left waiting on it."""
+        if self._owed:
+            self._reply()
+
+    def summary(self) -> dict[str, Any]:
+        dt = self._clock.fdm_dt_s if self._clock is not None else None
+        return {
+            "kind": "ardupilot_json",
+            "listen": self.listen,
+            "controls": str(self._controls_path) if self._controls_path else None,
+            "peer": f"{self._peer[0]}:{self._peer[1]}" if self._peer else None,
+            "frames": self.frames,
+            "replies": self.replies,
+            "fdm_steps": self.steps,
+            "frame_rates_hz": {str(rate): n for rate, n in sorted(self.frame_rates.items())},
+            "duplicate_frames": self.duplicates,
+            "lost_frames": self.lost,
+            "stepless_frames": self.stepless,
+            "garbage_datagrams": self.garbage,
+            "restarts": self.restarts,
+            "silences": self.silences,
+            "longest_silence_s": self.longest_silence_s,
+            "ended": self.ended,
+            "fdm_dt_s": dt,
+        }
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def __enter__(self) -> "ArduPilotJSON":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- the lockstep -------------------------------------------------------------------------
+    def _frame(self) -> bool | None:
+        """Called before every FDM step: go on within a frame, or answer it and wait for the next."""
+        if self._remaining:
+            self._remaining -= 1
+            self.steps += 1
+            return None
+        while True:
+            if self._owed:
+                self._reply()
+            frame = self._receive()
+            if frame is None:
+                return False
+            steps = self._take(frame)
+            self._owed = True
+            if steps:
+                self._remaining = steps - 1
+                self.steps += 1
+                return None
+
+    def _take(self, frame: ServoFrame) -> int:
+        """Account for one frame and set the controls; the FDM steps it gets (0: answer at once)."""
+        count, last = frame.frame_count, self._last_count
+        if last is None:
+            self._report(f"ArduPilot connected from {self._peer[0]}:{self._peer[1]} "
+                         f"({frame.frame_rate_hz} Hz frames, {len(frame.pwm_us)} channels)")
+        elif count == last:
+            self.duplicates += 1
+            self._once("duplicate", f"ArduPilot sent frame {count} again (it resends a frame whose reply is late); "
+                                    "answering it again without a step, and counting any more")
+            return 0
+        elif count < last:
+            self._flight.reset()
+            self._clock.reset()
+            body = self._flight.body_state()
+            self._origin = Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
+            run_time_s = self.steps * self._clock.fdm_dt_s
+            self.restarts.append({"run_time_s": run_time_s, "frame_count_before": last, "frame_count": count})
+            self._report(f"ArduPilot restarted (frame_count {last} -> {count}) at {run_time_s:.3f} s of the run: "
+                         "the flight is back at its initial conditions")
+        elif count > last + 1:
+            self.lost += count - last - 1
+            self._once("lost", f"frames lost on the way from ArduPilot (frame_count {last} -> {count}); "
+                               "each frame received gets its own period, and any more are counted")
+        self._last_count = count
+        self.frames += 1
+        self.frame_rates[frame.frame_rate_hz] += 1
+        pwm = frame.pwm_us
+        self._controls.apply("servo", lambda channel: pwm[channel - 1] if channel <= len(pwm) and pwm[channel - 1] else None)
+        steps = self._clock.advance(frame.frame_rate_hz)
+        if not steps:
+            self.stepless += 1
+            self._once("stepless", f"{frame.frame_rate_hz} Hz frames are shorter than the FDM step "
+                                   f"({self._clock.fdm_dt_s:g} s): some are answered without a step; set SIM_RATE_HZ "
+                                   "to the FDM rate or a whole divisor of it")
+        return steps
+
+    def _receive(self) -> ServoFrame | None:
+        """The next servo packet; None when ArduPilot has been silent for ``timeout_s``."""
+        waiting_since = time.monotonic()
+        said_silent = False
+        silence_s, timeout_s = self.config.silence_report_s, self.config.timeout_s
+        while True:
+            reason = self._stop_reason()
+            if reason is not None:
+                raise RunInterrupted(reason)
+            silent_s = time.monotonic() - waiting_since
+            if timeout_s is not None and silent_s >= timeout_s:
+                self.ended = f"ArduPilot silent for {timeout_s:g} s"
+                self._report(f"no servo frames from ArduPilot for {timeout_s:g} s (the timeout): ending the flight")
+                return None
+            if not said_silent and silent_s >= silence_s:
+                said_silent = True
+                self._report(f"no servo frames from ArduPilot for {silence_s:g} s on {self.listen}; still waiting")
+            deadlines = ([] if said_silent else [silence_s]) + ([] if timeout_s is None else [timeout_s])
+            wait_s = min([self.WAIT_SLICE_S] + [deadline - silent_s for deadline in deadlines])
+            self._sock.settimeout(max(wait_s, 0.001))
+            try:
+                data, sender = self._sock.recvfrom(self.RECEIVE_BYTES)
+            except TimeoutError:
+                continue
+            except OSError as exc:
+                raise LinkError(f"{self.listen}: cannot receive ArduPilot's servo frames: {exc.strerror}") from None
+            try:
+                frame = decode_servo_packet(data)
+            except ServoPacketError as exc:
+                self.garbage += 1
+                self._once("garbage", f"{self.listen}: ignoring {exc} from {sender[0]}:{sender[1]}, and counting any more")
+                continue
+            silent_s = time.monotonic() - waiting_since
+            self.longest_silence_s = max(self.longest_silence_s, silent_s)
+            if said_silent:
+                self.silences.append({"run_time_s": self.steps * self._clock.fdm_dt_s, "silent_s": silent_s})
+                self._report(f"servo frames from ArduPilot again, after {silent_s:.1f} s of silence")
+            self._peer = sender
+            return frame
+
+    def _reply(self) -> None:
+        self._owed = False
+        data = state_json(self._flight.body_state(), self._origin)
+        try:
+            self._sock.sendto(data, self._peer)
+        except OSError as exc:
+            self._once("send", f"{self.listen}: cannot answer ArduPilot at {self._peer[0]}:{self._peer[1]}: {exc.strerror}")
+            return
+        self.replies += 1
+
+    def _once(self, kind: str, message: str) -> None:
+        if kind not in self._said:
+            self._said.add(kind)
+            self._report(message)
+
+
+def home_argument(body: BodyState) -> str:
+    """ArduPilot's ``--home LAT,LON,ALT,HEADING`` for where the flight starts (MSL metres, degrees)."""
+    return f"{body.latitude_deg:.7f},{body.longitude_deg:.7f},{body.altitude_msl_m:.2f},{math.degrees(body.yaw_rad) % 360.0:.1f}"
