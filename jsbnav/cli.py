@@ -22,6 +22,7 @@ __all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
 
 SCENARIOS_DIR = data_dir("scenarios")
 DEFAULT_SCENARIO = SCENARIOS_DIR / "cruise_mean_jump.toml"
+ARDUPILOT_SCENARIO = SCENARIOS_DIR / "ardupilot_runway.toml"
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
@@ -48,6 +49,25 @@ def _parser() -> argparse.ArgumentParser:
                      help="override one message's rate, e.g. GPS_RAW_INT=5 or HEARTBEAT=0 (off); repeatable")
     run.add_argument("--realtime", nargs="?", const=1.0, type=_factor, metavar="FACTOR",
                      help="lock simulated time to the wall clock (default factor 1; 2 is twice as fast)")
+
+    ap = sub.add_parser("ardupilot", help="be the world of an ArduPilot SITL: its JSON physics backend, with GPS over GPS_INPUT")
+    ap.add_argument("scenario", nargs="?", type=Path, default=ARDUPILOT_SCENARIO,
+                    help="scenario file (default: the bundled scenarios/ardupilot_runway.toml)")
+    ap.add_argument("--listen", type=_host_port, default=("127.0.0.1", 9002), metavar="HOST:PORT",
+                    help="where ArduPilot's servo frames arrive (UDP; default 127.0.0.1:9002, ArduPilot's --model JSON:127.0.0.1)")
+    ap.add_argument("--mavlink", action="append", metavar="URL",
+                    help="ArduPilot's MAVLink port, for GPS_INPUT out and its telemetry in (repeatable; replaces the "
+                         "scenario's outputs), e.g. tcp:127.0.0.1:5762 (SITL's SERIAL1)")
+    ap.add_argument("--controls", type=Path, metavar="FILE",
+                    help="the servo mapping ([[servo]] entries; default: the aircraft's controls.toml)")
+    ap.add_argument("--timeout", type=_seconds, metavar="S",
+                    help="end the run when ArduPilot has sent nothing for S seconds (default: wait until Ctrl-C)")
+    ap.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
+    ap.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
+    ap.add_argument("--rate", action="append", type=_rate, metavar="MESSAGE=HZ", default=[],
+                    help="override one message's rate, e.g. GPS_INPUT=5; repeatable")
+    ap.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
+    ap.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
     val = sub.add_parser("validate", help="check scenario files without flying them")
     val.add_argument("scenarios", nargs="+", type=Path)
@@ -88,6 +108,23 @@ def _rate(text: str) -> tuple[str, float]:
     return name, rate
 
 
+def _host_port(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise argparse.ArgumentTypeError(f"must be HOST:PORT with PORT in 0..65535, e.g. 127.0.0.1:9002, got {text!r}")
+    return host, int(port)
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}")
+    return value
+
+
 def _factor(text: str) -> float:
     try:
         value = float(text)
@@ -121,6 +158,42 @@ def _cmd_run(args) -> int:
             f"{gt['failures']} failure(s), {gt['time_failed_s']:.1f} s failed -> {result.run_dir}"
         )
     return 0
+
+
+def _cmd_ardupilot(args) -> int:
+    from .ardupilot import ArduPilotJSON, JsonBackendConfig
+    from .runner import run_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.seed is not None:
+        scenario = scenario.with_seed(args.seed)
+    scenario = scenario.with_mavlink(args.mavlink, "ardupilot", args.rate)
+    if not scenario.mavlink.outputs:
+        raise JsbnavError(f"{args.scenario}: no MAVLink output for GPS_INPUT: give ArduPilot's MAVLink port with --mavlink, "
+                          "e.g. --mavlink tcp:127.0.0.1:5762")
+    host, port = args.listen
+    config = JsonBackendConfig(host=host, port=port, timeout_s=args.timeout, controls=args.controls)
+    with ArduPilotJSON(config, _say) as backend:
+        try:
+            result = run_scenario(scenario, args.out, plot=False if args.no_plot else None,
+                                  progress=None if args.quiet else sys.stderr, warn=_say, driver=backend)
+        except RunInterrupted as exc:
+            print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
+            return EXIT_INTERRUPTED
+    if not args.quiet:
+        s = result.summary
+        gt, d = s["ground_truth"], s["driver"]
+        ended = f"; {d['ended']}" if d["ended"] else ""
+        print(
+            f"{scenario.name}: {gt['samples']} samples over {gt['simulated_s']:.1f} s, {d['frames']} frames from ArduPilot "
+            f"({d['lost_frames']} lost, {d['duplicate_frames']} repeated, {len(d['restarts'])} restart(s)){ended}, "
+            f"{gt['failures']} failure(s) -> {result.run_dir}"
+        )
+    return 0
+
+
+def _say(line: str) -> None:
+    print(f"jsbnav: {line}", file=sys.stderr, flush=True)
 
 
 def _cmd_validate(args) -> int:
@@ -192,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse has printed its usage line already
         return EXIT_USAGE if exc.code else 0
-    handler = {"run": _cmd_run, "validate": _cmd_validate, "list": _cmd_list, "score": _cmd_score}[args.command]
+    handler = {"run": _cmd_run, "ardupilot": _cmd_ardupilot, "validate": _cmd_validate, "list": _cmd_list,
+               "score": _cmd_score}[args.command]
     try:  # SIGTERM before a run has taken over the signals (loading, checking) ends like Ctrl-C
         previous_sigterm = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread
