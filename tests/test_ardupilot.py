@@ -1,0 +1,369 @@
+"""ArduPilot's JSON SITL backend against an ArduPilot stand-in in another process (tests/peers/ardupilot_peer.py),
+and the pieces it is made of against ArduPilot's definitions."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from jsbnav.ardupilot import (
+    ArduPilotJSON,
+    FrameClock,
+    JsonBackendConfig,
+    Origin,
+    ServoPacketError,
+    decode_servo_packet,
+    equivalent_airspeed_mps,
+    ned_from_origin,
+    state_json,
+)
+from jsbnav.cli import main
+from jsbnav.controls import load_controls
+from jsbnav.errors import FlightError
+from jsbnav.flight import PROJECT_AIRCRAFT_DIR, Flight
+from jsbnav.records import read_samples
+from jsbnav.runner import run_scenario
+from jsbnav.scenario import load_scenario
+from jsbnav.stream import parse_utc
+from jsbnav.units import FT_TO_M
+
+from .conftest import REPO, SCENARIOS, free_port
+
+C172X_GNSS = PROJECT_AIRCRAFT_DIR / "c172x_gnss"
+START_US = round(parse_utc("2026-01-01T00:00:00Z") * 1e6)
+
+# c172x_gnss in the air (JSBSim's reset01: 100 kt at 4000 ft), engine running, nothing engaged:
+# the servos fly it. 400 Hz, so that 50 Hz frames are 8 whole steps.
+AIR_SCRIPT = """<?xml version="1.0"?>
+<runscript name="c172x_gnss in the air, for the JSON backend tests">
+  <use aircraft="c172x_gnss" initialize="reset01"/>
+  <run start="0.0" end="600" dt="0.0025">
+    <event name="Engine">
+      <condition> simulation/sim-time-sec ge 0.0 </condition>
+      <set name="fcs/mixture-cmd-norm" value="1.0"/>
+      <set name="propulsion/magneto_cmd" value="3"/>
+    </event>
+  </run>
+</runscript>
+"""
+
+
+def scenario_text(script: Path, duration_s: float, fault: str = "") -> str:
+    return f"""
+[flight]
+script = "{script}"
+duration_s = {duration_s}
+
+[sns.ground_speed]
+tau_s = 20.0
+
+[sns.ground_speed.variance]
+std_mps = [0.1]
+{fault}
+"""
+
+
+@pytest.fixture
+def air_script(tmp_path) -> Path:
+    path = tmp_path / "air.xml"
+    path.write_text(AIR_SCRIPT)
+    return path
+
+
+def fly_with_peer(tmp_path, scenario_path: Path, *peer_args: str, silence_report_s: float = 5.0, timeout_s: float = 5.0):
+    """jsbnav in this process, the ArduPilot stand-in in its own; (run result, peer report, jsbnav's lines).
+    The timeout ends the run when the peer has given up (a failed check) instead of waiting for ever."""
+    mavlink_port = free_port(socket.SOCK_STREAM)
+    lines: list[str] = []
+    config = JsonBackendConfig(port=0, silence_report_s=silence_report_s, timeout_s=timeout_s)
+    with ArduPilotJSON(config, lines.append) as backend:  # bound before the peer sends its first frame
+        peer = subprocess.Popen(
+            [sys.executable, "-m", "tests.peers.ardupilot_peer", "--json", f"127.0.0.1:{backend.address[1]}",
+             "--mavlink-port", str(mavlink_port), "--out", str(tmp_path / "peer.json"), *peer_args],
+            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        try:
+            assert peer.stdout.readline().strip() == "ready", peer.stderr.read()
+            scenario = load_scenario(scenario_path).with_mavlink([f"tcp:127.0.0.1:{mavlink_port}"], "ardupilot")
+            result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lines.append, driver=backend)
+            _, err = peer.communicate(timeout=60)
+        finally:
+            if peer.poll() is None:
+                peer.kill()
+                peer.wait()
+    assert peer.returncode == 0, err
+    return result, json.loads((tmp_path / "peer.json").read_text()), lines
+
+
+# -- the protocol's pieces ---------------------------------------------------------------------------
+
+
+def test_servo_packets_of_16_and_32_channels_decode_and_nothing_else_does():
+    frame = decode_servo_packet(struct.pack("<HHI16H", 18458, 400, 123456, *range(1000, 1016)))
+    assert frame == (400, 123456, tuple(range(1000, 1016)))
+    wide = decode_servo_packet(struct.pack("<HHI32H", 29569, 50, 2**32 - 1, *range(1100, 1132)))
+    assert (wide.frame_count, len(wide.pwm_us), wide.pwm_us[31]) == (2**32 - 1, 32, 1131)
+    bad = {
+        b"": "0-byte",
+        struct.pack("<HHI16H", 29569, 50, 1, *[1500] * 16): "magic 29569",  # the 32-channel magic on 16 channels
+        struct.pack("<HHI32H", 18458, 50, 1, *[1500] * 32): "magic 18458",
+        struct.pack("<HHI16H", 18458, 50, 1, *[1500] * 16) + b"\0": "41-byte",
+        struct.pack("<HHI16H", 18458, 0, 1, *[1500] * 16): "frame_rate 0",
+    }
+    for data, fragment in bad.items():
+        with pytest.raises(ServoPacketError, match=fragment):
+            decode_servo_packet(data)
+
+
+def test_position_is_measured_the_way_arduPilot_turns_it_back_into_a_location():
+    origin = Origin(28.0, -90.0, 1000.0)
+    # ArduPilot's sphere: 1e-7 deg is 1e-7 * pi/180 * 6378100 m; east scaled by the cosine of the mean latitude.
+    north, east, down = ned_from_origin(28.01, -89.99, 1100.0, origin)
+    assert north == pytest.approx(0.01 * math.pi / 180 * 6378100, rel=1e-12)
+    assert east == pytest.approx(0.01 * math.pi / 180 * 6378100 * math.cos(math.radians(28.005)), rel=1e-12)
+    assert down == -100.0
+    # Location::offset, SIM_JSON's inverse, gives the latitude and longitude back.
+    lat = origin.latitude_deg + north / (math.pi / 180 * 6378100)
+    lon = origin.longitude_deg + east / (math.pi / 180 * 6378100) / math.cos(math.radians((lat + origin.latitude_deg) / 2))
+    assert (lat, lon) == (pytest.approx(28.01, abs=1e-12), pytest.approx(-89.99, abs=1e-12))
+    assert ned_from_origin(28.0, 179.999, 0.0, Origin(28.0, -179.999, 0.0))[1] < 0  # west, the short way
+
+
+def test_the_reply_is_the_flights_state_as_strict_compact_json_between_newlines(tmp_path, air_script):
+    with Flight(air_script, 10.0, output_dir=tmp_path / "j") as flight:
+        for _ in range(400):
+            flight.fdm.run()
+        body = flight.body_state()
+        data = state_json(body, Origin(28.0, -90.0, 1000.0))
+        eas_jsbsim = flight.property("velocities/ve-fps") * FT_TO_M
+    assert data.startswith(b"\n{") and data.endswith(b"}\n") and data.count(b"\n") == 2
+    text = data.decode("ascii")
+    assert ": " not in text and ", " not in text  # SIM_JSON reads the value right after "key":
+    state = json.loads(text, parse_constant=lambda name: pytest.fail(f"not strict JSON: {name}"))
+    assert state["timestamp"] == body.time_s == pytest.approx(1.0, abs=1e-9)  # JSBSim's clock, 400 steps of 0.0025 s
+    assert state["imu"] == {"gyro": [body.p_rad_s, body.q_rad_s, body.r_rad_s], "accel_body": [body.accel_x_mps2, body.accel_y_mps2, body.accel_z_mps2]}
+    assert state["velocity"] == [body.v_north_mps, body.v_east_mps, body.v_down_mps]
+    assert state["attitude"] == [body.roll_rad, body.pitch_rad, body.yaw_rad]
+    assert (state["latitude"], state["longitude"], state["altitude"]) == (body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
+    assert state["position"] == list(ned_from_origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m, Origin(28.0, -90.0, 1000.0)))
+    # airspeed is the equivalent airspeed, as JSBSim has it too (its sea-level density is 1.2250 kg/m^3 to 5 digits)
+    assert state["airspeed"] == pytest.approx(eas_jsbsim, rel=2e-5) and state["airspeed"] < math.hypot(*state["velocity"])
+    assert equivalent_airspeed_mps(0.5 * 1.225 * 40.0**2) == pytest.approx(40.0, rel=1e-15)
+    with pytest.raises(FlightError, match=r"t = 1\.000 s is not finite"):
+        state_json(body._replace(v_north_mps=math.nan), Origin(28.0, -90.0, 1000.0))
+
+
+@pytest.mark.parametrize(
+    "fdm_hz, frame_hz, steps",
+    [
+        (400, 50, [8] * 6),  # divides: whole steps, every frame
+        (120, 50, [2, 3, 2, 3, 2, 2, 3, 2, 3, 2]),  # 2.4 steps a frame: the remainder carried
+        (120, 400, [0, 1, 0, 0, 1, 0, 0, 0, 1, 0]),  # above the FDM rate: frames without a step
+    ],
+)
+def test_the_frame_clock_makes_whole_steps_and_carries_the_remainder(fdm_hz, frame_hz, steps):
+    clock = FrameClock(1.0 / fdm_hz)
+    assert [clock.advance(frame_hz) for _ in steps] == steps
+
+
+def test_the_frame_clock_keeps_time_within_half_a_step_of_what_the_frames_asked(): 
+    clock = FrameClock(0.00833333333333333333)  # JSBSim's 120 Hz
+    asked_s = 0.0
+    for k in range(100_000):
+        rate = 121 if k % 3 else 119  # ArduPilot echoes our rate +-1 Hz
+        clock.advance(rate)
+        asked_s += 1.0 / rate
+        assert abs(clock.steps * clock.fdm_dt_s - asked_s) <= clock.fdm_dt_s / 2 + 1e-9
+    exact = FrameClock(0.0025)
+    assert sum(exact.advance(400) for _ in range(100_000)) == 100_000
+
+
+# -- the mapping: each output moves its surface the way ArduPilot means it ------------------------------
+
+
+def test_the_mapping_and_the_parameters_agree():
+    servos = {i.index: i for i in load_controls(C172X_GNSS / "controls.toml").of("servo")}
+    parm = dict(line.split()[:2] for line in (C172X_GNSS / "ardupilot.parm").read_text().splitlines() if line.strip() and not line.startswith("#"))
+    functions = {1: "4", 2: "19", 3: "70", 4: "21", 5: "26"}  # aileron, elevator, throttle, rudder, ground steering
+    assert set(servos) == set(functions)
+    for channel, function in functions.items():
+        assert parm[f"SERVO{channel}_FUNCTION"] == function and parm[f"SERVO{channel}_REVERSED"] == "0"
+        low, high = float(parm[f"SERVO{channel}_MIN"]), float(parm[f"SERVO{channel}_MAX"])
+        entry = servos[channel]
+        assert (entry.value(low), entry.value(high)) == ((0.0, 1.0) if channel == 3 else (-1.0, 1.0) if channel in (1, 5) else (1.0, -1.0))
+    assert parm["GPS1_TYPE"] == "14" and parm["SIM_RATE_HZ"] == "400"
+
+
+@pytest.mark.parametrize(
+    "channel, pwm, rate, sign",
+    [
+        (2, 2000, "q_rad_s", +1),  # elevator up: the nose comes up
+        (2, 1000, "q_rad_s", -1),
+        (4, 2000, "r_rad_s", +1),  # rudder right: the nose goes right
+        (4, 1000, "r_rad_s", -1),
+    ],
+)
+def test_elevator_and_rudder_outputs_move_the_aircraft_as_arduPilot_means_them(tmp_path, air_script, channel, pwm, rate, sign):
+    def after_one_second(outputs):
+        with Flight(air_script, 10.0, output_dir=tmp_path / "j") as flight:
+            controls = flight.bind_controls(load_controls(flight.controls_file()))
+            for _ in range(400):
+                controls.apply("servo", outputs.get)
+                flight.fdm.run()
+            return getattr(flight.body_state(), rate)
+
+    neutral = {1: 1500, 2: 1500, 3: 1700, 4: 1500}
+    # Against the same second flown with neutral outputs (which pitches up and yaws right a little by itself).
+    assert sign * (after_one_second({**neutral, channel: pwm}) - after_one_second(neutral)) > 0.15
+
+
+@pytest.mark.parametrize("pwm, sign", [(1800, +1), (1200, -1)])
+def test_the_ground_steering_output_turns_the_nose_wheel(tmp_path, pwm, sign):
+    with Flight(SCENARIOS / "scripts" / "c172x_gnss_runway.xml", 10.0, output_dir=tmp_path / "j") as flight:
+        controls = flight.bind_controls(load_controls(flight.controls_file()))
+        outputs = {3: 2000, 5: pwm}
+        for _ in range(3200):  # 8 s at full throttle
+            controls.apply("servo", outputs.get)
+            flight.fdm.run()
+        body = flight.body_state()
+    assert flight.property("fcs/steer-pos-deg[0]") == pytest.approx(sign * 6.0)
+    turned_deg = (math.degrees(body.yaw_rad) + 180.0) % 360.0 - 180.0  # from north, where reset00 points it
+    assert sign * turned_deg > 30.0  # with the wheel straight it drifts about 7 deg right (the propeller) by then
+
+
+@pytest.mark.parametrize("pwm, sign", [(2000, +1), (1000, -1)])
+def test_full_aileron_rolls_the_aircraft_that_way(tmp_path, air_script, pwm, sign):
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_text(air_script, 1.5))
+    result, report, _ = fly_with_peer(tmp_path, path, "--frames", "75", "--pwm", f"1={pwm}", "--pwm", "3=1700")
+    assert report["failures"] == [] and report["frames_sent"] == 75
+    last = report["last"]
+    assert last["timestamp"] == pytest.approx(1.5, abs=1e-9)
+    roll_rate, roll = last["imu"]["gyro"][0], last["attitude"][0]
+    # Neutral controls roll this aircraft right slowly by then (about +0.2 rad/s, +15 deg): full aileron is far beyond.
+    assert sign * roll_rate > 0.5 and sign * math.degrees(roll) > 30.0
+
+
+# -- lockstep with an ArduPilot in another process -----------------------------------------------------
+
+
+def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path, air_script):
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_text(air_script, 20.0, "[[sns.ground_speed.scheduled_failure]]\nstart_s = 5.0\nend_s = 10.0\njump_mps = 4.0\n"))
+    result, report, lines = fly_with_peer(
+        tmp_path, path,
+        "--frames", "1000", "--pwm", "3=1700", "--fault", "5", "10", "4",
+        "--duplicate-at", "100", "--duplicate-at", "101", "--lose-at", "200", "--lose-at", "300",
+        "--garbage-at", "400", "--pause-at", "500", "--pause-s", "0.6", "--restart-at", "700",
+        silence_report_s=0.3,
+    )
+    # The peer checked every reply (strict JSON, keys, timestamps, NED, rad/s) and every GPS_INPUT.
+    assert report["failures"] == [], report["failures"]
+    assert report["frames_sent"] == 1000 and report["replies"] == 1002 and report["gps_input"] == 201
+    assert report["checks"]["gps_fault"] == 200 and report["checks"]["timestamp"] == 1001
+    d = result.summary["driver"]
+    assert (d["frames"], d["replies"], d["duplicate_frames"], d["lost_frames"], d["garbage_datagrams"]) == (1000, 1002, 2, 2, 2)
+    assert d["fdm_steps"] == 8000 and d["frame_rates_hz"] == {"50": 1000} and d["stepless_frames"] == 0 and d["ended"] is None
+    assert [(r["run_time_s"], r["frame_count_before"], r["frame_count"]) for r in d["restarts"]] == [(pytest.approx(14.0), 701, 0)]
+    assert len(d["silences"]) == 1 and 0.6 <= d["silences"][0]["silent_s"] < 5.0 and d["silences"][0]["run_time_s"] == pytest.approx(10.0)
+    # Said once each, in one line; a restart and a silence each time they happen.
+    for fragment in ("again (it resends", "frames lost", "ignoring a 13-byte datagram", "restarted (frame_count 701 -> 0)",
+                     "no servo frames from ArduPilot for 0.3 s", "servo frames from ArduPilot again", "ArduPilot connected"):
+        assert sum(fragment in line for line in lines) == 1, (fragment, lines)
+    # The samples table is whole: 0 .. 20 s at 10 Hz, the fault on exactly its samples, the restart in the truth.
+    cols = read_samples(result.samples_path)
+    assert cols["time_s"] == [k / 10 for k in range(201)] and result.summary["status"] == "completed"
+    assert [t for t, failed in zip(cols["time_s"], cols["failure_indicator"]) if failed] == [k / 10 for k in range(50, 100)]
+    def from_start_m(k):  # horizontal distance from where the initial conditions put the aircraft
+        north = (cols["true_latitude_deg"][k] - cols["true_latitude_deg"][0]) * 111_000
+        east = (cols["true_longitude_deg"][k] - cols["true_longitude_deg"][0]) * 111_000 * math.cos(math.radians(28.16))
+        return math.hypot(north, east)
+
+    assert from_start_m(140) > 100 and from_start_m(141) < 10  # 0.1 s after the restart it is back at its start
+    # ArduPilot's telemetry is in the telemetry log beside what jsbnav sent, stamped with the run's time.
+    log = mavutil.mavlink_connection(str(result.run_dir / "telemetry.tlog"))
+    seen, stamps = {}, []
+    while (msg := log.recv_match()) is not None:
+        stamps.append(round(msg._timestamp * 1e6))
+        if msg.get_srcComponent() == 1:
+            seen[msg.get_type()] = seen.get(msg.get_type(), 0) + 1
+    assert {"EKF_STATUS_REPORT", "STATUSTEXT", "GPS_RAW_INT", "GLOBAL_POSITION_INT", "HEARTBEAT"} <= set(seen)
+    assert seen["EKF_STATUS_REPORT"] == report["telemetry_rounds"] == 100 and seen["STATUSTEXT"] == 2
+    assert stamps == sorted(stamps) and START_US <= stamps[0] and stamps[-1] == START_US + 20_000_000
+    assert [s["text"] for s in result.summary["mavlink"]["statustext"]] == ["peer: ArduPilot stand-in ready", "peer: ArduPilot restarted"]
+    assert result.summary["mavlink"]["garbage_bytes"] == 0
+
+
+def test_arduPilot_silent_past_the_timeout_ends_the_run_with_its_rows(tmp_path, air_script):
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_text(air_script, 60.0))
+    started = time.monotonic()
+    result, report, lines = fly_with_peer(tmp_path, path, "--frames", "60", timeout_s=0.5)
+    assert report["failures"] == [] and report["replies"] == 60  # the last frame was answered before the silence
+    assert result.summary["status"] == "completed" and result.summary["driver"]["ended"] == "ArduPilot silent for 0.5 s"
+    assert read_samples(result.samples_path)["time_s"] == [k / 10 for k in range(13)]  # 60 frames: 1.2 s
+    assert any("for 0.5 s (the timeout): ending the flight" in line for line in lines)
+    assert time.monotonic() - started < 30
+
+
+def test_ctrl_c_while_waiting_for_arduPilot_ends_cleanly(tmp_path, air_script):
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_text(air_script, 60.0))
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jsbnav", "ardupilot", str(path), "--listen", "127.0.0.1:0", "--mavlink", "udpout:127.0.0.1:9",
+         "--out", str(out), "--no-plot", "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(REPO)), start_new_session=True,
+    )
+    waiting = proc.stderr.readline()
+    assert "waiting for ArduPilot's servo frames on udp 127.0.0.1:" in waiting and "--home 28.15" in waiting, waiting
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C on a terminal: the whole process group
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130
+    assert err.strip().splitlines()[-1] == "jsbnav: interrupted by Ctrl-C (SIGINT); the samples recorded so far are kept"
+    assert "Traceback" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["driver"]["frames"] == 0
+    assert read_samples(out / "samples.csv")["time_s"] == [0.0]
+
+
+# -- the command line ---------------------------------------------------------------------------------
+
+
+def test_command_line_errors_are_one_line(tmp_path, air_script, write_scenario, capsys):
+    plain = tmp_path / "plain.xml"
+    plain.write_text(AIR_SCRIPT.replace('aircraft="c172x_gnss"', 'aircraft="c172x"'))
+    no_servo = tmp_path / "controls.toml"
+    no_servo.write_text('[[hil_actuator]]\nindex = 0\nproperty = "fcs/aileron-cmd-norm"\n')
+    held = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    held.bind(("127.0.0.1", 0))
+    base = ["ardupilot", "--out", str(tmp_path / "r"), "--no-plot", "--quiet", "--listen", "127.0.0.1:0", "--timeout", "0.2"]
+    cases = [
+        (base + [str(write_scenario(scenario_text(plain, 5.0), "a.toml")), "--mavlink", "udpout:127.0.0.1:9"], "aircraft 'c172x' has no controls.toml"),
+        (base + [str(write_scenario(scenario_text(air_script, 5.0), "b.toml")), "--mavlink", "udpout:127.0.0.1:9",
+                 "--controls", str(no_servo)], "no [[servo]] entries"),
+        (base + [str(write_scenario(scenario_text(air_script, 5.0), "c.toml"))], "no MAVLink output for GPS_INPUT: give ArduPilot's MAVLink port"),
+        (base + [str(write_scenario(scenario_text(air_script, 5.0), "d.toml")), "--mavlink", "udpout:127.0.0.1:9",
+                 "--listen", f"127.0.0.1:{held.getsockname()[1]}"], "cannot listen for ArduPilot's servo frames"),
+    ]
+    try:
+        for argv, fragment in cases:
+            assert main(argv) == 1, argv
+            err = capsys.readouterr().err.splitlines()
+            assert fragment in err[-1] and not any("Traceback" in line for line in err), err
+    finally:
+        held.close()
+    for bad in (["--listen", "9002"], ["--listen", "127.0.0.1:70000"], ["--timeout", "0"], ["--timeout", "soon"]):
+        assert main(["ardupilot", *bad]) == 2
+        assert "usage:" in capsys.readouterr().err
