@@ -1,0 +1,122 @@
+"""ArduPilot JSON lockstep: servo frames per second through jsbnav's JSON backend, as multiples of real time.
+
+A sender in another process plays ArduPilot's side at its leanest (raw UDP, 16-channel servo
+packets, the next frame as soon as the reply is in: lockstep, no checks), while jsbnav flies the
+bundled runway scenario's 400 Hz c172x_gnss with everything a real run does: the error model, the
+samples table, GPS_INPUT at 10 Hz to a UDP listener, the telemetry log. Reported for ArduPlane's
+50 Hz frames (8 FDM steps each), 400 Hz frames (SIM_RATE_HZ = 400: one step each), and 400 Hz
+frames on a 120 Hz copy of the script (the policy for a rate above the FDM rate: 3 frames in 10
+get a step, the others are answered at once), next to the bare FDM loop of the same script.
+
+    python benchmarks/json_lockstep.py [--seconds 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+from jsbnav.ardupilot import ArduPilotJSON, JsonBackendConfig
+from jsbnav.flight import Flight
+from jsbnav.runner import run_scenario
+from jsbnav.scenario import load_scenario
+
+REPO = Path(__file__).resolve().parent.parent
+RUNWAY = REPO / "scenarios" / "scripts" / "c172x_gnss_runway.xml"
+
+# ArduPilot's side: lockstep servo frames until jsbnav's flight ends (a frame left unanswered),
+# timed from the first send to the last reply.
+SENDER = r"""
+import json, socket, struct, sys, time
+port, rate = int(sys.argv[1]), int(sys.argv[2])
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+pwm = [1500] * 16
+pwm[2] = 1000
+pack = struct.Struct("<HHI16H").pack
+answered, start, last = 0, time.perf_counter(), None
+sock.settimeout(30.0)  # the first reply waits for jsbnav to load the flight
+while True:
+    sock.sendto(pack(18458, rate, answered, *pwm), ("127.0.0.1", port))
+    try:
+        sock.recv(65536)
+    except socket.timeout:
+        break
+    if last is None:
+        start = time.perf_counter()  # from the first reply on: jsbnav's loading is not lockstep
+        sock.settimeout(1.0)
+    else:
+        answered += 1
+    last = time.perf_counter()
+print(json.dumps({"frames": answered, "wall_s": last - start}))
+"""
+
+
+def scenario(folder: Path, script: Path, seconds: float, name: str) -> Path:
+    path = folder / f"{name}.toml"
+    path.write_text(textwrap.dedent(f"""
+        [flight]
+        script = "{script}"
+        duration_s = {seconds}
+        receiver_rate_hz = 10.0
+        [sns.ground_speed]
+        tau_s = 20.0
+        [sns.ground_speed.variance]
+        std_mps = [0.1]
+    """))
+    return path
+
+
+def lockstep(folder: Path, script: Path, frame_rate_hz: int, seconds: float, label: str) -> None:
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # GPS_INPUT's listener: it need not read
+    sink.bind(("127.0.0.1", 0))
+    with ArduPilotJSON(JsonBackendConfig(port=0), lambda line: None) as backend:
+        sender = subprocess.Popen([sys.executable, "-c", SENDER, str(backend.address[1]), str(frame_rate_hz)],
+                                  stdout=subprocess.PIPE, text=True)
+        path = scenario(folder, script, seconds, label)
+        sc = load_scenario(path).with_mavlink([f"udpout:127.0.0.1:{sink.getsockname()[1]}"], "ardupilot")
+        result = run_scenario(sc, folder / label, plot=False, warn=lambda line: None, driver=backend)
+        timing = json.loads(sender.communicate(timeout=300)[0])
+    sink.close()
+    d = result.summary["driver"]
+    asked_s = timing["frames"] / frame_rate_hz  # the time the frames answered in the timed window asked for
+    print(f"{label:34s} {timing['frames'] / timing['wall_s']:8.0f} frames/s  {asked_s / timing['wall_s']:6.1f}x real time  "
+          f"({d['frames']} frames, {d['fdm_steps']} FDM steps, {d['stepless_frames']} without a step, "
+          f"{d['fdm_steps'] * d['fdm_dt_s']:g} s flown)")
+
+
+def bare(script: Path, seconds: float) -> None:
+    with tempfile.TemporaryDirectory() as tmp, Flight(script, 10.0, output_dir=Path(tmp)) as flight:
+        steps = round(seconds * flight.info.fdm_rate_hz)
+        run = flight.fdm.run
+        start = time.perf_counter()
+        for _ in range(steps):
+            run()
+        wall = time.perf_counter() - start
+    print(f"{'bare fdm.run() loop, same script':34s} {steps / wall:8.0f} steps/s   {seconds / wall:6.1f}x real time  ({steps} FDM steps)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per measurement")
+    a = ap.parse_args()
+    seconds = a.seconds
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        script_120 = folder / "runway_120hz.xml"
+        script_120.write_text(RUNWAY.read_text().replace('dt="0.0025"', 'dt="0.00833333333333333333"'))
+        print(f"ArduPilot JSON lockstep, {seconds:g} s of flight each (c172x_gnss on the runway, 10 Hz receiver, GPS_INPUT over UDP)")
+        lockstep(folder, RUNWAY, 50, seconds, "50 Hz frames, 400 Hz FDM")
+        lockstep(folder, RUNWAY, 400, seconds, "400 Hz frames, 400 Hz FDM")
+        lockstep(folder, script_120, 400, seconds, "400 Hz frames, 120 Hz FDM (policy)")
+        bare(RUNWAY, seconds)
+
+
+if __name__ == "__main__":
+    main()
