@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!--
-  jsbnav: c172x_gnss on the runway (JSBSim's reset00: 29.593978 N, 95.163839 W, heading north,
-  field at sea level), engine started, for an outside autopilot to fly: ArduPlane through jsbnav's
+  jsbnav: c172x_gnss on the runway (JSBSim's reset00: 29.7595260 N geodetic, 95.1638390 W, 1.31 m
+  MSL, heading north), engine started, for an outside autopilot to fly: ArduPlane through jsbnav's
   JSON SITL backend (jsbnav ardupilot; aircraft_configs/c172x_gnss/ardupilot.parm). Nothing of
   c172x's own autopilot is engaged: throttle, surfaces and nose wheel are ArduPilot's servo outputs.
   400 Hz, so that ArduPilot's SIM_RATE_HZ = 400 gives one FDM step per servo frame.
