@@ -60,7 +60,7 @@ def _parser() -> argparse.ArgumentParser:
                          "scenario's outputs), e.g. tcp:127.0.0.1:5762 (SITL's SERIAL1)")
     ap.add_argument("--controls", type=Path, metavar="FILE",
                     help="the servo mapping ([[servo]] entries; default: the aircraft's controls.toml)")
-    ap.add_argument("--timeout", type=_seconds, metavar="S",
+    ap.add_argument("--timeout", type=_factor, metavar="S",
                     help="end the run when ArduPilot has sent nothing for S seconds (default: wait until Ctrl-C)")
     ap.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
     ap.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
@@ -113,16 +113,6 @@ def _host_port(text: str) -> tuple[str, int]:
     if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
         raise argparse.ArgumentTypeError(f"must be HOST:PORT with PORT in 0..65535, e.g. 127.0.0.1:9002, got {text!r}")
     return host, int(port)
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}")
-    return value
 
 
 def _factor(text: str) -> float:

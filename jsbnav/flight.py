@@ -554,7 +554,7 @@ class Flight:
         for name, value in self._properties:
             self.fdm.set_property_value(name, value)
 
-    def samples(self, frame: Callable[[], None] | None = None, steps_per_frame: int = 1) -> Iterator[TruthSample]:
+    def samples(self, frame: Callable[[], bool | None] | None = None, steps_per_frame: int = 1) -> Iterator[TruthSample]:
         """The truth at t = 0 and then every receiver period.
 
         With ``frame``, the FDM advances in frames of ``steps_per_frame`` steps and ``frame()`` is

@@ -8,9 +8,9 @@ Whatever stops a run (the end of the script, Ctrl-C or SIGTERM, a JSBSim diverge
 recorded so far and a summary saying how it ended are written before the error goes up.
 
 A :class:`FrameDriver` (ArduPilot's JSON SITL, :mod:`jsbnav.ardupilot`) flies the same loop in
-lockstep with an outside controller: it is called before every FDM step and decides when the
-flight may advance, so the receiver samples, the error models and the records are those of a
-scripted run, timed by the flight.
+lockstep with an outside controller: its hook is called before every frame of FDM steps and
+decides when the flight may advance, so the receiver samples, the error models and the records
+are those of a scripted run, timed by the flight.
 """
 
 from __future__ import annotations

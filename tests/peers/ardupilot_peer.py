@@ -177,14 +177,13 @@ def main() -> int:
     previous: dict | None = None
     count = 0  # the frame_count ArduPilot would send next
     stepped = 0  # frames that moved the flight on
-    since_restart = 0
     telemetry = 0
     link.poll(2.0)  # jsbnav connects to the MAVLink port as it starts
 
     def exchange(frame_count: int, expect: str) -> dict | None:
         nonlocal previous
         packet = struct.pack(f"<HHI{a.channels}H", MAGIC[a.channels], a.rate, frame_count, *pwm)
-        for attempt in range(4):
+        for _ in range(4):
             sock.sendto(packet, target)
             ready = select.select([sock], [], [], a.resend_s)[0]
             if ready:
@@ -227,7 +226,6 @@ def main() -> int:
         previous = state
         return state
 
-    mav = mavlink
     for index in range(a.frames):
         if index == a.pause_at:
             time.sleep(a.pause_s)
@@ -235,8 +233,7 @@ def main() -> int:
             sock.close()
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # a new ArduPilot process, a new port
             count = 0
-            since_restart = 0
-            link.send(mav.MAVLink_statustext_message(mav.MAV_SEVERITY_INFO, b"peer: ArduPilot restarted"))
+            link.send(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO, b"peer: ArduPilot restarted"))
         if index in a.garbage_at:
             sock.sendto(b"not a packet!", target)
             sock.sendto(struct.pack("<HHI16H", 1234, a.rate, count, *([1500] * 16)), target)
@@ -247,7 +244,6 @@ def main() -> int:
         if state is None:
             break
         stepped += 1
-        since_restart += 1
         replies.append({"run_time_s": stepped * period, "frame_count": count, **state})
         if index in a.duplicate_at:
             again = exchange(count, "same")
@@ -260,13 +256,13 @@ def main() -> int:
             boot_ms = round(state["timestamp"] * 1000)
             lat, lon = round(state["latitude"] * 1e7), round(state["longitude"] * 1e7)
             vn, ve, vd = (round(v * 100) for v in state["velocity"])
-            link.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, mav.MAV_STATE_ACTIVE, 3))
-            link.send(mav.MAVLink_gps_raw_int_message(boot_ms * 1000, 3, lat, lon, round(state["altitude"] * 1000), 80, 120,
+            link.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, mavlink.MAV_STATE_ACTIVE, 3))
+            link.send(mavlink.MAVLink_gps_raw_int_message(boot_ms * 1000, 3, lat, lon, round(state["altitude"] * 1000), 80, 120,
                                                       round(math.hypot(*state["velocity"][:2]) * 100), 0, 12))
-            link.send(mav.MAVLink_global_position_int_message(boot_ms, lat, lon, round(state["altitude"] * 1000), 0, vn, ve, vd, 65535))
-            link.send(mav.MAVLink_ekf_status_report_message(0x1FF, 0.1, 0.1, 0.1, 0.1, 0.0))
+            link.send(mavlink.MAVLink_global_position_int_message(boot_ms, lat, lon, round(state["altitude"] * 1000), 0, vn, ve, vd, 65535))
+            link.send(mavlink.MAVLink_ekf_status_report_message(0x1FF, 0.1, 0.1, 0.1, 0.1, 0.0))
             if telemetry == 0:
-                link.send(mav.MAVLink_statustext_message(mav.MAV_SEVERITY_INFO, b"peer: ArduPilot stand-in ready"))
+                link.send(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO, b"peer: ArduPilot stand-in ready"))
             telemetry += 1
 
     # jsbnav closes the MAVLink link when its run ends: read what is left until then.
