@@ -259,6 +259,7 @@ class ArduPilotJSON:
         self._owed = False  # the last frame's steps are made and its reply not yet sent
         self._remaining = 0  # steps of the current frame still to make
         self._said: set[str] = set()
+        self._announce: str | None = None  # said when the wait for the first frame begins
         self.steps = 0  # FDM steps made under this backend, over restarts: the run's time base
         self.frames = 0  # frames that moved the flight on (not duplicates)
         self.replies = 0
@@ -294,8 +295,8 @@ class ArduPilotJSON:
         self._origin = Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
         host, port = self.address
         where = "HOST" if host == "0.0.0.0" else host
-        self._report(f"waiting for ArduPilot's servo frames on {self.listen} (arduplane --model JSON:{where} "
-                     f"{'' if port == DEFAULT_PORT else f'--sim-port-out {port} '}--home {home_argument(body)})")
+        self._announce = (f"waiting for ArduPilot's servo frames on {self.listen} (arduplane --model JSON:{where} "
+                          f"{'' if port == DEFAULT_PORT else f'--sim-port-out {port} '}--home {home_argument(body)})")
         return self._frame, 1
 
     def finish(self) -> None:
@@ -344,6 +345,9 @@ class ArduPilotJSON:
         while True:
             if self._owed:
                 self._reply()
+            if self._announce is not None:  # the t = 0 sample is recorded by now
+                self._report(self._announce)
+                self._announce = None
             frame = self._receive()
             if frame is None:
                 return False

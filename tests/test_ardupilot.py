@@ -265,8 +265,8 @@ def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path,
         tmp_path, path,
         "--frames", "1000", "--pwm", "3=1700", "--fault", "5", "10", "4",
         "--duplicate-at", "100", "--duplicate-at", "101", "--lose-at", "200", "--lose-at", "300",
-        "--garbage-at", "400", "--pause-at", "500", "--pause-s", "0.6", "--restart-at", "700",
-        silence_report_s=0.3,
+        "--garbage-at", "400", "--pause-at", "500", "--pause-s", "1.0", "--restart-at", "700",
+        silence_report_s=0.5,
     )
     # The peer checked every reply (strict JSON, keys, timestamps, NED, rad/s) and every GPS_INPUT.
     assert report["failures"] == [], report["failures"]
@@ -276,10 +276,10 @@ def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path,
     assert (d["frames"], d["replies"], d["duplicate_frames"], d["lost_frames"], d["garbage_datagrams"]) == (1000, 1002, 2, 2, 2)
     assert d["fdm_steps"] == 8000 and d["frame_rates_hz"] == {"50": 1000} and d["stepless_frames"] == 0 and d["ended"] is None
     assert [(r["run_time_s"], r["frame_count_before"], r["frame_count"]) for r in d["restarts"]] == [(pytest.approx(14.0), 701, 0)]
-    assert len(d["silences"]) == 1 and 0.6 <= d["silences"][0]["silent_s"] < 5.0 and d["silences"][0]["run_time_s"] == pytest.approx(10.0)
+    assert len(d["silences"]) == 1 and 1.0 <= d["silences"][0]["silent_s"] < 5.0 and d["silences"][0]["run_time_s"] == pytest.approx(10.0)
     # Said once each, in one line; a restart and a silence each time they happen.
     for fragment in ("again (it resends", "frames lost", "ignoring a 13-byte datagram", "restarted (frame_count 701 -> 0)",
-                     "no servo frames from ArduPilot for 0.3 s", "servo frames from ArduPilot again", "ArduPilot connected"):
+                     "no servo frames from ArduPilot for 0.5 s", "servo frames from ArduPilot again", "ArduPilot connected"):
         assert sum(fragment in line for line in lines) == 1, (fragment, lines)
     # The samples table is whole: 0 .. 20 s at 10 Hz, the fault on exactly its samples, the restart in the truth.
     cols = read_samples(result.samples_path)
@@ -326,8 +326,10 @@ def test_ctrl_c_while_waiting_for_arduPilot_ends_cleanly(tmp_path, air_script):
          "--out", str(out), "--no-plot", "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(REPO)), start_new_session=True,
     )
-    waiting = proc.stderr.readline()
-    assert "waiting for ArduPilot's servo frames on udp 127.0.0.1:" in waiting and "--home 28.15" in waiting, waiting
+    said = []  # up to the waiting line (the UDP output's "no listener" may come first)
+    while len(said) < 3 and not any("waiting for ArduPilot's servo frames on udp 127.0.0.1:" in line for line in said):
+        said.append(proc.stderr.readline())
+    assert "--home 28.15" in said[-1], said
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C on a terminal: the whole process group
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130
