@@ -54,7 +54,7 @@ def fly(seconds: float, lockstep: bool, scratch: Path) -> dict:
     wall = time.perf_counter() - start
     if peer is not None:
         peer.wait(timeout=30)
-    hil = result.summary["hil"]
+    hil = result.summary["driver"]
     waits = hil["answer_wait_p50_s"]
     return {"wall_s": wall, "frames": hil["frames"], "fps": hil["frames"] / wall, "x_real_time": seconds / wall,
             "wait_p50_ms": None if waits is None else 1e3 * waits,

@@ -119,6 +119,14 @@ class HilSimulator:
         self._next_heartbeat_s = 0.0
         self._peers = 0
 
+    # -- the runner's FrameDriver -------------------------------------------------------------
+    def start(self, flight: Flight, stop_reason: Callable[[], str | None]) -> tuple[Callable[[], None], int]:
+        self.stop_reason = stop_reason
+        return self.frame, self.steps_per_frame
+
+    def finish(self) -> None:
+        self.flush()
+
     # -- per frame and per sample --------------------------------------------------------------
     def frame(self) -> None:
         """Send this frame's sensors and, in lockstep, wait until the controller has answered them."""
@@ -234,6 +242,7 @@ class HilSimulator:
         waits = np.sort(np.frombuffer(self.wait_s, dtype=float)) if len(self.wait_s) else None
         pick = (lambda q: float(waits[min(len(waits) - 1, int(q * len(waits)))])) if waits is not None else (lambda q: None)
         return {
+            "kind": "px4_hil",
             "url": self.config.url,
             "lockstep": self.config.lockstep,
             "timeout_s": self.config.timeout_s,

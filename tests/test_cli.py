@@ -27,7 +27,7 @@ def test_validate_and_list(capsys):
     bundled = sorted(SCENARIOS.glob("*.toml"))
     assert main(["validate", *map(str, bundled)]) == 0
     out = capsys.readouterr().out
-    assert out.count("ok: ") == len(bundled) >= 5
+    assert out.count("ok: ") == len(bundled) >= 6
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "cruise_mean_jump.toml" in out and "c172x" in out and "c172x_gnss" in out and "INVALID" not in out

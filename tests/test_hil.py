@@ -104,9 +104,9 @@ def test_the_reference_controller_flies_in_lockstep_within_bounds(flown):
     s = result.summary
     assert s["status"] == "completed"
     frames = round(180.0 * FDM_HZ)  # one frame per FDM step, none after the last sample
-    assert s["hil"]["frames"] == frames
-    assert s["hil"]["received"]["HIL_ACTUATOR_CONTROLS"] == frames == report["answered"]
-    assert s["hil"]["stale_answers"] == 0
+    assert s["driver"]["frames"] == frames
+    assert s["driver"]["received"]["HIL_ACTUATOR_CONTROLS"] == frames == report["answered"]
+    assert s["driver"]["stale_answers"] == 0
     # Stated bounds after the controller's 30 s of settling: heading within 5 deg, altitude within 10 m.
     assert report["heading_err_max_deg"] < 5.0
     assert report["altitude_err_max_m"] < 10.0
@@ -135,7 +135,7 @@ def test_the_telemetry_log_holds_the_sensors_and_the_answers(flown):
     _, result, _, _ = flown
     msgs = tlog_messages(result.run_dir / "telemetry.tlog")
     sensors = msgs["HIL_SENSOR"]
-    hil = result.summary["hil"]
+    hil = result.summary["driver"]
     # the log holds what was sent: frame 0 twice (again when the controller connected)
     assert len(sensors) == hil["frames"] + hil["frames_resent_to_new_controllers"]
     assert len(msgs["HIL_ACTUATOR_CONTROLS"]) == hil["frames"]
@@ -176,7 +176,7 @@ def test_a_controller_that_connects_late_is_waited_for(tmp_path, write_scenario)
     proc = controller(port, tmp_path, "--connect-after", "1.5")
     result = run_scenario(scenario, tmp_path / "run", plot=False)
     report = finish(proc, tmp_path)
-    hil = result.summary["hil"]
+    hil = result.summary["driver"]
     assert result.summary["status"] == "completed"
     assert report["answered"] == hil["frames"] == 1200
     assert hil["answer_wait_max_s"] > 1.0  # frame 0 waited for it
@@ -191,7 +191,7 @@ def test_a_controller_that_disconnects_and_comes_back_continues_the_flight(tmp_p
     proc = controller(port, tmp_path, "--disconnect-at", "8.0", "--reconnect-after", "0.3")
     result = run_scenario(scenario, tmp_path / "run", plot=False)
     finish(proc, tmp_path)
-    hil = result.summary["hil"]
+    hil = result.summary["driver"]
     assert result.summary["status"] == "completed"
     assert hil["frames"] == 2400
     assert hil["frames_resent_to_new_controllers"] == 2  # the first connection and the second
@@ -206,7 +206,7 @@ def test_any_link_serves_a_udp_controller_in_lockstep(tmp_path, write_scenario):
     result = run_scenario(scenario, tmp_path / "run", plot=False)
     report = finish(proc, tmp_path)
     assert result.summary["status"] == "completed"
-    assert report["answered"] == result.summary["hil"]["frames"] == 1200
+    assert report["answered"] == result.summary["driver"]["frames"] == 1200
     assert report["gps_messages"] == 101
 
 
@@ -233,7 +233,7 @@ def test_free_running_goes_on_without_a_controller(tmp_path, write_scenario):
     scenario = hil_scenario(write_scenario, port, 5.0).with_hil(lockstep=False)
     result = run_scenario(scenario, tmp_path / "run", plot=False)
     assert result.summary["status"] == "completed"
-    assert result.summary["hil"]["frames"] == 600 and result.summary["hil"]["received"] == {}
+    assert result.summary["driver"]["frames"] == 600 and result.summary["driver"]["received"] == {}
 
 
 def _mav_client(port: int) -> socket.socket:
