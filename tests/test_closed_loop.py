@@ -191,6 +191,26 @@ def test_a_broken_control_mapping_is_a_clear_error(tmp_path, text, message):
         load_controls(path)
 
 
+@pytest.mark.parametrize(("source", "yaw_right"), [("hil_actuator", 1.0), ("manual_control", 1000), ("rc_override", 2000)])
+def test_the_shipped_mapping_yaws_right_on_a_right_yaw_input(tmp_path, source, yaw_right):
+    """Each sender's convention (PX4 actuator 2, MANUAL_CONTROL r, RC channel 4: + is right) must
+    move c172x's rudder the way that yaws right: c172x's rudder-cmd-norm +1 yaws left."""
+    script = tmp_path / "s.xml"
+    script.write_text(CRUISE_SCRIPT.read_text().replace('aircraft="c172x"', 'aircraft="c172x_gnss"'))
+    index = {"hil_actuator": 2, "manual_control": 3, "rc_override": 4}[source]
+    with Flight(script, 10.0, output_dir=tmp_path, duration_s=8.0) as f:
+        bound = f.bind_controls(load_controls(f.controls_file()))
+        samples = f.samples()
+        for truth in samples:
+            if truth.time_s >= 6.0:
+                break
+            f.fdm["ap/heading_hold"] = 0  # hands off the bundled autopilot's rudder and ailerons
+        bound.apply(source, lambda i: yaw_right if i == index else None)
+        for _ in zip(range(10), samples):  # one second
+            pass
+        assert f.property("velocities/r-rad_sec") > 0.02
+
+
 def test_the_shipped_mapping_binds_to_its_aircraft(tmp_path):
     script = tmp_path / "s.xml"
     script.write_text(CRUISE_SCRIPT.read_text().replace('aircraft="c172x"', 'aircraft="c172x_gnss"'))
