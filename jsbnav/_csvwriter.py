@@ -56,7 +56,7 @@ def channel_columns(c: Channel) -> tuple[tuple[str, str, str], ...]:
     """The columns an extra channel adds: its measured value, then its error with every label."""
     u, n = c.unit, c.name
     return (
-        (f"measured_{c.corrupts}", "d", "%r"),
+        (c.measured_column, "d", "%r"),
         (f"{n}_error_{u}", "d", "%r"),
         (f"{n}_failure_indicator", "B", "%d"),
         (f"{n}_mean_jump_{u}", "d", "%r"),

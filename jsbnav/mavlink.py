@@ -9,6 +9,9 @@ never wrapped.
 
 The ground truth travels on the same link from its own component (:data:`TRUTH_COMPONENT_ID`) as
 NAMED_VALUE_FLOAT messages (:data:`TRUTH_NAMES`), so a test can be scored from the telemetry log.
+A reference-speed meter (the ``reference_speed`` channel) speaks from a component of its own
+(:data:`REFERENCE_COMPONENT_ID`): NAMED_VALUE_FLOAT :data:`REFERENCE_NAME`, its measured ground
+speed in m/s, so that a monitor can take it without reading the ground truth.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ from .receiver import Fix, ReceiverConfig
 
 __all__ = [
     "TRUTH_COMPONENT_ID",
+    "REFERENCE_COMPONENT_ID",
+    "REFERENCE_NAME",
     "TRUTH_NAMES",
     "TRUTH_FIELDS",
     "GPS_EPOCH_UNIX_S",
@@ -34,6 +39,8 @@ __all__ = [
 ]
 
 TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER1  # 25: jsbnav's ground-truth component
+REFERENCE_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER2  # 26: the reference-speed meter
+REFERENCE_NAME = "ref_speed"  # its NAMED_VALUE_FLOAT: the measured reference ground speed, m/s
 TRUTH_FIELDS = {
     "lambda": "failure indicator lambda(k), 0 or 1 (7)",
     "mean": "mean jump m(k) of the channel's error, in its unit (9)",
@@ -74,6 +81,7 @@ class Encoder:
                  truth_component_id: int = TRUTH_COMPONENT_ID):
         self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._truth = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=truth_component_id)
+        self._reference = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=REFERENCE_COMPONENT_ID)
         self.start_unix_s = start_unix_s
         self.quality = quality
         self.clamped: Counter[str] = Counter()
@@ -229,6 +237,12 @@ class Encoder:
                 message = mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode("ascii"), self._f32(value, f"NAMED_VALUE_FLOAT.{name}"))
                 packets.append(_pack(message, self._truth))
         return packets
+
+    def reference_speed(self, t_s: float, speed_mps: float) -> bytes:
+        """The reference meter's measured ground speed: NAMED_VALUE_FLOAT ref_speed (m/s), from component 26."""
+        boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
+        value = self._f32(speed_mps, f"NAMED_VALUE_FLOAT.{REFERENCE_NAME}")
+        return _pack(mavlink2.MAVLink_named_value_float_message(boot_ms, REFERENCE_NAME.encode("ascii"), value), self._reference)
 
     def _cdeg(self, course_deg: float) -> int:
         q = round(course_deg * 100.0) % 36000  # 359.996 deg rounds to 36000, which is 0

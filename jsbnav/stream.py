@@ -19,6 +19,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from .channels import REFERENCE_SPEED
 from .errors import ConfigError
 from .flight import TruthSample
 from .link import Link, open_link
@@ -186,6 +187,9 @@ class Streamer:
                 self._send(name, enc.hil_gps(fix), stamp)
             elif name == "GLOBAL_POSITION_INT":
                 self._send(name, enc.global_position_int(fix, self._home_alt_msl_m), stamp)
+        reference = errors.get(REFERENCE_SPEED.name)
+        if reference is not None:  # a measurement, not truth: sent whether or not the truth is
+            self._send("NAMED_VALUE_FLOAT", enc.reference_speed(t, getattr(truth, REFERENCE_SPEED.corrupts) + reference.error), stamp)
         if self.config.ground_truth:
             for packet in enc.ground_truth(t, errors):
                 self._send("NAMED_VALUE_FLOAT", packet, stamp)

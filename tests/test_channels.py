@@ -1,4 +1,5 @@
-"""Vertical speed and altitude with their own instances of the error model, beside ground speed."""
+"""Vertical speed, altitude and the reference speed with their own instances of the error model,
+beside ground speed."""
 
 from __future__ import annotations
 
@@ -37,6 +38,18 @@ jump_std_m = 10.0
 """
 
 
+REFERENCE = MINIMAL + """
+[sns.reference_speed]
+tau_s = 5.0
+[sns.reference_speed.variance]
+std_mps = [0.05]
+[[sns.reference_speed.scheduled_failure]]
+start_s = 12.0
+end_s = 14.0
+jump_mps = -2.0
+"""
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     d = tmp_path_factory.mktemp("channels")
@@ -45,6 +58,46 @@ def runs(tmp_path_factory):
     extra = run_scenario(load_scenario(d / "extra.toml"), d / "extra", plot=False)
     plain = run_scenario(load_scenario(d / "plain.toml"), d / "plain", plot=False)
     return extra, plain
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory, runs):
+    d = tmp_path_factory.mktemp("reference")
+    (d / "ref.toml").write_text(REFERENCE)
+    return run_scenario(load_scenario(d / "ref.toml"), d / "ref", plot=False), runs[1]
+
+
+def _messages(run_dir):
+    log = mavutil.mavlink_connection(str(run_dir / "telemetry.tlog"), dialect="common")
+    out = []
+    while (m := log.recv_match()) is not None:
+        out.append(m)
+    return out
+
+
+def test_the_reference_speed_is_its_own_meter_and_leaves_the_gnss_alone(reference_run):
+    ref, plain = reference_run
+    a, b = read_samples(ref.samples_path), read_samples(plain.samples_path)
+    for column in b:  # the GNSS channel and the truth: bit for bit the same with a reference meter or without
+        assert a[column] == b[column], column
+    scenario = load_scenario(ref.run_dir.parent / "ref.toml")
+    trace = simulate(scenario.sns["reference_speed"], len(a["time_s"]), 1, seed=scenario.seed, channel="reference_speed")
+    assert np.array_equal(trace.error[:, 0], a["reference_speed_error_mps"])
+    assert np.array_equal(np.array(a["measured_reference_speed_mps"]),
+                          np.array(a["true_ground_speed_mps"]) + np.array(a["reference_speed_error_mps"]))
+    t = np.array(a["time_s"])
+    assert np.all(np.array(a["reference_speed_mean_jump_mps"])[(t >= 12.0) & (t < 14.0)] == -2.0)
+    # The fix does not carry it: every GNSS message is the same as without the reference meter.
+    gnss = lambda msgs: [m.get_msgbuf() for m in msgs if m.get_type() in ("GPS_RAW_INT", "GLOBAL_POSITION_INT")]
+    with_ref, without = _messages(ref.run_dir), _messages(plain.run_dir)
+    assert gnss(with_ref) == gnss(without) and len(gnss(without)) == 2 * len(t)
+    # Its measured value goes out from its own component, once per sample, as float32.
+    values = [(m.time_boot_ms, m.value) for m in with_ref
+              if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "ref_speed" and m.get_srcComponent() == 26]
+    assert values == [(round(tk * 1e3), float(np.float32(w))) for tk, w in zip(t, a["measured_reference_speed_mps"])]
+    truth = [m.value for m in with_ref if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "ref_lambda"]
+    assert truth == [float(x) for x in a["reference_speed_failure_indicator"]]
+    assert ref.summary["ground_truth_other_channels"]["reference_speed"]["failures"] == 1
 
 
 def test_each_channel_is_its_own_model_and_leaves_the_others_alone(runs):
