@@ -3,12 +3,16 @@
 A *failure episode* is a maximal stretch of samples with lambda = 1 (7): it starts at the onset
 sample's time and ends at the first normal sample's time. An alarm *detects* an episode when it
 falls in [onset, end + grace); the detection delay is the first such alarm's time minus the
-onset. Alarms that detect nothing are *false alarms*. Variance failures are scored the same way
-per variance state s >= 1: an episode is a stretch in state s (state 0 is the nominal one).
+onset. The *time to alarm* is the first alarm at or after the onset, whenever it comes (a late
+alarm after a missed episode included): how long a user of the receiver would wait. Alarms that
+detect nothing are *false alarms*. Variance failures are scored the same way per variance state
+s >= 1 (10): an episode is a stretch in state s (state 0 is the nominal one).
 
 Alarms come from a CSV with a ``time_s`` column, or from the run's telemetry log: a consumer
 reports an alarm as NAMED_VALUE_INT ``sns_alarm`` with value 1 (its ``time_boot_ms`` is the
-simulated time) or as a STATUSTEXT starting with ``JSBNAV ALARM`` (timed by the log's stamp).
+simulated time) or as a STATUSTEXT starting with ``JSBNAV ALARM`` (timed by the log's stamp). A
+source (system, component) that reports with NAMED_VALUE_INT has its STATUSTEXTs taken as the
+human-readable companions of those alarms and not counted twice.
 """
 
 from __future__ import annotations
@@ -20,9 +24,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .errors import JsbnavError
 
-__all__ = ["Episode", "episodes", "score", "read_alarm_csv", "read_alarm_tlog", "ALARM_NAME", "ALARM_TEXT"]
+__all__ = ["Episode", "GroundTruth", "episodes", "score", "score_truth", "read_alarm_csv", "read_alarm_tlog",
+           "ALARM_NAME", "ALARM_TEXT"]
 
 ALARM_NAME = "sns_alarm"  # NAMED_VALUE_INT name, value 1
 ALARM_TEXT = "JSBNAV ALARM"  # STATUSTEXT prefix
@@ -36,16 +43,33 @@ class Episode:
 
 def episodes(time_s: Sequence[float], active: Sequence[bool], sample_period_s: float) -> list[Episode]:
     """Maximal stretches of samples where ``active`` holds."""
-    out, start = [], None
-    for t, a in zip(time_s, active):
-        if a and start is None:
-            start = t
-        elif not a and start is not None:
-            out.append(Episode(start, t))
-            start = None
-    if start is not None:
-        out.append(Episode(start, time_s[-1] + sample_period_s))
-    return out
+    t = np.asarray(time_s, dtype=float)
+    a = np.asarray(active, dtype=bool)
+    if t.size == 0:
+        return []
+    edges = np.diff(a.astype(np.int8), prepend=0, append=0)
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    end_times = np.append(t, t[-1] + sample_period_s)[ends]
+    return [Episode(float(t[i]), float(e)) for i, e in zip(starts, end_times)]
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """A run's episodes, found once, to score any number of alarm sets against (campaigns do)."""
+
+    flight_hours: float
+    failures: tuple[Episode, ...]
+    variance_states: dict[int, tuple[Episode, ...]]  # state s >= 1 -> its episodes
+
+    @classmethod
+    def from_samples(cls, time_s: Sequence[float], failure: Sequence[int], variance_state: Sequence[int],
+                     sample_period_s: float) -> "GroundTruth":
+        if len(time_s) == 0:
+            raise JsbnavError("no samples to score")
+        state = np.asarray(variance_state)
+        by_state = {int(s): tuple(episodes(time_s, state == s, sample_period_s)) for s in np.unique(state) if s != 0}
+        return cls((time_s[-1] - time_s[0] + sample_period_s) / 3600.0,
+                   tuple(episodes(time_s, failure, sample_period_s)), by_state)
 
 
 def _nearest_rank(values: list[float], q: float) -> float:
@@ -53,55 +77,75 @@ def _nearest_rank(values: list[float], q: float) -> float:
     return v[max(0, math.ceil(q * len(v)) - 1)]
 
 
-def _score_episodes(eps: list[Episode], alarms: list[float], grace_s: float) -> tuple[dict[str, Any], set[int]]:
-    used: set[int] = set()
-    rows, delays = [], []
-    for e in eps:
-        hits = [i for i, a in enumerate(alarms) if e.onset_s <= a < e.end_s + grace_s]
-        used.update(hits)
-        first = alarms[hits[0]] if hits else None
-        delay = first - e.onset_s if first is not None else None
+def _stats(values: list[float], prefix: str) -> dict[str, float | None]:
+    return {f"{prefix}_mean_s": sum(values) / len(values) if values else None,
+            f"{prefix}_p95_s": _nearest_rank(values, 0.95) if values else None,
+            f"{prefix}_max_s": max(values) if values else None}
+
+
+def _score_episodes(eps: Sequence[Episode], alarms: np.ndarray, grace_s: float) -> tuple[dict[str, Any], np.ndarray]:
+    """The figures for one kind of episode, and which alarms (sorted) they account for."""
+    onset = np.array([e.onset_s for e in eps], dtype=float)
+    close = np.array([e.end_s for e in eps], dtype=float) + grace_s
+    first = np.searchsorted(alarms, onset, side="left")  # the first alarm at or after each onset
+    last = np.searchsorted(alarms, close, side="left")  # ... and the first at or after [onset, end + grace)
+    used = np.zeros(alarms.size, dtype=bool)
+    if alarms.size and eps:  # mark every alarm inside a window: +1 at its first alarm, -1 after its last
+        marks = np.zeros(alarms.size + 1, dtype=np.int64)
+        np.add.at(marks, first, 1)
+        np.add.at(marks, last, -1)
+        used = np.cumsum(marks)[:-1] > 0
+    rows, delays, waits = [], [], []
+    for e, i, j in zip(eps, first.tolist(), last.tolist()):
+        wait = float(alarms[i]) - e.onset_s if i < alarms.size else None
+        delay = wait if i < j else None
         if delay is not None:
             delays.append(delay)
-        rows.append({"onset_s": e.onset_s, "end_s": e.end_s, "first_alarm_s": first, "delay_s": delay})
-    detected = sum(1 for r in rows if r["delay_s"] is not None)
+        if wait is not None:
+            waits.append(wait)
+        rows.append({"onset_s": e.onset_s, "end_s": e.end_s, "first_alarm_s": e.onset_s + delay if delay is not None else None,
+                     "delay_s": delay, "time_to_alarm_s": wait})
+    detected = len(delays)
     return {
         "episodes": len(eps),
         "detected": detected,
         "missed": len(eps) - detected,
         "detection_probability": detected / len(eps) if eps else None,
-        "delay_mean_s": sum(delays) / len(delays) if delays else None,
-        "delay_p95_s": _nearest_rank(delays, 0.95) if delays else None,
-        "delay_max_s": max(delays) if delays else None,
+        **_stats(delays, "delay"),
+        **_stats(waits, "time_to_alarm"),
         "per_episode": rows,
     }, used
 
 
-def score(time_s: Sequence[float], failure: Sequence[int], variance_state: Sequence[int], alarms: Sequence[float],
-          sample_period_s: float, grace_s: float = 0.0) -> dict[str, Any]:
+def score_truth(truth: GroundTruth, alarms: Sequence[float], grace_s: float = 0.0) -> dict[str, Any]:
     """The figures of the module docstring, as a dict (JSON-ready)."""
-    if not time_s:
-        raise JsbnavError("no samples to score")
     if grace_s < 0 or not math.isfinite(grace_s):
         raise JsbnavError(f"grace must be a finite time >= 0 s, got {grace_s!r}")
-    alarms = sorted(float(a) for a in alarms)
-    flight_h = (time_s[-1] - time_s[0] + sample_period_s) / 3600.0
-    result, used = _score_episodes(episodes(time_s, [bool(x) for x in failure], sample_period_s), alarms, grace_s)
+    alarms = np.sort(np.asarray(alarms, dtype=float))
+    result, used = _score_episodes(truth.failures, alarms, grace_s)
     by_state = {}
-    for s in sorted(set(variance_state) - {0}):
-        by_state[str(s)], hits = _score_episodes(episodes(time_s, [v == s for v in variance_state], sample_period_s), alarms, grace_s)
+    for s, eps in truth.variance_states.items():
+        by_state[str(s)], hits = _score_episodes(eps, alarms, grace_s)
         used |= hits
-    false_alarms = [a for i, a in enumerate(alarms) if i not in used]
+    false_alarms = alarms[~used].tolist()
+    first_onset = truth.failures[0].onset_s if truth.failures else None
     return {
-        "flight_hours": flight_h,
-        "alarms": len(alarms),
+        "flight_hours": truth.flight_hours,
+        "alarms": int(alarms.size),
         "grace_s": grace_s,
         "failures": result,
         "variance_states": by_state,
         "false_alarms": len(false_alarms),
-        "false_alarms_per_flight_hour": len(false_alarms) / flight_h,
+        "false_alarms_per_flight_hour": len(false_alarms) / truth.flight_hours,
         "false_alarm_times_s": false_alarms,
+        "alarms_before_first_failure": int(np.searchsorted(alarms, first_onset)) if first_onset is not None else int(alarms.size),
     }
+
+
+def score(time_s: Sequence[float], failure: Sequence[int], variance_state: Sequence[int], alarms: Sequence[float],
+          sample_period_s: float, grace_s: float = 0.0) -> dict[str, Any]:
+    """Score ``alarms`` (simulated seconds) against one run's truth; see :func:`score_truth`."""
+    return score_truth(GroundTruth.from_samples(time_s, failure, variance_state, sample_period_s), alarms, grace_s)
 
 
 def read_alarm_csv(path: Path) -> list[float]:
@@ -134,10 +178,14 @@ def read_alarm_tlog(path: Path, start_unix_s: float) -> list[float]:
     if not Path(path).is_file():
         raise JsbnavError(f"{path}: telemetry log not found")
     log = mavutil.mavlink_connection(str(path), dialect="common")
-    out = []
+    named: dict[tuple[int, int], list[float]] = {}
+    texts: dict[tuple[int, int], list[float]] = {}
     while (m := log.recv_match(type=["NAMED_VALUE_INT", "STATUSTEXT"])) is not None:
+        source = (m.get_srcSystem(), m.get_srcComponent())
         if m.get_type() == "NAMED_VALUE_INT" and m.name == ALARM_NAME and m.value == 1:
-            out.append(m.time_boot_ms / 1000.0)
+            named.setdefault(source, []).append(m.time_boot_ms / 1000.0)
         elif m.get_type() == "STATUSTEXT" and m.text.startswith(ALARM_TEXT):
-            out.append(round(m._timestamp - start_unix_s, 6))
-    return out
+            texts.setdefault(source, []).append(round(m._timestamp - start_unix_s, 6))
+    out = [t for times in named.values() for t in times]
+    out += [t for source, times in texts.items() if source not in named for t in times]
+    return sorted(out)

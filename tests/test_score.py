@@ -36,6 +36,49 @@ def test_detections_delays_misses_and_false_alarms():
     assert r["flight_hours"] == pytest.approx(10.0 / 3600) and r["false_alarms_per_flight_hour"] == pytest.approx(720.0)
 
 
+def test_time_to_alarm_counts_late_alarms_that_detect_nothing():
+    failure = lam((2.0, 3.0), (5.0, 5.5))
+    r = score(T, failure, [0] * 100, [1.0, 4.0], 0.1)["failures"]  # 4.0 is after the first, before the second
+    assert [e["time_to_alarm_s"] for e in r["per_episode"]] == [pytest.approx(2.0), None]
+    assert [e["delay_s"] for e in r["per_episode"]] == [None, None] and r["detected"] == 0
+    assert r["time_to_alarm_mean_s"] == pytest.approx(2.0) and r["time_to_alarm_max_s"] == pytest.approx(2.0)
+    full = score(T, failure, [0] * 100, [1.0, 4.0], 0.1)
+    assert full["alarms_before_first_failure"] == 1 and full["false_alarms"] == 2
+
+
+def test_an_alarm_inside_two_overlapping_episodes_is_one_alarm():
+    # A jump during a variance failure: the alarm detects both and is no false alarm.
+    states = [1 if 1.0 <= t < 4.0 else 0 for t in T]
+    r = score(T, lam((2.0, 3.0)), states, [2.5], 0.1)
+    assert r["failures"]["detected"] == 1 and r["variance_states"]["1"]["detected"] == 1 and r["false_alarms"] == 0
+    assert r["variance_states"]["1"]["delay_max_s"] == pytest.approx(1.5)
+
+
+def test_per_variance_state_time_to_alarm_and_delays():
+    states = [2 if 1.0 <= t < 2.0 else 1 if 4.0 <= t < 6.0 else 0 for t in T]
+    r = score(T, [0] * 100, states, [3.0, 4.5], 0.1)
+    assert r["variance_states"]["2"]["detected"] == 0 and r["variance_states"]["2"]["time_to_alarm_mean_s"] == pytest.approx(2.0)
+    assert r["variance_states"]["1"]["delay_mean_s"] == pytest.approx(0.5) and r["false_alarms"] == 1
+
+
+def test_the_telemetry_log_counts_each_sources_alarm_once(tmp_path):
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from jsbnav.score import read_alarm_tlog
+    from jsbnav.tlog import TlogWriter
+
+    start = 1_767_225_600.0
+    log = TlogWriter(tmp_path / "t.tlog")
+    both = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)  # reports both ways: one alarm
+    text_only = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)  # only STATUSTEXT: counted
+    log.write(round((start + 2.6) * 1e6), mavlink2.MAVLink_named_value_int_message(2500, b"sns_alarm", 1).pack(both))
+    log.write(round((start + 2.6) * 1e6), mavlink2.MAVLink_statustext_message(4, b"JSBNAV ALARM imm").pack(both))
+    log.write(round((start + 7.0) * 1e6), mavlink2.MAVLink_statustext_message(4, b"JSBNAV ALARM by hand").pack(text_only))
+    log.write(round((start + 8.0) * 1e6), mavlink2.MAVLink_named_value_int_message(8000, b"sns_alarm", 0).pack(both))  # 0: no alarm
+    log.close()
+    assert read_alarm_tlog(tmp_path / "t.tlog", start) == [2.5, 7.0]
+
+
 def test_grace_lets_a_late_alarm_detect():
     failure = lam((2.0, 3.0))
     assert score(T, failure, [0] * 100, [3.2], 0.1)["failures"]["detected"] == 0

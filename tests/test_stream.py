@@ -365,6 +365,7 @@ def test_a_monitor_reporting_over_the_link_is_scored_from_the_telemetry_log(tmp_
     assert result.summary["mavlink"]["received"].get("NAMED_VALUE_INT") == 1
     assert main(["score", str(tmp_path / "run")]) == 0
     r = json.loads(capsys.readouterr().out)
-    # Both reports land in the failure [5, 10) s; the NAMED_VALUE_INT carries the onset's own time.
-    assert r["alarms"] == 2 and r["failures"]["detected"] == 1 and r["false_alarms"] == 0
+    # One alarm, reported twice: the STATUSTEXT is the NAMED_VALUE_INT's companion from the same
+    # source, not a second alarm. The NAMED_VALUE_INT carries the onset's own time.
+    assert r["alarms"] == 1 and r["failures"]["detected"] == 1 and r["false_alarms"] == 0
     assert r["failures"]["delay_max_s"] == 0.0
