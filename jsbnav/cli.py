@@ -58,7 +58,107 @@ def _parser() -> argparse.ArgumentParser:
     sc.add_argument("run", type=Path, help="a run folder (samples.csv, summary.json, telemetry.tlog)")
     sc.add_argument("--alarms", type=Path, help="a CSV of alarm times (column time_s); default: the alarms in the run's telemetry log")
     sc.add_argument("--grace", type=float, default=0.0, metavar="S", help="an alarm up to S seconds after a failure ended still detects it")
+    _monitor_parsers(sub)
     return p
+
+
+# -- issue 6: monitors, campaigns, regression suites (kept apart from the commands above) ---------
+
+def _monitor_options(p: argparse.ArgumentParser, kinds_help: str) -> None:
+    from .monitor import MONITORS
+
+    p.add_argument("--monitor", required=True, help=f"{kinds_help} ({', '.join(MONITORS)})")
+    p.add_argument("--threshold", type=float, metavar="X",
+                   help="chi2: on the window sum of z^2; cusum: h; imm: the posterior probability of an anomaly (default: each monitor's)")
+    p.add_argument("--window-s", type=float, default=1.0, metavar="S", help="chi2: the window (default 1 s)")
+    p.add_argument("--drift", type=float, default=0.5, metavar="K", help="cusum: the drift kappa (default 0.5)")
+    p.add_argument("--mtbf", type=float, metavar="S", help="imm design: mean time between failures (default: the scenario's)")
+    p.add_argument("--mttr", type=float, metavar="S", help="imm design: mean time to recover (with --mtbf)")
+    p.add_argument("--jump-std", type=float, metavar="MPS", help="imm design: std of the jump of the mean (default: the scenario's)")
+
+
+def _monitor_parsers(sub) -> None:
+    mon = sub.add_parser("monitor", help="run an integrity monitor on a run folder, or live on a MAVLink link")
+    mon.add_argument("run", nargs="?", type=Path, help="a run folder (offline); or give --mavlink")
+    _monitor_options(mon, "the monitor")
+    mon.add_argument("--alarms-out", type=Path, metavar="CSV", help="where the alarms go (default RUN/alarms-MONITOR.csv)")
+    mon.add_argument("--grace", type=float, default=0.0, metavar="S", help="as for jsbnav score")
+    mon.add_argument("--mavlink", metavar="URL", help="online: consume this link (e.g. tcpin:127.0.0.1:14550) and report alarms on it")
+    mon.add_argument("--scenario", type=Path, help="online: the scenario being flown (the monitor's design model)")
+    mon.add_argument("--idle-s", type=float, default=5.0, metavar="S", help="online: stop after S seconds without data (default 5)")
+
+
+def _monitor_spec(args):
+    from .monitor import MonitorSpec
+
+    return MonitorSpec(args.monitor, args.threshold, window_s=args.window_s, drift=args.drift)
+
+
+def _design(args) -> dict:
+    return {"mtbf_s": args.mtbf, "mttr_s": args.mttr, "jump_std_mps": args.jump_std}
+
+
+def _cmd_monitor(args) -> int:
+    import json
+
+    from .errors import ConfigError
+
+    if (args.run is None) == (args.mavlink is None):
+        print("jsbnav monitor: give a run folder or --mavlink URL (one of them)", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        spec = _monitor_spec(args)
+    except ConfigError as exc:
+        raise JsbnavError(f"--{exc.field.replace('_', '-')} {exc.detail}") from None
+    if args.mavlink is not None:
+        return _monitor_online(args, spec)
+    from .monitoring import load_run, monitor_run, write_alarms
+    from .score import score
+
+    run = load_run(args.run)
+    alarms, _, _ = monitor_run(run, spec, **_design(args))
+    out = args.alarms_out or args.run / f"alarms-{spec.kind}.csv"
+    write_alarms(out, spec.kind, alarms)
+    c = run.columns
+    result = score(c["time_s"], c["failure_indicator"], c["variance_state"], alarms, run.sample_period_s, args.grace)
+    print(json.dumps(result, indent=2))
+    _score_line(result, f"{spec.kind}: ", f" -> {out}")
+    return 0
+
+
+def _monitor_online(args, spec) -> int:
+    from .channels import REFERENCE_SPEED
+    from .monitor import LINK_QUANTUM_MPS
+    from .monitoring import model_for, serve
+    from .stream import parse_utc
+
+    if args.scenario is None:
+        raise JsbnavError("jsbnav monitor --mavlink needs --scenario FILE: the scenario being flown is the monitor's design model")
+    scenario = load_scenario(args.scenario)
+    model = model_for(scenario.ground_speed, scenario.sns.get(REFERENCE_SPEED.name), label=f"{args.scenario}: ",
+                      measurement_variance_m2ps2=LINK_QUANTUM_MPS**2 / 12.0, **_design(args))
+    if spec.kind == "imm":
+        from .errors import ConfigError
+
+        try:
+            model.check_failure_model()
+        except ConfigError as exc:
+            raise JsbnavError(f"{args.scenario}: sns.ground_speed.{exc.field} {exc.detail}: use --mtbf, --mttr, --jump-std") from None
+    stats = serve(args.mavlink, spec, model, start_unix_s=parse_utc(scenario.mavlink.start_time_utc), idle_s=args.idle_s,
+                  report=lambda line: print(f"jsbnav: {line}", file=sys.stderr, flush=True),
+                  ready=lambda: print(f"listening on {args.mavlink}", flush=True))
+    print(f"{spec.kind}: {stats.pairs} samples monitored, {len(stats.alarms)} alarm(s) reported"
+          + (f", {stats.gaps} gap(s) in the samples" if stats.gaps else ""), flush=True)
+    return 0
+
+
+def _score_line(result, prefix: str = "", suffix: str = "") -> None:
+    f = result["failures"]
+    print(
+        f"{prefix}{f['detected']}/{f['episodes']} failures detected, {f['missed']} missed, "
+        f"{result['false_alarms']} false alarm(s) ({result['false_alarms_per_flight_hour']:.3g} per flight hour){suffix}",
+        file=sys.stderr,
+    )
 
 
 def _seed(text: str) -> int:
@@ -138,29 +238,15 @@ def _cmd_validate(args) -> int:
 def _cmd_score(args) -> int:
     import json
 
-    from .records import read_samples
+    from .monitoring import load_run
     from .score import read_alarm_csv, read_alarm_tlog, score
-    from .stream import parse_utc
 
-    samples, summary_path = args.run / "samples.csv", args.run / "summary.json"
-    if not samples.is_file() or not summary_path.is_file():
-        raise JsbnavError(f"{args.run}: not a run folder (needs samples.csv and summary.json)")
-    try:
-        summary = json.loads(summary_path.read_text(encoding="utf-8"))
-        period = summary["scenario"]["sns"]["ground_speed"]["sample_period_s"]
-        start = parse_utc(summary["scenario"]["mavlink"]["start_time_utc"])
-    except (ValueError, KeyError, TypeError) as exc:
-        raise JsbnavError(f"{summary_path}: not a jsbnav summary ({type(exc).__name__}: {exc})") from None
-    cols = read_samples(samples)
-    alarms = read_alarm_csv(args.alarms) if args.alarms else read_alarm_tlog(args.run / "telemetry.tlog", start)
-    result = score(cols["time_s"], cols["failure_indicator"], cols["variance_state"], alarms, period, args.grace)
-    f = result["failures"]
+    run = load_run(args.run)
+    cols = run.columns
+    alarms = read_alarm_csv(args.alarms) if args.alarms else read_alarm_tlog(args.run / "telemetry.tlog", run.start_unix_s)
+    result = score(cols["time_s"], cols["failure_indicator"], cols["variance_state"], alarms, run.sample_period_s, args.grace)
     print(json.dumps(result, indent=2))
-    print(
-        f"{f['detected']}/{f['episodes']} failures detected, {f['missed']} missed, "
-        f"{result['false_alarms']} false alarm(s) ({result['false_alarms_per_flight_hour']:.3g} per flight hour)",
-        file=sys.stderr,
-    )
+    _score_line(result)
     return 0
 
 
@@ -192,7 +278,8 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse has printed its usage line already
         return EXIT_USAGE if exc.code else 0
-    handler = {"run": _cmd_run, "validate": _cmd_validate, "list": _cmd_list, "score": _cmd_score}[args.command]
+    handler = {"run": _cmd_run, "validate": _cmd_validate, "list": _cmd_list, "score": _cmd_score,
+               "monitor": _cmd_monitor}[args.command]
     try:  # SIGTERM before a run has taken over the signals (loading, checking) ends like Ctrl-C
         previous_sigterm = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread

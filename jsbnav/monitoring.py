@@ -1,0 +1,232 @@
+"""The monitors of :mod:`jsbnav.monitor` put to work: on a run folder offline, on a MAVLink link online.
+
+Offline (``jsbnav monitor RUN``): the residual is measured_ground_speed_mps minus
+measured_reference_speed_mps from the samples table, the design model comes from the run's
+``summary.json``, and the alarms go to a CSV that ``jsbnav score --alarms`` reads.
+
+Online (``jsbnav monitor --mavlink URL --scenario FILE``): a MAVLink consumer. It takes
+
+- the GNSS ground speed from GPS_RAW_INT or HIL_GPS (``vel``, cm/s) or GPS_INPUT (|(vn, ve)|), timed
+  by ``time_usec`` against the epoch that SYSTEM_TIME gives (time_unix_usec - time_boot_ms), and
+- the reference speed from NAMED_VALUE_FLOAT ``ref_speed`` of component 26, timed by ``time_boot_ms``,
+
+pairs them by sample time, runs the monitor on each pair in time order, and reports every alarm
+back on the same link as jsbnav.score reads it: NAMED_VALUE_INT ``sns_alarm`` = 1 with
+``time_boot_ms`` the alarm's sample time, followed by a STATUSTEXT ``JSBNAV ALARM ...`` for people,
+from system 1, component 191 (MAV_COMP_ID_ONBOARD_COMPUTER). The ground truth (component 25) is
+never read. The link's quantization of the speed to 1 cm/s is in the design model as white noise
+of variance (0.01 m/s)^2 / 12.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from .channels import GROUND_SPEED, REFERENCE_SPEED
+from .errors import ConfigError, JsbnavError
+from .link import open_link
+from .mavlink import REFERENCE_COMPONENT_ID, REFERENCE_NAME, TRUTH_COMPONENT_ID
+from .monitor import LINK_QUANTUM_MPS, MonitorSpec, ResidualModel, make_monitor, params_from_resolved, run_monitor
+from .score import ALARM_NAME, ALARM_TEXT
+
+__all__ = ["RunFolder", "load_run", "model_for", "monitor_run", "write_alarms", "LinkMonitor", "serve", "MONITOR_COMPONENT_ID"]
+
+MONITOR_COMPONENT_ID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    path: Path
+    summary: dict[str, Any]
+    columns: dict[str, list[float]]
+    sample_period_s: float
+    start_unix_s: float
+
+
+def load_run(folder: Path) -> RunFolder:
+    """A run folder's samples table and summary; a JsbnavError naming what is missing."""
+    from .records import read_samples
+    from .stream import parse_utc
+
+    folder = Path(folder)
+    samples, summary_path = folder / "samples.csv", folder / "summary.json"
+    if not samples.is_file() or not summary_path.is_file():
+        raise JsbnavError(f"{folder}: not a run folder (needs samples.csv and summary.json)")
+    try:
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+        period = summary["scenario"]["sns"]["ground_speed"]["sample_period_s"]
+        start = parse_utc(summary["scenario"]["mavlink"]["start_time_utc"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise JsbnavError(f"{summary_path}: not a jsbnav summary ({type(exc).__name__}: {exc})") from None
+    try:
+        columns = read_samples(samples)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise JsbnavError(f"{samples}: not a jsbnav samples table ({type(exc).__name__}: {exc})") from None
+    if not columns.get("time_s"):
+        raise JsbnavError(f"{samples}: has no samples")
+    return RunFolder(folder, summary, columns, period, start)
+
+
+def model_for(sns, reference, *, mtbf_s=None, mttr_s=None, jump_std_mps=None, measurement_variance_m2ps2=0.0,
+              label: str = "") -> ResidualModel:
+    """The design model from the two channels' params, with the command line's overrides; a
+    JsbnavError that says where the missing piece goes."""
+    if reference is None:
+        raise JsbnavError(f"{label}has no reference speed: a monitor needs one; give the scenario a [sns.reference_speed] table")
+    try:
+        return ResidualModel.from_params(sns, reference, mean_time_between_failures_s=mtbf_s, mean_time_to_recover_s=mttr_s,
+                                         jump_std_mps=jump_std_mps, measurement_variance_m2ps2=measurement_variance_m2ps2)
+    except ConfigError as exc:
+        raise JsbnavError(f"{label}monitor design: {exc}") from None
+
+
+def monitor_run(run: RunFolder, spec: MonitorSpec, **design) -> tuple[list[float], np.ndarray, ResidualModel]:
+    """(alarm times, statistic per sample, design model) of a monitor on a run folder."""
+    sns = run.summary["scenario"]["sns"]
+    try:
+        reference = params_from_resolved(sns[REFERENCE_SPEED.name]) if REFERENCE_SPEED.name in sns else None
+        ground = params_from_resolved(sns[GROUND_SPEED.name])
+    except ConfigError as exc:
+        raise JsbnavError(f"{run.path / 'summary.json'}: {exc}") from None
+    model = model_for(ground, reference, label=f"{run.path}: ", **design)
+    if spec.kind == "imm":
+        try:
+            model.check_failure_model()
+        except ConfigError as exc:
+            raise JsbnavError(f"{run.path}: the scenario's sns.ground_speed.{exc.field} {exc.detail}: use --mtbf, --mttr, --jump-std") from None
+    c = run.columns
+    alarms, stat = run_monitor(spec, model, c["time_s"], c[GROUND_SPEED.measured_column], c[REFERENCE_SPEED.measured_column])
+    return alarms, stat, model
+
+
+def write_alarms(path: Path, kind: str, alarms: list[float]) -> None:
+    try:
+        with Path(path).open("w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh, lineterminator="\n")
+            w.writerow(["time_s", "monitor"])
+            for t in alarms:
+                w.writerow([repr(float(t)), kind])
+    except OSError as exc:
+        raise JsbnavError(f"{path}: cannot write the alarms: {exc.strerror}") from None
+
+
+# -- online ------------------------------------------------------------------------------------
+
+@dataclass
+class LinkStats:
+    pairs: int = 0
+    alarms: list[float] = field(default_factory=list)
+    gaps: int = 0  # consecutive pairs further apart than one sample period
+    messages: int = 0
+
+
+class LinkMonitor:
+    """Turns received messages into monitor updates and alarm packets (no transport: testable)."""
+
+    def __init__(self, monitor, sample_period_s: float, start_unix_s: float, system_id: int = 1,
+                 component_id: int = MONITOR_COMPONENT_ID):
+        self.monitor = monitor
+        self.period_ms = sample_period_s * 1e3
+        self.epoch_us = round(start_unix_s * 1e6)  # until SYSTEM_TIME says otherwise
+        self._gnss: dict[int, float] = {}
+        self._ref: dict[int, float] = {}
+        self._last_ms: int | None = None
+        self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.stats = LinkStats()
+
+    def _pack(self, message) -> bytes:
+        packet = message.pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return packet
+
+    def handle(self, msg) -> list[bytes]:
+        """One received message; returns the packets to send back (alarms)."""
+        kind = msg.get_type()
+        comp = msg.get_srcComponent()
+        self.stats.messages += 1
+        if comp == TRUTH_COMPONENT_ID:
+            return []  # the ground truth is for scoring, never for the monitor
+        if kind == "SYSTEM_TIME" and msg.time_unix_usec:
+            self.epoch_us = msg.time_unix_usec - msg.time_boot_ms * 1000
+        elif kind in ("GPS_RAW_INT", "HIL_GPS") and msg.vel != 65535:
+            self._gnss[self._ms(msg.time_usec)] = msg.vel / 100.0
+        elif kind == "GPS_INPUT":
+            self._gnss[self._ms(msg.time_usec)] = math.hypot(msg.vn, msg.ve)
+        elif kind == "NAMED_VALUE_FLOAT" and comp == REFERENCE_COMPONENT_ID and msg.name == REFERENCE_NAME:
+            self._ref[msg.time_boot_ms] = msg.value
+        else:
+            return []
+        return self._run_pairs()
+
+    def _ms(self, time_usec: int) -> int:
+        return round((time_usec - self.epoch_us) / 1000.0)
+
+    def _run_pairs(self) -> list[bytes]:
+        out = []
+        for t_ms in sorted(set(self._gnss) & set(self._ref)):
+            w_sns, w_ref = self._gnss.pop(t_ms), self._ref.pop(t_ms)
+            if self._last_ms is not None and t_ms <= self._last_ms:
+                continue  # older than what the monitor has seen: it cannot go back
+            if self._last_ms is not None and t_ms - self._last_ms > 1.5 * self.period_ms:
+                self.stats.gaps += 1
+            self._last_ms = t_ms
+            self.stats.pairs += 1
+            if self.monitor.update(t_ms / 1e3, w_sns, w_ref):
+                self.stats.alarms.append(t_ms / 1e3)
+                out.append(self._pack(mavlink2.MAVLink_named_value_int_message(t_ms, ALARM_NAME.encode("ascii"), 1)))
+                text = f"{ALARM_TEXT} {self.monitor.kind} t={t_ms / 1e3:.1f}s stat={self.monitor.statistic:.3g}"
+                out.append(self._pack(mavlink2.MAVLink_statustext_message(mavlink2.MAV_SEVERITY_WARNING, text[:50].encode("ascii"))))
+        if self._last_ms is not None:  # halves of pairs that can no longer complete
+            for pending in (self._gnss, self._ref):
+                for t_ms in [t for t in pending if t <= self._last_ms]:
+                    del pending[t_ms]
+        return out
+
+
+def serve(url: str, spec: MonitorSpec, model: ResidualModel, *, start_unix_s: float, idle_s: float = 5.0,
+          report: Callable[[str], None] = print, ready: Callable[[], None] | None = None,
+          clock: Callable[[], float] = time.monotonic) -> LinkStats:
+    """Run the monitor on a link until it has been idle for ``idle_s`` after data arrived."""
+    link = open_link(url, lambda u, m: report(f"{u}: {m}"), clock)
+    consumer = LinkMonitor(make_monitor(spec, model), model.sample_period_s, start_unix_s)
+    parsers: dict[object, mavlink2.MAVLink] = {}
+    last = None
+    try:
+        if ready is not None:
+            ready()
+        while True:
+            chunks = link.receive_chunks()
+            now = clock()
+            if not chunks:
+                if last is not None and now - last > idle_s:
+                    break
+                time.sleep(0.002)
+                continue
+            last = now
+            for peer, data in chunks:
+                parser = parsers.get(peer)
+                if parser is None:
+                    parser = parsers[peer] = mavlink2.MAVLink(None)
+                    parser.robust_parsing = True
+                try:
+                    messages = parser.parse_buffer(data) or []
+                except mavlink2.MAVError:
+                    continue
+                for msg in messages:
+                    if msg.get_type() == "BAD_DATA":
+                        continue
+                    for packet in consumer.handle(msg):
+                        link.send(packet)
+    finally:
+        link.close()
+    return consumer.stats

@@ -1,0 +1,206 @@
+"""The monitors: their statistics under normal operation (fixed seeds, stated n-sigma bounds), the
+model-matched detector's estimates, online equal to offline, and `jsbnav monitor` offline and live."""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jsbnav.cli import main
+from jsbnav.model import MarkovChainParams, ScheduledFailure, ScheduledVariance, SNSErrorParams, simulate
+from jsbnav.monitor import (MonitorSpec, ResidualModel, alarm_events, chi2_sf, chi2_statistic, chi2_threshold, cusum, gpb2,
+                            make_monitor, nominal_innovations, run_monitor)
+from jsbnav.runner import run_scenario
+from jsbnav.scenario import load_scenario
+
+from .conftest import MINIMAL, REPO, free_port
+
+DT = 0.1
+REFERENCE = SNSErrorParams(DT, 5.0, (0.05**2,))
+NOMINAL = SNSErrorParams(DT, 20.0, (0.1**2,))
+
+WITH_REFERENCE = MINIMAL + """
+[sns.ground_speed.failure]
+mean_time_between_failures_s = 600.0
+mean_time_to_recover_s = 60.0
+jump_std_mps = 1.0
+initial_distribution = [1.0, 0.0]
+
+[[sns.ground_speed.scheduled_failure]]
+start_s = 5.0
+end_s = 10.0
+jump_mps = 1.0
+
+[sns.reference_speed]
+tau_s = 5.0
+[sns.reference_speed.variance]
+std_mps = [0.05]
+"""
+
+
+def residuals(sns: SNSErrorParams, n: int, r: int, seed: int):
+    a = simulate(sns, n, r, seed=seed, channel="ground_speed")
+    b = simulate(REFERENCE, n, r, seed=seed, channel="reference_speed")
+    return a, a.error - b.error
+
+
+def model(sns: SNSErrorParams = NOMINAL, **kw) -> ResidualModel:
+    return ResidualModel.from_params(sns, REFERENCE, **kw)
+
+
+def test_chi2_tail_and_quantiles_against_known_values():
+    assert chi2_sf(3.841458820694124, 1) == pytest.approx(0.05, rel=1e-12)
+    assert chi2_sf(18.307038053275146, 10) == pytest.approx(0.05, rel=1e-12)
+    assert chi2_sf(7.0, 2) == pytest.approx(math.exp(-3.5), rel=1e-14)
+    assert chi2_sf(11.070497693516351, 5) == pytest.approx(0.05, rel=1e-12)
+    assert chi2_threshold(10, 0.05) == pytest.approx(18.307038053275146, rel=1e-9)
+    assert chi2_threshold(1, 1e-6) == pytest.approx(4.891638475698871**2, rel=1e-9)  # the N(0, 1) two-sided 1e-6 point, squared
+
+
+def test_nominal_innovations_are_white_unit_normal_under_normal_operation():
+    n, r = 5000, 20
+    _, res = residuals(NOMINAL, n, r, seed=11)
+    z = nominal_innovations(res, model())
+    count = z.size  # 1e5; each bound is 4 sigma of the estimate for i.i.d. N(0, 1)
+    assert abs(z.mean()) < 4 / math.sqrt(count)
+    assert abs(z.var() - 1.0) < 4 * math.sqrt(2 / count)
+    lag1 = np.mean(z[1:] * z[:-1])
+    assert abs(lag1) < 4 / math.sqrt(count)
+    # The raw residual is nothing like white: lag-1 correlation near f, why the monitors whiten first.
+    assert np.mean(res[1:] * res[:-1]) / np.mean(res * res) > 0.9
+
+
+def test_chi2_false_alarm_probability_matches_its_threshold():
+    n, r, window, p = 6000, 20, 10, 0.01
+    _, res = residuals(NOMINAL, n, r, seed=12)
+    stat = chi2_statistic(nominal_innovations(res, model()), window)
+    disjoint = stat[window - 1::window]  # non-overlapping windows: independent chi2(10) draws
+    rate = np.mean(disjoint > chi2_threshold(window, p))
+    assert abs(rate - p) < 4 * math.sqrt(p * (1 - p) / disjoint.size)  # 4 sigma, binomial
+
+
+def test_cusum_restarts_after_each_alarm_and_alarm_events_are_upcrossings():
+    z = np.array([0.0, 3.0, 3.0, 3.0, -4.0, 0.0])
+    g, alarms = cusum(z, 0.5, 4.0)
+    assert g.tolist() == [0.0, 2.5, 5.0, 2.5, 3.5, 3.0] and alarms.tolist() == [False, False, True, False, False, False]
+    assert alarm_events(np.array([0.0, 2.0, 3.0, 1.0, 5.0]), 1.5).tolist() == [False, True, False, False, True]
+    both = alarm_events(np.array([0.0, 2.0, 3.0]), np.array([1.0, 2.5]))
+    assert both.tolist() == [[False, False], [True, False], [False, True]]
+
+
+def test_the_model_matched_detector_sees_a_jump_and_the_variance_state():
+    sns = SNSErrorParams(
+        DT, 20.0, (0.1**2, 0.3**2), variance_chain=MarkovChainParams.from_dwell_times((300.0, 30.0), DT),
+        failure_chain=MarkovChainParams.failures(600.0, 60.0, DT, initial_distribution=(1.0, 0.0)), jump_intensity=0.5,
+        schedule=(ScheduledFailure(20.0, 40.0, 0.6), ScheduledVariance(0.0, 20.0, 0), ScheduledVariance(50.0, 80.0, 1),
+                  ScheduledVariance(80.0, 100.0, 0)),
+    )
+    n, r = 1000, 10
+    truth, res = residuals(sns, n, r, seed=13)
+    est = gpb2(res, model(sns))
+    t = np.arange(n) * DT
+    before, during = t < 20.0, (t >= 21.0) & (t < 40.0)
+    assert np.all(est.failure_probability[before] < 0.05)
+    assert np.all(est.failure_probability[during] > 0.95)  # 0.6 m/s is 6 sigma of the nominal SNS error
+    assert np.all(np.abs(est.jump_estimate_mps[during] - 0.6) < 0.1)
+    high = (t >= 55.0) & (t < 80.0)
+    # Variance state 1 (3x the std) is told from state 0 within a few seconds, on nearly every sample.
+    assert np.mean(est.variance_probability[high][..., 1] > 0.5) > 0.95
+    assert np.mean(est.variance_probability[(t >= 85.0) & (t < 100.0)][..., 0] > 0.5) > 0.95
+    assert np.all(np.isclose(est.variance_probability.sum(axis=-1), 1.0))
+
+
+def test_online_monitors_give_the_offline_alarms_and_statistics():
+    sns = SNSErrorParams(DT, 20.0, (0.1**2,), failure_chain=MarkovChainParams.failures(100.0, 30.0, DT), jump_intensity=1.0)
+    n = 6000
+    truth, res = residuals(sns, n, 1, seed=14)
+    m = model(sns)
+    t = (np.arange(n) * DT).tolist()
+    w_ref = np.full(n, 50.0)
+    w_sns = w_ref + res[:, 0]
+    assert truth.failure_indicator.sum() > 0
+    for spec in (MonitorSpec("chi2"), MonitorSpec("cusum", threshold=6.0), MonitorSpec("imm", threshold=0.9)):
+        alarms, stat = run_monitor(spec, m, t, w_sns, w_ref)
+        online = make_monitor(spec, m)
+        flags = [online.update(tk, a, b) for tk, a, b in zip(t, w_sns, w_ref)]
+        assert [tk for tk, f in zip(t, flags) if f] == alarms == online.alarms, spec.kind
+        assert len(alarms) > 0, spec.kind
+
+
+def test_specs_and_models_refuse_what_they_cannot_use():
+    from jsbnav.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="imm monitor is a posterior probability"):
+        MonitorSpec("imm", threshold=1.5)
+    with pytest.raises(ConfigError, match="must be one of chi2, cusum, imm"):
+        MonitorSpec("glrt")
+    with pytest.raises(ConfigError, match="never fails"):
+        model().check_failure_model()
+    m = model(mean_time_between_failures_s=600.0, mean_time_to_recover_s=30.0, jump_std_mps=1.0)
+    m.check_failure_model()
+    a, b = 1 / 600.0, 1 / 30.0  # the two-state chain's exact discretisation, expm(Q dt)
+    assert m.failure_transition[0][1] == pytest.approx(a / (a + b) * (1 - math.exp(-(a + b) * DT)), rel=1e-12)
+
+
+def test_jsbnav_monitor_on_a_run_folder_and_its_bad_inputs(tmp_path, write_scenario, capsys):
+    path = write_scenario(WITH_REFERENCE)
+    run_scenario(load_scenario(path), tmp_path / "run", plot=False)
+    for kind in ("chi2", "cusum", "imm"):
+        assert main(["monitor", str(tmp_path / "run"), "--monitor", kind, "--grace", "0.5"]) == 0
+        result = json.loads(capsys.readouterr().out)
+        assert result["failures"]["detected"] == 1 and result["failures"]["delay_max_s"] <= 0.2, kind
+        assert main(["score", str(tmp_path / "run"), "--alarms", str(tmp_path / "run" / f"alarms-{kind}.csv"), "--grace", "0.5"]) == 0
+        assert json.loads(capsys.readouterr().out) == result
+    plain = tmp_path / "plain"
+    run_scenario(load_scenario(write_scenario(MINIMAL, "plain.toml")), plain, plot=False)
+    cases = [
+        (["monitor", str(plain), "--monitor", "chi2"], "has no reference speed"),
+        (["monitor", str(tmp_path), "--monitor", "chi2"], "not a run folder"),
+        (["monitor", str(tmp_path / "run"), "--monitor", "imm", "--threshold", "3"], "posterior probability in (0, 1)"),
+        (["monitor", str(tmp_path / "run"), "--monitor", "imm", "--mtbf", "100"], "go together"),
+        (["monitor", "--mavlink", "tcpin:127.0.0.1:1", "--monitor", "imm"], "needs --scenario"),
+    ]
+    for argv, fragment in cases:
+        assert main(argv) == 1, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and fragment in err and "Traceback" not in err, err
+    no_failures = write_scenario(WITH_REFERENCE.split("[sns.ground_speed.failure]")[0] + "[sns.reference_speed]\ntau_s = 5.0\n"
+                                 "[sns.reference_speed.variance]\nstd_mps = [0.05]\n", "nofail.toml")
+    run_scenario(load_scenario(no_failures), tmp_path / "nofail", plot=False)
+    assert main(["monitor", str(tmp_path / "nofail"), "--monitor", "imm"]) == 1
+    assert "use --mtbf, --mttr, --jump-std" in capsys.readouterr().err
+    assert main(["monitor", str(tmp_path / "nofail"), "--monitor", "imm", "--mtbf", "600", "--mttr", "30", "--jump-std", "1"]) == 0
+    assert main(["monitor", "--monitor", "imm"]) == 2
+
+
+def test_the_live_monitor_reports_alarms_that_jsbnav_score_finds_in_the_telemetry_log(tmp_path, write_scenario, capsys):
+    path = write_scenario(WITH_REFERENCE)
+    port = free_port(socket.SOCK_STREAM)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jsbnav", "monitor", "--mavlink", f"tcpin:127.0.0.1:{port}", "--scenario", str(path),
+         "--monitor", "imm", "--idle-s", "1.0"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert proc.stdout.readline().startswith("listening on"), proc.stderr.read()
+        scenario = load_scenario(path).with_mavlink([f"tcp:127.0.0.1:{port}"])
+        result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=8.0, warn=lambda line: None)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "imm: 201 samples monitored, 1 alarm(s) reported" in out
+    assert result.summary["mavlink"]["received"] == {"NAMED_VALUE_INT": 1, "STATUSTEXT": 1}
+    assert main(["score", str(tmp_path / "run")]) == 0
+    live = json.loads(capsys.readouterr().out)
+    assert live["alarms"] == 1 and live["failures"]["detected"] == 1 and live["false_alarms"] == 0
+    # The live monitor saw the link's cm/s speeds, the offline one the table's doubles: same alarm.
+    assert main(["monitor", str(tmp_path / "run"), "--monitor", "imm"]) == 0
+    offline = json.loads(capsys.readouterr().out)
+    assert offline["failures"]["per_episode"][0]["first_alarm_s"] == live["failures"]["per_episode"][0]["first_alarm_s"] == 5.0
