@@ -455,17 +455,26 @@ def iter_simulate(
     seed: int = 0,
     channel: str = "ground_speed",
     chunk_steps: int | None = None,
+    seeds: Sequence[int] | None = None,
 ) -> Iterator[ErrorTrace]:
     """The batch form: R independent realizations, vectorised across them, yielded in time chunks.
 
     The chunk size changes nothing but memory: the numbers are those of one long run.
+    With ``seeds``, realization j is exactly the run of seed ``seeds[j]`` (what :class:`SNSErrorModel`
+    or a batch of one with that seed gives), and ``n_realizations`` and ``seed`` are ignored: a
+    Monte Carlo over seeds, vectorised, whose every column is the flight of that seed.
     """
     if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
         raise ConfigError("n_steps", f"must be an integer >= 0, got {n_steps!r}")
+    if seeds is not None:
+        per_seed = [noise_generators(s, channel) for s in seeds]
+        if not per_seed:
+            raise ConfigError("seeds", "must list at least one seed")
+        n_realizations = len(per_seed)
     if isinstance(n_realizations, bool) or not isinstance(n_realizations, (int, np.integer)) or n_realizations < 1:
         raise ConfigError("n_realizations", f"must be an integer >= 1, got {n_realizations!r}")
     t = _Tables(params)
-    g = noise_generators(seed, channel)
+    g = noise_generators(seed, channel) if seeds is None else None
     r = int(n_realizations)
     chunk = int(chunk_steps) if chunk_steps else _chunk_steps(r)
     if chunk < 1:
@@ -498,10 +507,17 @@ def iter_simulate(
     k0 = 0
     while k0 < n_steps:
         n = min(chunk, n_steps - k0)
-        g[NoiseSource.FAILURE].random(out=uf[:n])
-        g[NoiseSource.VARIANCE].random(out=uv[:n])
-        g[NoiseSource.FLUCTUATION].standard_normal(out=nc[:n])
-        g[NoiseSource.JUMP].standard_normal(out=nm[:n])
+        if g is not None:
+            g[NoiseSource.FAILURE].random(out=uf[:n])
+            g[NoiseSource.VARIANCE].random(out=uv[:n])
+            g[NoiseSource.FLUCTUATION].standard_normal(out=nc[:n])
+            g[NoiseSource.JUMP].standard_normal(out=nm[:n])
+        else:  # each column from its own seed's streams, n draws at a time as a batch of one takes them
+            for j, gj in enumerate(per_seed):
+                uf[:n, j] = gj[NoiseSource.FAILURE].random(n)
+                uv[:n, j] = gj[NoiseSource.VARIANCE].random(n)
+                nc[:n, j] = gj[NoiseSource.FLUCTUATION].standard_normal(n)
+                nm[:n, j] = gj[NoiseSource.JUMP].standard_normal(n)
         forced, forced_jump, forced_state = t.schedule_rows(k0, n)
 
         # Transition outcomes for every step and origin at once; stepping then only selects (7), (10).
@@ -604,9 +620,11 @@ def simulate(
     n_realizations: int = 1,
     seed: int = 0,
     channel: str = "ground_speed",
+    seeds: Sequence[int] | None = None,
 ) -> ErrorTrace:
     """All of :func:`iter_simulate` in one :class:`ErrorTrace` (mind the memory: 6 arrays n x R)."""
-    chunks = list(iter_simulate(params, n_steps, n_realizations, seed, channel))
+    chunks = list(iter_simulate(params, n_steps, n_realizations, seed, channel, seeds=seeds))
+    n_realizations = len(seeds) if seeds is not None else n_realizations
     if not chunks:
         empty = np.zeros((0, n_realizations))
         return ErrorTrace(0, empty.astype(np.int8), empty, empty.astype(np.int8), empty, empty, empty, np.zeros(0, bool), np.zeros(0, bool))

@@ -400,6 +400,18 @@ def test_batch_of_one_equals_streaming_with_both_chains_and_schedule():
     assert_traces_equal(batch, stream_trace(params, 2500, seed=42))
 
 
+def test_a_batch_over_seeds_is_each_seeds_own_run():
+    params = make_params(schedule=SCHEDULE)
+    seeds = [42, 7, 1000003]
+    batch = simulate(params, 5000, seeds=seeds)  # 5000 steps: more than one chunk of 4096
+    assert batch.error.shape == (5000, 3)
+    for j, seed in enumerate(seeds):
+        one = simulate(params, 5000, 1, seed=seed)
+        for name in ("failure_indicator", "mean_jump", "variance_state", "variance", "fluctuation", "error"):
+            np.testing.assert_array_equal(getattr(batch, name)[:, j], getattr(one, name)[:, 0], err_msg=f"{name}, seed {seed}")
+    assert not np.array_equal(batch.error[:, 0], batch.error[:, 1])
+
+
 def test_streaming_step_index_counts_samples():
     model = SNSErrorModel(make_params(), seed=1)
     assert model.step_index == 0
