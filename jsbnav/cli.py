@@ -58,6 +58,8 @@ def _parser() -> argparse.ArgumentParser:
     sc.add_argument("run", type=Path, help="a run folder (samples.csv, summary.json, telemetry.tlog)")
     sc.add_argument("--alarms", type=Path, help="a CSV of alarm times (column time_s); default: the alarms in the run's telemetry log")
     sc.add_argument("--grace", type=float, default=0.0, metavar="S", help="an alarm up to S seconds after a failure ended still detects it")
+    sc.add_argument("--settle", type=float, default=0.0, metavar="S",
+                    help="an alarm up to S seconds after a failure ended (the recovery) is no false alarm, nor a detection")
     _monitor_parsers(sub)
     return p
 
@@ -83,9 +85,124 @@ def _monitor_parsers(sub) -> None:
     _monitor_options(mon, "the monitor")
     mon.add_argument("--alarms-out", type=Path, metavar="CSV", help="where the alarms go (default RUN/alarms-MONITOR.csv)")
     mon.add_argument("--grace", type=float, default=0.0, metavar="S", help="as for jsbnav score")
+    mon.add_argument("--settle", type=float, default=0.0, metavar="S", help="as for jsbnav score")
     mon.add_argument("--mavlink", metavar="URL", help="online: consume this link (e.g. tcpin:127.0.0.1:14550) and report alarms on it")
     mon.add_argument("--scenario", type=Path, help="online: the scenario being flown (the monitor's design model)")
     mon.add_argument("--idle-s", type=float, default=5.0, metavar="S", help="online: stop after S seconds without data (default 5)")
+
+
+    camp = sub.add_parser("campaign", help="many flights (seeds, or a grid over scenario keys) with every monitor scored")
+    camp.add_argument("scenario", type=Path)
+    camp.add_argument("--runs", type=_positive_int, required=True, metavar="N", help="flights per grid point: seeds S, S+1, ... S+N-1")
+    camp.add_argument("--seed", type=_seed, help="the first seed (default: the scenario's)")
+    camp.add_argument("--workers", type=_positive_int, metavar="W", help="local worker processes (default: one per core)")
+    camp.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed scheduler instead")
+    camp.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
+                      help="a scenario key and its values, e.g. sns.ground_speed.failure.jump_std_mps=0.5,1 (repeatable: the product)")
+    camp.add_argument("--model-only", action="store_true", help="no JSBSim: the error model alone on a true speed")
+    camp.add_argument("--true-speed", metavar="MPS|RUN", help="with --model-only: a constant true speed (m/s; default 50) "
+                                                               "or a run folder whose recorded true speed to use")
+    camp.add_argument("--monitors", default="chi2,cusum,imm", metavar="LIST", help="monitors to score (default chi2,cusum,imm)")
+    camp.add_argument("--threshold", action="append", default=[], metavar="MONITOR=X", help="a monitor's threshold (repeatable)")
+    camp.add_argument("--window-s", type=float, default=1.0, metavar="S", help="chi2: the window (default 1 s)")
+    camp.add_argument("--drift", type=float, default=0.5, metavar="K", help="cusum: the drift kappa (default 0.5)")
+    camp.add_argument("--mtbf", type=float, metavar="S", help="imm design: mean time between failures (default: the scenario's)")
+    camp.add_argument("--mttr", type=float, metavar="S", help="imm design: mean time to recover (with --mtbf)")
+    camp.add_argument("--jump-std", type=float, metavar="MPS", help="imm design: std of the jump of the mean")
+    camp.add_argument("--grace", type=float, default=0.0, metavar="S", help="as for jsbnav score")
+    camp.add_argument("--settle", type=float, default=0.0, metavar="S", help="as for jsbnav score")
+    camp.add_argument("--far", type=float, default=1.0, metavar="PER_H",
+                      help="compare the monitors at this false-alarm rate per flight hour (default 1)")
+    camp.add_argument("--out", type=_folder, help="results folder (default runs/campaign-NAME)")
+    camp.add_argument("--keep-runs", action="store_true", help="keep each flight's run folder under OUT/runs/")
+    camp.add_argument("--quiet", action="store_true", help="no progress bar, no closing lines")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text, 10)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def _campaign_config(args, monitors: list[str], thresholds: dict[str, float]):
+    from .campaign import DEFAULT_TRUE_SPEED_MPS, CampaignConfig, parse_grid
+    from .errors import ConfigError
+    from .monitor import MonitorSpec
+
+    speed, recorded = DEFAULT_TRUE_SPEED_MPS, None
+    if args.true_speed is not None:
+        if not args.model_only:
+            raise JsbnavError("--true-speed goes with --model-only (a flight has JSBSim's true speed)")
+        try:
+            speed = float(args.true_speed)
+        except ValueError:
+            recorded = Path(args.true_speed)
+    try:
+        specs = tuple(MonitorSpec(k, thresholds.get(k), window_s=args.window_s, drift=args.drift) for k in monitors)
+        return CampaignConfig(
+            scenario_path=args.scenario, runs=args.runs, monitors=specs, grid=parse_grid(args.grid), model_only=args.model_only,
+            true_speed_mps=speed, true_speed_from=recorded, design=tuple(_design(args).items()), grace_s=args.grace,
+            settle_s=args.settle, far_per_hour=args.far, first_seed=args.seed,
+        )
+    except ConfigError as exc:
+        raise JsbnavError(f"--{exc.field.replace('_', '-')} {exc.detail}") from None
+
+
+def _monitor_list(text: str) -> list[str]:
+    from .monitor import MONITORS
+
+    kinds = [k.strip() for k in text.split(",") if k.strip()]
+    bad = [k for k in kinds if k not in MONITORS]
+    if bad or not kinds or len(set(kinds)) != len(kinds):
+        raise JsbnavError(f"--monitors must list some of {', '.join(MONITORS)} once each, got {text!r}")
+    return kinds
+
+
+def _thresholds(items: list[str], kinds: list[str]) -> dict[str, float]:
+    out = {}
+    for item in items:
+        kind, sep, value = item.partition("=")
+        try:
+            out[kind] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or kind not in kinds:
+            raise JsbnavError(f"--threshold must be MONITOR=X with MONITOR one of {', '.join(kinds)}, got {item!r}")
+    return out
+
+
+def _cmd_campaign(args) -> int:
+    from .campaign import run_campaign
+
+    kinds = _monitor_list(args.monitors)
+    config = _campaign_config(args, kinds, _thresholds(args.threshold, kinds))
+    scenario = load_scenario(args.scenario)
+    out = args.out or Path("runs") / f"campaign-{scenario.name}"
+    if args.keep_runs:
+        config = __import__("dataclasses").replace(config, keep_runs_dir=out / "runs")
+    summary, files, _ = run_campaign(config, out, workers=args.workers, scheduler=args.scheduler, quiet=args.quiet)
+    failed = [f for p in summary["points"] for f in p["failed_runs"]]
+    if not args.quiet:
+        for p in summary["points"]:
+            print(f"{p['label']}: {p['runs']} flight(s), {p['flight_hours']:.3g} flight hours")
+            for kind, m in p["monitors"].items():
+                at = m["at_false_alarm_rate"]
+                print(f"  {kind:6s} Pd {_fmt(m['detection_probability'])}, {_fmt(m['false_alarms_per_flight_hour'])} FA/h, "
+                      f"delay mean {_fmt(m['delay_mean_s'])} s"
+                      + (f"; at <= {args.far:g} FA/h: Pd {_fmt(at['detection_probability'])}, delay {_fmt(at['delay_mean_s'])} s"
+                         if at else f"; no threshold swept reaches <= {args.far:g} FA/h"))
+        print(f"-> {files['table']}, {files['aggregate'].name}, " + ", ".join(f.name for k, f in files.items() if k.startswith("roc")))
+    for f in failed:
+        print(f"jsbnav: seed {f['seed']}: {f['error']}", file=sys.stderr)
+    return EXIT_ERROR if failed else 0
+
+
+def _fmt(value) -> str:
+    return "-" if value is None else f"{value:.3g}"
 
 
 def _monitor_spec(args):
@@ -120,7 +237,7 @@ def _cmd_monitor(args) -> int:
     out = args.alarms_out or args.run / f"alarms-{spec.kind}.csv"
     write_alarms(out, spec.kind, alarms)
     c = run.columns
-    result = score(c["time_s"], c["failure_indicator"], c["variance_state"], alarms, run.sample_period_s, args.grace)
+    result = score(c["time_s"], c["failure_indicator"], c["variance_state"], alarms, run.sample_period_s, args.grace, args.settle)
     print(json.dumps(result, indent=2))
     _score_line(result, f"{spec.kind}: ", f" -> {out}")
     return 0
@@ -244,7 +361,7 @@ def _cmd_score(args) -> int:
     run = load_run(args.run)
     cols = run.columns
     alarms = read_alarm_csv(args.alarms) if args.alarms else read_alarm_tlog(args.run / "telemetry.tlog", run.start_unix_s)
-    result = score(cols["time_s"], cols["failure_indicator"], cols["variance_state"], alarms, run.sample_period_s, args.grace)
+    result = score(cols["time_s"], cols["failure_indicator"], cols["variance_state"], alarms, run.sample_period_s, args.grace, args.settle)
     print(json.dumps(result, indent=2))
     _score_line(result)
     return 0
@@ -279,7 +396,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse has printed its usage line already
         return EXIT_USAGE if exc.code else 0
     handler = {"run": _cmd_run, "validate": _cmd_validate, "list": _cmd_list, "score": _cmd_score,
-               "monitor": _cmd_monitor}[args.command]
+               "monitor": _cmd_monitor, "campaign": _cmd_campaign}[args.command]
     try:  # SIGTERM before a run has taken over the signals (loading, checking) ends like Ctrl-C
         previous_sigterm = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread

@@ -551,15 +551,15 @@ class MonitorSpec:
         """Thresholds (statistic units) for a ROC curve, from lenient to strict."""
         if self.kind == "chi2":
             dof = self.window_samples(sample_period_s)
-            return np.array([chi2_threshold(dof, 10.0 ** -e) for e in np.arange(1.0, 12.01, 0.5)])
+            return np.array([chi2_threshold(dof, 10.0 ** -e) for e in np.arange(1.0, 14.01, 0.25)])
         if self.kind == "cusum":
-            return np.arange(2.0, 30.01, 1.0)
-        return np.arange(-2.0, 30.01, 1.0)  # log odds: P from 0.12 to 1 - 1e-13
+            return np.arange(2.0, 40.01, 0.5)
+        return np.arange(-2.0, 30.01, 0.5)  # log odds: P from 0.12 to 1 - 1e-13
 
 
 def statistic_alarms(spec: MonitorSpec, residual_mps: np.ndarray, model: ResidualModel, thresholds) -> tuple[np.ndarray, np.ndarray]:
     """(statistic, alarms) of a monitor on residuals (n,) or (n, R), for thresholds (statistic units;
-    an array of T gives alarms with a trailing axis T)."""
+    an array of T gives alarms with a trailing axis T; the CUSUM's statistic is then the last one's)."""
     r = np.asarray(residual_mps, dtype=float)
     if spec.kind == "imm":
         stat = gpb2(r, model).anomaly_log_odds
@@ -568,8 +568,19 @@ def statistic_alarms(spec: MonitorSpec, residual_mps: np.ndarray, model: Residua
     if spec.kind == "chi2":
         stat = chi2_statistic(z, spec.window_samples(model.sample_period_s))
         return stat, alarm_events(stat, thresholds)
-    g, alarms = cusum(z, spec.drift, thresholds)
-    return (g[..., 0] if np.ndim(thresholds) else g), alarms
+    if not np.ndim(thresholds):
+        return cusum(z, spec.drift, thresholds)
+    # Many thresholds: every one's alarms, but the statistic (restarted by its own alarms) only for
+    # the last: a statistic per threshold would be the largest array of a campaign by far.
+    h = np.asarray(thresholds, dtype=float)
+    flat = z.reshape(z.shape[0], -1)
+    c = _Cusum(spec.drift, h, flat.shape[1])
+    stat = np.empty(flat.shape)
+    alarms = np.empty(flat.shape + (h.size,), dtype=bool)
+    for k in range(flat.shape[0]):
+        g, alarms[k] = c.step(flat[k])
+        stat[k] = g[:, -1]
+    return stat.reshape(z.shape), alarms.reshape(z.shape + (h.size,))
 
 
 def run_monitor(spec: MonitorSpec, model: ResidualModel, time_s: Sequence[float], w_sns_mps: Sequence[float],

@@ -11,6 +11,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -24,7 +25,7 @@ from .receiver import ReceiverConfig
 from .stream import MESSAGES, MavlinkConfig
 from .tomltable import Table, load_toml
 
-__all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "DEFAULT_RECEIVER_RATE_HZ"]
+__all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]
 
 DEFAULT_RECEIVER_RATE_HZ = 10.0
 
@@ -150,11 +151,17 @@ def _maybe_stationary(matrix: np.ndarray) -> list[float] | None:
         return None  # reducible: no unique stationary distribution
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read, resolve and validate a scenario file; raises :class:`ScenarioError`."""
+def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """Read, resolve and validate a scenario file; raises :class:`ScenarioError`.
+
+    ``overrides`` set dotted keys before validation (:func:`override`): campaign grids and
+    regression suites vary a scenario this way, and a bad value is named like a bad file.
+    """
     path = Path(path)
     label = str(path)
     data = load_toml(path)
+    for key, value in (overrides or {}).items():
+        data = override(data, key, value, label)
 
     top = Table(data, "", label)
     meta = top.table("scenario") or Table({}, "scenario", label)
@@ -206,6 +213,34 @@ def load_scenario(path: str | Path) -> Scenario:
     mavlink = _mavlink(top.table("mavlink") or Table({}, "mavlink", label), rate)
     top.done()
     return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink)
+
+
+def override(data: dict[str, Any], key: str, value: Any, label: str) -> dict[str, Any]:
+    """A copy of the parsed file with dotted ``key`` set to ``value``; a whole-number part indexes
+    an array of tables (``sns.ground_speed.scheduled_failure.0.jump_mps``). Missing tables are made."""
+    import copy
+
+    out = copy.deepcopy(data)
+    parts = key.split(".")
+    if not key or any(not p for p in parts):
+        raise ScenarioError(f"{label}: {key!r} is not a dotted scenario key (e.g. sns.ground_speed.tau_s)")
+    node: Any = out
+    for i, part in enumerate(parts[:-1]):
+        where = ".".join(parts[: i + 1])
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ScenarioError(f"{label}: {key}: {'.'.join(parts[:i])} has {len(node)} entries, no entry {part}")
+            node = node[int(part)]
+        elif isinstance(node, dict):
+            node = node.setdefault(part, {})
+        else:
+            raise ScenarioError(f"{label}: {key}: {'.'.join(parts[:i])} is a value, not a table")
+        if not isinstance(node, (dict, list)):
+            raise ScenarioError(f"{label}: {key}: {where} is a value, not a table")
+    if isinstance(node, list):
+        raise ScenarioError(f"{label}: {key}: {'.'.join(parts[:-1])} is an array of tables: name an entry by its index")
+    node[parts[-1]] = value
+    return out
 
 
 def _receiver(t: Table) -> ReceiverConfig:

@@ -5,7 +5,10 @@ sample's time and ends at the first normal sample's time. An alarm *detects* an 
 falls in [onset, end + grace); the detection delay is the first such alarm's time minus the
 onset. The *time to alarm* is the first alarm at or after the onset, whenever it comes (a late
 alarm after a missed episode included): how long a user of the receiver would wait. Alarms that
-detect nothing are *false alarms*. Variance failures are scored the same way per variance state
+detect nothing are *false alarms*, except those in [end, end + settle): a change detector flags
+the recovery as readily as the onset, and with ``settle_s`` such an alarm counts as neither a
+detection nor a false alarm (so a monitor cannot earn a detection by the recovery, as it can
+with ``grace_s``, nor be charged a false alarm for seeing a real change). Variance failures are scored the same way per variance state
 s >= 1 (10): an episode is a stretch in state s (state 0 is the nominal one).
 
 Alarms come from a CSV with a ``time_s`` column, or from the run's telemetry log: a consumer
@@ -83,17 +86,18 @@ def _stats(values: list[float], prefix: str) -> dict[str, float | None]:
             f"{prefix}_max_s": max(values) if values else None}
 
 
-def _score_episodes(eps: Sequence[Episode], alarms: np.ndarray, grace_s: float) -> tuple[dict[str, Any], np.ndarray]:
+def _score_episodes(eps: Sequence[Episode], alarms: np.ndarray, grace_s: float, settle_s: float = 0.0) -> tuple[dict[str, Any], np.ndarray]:
     """The figures for one kind of episode, and which alarms (sorted) they account for."""
     onset = np.array([e.onset_s for e in eps], dtype=float)
-    close = np.array([e.end_s for e in eps], dtype=float) + grace_s
+    end = np.array([e.end_s for e in eps], dtype=float)
     first = np.searchsorted(alarms, onset, side="left")  # the first alarm at or after each onset
-    last = np.searchsorted(alarms, close, side="left")  # ... and the first at or after [onset, end + grace)
+    last = np.searchsorted(alarms, end + grace_s, side="left")  # ... and the first at or after [onset, end + grace)
+    excused = np.searchsorted(alarms, end + max(grace_s, settle_s), side="left")
     used = np.zeros(alarms.size, dtype=bool)
     if alarms.size and eps:  # mark every alarm inside a window: +1 at its first alarm, -1 after its last
         marks = np.zeros(alarms.size + 1, dtype=np.int64)
         np.add.at(marks, first, 1)
-        np.add.at(marks, last, -1)
+        np.add.at(marks, excused, -1)
         used = np.cumsum(marks)[:-1] > 0
     rows, delays, waits = [], [], []
     for e, i, j in zip(eps, first.tolist(), last.tolist()):
@@ -117,15 +121,16 @@ def _score_episodes(eps: Sequence[Episode], alarms: np.ndarray, grace_s: float) 
     }, used
 
 
-def score_truth(truth: GroundTruth, alarms: Sequence[float], grace_s: float = 0.0) -> dict[str, Any]:
+def score_truth(truth: GroundTruth, alarms: Sequence[float], grace_s: float = 0.0, settle_s: float = 0.0) -> dict[str, Any]:
     """The figures of the module docstring, as a dict (JSON-ready)."""
-    if grace_s < 0 or not math.isfinite(grace_s):
-        raise JsbnavError(f"grace must be a finite time >= 0 s, got {grace_s!r}")
+    for name, value in (("grace", grace_s), ("settle", settle_s)):
+        if not (math.isfinite(value) and value >= 0):
+            raise JsbnavError(f"{name} must be a finite time >= 0 s, got {value!r}")
     alarms = np.sort(np.asarray(alarms, dtype=float))
-    result, used = _score_episodes(truth.failures, alarms, grace_s)
+    result, used = _score_episodes(truth.failures, alarms, grace_s, settle_s)
     by_state = {}
     for s, eps in truth.variance_states.items():
-        by_state[str(s)], hits = _score_episodes(eps, alarms, grace_s)
+        by_state[str(s)], hits = _score_episodes(eps, alarms, grace_s, settle_s)
         used |= hits
     false_alarms = alarms[~used].tolist()
     first_onset = truth.failures[0].onset_s if truth.failures else None
@@ -133,6 +138,7 @@ def score_truth(truth: GroundTruth, alarms: Sequence[float], grace_s: float = 0.
         "flight_hours": truth.flight_hours,
         "alarms": int(alarms.size),
         "grace_s": grace_s,
+        "settle_s": settle_s,
         "failures": result,
         "variance_states": by_state,
         "false_alarms": len(false_alarms),
@@ -143,9 +149,9 @@ def score_truth(truth: GroundTruth, alarms: Sequence[float], grace_s: float = 0.
 
 
 def score(time_s: Sequence[float], failure: Sequence[int], variance_state: Sequence[int], alarms: Sequence[float],
-          sample_period_s: float, grace_s: float = 0.0) -> dict[str, Any]:
+          sample_period_s: float, grace_s: float = 0.0, settle_s: float = 0.0) -> dict[str, Any]:
     """Score ``alarms`` (simulated seconds) against one run's truth; see :func:`score_truth`."""
-    return score_truth(GroundTruth.from_samples(time_s, failure, variance_state, sample_period_s), alarms, grace_s)
+    return score_truth(GroundTruth.from_samples(time_s, failure, variance_state, sample_period_s), alarms, grace_s, settle_s)
 
 
 def read_alarm_csv(path: Path) -> list[float]:

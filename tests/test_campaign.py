@@ -1,0 +1,129 @@
+"""Campaigns: the same seeds give the same results on the pool and on a Dask cluster, the
+error-model-only mode gives a flight's own alarms, the outputs, and bad inputs."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from jsbnav.campaign import CampaignConfig, run_campaign
+from jsbnav.cli import main
+from jsbnav.monitor import MonitorSpec
+
+from .conftest import CRUISE_SCRIPT
+
+SCENARIO = f"""
+[scenario]
+name = "small"
+seed = 40
+
+[flight]
+script = "{CRUISE_SCRIPT}"
+duration_s = 120.0
+
+[sns.ground_speed]
+tau_s = 20.0
+[sns.ground_speed.variance]
+std_mps = [0.1, 0.25]
+mean_dwell_s = [200.0, 20.0]
+[sns.ground_speed.failure]
+mean_time_between_failures_s = 60.0
+mean_time_to_recover_s = 15.0
+jump_std_mps = 0.3
+
+[sns.reference_speed]
+tau_s = 5.0
+[sns.reference_speed.variance]
+std_mps = [0.05]
+"""
+
+MONITORS = (MonitorSpec("chi2"), MonitorSpec("cusum"), MonitorSpec("imm"))
+
+
+@pytest.fixture
+def scenario(tmp_path):
+    path = tmp_path / "small.toml"
+    path.write_text(SCENARIO)
+    return path
+
+
+def test_the_pool_and_a_dask_cluster_give_the_same_table_and_aggregate(scenario, tmp_path):
+    from distributed import LocalCluster
+
+    config = CampaignConfig(scenario, runs=12, monitors=MONITORS, model_only=True, settle_s=1.0,
+                            grid=(("sns.ground_speed.failure.jump_std_mps", (0.3, 1.0)),))
+    pool, _, pool_runs = run_campaign(config, tmp_path / "pool", workers=2, quiet=True)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        dask, _, dask_runs = run_campaign(config, tmp_path / "dask", scheduler=cluster.scheduler_address, quiet=True)
+    assert dask == pool
+    assert (tmp_path / "dask" / "campaign.csv").read_bytes() == (tmp_path / "pool" / "campaign.csv").read_bytes()
+    assert [(o.point, o.seed) for o in dask_runs] == [(o.point, o.seed) for o in pool_runs]
+    assert [o.seed for o in pool_runs] == list(range(40, 52)) * 2  # seed, seed + 1, ... at each grid point
+    a, b = pool["points"]
+    assert a["point"] == {"sns.ground_speed.failure.jump_std_mps": 0.3} and b["point"] == {"sns.ground_speed.failure.jump_std_mps": 1.0}
+    assert a["monitors"]["imm"]["episodes"] > 10 and a["flight_hours"] == pytest.approx(12 * 120.1 / 3600)
+    # Larger jumps are easier to see, for every monitor, at its default threshold.
+    for kind in ("chi2", "cusum", "imm"):
+        assert b["monitors"][kind]["detection_probability"] > a["monitors"][kind]["detection_probability"], kind
+
+
+def test_the_model_only_mode_gives_a_flights_own_alarms(scenario, tmp_path):
+    flown = CampaignConfig(scenario, runs=2, monitors=MONITORS, keep_runs_dir=tmp_path / "runs")
+    flight, _, flights = run_campaign(flown, tmp_path / "flown", workers=2, quiet=True)
+    assert [o.status for o in flights] == ["completed", "completed"]
+    recorded = CampaignConfig(scenario, runs=1, monitors=MONITORS, model_only=True, true_speed_from=tmp_path / "runs" / "small" / "seed40")
+    _, _, model_only = run_campaign(recorded, tmp_path / "model", workers=1, quiet=True)
+    assert model_only[0].alarms == flights[0].alarms and model_only[0].scores == flights[0].scores
+    assert any(flights[0].alarms[k] for k in ("chi2", "cusum", "imm"))
+    constant = CampaignConfig(scenario, runs=2, monitors=MONITORS, model_only=True)
+    _, _, synthetic = run_campaign(constant, tmp_path / "constant", workers=1, quiet=True)
+    # With a made-up true speed the residual differs in its last bits only: the same alarms.
+    assert [o.alarms for o in synthetic] == [o.alarms for o in flights]
+
+
+def test_jsbnav_campaign_writes_the_table_the_aggregate_and_a_roc_per_monitor(scenario, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["campaign", str(scenario), "--runs", "3", "--model-only", "--out", str(out), "--workers", "1",
+                 "--grid", "sns.ground_speed.tau_s=10,20", "--threshold", "imm=0.9", "--far", "5"]) == 0
+    text = capsys.readouterr().out
+    assert "sns.ground_speed.tau_s=10: 3 flight(s)" in text and "at <= 5 FA/h" in text
+    rows = list(csv.DictReader((out / "campaign.csv").open()))
+    assert len(rows) == 2 * 3 * 3 and {r["monitor"] for r in rows} == {"chi2", "cusum", "imm"}
+    summary = json.loads((out / "aggregate.json").read_text())
+    assert summary["points"][0]["monitors"]["imm"]["threshold"] == pytest.approx(2.1972245773362196)  # ln(0.9 / 0.1)
+    for kind in ("chi2", "cusum", "imm"):
+        assert (out / f"roc-{kind}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        roc = summary["points"][0]["monitors"][kind]["roc"]
+        assert roc[0]["false_alarms"] > roc[-1]["false_alarms"], kind  # from lenient to strict
+        assert sum(int(r["episodes"]) for r in rows if r["monitor"] == kind and r["point"] == "sns.ground_speed.tau_s=10") \
+            == summary["points"][0]["monitors"][kind]["episodes"]
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    (["--grid", "sns.ground_speed.tau_s=0"], "--grid sns.ground_speed.tau_s=0: "),
+    (["--grid", "sns.ground_speed.tua_s=1"], "did you mean sns.ground_speed.tau_s?"),
+    (["--grid", "nothing"], "expected KEY=V1,V2"),
+    (["--true-speed", "40"], "--true-speed goes with --model-only"),
+    (["--monitors", "chi2,glrt"], "--monitors must list some of chi2, cusum, imm"),
+    (["--threshold", "imm=2"], "posterior probability in (0, 1)"),
+    (["--mtbf", "10"], "go together"),
+    (["--scheduler", "tcp://127.0.0.1:9"], "cannot reach a Dask scheduler"),
+])
+def test_bad_campaign_inputs_are_one_line_and_exit_1(scenario, tmp_path, capsys, extra, fragment):
+    assert main(["campaign", str(scenario), "--runs", "1", "--out", str(tmp_path / "o"), *extra]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and fragment in err and "Traceback" not in err, err
+
+
+def test_a_campaign_needs_a_reference_speed_and_a_failure_model_for_imm(tmp_path, capsys):
+    no_ref = tmp_path / "noref.toml"
+    no_ref.write_text(SCENARIO.split("[sns.reference_speed]")[0])
+    assert main(["campaign", str(no_ref), "--runs", "1", "--model-only"]) == 1
+    assert "has no reference speed" in capsys.readouterr().err
+    no_fail = tmp_path / "nofail.toml"
+    no_fail.write_text(SCENARIO.replace("mean_time_between_failures_s = 60.0\nmean_time_to_recover_s = 15.0\n", ""))
+    assert main(["campaign", str(no_fail), "--runs", "1", "--model-only", "--monitors", "imm"]) == 1
+    assert "use --mtbf, --mttr, --jump-std" in capsys.readouterr().err
+    assert main(["campaign", str(no_fail), "--runs", "0"]) == 2
