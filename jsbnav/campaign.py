@@ -76,8 +76,6 @@ class CampaignConfig:
     def __post_init__(self):
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
             raise ConfigError("runs", f"must be an integer >= 1, got {self.runs!r}")
-        if not self.monitors:
-            raise ConfigError("monitor", "needs at least one monitor")
         if not (math.isfinite(self.true_speed_mps) and self.true_speed_mps >= 0):
             raise ConfigError("true_speed_mps", f"must be a finite speed >= 0, got {self.true_speed_mps!r}")
         for name in ("grace_s", "settle_s"):
@@ -96,7 +94,7 @@ class Task:
     scenario: Scenario
     seeds: tuple[int, ...]
     monitors: tuple[MonitorSpec, ...]
-    model: ResidualModel
+    model: ResidualModel | None  # None: no monitors (a regression case that checks the flight only)
     model_only: bool
     true_speed_mps: float
     recorded_speed_mps: tuple[float, ...] | None
@@ -118,6 +116,7 @@ class RunOutcome:
     roc: dict[str, dict[str, list[float]]] = field(default_factory=dict)  # monitor -> thresholds, detected, ...
     thresholds: dict[str, float] = field(default_factory=dict)  # monitor -> the threshold its scores are at
     series: dict[str, list[float]] | None = None
+    wall_s: float = 0.0  # this flight's share of its task's time in the worker
 
 
 # -- planning ----------------------------------------------------------------------------------
@@ -222,15 +221,15 @@ def plan(config: CampaignConfig) -> list[Task]:
             raise JsbnavError(f"--grid {given}: {exc}") from None
         # Campaign flights stream nothing and log nothing: the table and the monitors are the output.
         scenario = dataclasses.replace(scenario, mavlink=dataclasses.replace(scenario.mavlink, outputs=(), tlog=False))
-        model = _design_model(scenario, config, label)
+        model = _design_model(scenario, config, label) if config.monitors else None
         if config.model_only:
             size = model_only_block(len(seeds))
             blocks = [tuple(seeds[i:i + size]) for i in range(0, len(seeds), size)]
         else:
             blocks = [(s,) for s in seeds]
         keep = None
-        if config.keep_runs_dir is not None and not config.model_only:
-            keep = str(config.keep_runs_dir / ("-".join(f"{k}={v}" for k, v in point) or scenario.name))
+        if config.keep_runs_dir is not None and not config.model_only:  # OUT/seedN, or OUT/POINT/seedN for a grid
+            keep = str(config.keep_runs_dir / safe_name(_point_label(point)) if len(points) > 1 else config.keep_runs_dir)
         for block in blocks:
             tasks.append(Task(len(tasks), point, scenario, block, config.monitors, model, config.model_only,
                               config.true_speed_mps, recorded, config.grace_s, config.settle_s, keep))
@@ -252,14 +251,16 @@ def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | Non
         n = true.size
         time_s = np.arange(n) / scenario.flight.receiver_rate_hz  # t = k / rate, as the flight samples it
         gnss = simulate(scenario.sns[GROUND_SPEED.name], n, seeds=task.seeds, channel=GROUND_SPEED.name)
-        ref = simulate(scenario.sns[REFERENCE_SPEED.name], n, seeds=task.seeds, channel=REFERENCE_SPEED.name)
+        ref = None
+        if REFERENCE_SPEED.name in scenario.sns:
+            ref = simulate(scenario.sns[REFERENCE_SPEED.name], n, seeds=task.seeds, channel=REFERENCE_SPEED.name)
         for j, seed in enumerate(task.seeds):
-            yield seed, "completed", {
-                "time_s": time_s, "true_ground_speed_mps": true,
-                "measured_ground_speed_mps": true + gnss.error[:, j],  # W_m = W + eps (5)
-                "measured_reference_speed_mps": true + ref.error[:, j],
-                "failure_indicator": gnss.failure_indicator[:, j], "variance_state": gnss.variance_state[:, j],
-            }
+            cols = {"time_s": time_s, "true_ground_speed_mps": true,
+                    GROUND_SPEED.measured_column: true + gnss.error[:, j],  # W_m = W + eps (5)
+                    "failure_indicator": gnss.failure_indicator[:, j], "variance_state": gnss.variance_state[:, j]}
+            if ref is not None:
+                cols[REFERENCE_SPEED.measured_column] = true + ref.error[:, j]
+            yield seed, "completed", cols
         return
     from .records import read_samples
     from .runner import run_scenario
@@ -282,7 +283,7 @@ def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | Non
                 shutil.rmtree(scratch, ignore_errors=True)
         yield seed, "completed", {name: np.array(cols[name]) for name in (
             "time_s", "true_ground_speed_mps", GROUND_SPEED.measured_column, REFERENCE_SPEED.measured_column,
-            "failure_indicator", "variance_state")}
+            "failure_indicator", "variance_state") if name in cols}
 
 
 def _roc_counts(truth: GroundTruth, time_s: np.ndarray, alarms: np.ndarray, grace_s: float, settle_s: float) -> dict[str, list[float]]:
@@ -301,11 +302,14 @@ def _roc_counts(truth: GroundTruth, time_s: np.ndarray, alarms: np.ndarray, grac
 
 def run_task(task: Task) -> list[RunOutcome]:
     """Fly (or simulate) the task's flights and score every monitor on each; runs in a worker."""
-    period = task.model.sample_period_s
+    started = time.perf_counter()
+    period = task.scenario.ground_speed.sample_period_s
     flights = list(_flights(task))
     outcomes = []
     done = [(seed, cols) for seed, status, cols in flights if cols is not None]
-    residual = np.column_stack([c[GROUND_SPEED.measured_column] - c[REFERENCE_SPEED.measured_column] for _, c in done]) if done else None
+    residual = None
+    if done and task.monitors:
+        residual = np.column_stack([c[GROUND_SPEED.measured_column] - c[REFERENCE_SPEED.measured_column] for _, c in done])
     per_monitor, thresholds_used = {}, {}
     for spec in task.monitors:
         if residual is None:
@@ -335,6 +339,8 @@ def run_task(task: Task) -> list[RunOutcome]:
         if task.keep_series:
             outcome.series = {"time_s": time_s.tolist(), "true_ground_speed_mps": cols["true_ground_speed_mps"].tolist()}
         j += 1
+    for outcome in outcomes:
+        outcome.wall_s = (time.perf_counter() - started) / len(outcomes)
     return outcomes
 
 
@@ -402,6 +408,11 @@ def _on_dask(tasks, scheduler, results, bar) -> None:
 
 
 # -- aggregate ---------------------------------------------------------------------------------
+
+def safe_name(text: str) -> str:
+    """``text`` as a folder name."""
+    return "".join(c if c.isalnum() or c in "-_.=" else "_" for c in text)[:120] or "point"
+
 
 def _point_label(point) -> str:
     return " ".join(f"{k}={v}" for k, v in point) or "all"

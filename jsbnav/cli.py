@@ -118,6 +118,36 @@ def _monitor_parsers(sub) -> None:
     camp.add_argument("--quiet", action="store_true", help="no progress bar, no closing lines")
 
 
+    reg = sub.add_parser("regress", help="fly a regression suite and check its expectations; JUnit XML report")
+    reg.add_argument("suite", type=Path, help="a suite file (TOML)")
+    reg.add_argument("--junit", type=Path, metavar="XML", help="the report (default OUT/junit.xml)")
+    reg.add_argument("--out", type=_folder, help="where the flights' run folders go (default runs/regress-NAME)")
+    reg.add_argument("--workers", type=_positive_int, metavar="W", help="local worker processes (default: one per core)")
+    reg.add_argument("--quiet", action="store_true", help="print only failures and the closing line")
+
+
+def _cmd_regress(args) -> int:
+    import time
+
+    from .regress import load_suite, run_suite, write_junit
+
+    suite = load_suite(args.suite)
+    out = args.out or Path("runs") / f"regress-{suite.name}"
+    junit = args.junit or out / "junit.xml"
+    started = time.perf_counter()
+    checks = run_suite(suite, out, workers=args.workers, quiet=args.quiet)
+    write_junit(junit, suite, checks, time.perf_counter() - started)
+    bad = [c for c in checks if c.outcome != "passed"]
+    for c in checks:
+        if c.outcome != "passed" or not args.quiet:
+            word = {"passed": "PASS", "failed": "FAIL", "error": "ERROR"}[c.outcome]
+            print(f"{word:5s} {c.case}: {c.expectation.text}" + (f": {c.message}" if c.outcome != "passed" else ""))
+    print(f"{suite.name}: {len(checks) - len(bad)}/{len(checks)} expectations met"
+          + (f", {sum(c.outcome == 'failed' for c in bad)} failed, {sum(c.outcome == 'error' for c in bad)} error(s)" if bad else "")
+          + f" -> {junit}")
+    return EXIT_ERROR if bad else 0
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text, 10)
@@ -396,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse has printed its usage line already
         return EXIT_USAGE if exc.code else 0
     handler = {"run": _cmd_run, "validate": _cmd_validate, "list": _cmd_list, "score": _cmd_score,
-               "monitor": _cmd_monitor, "campaign": _cmd_campaign}[args.command]
+               "monitor": _cmd_monitor, "campaign": _cmd_campaign, "regress": _cmd_regress}[args.command]
     try:  # SIGTERM before a run has taken over the signals (loading, checking) ends like Ctrl-C
         previous_sigterm = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread

@@ -6,7 +6,7 @@ to the CLI is a bug and is reported as one.
 
 from __future__ import annotations
 
-__all__ = ["JsbnavError", "ConfigError", "ScenarioError", "FlightError", "RunInterrupted"]
+__all__ = ["JsbnavError", "ConfigError", "ScenarioError", "SuiteError", "FlightError", "RunInterrupted"]
 
 
 class JsbnavError(Exception):
@@ -29,6 +29,10 @@ class ConfigError(JsbnavError, ValueError):
 
 class ScenarioError(JsbnavError):
     """A scenario file cannot be read, parsed or validated; the message names file and key."""
+
+
+class SuiteError(JsbnavError):
+    """A regression suite file cannot be read, parsed or validated; the message names file and key."""
 
 
 class FlightError(JsbnavError):

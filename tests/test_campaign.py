@@ -73,7 +73,7 @@ def test_the_model_only_mode_gives_a_flights_own_alarms(scenario, tmp_path):
     flown = CampaignConfig(scenario, runs=2, monitors=MONITORS, keep_runs_dir=tmp_path / "runs")
     flight, _, flights = run_campaign(flown, tmp_path / "flown", workers=2, quiet=True)
     assert [o.status for o in flights] == ["completed", "completed"]
-    recorded = CampaignConfig(scenario, runs=1, monitors=MONITORS, model_only=True, true_speed_from=tmp_path / "runs" / "small" / "seed40")
+    recorded = CampaignConfig(scenario, runs=1, monitors=MONITORS, model_only=True, true_speed_from=tmp_path / "runs" / "seed40")
     _, _, model_only = run_campaign(recorded, tmp_path / "model", workers=1, quiet=True)
     assert model_only[0].alarms == flights[0].alarms and model_only[0].scores == flights[0].scores
     assert any(flights[0].alarms[k] for k in ("chi2", "cusum", "imm"))
