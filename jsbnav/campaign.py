@@ -43,18 +43,20 @@ from .monitor import MonitorSpec, ResidualModel, statistic_alarms
 from .scenario import Scenario, load_scenario
 from .score import GroundTruth, score_truth
 
-__all__ = ["CampaignConfig", "Task", "RunOutcome", "parse_grid", "plan", "run_task", "run_campaign", "aggregate",
+__all__ = ["CampaignConfig", "Task", "RunOutcome", "parse_grid", "plan", "run_task", "run_campaign", "aggregate", "safe_name",
            "write_outputs", "TABLE_COLUMNS", "DEFAULT_TRUE_SPEED_MPS"]
 
 DEFAULT_TRUE_SPEED_MPS = 50.0  # about a c172 in cruise
-MODEL_ONLY_BLOCK = 64  # at most this many flights per task in the error-model-only mode (vectorised across them)
-MODEL_ONLY_TASKS = 8  # ... and at least this many tasks when there are flights enough, to share among workers
+MODEL_ONLY_BLOCK = (16, 64)  # flights per task in the error-model-only mode, at least and at most: the
+MODEL_ONLY_TASKS = 8  # filters step in Python, so a task costs per sample more than per flight; and at
+                      # least this many tasks when there are flights enough, to share among workers
 
 
 def model_only_block(runs: int) -> int:
     """Flights per task: a function of the number of runs only, never of the workers, so that the
     pool and a Dask cluster of any size run the very same tasks."""
-    return max(1, min(MODEL_ONLY_BLOCK, math.ceil(runs / MODEL_ONLY_TASKS)))
+    low, high = MODEL_ONLY_BLOCK
+    return max(1, min(runs, high, max(low, math.ceil(runs / MODEL_ONLY_TASKS))))
 
 
 @dataclass(frozen=True)
@@ -289,8 +291,10 @@ def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | Non
 def _roc_counts(truth: GroundTruth, time_s: np.ndarray, alarms: np.ndarray, grace_s: float, settle_s: float) -> dict[str, list[float]]:
     """Per threshold (alarms' last axis): failures detected, false alarms, the sums of the delays and of their squares."""
     detected, false_alarms, delay_sum, delay_sq = [], [], [], []
+    which, sample = np.nonzero(alarms.T)  # by threshold, then by time: each threshold's alarms in one slice
+    bounds = np.searchsorted(which, np.arange(alarms.shape[-1] + 1))
     for j in range(alarms.shape[-1]):
-        s = score_truth(truth, time_s[alarms[:, j]], grace_s, settle_s)
+        s = score_truth(truth, time_s[sample[bounds[j]:bounds[j + 1]]], grace_s, settle_s)
         f = s["failures"]
         delays = [e["delay_s"] for e in f["per_episode"] if e["delay_s"] is not None]
         detected.append(f["detected"])
@@ -373,8 +377,11 @@ def _on_pool(tasks, workers, results, bar) -> None:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     workers = workers or os.cpu_count() or 1
-    # spawn: a fresh interpreter per worker, nothing inherited from this one's threads or JSBSim
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
+    # forkserver: workers fork from a clean server process that has imported jsbnav once (fast to
+    # start), never from this one, whose threads (the progress bar's) a fork would not carry.
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(["jsbnav.campaign", "jsbnav.runner"])
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context) as pool:
         futures = {pool.submit(run_task, t): t.index for t in tasks}
         try:
             for future in as_completed(futures):

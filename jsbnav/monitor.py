@@ -347,11 +347,11 @@ class ImmTrace:
     jump_estimate_mps: np.ndarray  # E[m | lambda = 1, data] (0 where P(lambda = 1) is 0)
 
 
-def _logsumexp(a: np.ndarray, axis) -> np.ndarray:
-    top = np.max(a, axis=axis, keepdims=True)
-    top = np.where(np.isfinite(top), top, 0.0)
+def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
+    """ln sum exp(a) along ``axis``; -inf where every term is -inf."""
+    top = np.maximum(a.max(axis=axis, keepdims=True), -1e300)  # finite even when all terms are -inf
     with np.errstate(divide="ignore"):
-        return np.log(np.sum(np.exp(a - top), axis=axis)) + np.squeeze(top, axis=axis)
+        return np.log(np.exp(a - top).sum(axis=axis)) + np.squeeze(top, axis=axis)
 
 
 class Gpb2Filter:

@@ -26,7 +26,7 @@ def test_run_with_seed_and_out(tmp_path, write_scenario, capsys):
 def test_validate_and_list(capsys):
     assert main(["validate", *map(str, sorted(SCENARIOS.glob("*.toml")))]) == 0
     out = capsys.readouterr().out
-    assert out.count("ok: ") == 3
+    assert out.count("ok: ") == len(list(SCENARIOS.glob("*.toml"))) == 5
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "cruise_mean_jump.toml" in out and "c172x" in out and "INVALID" not in out

@@ -190,7 +190,7 @@ def test_the_live_monitor_reports_alarms_that_jsbnav_score_finds_in_the_telemetr
     try:
         assert proc.stdout.readline().startswith("listening on"), proc.stderr.read()
         scenario = load_scenario(path).with_mavlink([f"tcp:127.0.0.1:{port}"])
-        result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=8.0, warn=lambda line: None)
+        result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=16.0, warn=lambda line: None)
         out, err = proc.communicate(timeout=30)
     finally:
         proc.kill()
