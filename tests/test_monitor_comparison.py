@@ -15,9 +15,9 @@ than the CUSUM (by five standard errors), no fewer than the chi-square test (it 
 is one standard error: not a significant lead), and finds them at the onset (mean delay within a
 second, three standard errors included). The baselines' mean delays are dominated by a few late
 detections inside long failures; their difference from the model-matched detector's is within
-about one standard error, so nothing is asserted about which is faster. Most of the failures no
-monitor finds are jumps smaller than the innovation's std (about 0.02 m/s): N(0, 0.1^2) jumps
-are below 0.04 m/s a third of the time.
+about one standard error, so nothing is asserted about which is faster. The failures no monitor
+finds are the small jumps: the nominal filter's innovation has a std of 0.014 m/s, and N(0, 0.1^2)
+jumps are below four of those (0.056 m/s) 42% of the time.
 """
 
 from __future__ import annotations
