@@ -196,13 +196,8 @@ def _recorded_speed(path: Path) -> tuple[float, ...]:
 def _design_model(scenario: Scenario, config: CampaignConfig, label: str) -> ResidualModel:
     from .monitoring import model_for
 
-    model = model_for(scenario.ground_speed, scenario.sns.get(REFERENCE_SPEED.name), label=label, **dict(config.design))
-    if any(m.kind == "imm" for m in config.monitors):
-        try:
-            model.check_failure_model()
-        except ConfigError as exc:
-            raise JsbnavError(f"{label}sns.ground_speed.{exc.field} {exc.detail}: use --mtbf, --mttr, --jump-std") from None
-    return model
+    return model_for(scenario.ground_speed, scenario.sns.get(REFERENCE_SPEED.name), kinds=[m.kind for m in config.monitors],
+                     label=label, **dict(config.design))
 
 
 def plan(config: CampaignConfig) -> list[Task]:

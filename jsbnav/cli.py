@@ -66,30 +66,28 @@ def _parser() -> argparse.ArgumentParser:
 
 # -- issue 6: monitors, campaigns, regression suites (kept apart from the commands above) ---------
 
-def _monitor_options(p: argparse.ArgumentParser, kinds_help: str) -> None:
+def _monitor_parsers(sub) -> None:
     from .monitor import MONITORS
 
-    p.add_argument("--monitor", required=True, help=f"{kinds_help} ({', '.join(MONITORS)})")
-    p.add_argument("--threshold", type=float, metavar="X",
-                   help="chi2: on the window sum of z^2; cusum: h; imm: the posterior probability of an anomaly (default: each monitor's)")
-    p.add_argument("--window-s", type=float, default=1.0, metavar="S", help="chi2: the window (default 1 s)")
-    p.add_argument("--drift", type=float, default=0.5, metavar="K", help="cusum: the drift kappa (default 0.5)")
-    p.add_argument("--mtbf", type=float, metavar="S", help="imm design: mean time between failures (default: the scenario's)")
-    p.add_argument("--mttr", type=float, metavar="S", help="imm design: mean time to recover (with --mtbf)")
-    p.add_argument("--jump-std", type=float, metavar="MPS", help="imm design: std of the jump of the mean (default: the scenario's)")
+    def design(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--window-s", type=float, default=1.0, metavar="S", help="chi2: the window (default 1 s)")
+        p.add_argument("--drift", type=float, default=0.5, metavar="K", help="cusum: the drift kappa (default 0.5)")
+        p.add_argument("--mtbf", type=float, metavar="S", help="imm design: mean time between failures (default: the scenario's)")
+        p.add_argument("--mttr", type=float, metavar="S", help="imm design: mean time to recover (with --mtbf)")
+        p.add_argument("--jump-std", type=float, metavar="MPS", help="imm design: std of the jump of the mean (default: the scenario's)")
+        p.add_argument("--grace", type=float, default=0.0, metavar="S", help="as for jsbnav score")
+        p.add_argument("--settle", type=float, default=0.0, metavar="S", help="as for jsbnav score")
 
-
-def _monitor_parsers(sub) -> None:
     mon = sub.add_parser("monitor", help="run an integrity monitor on a run folder, or live on a MAVLink link")
     mon.add_argument("run", nargs="?", type=Path, help="a run folder (offline); or give --mavlink")
-    _monitor_options(mon, "the monitor")
+    mon.add_argument("--monitor", required=True, choices=MONITORS)
+    mon.add_argument("--threshold", type=float, metavar="X",
+                     help="chi2: on the window sum of z^2; cusum: h; imm: the posterior probability of an anomaly (default: each monitor's)")
+    design(mon)
     mon.add_argument("--alarms-out", type=Path, metavar="CSV", help="where the alarms go (default RUN/alarms-MONITOR.csv)")
-    mon.add_argument("--grace", type=float, default=0.0, metavar="S", help="as for jsbnav score")
-    mon.add_argument("--settle", type=float, default=0.0, metavar="S", help="as for jsbnav score")
     mon.add_argument("--mavlink", metavar="URL", help="online: consume this link (e.g. tcpin:127.0.0.1:14550) and report alarms on it")
     mon.add_argument("--scenario", type=Path, help="online: the scenario being flown (the monitor's design model)")
     mon.add_argument("--idle-s", type=float, default=5.0, metavar="S", help="online: stop after S seconds without data (default 5)")
-
 
     camp = sub.add_parser("campaign", help="many flights (seeds, or a grid over scenario keys) with every monitor scored")
     camp.add_argument("scenario", type=Path)
@@ -102,21 +100,14 @@ def _monitor_parsers(sub) -> None:
     camp.add_argument("--model-only", action="store_true", help="no JSBSim: the error model alone on a true speed")
     camp.add_argument("--true-speed", metavar="MPS|RUN", help="with --model-only: a constant true speed (m/s; default 50) "
                                                                "or a run folder whose recorded true speed to use")
-    camp.add_argument("--monitors", default="chi2,cusum,imm", metavar="LIST", help="monitors to score (default chi2,cusum,imm)")
+    camp.add_argument("--monitors", default=",".join(MONITORS), metavar="LIST", help="monitors to score (default chi2,cusum,imm)")
     camp.add_argument("--threshold", action="append", default=[], metavar="MONITOR=X", help="a monitor's threshold (repeatable)")
-    camp.add_argument("--window-s", type=float, default=1.0, metavar="S", help="chi2: the window (default 1 s)")
-    camp.add_argument("--drift", type=float, default=0.5, metavar="K", help="cusum: the drift kappa (default 0.5)")
-    camp.add_argument("--mtbf", type=float, metavar="S", help="imm design: mean time between failures (default: the scenario's)")
-    camp.add_argument("--mttr", type=float, metavar="S", help="imm design: mean time to recover (with --mtbf)")
-    camp.add_argument("--jump-std", type=float, metavar="MPS", help="imm design: std of the jump of the mean")
-    camp.add_argument("--grace", type=float, default=0.0, metavar="S", help="as for jsbnav score")
-    camp.add_argument("--settle", type=float, default=0.0, metavar="S", help="as for jsbnav score")
+    design(camp)
     camp.add_argument("--far", type=float, default=1.0, metavar="PER_H",
                       help="compare the monitors at this false-alarm rate per flight hour (default 1)")
     camp.add_argument("--out", type=_folder, help="results folder (default runs/campaign-NAME)")
     camp.add_argument("--keep-runs", action="store_true", help="keep each flight's run folder under OUT/runs/")
     camp.add_argument("--quiet", action="store_true", help="no progress bar, no closing lines")
-
 
     reg = sub.add_parser("regress", help="fly a regression suite and check its expectations; JUnit XML report")
     reg.add_argument("suite", type=Path, help="a suite file (TOML)")
@@ -124,6 +115,143 @@ def _monitor_parsers(sub) -> None:
     reg.add_argument("--out", type=_folder, help="where the flights' run folders go (default runs/regress-NAME)")
     reg.add_argument("--workers", type=_positive_int, metavar="W", help="local worker processes (default: one per core)")
     reg.add_argument("--quiet", action="store_true", help="print only failures and the closing line")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text, 10)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def _design(args) -> dict:
+    return {"mtbf_s": args.mtbf, "mttr_s": args.mttr, "jump_std_mps": args.jump_std}
+
+
+def _spec(kind: str, threshold: float | None, args):
+    from .errors import ConfigError
+    from .monitor import MonitorSpec
+
+    try:
+        return MonitorSpec(kind, threshold, window_s=args.window_s, drift=args.drift)
+    except ConfigError as exc:
+        raise JsbnavError(f"--{exc.field.replace('_', '-')} {exc.detail}") from None
+
+
+def _score_line(result, prefix: str = "", suffix: str = "") -> None:
+    f = result["failures"]
+    print(
+        f"{prefix}{f['detected']}/{f['episodes']} failures detected, {f['missed']} missed, "
+        f"{result['false_alarms']} false alarm(s) ({result['false_alarms_per_flight_hour']:.3g} per flight hour){suffix}",
+        file=sys.stderr,
+    )
+
+
+def _cmd_monitor(args) -> int:
+    import json
+
+    if (args.run is None) == (args.mavlink is None):
+        print("jsbnav monitor: give a run folder or --mavlink URL (one of them)", file=sys.stderr)
+        return EXIT_USAGE
+    spec = _spec(args.monitor, args.threshold, args)
+    if args.mavlink is not None:
+        return _monitor_online(args, spec)
+    from .monitoring import load_run, monitor_run, write_alarms
+    from .score import score
+
+    run = load_run(args.run)
+    alarms, _, _ = monitor_run(run, spec, **_design(args))
+    out = args.alarms_out or args.run / f"alarms-{spec.kind}.csv"
+    write_alarms(out, spec.kind, alarms)
+    c = run.columns
+    result = score(c["time_s"], c["failure_indicator"], c["variance_state"], alarms, run.sample_period_s, args.grace, args.settle)
+    print(json.dumps(result, indent=2))
+    _score_line(result, f"{spec.kind}: ", f" -> {out}")
+    return 0
+
+
+def _monitor_online(args, spec) -> int:
+    from .monitoring import online_model, serve
+    from .stream import parse_utc
+
+    if args.scenario is None:
+        raise JsbnavError("jsbnav monitor --mavlink needs --scenario FILE: the scenario being flown is the monitor's design model")
+    scenario = load_scenario(args.scenario)
+    model = online_model(scenario, spec, f"{args.scenario}: ", **_design(args))
+    stats = serve(args.mavlink, spec, model, start_unix_s=parse_utc(scenario.mavlink.start_time_utc), idle_s=args.idle_s,
+                  report=lambda line: print(f"jsbnav: {line}", file=sys.stderr, flush=True),
+                  ready=lambda: print(f"listening on {args.mavlink}", flush=True))
+    print(f"{spec.kind}: {stats.pairs} samples monitored, {len(stats.alarms)} alarm(s) reported"
+          + (f", {stats.gaps} gap(s) in the samples" if stats.gaps else ""), flush=True)
+    return 0
+
+
+def _campaign_config(args):
+    import dataclasses
+
+    from .campaign import DEFAULT_TRUE_SPEED_MPS, CampaignConfig, parse_grid
+    from .errors import ConfigError
+    from .monitor import MONITORS
+
+    kinds = [k.strip() for k in args.monitors.split(",") if k.strip()]
+    if not kinds or any(k not in MONITORS for k in kinds) or len(set(kinds)) != len(kinds):
+        raise JsbnavError(f"--monitors must list some of {', '.join(MONITORS)} once each, got {args.monitors!r}")
+    thresholds = {}
+    for item in args.threshold:
+        kind, sep, value = item.partition("=")
+        try:
+            thresholds[kind] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or kind not in kinds:
+            raise JsbnavError(f"--threshold must be MONITOR=X with MONITOR one of {', '.join(kinds)}, got {item!r}")
+    speed, recorded = DEFAULT_TRUE_SPEED_MPS, None
+    if args.true_speed is not None:
+        if not args.model_only:
+            raise JsbnavError("--true-speed goes with --model-only (a flight has JSBSim's true speed)")
+        try:
+            speed = float(args.true_speed)
+        except ValueError:
+            recorded = Path(args.true_speed)
+    out = args.out or Path("runs") / f"campaign-{load_scenario(args.scenario).name}"
+    try:
+        config = CampaignConfig(
+            scenario_path=args.scenario, runs=args.runs, monitors=tuple(_spec(k, thresholds.get(k), args) for k in kinds),
+            grid=parse_grid(args.grid), model_only=args.model_only, true_speed_mps=speed, true_speed_from=recorded,
+            design=tuple(_design(args).items()), grace_s=args.grace, settle_s=args.settle, far_per_hour=args.far,
+            first_seed=args.seed,
+        )
+    except ConfigError as exc:
+        raise JsbnavError(f"--{exc.field.replace('_', '-')} {exc.detail}") from None
+    return (dataclasses.replace(config, keep_runs_dir=out / "runs") if args.keep_runs else config), out
+
+
+def _cmd_campaign(args) -> int:
+    from .campaign import run_campaign
+
+    config, out = _campaign_config(args)
+    summary, files, _ = run_campaign(config, out, workers=args.workers, scheduler=args.scheduler, quiet=args.quiet)
+
+    def fmt(value) -> str:
+        return "-" if value is None else f"{value:.3g}"
+
+    if not args.quiet:
+        for p in summary["points"]:
+            print(f"{p['label']}: {p['runs']} flight(s), {p['flight_hours']:.3g} flight hours")
+            for kind, m in p["monitors"].items():
+                at = m["at_false_alarm_rate"]
+                print(f"  {kind:6s} Pd {fmt(m['detection_probability'])}, {fmt(m['false_alarms_per_flight_hour'])} FA/h, "
+                      f"delay mean {fmt(m['delay_mean_s'])} s"
+                      + (f"; at <= {args.far:g} FA/h: Pd {fmt(at['detection_probability'])}, delay {fmt(at['delay_mean_s'])} s"
+                         if at else f"; no threshold swept reaches <= {args.far:g} FA/h"))
+        print(f"-> {files['table']}, {files['aggregate'].name}, " + ", ".join(f.name for k, f in files.items() if k.startswith("roc")))
+    failed = [f for p in summary["points"] for f in p["failed_runs"]]
+    for f in failed:
+        print(f"jsbnav: seed {f['seed']}: {f['error']}", file=sys.stderr)
+    return EXIT_ERROR if failed else 0
 
 
 def _cmd_regress(args) -> int:
@@ -146,166 +274,6 @@ def _cmd_regress(args) -> int:
           + (f", {sum(c.outcome == 'failed' for c in bad)} failed, {sum(c.outcome == 'error' for c in bad)} error(s)" if bad else "")
           + f" -> {junit}")
     return EXIT_ERROR if bad else 0
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text, 10)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
-    return value
-
-
-def _campaign_config(args, monitors: list[str], thresholds: dict[str, float]):
-    from .campaign import DEFAULT_TRUE_SPEED_MPS, CampaignConfig, parse_grid
-    from .errors import ConfigError
-    from .monitor import MonitorSpec
-
-    speed, recorded = DEFAULT_TRUE_SPEED_MPS, None
-    if args.true_speed is not None:
-        if not args.model_only:
-            raise JsbnavError("--true-speed goes with --model-only (a flight has JSBSim's true speed)")
-        try:
-            speed = float(args.true_speed)
-        except ValueError:
-            recorded = Path(args.true_speed)
-    try:
-        specs = tuple(MonitorSpec(k, thresholds.get(k), window_s=args.window_s, drift=args.drift) for k in monitors)
-        return CampaignConfig(
-            scenario_path=args.scenario, runs=args.runs, monitors=specs, grid=parse_grid(args.grid), model_only=args.model_only,
-            true_speed_mps=speed, true_speed_from=recorded, design=tuple(_design(args).items()), grace_s=args.grace,
-            settle_s=args.settle, far_per_hour=args.far, first_seed=args.seed,
-        )
-    except ConfigError as exc:
-        raise JsbnavError(f"--{exc.field.replace('_', '-')} {exc.detail}") from None
-
-
-def _monitor_list(text: str) -> list[str]:
-    from .monitor import MONITORS
-
-    kinds = [k.strip() for k in text.split(",") if k.strip()]
-    bad = [k for k in kinds if k not in MONITORS]
-    if bad or not kinds or len(set(kinds)) != len(kinds):
-        raise JsbnavError(f"--monitors must list some of {', '.join(MONITORS)} once each, got {text!r}")
-    return kinds
-
-
-def _thresholds(items: list[str], kinds: list[str]) -> dict[str, float]:
-    out = {}
-    for item in items:
-        kind, sep, value = item.partition("=")
-        try:
-            out[kind] = float(value)
-        except ValueError:
-            sep = ""
-        if not sep or kind not in kinds:
-            raise JsbnavError(f"--threshold must be MONITOR=X with MONITOR one of {', '.join(kinds)}, got {item!r}")
-    return out
-
-
-def _cmd_campaign(args) -> int:
-    from .campaign import run_campaign
-
-    kinds = _monitor_list(args.monitors)
-    config = _campaign_config(args, kinds, _thresholds(args.threshold, kinds))
-    scenario = load_scenario(args.scenario)
-    out = args.out or Path("runs") / f"campaign-{scenario.name}"
-    if args.keep_runs:
-        config = __import__("dataclasses").replace(config, keep_runs_dir=out / "runs")
-    summary, files, _ = run_campaign(config, out, workers=args.workers, scheduler=args.scheduler, quiet=args.quiet)
-    failed = [f for p in summary["points"] for f in p["failed_runs"]]
-    if not args.quiet:
-        for p in summary["points"]:
-            print(f"{p['label']}: {p['runs']} flight(s), {p['flight_hours']:.3g} flight hours")
-            for kind, m in p["monitors"].items():
-                at = m["at_false_alarm_rate"]
-                print(f"  {kind:6s} Pd {_fmt(m['detection_probability'])}, {_fmt(m['false_alarms_per_flight_hour'])} FA/h, "
-                      f"delay mean {_fmt(m['delay_mean_s'])} s"
-                      + (f"; at <= {args.far:g} FA/h: Pd {_fmt(at['detection_probability'])}, delay {_fmt(at['delay_mean_s'])} s"
-                         if at else f"; no threshold swept reaches <= {args.far:g} FA/h"))
-        print(f"-> {files['table']}, {files['aggregate'].name}, " + ", ".join(f.name for k, f in files.items() if k.startswith("roc")))
-    for f in failed:
-        print(f"jsbnav: seed {f['seed']}: {f['error']}", file=sys.stderr)
-    return EXIT_ERROR if failed else 0
-
-
-def _fmt(value) -> str:
-    return "-" if value is None else f"{value:.3g}"
-
-
-def _monitor_spec(args):
-    from .monitor import MonitorSpec
-
-    return MonitorSpec(args.monitor, args.threshold, window_s=args.window_s, drift=args.drift)
-
-
-def _design(args) -> dict:
-    return {"mtbf_s": args.mtbf, "mttr_s": args.mttr, "jump_std_mps": args.jump_std}
-
-
-def _cmd_monitor(args) -> int:
-    import json
-
-    from .errors import ConfigError
-
-    if (args.run is None) == (args.mavlink is None):
-        print("jsbnav monitor: give a run folder or --mavlink URL (one of them)", file=sys.stderr)
-        return EXIT_USAGE
-    try:
-        spec = _monitor_spec(args)
-    except ConfigError as exc:
-        raise JsbnavError(f"--{exc.field.replace('_', '-')} {exc.detail}") from None
-    if args.mavlink is not None:
-        return _monitor_online(args, spec)
-    from .monitoring import load_run, monitor_run, write_alarms
-    from .score import score
-
-    run = load_run(args.run)
-    alarms, _, _ = monitor_run(run, spec, **_design(args))
-    out = args.alarms_out or args.run / f"alarms-{spec.kind}.csv"
-    write_alarms(out, spec.kind, alarms)
-    c = run.columns
-    result = score(c["time_s"], c["failure_indicator"], c["variance_state"], alarms, run.sample_period_s, args.grace, args.settle)
-    print(json.dumps(result, indent=2))
-    _score_line(result, f"{spec.kind}: ", f" -> {out}")
-    return 0
-
-
-def _monitor_online(args, spec) -> int:
-    from .channels import REFERENCE_SPEED
-    from .monitor import LINK_QUANTUM_MPS
-    from .monitoring import model_for, serve
-    from .stream import parse_utc
-
-    if args.scenario is None:
-        raise JsbnavError("jsbnav monitor --mavlink needs --scenario FILE: the scenario being flown is the monitor's design model")
-    scenario = load_scenario(args.scenario)
-    model = model_for(scenario.ground_speed, scenario.sns.get(REFERENCE_SPEED.name), label=f"{args.scenario}: ",
-                      measurement_variance_m2ps2=LINK_QUANTUM_MPS**2 / 12.0, **_design(args))
-    if spec.kind == "imm":
-        from .errors import ConfigError
-
-        try:
-            model.check_failure_model()
-        except ConfigError as exc:
-            raise JsbnavError(f"{args.scenario}: sns.ground_speed.{exc.field} {exc.detail}: use --mtbf, --mttr, --jump-std") from None
-    stats = serve(args.mavlink, spec, model, start_unix_s=parse_utc(scenario.mavlink.start_time_utc), idle_s=args.idle_s,
-                  report=lambda line: print(f"jsbnav: {line}", file=sys.stderr, flush=True),
-                  ready=lambda: print(f"listening on {args.mavlink}", flush=True))
-    print(f"{spec.kind}: {stats.pairs} samples monitored, {len(stats.alarms)} alarm(s) reported"
-          + (f", {stats.gaps} gap(s) in the samples" if stats.gaps else ""), flush=True)
-    return 0
-
-
-def _score_line(result, prefix: str = "", suffix: str = "") -> None:
-    f = result["failures"]
-    print(
-        f"{prefix}{f['detected']}/{f['episodes']} failures detected, {f['missed']} missed, "
-        f"{result['false_alarms']} false alarm(s) ({result['false_alarms_per_flight_hour']:.3g} per flight hour){suffix}",
-        file=sys.stderr,
-    )
 
 
 def _seed(text: str) -> int:

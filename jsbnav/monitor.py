@@ -163,10 +163,9 @@ class ResidualModel:
     def check_failure_model(self) -> None:
         """The model-matched detector needs failures that can happen and jumps that can be seen."""
         if self.failure_transition[0][1] == 0.0:
-            raise ConfigError("failure", "never fails (P(0 -> 1) = 0): the model-matched detector needs a failure model; "
-                                         "give the mean time between failures and to recover")
+            raise ConfigError("failure", "never fails (P(0 -> 1) = 0), and the model-matched detector needs a failure model")
         if self.jump_std_mps == 0.0 and len(self.sns_variances_m2ps2) == 1:
-            raise ConfigError("jump_std_mps", "is 0 with one variance state: a failure would change nothing; give the jump's std")
+            raise ConfigError("failure.jump_std_mps", "is 0 with one variance state, so a failure would change nothing")
 
 
 def params_from_resolved(d: Mapping[str, Any]) -> SNSErrorParams:

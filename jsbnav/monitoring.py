@@ -24,7 +24,7 @@ import csv
 import json
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,7 +39,8 @@ from .mavlink import REFERENCE_COMPONENT_ID, REFERENCE_NAME, TRUTH_COMPONENT_ID
 from .monitor import LINK_QUANTUM_MPS, MonitorSpec, ResidualModel, make_monitor, params_from_resolved, run_monitor
 from .score import ALARM_NAME, ALARM_TEXT
 
-__all__ = ["RunFolder", "load_run", "model_for", "monitor_run", "write_alarms", "LinkMonitor", "serve", "MONITOR_COMPONENT_ID"]
+__all__ = ["RunFolder", "load_run", "model_for", "monitor_run", "online_model", "write_alarms", "LinkMonitor", "serve",
+           "MONITOR_COMPONENT_ID"]
 
 MONITOR_COMPONENT_ID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 
@@ -77,17 +78,26 @@ def load_run(folder: Path) -> RunFolder:
     return RunFolder(folder, summary, columns, period, start)
 
 
-def model_for(sns, reference, *, mtbf_s=None, mttr_s=None, jump_std_mps=None, measurement_variance_m2ps2=0.0,
-              label: str = "") -> ResidualModel:
-    """The design model from the two channels' params, with the command line's overrides; a
-    JsbnavError that says where the missing piece goes."""
+FAILURE_MODEL_HINT = "give the detector one (--mtbf, --mttr, --jump-std; in a suite mtbf_s, mttr_s, jump_std_mps)"
+
+
+def model_for(sns, reference, *, kinds: Sequence[str] = (), mtbf_s=None, mttr_s=None, jump_std_mps=None,
+              measurement_variance_m2ps2=0.0, label: str = "") -> ResidualModel:
+    """The design model from the two channels' params, with the command line's overrides, checked
+    for what the monitors ``kinds`` need; a JsbnavError that says where the missing piece goes."""
     if reference is None:
         raise JsbnavError(f"{label}has no reference speed: a monitor needs one; give the scenario a [sns.reference_speed] table")
     try:
-        return ResidualModel.from_params(sns, reference, mean_time_between_failures_s=mtbf_s, mean_time_to_recover_s=mttr_s,
-                                         jump_std_mps=jump_std_mps, measurement_variance_m2ps2=measurement_variance_m2ps2)
+        model = ResidualModel.from_params(sns, reference, mean_time_between_failures_s=mtbf_s, mean_time_to_recover_s=mttr_s,
+                                          jump_std_mps=jump_std_mps, measurement_variance_m2ps2=measurement_variance_m2ps2)
     except ConfigError as exc:
         raise JsbnavError(f"{label}monitor design: {exc}") from None
+    if "imm" in kinds:
+        try:
+            model.check_failure_model()
+        except ConfigError as exc:
+            raise JsbnavError(f"{label}sns.ground_speed.{exc.field} {exc.detail}: {FAILURE_MODEL_HINT}") from None
+    return model
 
 
 def monitor_run(run: RunFolder, spec: MonitorSpec, **design) -> tuple[list[float], np.ndarray, ResidualModel]:
@@ -98,15 +108,17 @@ def monitor_run(run: RunFolder, spec: MonitorSpec, **design) -> tuple[list[float
         ground = params_from_resolved(sns[GROUND_SPEED.name])
     except ConfigError as exc:
         raise JsbnavError(f"{run.path / 'summary.json'}: {exc}") from None
-    model = model_for(ground, reference, label=f"{run.path}: ", **design)
-    if spec.kind == "imm":
-        try:
-            model.check_failure_model()
-        except ConfigError as exc:
-            raise JsbnavError(f"{run.path}: the scenario's sns.ground_speed.{exc.field} {exc.detail}: use --mtbf, --mttr, --jump-std") from None
+    model = model_for(ground, reference, kinds=(spec.kind,), label=f"{run.path}: ", **design)
     c = run.columns
     alarms, stat = run_monitor(spec, model, c["time_s"], c[GROUND_SPEED.measured_column], c[REFERENCE_SPEED.measured_column])
     return alarms, stat, model
+
+
+def online_model(scenario, spec: MonitorSpec, label: str, **design) -> ResidualModel:
+    """The live monitor's design: the scenario being flown, and the link's 1 cm/s quantization as
+    white noise of variance q^2 / 12."""
+    return model_for(scenario.ground_speed, scenario.sns.get(REFERENCE_SPEED.name), kinds=(spec.kind,), label=label,
+                     measurement_variance_m2ps2=LINK_QUANTUM_MPS**2 / 12.0, **design)
 
 
 def write_alarms(path: Path, kind: str, alarms: list[float]) -> None:

@@ -125,5 +125,5 @@ def test_a_campaign_needs_a_reference_speed_and_a_failure_model_for_imm(tmp_path
     no_fail = tmp_path / "nofail.toml"
     no_fail.write_text(SCENARIO.replace("mean_time_between_failures_s = 60.0\nmean_time_to_recover_s = 15.0\n", ""))
     assert main(["campaign", str(no_fail), "--runs", "1", "--model-only", "--monitors", "imm"]) == 1
-    assert "use --mtbf, --mttr, --jump-std" in capsys.readouterr().err
+    assert "never fails (P(0 -> 1) = 0), and the model-matched detector needs a failure model: give the detector one (--mtbf" in capsys.readouterr().err
     assert main(["campaign", str(no_fail), "--runs", "0"]) == 2

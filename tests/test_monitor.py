@@ -174,7 +174,7 @@ def test_jsbnav_monitor_on_a_run_folder_and_its_bad_inputs(tmp_path, write_scena
                                  "[sns.reference_speed.variance]\nstd_mps = [0.05]\n", "nofail.toml")
     run_scenario(load_scenario(no_failures), tmp_path / "nofail", plot=False)
     assert main(["monitor", str(tmp_path / "nofail"), "--monitor", "imm"]) == 1
-    assert "use --mtbf, --mttr, --jump-std" in capsys.readouterr().err
+    assert "never fails (P(0 -> 1) = 0), and the model-matched detector needs a failure model: give the detector one (--mtbf" in capsys.readouterr().err
     assert main(["monitor", str(tmp_path / "nofail"), "--monitor", "imm", "--mtbf", "600", "--mttr", "30", "--jump-std", "1"]) == 0
     assert main(["monitor", "--monitor", "imm"]) == 2
 
