@@ -30,7 +30,7 @@ import sys
 import tempfile
 import time
 import tomllib
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -558,7 +558,8 @@ def plot_roc(path: Path, kind: str, summary: dict[str, Any]) -> None:
             ax.plot([r["false_alarms_per_flight_hour"] for r in roc], [r["detection_probability"] for r in roc],
                     marker=".", lw=1.2, label=entry["label"])
         ax.axvline(summary["far_per_hour"], color="grey", lw=0.8, ls="--", label=f"{summary['far_per_hour']:g} false alarms / h")
-        ax.set_xscale("symlog", linthresh=0.1)
+        ax.set_xscale("symlog", linthresh=0.1)  # linear near 0: a rate of 0 has a place
+        ax.set_xlim(left=0.0)
         ax.set_xlabel("false alarms per flight hour")
         ax.set_ylabel("detection probability (failures, lambda = 1)")
         ax.set_ylim(-0.02, 1.02)

@@ -19,9 +19,10 @@ small online object (``update(t_s, w_sns_mps, w_ref_mps) -> alarm``) that runs t
   the threshold (default: the chi2(L) quantile for a false-alarm probability of 1e-6 per sample).
 - ``cusum``: Page's two-sided CUSUM on the same z, g+ = max(0, g+ + z - kappa),
   g- = max(0, g- - z - kappa); alarm when either exceeds h, then both restart from 0.
-- ``imm``: the model-matched detector, a GPB2 (second-order generalized pseudo-Bayes) filter over
-  the 2N modes (lambda, theta index) of (7)-(10); :func:`gpb2`. It alarms on the posterior
-  probability that the receiver is not nominal, P(lambda = 1 or theta != theta_1 | data).
+- ``imm``: the model-matched detector (named for the issue's "IMM or GPB filter"; it is a GPB2,
+  second-order generalized pseudo-Bayes, filter, for the reason :func:`gpb2` gives) over the 2N
+  modes (lambda, theta index) of (7)-(10). It alarms on the posterior probability that the
+  receiver is not nominal, P(lambda = 1 or theta != theta_1 | data).
 
 An alarm is the first sample whose statistic exceeds the threshold after one that did not (the
 CUSUM: every sample that exceeds it, since it restarts). Its time is that sample's time.
@@ -34,7 +35,6 @@ drifts for long stretches of normal operation.
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -56,6 +56,7 @@ __all__ = [
     "chi2_sf",
     "cusum",
     "ImmTrace",
+    "Gpb2Filter",
     "gpb2",
     "alarm_events",
     "Chi2Monitor",
@@ -137,7 +138,10 @@ class ResidualModel:
         pv = np.array(sns.variance_chain.transition_matrix)
         variance_initial = np.array(sns.variance_chain.initial_distribution or markov.stationary_distribution(pv))
         ref_theta = np.array(reference.variance_states)
-        ref_p = np.array(reference.variance_chain.initial_distribution or reference.stationary_variance_distribution())
+        try:
+            ref_p = reference.stationary_variance_distribution()
+        except ConfigError:  # a reducible chain has no stationary distribution: where it starts, then
+            ref_p = np.array(reference.variance_chain.initial_distribution)
         return cls(
             sample_period_s=dt,
             sns_tau_s=sns.tau_s,
