@@ -85,7 +85,222 @@ def _parser() -> argparse.ArgumentParser:
     sc.add_argument("run", type=Path, help="a run folder (samples.csv, summary.json, telemetry.tlog)")
     sc.add_argument("--alarms", type=Path, help="a CSV of alarm times (column time_s); default: the alarms in the run's telemetry log")
     sc.add_argument("--grace", type=float, default=0.0, metavar="S", help="an alarm up to S seconds after a failure ended still detects it")
+    sc.add_argument("--settle", type=float, default=0.0, metavar="S",
+                    help="an alarm up to S seconds after a failure ended (the recovery) is no false alarm, nor a detection")
+    _monitor_parsers(sub)
     return p
+
+
+# -- issue 6: monitors, campaigns, regression suites (kept apart from the commands above) ---------
+
+def _monitor_parsers(sub) -> None:
+    from .monitor import MONITORS
+
+    def design(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--window-s", type=float, default=1.0, metavar="S", help="chi2: the window (default 1 s)")
+        p.add_argument("--drift", type=float, default=0.5, metavar="K", help="cusum: the drift kappa (default 0.5)")
+        p.add_argument("--mtbf", type=float, metavar="S", help="imm design: mean time between failures (default: the scenario's)")
+        p.add_argument("--mttr", type=float, metavar="S", help="imm design: mean time to recover (with --mtbf)")
+        p.add_argument("--jump-std", type=float, metavar="MPS", help="imm design: std of the jump of the mean (default: the scenario's)")
+        p.add_argument("--grace", type=float, default=0.0, metavar="S", help="as for jsbnav score")
+        p.add_argument("--settle", type=float, default=0.0, metavar="S", help="as for jsbnav score")
+
+    mon = sub.add_parser("monitor", help="run an integrity monitor on a run folder, or live on a MAVLink link")
+    mon.add_argument("run", nargs="?", type=Path, help="a run folder (offline); or give --mavlink")
+    mon.add_argument("--monitor", required=True, choices=MONITORS)
+    mon.add_argument("--threshold", type=float, metavar="X",
+                     help="chi2: on the window sum of z^2; cusum: h; imm: the posterior probability of an anomaly (default: each monitor's)")
+    design(mon)
+    mon.add_argument("--alarms-out", type=Path, metavar="CSV", help="where the alarms go (default RUN/alarms-MONITOR.csv)")
+    mon.add_argument("--mavlink", metavar="URL", help="online: consume this link (e.g. tcpin:127.0.0.1:14550) and report alarms on it")
+    mon.add_argument("--scenario", type=Path, help="online: the scenario being flown (the monitor's design model)")
+    mon.add_argument("--idle-s", type=float, default=5.0, metavar="S", help="online: stop after S seconds without data (default 5)")
+
+    camp = sub.add_parser("campaign", help="many flights (seeds, or a grid over scenario keys) with every monitor scored")
+    camp.add_argument("scenario", type=Path)
+    camp.add_argument("--runs", type=_positive_int, required=True, metavar="N", help="flights per grid point: seeds S, S+1, ... S+N-1")
+    camp.add_argument("--seed", type=_seed, help="the first seed (default: the scenario's)")
+    camp.add_argument("--workers", type=_positive_int, metavar="W", help="local worker processes (default: one per core)")
+    camp.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed scheduler instead")
+    camp.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
+                      help="a scenario key and its values, e.g. sns.ground_speed.failure.jump_std_mps=0.5,1 (repeatable: the product)")
+    camp.add_argument("--model-only", action="store_true", help="no JSBSim: the error model alone on a true speed")
+    camp.add_argument("--true-speed", metavar="MPS|RUN", help="with --model-only: a constant true speed (m/s; default 50) "
+                                                               "or a run folder whose recorded true speed to use")
+    camp.add_argument("--monitors", default=",".join(MONITORS), metavar="LIST", help="monitors to score (default chi2,cusum,imm)")
+    camp.add_argument("--threshold", action="append", default=[], metavar="MONITOR=X", help="a monitor's threshold (repeatable)")
+    design(camp)
+    camp.add_argument("--far", type=float, default=1.0, metavar="PER_H",
+                      help="compare the monitors at this false-alarm rate per flight hour (default 1)")
+    camp.add_argument("--out", type=_folder, help="results folder (default runs/campaign-NAME)")
+    camp.add_argument("--keep-runs", action="store_true", help="keep each flight's run folder under OUT/runs/")
+    camp.add_argument("--quiet", action="store_true", help="no progress bar, no closing lines")
+
+    reg = sub.add_parser("regress", help="fly a regression suite and check its expectations; JUnit XML report")
+    reg.add_argument("suite", type=Path, help="a suite file (TOML)")
+    reg.add_argument("--junit", type=Path, metavar="XML", help="the report (default OUT/junit.xml)")
+    reg.add_argument("--out", type=_folder, help="where the flights' run folders go (default runs/regress-NAME)")
+    reg.add_argument("--workers", type=_positive_int, metavar="W", help="local worker processes (default: one per core)")
+    reg.add_argument("--quiet", action="store_true", help="print only failures and the closing line")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text, 10)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def _design(args) -> dict:
+    return {"mtbf_s": args.mtbf, "mttr_s": args.mttr, "jump_std_mps": args.jump_std}
+
+
+def _spec(kind: str, threshold: float | None, args):
+    from .errors import ConfigError
+    from .monitor import MonitorSpec
+
+    try:
+        return MonitorSpec(kind, threshold, window_s=args.window_s, drift=args.drift)
+    except ConfigError as exc:
+        raise JsbnavError(f"--{exc.field.replace('_', '-')} {exc.detail}") from None
+
+
+def _score_line(result, prefix: str = "", suffix: str = "") -> None:
+    f = result["failures"]
+    print(
+        f"{prefix}{f['detected']}/{f['episodes']} failures detected, {f['missed']} missed, "
+        f"{result['false_alarms']} false alarm(s) ({result['false_alarms_per_flight_hour']:.3g} per flight hour){suffix}",
+        file=sys.stderr,
+    )
+
+
+def _cmd_monitor(args) -> int:
+    import json
+
+    if (args.run is None) == (args.mavlink is None):
+        print("jsbnav monitor: give a run folder or --mavlink URL (one of them)", file=sys.stderr)
+        return EXIT_USAGE
+    spec = _spec(args.monitor, args.threshold, args)
+    if args.mavlink is not None:
+        return _monitor_online(args, spec)
+    from .monitoring import load_run, monitor_run, write_alarms
+    from .score import score
+
+    run = load_run(args.run)
+    alarms, _, _ = monitor_run(run, spec, **_design(args))
+    out = args.alarms_out or args.run / f"alarms-{spec.kind}.csv"
+    write_alarms(out, spec.kind, alarms)
+    c = run.columns
+    result = score(c["time_s"], c["failure_indicator"], c["variance_state"], alarms, run.sample_period_s, args.grace, args.settle)
+    print(json.dumps(result, indent=2))
+    _score_line(result, f"{spec.kind}: ", f" -> {out}")
+    return 0
+
+
+def _monitor_online(args, spec) -> int:
+    from .monitoring import online_model, serve
+    from .stream import parse_utc
+
+    if args.scenario is None:
+        raise JsbnavError("jsbnav monitor --mavlink needs --scenario FILE: the scenario being flown is the monitor's design model")
+    scenario = load_scenario(args.scenario)
+    model = online_model(scenario, spec, f"{args.scenario}: ", **_design(args))
+    stats = serve(args.mavlink, spec, model, start_unix_s=parse_utc(scenario.mavlink.start_time_utc), idle_s=args.idle_s,
+                  report=lambda line: print(f"jsbnav: {line}", file=sys.stderr, flush=True),
+                  ready=lambda: print(f"listening on {args.mavlink}", flush=True))
+    print(f"{spec.kind}: {stats.pairs} samples monitored, {len(stats.alarms)} alarm(s) reported"
+          + (f", {stats.gaps} gap(s) in the samples" if stats.gaps else ""), flush=True)
+    return 0
+
+
+def _campaign_config(args):
+    import dataclasses
+
+    from .campaign import DEFAULT_TRUE_SPEED_MPS, CampaignConfig, parse_grid
+    from .errors import ConfigError
+    from .monitor import MONITORS
+
+    kinds = [k.strip() for k in args.monitors.split(",") if k.strip()]
+    if not kinds or any(k not in MONITORS for k in kinds) or len(set(kinds)) != len(kinds):
+        raise JsbnavError(f"--monitors must list some of {', '.join(MONITORS)} once each, got {args.monitors!r}")
+    thresholds = {}
+    for item in args.threshold:
+        kind, sep, value = item.partition("=")
+        try:
+            thresholds[kind] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or kind not in kinds:
+            raise JsbnavError(f"--threshold must be MONITOR=X with MONITOR one of {', '.join(kinds)}, got {item!r}")
+    speed, recorded = DEFAULT_TRUE_SPEED_MPS, None
+    if args.true_speed is not None:
+        if not args.model_only:
+            raise JsbnavError("--true-speed goes with --model-only (a flight has JSBSim's true speed)")
+        try:
+            speed = float(args.true_speed)
+        except ValueError:
+            recorded = Path(args.true_speed)
+    out = args.out or Path("runs") / f"campaign-{load_scenario(args.scenario).name}"
+    try:
+        config = CampaignConfig(
+            scenario_path=args.scenario, runs=args.runs, monitors=tuple(_spec(k, thresholds.get(k), args) for k in kinds),
+            grid=parse_grid(args.grid), model_only=args.model_only, true_speed_mps=speed, true_speed_from=recorded,
+            design=tuple(_design(args).items()), grace_s=args.grace, settle_s=args.settle, far_per_hour=args.far,
+            first_seed=args.seed,
+        )
+    except ConfigError as exc:
+        raise JsbnavError(f"--{exc.field.replace('_', '-')} {exc.detail}") from None
+    return (dataclasses.replace(config, keep_runs_dir=out / "runs") if args.keep_runs else config), out
+
+
+def _cmd_campaign(args) -> int:
+    from .campaign import run_campaign
+
+    config, out = _campaign_config(args)
+    summary, files, _ = run_campaign(config, out, workers=args.workers, scheduler=args.scheduler, quiet=args.quiet)
+
+    def fmt(value) -> str:
+        return "-" if value is None else f"{value:.3g}"
+
+    if not args.quiet:
+        for p in summary["points"]:
+            print(f"{p['label']}: {p['runs']} flight(s), {p['flight_hours']:.3g} flight hours")
+            for kind, m in p["monitors"].items():
+                at = m["at_false_alarm_rate"]
+                print(f"  {kind:6s} Pd {fmt(m['detection_probability'])}, {fmt(m['false_alarms_per_flight_hour'])} FA/h, "
+                      f"delay mean {fmt(m['delay_mean_s'])} s"
+                      + (f"; at <= {args.far:g} FA/h: Pd {fmt(at['detection_probability'])}, delay {fmt(at['delay_mean_s'])} s"
+                         if at else f"; no threshold swept reaches <= {args.far:g} FA/h"))
+        print(f"-> {files['table']}, {files['aggregate'].name}, " + ", ".join(f.name for k, f in files.items() if k.startswith("roc")))
+    failed = [f for p in summary["points"] for f in p["failed_runs"]]
+    for f in failed:
+        print(f"jsbnav: seed {f['seed']}: {f['error']}", file=sys.stderr)
+    return EXIT_ERROR if failed else 0
+
+
+def _cmd_regress(args) -> int:
+    import time
+
+    from .regress import load_suite, run_suite, write_junit
+
+    suite = load_suite(args.suite)
+    out = args.out or Path("runs") / f"regress-{suite.name}"
+    junit = args.junit or out / "junit.xml"
+    started = time.perf_counter()
+    checks = run_suite(suite, out, workers=args.workers, quiet=args.quiet)
+    write_junit(junit, suite, checks, time.perf_counter() - started)
+    bad = [c for c in checks if c.outcome != "passed"]
+    for c in checks:
+        if c.outcome != "passed" or not args.quiet:
+            word = {"passed": "PASS", "failed": "FAIL", "error": "ERROR"}[c.outcome]
+            print(f"{word:5s} {c.case}: {c.expectation.text}" + (f": {c.message}" if c.outcome != "passed" else ""))
+    print(f"{suite.name}: {len(checks) - len(bad)}/{len(checks)} expectations met"
+          + (f", {sum(c.outcome == 'failed' for c in bad)} failed, {sum(c.outcome == 'error' for c in bad)} error(s)" if bad else "")
+          + f" -> {junit}")
+    return EXIT_ERROR if bad else 0
 
 
 def _seed(text: str) -> int:
@@ -213,29 +428,15 @@ def _cmd_validate(args) -> int:
 def _cmd_score(args) -> int:
     import json
 
-    from .records import read_samples
+    from .monitoring import load_run
     from .score import read_alarm_csv, read_alarm_tlog, score
-    from .stream import parse_utc
 
-    samples, summary_path = args.run / "samples.csv", args.run / "summary.json"
-    if not samples.is_file() or not summary_path.is_file():
-        raise JsbnavError(f"{args.run}: not a run folder (needs samples.csv and summary.json)")
-    try:
-        summary = json.loads(summary_path.read_text(encoding="utf-8"))
-        period = summary["scenario"]["sns"]["ground_speed"]["sample_period_s"]
-        start = parse_utc(summary["scenario"]["mavlink"]["start_time_utc"])
-    except (ValueError, KeyError, TypeError) as exc:
-        raise JsbnavError(f"{summary_path}: not a jsbnav summary ({type(exc).__name__}: {exc})") from None
-    cols = read_samples(samples)
-    alarms = read_alarm_csv(args.alarms) if args.alarms else read_alarm_tlog(args.run / "telemetry.tlog", start)
-    result = score(cols["time_s"], cols["failure_indicator"], cols["variance_state"], alarms, period, args.grace)
-    f = result["failures"]
+    run = load_run(args.run)
+    cols = run.columns
+    alarms = read_alarm_csv(args.alarms) if args.alarms else read_alarm_tlog(args.run / "telemetry.tlog", run.start_unix_s)
+    result = score(cols["time_s"], cols["failure_indicator"], cols["variance_state"], alarms, run.sample_period_s, args.grace, args.settle)
     print(json.dumps(result, indent=2))
-    print(
-        f"{f['detected']}/{f['episodes']} failures detected, {f['missed']} missed, "
-        f"{result['false_alarms']} false alarm(s) ({result['false_alarms_per_flight_hour']:.3g} per flight hour)",
-        file=sys.stderr,
-    )
+    _score_line(result)
     return 0
 
 
@@ -268,7 +469,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse has printed its usage line already
         return EXIT_USAGE if exc.code else 0
     handler = {"run": _cmd_run, "ardupilot": _cmd_ardupilot, "validate": _cmd_validate, "list": _cmd_list,
-               "score": _cmd_score}[args.command]
+               "score": _cmd_score, "monitor": _cmd_monitor, "campaign": _cmd_campaign, "regress": _cmd_regress}[args.command]
     try:  # SIGTERM before a run has taken over the signals (loading, checking) ends like Ctrl-C
         previous_sigterm = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread
