@@ -32,6 +32,9 @@ so the JSON is compact (no space after a colon), no key name is part of another,
 
 SIM_JSON advances ArduPilot's clock by the difference of two timestamps, so the flight's time is
 ArduPilot's time: GPS_INPUT streamed from the same flight (:mod:`jsbnav.stream`) is on its clock.
+That holds until ArduPilot restarts: then the flight goes back to its initial conditions and the
+JSON timestamps start again from 0, while the samples and GPS_INPUT keep the run's time, which is
+ahead of the new ArduPilot's by the run time before the restart.
 
 Lockstep policy (:class:`FrameClock`). A frame asks for 1 / frame_rate seconds; the flight moves in
 whole FDM steps. After the frames since the flight (re)started it has made round(sum of
@@ -75,9 +78,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from .controls import CONTROLS_FILE, load_controls
 from .errors import ConfigError, FlightError, JsbnavError, RunInterrupted
-from .flight import WHOLE_STEPS_TOLERANCE, BodyState, BoundControls, Flight
+from .flight import BodyState, BoundControls, Flight, whole_steps
 from .link import LinkError
 
 __all__ = [
@@ -202,8 +204,8 @@ class FrameClock:
     def advance(self, frame_rate_hz: float) -> int:
         """Steps for one frame of 1 / frame_rate_hz s: round(sum asked for) minus the steps made."""
         exact = 1.0 / (frame_rate_hz * self.fdm_dt_s)
-        whole = round(exact)
-        if whole >= 1 and abs(exact - whole) <= WHOLE_STEPS_TOLERANCE * exact:
+        whole = whole_steps(exact)
+        if whole is not None:
             exact = float(whole)  # a rate that divides the FDM rate: whole steps, no drift
         self._due += exact
         steps = math.floor(self._due + 0.5) - self.steps
@@ -279,15 +281,8 @@ class ArduPilotJSON:
 
     # -- FrameDriver ----------------------------------------------------------------------------
     def start(self, flight: Flight, stop_reason: Callable[[], str | None]) -> tuple[Callable[[], bool | None], int]:
-        path = self.config.controls or flight.controls_file()
-        if path is None:
-            raise JsbnavError(f"aircraft {flight.info.aircraft!r} has no {CONTROLS_FILE} to map ArduPilot's servo outputs "
-                              f"(looked in {flight.info.aircraft_dir / flight.info.aircraft}); give one with --controls")
-        mapping = load_controls(path)
-        if not mapping.of("servo"):
-            raise JsbnavError(f"{path}: no [[servo]] entries: ArduPilot's servo outputs would move nothing")
-        self._controls = flight.bind_controls(mapping)
-        self._controls_path = Path(path)
+        self._controls, self._controls_path = flight.load_controls(self.config.controls, "ArduPilot's servo outputs", "servo",
+                                                                   "with --controls")
         self._flight = flight
         self._clock = FrameClock(1.0 / flight.info.fdm_rate_hz)
         self._stop_reason = stop_reason

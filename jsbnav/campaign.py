@@ -41,7 +41,7 @@ from .channels import GROUND_SPEED, REFERENCE_SPEED
 from .errors import ConfigError, JsbnavError, ScenarioError
 from .monitor import MonitorSpec, ResidualModel, statistic_alarms
 from .scenario import Scenario, load_scenario
-from .score import GroundTruth, score_truth
+from .score import GroundTruth, nearest_rank, score_truth
 
 __all__ = ["CampaignConfig", "Task", "RunOutcome", "parse_grid", "plan", "run_task", "run_campaign", "aggregate", "safe_name",
            "write_outputs", "TABLE_COLUMNS", "DEFAULT_TRUE_SPEED_MPS"]
@@ -169,13 +169,10 @@ def parse_grid(items: Iterable[str]) -> tuple[tuple[str, tuple[Any, ...]], ...]:
 
 
 def expected_samples(scenario: Scenario) -> int:
-    """The samples a flight of the scenario gives when JSBSim flies it to its end (Flight.expected_samples)."""
-    from .flight import read_script
+    """The samples a flight of the scenario gives when JSBSim flies it to its end (as Flight counts them)."""
+    from .flight import expected_samples as flight_samples, read_script
 
-    end = read_script(scenario.flight.script).end_s
-    if scenario.flight.duration_s is not None:
-        end = min(end, scenario.flight.duration_s)
-    return int(math.floor(end * scenario.flight.receiver_rate_hz + 1e-9)) + 1
+    return flight_samples(read_script(scenario.flight.script).end_s, scenario.flight.duration_s, scenario.flight.receiver_rate_hz)
 
 
 def _recorded_speed(path: Path) -> tuple[float, ...]:
@@ -209,13 +206,16 @@ def plan(config: CampaignConfig) -> list[Task]:
     keys = [k for k, _ in config.grid]
     points = [tuple(zip(keys, combo)) for combo in itertools.product(*(v for _, v in config.grid))] or [()]
     tasks = []
-    for point in points:
+    for point_index, point in enumerate(points):
         label = f"{config.scenario_path}: " + (" ".join(f"{k}={v!r}" for k, v in point) + ": " if point else "")
         try:
             scenario = load_scenario(config.scenario_path, dict(point)) if point else base
         except ScenarioError as exc:
             given = " ".join(f"{k}={v!r}" for k, v in point)
             raise JsbnavError(f"--grid {given}: {exc}") from None
+        if scenario.hil is not None:
+            raise JsbnavError(f"{label}a campaign flies without outside controllers, but the scenario has a [hil] table "
+                              "(it would wait for a HIL autopilot on every flight)")
         # Campaign flights stream nothing and log nothing: the table and the monitors are the output.
         scenario = dataclasses.replace(scenario, mavlink=dataclasses.replace(scenario.mavlink, outputs=(), tlog=False))
         model = _design_model(scenario, config, label) if config.monitors else None
@@ -225,8 +225,9 @@ def plan(config: CampaignConfig) -> list[Task]:
         else:
             blocks = [(s,) for s in seeds]
         keep = None
-        if config.keep_runs_dir is not None and not config.model_only:  # OUT/seedN, or OUT/POINT/seedN for a grid
-            keep = str(config.keep_runs_dir / safe_name(_point_label(point)) if len(points) > 1 else config.keep_runs_dir)
+        if config.keep_runs_dir is not None and not config.model_only:  # OUT/seedN, or OUT/NNN-POINT/seedN for a grid
+            # the point's index first: two labels that differ only past safe_name's cut never share a folder
+            keep = str(config.keep_runs_dir / f"{point_index:03d}-{safe_name(_point_label(point))}" if len(points) > 1 else config.keep_runs_dir)
         for block in blocks:
             tasks.append(Task(len(tasks), point, scenario, block, config.monitors, model, config.model_only,
                               config.true_speed_mps, recorded, config.grace_s, config.settle_s, keep))
@@ -423,7 +424,7 @@ def _point_label(point) -> str:
 def _pooled(values: list[float]) -> dict[str, float | None]:
     v = sorted(values)
     return {"delay_mean_s": math.fsum(v) / len(v) if v else None,
-            "delay_p95_s": v[max(0, math.ceil(0.95 * len(v)) - 1)] if v else None,
+            "delay_p95_s": nearest_rank(v, 0.95) if v else None,
             "delay_max_s": v[-1] if v else None}
 
 

@@ -252,8 +252,13 @@ def _campaign_config(args):
             first_seed=args.seed,
         )
     except ConfigError as exc:
-        raise JsbnavError(f"--{exc.field.replace('_', '-')} {exc.detail}") from None
+        flag = _CAMPAIGN_FLAGS.get(exc.field, exc.field.replace("_", "-"))
+        raise JsbnavError(f"--{flag} {exc.detail}") from None
     return (dataclasses.replace(config, keep_runs_dir=out / "runs") if args.keep_runs else config), out
+
+
+# CampaignConfig's fields -> the command-line flags that set them, for its errors
+_CAMPAIGN_FLAGS = {"runs": "runs", "true_speed_mps": "true-speed", "grace_s": "grace", "settle_s": "settle", "far_per_hour": "far"}
 
 
 def _cmd_campaign(args) -> int:

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import jsbsim
 
-from .controls import CONTROLS_FILE, ControlMap
+from .controls import CONTROLS_FILE, ControlMap, load_controls
 from .errors import FlightError
 from .tomltable import Table, load_toml
 from .units import FPS_TO_MPS, FT_TO_M, M_TO_FT, MPS_TO_FPS, PSF_TO_PA, RAD_TO_DEG, RANKINE_TO_K
@@ -42,6 +42,8 @@ __all__ = [
     "GNSS_PROPERTIES",
     "BoundControls",
     "BodyState",
+    "expected_samples",
+    "whole_steps",
 ]
 
 def data_dir(name: str) -> Path:
@@ -56,6 +58,13 @@ PROJECT_AIRCRAFT_DIR = data_dir("aircraft_configs")
 """Aircraft of this project; searched before JSBSim's bundled aircraft."""
 
 WHOLE_STEPS_TOLERANCE = 1e-9  # relative: how far a receiver period may be from whole FDM steps
+
+
+def whole_steps(steps: float) -> int | None:
+    """``steps`` as a whole number >= 1 of FDM steps, or None when it is not one (to
+    :data:`WHOLE_STEPS_TOLERANCE`, relative): the one test of every rate against the FDM rate."""
+    whole = round(steps) if math.isfinite(steps) else 0
+    return int(whole) if whole >= 1 and abs(steps - whole) <= WHOLE_STEPS_TOLERANCE * steps else None
 
 
 def jsbsim_root() -> Path:
@@ -191,13 +200,13 @@ class ScriptInfo:
         if not (math.isfinite(receiver_rate_hz) and receiver_rate_hz > 0):
             raise FlightError(f"receiver rate must be > 0 Hz, got {receiver_rate_hz!r}")
         steps = 1.0 / (receiver_rate_hz * self.dt_s)
-        whole = round(steps) if math.isfinite(steps) else 0
-        if whole < 1 or abs(steps - whole) > WHOLE_STEPS_TOLERANCE * steps:
+        whole = whole_steps(steps)
+        if whole is None:
             raise FlightError(
                 f"{self.path}: a receiver period of {1.0 / receiver_rate_hz:.6g} s is {steps:.6g} FDM steps of {self.dt_s!r} s; "
                 f"it must be a whole number (choose a receiver rate that divides the FDM rate {self.fdm_rate_hz:.6g} Hz)"
             )
-        return int(whole)
+        return whole
 
 
 def read_script(script: Path) -> ScriptInfo:
@@ -352,6 +361,13 @@ def materialize_aircraft(name: str, aircraft_dir: Path, into: Path) -> Path:
     return into
 
 
+def expected_samples(script_end_s: float, duration_s: float | None, receiver_rate_hz: float) -> int:
+    """Samples a flight gives when JSBSim flies it to the script's end or to ``duration_s``:
+    t = 0 and every receiver period up to the end, inclusive."""
+    end = script_end_s if duration_s is None else min(duration_s, script_end_s)
+    return math.floor(end * receiver_rate_hz + 1e-9) + 1
+
+
 class _Log(jsbsim.FGLogger):
     """Collects JSBSim's log records instead of letting them reach the terminal."""
 
@@ -480,8 +496,7 @@ class Flight:
     @property
     def expected_samples(self) -> int:
         """Samples the flight gives if JSBSim flies it to the end (or to ``duration_s``)."""
-        end = self.info.script_end_s if self.duration_s is None else min(self.duration_s, self.info.script_end_s)
-        return int(math.floor(end * self.info.receiver_rate_hz + 1e-9)) + 1
+        return expected_samples(self.info.script_end_s, self.duration_s, self.info.receiver_rate_hz)
 
     def _truth(self, k: int) -> TruthSample:
         vg, vn, ve, vd, psi, lat, lon, alt, alt_msl = self._nodes  # in _TRUTH_PROPERTIES' order
@@ -530,6 +545,19 @@ class Flight:
         """The aircraft's :mod:`jsbnav.controls` mapping (``controls.toml`` in its folder), if it has one."""
         path = self.info.aircraft_dir / self.info.aircraft / CONTROLS_FILE
         return path if path.is_file() else None
+
+    def load_controls(self, path: Path | str | None, outputs: str, source: str, give: str) -> tuple["BoundControls", Path]:
+        """The mapping an outside controller flies this aircraft through, bound to its properties:
+        ``path``, else the aircraft's ``controls.toml``. ``outputs`` names what it maps and ``give``
+        how to name another file (both for the errors); it must map at least one ``source`` input."""
+        path = Path(path) if path else self.controls_file()
+        if path is None:
+            raise FlightError(f"aircraft {self.info.aircraft!r} has no {CONTROLS_FILE} in {self.info.aircraft_dir / self.info.aircraft} "
+                              f"to map {outputs}; give one {give}")
+        mapping = load_controls(path)
+        if not mapping.of(source):
+            raise FlightError(f"{path}: no [[{source}]] entries: {outputs} would move nothing")
+        return self.bind_controls(mapping), path
 
     def bind_controls(self, mapping: ControlMap) -> "BoundControls":
         """``mapping``'s properties looked up in this aircraft; a FlightError names any it lacks."""

@@ -44,8 +44,10 @@ import numpy as np
 
 
 from .errors import FlightError, RunInterrupted
-from .flight import BoundControls, Flight
+from .flight import BoundControls, Flight, whole_steps
+from .mavlink import Encoder
 from .receiver import Fix
+from .score import nearest_rank
 from .sensors import SensorModel, SensorNoise
 from .stream import Streamer
 
@@ -53,7 +55,10 @@ __all__ = ["DEFAULT_HIL_URL", "HilConfig", "HilSimulator", "steps_per_frame"]
 
 DEFAULT_HIL_URL = "tcpin:0.0.0.0:4560"  # PX4's simulator_mavlink connects here
 _INT16_MAX = 32767  # MANUAL_CONTROL: an axis that is not used
-_RC_NO_CHANGE = (0, 65535)  # RC_CHANNELS_OVERRIDE: release / ignore
+# RC_CHANNELS_OVERRIDE's values that are not a PWM: channels 1-8 take 0 (release to the RC) and
+# UINT16_MAX (ignore); channels 9-18 take 0 and UINT16_MAX (ignore) and UINT16_MAX - 1 (release).
+_RC_NO_CHANGE_1_8 = (0, 65535)
+_RC_NO_CHANGE_9_18 = (0, 65534, 65535)
 _WAIT_SLICE_S = 0.1  # how long one wait blocks before the stop request and the peers are looked at
 
 
@@ -75,14 +80,13 @@ def steps_per_frame(fdm_rate_hz: float, steps_per_sample: int, sensor_rate_hz: f
     receiver period is a whole number of frames."""
     if sensor_rate_hz is None:
         return 1
-    steps = fdm_rate_hz / sensor_rate_hz
-    whole = round(steps)
-    if whole < 1 or abs(steps - whole) > 1e-9 * steps:
+    whole = whole_steps(fdm_rate_hz / sensor_rate_hz)
+    if whole is None:
         raise FlightError(f"hil.sensor_rate_hz = {sensor_rate_hz:g} Hz must be the FDM rate {fdm_rate_hz:.6g} Hz or a divisor of it")
     if steps_per_sample % whole:
         raise FlightError(f"hil.sensor_rate_hz = {sensor_rate_hz:g} Hz: a receiver period of {steps_per_sample} "
                           f"FDM steps is not a whole number of {whole}-step frames")
-    return int(whole)
+    return whole
 
 
 class HilSimulator:
@@ -97,7 +101,9 @@ class HilSimulator:
         self.streamer = streamer
         self.controls = controls
         self.sensors = SensorModel(config.noise, seed, config.magnetic_field_ned_gauss)
-        self.encoder = streamer.encoder
+        # Its own encoder: the HIL link's messages have their own sequence numbers, so that neither the
+        # controller nor a ground station on an output sees the other's messages as lost packets.
+        self.encoder = Encoder(streamer.system_id, streamer.component_id, streamer.start_unix_s, streamer.receiver)
         self.link = streamer.hil_link
         self.clock = clock
         self.steps_per_frame = steps_per_frame(flight.info.fdm_rate_hz, flight.info.steps_per_sample, config.sensor_rate_hz)
@@ -239,8 +245,8 @@ class HilSimulator:
             self.received[kind] += 1
 
     def summary(self) -> dict[str, Any]:
-        waits = np.sort(np.frombuffer(self.wait_s, dtype=float)) if len(self.wait_s) else None
-        pick = (lambda q: float(waits[min(len(waits) - 1, int(q * len(waits)))])) if waits is not None else (lambda q: None)
+        waits = np.frombuffer(self.wait_s, dtype=float) if len(self.wait_s) else None
+        pick = (lambda q: nearest_rank(waits, q)) if waits is not None else (lambda q: None)
         return {
             "kind": "px4_hil",
             "url": self.config.url,
@@ -256,11 +262,11 @@ class HilSimulator:
             # wall time a frame waited for its answer (the controller's own time plus the round trip)
             "answer_wait_p50_s": pick(0.5),
             "answer_wait_p99_s": pick(0.99),
-            "answer_wait_max_s": float(waits[-1]) if waits is not None else None,
+            "answer_wait_max_s": float(waits.max()) if waits is not None else None,
             "events": self.events,
         }
 
 
 def _rc_value(msg, channel: int) -> float | None:
     raw = getattr(msg, f"chan{channel}_raw", 0)
-    return None if raw in _RC_NO_CHANGE else float(raw)
+    return None if raw in (_RC_NO_CHANGE_1_8 if channel <= 8 else _RC_NO_CHANGE_9_18) else float(raw)

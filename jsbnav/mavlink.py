@@ -46,6 +46,7 @@ __all__ = [
     "quaternion_from_euler",
     "HIL_SENSOR_ALL_FIELDS",
     "Encoder",
+    "pack_message",
 ]
 
 TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER1  # 25: jsbnav's ground-truth component
@@ -66,7 +67,7 @@ _U16_UNKNOWN = 65535  # UINT16_MAX: "unknown" in GPS_RAW_INT and HIL_GPS
 _F32_MAX = 3.4028234663852886e38  # the largest finite float32
 
 
-def _pack(message, mav: mavlink2.MAVLink) -> bytes:
+def pack_message(message, mav: mavlink2.MAVLink) -> bytes:
     """Pack with ``mav``'s ids and sequence number, and advance it (pymavlink does that only in send)."""
     packet = message.pack(mav)
     mav.seq = (mav.seq + 1) % 256
@@ -150,22 +151,22 @@ class Encoder:
             kind, autopilot = mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_GENERIC
         else:
             kind, autopilot = mavlink2.MAV_TYPE_GPS, mavlink2.MAV_AUTOPILOT_INVALID
-        return _pack(mavlink2.MAVLink_heartbeat_message(kind, autopilot, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3), self._mav)
+        return pack_message(mavlink2.MAVLink_heartbeat_message(kind, autopilot, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3), self._mav)
 
     def truth_heartbeat(self) -> bytes:
-        return _pack(mavlink2.MAVLink_heartbeat_message(
+        return pack_message(mavlink2.MAVLink_heartbeat_message(
             mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
         ), self._truth)
 
     def system_time(self, t_s: float) -> bytes:
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "SYSTEM_TIME.time_boot_ms")
-        return _pack(mavlink2.MAVLink_system_time_message(self.unix_us(t_s), boot_ms), self._mav)
+        return pack_message(mavlink2.MAVLink_system_time_message(self.unix_us(t_s), boot_ms), self._mav)
 
     def gps_raw_int(self, fix: Fix) -> bytes:
         q = self.quality
         m = "GPS_RAW_INT"
         lat, lon = self._lat_lon(fix, m)
-        return _pack(mavlink2.MAVLink_gps_raw_int_message(
+        return pack_message(mavlink2.MAVLink_gps_raw_int_message(
             time_usec=self.unix_us(fix.time_s),
             fix_type=q.fix_type,
             lat=lat,
@@ -190,7 +191,7 @@ class Encoder:
         q = self.quality
         week, week_ms = gps_week_and_ms(self.start_unix_s + fix.time_s)
         lat, lon = self._lat_lon(fix, "GPS_INPUT")
-        return _pack(mavlink2.MAVLink_gps_input_message(
+        return pack_message(mavlink2.MAVLink_gps_input_message(
             time_usec=self.unix_us(fix.time_s),
             gps_id=gps_id,
             ignore_flags=0,
@@ -217,7 +218,7 @@ class Encoder:
         q = self.quality
         m = "HIL_GPS"
         lat, lon = self._lat_lon(fix, m)
-        return _pack(mavlink2.MAVLink_hil_gps_message(
+        return pack_message(mavlink2.MAVLink_hil_gps_message(
             time_usec=self.unix_us(fix.time_s),
             fix_type=q.fix_type,
             lat=lat,
@@ -238,7 +239,7 @@ class Encoder:
     def global_position_int(self, fix: Fix, home_altitude_msl_m: float) -> bytes:
         m = "GLOBAL_POSITION_INT"
         lat, lon = self._lat_lon(fix, m)
-        return _pack(mavlink2.MAVLink_global_position_int_message(
+        return pack_message(mavlink2.MAVLink_global_position_int_message(
             time_boot_ms=self._int(fix.time_s * 1e3, 0, 2**32 - 1, f"{m}.time_boot_ms"),
             lat=lat,
             lon=lon,
@@ -260,7 +261,7 @@ class Encoder:
             for field, value in zip(TRUTH_FIELDS, values):
                 name = f"{prefix}_{field}"
                 message = mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode("ascii"), self._f32(value, f"NAMED_VALUE_FLOAT.{name}"))
-                packets.append(_pack(message, self._truth))
+                packets.append(pack_message(message, self._truth))
         return packets
 
     # -- the simulator side of PX4's HIL (jsbnav.hil) ------------------------------------------------
@@ -268,7 +269,7 @@ class Encoder:
         """HIL_SENSOR: accelerations m/s^2, rates rad/s, field gauss, pressures hPa, temperature degC."""
         m = "HIL_SENSOR"
         f = self._f32
-        return _pack(mavlink2.MAVLink_hil_sensor_message(
+        return pack_message(mavlink2.MAVLink_hil_sensor_message(
             time_usec=self.unix_us(t_s),
             xacc=f(r.accel_mps2[0], f"{m}.xacc"), yacc=f(r.accel_mps2[1], f"{m}.yacc"), zacc=f(r.accel_mps2[2], f"{m}.zacc"),
             xgyro=f(r.gyro_rad_s[0], f"{m}.xgyro"), ygyro=f(r.gyro_rad_s[1], f"{m}.ygyro"), zgyro=f(r.gyro_rad_s[2], f"{m}.zgyro"),
@@ -286,7 +287,7 @@ class Encoder:
         m = "HIL_STATE_QUATERNION"
         g = 1000.0 / STANDARD_GRAVITY_MPS2  # m/s^2 -> milli-g
         lat, lon = self._lat_lon(s, m)
-        return _pack(mavlink2.MAVLink_hil_state_quaternion_message(
+        return pack_message(mavlink2.MAVLink_hil_state_quaternion_message(
             time_usec=self.unix_us(t_s),
             attitude_quaternion=quaternion_from_euler(s.roll_rad, s.pitch_rad, s.yaw_rad),
             rollspeed=s.p_rad_s, pitchspeed=s.q_rad_s, yawspeed=s.r_rad_s,
@@ -306,7 +307,7 @@ class Encoder:
         """The reference meter's measured ground speed: NAMED_VALUE_FLOAT ref_speed (m/s), from component 26."""
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         value = self._f32(speed_mps, f"NAMED_VALUE_FLOAT.{REFERENCE_NAME}")
-        return _pack(mavlink2.MAVLink_named_value_float_message(boot_ms, REFERENCE_NAME.encode("ascii"), value), self._reference)
+        return pack_message(mavlink2.MAVLink_named_value_float_message(boot_ms, REFERENCE_NAME.encode("ascii"), value), self._reference)
 
     def _cdeg(self, course_deg: float) -> int:
         q = round(course_deg * 100.0) % 36000  # 359.996 deg rounds to 36000, which is 0

@@ -35,7 +35,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from .channels import GROUND_SPEED, REFERENCE_SPEED
 from .errors import ConfigError, JsbnavError
 from .link import open_link
-from .mavlink import REFERENCE_COMPONENT_ID, REFERENCE_NAME, TRUTH_COMPONENT_ID
+from .mavlink import REFERENCE_COMPONENT_ID, REFERENCE_NAME, TRUTH_COMPONENT_ID, pack_message
 from .monitor import LINK_QUANTUM_MPS, MonitorSpec, ResidualModel, make_monitor, params_from_resolved, run_monitor
 from .score import ALARM_NAME, ALARM_TEXT
 
@@ -157,9 +157,7 @@ class LinkMonitor:
         self.stats = LinkStats()
 
     def _pack(self, message) -> bytes:
-        packet = message.pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
-        return packet
+        return pack_message(message, self._mav)
 
     def handle(self, msg) -> list[bytes]:
         """One received message; returns the packets to send back (alarms)."""

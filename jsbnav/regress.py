@@ -31,6 +31,7 @@ from typing import Any
 
 from .campaign import CampaignConfig, RunOutcome, execute, plan, safe_name
 from .errors import ConfigError, JsbnavError, ScenarioError, SuiteError
+from .score import nearest_rank
 from .monitor import MONITORS, MonitorSpec
 from .scenario import load_scenario
 from .tomltable import Table, load_toml
@@ -258,7 +259,7 @@ def _check(e: Expectation, runs: Sequence[RunOutcome], monitor: str | None) -> t
         return False, "no failure was detected: no delay to check"
     statistic = e.get("statistic")
     value = {"mean": math.fsum(delays) / len(delays), "max": delays[-1],
-             "p95": delays[max(0, math.ceil(0.95 * len(delays)) - 1)]}[statistic]
+             "p95": nearest_rank(delays, 0.95)}[statistic]
     return value <= e.get("at_most_s") + 1e-9, f"delay {statistic} {value:.3g} s, expected <= {e.get('at_most_s'):g} s"
 
 
@@ -268,7 +269,8 @@ def run_suite(suite: Suite, out_dir: Path | None = None, workers: int | None = N
     for i, case in enumerate(suite.cases):
         config = case.config
         if out_dir is not None and not config.model_only:
-            config = dataclasses.replace(config, keep_runs_dir=out_dir / safe_name(case.name))  # OUT/CASE/seedN
+            # OUT/NN-CASE/seedN: numbered, so that cases "a b" and "a_b" never write one folder
+            config = dataclasses.replace(config, keep_runs_dir=out_dir / f"{i + 1:02d}-{safe_name(case.name)}")
         try:
             case_tasks = plan(config)
         except JsbnavError as exc:

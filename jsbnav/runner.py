@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.metadata
+from array import array
 import json
 import math
 import platform
@@ -30,14 +31,14 @@ from typing import Any, Protocol, TextIO
 
 from . import __version__
 from .channels import CHANNELS, GROUND_SPEED
-from .controls import CONTROLS_FILE, load_controls
-from .errors import FlightError, JsbnavError, RunInterrupted
+from .errors import JsbnavError, RunInterrupted
 from .flight import BoundControls, Flight
 from .hil import HilSimulator
 from .model import SNSErrorModel
 from .receiver import Fix, make_fix
 from .records import RunStats, SamplesWriter, read_samples, write_json
 from .scenario import Scenario
+from .score import nearest_rank
 from .stream import Streamer
 
 __all__ = ["RunResult", "FrameDriver", "run_scenario", "default_run_dir", "package_versions"]
@@ -140,13 +141,7 @@ def _warn_about_ardupilot(scenario: Scenario, realtime: float | None, warn: Call
 
 def _hil_controls(scenario: Scenario, flight: Flight) -> BoundControls:
     """The HIL controller's mapping: the scenario's hil.controls, else the aircraft's controls.toml."""
-    path = Path(scenario.hil.controls) if scenario.hil.controls else flight.controls_file()
-    if path is None:
-        raise FlightError(
-            f"HIL: aircraft {flight.info.aircraft!r} has no {CONTROLS_FILE} in {flight.info.aircraft_dir / flight.info.aircraft} "
-            "to map the controller's outputs; give one as hil.controls"
-        )
-    return flight.bind_controls(load_controls(path))
+    return flight.load_controls(scenario.hil.controls, "the HIL controller's outputs", "hil_actuator", "as hil.controls")[0]
 
 
 def _warn_stderr(line: str) -> None:
@@ -159,7 +154,7 @@ class _Pacing:
     def __init__(self, factor: float):
         self.factor = factor
         self.start: float | None = None
-        self.lateness_s: list[float] = []
+        self.lateness_s = array("d")  # one a sample, or one a frame when a free-running HIL paces them
         self.last: tuple[float, float] = (0.0, 0.0)  # (simulated t, wall clock) of the last sample
 
     def wait(self, t_s: float, stop: "_StopRequests") -> None:
@@ -180,11 +175,11 @@ class _Pacing:
         if len(self.lateness_s) > 1:
             (t_last, wall_last), wall_first = self.last, self.start + self.lateness_s[0]
             achieved = t_last / (wall_last - wall_first) if wall_last > wall_first else None
-        late = sorted(self.lateness_s)
-        pick = (lambda q: late[min(len(late) - 1, int(q * len(late)))]) if late else (lambda q: None)
+        late = self.lateness_s
+        pick = (lambda q: nearest_rank(late, q)) if late else (lambda q: None)
         # Lateness: how far after its due time each sample was released to be encoded and sent.
         return {"factor": self.factor, "achieved_factor": achieved, "samples": len(late), "lateness_p50_s": pick(0.5),
-                "lateness_p99_s": pick(0.99), "lateness_max_s": late[-1] if late else None}
+                "lateness_p99_s": pick(0.99), "lateness_max_s": max(late) if late else None}
 
 
 class _Progress:
@@ -306,8 +301,10 @@ def run_scenario(
                 write = writer.write
                 publish = flight.publish
                 receiver = scenario.receiver
-                if pacing is not None and isinstance(driver, HilSimulator):  # free-running: pace every frame
+                pace_samples = pacing is not None
+                if pacing is not None and isinstance(driver, HilSimulator):  # free-running HIL: pace every frame instead
                     driver.pace = lambda t: pacing.wait(t, stop)
+                    pace_samples = False
                 frame, steps_per_frame = driver.start(flight, lambda: stop.reason) if driver is not None else (None, 1)
                 on_fix = driver.on_sample if driver is not None else None
                 for truth in flight.samples(frame, steps_per_frame):
@@ -317,7 +314,7 @@ def run_scenario(
                     measured = truth.ground_speed_mps + errors["ground_speed"].error  # W_m(k) = W(k) + eps(k) (5)
                     fix = make_fix(truth, errors, receiver, nominal_std_mps)
                     publish(fix)  # the embedded closed loop: the aircraft's systems read jsbnav/gnss/*
-                    if pacing is not None:
+                    if pace_samples:
                         pacing.wait(truth.time_s, stop)
                     if on_fix is not None:
                         on_fix(fix)

@@ -75,14 +75,16 @@ class GroundTruth:
                    tuple(episodes(time_s, failure, sample_period_s)), by_state)
 
 
-def _nearest_rank(values: list[float], q: float) -> float:
-    v = sorted(values)
-    return v[max(0, math.ceil(q * len(v)) - 1)]
+def nearest_rank(values, q: float) -> float:
+    """The q-quantile by nearest rank: the smallest value with at least a fraction q of the values at
+    or below it (p95 of 20 delays is the 19th smallest). Every p50/p95/p99 jsbnav reports is this one."""
+    v = np.sort(np.asarray(values, dtype=float))
+    return float(v[max(0, math.ceil(q * len(v)) - 1)])
 
 
 def _stats(values: list[float], prefix: str) -> dict[str, float | None]:
     return {f"{prefix}_mean_s": sum(values) / len(values) if values else None,
-            f"{prefix}_p95_s": _nearest_rank(values, 0.95) if values else None,
+            f"{prefix}_p95_s": nearest_rank(values, 0.95) if values else None,
             f"{prefix}_max_s": max(values) if values else None}
 
 

@@ -180,7 +180,10 @@ class Streamer:
             fix = make_fix(truth, errors, self.receiver, self.nominal_std)
         self.stats.speed_clamped_samples += fix.speed_clamped
         enc = self.encoder
-        for name in self.rates_hz:
+        # The profile's messages go out on the outputs. A HIL run with none encodes none: its log keeps
+        # what was sent (the HIL link's) and the truth. Without any link (the offline log of a run
+        # that streams nothing) they are encoded as if streamed.
+        for name in self.rates_hz if self.links or self.hil_link is None else ():
             if not self._due(name, t):
                 continue
             if name == "HEARTBEAT":

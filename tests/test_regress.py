@@ -62,7 +62,7 @@ def test_the_bundled_suite_passes_and_writes_junit_xml(tmp_path, capsys):
     assert (suite.get("tests"), suite.get("failures"), suite.get("errors")) == ("6", "0", "0")
     assert ("monitors.imm catches the cruise jump", "every failure alarmed within 2 s of its onset") in cases
     assert not any(tc.find("failure") is not None for tc in cases.values())
-    assert (tmp_path / "runs" / "imm_catches_the_cruise_jump" / "seed1" / "samples.csv").is_file()
+    assert (tmp_path / "runs" / "01-imm_catches_the_cruise_jump" / "seed1" / "samples.csv").is_file()
 
 
 def test_failed_expectations_are_junit_failures_and_exit_1(tmp_path, capsys):
