@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import signal
 import struct
+from operator import attrgetter
 import sys
 from pathlib import Path
 
@@ -85,23 +86,21 @@ class Layout:
         self.row = struct.Struct("<" + "".join(code for _, code, _ in self.columns))
         self.header = ",".join(name for name, _, _ in self.columns) + "\n"
         self.row_format = ",".join(fmt for _, _, fmt in self.columns) + "\n"
+        # attrgetter reads many fields in one C call: the main loop packs a row every sample
+        self._error_fields = attrgetter("error", "failure_indicator", "mean_jump", "variance_state", "variance",
+                                        "fluctuation", "failure_scheduled", "variance_scheduled")
+        self._truth_after = attrgetter(*_TRUTH_AFTER_ERROR)
 
     def pack(self, truth, errors, measured_mps: float) -> bytes:
         """One packed row: ``truth`` a TruthSample, ``errors`` channel -> ErrorSample (duck-typed:
         this module stays free of jsbsim and numpy)."""
-        e = errors["ground_speed"]
+        fields = self._error_fields
         extra = []
         for name, corrupts in zip(self.extra_channels, self._corrupts):
             c = errors[name]
-            extra += (getattr(truth, corrupts) + c.error, c.error, c.failure_indicator, c.mean_jump, c.variance_state,
-                      c.variance, c.fluctuation, c.failure_scheduled, c.variance_scheduled)
-        return self.row.pack(
-            truth.time_s, truth.ground_speed_mps, measured_mps,
-            e.error, e.failure_indicator, e.mean_jump, e.variance_state, e.variance, e.fluctuation,
-            e.failure_scheduled, e.variance_scheduled,
-            *(getattr(truth, f) for f in _TRUTH_AFTER_ERROR),
-            *extra,
-        )
+            extra += (getattr(truth, corrupts) + c.error, *fields(c))
+        return self.row.pack(truth.time_s, truth.ground_speed_mps, measured_mps, *fields(errors["ground_speed"]),
+                             *self._truth_after(truth), *extra)
 
     def split(self, row: tuple) -> tuple[tuple, dict[str, tuple]]:
         """The inverse of :meth:`pack` for an unpacked row: (TruthSample fields, {channel: ErrorSample fields})."""

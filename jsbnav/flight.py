@@ -485,7 +485,7 @@ class Flight:
             # A duration past the script's end means the script's end.
             self.duration_s = None if duration_s is None or duration_s >= info.end_s else duration_s
             self._nodes = tuple(pm.get_node(name) for name in _TRUTH_PROPERTIES)
-            self._gnss_nodes = tuple(pm.get_node(name, True) for name in GNSS_PROPERTIES)
+            self._gnss_setters = tuple(pm.get_node(name, True).set_double_value for name in GNSS_PROPERTIES)
             self._body_nodes = tuple((pm.get_node(name).get_double_value, factor) for name, factor in _BODY_PROPERTIES)
             self._time_node = pm.get_node("simulation/sim-time-sec")
             self._fixes = 0
@@ -528,18 +528,18 @@ class Flight:
         """Write the receiver's fix into JSBSim's property tree (:data:`GNSS_PROPERTIES`), so that
         the aircraft's systems can fly on what the receiver says. The truth stays where JSBSim keeps it."""
         self._fixes += 1
-        t, count, gs_mps, gs_fps, course, vn, ve, vd, lat, lon, alt = self._gnss_nodes  # GNSS_PROPERTIES' order
-        t.set_double_value(fix.time_s)
-        count.set_double_value(self._fixes)
-        gs_mps.set_double_value(fix.ground_speed_mps)
-        gs_fps.set_double_value(fix.ground_speed_mps * MPS_TO_FPS)
-        course.set_double_value(fix.course_deg)
-        vn.set_double_value(fix.v_north_mps * MPS_TO_FPS)
-        ve.set_double_value(fix.v_east_mps * MPS_TO_FPS)
-        vd.set_double_value(fix.v_down_mps * MPS_TO_FPS)
-        lat.set_double_value(fix.latitude_deg)
-        lon.set_double_value(fix.longitude_deg)
-        alt.set_double_value(fix.altitude_msl_m * M_TO_FT)
+        t, count, gs_mps, gs_fps, course, vn, ve, vd, lat, lon, alt = self._gnss_setters  # GNSS_PROPERTIES' order
+        t(fix.time_s)
+        count(self._fixes)
+        gs_mps(fix.ground_speed_mps)
+        gs_fps(fix.ground_speed_mps * MPS_TO_FPS)
+        course(fix.course_deg)
+        vn(fix.v_north_mps * MPS_TO_FPS)
+        ve(fix.v_east_mps * MPS_TO_FPS)
+        vd(fix.v_down_mps * MPS_TO_FPS)
+        lat(fix.latitude_deg)
+        lon(fix.longitude_deg)
+        alt(fix.altitude_msl_m * M_TO_FT)
 
     def controls_file(self) -> Path | None:
         """The aircraft's :mod:`jsbnav.controls` mapping (``controls.toml`` in its folder), if it has one."""
