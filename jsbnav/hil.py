@@ -60,6 +60,7 @@ _INT16_MAX = 32767  # MANUAL_CONTROL: an axis that is not used
 _RC_NO_CHANGE_1_8 = (0, 65535)
 _RC_NO_CHANGE_9_18 = (0, 65534, 65535)
 _WAIT_SLICE_S = 0.1  # how long one wait blocks before the stop request and the peers are looked at
+_SPIN_S = 0.0005  # how long a lockstep frame polls for its answer before it blocks
 
 
 @dataclass(frozen=True)
@@ -176,6 +177,11 @@ class HilSimulator:
     def _await_answer(self, t: float) -> None:
         started = self.clock()
         self.streamer.poll(t)
+        # A controller on the same machine answers in a fraction of a millisecond: look for the answer
+        # without sleeping for that long (a sleeping core takes ~0.1 ms to wake), then block.
+        spin_until = started + _SPIN_S
+        while not self._answered and self.clock() < spin_until:
+            self.streamer.poll(t)
         while not self._answered:
             if (reason := self.stop_reason()) is not None:
                 raise RunInterrupted(reason)
