@@ -237,6 +237,7 @@ class ArduPilotJSON:
     when it is made (a port in use fails here, before any flight); close it when done."""
 
     WAIT_SLICE_S = 0.25
+    SPIN_S = 0.0005  # how long a wait for the next frame polls before it blocks
     RECEIVE_BYTES = 2048  # a servo packet is 72 bytes at most: anything longer is garbage anyway
 
     def __init__(self, config: JsonBackendConfig, report: Callable[[str], None]):
@@ -396,6 +397,7 @@ class ArduPilotJSON:
     def _receive(self) -> ServoFrame | None:
         """The next servo packet; None when ArduPilot has been silent for ``timeout_s``."""
         waiting_since = time.monotonic()
+        spin_until = waiting_since + self.SPIN_S
         said_silent = False
         silence_s, timeout_s = self.config.silence_report_s, self.config.timeout_s
         while True:
@@ -412,10 +414,12 @@ class ArduPilotJSON:
                 self._report(f"no servo frames from ArduPilot for {silence_s:g} s on {self.listen}; still waiting")
             deadlines = ([] if said_silent else [silence_s]) + ([] if timeout_s is None else [timeout_s])
             wait_s = min([self.WAIT_SLICE_S] + [deadline - silent_s for deadline in deadlines])
-            self._sock.settimeout(max(wait_s, 0.001))
+            # ArduPilot on the same machine answers within a fraction of a millisecond: look without
+            # sleeping for that long (a sleeping core takes ~0.1 ms to wake), then block.
+            self._sock.settimeout(0.0 if time.monotonic() < spin_until else max(wait_s, 0.001))
             try:
                 data, sender = self._sock.recvfrom(self.RECEIVE_BYTES)
-            except TimeoutError:
+            except (TimeoutError, BlockingIOError):
                 continue
             except OSError as exc:
                 raise LinkError(f"{self.listen}: cannot receive ArduPilot's servo frames: {exc.strerror}") from None
