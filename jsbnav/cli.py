@@ -212,7 +212,8 @@ def _monitor_online(args, spec) -> int:
                   report=lambda line: print(f"jsbnav: {line}", file=sys.stderr, flush=True),
                   ready=lambda: print(f"listening on {args.mavlink}", flush=True))
     print(f"{spec.kind}: {stats.pairs} samples monitored, {len(stats.alarms)} alarm(s) reported"
-          + (f", {stats.gaps} gap(s) in the samples" if stats.gaps else ""), flush=True)
+          + (f", {stats.gaps} gap(s) in the samples" if stats.gaps else "")
+          + (f", {stats.clamped} at 0 m/s left out" if stats.clamped else ""), flush=True)
     return 0
 
 

@@ -140,6 +140,7 @@ class LinkStats:
     alarms: list[float] = field(default_factory=list)
     gaps: int = 0  # consecutive pairs further apart than one sample period
     messages: int = 0
+    clamped: int = 0  # pairs left out: the receiver reported 0 m/s, its clamp of a negative W_m
 
 
 class LinkMonitor:
@@ -190,6 +191,11 @@ class LinkMonitor:
             if self._last_ms is not None and t_ms - self._last_ms > 1.5 * self.period_ms:
                 self.stats.gaps += 1
             self._last_ms = t_ms
+            if w_sns == 0.0:
+                # A receiver never reports a negative speed (jsbnav.receiver): a 0 stands for any W_m <= 0,
+                # and feeding it would bias the residual near standstill. Such a sample is left out.
+                self.stats.clamped += 1
+                continue
             self.stats.pairs += 1
             if self.monitor.update(t_ms / 1e3, w_sns, w_ref):
                 self.stats.alarms.append(t_ms / 1e3)
