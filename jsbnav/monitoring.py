@@ -38,6 +38,7 @@ from .link import open_link
 from .mavlink import REFERENCE_COMPONENT_ID, REFERENCE_NAME, TRUTH_COMPONENT_ID, pack_message
 from .monitor import LINK_QUANTUM_MPS, MonitorSpec, ResidualModel, make_monitor, params_from_resolved, run_monitor
 from .score import ALARM_NAME, ALARM_TEXT
+from .stream import MessageReader
 
 __all__ = ["RunFolder", "load_run", "model_for", "monitor_run", "online_model", "write_alarms", "LinkMonitor", "serve",
            "MONITOR_COMPONENT_ID"]
@@ -215,7 +216,7 @@ def serve(url: str, spec: MonitorSpec, model: ResidualModel, *, start_unix_s: fl
     """Run the monitor on a link until it has been idle for ``idle_s`` after data arrived."""
     link = open_link(url, lambda u, m: report(f"{u}: {m}"), clock)
     consumer = LinkMonitor(make_monitor(spec, model), model.sample_period_s, start_unix_s)
-    parsers: dict[object, mavlink2.MAVLink] = {}
+    reader = MessageReader()
     last = None
     try:
         if ready is not None:
@@ -230,17 +231,8 @@ def serve(url: str, spec: MonitorSpec, model: ResidualModel, *, start_unix_s: fl
                 continue
             last = now
             for peer, data in chunks:
-                parser = parsers.get(peer)
-                if parser is None:
-                    parser = parsers[peer] = mavlink2.MAVLink(None)
-                    parser.robust_parsing = True
-                try:
-                    messages = parser.parse_buffer(data) or []
-                except mavlink2.MAVError:
-                    continue
+                messages, _garbage = reader.decode(peer, data)
                 for msg in messages:
-                    if msg.get_type() == "BAD_DATA":
-                        continue
                     for packet in consumer.handle(msg):
                         link.send(packet)
     finally:

@@ -32,7 +32,7 @@ from .model import ErrorSample
 from .receiver import Fix, ReceiverConfig, make_fix
 from .tlog import TlogWriter
 
-__all__ = ["PROFILES", "MESSAGES", "MavlinkConfig", "Streamer", "parse_utc"]
+__all__ = ["PROFILES", "MESSAGES", "MavlinkConfig", "MessageReader", "Streamer", "parse_utc"]
 
 RECEIVER_RATE = None  # in PROFILES: "at the receiver rate"
 PROFILES: dict[str, dict[str, float | None]] = {
@@ -114,6 +114,35 @@ class StreamStats:
     statustext: list[dict[str, Any]] = field(default_factory=list)  # the first STATUSTEXT_KEPT received
 
 
+class MessageReader:
+    """Decodes what arrives into MAVLink messages, with one robust parser per source (a link and a
+    peer on it), so that two streams never mix. The ardupilotmega dialect, a superset of common,
+    knows what autopilots send (EKF_STATUS_REPORT); frames that do not parse, and frames of ids it
+    does not know (whose CRC cannot be checked), are garbage."""
+
+    def __init__(self):
+        self._parsers: dict[object, Any] = {}
+
+    def decode(self, source: object, data: bytes) -> tuple[list, int]:
+        """(the valid messages, the garbage bytes) in ``data`` from ``source``."""
+        parser = self._parsers.get(source)
+        if parser is None:
+            parser = self._parsers[source] = mavlink2_received.MAVLink(None)
+            parser.robust_parsing = True
+        try:
+            messages = parser.parse_buffer(data) or []
+        except mavlink2_received.MAVError:
+            return [], len(data)
+        good, garbage = [], 0
+        for msg in messages:
+            kind = msg.get_type()
+            if kind == "BAD_DATA" or kind.startswith("UNKNOWN_"):
+                garbage += len(msg.get_msgbuf())
+            else:
+                good.append(msg)
+        return good, garbage
+
+
 class Streamer:
     """Encodes each receiver sample's messages, sends them on every link, logs both directions."""
 
@@ -146,7 +175,7 @@ class Streamer:
         except BaseException:
             self.close()
             raise
-        self._parsers: dict[tuple[int, object], mavlink2_received.MAVLink] = {}  # per link and peer: streams never mix
+        self._reader = MessageReader()  # one parser per link and peer: streams never mix
         self._home_alt_msl_m: float | None = None
 
     def _report(self, url: str, message: str) -> None:
@@ -248,21 +277,12 @@ class Streamer:
                 link.problem("flood", f"a consumer sends more than jsbnav reads ({self.READ_BUDGET // 1024} KiB per sample); the rest waits")
 
     def _parse(self, index: int, link: Link, peer: object, data: bytes, stamp: int) -> None:
-        parser = self._parsers.get((index, peer))
-        if parser is None:
-            parser = self._parsers[(index, peer)] = mavlink2_received.MAVLink(None)
-            parser.robust_parsing = True
-        try:
-            messages = parser.parse_buffer(data) or []
-        except mavlink2_received.MAVError:
-            messages = []
-            self.stats.garbage_bytes += len(data)
+        messages, garbage = self._reader.decode((index, peer), data)
+        if garbage:
+            self.stats.garbage_bytes += garbage
+            link.problem("garbage", "bytes that are not MAVLink arrived; ignoring them")
         for msg in messages:
             kind = msg.get_type()
-            if kind == "BAD_DATA" or kind.startswith("UNKNOWN_"):  # an unknown id's CRC cannot be checked
-                self.stats.garbage_bytes += len(msg.get_msgbuf())
-                link.problem("garbage", "bytes that are not MAVLink arrived; ignoring them")
-                continue
             self.stats.received[kind] += 1
             if kind == "STATUSTEXT" and len(self.stats.statustext) < self.STATUSTEXT_KEPT:
                 self.stats.statustext.append({"time_s": self._sim_t, "system": msg.get_srcSystem(), "severity": msg.severity,

@@ -292,7 +292,8 @@ def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path,
 
     assert from_start_m(140) > 100 and from_start_m(141) < 10  # 0.1 s after the restart it is back at its start
     # ArduPilot's telemetry is in the telemetry log beside what jsbnav sent, stamped with the run's time.
-    log = mavutil.mavlink_connection(str(result.run_dir / "telemetry.tlog"))
+    # the dialect named: mavutil keeps the last one any test chose, and common has no EKF_STATUS_REPORT
+    log = mavutil.mavlink_connection(str(result.run_dir / "telemetry.tlog"), dialect="ardupilotmega")
     seen, stamps = {}, []
     while (msg := log.recv_match()) is not None:
         stamps.append(round(msg._timestamp * 1e6))
