@@ -129,6 +129,9 @@ class HilSimulator:
     # -- the runner's FrameDriver -------------------------------------------------------------
     def start(self, flight: Flight, stop_reason: Callable[[], str | None]) -> tuple[Callable[[], None], int]:
         self.stop_reason = stop_reason
+        if self.config.lockstep:
+            self.streamer.say(f"HIL: waiting up to {self.config.connect_timeout_s:g} s for a controller on {self.link.url} "
+                              "(PX4 SITL connects to TCP 4560)")
         return self.frame, self.steps_per_frame
 
     def finish(self) -> None:

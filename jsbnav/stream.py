@@ -178,6 +178,11 @@ class Streamer:
         self._reader = MessageReader()  # one parser per link and peer: streams never mix
         self._home_alt_msl_m: float | None = None
 
+    def say(self, line: str) -> None:
+        """One line to the run's reporter (stderr for ``jsbnav run``), recorded in the summary's events."""
+        self.stats.events.append({"time_s": self._sim_t, "link": None, "event": line})
+        self._report_line(line)
+
     def _report(self, url: str, message: str) -> None:
         self.stats.events.append({"time_s": self._sim_t, "link": url, "event": message})
         self._report_line(f"{url}: {message}")
