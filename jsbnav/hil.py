@@ -4,8 +4,10 @@ jsbnav serves PX4's simulator link (a TCP server on port 4560 by default, or any
 string :mod:`jsbnav.link` opens) and speaks the simulator's side of PX4's HIL protocol:
 
 * every **frame** (``sensor_rate_hz``, the FDM rate or a divisor of it) it sends HIL_SENSOR
-  (``id`` 0, uint64 microsecond time: :mod:`jsbnav.sensors` from JSBSim's state with noise) and,
-  when asked, HIL_STATE_QUATERNION with the truth;
+  (``id`` 0; :mod:`jsbnav.sensors` from JSBSim's state with noise) and, when asked,
+  HIL_STATE_QUATERNION with the truth, both stamped with the simulator's clock: uint64
+  microseconds since a simulated boot 1 s before t = 0 (:func:`boot_time_us`), which PX4 takes as
+  its own clock. HIL_GPS carries UTC (PX4 copies it to the fix's time_utc_usec);
 * every **receiver sample** HIL_GPS carrying the fault-aware fix (:mod:`jsbnav.model`), the same
   fix the samples table records and the aircraft's property tree holds;
 * a HEARTBEAT once a second of simulated time.
@@ -51,7 +53,7 @@ from .score import nearest_rank
 from .sensors import SensorModel, SensorNoise
 from .stream import Streamer
 
-__all__ = ["DEFAULT_HIL_URL", "HilConfig", "HilSimulator", "steps_per_frame"]
+__all__ = ["BOOT_BEFORE_START_S", "DEFAULT_HIL_URL", "HilConfig", "HilSimulator", "boot_time_us", "steps_per_frame"]
 
 DEFAULT_HIL_URL = "tcpin:0.0.0.0:4560"  # PX4's simulator_mavlink connects here
 _INT16_MAX = 32767  # MANUAL_CONTROL: an axis that is not used
@@ -61,6 +63,7 @@ _RC_NO_CHANGE_1_8 = (0, 65535)
 _RC_NO_CHANGE_9_18 = (0, 65534, 65535)
 _WAIT_SLICE_S = 0.1  # how long one wait blocks before the stop request and the peers are looked at
 _SPIN_S = 0.0005  # how long a lockstep frame polls for its answer before it blocks
+BOOT_BEFORE_START_S = 1.0  # the simulated boot, before t = 0 (boot_time_us)
 
 
 @dataclass(frozen=True)
@@ -74,6 +77,14 @@ class HilConfig:
     controls: str | None = None  # a controls file; None: the aircraft's controls.toml
     noise: SensorNoise = field(default_factory=SensorNoise)
     magnetic_field_ned_gauss: tuple[float, float, float] | None = None  # None: IGRF-2020's dipole
+
+
+def boot_time_us(t_s: float) -> int:
+    """The simulator's clock, in HIL_SENSOR and HIL_STATE_QUATERNION: microseconds since a simulated
+    boot :data:`BOOT_BEFORE_START_S` before t = 0. PX4 in lockstep sets its own monotonic clock to
+    HIL_SENSOR's time (px4_clock_settime), as from Gazebo's or SIH's simulated time: a Unix time there
+    would put PX4 56 years after its boot, and a 0 is what PX4 reads as "no timestamp"."""
+    return round((t_s + BOOT_BEFORE_START_S) * 1e6)
 
 
 def steps_per_frame(fdm_rate_hz: float, steps_per_sample: int, sensor_rate_hz: float | None) -> int:
@@ -149,10 +160,11 @@ class HilSimulator:
         if t + 1e-9 >= self._next_heartbeat_s:
             self._next_heartbeat_s = math.floor(t + 1e-9) + 1.0
             packets.append(("HEARTBEAT", enc.heartbeat()))
-        packets.append(("HIL_SENSOR", enc.hil_sensor(t, self.sensors.read(state))))
+        boot_us = boot_time_us(t)
+        packets.append(("HIL_SENSOR", enc.hil_sensor(boot_us, self.sensors.read(state))))
         if self.config.state_quaternion:
-            packets.append(("HIL_STATE_QUATERNION", enc.hil_state_quaternion(t, state)))
-        self._frame_usec = enc.unix_us(t)
+            packets.append(("HIL_STATE_QUATERNION", enc.hil_state_quaternion(boot_us, state)))
+        self._frame_usec = boot_us
         self._frame_packets = packets
         self._answered = False
         self.streamer.send_hil(self._pending + packets, t)  # the fix of this time first, as it was made first

@@ -265,12 +265,13 @@ class Encoder:
         return packets
 
     # -- the simulator side of PX4's HIL (jsbnav.hil) ------------------------------------------------
-    def hil_sensor(self, t_s: float, r: "SensorReading", sensor_id: int = 0) -> bytes:
-        """HIL_SENSOR: accelerations m/s^2, rates rad/s, field gauss, pressures hPa, temperature degC."""
+    def hil_sensor(self, time_usec: int, r: "SensorReading", sensor_id: int = 0) -> bytes:
+        """HIL_SENSOR: accelerations m/s^2, rates rad/s, field gauss, pressures hPa, temperature degC.
+        ``time_usec`` is the simulator's clock, which PX4 takes as its own (:mod:`jsbnav.hil`)."""
         m = "HIL_SENSOR"
         f = self._f32
         return pack_message(mavlink2.MAVLink_hil_sensor_message(
-            time_usec=self.unix_us(t_s),
+            time_usec=time_usec,
             xacc=f(r.accel_mps2[0], f"{m}.xacc"), yacc=f(r.accel_mps2[1], f"{m}.yacc"), zacc=f(r.accel_mps2[2], f"{m}.zacc"),
             xgyro=f(r.gyro_rad_s[0], f"{m}.xgyro"), ygyro=f(r.gyro_rad_s[1], f"{m}.ygyro"), zgyro=f(r.gyro_rad_s[2], f"{m}.zgyro"),
             xmag=f(r.mag_gauss[0], f"{m}.xmag"), ymag=f(r.mag_gauss[1], f"{m}.ymag"), zmag=f(r.mag_gauss[2], f"{m}.zmag"),
@@ -282,13 +283,13 @@ class Encoder:
             id=sensor_id,
         ), self._mav)
 
-    def hil_state_quaternion(self, t_s: float, s: "BodyState") -> bytes:
+    def hil_state_quaternion(self, time_usec: int, s: "BodyState") -> bytes:
         """HIL_STATE_QUATERNION: the true state (attitude quaternion w, x, y, z; NED cm/s; mG)."""
         m = "HIL_STATE_QUATERNION"
         g = 1000.0 / STANDARD_GRAVITY_MPS2  # m/s^2 -> milli-g
         lat, lon = self._lat_lon(s, m)
         return pack_message(mavlink2.MAVLink_hil_state_quaternion_message(
-            time_usec=self.unix_us(t_s),
+            time_usec=time_usec,
             attitude_quaternion=quaternion_from_euler(s.roll_rad, s.pitch_rad, s.yaw_rad),
             rollspeed=s.p_rad_s, pitchspeed=s.q_rad_s, yawspeed=s.r_rad_s,
             lat=lat, lon=lon,

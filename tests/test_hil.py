@@ -140,6 +140,10 @@ def test_the_telemetry_log_holds_the_sensors_and_the_answers(flown):
     assert len(sensors) == hil["frames"] + hil["frames_resent_to_new_controllers"]
     assert len(msgs["HIL_ACTUATOR_CONTROLS"]) == hil["frames"]
     assert {m.id for m in sensors} == {0} and {m.fields_updated for m in sensors} == {0x1FFF}
+    # PX4 takes HIL_SENSOR's time as its clock: microseconds since a boot 1 s before t = 0, not Unix
+    # time; HIL_GPS carries UTC, which PX4 copies to the fix's time_utc_usec.
+    assert sensors[0].time_usec == 1_000_000
+    assert msgs["HIL_GPS"][0].time_usec == 1_767_225_600_000_000  # 2026-01-01T00:00:00Z, the default start
     steps = np.diff(sorted({m.time_usec for m in sensors}))
     assert set(steps.tolist()) <= {8333, 8334}  # 1/120 s, in whole microseconds
     level = [m for m in sensors[-1200:]]  # the last 10 s: level cruise
