@@ -17,7 +17,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from jsbnav.errors import FlightError, ScenarioError
+from jsbnav.errors import FlightError, JsbnavError, ScenarioError
 from jsbnav.hil import HilSimulator
 from jsbnav.records import read_samples
 from jsbnav.runner import run_scenario
@@ -333,3 +333,21 @@ def test_ctrl_c_while_waiting_for_the_controller_ends_cleanly(tmp_path, write_sc
     _, err = proc.communicate(timeout=10)
     assert proc.returncode == 130 and "Traceback" not in err
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "interrupted"
+
+
+def test_free_running_with_realtime_paces_every_frame_once(tmp_path, write_scenario):
+    port = free_port(socket.SOCK_STREAM)
+    scenario = hil_scenario(write_scenario, port, 2.0).with_hil(lockstep=False)
+    started = time.perf_counter()
+    result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=10.0)
+    wall = time.perf_counter() - started
+    paced = result.summary["timing"]["realtime"]
+    assert paced["samples"] == result.summary["driver"]["frames"] == 240  # each frame paced, and nothing twice
+    assert paced["achieved_factor"] == pytest.approx(10.0, rel=0.05)
+    assert wall >= 2.0 / 10.0
+
+
+def test_lockstep_refuses_realtime(tmp_path, write_scenario):
+    scenario = hil_scenario(write_scenario, free_port(socket.SOCK_STREAM), 2.0)
+    with pytest.raises(JsbnavError, match="a lockstep controller sets the pace of the run"):
+        run_scenario(scenario, tmp_path / "run", plot=False, realtime=1.0)
