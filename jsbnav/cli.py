@@ -18,6 +18,7 @@ from .flight import PROJECT_AIRCRAFT_DIR, available_aircraft, data_dir
 from .scenario import load_scenario
 from .hil import DEFAULT_HIL_URL
 from .stream import MESSAGES, PROFILES
+from .runner import warn_stderr
 
 __all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
 
@@ -209,7 +210,7 @@ def _monitor_online(args, spec) -> int:
     scenario = load_scenario(args.scenario)
     model = online_model(scenario, spec, f"{args.scenario}: ", **_design(args))
     stats = serve(args.mavlink, spec, model, start_unix_s=parse_utc(scenario.mavlink.start_time_utc), idle_s=args.idle_s,
-                  report=lambda line: print(f"jsbnav: {line}", file=sys.stderr, flush=True),
+                  report=warn_stderr,
                   ready=lambda: print(f"listening on {args.mavlink}", flush=True))
     print(f"{spec.kind}: {stats.pairs} samples monitored, {len(stats.alarms)} alarm(s) reported"
           + (f", {stats.gaps} gap(s) in the samples" if stats.gaps else "")
@@ -396,10 +397,10 @@ def _cmd_ardupilot(args) -> int:
                           "e.g. --mavlink tcp:127.0.0.1:5762")
     host, port = args.listen
     config = JsonBackendConfig(host=host, port=port, timeout_s=args.timeout, controls=args.controls)
-    with ArduPilotJSON(config, _say) as backend:
+    with ArduPilotJSON(config, warn_stderr) as backend:
         try:
             result = run_scenario(scenario, args.out, plot=False if args.no_plot else None,
-                                  progress=None if args.quiet else sys.stderr, warn=_say, driver=backend)
+                                  progress=None if args.quiet else sys.stderr, warn=warn_stderr, driver=backend)
         except RunInterrupted as exc:
             print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
             return EXIT_INTERRUPTED
@@ -413,10 +414,6 @@ def _cmd_ardupilot(args) -> int:
             f"{gt['failures']} failure(s) -> {result.run_dir}"
         )
     return 0
-
-
-def _say(line: str) -> None:
-    print(f"jsbnav: {line}", file=sys.stderr, flush=True)
 
 
 def _cmd_validate(args) -> int:

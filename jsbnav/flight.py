@@ -520,6 +520,11 @@ class Flight:
             )
         return truth
 
+    @property
+    def time_s(self) -> float:
+        """JSBSim's simulated time now."""
+        return self._time_node.get_double_value()
+
     def body_state(self) -> BodyState:
         """The sensors' view of the aircraft now (at JSBSim's current time, between any two steps)."""
         return BodyState(self._time_node.get_double_value(), *[get() * factor for get, factor in self._body_nodes])

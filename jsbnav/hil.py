@@ -120,7 +120,6 @@ class HilSimulator:
         self.clock = clock
         self.steps_per_frame = steps_per_frame(flight.info.fdm_rate_hz, flight.info.steps_per_sample, config.sensor_rate_hz)
         self.stop_reason: Callable[[], str | None] = lambda: None
-        self.pace: Callable[[float], None] | None = None  # free-running with --realtime: wait for a frame's time
         streamer.on_hil_message = self._on_message
         self.frames = 0
         self.received: Counter[str] = Counter()
@@ -153,8 +152,6 @@ class HilSimulator:
         """Send this frame's sensors and, in lockstep, wait until the controller has answered them."""
         state = self.flight.body_state()
         t = state.time_s
-        if self.pace is not None:
-            self.pace(t)
         enc = self.encoder
         packets = []
         if t + 1e-9 >= self._next_heartbeat_s:

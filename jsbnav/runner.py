@@ -41,7 +41,7 @@ from .scenario import Scenario
 from .score import nearest_rank
 from .stream import Streamer
 
-__all__ = ["RunResult", "FrameDriver", "run_scenario", "default_run_dir", "package_versions"]
+__all__ = ["RunResult", "FrameDriver", "run_scenario", "default_run_dir", "package_versions", "warn_stderr"]
 
 SAMPLES_FILE = "samples.csv"
 SUMMARY_FILE = "summary.json"
@@ -139,12 +139,21 @@ def _warn_about_ardupilot(scenario: Scenario, realtime: float | None, warn: Call
         warn("the ardupilot profile streams GPS time from the simulation; ArduPilot expects it at wall-clock pace: use --realtime 1")
 
 
+def _paced(frame: Callable[[], bool | None], flight: Flight, pacing: "_Pacing", stop: "_StopRequests") -> Callable[[], bool | None]:
+    """``frame`` released at its simulated time on the wall clock."""
+    def paced() -> bool | None:
+        pacing.wait(flight.time_s, stop)
+        return frame()
+    return paced
+
+
 def _hil_controls(scenario: Scenario, flight: Flight) -> BoundControls:
     """The HIL controller's mapping: the scenario's hil.controls, else the aircraft's controls.toml."""
     return flight.load_controls(scenario.hil.controls, "the HIL controller's outputs", "hil_actuator", "as hil.controls")[0]
 
 
-def _warn_stderr(line: str) -> None:
+def warn_stderr(line: str) -> None:
+    """The command line's reporter: one line on stderr, as jsbnav says everything."""
     print(f"jsbnav: {line}", file=sys.stderr, flush=True)
 
 
@@ -154,7 +163,7 @@ class _Pacing:
     def __init__(self, factor: float):
         self.factor = factor
         self.start: float | None = None
-        self.lateness_s = array("d")  # one a sample, or one a frame when a free-running HIL paces them
+        self.lateness_s = array("d")  # one a sample, or one a frame when a free-running driver is paced
         self.last: tuple[float, float] = (0.0, 0.0)  # (simulated t, wall clock) of the last sample
 
     def wait(self, t_s: float, stop: "_StopRequests") -> None:
@@ -260,12 +269,12 @@ def run_scenario(
         offline_log = None
         if scenario.mavlink.outputs or scenario.hil is not None:  # live: this process sends, and logs what it sent and received
             if scenario.mavlink.outputs:
-                _warn_about_ardupilot(scenario, realtime, warn or _warn_stderr, lockstep=driver is not None)
+                _warn_about_ardupilot(scenario, realtime, warn or warn_stderr, lockstep=driver is not None)
             controls = _hil_controls(scenario, flight) if scenario.hil is not None else None
             streamer = Streamer(
                 scenario.mavlink, scenario.receiver, nominal_std_mps, flight.info.receiver_rate_hz,
                 run_dir / TLOG_FILE if scenario.mavlink.tlog else None,
-                warn or _warn_stderr,
+                warn or warn_stderr,
                 hil_url=scenario.hil.url if scenario.hil is not None else None,
             )
             if scenario.hil is not None:  # jsbnav as a HIL autopilot's simulator: the run's frame driver
@@ -301,11 +310,11 @@ def run_scenario(
                 write = writer.write
                 publish = flight.publish
                 receiver = scenario.receiver
-                pace_samples = pacing is not None
-                if pacing is not None and isinstance(driver, HilSimulator):  # free-running HIL: pace every frame instead
-                    driver.pace = lambda t: pacing.wait(t, stop)
-                    pace_samples = False
                 frame, steps_per_frame = driver.start(flight, lambda: stop.reason) if driver is not None else (None, 1)
+                pace_samples = pacing is not None
+                if pacing is not None and frame is not None:  # a free-running driver: the wall clock paces every frame
+                    frame = _paced(frame, flight, pacing, stop)
+                    pace_samples = False
                 on_fix = driver.on_sample if driver is not None else None
                 for truth in flight.samples(frame, steps_per_frame):
                     if stop.reason is not None:
@@ -407,7 +416,7 @@ def run_scenario(
             )
         except (ValueError, OverflowError, RuntimeError, MemoryError) as exc:  # matplotlib on extreme data
             summary["files"]["plot_error"] = f"{type(exc).__name__}: {exc}"
-            (warn or _warn_stderr)(f"{run_dir / PLOT_FILE}: no plot ({type(exc).__name__}: {' '.join(str(exc).split())})")
+            (warn or warn_stderr)(f"{run_dir / PLOT_FILE}: no plot ({type(exc).__name__}: {' '.join(str(exc).split())})")
         else:
             summary["timing"]["plot_s"] = time.perf_counter() - plot_started
             summary["files"]["plot"] = PLOT_FILE
