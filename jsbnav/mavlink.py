@@ -137,6 +137,10 @@ class Encoder:
     def _mm(self, metres: float, field: str) -> int:
         return self._int(metres * 1e3, -(2**31), 2**31 - 1, field)
 
+    def _cm_s(self, mps: float, field: str) -> int:
+        """A velocity in an int16 cm/s field (HIL_GPS vn, GLOBAL_POSITION_INT vx, ...)."""
+        return self._int(mps * 100.0, -32767, 32767, field)
+
     def unix_us(self, t_s: float) -> int:
         """Unix time in microseconds of simulated time t.
 
@@ -227,9 +231,9 @@ class Encoder:
             eph=self._int(q.horizontal_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
             epv=self._int(q.vertical_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
             vel=self._int(fix.ground_speed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
-            vn=self._int(fix.v_north_mps * 100.0, -32767, 32767, f"{m}.vn"),
-            ve=self._int(fix.v_east_mps * 100.0, -32767, 32767, f"{m}.ve"),
-            vd=self._int(fix.v_down_mps * 100.0, -32767, 32767, f"{m}.vd"),
+            vn=self._cm_s(fix.v_north_mps, f"{m}.vn"),
+            ve=self._cm_s(fix.v_east_mps, f"{m}.ve"),
+            vd=self._cm_s(fix.v_down_mps, f"{m}.vd"),
             cog=self._cdeg(fix.course_deg),
             satellites_visible=q.satellites,
             id=gps_id,
@@ -245,9 +249,9 @@ class Encoder:
             lon=lon,
             alt=self._mm(fix.altitude_msl_m, f"{m}.alt"),
             relative_alt=self._mm(fix.altitude_msl_m - home_altitude_msl_m, f"{m}.relative_alt"),
-            vx=self._int(fix.v_north_mps * 100.0, -32767, 32767, f"{m}.vx"),
-            vy=self._int(fix.v_east_mps * 100.0, -32767, 32767, f"{m}.vy"),
-            vz=self._int(fix.v_down_mps * 100.0, -32767, 32767, f"{m}.vz"),
+            vx=self._cm_s(fix.v_north_mps, f"{m}.vx"),
+            vy=self._cm_s(fix.v_east_mps, f"{m}.vy"),
+            vz=self._cm_s(fix.v_down_mps, f"{m}.vz"),
             hdg=_U16_UNKNOWN,  # the receiver has no heading
         ), self._mav)
 
@@ -294,9 +298,9 @@ class Encoder:
             rollspeed=s.p_rad_s, pitchspeed=s.q_rad_s, yawspeed=s.r_rad_s,
             lat=lat, lon=lon,
             alt=self._mm(s.altitude_msl_m, f"{m}.alt"),
-            vx=self._int(s.v_north_mps * 100.0, -32767, 32767, f"{m}.vx"),
-            vy=self._int(s.v_east_mps * 100.0, -32767, 32767, f"{m}.vy"),
-            vz=self._int(s.v_down_mps * 100.0, -32767, 32767, f"{m}.vz"),
+            vx=self._cm_s(s.v_north_mps, f"{m}.vx"),
+            vy=self._cm_s(s.v_east_mps, f"{m}.vy"),
+            vz=self._cm_s(s.v_down_mps, f"{m}.vz"),
             ind_airspeed=self._int(s.calibrated_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.ind_airspeed"),
             true_airspeed=self._int(s.true_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.true_airspeed"),
             xacc=self._int(s.accel_x_mps2 * g, -32767, 32767, f"{m}.xacc"),
