@@ -2,7 +2,7 @@
 error-model-only mode in samples per second, each with the three monitors scored on every flight.
 
 Both sides run the same campaign (scenarios/monitor_comparison.toml, seeds from 1000) through
-jsbnav.campaign.run_campaign, as `jsbnav campaign` does, timed from the first task submitted to the
+jsbnav.campaigns.campaign.run_campaign, as `jsbnav campaign` does, timed from the first task submitted to the
 last result written. Target (issue 6): a scaling ratio of at least 1.8 from 1 to 2 workers.
 
     python benchmarks/campaign_throughput.py [--flights 8] [--duration-s 300] [--model-only-runs 256]
@@ -16,8 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from jsbnav.campaign import CampaignConfig, run_campaign
-from jsbnav.monitor import MonitorSpec
+from jsbnav.campaigns.campaign import CampaignConfig, run_campaign
+from jsbnav.monitors.detectors import MonitorSpec
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "monitor_comparison.toml"
 MONITORS = (MonitorSpec("chi2"), MonitorSpec("cusum"), MonitorSpec("imm"))

@@ -23,8 +23,8 @@ import textwrap
 import time
 from pathlib import Path
 
-from jsbnav.ardupilot import ArduPilotJSON, JsonBackendConfig
-from jsbnav.flight import Flight
+from jsbnav.autopilots.ardupilot_json import ArduPilotJSON, JsonBackendConfig
+from jsbnav.sim.flight import Flight
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 

@@ -13,12 +13,12 @@ import sys
 from pathlib import Path
 
 from . import __version__
+from .autopilots.px4_hil import DEFAULT_HIL_URL
 from .errors import JsbnavError, RunInterrupted
-from .flight import PROJECT_AIRCRAFT_DIR, available_aircraft, data_dir
-from .scenario import load_scenario
-from .hil import DEFAULT_HIL_URL
-from .stream import MESSAGES, PROFILES
+from .mavlink.stream import MESSAGES, PROFILES
 from .runner import warn_stderr
+from .scenario import load_scenario
+from .sim.flight import PROJECT_AIRCRAFT_DIR, available_aircraft, data_dir
 
 __all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
 
@@ -95,7 +95,7 @@ def _parser() -> argparse.ArgumentParser:
 # -- issue 6: monitors, campaigns, regression suites (kept apart from the commands above) ---------
 
 def _monitor_parsers(sub) -> None:
-    from .monitor import MONITORS
+    from .monitors.detectors import MONITORS
 
     def design(p: argparse.ArgumentParser) -> None:
         p.add_argument("--window-s", type=float, default=1.0, metavar="S", help="chi2: the window (default 1 s)")
@@ -161,7 +161,7 @@ def _design(args) -> dict:
 
 def _spec(kind: str, threshold: float | None, args):
     from .errors import ConfigError
-    from .monitor import MonitorSpec
+    from .monitors.detectors import MonitorSpec
 
     try:
         return MonitorSpec(kind, threshold, window_s=args.window_s, drift=args.drift)
@@ -187,8 +187,8 @@ def _cmd_monitor(args) -> int:
     spec = _spec(args.monitor, args.threshold, args)
     if args.mavlink is not None:
         return _monitor_online(args, spec)
-    from .monitoring import load_run, monitor_run, write_alarms
-    from .score import score
+    from .monitors.monitoring import load_run, monitor_run, write_alarms
+    from .monitors.score import score
 
     run = load_run(args.run)
     alarms, _, _ = monitor_run(run, spec, **_design(args))
@@ -202,8 +202,8 @@ def _cmd_monitor(args) -> int:
 
 
 def _monitor_online(args, spec) -> int:
-    from .monitoring import online_model, serve
-    from .stream import parse_utc
+    from .mavlink.stream import parse_utc
+    from .monitors.monitoring import online_model, serve
 
     if args.scenario is None:
         raise JsbnavError("jsbnav monitor --mavlink needs --scenario FILE: the scenario being flown is the monitor's design model")
@@ -221,9 +221,9 @@ def _monitor_online(args, spec) -> int:
 def _campaign_config(args):
     import dataclasses
 
-    from .campaign import DEFAULT_TRUE_SPEED_MPS, CampaignConfig, parse_grid
+    from .campaigns.campaign import DEFAULT_TRUE_SPEED_MPS, CampaignConfig, parse_grid
     from .errors import ConfigError
-    from .monitor import MONITORS
+    from .monitors.detectors import MONITORS
 
     kinds = [k.strip() for k in args.monitors.split(",") if k.strip()]
     if not kinds or any(k not in MONITORS for k in kinds) or len(set(kinds)) != len(kinds):
@@ -264,7 +264,7 @@ _CAMPAIGN_FLAGS = {"runs": "runs", "true_speed_mps": "true-speed", "grace_s": "g
 
 
 def _cmd_campaign(args) -> int:
-    from .campaign import run_campaign
+    from .campaigns.campaign import run_campaign
 
     config, out = _campaign_config(args)
     summary, files, _ = run_campaign(config, out, workers=args.workers, scheduler=args.scheduler, quiet=args.quiet)
@@ -291,7 +291,7 @@ def _cmd_campaign(args) -> int:
 def _cmd_regress(args) -> int:
     import time
 
-    from .regress import load_suite, run_suite, write_junit
+    from .campaigns.regress import load_suite, run_suite, write_junit
 
     suite = load_suite(args.suite)
     out = args.out or Path("runs") / f"regress-{suite.name}"
@@ -385,7 +385,7 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_ardupilot(args) -> int:
-    from .ardupilot import ArduPilotJSON, JsonBackendConfig
+    from .autopilots.ardupilot_json import ArduPilotJSON, JsonBackendConfig
     from .runner import run_scenario
 
     scenario = load_scenario(args.scenario)
@@ -431,8 +431,8 @@ def _cmd_validate(args) -> int:
 def _cmd_score(args) -> int:
     import json
 
-    from .monitoring import load_run
-    from .score import read_alarm_csv, read_alarm_tlog, score
+    from .monitors.monitoring import load_run
+    from .monitors.score import read_alarm_csv, read_alarm_tlog, score
 
     run = load_run(args.run)
     cols = run.columns

@@ -16,15 +16,15 @@ from typing import Any
 
 import numpy as np
 
-from . import markov
+from .autopilots.px4_hil import HilConfig, steps_per_frame
 from .errors import ConfigError, FlightError, ScenarioError
-from .channels import CHANNELS, GROUND_SPEED, Channel
-from .flight import find_aircraft, read_script, resolve_script
-from .hil import HilConfig, steps_per_frame
-from .sensors import SensorNoise, field_from_angles
-from .model import MarkovChainParams, NO_FAILURES, FIXED_VARIANCE, ScheduledFailure, ScheduledVariance, SNSErrorParams
-from .receiver import ReceiverConfig
-from .stream import MESSAGES, MavlinkConfig
+from .mavlink.stream import MESSAGES, MavlinkConfig
+from .sim.flight import find_aircraft, read_script, resolve_script
+from .sim.sensors import SensorNoise, field_from_angles
+from .sns import markov
+from .sns.channels import CHANNELS, GROUND_SPEED, Channel
+from .sns.model import FIXED_VARIANCE, NO_FAILURES, MarkovChainParams, ScheduledFailure, ScheduledVariance, SNSErrorParams
+from .sns.receiver import ReceiverConfig
 from .tomltable import Table, load_toml
 
 __all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]

@@ -1,7 +1,7 @@
 """Reading TOML configuration files: typed getters whose errors name the file, the key, the bound
 and the value, and a final unknown-key check that suggests the key meant (``did you mean ...?``).
 
-Scenarios (:mod:`jsbnav.scenario`), aircraft variants and control mappings (:mod:`jsbnav.controls`)
+Scenarios (:mod:`jsbnav.scenario`), aircraft variants and control mappings (:mod:`jsbnav.sim.controls`)
 all read their files through :class:`Table`, so every configuration error reads the same way.
 """
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from jsbnav.ardupilot import (
+from jsbnav.autopilots.ardupilot_json import (
     ArduPilotJSON,
     FrameClock,
     JsonBackendConfig,
@@ -29,13 +29,13 @@ from jsbnav.ardupilot import (
     state_json,
 )
 from jsbnav.cli import main
-from jsbnav.controls import load_controls
+from jsbnav.sim.controls import load_controls
 from jsbnav.errors import FlightError
-from jsbnav.flight import PROJECT_AIRCRAFT_DIR, Flight
-from jsbnav.records import read_samples
+from jsbnav.sim.flight import PROJECT_AIRCRAFT_DIR, Flight
+from jsbnav.records.table import read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
-from jsbnav.stream import parse_utc
+from jsbnav.mavlink.stream import parse_utc
 from jsbnav.units import FT_TO_M
 
 from .conftest import REPO, SCENARIOS, free_port

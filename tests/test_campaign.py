@@ -8,9 +8,9 @@ import json
 
 import pytest
 
-from jsbnav.campaign import CampaignConfig, run_campaign
+from jsbnav.campaigns.campaign import CampaignConfig, run_campaign
 from jsbnav.cli import main
-from jsbnav.monitor import MonitorSpec
+from jsbnav.monitors.detectors import MonitorSpec
 
 from .conftest import CRUISE_SCRIPT
 

@@ -8,8 +8,8 @@ import pytest
 from pymavlink import mavutil
 
 from jsbnav.errors import ScenarioError
-from jsbnav.model import simulate
-from jsbnav.records import read_samples
+from jsbnav.sns.model import simulate
+from jsbnav.records.table import read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 
@@ -159,9 +159,9 @@ def test_channel_keys_are_in_the_channels_unit(write_scenario):
 
 
 def test_a_row_packs_and_splits_back_to_the_same_sample():
-    from jsbnav._csvwriter import Layout
-    from jsbnav.flight import TruthSample
-    from jsbnav.model import ErrorSample
+    from jsbnav.records.rowformat import Layout
+    from jsbnav.samples import TruthSample
+    from jsbnav.samples import ErrorSample
 
     truth = TruthSample(1.5, 50.1, -3.2, 49.9, 0.7, 93.6, 29.1, -95.2, 1219.1, 1219.2)
     errors = {

@@ -9,12 +9,12 @@ import textwrap
 import numpy as np
 import pytest
 
-from jsbnav import flight as flight_mod
-from jsbnav.controls import load_controls
+from jsbnav.sim import flight as flight_mod
+from jsbnav.sim.controls import load_controls
 from jsbnav.errors import FlightError
-from jsbnav.flight import GNSS_PROPERTIES, Flight, available_aircraft, find_aircraft, materialize_aircraft
-from jsbnav.receiver import Fix
-from jsbnav.records import read_samples
+from jsbnav.sim.flight import GNSS_PROPERTIES, Flight, available_aircraft, find_aircraft, materialize_aircraft
+from jsbnav.samples import Fix
+from jsbnav.records.table import read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 from jsbnav.units import FT_TO_M

@@ -8,9 +8,9 @@ import shutil
 import jsbsim
 import pytest
 
-from jsbnav import flight as flight_mod
+from jsbnav.sim import flight as flight_mod
 from jsbnav.errors import FlightError
-from jsbnav.flight import Flight, find_aircraft, resolve_script, script_aircraft
+from jsbnav.sim.flight import Flight, find_aircraft, resolve_script, script_aircraft
 from jsbnav.units import FT_TO_M
 
 from .conftest import CRUISE_SCRIPT

@@ -18,12 +18,12 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from jsbnav.errors import FlightError, JsbnavError, ScenarioError
-from jsbnav.hil import HilSimulator
-from jsbnav.records import read_samples
+from jsbnav.autopilots.px4_hil import HilSimulator
+from jsbnav.records.table import read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
-from jsbnav.sensors import SensorModel, SensorNoise, magnetic_field_ned_gauss
-from jsbnav.stream import Streamer
+from jsbnav.sim.sensors import SensorModel, SensorNoise, magnetic_field_ned_gauss
+from jsbnav.mavlink.stream import Streamer
 
 from .conftest import REPO, SCENARIOS, free_port
 
@@ -248,7 +248,7 @@ def _mav_client(port: int) -> socket.socket:
 
 def test_manual_control_and_rc_override_are_mapped_onto_the_controls(tmp_path, write_scenario):
     """A ground station's joystick and RC override, through the aircraft's controls.toml, free-running."""
-    from jsbnav.flight import Flight
+    from jsbnav.sim.flight import Flight
     from jsbnav.runner import _hil_controls
 
     port = free_port(socket.SOCK_STREAM)
@@ -287,7 +287,7 @@ def test_manual_control_and_rc_override_are_mapped_onto_the_controls(tmp_path, w
 
 
 def test_sensor_noise_is_seeded_and_its_streams_independent():
-    from jsbnav.flight import BodyState
+    from jsbnav.samples import BodyState
 
     state = BodyState(*([0.0] * 10), 28.0, -90.0, 1200.0, 1200.0, 50.0, 0.0, 0.0, 50.0, 48.0, 87000.0, 1400.0, 280.0, 1200.0)
     a = [SensorModel(SensorNoise(), 3).read(state) for _ in range(2)]

@@ -1,4 +1,4 @@
-"""Tests of jsbnav.markov: validation, stationary distributions, dwell-time discretisation.
+"""Tests of jsbnav.sns.markov: validation, stationary distributions, dwell-time discretisation.
 
 Everything here is deterministic linear algebra, so the tolerances are numerical (1e-12), not
 statistical.
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jsbnav.errors import ConfigError
-from jsbnav.markov import (
+from jsbnav.sns.markov import (
     ROW_SUM_TOLERANCE,
     stationary_distribution,
     thresholds,

@@ -13,8 +13,8 @@ import warnings
 
 import pytest
 
-from jsbnav.records import read_samples
-from jsbnav.stream import parse_utc
+from jsbnav.records.table import read_samples
+from jsbnav.mavlink.stream import parse_utc
 
 from .conftest import MINIMAL, REPO, free_port
 

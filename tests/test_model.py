@@ -1,4 +1,4 @@
-"""Tests of the fault-aware SNS error model, jsbnav.model, equations (4)-(10) of MODEL.md.
+"""Tests of the fault-aware SNS error model, jsbnav.sns.model, equations (4)-(10) of MODEL.md.
 
 Statistical tests (STYLE.md item 11) use fixed seeds and 5-sigma bounds derived from the sample
 size: a two-sided 5-sigma excursion of an (asymptotically) normal estimator has probability about
@@ -19,9 +19,9 @@ import math
 import numpy as np
 import pytest
 
-from jsbnav import markov
+from jsbnav.sns import markov
 from jsbnav.errors import ConfigError
-from jsbnav.model import (
+from jsbnav.sns.model import (
     FIXED_VARIANCE,
     NO_FAILURES,
     ErrorTrace,
@@ -676,7 +676,7 @@ def test_zero_steps_give_an_empty_trace():
 
 
 def test_chains_from_dwell_times_for_library_users():
-    from jsbnav.model import MarkovChainParams
+    from jsbnav.sns.model import MarkovChainParams
 
     chain = MarkovChainParams.failures(600.0, 30.0, 0.1)
     a, b = 1 / 600.0, 1 / 30.0

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from jsbnav.cli import main
-from jsbnav.model import MarkovChainParams, ScheduledFailure, ScheduledVariance, SNSErrorParams, simulate
-from jsbnav.monitor import (MonitorSpec, ResidualModel, alarm_events, chi2_sf, chi2_statistic, chi2_threshold, cusum, gpb2,
+from jsbnav.sns.model import MarkovChainParams, ScheduledFailure, ScheduledVariance, SNSErrorParams, simulate
+from jsbnav.monitors.detectors import (MonitorSpec, ResidualModel, alarm_events, chi2_sf, chi2_statistic, chi2_threshold, cusum, gpb2,
                             make_monitor, nominal_innovations, run_monitor)
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario

@@ -26,8 +26,8 @@ import math
 
 import pytest
 
-from jsbnav.campaign import CampaignConfig, run_campaign
-from jsbnav.monitor import MonitorSpec
+from jsbnav.campaigns.campaign import CampaignConfig, run_campaign
+from jsbnav.monitors.detectors import MonitorSpec
 
 from .conftest import SCENARIOS
 

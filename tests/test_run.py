@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from jsbnav.errors import FlightError, JsbnavError, RunInterrupted
-from jsbnav.model import simulate
-from jsbnav.records import SAMPLE_COLUMNS, read_samples
+from jsbnav.sns.model import simulate
+from jsbnav.records.table import SAMPLE_COLUMNS, read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from jsbnav.errors import ScenarioError
-from jsbnav.model import ScheduledFailure, ScheduledVariance, simulate
+from jsbnav.sns.model import ScheduledFailure, ScheduledVariance, simulate
 from jsbnav.scenario import load_scenario
 
 from .conftest import MINIMAL, SCENARIOS

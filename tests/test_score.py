@@ -8,7 +8,7 @@ import pytest
 
 from jsbnav.cli import main
 from jsbnav.errors import JsbnavError
-from jsbnav.score import Episode, episodes, score
+from jsbnav.monitors.score import Episode, episodes, score
 
 T = [k / 10 for k in range(100)]  # 10 s at 10 Hz
 
@@ -64,8 +64,8 @@ def test_per_variance_state_time_to_alarm_and_delays():
 def test_the_telemetry_log_counts_each_sources_alarm_once(tmp_path):
     from pymavlink.dialects.v20 import common as mavlink2
 
-    from jsbnav.score import read_alarm_tlog
-    from jsbnav.tlog import TlogWriter
+    from jsbnav.monitors.score import read_alarm_tlog
+    from jsbnav.mavlink.tlog import TlogWriter
 
     start = 1_767_225_600.0
     log = TlogWriter(tmp_path / "t.tlog")

@@ -16,11 +16,11 @@ import pytest
 from pymavlink import mavutil
 
 from jsbnav.errors import ScenarioError
-from jsbnav.mavlink import gps_week_and_ms
-from jsbnav.records import read_samples
+from jsbnav.mavlink.encode import gps_week_and_ms
+from jsbnav.records.table import read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
-from jsbnav.stream import parse_utc
+from jsbnav.mavlink.stream import parse_utc
 
 from .conftest import MINIMAL, REPO, free_port
 

@@ -57,7 +57,7 @@ def main() -> int:
                 fields["name"] = fields["name"].decode()
             out.write(json.dumps({"msg": msg.get_type(), "sys": msg.get_srcSystem(), "comp": msg.get_srcComponent(), **fields}) + "\n")
             if a.alarm and not alarmed and msg.get_type() == "NAMED_VALUE_FLOAT" and fields["name"] == "gt_lambda" and msg.value == 1.0:
-                alarmed = True  # as jsbnav.score reads monitors: NAMED_VALUE_INT sns_alarm = 1, and a STATUSTEXT
+                alarmed = True  # as jsbnav.monitors.score reads monitors: NAMED_VALUE_INT sns_alarm = 1, and a STATUSTEXT
                 conn.mav.named_value_int_send(msg.time_boot_ms, b"sns_alarm", 1)
                 conn.mav.statustext_send(mavutil.mavlink.MAV_SEVERITY_WARNING, b"JSBNAV ALARM ground speed")
             if a.reply and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() != 25:

@@ -29,7 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import JsbnavError
+from ..errors import JsbnavError
+from ..records.summary import nearest_rank
 
 __all__ = ["Episode", "GroundTruth", "episodes", "score", "score_truth", "read_alarm_csv", "read_alarm_tlog",
            "ALARM_NAME", "ALARM_TEXT"]
@@ -73,13 +74,6 @@ class GroundTruth:
         by_state = {int(s): tuple(episodes(time_s, state == s, sample_period_s)) for s in np.unique(state) if s != 0}
         return cls((time_s[-1] - time_s[0] + sample_period_s) / 3600.0,
                    tuple(episodes(time_s, failure, sample_period_s)), by_state)
-
-
-def nearest_rank(values, q: float) -> float:
-    """The q-quantile by nearest rank: the smallest value with at least a fraction q of the values at
-    or below it (p95 of 20 delays is the 19th smallest). Every p50/p95/p99 jsbnav reports is this one."""
-    v = np.sort(np.asarray(values, dtype=float))
-    return float(v[max(0, math.ceil(q * len(v)) - 1)])
 
 
 def _stats(values: list[float], prefix: str) -> dict[str, float | None]:

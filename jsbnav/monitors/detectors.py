@@ -41,9 +41,9 @@ from typing import Any
 
 import numpy as np
 
-from . import markov
-from .errors import ConfigError
-from .model import SNSErrorParams
+from ..errors import ConfigError
+from ..sns import markov
+from ..sns.model import SNSErrorParams
 
 __all__ = [
     "MONITORS",
@@ -175,7 +175,7 @@ class ResidualModel:
 def params_from_resolved(d: Mapping[str, Any]) -> SNSErrorParams:
     """A channel's SNSErrorParams back from the summary's resolved scenario (``summary.json``,
     ``scenario.sns.CHANNEL``): what a run folder tells of the model it was made with."""
-    from .model import MarkovChainParams
+    from ..sns.model import MarkovChainParams
 
     try:
         variance, failure = d["variance"], d["failure"]

@@ -1,10 +1,10 @@
 """The inertial, magnetic and air-data sensors a HIL autopilot reads, from JSBSim's state.
 
-JSBSim gives the truth (:class:`~jsbnav.flight.BodyState`); a sensor adds white Gaussian noise of a
+JSBSim gives the truth (:class:`~jsbnav.sim.flight.BodyState`); a sensor adds white Gaussian noise of a
 stated standard deviation, each sensor from its own random stream (numpy PCG64, seeded from the
 scenario's seed and the sensor's name, so adding a sensor never changes another's draws). These
 sensors are plausible, not a model of a particular part: no bias drift, no scale factor errors,
-no vibration. The GNSS, which is the subject of jsbnav, is the error model of :mod:`jsbnav.model`.
+no vibration. The GNSS, which is the subject of jsbnav, is the error model of :mod:`jsbnav.sns.model`.
 
 The magnetometer sees the Earth's field as a tilted centred dipole with the IGRF-13 (2020) degree-1
 coefficients, rotated into the body axes. A dipole is only the largest part of the field: its
@@ -23,8 +23,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .flight import BodyState
-from .units import DEG_TO_RAD
+from ..samples import BodyState
+from ..units import DEG_TO_RAD
 
 __all__ = ["SensorNoise", "SensorReading", "SensorModel", "magnetic_field_ned_gauss", "field_from_angles", "body_from_ned"]
 

@@ -7,9 +7,9 @@ numbers unchanged.
 
 ``reference_speed`` is not part of the SNS: it is a second, independent ground-speed meter (a
 Doppler or inertial ground speed) with its own error per (4)-(10), the redundancy an integrity
-monitor needs (:mod:`jsbnav.monitor`). Its value goes into the samples table and onto the link
-(NAMED_VALUE_FLOAT ``ref_speed`` from its own component, :mod:`jsbnav.mavlink`), never into the
-receiver's fix (:func:`jsbnav.receiver.make_fix` reads ground speed, vertical speed and altitude).
+monitor needs (:mod:`jsbnav.monitors.detectors`). Its value goes into the samples table and onto the link
+(NAMED_VALUE_FLOAT ``ref_speed`` from its own component, :mod:`jsbnav.mavlink.encode`), never into the
+receiver's fix (:func:`jsbnav.sns.receiver.make_fix` reads ground speed, vertical speed and altitude).
 """
 
 from __future__ import annotations

@@ -37,12 +37,13 @@ import zlib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import NamedTuple, Union
+from typing import Union
 
 import numpy as np
 
+from ..errors import ConfigError
+from ..samples import ErrorSample
 from . import markov
-from .errors import ConfigError
 
 __all__ = [
     "NoiseSource",
@@ -50,7 +51,6 @@ __all__ = [
     "ScheduledFailure",
     "ScheduledVariance",
     "SNSErrorParams",
-    "ErrorSample",
     "ErrorTrace",
     "SNSErrorModel",
     "simulate",
@@ -74,7 +74,7 @@ def noise_generators(seed: int, channel: str) -> dict[NoiseSource, np.random.Gen
     """One PCG64 generator per noise source, keyed by (seed, channel, source).
 
     The channel name enters through its CRC-32, so every channel (ground speed, vertical speed,
-    altitude: :mod:`jsbnav.channels`) has its own streams, and adding one leaves the others unchanged.
+    altitude: :mod:`jsbnav.sns.channels`) has its own streams, and adding one leaves the others unchanged.
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError("seed", f"must be a non-negative integer, got {seed!r}")
@@ -113,7 +113,7 @@ class MarkovChainParams:
     def from_dwell_times(cls, mean_dwell_s, sample_period_s: float, jump_matrix=None,
                          initial_distribution=None) -> "MarkovChainParams":
         """A chain given by the mean time in each state, discretised exactly for the sample period
-        (:func:`jsbnav.markov.transition_matrix_from_dwell_times`)."""
+        (:func:`jsbnav.sns.markov.transition_matrix_from_dwell_times`)."""
         matrix = markov.transition_matrix_from_dwell_times(mean_dwell_s, sample_period_s, "mean_dwell_s", jump_matrix)
         return cls(tuple(map(tuple, matrix.tolist())), initial_distribution)
 
@@ -261,19 +261,6 @@ def _validate_schedule(schedule: Sequence[Scheduled], n_states: int, dt: float) 
         for a, b in zip(windows, windows[1:]):
             if b.start_s < a.end_s:
                 raise ConfigError(label, f"windows [{a.start_s}, {a.end_s}) and [{b.start_s}, {b.end_s}) overlap")
-
-
-class ErrorSample(NamedTuple):
-    """One step's error and its ground truth. ``variance_state`` is 0-based."""
-
-    failure_indicator: int  # lambda(k) (7)
-    mean_jump: float  # m(k) (9)
-    variance_state: int  # index of theta(k) (10)
-    variance: float  # theta(k) (U^2)
-    fluctuation: float  # xi(k) (8)
-    error: float  # eps(k) = lambda(k) m(k) + xi(k) (7)
-    failure_scheduled: bool  # lambda(k) was set by a scheduled failure
-    variance_scheduled: bool  # theta(k) was set by a scheduled variance state
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ seeds, runs at most one monitor on each flight, and checks its ``[[case.expect]]
 
 - ``alarm_within``: every failure is alarmed within ``within_s`` of its onset;
 - ``no_alarm_before_onset``: no alarm before each flight's first failure (none at all without one);
-- ``no_false_alarms``: no alarm that detects nothing (:mod:`jsbnav.score`);
+- ``no_false_alarms``: no alarm that detects nothing (:mod:`jsbnav.monitors.score`);
 - ``detection_probability``: failures detected over all the case's flights, ``at_least``;
 - ``false_alarms_per_hour``: over all the case's flights, ``at_most``;
 - ``delay``: the pooled detection delay's ``statistic`` (mean, p95, max), ``at_most_s``;
@@ -29,12 +29,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..errors import ConfigError, JsbnavError, ScenarioError, SuiteError
+from ..monitors.detectors import MONITORS, MonitorSpec
+from ..records.summary import nearest_rank
+from ..scenario import load_scenario
+from ..tomltable import Table, load_toml
 from .campaign import CampaignConfig, RunOutcome, execute, plan, safe_name
-from .errors import ConfigError, JsbnavError, ScenarioError, SuiteError
-from .score import nearest_rank
-from .monitor import MONITORS, MonitorSpec
-from .scenario import load_scenario
-from .tomltable import Table, load_toml
 
 __all__ = ["Expectation", "Case", "Suite", "Check", "load_suite", "run_suite", "junit_xml", "write_junit", "KINDS"]
 

@@ -5,7 +5,7 @@ everything else the simulation loop does per sample together, and JSBSim holds t
 while it runs. So the loop only packs each row into 8-byte binary fields (a fraction of a
 microsecond) and a helper process, on the other core, formats and writes them:
 
-    python -m jsbnav._csvwriter PATH [--channels CH,...] [--tlog TLOG CONFIG.json SUMMARY.json]   < rows
+    python -m jsbnav.records.rowformat PATH [--channels CH,...] [--tlog TLOG CONFIG.json SUMMARY.json]   < rows
 
 ``--channels`` names the extra channels whose columns follow the ground-speed ones. With
 ``--tlog`` it also writes the run's telemetry log from the same rows (a run that streams live
@@ -23,11 +23,11 @@ from __future__ import annotations
 
 import signal
 import struct
-from operator import attrgetter
 import sys
+from operator import attrgetter
 from pathlib import Path
 
-from .channels import CHANNELS, Channel
+from ..sns.channels import CHANNELS, Channel
 
 # (name, struct code, text format), in the table's order. "d": a double written with repr (the
 # shortest text that reads back to the same double); "B"/"?": small integers and flags.
@@ -123,15 +123,14 @@ ROWS_PER_READ = 512
 
 class _TelemetryLog:
     """The run's telemetry log when nothing streams live: the helper encodes every row's messages
-    exactly as a streaming run would send them (jsbnav.stream, loaded only for this)."""
+    exactly as a streaming run would send them (jsbnav.mavlink.stream, loaded only for this)."""
 
     def __init__(self, layout: Layout, tlog_path: str, config_path: str, summary_path: str):
         import json
 
-        from .flight import TruthSample
-        from .model import ErrorSample
-        from .receiver import ReceiverConfig
-        from .stream import MavlinkConfig, Streamer
+        from ..mavlink.stream import MavlinkConfig, Streamer
+        from ..samples import ErrorSample, TruthSample
+        from ..sns.receiver import ReceiverConfig
 
         with open(config_path, encoding="utf-8") as fh:
             c = json.load(fh)
@@ -154,7 +153,7 @@ class _TelemetryLog:
 
         self._streamer.close()
         with open(self._summary_path, "w", encoding="utf-8") as fh:
-            json.dump(self._streamer.summary(), fh)
+            json.dump(self._streamer.mavlink_summary(), fh)
 
 
 def main(argv: list[str]) -> int:
@@ -162,7 +161,7 @@ def main(argv: list[str]) -> int:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m jsbnav._csvwriter", description="packed rows on stdin -> CSV (and a .tlog)")
+    ap = argparse.ArgumentParser(prog="python -m jsbnav.records.rowformat", description="packed rows on stdin -> CSV (and a .tlog)")
     ap.add_argument("path")
     ap.add_argument("--channels", default="", help="extra channels, comma-separated, in the table's order")
     ap.add_argument("--tlog", nargs=3, metavar=("TLOG", "CONFIG", "SUMMARY"))
@@ -192,7 +191,7 @@ def main(argv: list[str]) -> int:
     if telemetry is not None:
         telemetry.close()
     if pending:
-        print(f"jsbnav._csvwriter: input ended inside a row ({len(pending)} of {size} bytes)", file=sys.stderr)
+        print(f"jsbnav.records.rowformat: input ended inside a row ({len(pending)} of {size} bytes)", file=sys.stderr)
         return 1
     return 0
 

@@ -23,13 +23,12 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2_received
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .channels import REFERENCE_SPEED
-from .errors import ConfigError
-from .flight import TruthSample
+from ..errors import ConfigError
+from ..samples import ErrorSample, Fix, Sample, TruthSample
+from ..sns.channels import REFERENCE_SPEED
+from ..sns.receiver import ReceiverConfig, make_fix
+from .encode import Encoder
 from .link import Link, open_link
-from .mavlink import Encoder
-from .model import ErrorSample
-from .receiver import Fix, ReceiverConfig, make_fix
 from .tlog import TlogWriter
 
 __all__ = ["PROFILES", "MESSAGES", "MavlinkConfig", "MessageReader", "Streamer", "parse_utc"]
@@ -162,7 +161,7 @@ class Streamer:
         self._sim_t = 0.0
         self.system_id, self.component_id = config.system_id, component
         self.links: list[Link] = []
-        # The simulator link of PX4's HIL (jsbnav.hil): its own messages, not the profile's.
+        # The simulator link of PX4's HIL (jsbnav.autopilots.px4_hil): its own messages, not the profile's.
         self.hil_link: Link | None = None
         self.on_hil_message: Callable[[Any], None] | None = None
         self.tlog = None
@@ -201,6 +200,15 @@ class Streamer:
             return False
         self._sent_periods[name] = int(t_s * self.rates_hz[name] + 1e-9) + 1
         return True
+
+    # -- the run's output (jsbnav.pipeline) ------------------------------------------------------
+    def consume(self, sample: Sample) -> None:
+        """One receiver sample: send the messages due, then read what the consumers sent."""
+        self.emit(sample.truth, sample.errors, sample.fix)
+        self.poll(sample.truth.time_s)
+
+    def summary(self) -> dict[str, Any]:
+        return {"mavlink": self.mavlink_summary()}
 
     def emit(self, truth: TruthSample, errors: Mapping[str, ErrorSample], fix: Fix | None = None) -> None:
         """Send the messages due at this sample; ``errors`` maps channel names to their error samples,
@@ -297,7 +305,8 @@ class Streamer:
             if link is self.hil_link and self.on_hil_message is not None:
                 self.on_hil_message(msg)
 
-    def summary(self) -> dict[str, Any]:
+    def mavlink_summary(self) -> dict[str, Any]:
+        """The summary's ``mavlink`` section: what went out and came in, per message and link."""
         return {
             "profile": self.config.profile,
             "outputs": list(self.config.outputs),

@@ -15,7 +15,7 @@ import socket
 import time
 from collections.abc import Callable
 
-from .errors import JsbnavError
+from ..errors import JsbnavError
 
 __all__ = ["Link", "open_link", "LinkError"]
 

@@ -1,4 +1,4 @@
-"""The monitors of :mod:`jsbnav.monitor` put to work: on a run folder offline, on a MAVLink link online.
+"""The monitors of :mod:`jsbnav.monitors.detectors` put to work: on a run folder offline, on a MAVLink link online.
 
 Offline (``jsbnav monitor RUN``): the residual is measured_ground_speed_mps minus
 measured_reference_speed_mps from the samples table, the design model comes from the run's
@@ -11,7 +11,7 @@ Online (``jsbnav monitor --mavlink URL --scenario FILE``): a MAVLink consumer. I
 - the reference speed from NAMED_VALUE_FLOAT ``ref_speed`` of component 26, timed by ``time_boot_ms``,
 
 pairs them by sample time, runs the monitor on each pair in time order, and reports every alarm
-back on the same link as jsbnav.score reads it: NAMED_VALUE_INT ``sns_alarm`` = 1 with
+back on the same link as jsbnav.monitors.score reads it: NAMED_VALUE_INT ``sns_alarm`` = 1 with
 ``time_boot_ms`` the alarm's sample time, followed by a STATUSTEXT ``JSBNAV ALARM ...`` for people,
 from system 1, component 191 (MAV_COMP_ID_ONBOARD_COMPUTER). The ground truth (component 25) is
 never read. The link's quantization of the speed to 1 cm/s is in the design model as white noise
@@ -32,13 +32,13 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .channels import GROUND_SPEED, REFERENCE_SPEED
-from .errors import ConfigError, JsbnavError
-from .link import open_link
-from .mavlink import REFERENCE_COMPONENT_ID, REFERENCE_NAME, TRUTH_COMPONENT_ID, pack_message
-from .monitor import LINK_QUANTUM_MPS, MonitorSpec, ResidualModel, make_monitor, params_from_resolved, run_monitor
+from ..errors import ConfigError, JsbnavError
+from ..mavlink.encode import REFERENCE_COMPONENT_ID, REFERENCE_NAME, TRUTH_COMPONENT_ID, pack_message
+from ..mavlink.link import open_link
+from ..mavlink.stream import MessageReader
+from ..sns.channels import GROUND_SPEED, REFERENCE_SPEED
+from .detectors import LINK_QUANTUM_MPS, MonitorSpec, ResidualModel, make_monitor, params_from_resolved, run_monitor
 from .score import ALARM_NAME, ALARM_TEXT
-from .stream import MessageReader
 
 __all__ = ["RunFolder", "load_run", "model_for", "monitor_run", "online_model", "write_alarms", "LinkMonitor", "serve",
            "MONITOR_COMPONENT_ID"]
@@ -57,8 +57,8 @@ class RunFolder:
 
 def load_run(folder: Path) -> RunFolder:
     """A run folder's samples table and summary; a JsbnavError naming what is missing."""
-    from .records import read_samples
-    from .stream import parse_utc
+    from ..mavlink.stream import parse_utc
+    from ..records.table import read_samples
 
     folder = Path(folder)
     samples, summary_path = folder / "samples.csv", folder / "summary.json"
@@ -193,7 +193,7 @@ class LinkMonitor:
                 self.stats.gaps += 1
             self._last_ms = t_ms
             if w_sns == 0.0:
-                # A receiver never reports a negative speed (jsbnav.receiver): a 0 stands for any W_m <= 0,
+                # A receiver never reports a negative speed (jsbnav.sns.receiver): a 0 stands for any W_m <= 0,
                 # and feeding it would bias the residual near standstill. Such a sample is left out.
                 self.stats.clamped += 1
                 continue

@@ -7,13 +7,13 @@ process pool, or on a Dask distributed cluster when given its scheduler's addres
 depends on nothing but its inputs, and results are gathered in task order, so the same seeds give
 the same table and the same aggregate wherever they ran.
 
-Per flight and monitor the table has the figures of :mod:`jsbnav.score` at the monitor's threshold,
+Per flight and monitor the table has the figures of :mod:`jsbnav.monitors.score` at the monitor's threshold,
 and for a sweep of thresholds the counts a ROC curve needs (failures detected, false alarms, the
 sum of the delays). The aggregate pools them over the seeds of each grid point.
 
 The error-model-only mode flies nothing: the true ground speed is a constant or the one recorded in a
 run folder, and the errors of both meters are the model's own for each seed. The monitors see the
-residual, in which the true speed cancels (:mod:`jsbnav.monitor`), so with the recorded speed of
+residual, in which the true speed cancels (:mod:`jsbnav.monitors.detectors`), so with the recorded speed of
 a flight this mode gives that flight's alarms exactly; with a constant one, the same up to the last
 bit of the residual.
 """
@@ -37,11 +37,12 @@ from typing import Any
 
 import numpy as np
 
-from .channels import GROUND_SPEED, REFERENCE_SPEED
-from .errors import ConfigError, JsbnavError, ScenarioError
-from .monitor import MonitorSpec, ResidualModel, statistic_alarms
-from .scenario import Scenario, load_scenario
-from .score import GroundTruth, nearest_rank, score_truth
+from ..errors import ConfigError, JsbnavError, ScenarioError
+from ..monitors.detectors import MonitorSpec, ResidualModel, statistic_alarms
+from ..monitors.score import GroundTruth, score_truth
+from ..records.summary import nearest_rank
+from ..scenario import Scenario, load_scenario
+from ..sns.channels import GROUND_SPEED, REFERENCE_SPEED
 
 __all__ = ["CampaignConfig", "Task", "RunOutcome", "parse_grid", "plan", "run_task", "run_campaign", "aggregate", "safe_name",
            "write_outputs", "TABLE_COLUMNS", "DEFAULT_TRUE_SPEED_MPS"]
@@ -113,7 +114,7 @@ class RunOutcome:
     status: str  # completed, or the flight's error
     flight_hours: float = 0.0
     samples: int = 0
-    scores: dict[str, dict[str, Any]] = field(default_factory=dict)  # monitor -> jsbnav.score figures
+    scores: dict[str, dict[str, Any]] = field(default_factory=dict)  # monitor -> jsbnav.monitors.score figures
     alarms: dict[str, list[float]] = field(default_factory=dict)
     roc: dict[str, dict[str, list[float]]] = field(default_factory=dict)  # monitor -> thresholds, detected, ...
     thresholds: dict[str, float] = field(default_factory=dict)  # monitor -> the threshold its scores are at
@@ -170,13 +171,14 @@ def parse_grid(items: Iterable[str]) -> tuple[tuple[str, tuple[Any, ...]], ...]:
 
 def expected_samples(scenario: Scenario) -> int:
     """The samples a flight of the scenario gives when JSBSim flies it to its end (as Flight counts them)."""
-    from .flight import expected_samples as flight_samples, read_script
+    from ..sim.flight import expected_samples as flight_samples
+    from ..sim.flight import read_script
 
     return flight_samples(read_script(scenario.flight.script).end_s, scenario.flight.duration_s, scenario.flight.receiver_rate_hz)
 
 
 def _recorded_speed(path: Path) -> tuple[float, ...]:
-    from .records import read_samples
+    from ..records.table import read_samples
 
     table = Path(path) / "samples.csv" if Path(path).is_dir() else Path(path)
     if not table.is_file():
@@ -191,7 +193,7 @@ def _recorded_speed(path: Path) -> tuple[float, ...]:
 
 
 def _design_model(scenario: Scenario, config: CampaignConfig, label: str) -> ResidualModel:
-    from .monitoring import model_for
+    from ..monitors.monitoring import model_for
 
     return model_for(scenario.ground_speed, scenario.sns.get(REFERENCE_SPEED.name), kinds=[m.kind for m in config.monitors],
                      label=label, **dict(config.design))
@@ -239,7 +241,7 @@ def plan(config: CampaignConfig) -> list[Task]:
 def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | None]]:
     """(seed, status, columns) per flight: time_s, true and measured speeds, failure, variance state."""
     if task.model_only:
-        from .model import simulate
+        from ..sns.model import simulate
 
         scenario = task.scenario
         if task.recorded_speed_mps is not None:
@@ -260,8 +262,8 @@ def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | Non
                 cols[REFERENCE_SPEED.measured_column] = true + ref.error[:, j]
             yield seed, "completed", cols
         return
-    from .records import read_samples
-    from .runner import run_scenario
+    from ..records.table import read_samples
+    from ..runner import run_scenario
 
     for seed in task.seeds:
         scenario = task.scenario.with_seed(seed)
@@ -376,7 +378,7 @@ def _on_pool(tasks, workers, results, bar) -> None:
     # forkserver: workers fork from a clean server process that has imported jsbnav once (fast to
     # start), never from this one, whose threads (the progress bar's) a fork would not carry.
     context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(["jsbnav.campaign", "jsbnav.runner"])
+    context.set_forkserver_preload(["jsbnav.campaigns.campaign", "jsbnav.runner"])
     with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context) as pool:
         futures = {pool.submit(run_task, t): t.index for t in tasks}
         try:
@@ -524,7 +526,7 @@ def write_outputs(out_dir: Path, outcomes: Sequence[RunOutcome], summary: dict[s
     """campaign.csv, aggregate.json and roc-MONITOR.png in ``out_dir``."""
     import csv
 
-    from .records import write_json
+    from ..records.summary import write_json
 
     try:
         out_dir.mkdir(parents=True, exist_ok=True)

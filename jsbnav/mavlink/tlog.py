@@ -11,7 +11,7 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
-from .errors import JsbnavError
+from ..errors import JsbnavError
 
 __all__ = ["TlogWriter"]
 

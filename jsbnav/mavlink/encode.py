@@ -7,7 +7,7 @@ Integers are rounded to nearest (ties to even, Python's ``round``); a value outs
 range is clamped to the range and counted in :attr:`Encoder.clamped` under "MESSAGE.field",
 never wrapped.
 
-The simulator's side of PX4's HIL (HIL_SENSOR, HIL_STATE_QUATERNION) is here too (:mod:`jsbnav.hil`).
+The simulator's side of PX4's HIL (HIL_SENSOR, HIL_STATE_QUATERNION) is here too (:mod:`jsbnav.autopilots.px4_hil`).
 
 The ground truth travels on the same link from its own component (:data:`TRUTH_COMPONENT_ID`) as
 NAMED_VALUE_FLOAT messages (:data:`TRUTH_NAMES`), so a test can be scored from the telemetry log.
@@ -25,14 +25,14 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .channels import CHANNELS, GROUND_SPEED
-from .model import ErrorSample
-from .receiver import Fix, ReceiverConfig
-from .units import STANDARD_GRAVITY_MPS2
+from ..samples import ErrorSample, Fix
+from ..sns.channels import CHANNELS, GROUND_SPEED
+from ..sns.receiver import ReceiverConfig
+from ..units import STANDARD_GRAVITY_MPS2
 
 if TYPE_CHECKING:
-    from .flight import BodyState
-    from .sensors import SensorReading
+    from ..samples import BodyState
+    from ..sim.sensors import SensorReading
 
 __all__ = [
     "TRUTH_COMPONENT_ID",
@@ -268,10 +268,10 @@ class Encoder:
                 packets.append(pack_message(message, self._truth))
         return packets
 
-    # -- the simulator side of PX4's HIL (jsbnav.hil) ------------------------------------------------
+    # -- the simulator side of PX4's HIL (jsbnav.autopilots.px4_hil) ------------------------------------------------
     def hil_sensor(self, time_usec: int, r: "SensorReading", sensor_id: int = 0) -> bytes:
         """HIL_SENSOR: accelerations m/s^2, rates rad/s, field gauss, pressures hPa, temperature degC.
-        ``time_usec`` is the simulator's clock, which PX4 takes as its own (:mod:`jsbnav.hil`)."""
+        ``time_usec`` is the simulator's clock, which PX4 takes as its own (:mod:`jsbnav.autopilots.px4_hil`)."""
         m = "HIL_SENSOR"
         f = self._f32
         return pack_message(mavlink2.MAVLink_hil_sensor_message(

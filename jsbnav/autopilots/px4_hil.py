@@ -1,19 +1,19 @@
 """The external closed loop: jsbnav as the simulator of a HIL autopilot, the way PX4 uses one.
 
 jsbnav serves PX4's simulator link (a TCP server on port 4560 by default, or any connection
-string :mod:`jsbnav.link` opens) and speaks the simulator's side of PX4's HIL protocol:
+string :mod:`jsbnav.mavlink.link` opens) and speaks the simulator's side of PX4's HIL protocol:
 
 * every **frame** (``sensor_rate_hz``, the FDM rate or a divisor of it) it sends HIL_SENSOR
-  (``id`` 0; :mod:`jsbnav.sensors` from JSBSim's state with noise) and, when asked,
+  (``id`` 0; :mod:`jsbnav.sim.sensors` from JSBSim's state with noise) and, when asked,
   HIL_STATE_QUATERNION with the truth, both stamped with the simulator's clock: uint64
   microseconds since a simulated boot 1 s before t = 0 (:func:`boot_time_us`), which PX4 takes as
   its own clock. HIL_GPS carries UTC (PX4 copies it to the fix's time_utc_usec);
-* every **receiver sample** HIL_GPS carrying the fault-aware fix (:mod:`jsbnav.model`), the same
+* every **receiver sample** HIL_GPS carrying the fault-aware fix (:mod:`jsbnav.sns.model`), the same
   fix the samples table records and the aircraft's property tree holds;
 * a HEARTBEAT once a second of simulated time.
 
 It takes HIL_ACTUATOR_CONTROLS, MANUAL_CONTROL and RC_CHANNELS_OVERRIDE and sets JSBSim's control
-properties through the aircraft's mapping file (:mod:`jsbnav.controls`).
+properties through the aircraft's mapping file (:mod:`jsbnav.sim.controls`).
 
 **Lockstep** (the default): after a frame's HIL_SENSOR the simulation waits for the controller's
 answer, the first HIL_ACTUATOR_CONTROLS stamped with that frame's time or later (or unstamped,
@@ -44,14 +44,13 @@ from typing import Any
 
 import numpy as np
 
-
-from .errors import FlightError, RunInterrupted
-from .flight import BoundControls, Flight, whole_steps
-from .mavlink import Encoder
-from .receiver import Fix
-from .score import nearest_rank
-from .sensors import SensorModel, SensorNoise
-from .stream import Streamer
+from ..errors import FlightError, RunInterrupted
+from ..mavlink.encode import Encoder
+from ..mavlink.stream import Streamer
+from ..records.summary import nearest_rank
+from ..samples import Sample
+from ..sim.flight import BoundControls, Flight, whole_steps
+from ..sim.sensors import SensorModel, SensorNoise
 
 __all__ = ["BOOT_BEFORE_START_S", "DEFAULT_HIL_URL", "HilConfig", "HilSimulator", "boot_time_us", "steps_per_frame"]
 
@@ -102,7 +101,7 @@ def steps_per_frame(fdm_rate_hz: float, steps_per_sample: int, sensor_rate_hz: f
 
 
 class HilSimulator:
-    """The HIL side of one run: call :meth:`frame` before every frame and :meth:`on_sample` every sample."""
+    """The HIL side of one run: :meth:`frame` before every frame, :meth:`consume` every sample."""
 
     def __init__(self, config: HilConfig, flight: Flight, streamer: Streamer, controls: BoundControls, seed: int,
                  clock: Callable[[], float] = time.monotonic):
@@ -173,9 +172,10 @@ class HilSimulator:
         else:
             self.streamer.poll(t)
 
-    def on_sample(self, fix: Fix) -> None:
+    def consume(self, sample: Sample) -> None:
         """HIL_GPS with the receiver's fault-aware fix, at the receiver rate; it goes out with the
         frame that follows (in the same write), or with :meth:`flush` after the last sample."""
+        fix = sample.fix
         packet = self.encoder.hil_gps(fix)
         self._pending.append(("HIL_GPS", packet))
         self._last_gps = (fix.time_s, packet)
@@ -262,7 +262,13 @@ class HilSimulator:
             self.controls.apply("rc_override", lambda i: _rc_value(msg, i))
             self.received[kind] += 1
 
+    def close(self) -> None:
+        """Nothing of its own to close: the HIL link is the streamer's."""
+
     def summary(self) -> dict[str, Any]:
+        return {"driver": self.driver_summary()}
+
+    def driver_summary(self) -> dict[str, Any]:
         waits = np.frombuffer(self.wait_s, dtype=float) if len(self.wait_s) else None
         pick = (lambda q: nearest_rank(waits, q)) if waits is not None else (lambda q: None)
         return {

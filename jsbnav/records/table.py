@@ -1,34 +1,38 @@
-"""The run folder's records: the samples table (CSV) and the summary (JSON).
+"""The run folder's samples table (CSV): its writer, an output of the run, and its reader.
 
 The samples table has one row per receiver sample; its columns are :data:`SAMPLE_COLUMNS`
 (documented in README.md, "Output columns"). Floats are written with Python's ``repr``, the
 shortest text that reads back to the same double, so a table is exact and the same run gives the
 same bytes. Rows are handed to a formatting helper process as they come (see
-:mod:`jsbnav._csvwriter` for why): an interrupted or failed run keeps every row it had.
+:mod:`jsbnav.records.rowformat` for why): an interrupted or failed run keeps every row it had.
+When nothing streams live, the same helper encodes the run's telemetry log from the rows
+(:class:`OfflineTelemetryLog`), on the other core.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import fcntl
 import json
-import math
-import os
 import signal
 import subprocess
 import sys
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ._csvwriter import COLUMNS, INTEGER_SUFFIXES, Layout
-from .errors import JsbnavError
-from .flight import TruthSample
-from .model import ErrorSample
+from ..errors import JsbnavError
+from ..samples import ErrorSample, Sample, TruthSample
+from .rowformat import COLUMNS, INTEGER_SUFFIXES, Layout
+from .summary import write_json
 
-__all__ = ["SAMPLE_COLUMNS", "SamplesWriter", "RunStats", "write_json", "read_samples"]
+if TYPE_CHECKING:
+    from ..mavlink.stream import MavlinkConfig
+    from ..sns.receiver import ReceiverConfig
 
-_PACKAGE_PARENT = str(Path(__file__).resolve().parent.parent)
+__all__ = ["SAMPLE_COLUMNS", "SamplesWriter", "OfflineTelemetryLog", "read_samples"]
+
+_PACKAGE_PARENT = str(Path(__file__).resolve().parents[2])
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)  # Linux
 
@@ -39,7 +43,7 @@ ROWS_PER_SEND = 256  # rows packed before they go to the helper: 25.6 s of data 
 
 
 class SamplesWriter:
-    """Appends rows to samples.csv through the formatting helper (:mod:`jsbnav._csvwriter`).
+    """Appends rows to samples.csv through the formatting helper (:mod:`jsbnav.records.rowformat`).
 
     ``close()`` hands over the last rows and waits until the helper has written them all; it is
     safe to call twice. A helper that fails is a :class:`~jsbnav.errors.JsbnavError`.
@@ -61,7 +65,7 @@ class SamplesWriter:
             options += ["--tlog", *(str(Path(p).resolve()) for p in telemetry)]
         try:
             self._helper: subprocess.Popen | None = subprocess.Popen(
-                [sys.executable, "-m", "jsbnav._csvwriter", str(path.resolve()), *options],
+                [sys.executable, "-m", "jsbnav.records.rowformat", str(path.resolve()), *options],
                 stdin=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 cwd=_PACKAGE_PARENT,  # so that -m finds this jsbnav, installed or not
@@ -73,6 +77,14 @@ class SamplesWriter:
             fcntl.fcntl(self._helper.stdin.fileno(), _F_SETPIPE_SZ, 1 << 20)
         except OSError:
             pass  # a smaller pipe only means the loop may wait for the helper at the start
+
+    def consume(self, sample: Sample) -> None:
+        """The run's output: one row per sample, with W_m(k) = W(k) + eps(k) (5) as the model gives it."""
+        truth, errors = sample.truth, sample.errors
+        self.write(truth, errors, truth.ground_speed_mps + errors["ground_speed"].error)
+
+    def summary(self) -> dict[str, Any]:
+        return {}
 
     def write(self, truth: TruthSample, errors: Mapping[str, ErrorSample], measured_mps: float) -> None:
         self._pending.append(self._pack(truth, errors, measured_mps))
@@ -117,61 +129,39 @@ class SamplesWriter:
             raise JsbnavError(f"{self.path}: the table writer failed (exit {helper.returncode}){': ' + detail[-1] if detail else ''}")
 
 
-@dataclass
-class RunStats:
-    """Ground-truth counts gathered sample by sample (the plot reads its series from the table)."""
+class OfflineTelemetryLog:
+    """The telemetry log of a run that streams nothing: the table's helper encodes it from the rows.
 
-    sample_period_s: float
-    n_states: int
-    samples: int = 0
-    failures: int = 0  # onsets of lambda = 1 (a failure present at t = 0 counts)
-    failed_samples: int = 0
-    scheduled_failure_samples: int = 0
-    state_samples: list[int] = field(default_factory=list)
-    _last_failure: int = 0
+    Made before the table (whose helper it configures through :attr:`helper_files`) and closed
+    after it: the helper writes what it sent when its input ends, which becomes the summary's
+    ``mavlink`` section here, and the two scratch files go.
+    """
 
-    def __post_init__(self):
-        self.state_samples = [0] * self.n_states
+    consume = None  # nothing per sample in this process: the rows reach the helper through the table
 
-    def add(self, error: ErrorSample) -> None:
-        lam = error.failure_indicator
-        if lam and not self._last_failure:
-            self.failures += 1
-        self._last_failure = lam
-        self.failed_samples += lam
-        self.scheduled_failure_samples += error.failure_scheduled
-        self.state_samples[error.variance_state] += 1
-        self.samples += 1
+    def __init__(self, tlog_path: Path, scratch_dir: Path, mavlink: "MavlinkConfig", receiver: "ReceiverConfig",
+                 nominal_speed_std_mps: float, receiver_rate_hz: float):
+        self.helper_files = (tlog_path, scratch_dir / ".telemetry-config.json", scratch_dir / ".telemetry-summary.json")
+        scratch_dir.mkdir(exist_ok=True)
+        write_json(self.helper_files[1], {
+            "mavlink": dataclasses.asdict(mavlink),
+            "receiver": dataclasses.asdict(receiver),
+            "nominal_speed_std_mps": nominal_speed_std_mps,
+            "receiver_rate_hz": receiver_rate_hz,
+        })
+        self._summary: dict[str, Any] | None = None
 
-    def summary(self, variance_states: Sequence[float], unit: str = "mps") -> dict[str, Any]:
-        n = max(self.samples, 1)
-        return {
-            "samples": self.samples,
-            "simulated_s": (self.samples - 1) * self.sample_period_s if self.samples else 0.0,
-            "failures": self.failures,
-            "time_failed_s": self.failed_samples * self.sample_period_s,
-            "time_failed_scheduled_s": self.scheduled_failure_samples * self.sample_period_s,
-            "fraction_failed": self.failed_samples / n,
-            "variance_state_occupancy": [
-                {
-                    "state": i,
-                    f"std_{unit}": math.sqrt(v),
-                    "samples": c,
-                    "time_s": c * self.sample_period_s,
-                    "fraction": c / n,
-                }
-                for i, (v, c) in enumerate(zip(variance_states, self.state_samples))
-            ],
-        }
+    def close(self) -> None:
+        _, config, summary = self.helper_files
+        try:
+            self._summary = json.loads(summary.read_text(encoding="utf-8"))
+        except (OSError, ValueError):  # the helper failed before it finished the log: the table says why
+            self._summary = None
+        for scratch in (config, summary):
+            scratch.unlink(missing_ok=True)
 
-
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write atomically (a temporary file renamed over the target): a reader never sees half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", encoding="utf-8") as fh:
-        json.dump(data, fh, indent=2, allow_nan=False, default=str)
-        fh.write("\n")
-    os.replace(tmp, path)
+    def summary(self) -> dict[str, Any]:
+        return {"mavlink": self._summary}
 
 
 def read_samples(path: Path) -> dict[str, list[float]]:

@@ -1,7 +1,7 @@
 """What the SNS receiver reports: the truth corrupted by the channels' errors, as one fix.
 
 Ground speed always has an error model (5); vertical speed and altitude take theirs when the
-scenario gives one (:mod:`jsbnav.channels`), and otherwise, like the horizontal position, pass
+scenario gives one (:mod:`jsbnav.sns.channels`), and otherwise, like the horizontal position, pass
 through from the truth. The measured ground speed W_m goes into the horizontal velocity along the true course,
 vn = W_m cos(course), ve = W_m sin(course), so that every velocity field of every message agrees
 with W_m. A receiver never reports a negative speed: where W_m < 0 (near standstill) the fix
@@ -17,13 +17,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
 
-from .flight import TruthSample
-from .model import ErrorSample
-from .units import DEG_TO_RAD
+from ..samples import ErrorSample, Fix, TruthSample
+from ..units import DEG_TO_RAD
 
-__all__ = ["ReceiverConfig", "Fix", "make_fix"]
+__all__ = ["ReceiverConfig", "make_fix"]
 
 
 @dataclass(frozen=True)
@@ -38,23 +36,6 @@ class ReceiverConfig:
     vertical_accuracy_m: float = 2.5
     speed_accuracy_mps: float | None = None  # None: the std of variance state 0 of the speed channel
     accuracy_follows_variance: bool = False
-
-
-class Fix(NamedTuple):
-    """One receiver fix, SI: what the MAVLink messages encode."""
-
-    time_s: float
-    latitude_deg: float
-    longitude_deg: float
-    altitude_msl_m: float
-    altitude_m: float  # WGS-84 ellipsoid
-    ground_speed_mps: float  # max(W_m, 0)
-    course_deg: float  # the true course over ground
-    v_north_mps: float
-    v_east_mps: float
-    v_down_mps: float
-    speed_accuracy_mps: float
-    speed_clamped: bool
 
 
 def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: ReceiverConfig, nominal_speed_std_mps: float) -> Fix:

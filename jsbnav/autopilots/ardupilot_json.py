@@ -31,7 +31,7 @@ so the JSON is compact (no space after a colon), no key name is part of another,
                         location, and its home when none is set, from these; older ones ignore them
 
 SIM_JSON advances ArduPilot's clock by the difference of two timestamps, so the flight's time is
-ArduPilot's time: GPS_INPUT streamed from the same flight (:mod:`jsbnav.stream`) is on its clock.
+ArduPilot's time: GPS_INPUT streamed from the same flight (:mod:`jsbnav.mavlink.stream`) is on its clock.
 That holds until ArduPilot restarts: then the flight goes back to its initial conditions and the
 JSON timestamps start again from 0, while the samples and GPS_INPUT keep the run's time, which is
 ahead of the new ArduPilot's by the run time before the restart.
@@ -55,7 +55,7 @@ Frames out of order:
   period only, as every frame does (ArduPilot's clock follows our timestamps: catching up would
   only make it jump);
 - frame_count going back: ArduPilot restarted. The flight is reset to its initial conditions
-  (:meth:`~jsbnav.flight.Flight.reset`), said in one line, and listed in the summary; the samples,
+  (:meth:`~jsbnav.sim.flight.Flight.reset`), said in one line, and listed in the summary; the samples,
   the error models (the receiver has not restarted) and GPS time go on;
 - a datagram that is not a servo packet: ignored, counted, reported once.
 
@@ -78,9 +78,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from .errors import ConfigError, FlightError, JsbnavError, RunInterrupted
-from .flight import BodyState, BoundControls, Flight, whole_steps
-from .link import LinkError
+from ..errors import ConfigError, FlightError, JsbnavError, RunInterrupted
+from ..mavlink.link import LinkError
+from ..samples import BodyState
+from ..sim.flight import BoundControls, Flight, whole_steps
 
 __all__ = [
     "DEFAULT_PORT",
@@ -295,8 +296,7 @@ class ArduPilotJSON:
                           f"{'' if port == DEFAULT_PORT else f'--sim-port-out {port} '}--home {home_argument(body)})")
         return self._frame, 1
 
-    def on_sample(self, fix) -> None:
-        """Nothing per sample: ArduPilot's GPS comes as GPS_INPUT through the run's MAVLink outputs."""
+    consume = None  # nothing per sample: ArduPilot's GPS comes as GPS_INPUT through the run's MAVLink outputs
 
     def finish(self) -> None:
         """The flight has ended: answer the last frame, so that ArduPilot is not left waiting on it."""
@@ -304,6 +304,9 @@ class ArduPilotJSON:
             self._reply()
 
     def summary(self) -> dict[str, Any]:
+        return {"driver": self.driver_summary()}
+
+    def driver_summary(self) -> dict[str, Any]:
         dt = self._clock.fdm_dt_s if self._clock is not None else None
         return {
             "kind": "ardupilot_json",

@@ -15,21 +15,21 @@ import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import jsbsim
 
+from ..errors import FlightError
+from ..samples import BodyState, TruthSample
+from ..tomltable import Table, load_toml
+from ..units import FPS_TO_MPS, FT_TO_M, M_TO_FT, MPS_TO_FPS, PSF_TO_PA, RAD_TO_DEG, RANKINE_TO_K
 from .controls import CONTROLS_FILE, ControlMap, load_controls
-from .errors import FlightError
-from .tomltable import Table, load_toml
-from .units import FPS_TO_MPS, FT_TO_M, M_TO_FT, MPS_TO_FPS, PSF_TO_PA, RAD_TO_DEG, RANKINE_TO_K
 
 if TYPE_CHECKING:
-    from .receiver import Fix
+    from ..samples import Fix, Sample
 
 __all__ = [
     "PROJECT_AIRCRAFT_DIR",
-    "TruthSample",
     "Flight",
     "jsbsim_root",
     "resolve_script",
@@ -40,8 +40,8 @@ __all__ = [
     "read_variant",
     "materialize_aircraft",
     "GNSS_PROPERTIES",
+    "FixPublisher",
     "BoundControls",
-    "BodyState",
     "expected_samples",
     "whole_steps",
 ]
@@ -49,9 +49,9 @@ __all__ = [
 def data_dir(name: str) -> Path:
     """A folder the project ships (``scenarios``, ``aircraft_configs``): inside the installed
     package, or at the top of the repository when running from a checkout (editable install)."""
-    here = Path(__file__).resolve().parent
-    installed = here / name
-    return installed if installed.is_dir() else here.parent / name
+    package = Path(__file__).resolve().parent.parent
+    installed = package / name
+    return installed if installed.is_dir() else package.parent / name
 
 
 PROJECT_AIRCRAFT_DIR = data_dir("aircraft_configs")
@@ -69,55 +69,6 @@ def whole_steps(steps: float) -> int | None:
 
 def jsbsim_root() -> Path:
     return Path(jsbsim.get_default_root_dir())
-
-
-class TruthSample(NamedTuple):
-    """The true navigation state at one receiver sample (SI, NED, WGS-84)."""
-
-    time_s: float
-    ground_speed_mps: float  # W(k) of (5): horizontal speed over ground
-    v_north_mps: float
-    v_east_mps: float
-    v_down_mps: float
-    course_deg: float  # course over ground, [0, 360) from north
-    latitude_deg: float  # geodetic
-    longitude_deg: float
-    altitude_m: float  # above the WGS-84 ellipsoid
-    altitude_msl_m: float  # above JSBSim's sea level
-
-
-class BodyState(NamedTuple):
-    """What the aircraft's inertial and air-data sensors would see, SI, at one instant.
-
-    Body axes are JSBSim's (x forward, y right, z down); angles are radians; the accelerations are
-    the specific force (what an accelerometer measures: about (0, 0, -9.81) m/s^2 in level flight),
-    at the pilot's eye point. The simulators of the closed loops (:mod:`jsbnav.hil`,
-    :mod:`jsbnav.ardupilot`) build their sensor messages from this.
-    """
-
-    time_s: float
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float  # true heading
-    p_rad_s: float  # body rates
-    q_rad_s: float
-    r_rad_s: float
-    accel_x_mps2: float  # specific force, body axes
-    accel_y_mps2: float
-    accel_z_mps2: float
-    latitude_deg: float
-    longitude_deg: float
-    altitude_m: float  # WGS-84 ellipsoid
-    altitude_msl_m: float
-    v_north_mps: float
-    v_east_mps: float
-    v_down_mps: float
-    true_airspeed_mps: float
-    calibrated_airspeed_mps: float
-    static_pressure_pa: float
-    dynamic_pressure_pa: float  # qbar
-    temperature_k: float
-    pressure_altitude_m: float
 
 
 # JSBSim's properties behind BodyState after time_s, with the factor that makes each SI.
@@ -261,7 +212,7 @@ class AircraftVariant:
     ``<system file=...>`` elements for them before ``</fdm_config>``; every other file the base
     refers to (its engines, systems, autopilot and initial conditions) is reused from the base by
     reference, never copied into the project. Files of the variant's folder (its own initial
-    conditions, :mod:`jsbnav.controls` mapping) shadow the base's files of the same name.
+    conditions, :mod:`jsbnav.sim.controls` mapping) shadow the base's files of the same name.
     """
 
     name: str
@@ -547,7 +498,7 @@ class Flight:
         alt(fix.altitude_msl_m * M_TO_FT)
 
     def controls_file(self) -> Path | None:
-        """The aircraft's :mod:`jsbnav.controls` mapping (``controls.toml`` in its folder), if it has one."""
+        """The aircraft's :mod:`jsbnav.sim.controls` mapping (``controls.toml`` in its folder), if it has one."""
         path = self.info.aircraft_dir / self.info.aircraft / CONTROLS_FILE
         return path if path.is_file() else None
 
@@ -660,8 +611,25 @@ GNSS_PROPERTIES = (
 )
 
 
+class FixPublisher:
+    """The embedded closed loop as an output of the run (:mod:`jsbnav.pipeline`): every sample's
+    fix into the flight's property tree, where the aircraft's systems read it (:meth:`Flight.publish`)."""
+
+    def __init__(self, flight: Flight):
+        self._publish = flight.publish
+
+    def consume(self, sample: "Sample") -> None:
+        self._publish(sample.fix)
+
+    def close(self) -> None:
+        pass
+
+    def summary(self) -> dict:
+        return {}
+
+
 class BoundControls:
-    """A :class:`~jsbnav.controls.ControlMap` bound to one loaded aircraft's property nodes."""
+    """A :class:`~jsbnav.sim.controls.ControlMap` bound to one loaded aircraft's property nodes."""
 
     def __init__(self, mapping: ControlMap, nodes: Mapping[str, object]):
         self.mapping = mapping

@@ -16,11 +16,11 @@ The inputs, each an array of tables in the file:
     RC_CHANNELS_OVERRIDE ``chanN_raw``, index N = 1-18, in microseconds of PWM. 0 and UINT16_MAX
     mean "no change" (MAVLink: release to the RC, or ignore) and leave the property as it is.
 ``[[servo]]``
-    ArduPilot's JSON SITL servo outputs (:mod:`jsbnav.ardupilot`), by ``channel`` 1-32 with
+    ArduPilot's JSON SITL servo outputs (:mod:`jsbnav.autopilots.ardupilot_json`), by ``channel`` 1-32 with
     ``pwm_min``/``pwm_max``, ``min``/``max`` and ``reversed`` instead of scale and offset:
     ``pwm_min`` gives ``min`` (``max`` when reversed), ``pwm_max`` gives ``max``.
 
-Parsing is pure; binding the properties to a loaded aircraft is :meth:`jsbnav.flight.Flight.bind_controls`.
+Parsing is pure; binding the properties to a loaded aircraft is :meth:`jsbnav.sim.flight.Flight.bind_controls`.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import FlightError
-from .tomltable import Table, load_toml
+from ..errors import FlightError
+from ..tomltable import Table, load_toml
 
 __all__ = ["CONTROLS_FILE", "SOURCES", "ControlInput", "ControlMap", "load_controls"]
 

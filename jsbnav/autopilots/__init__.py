@@ -1,0 +1,5 @@
+"""The autopilots jsbnav is the world of, each a lockstep frame driver of the run.
+
+- :mod:`.px4_hil`: PX4's simulator link (HIL_SENSOR, HIL_GPS, HIL_ACTUATOR_CONTROLS);
+- :mod:`.ardupilot_json`: ArduPilot's JSON SITL physics backend (servo frames in, state out).
+"""

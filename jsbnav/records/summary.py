@@ -1,0 +1,134 @@
+"""The run's summary (``summary.json``) and the ground truth's counts that go into it.
+
+:class:`GroundTruthCounts` is one of the run's outputs (:mod:`jsbnav.pipeline`): it counts, per
+channel, the failures, the time failed and the occupancy of every variance state, sample by
+sample, and gives them to the summary as ``ground_truth`` (ground speed) and
+``ground_truth_other_channels``.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import math
+import os
+import platform
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from ..samples import ErrorSample, Sample
+from ..sns.channels import CHANNELS, GROUND_SPEED
+from ..sns.model import SNSErrorParams
+
+__all__ = ["RunStats", "GroundTruthCounts", "write_json", "nearest_rank", "package_versions"]
+
+
+@dataclass
+class RunStats:
+    """Ground-truth counts gathered sample by sample (the plot reads its series from the table)."""
+
+    sample_period_s: float
+    n_states: int
+    samples: int = 0
+    failures: int = 0  # onsets of lambda = 1 (a failure present at t = 0 counts)
+    failed_samples: int = 0
+    scheduled_failure_samples: int = 0
+    state_samples: list[int] = field(default_factory=list)
+    _last_failure: int = 0
+
+    def __post_init__(self):
+        self.state_samples = [0] * self.n_states
+
+    def add(self, error: ErrorSample) -> None:
+        lam = error.failure_indicator
+        if lam and not self._last_failure:
+            self.failures += 1
+        self._last_failure = lam
+        self.failed_samples += lam
+        self.scheduled_failure_samples += error.failure_scheduled
+        self.state_samples[error.variance_state] += 1
+        self.samples += 1
+
+    def summary(self, variance_states: Sequence[float], unit: str = "mps") -> dict[str, Any]:
+        n = max(self.samples, 1)
+        return {
+            "samples": self.samples,
+            "simulated_s": (self.samples - 1) * self.sample_period_s if self.samples else 0.0,
+            "failures": self.failures,
+            "time_failed_s": self.failed_samples * self.sample_period_s,
+            "time_failed_scheduled_s": self.scheduled_failure_samples * self.sample_period_s,
+            "fraction_failed": self.failed_samples / n,
+            "variance_state_occupancy": [
+                {
+                    "state": i,
+                    f"std_{unit}": math.sqrt(v),
+                    "samples": c,
+                    "time_s": c * self.sample_period_s,
+                    "fraction": c / n,
+                }
+                for i, (v, c) in enumerate(zip(variance_states, self.state_samples))
+            ],
+        }
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write atomically (a temporary file renamed over the target): a reader never sees half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", encoding="utf-8") as fh:
+        json.dump(data, fh, indent=2, allow_nan=False, default=str)
+        fh.write("\n")
+    os.replace(tmp, path)
+
+
+class GroundTruthCounts:
+    """The ground truth's counts of every channel, as an output of the run."""
+
+    def __init__(self, channels: Mapping[str, SNSErrorParams]):
+        self._params = dict(channels)
+        self.stats = {name: RunStats(sample_period_s=p.sample_period_s, n_states=len(p.variance_states))
+                      for name, p in channels.items()}
+        self._adds = tuple((name, s.add) for name, s in self.stats.items())
+
+    def consume(self, sample: Sample) -> None:
+        errors = sample.errors
+        for name, add in self._adds:
+            add(errors[name])
+
+    def close(self) -> None:
+        pass
+
+    @property
+    def samples(self) -> int:
+        return self.stats[GROUND_SPEED.name].samples
+
+    def summary(self) -> dict[str, Any]:
+        p = self._params
+        return {
+            "ground_truth": self.stats[GROUND_SPEED.name].summary(p[GROUND_SPEED.name].variance_states),
+            "ground_truth_other_channels": {
+                name: s.summary(p[name].variance_states, CHANNELS[name].unit) for name, s in self.stats.items()
+                if name != GROUND_SPEED.name
+            },
+        }
+
+
+def nearest_rank(values, q: float) -> float:
+    """The q-quantile by nearest rank: the smallest value with at least a fraction q of the values at
+    or below it (p95 of 20 delays is the 19th smallest). Every p50/p95/p99 jsbnav reports is this one."""
+    v = np.sort(np.asarray(values, dtype=float))
+    return float(v[max(0, math.ceil(q * len(v)) - 1)])
+
+
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version(), "jsbnav": __version__}
+    for name in ("jsbsim", "numpy", "pymavlink", "matplotlib"):
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions

@@ -1,0 +1,105 @@
+"""The data that flows through a run, one of each per receiver sample, from stage to stage.
+
+The flight (:mod:`jsbnav.sim.flight`) gives the :class:`TruthSample` (and, per FDM frame, the
+:class:`BodyState` the sensors see); each channel's error model (:mod:`jsbnav.sns.model`) gives an
+:class:`ErrorSample`; the receiver (:mod:`jsbnav.sns.receiver`) turns them into a :class:`Fix`; the
+run hands the four together, as one :class:`Sample`, to each of its outputs
+(:mod:`jsbnav.pipeline`). They live here, apart from all of those, so that any stage can name
+them without importing another stage. SI units, NED velocities, WGS-84 degrees, seconds since
+the start of the simulation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import NamedTuple
+
+__all__ = ["TruthSample", "BodyState", "ErrorSample", "Fix", "Sample"]
+
+
+class TruthSample(NamedTuple):
+    """The true navigation state at one receiver sample (SI, NED, WGS-84)."""
+
+    time_s: float
+    ground_speed_mps: float  # W(k) of (5): horizontal speed over ground
+    v_north_mps: float
+    v_east_mps: float
+    v_down_mps: float
+    course_deg: float  # course over ground, [0, 360) from north
+    latitude_deg: float  # geodetic
+    longitude_deg: float
+    altitude_m: float  # above the WGS-84 ellipsoid
+    altitude_msl_m: float  # above JSBSim's sea level
+
+
+class BodyState(NamedTuple):
+    """What the aircraft's inertial and air-data sensors would see, SI, at one instant.
+
+    Body axes are JSBSim's (x forward, y right, z down); angles are radians; the accelerations are
+    the specific force (what an accelerometer measures: about (0, 0, -9.81) m/s^2 in level flight),
+    at the pilot's eye point. The simulators of the closed loops (:mod:`jsbnav.autopilots.px4_hil`,
+    :mod:`jsbnav.autopilots.ardupilot_json`) build their sensor messages from this.
+    """
+
+    time_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float  # true heading
+    p_rad_s: float  # body rates
+    q_rad_s: float
+    r_rad_s: float
+    accel_x_mps2: float  # specific force, body axes
+    accel_y_mps2: float
+    accel_z_mps2: float
+    latitude_deg: float
+    longitude_deg: float
+    altitude_m: float  # WGS-84 ellipsoid
+    altitude_msl_m: float
+    v_north_mps: float
+    v_east_mps: float
+    v_down_mps: float
+    true_airspeed_mps: float
+    calibrated_airspeed_mps: float
+    static_pressure_pa: float
+    dynamic_pressure_pa: float  # qbar
+    temperature_k: float
+    pressure_altitude_m: float
+
+
+class ErrorSample(NamedTuple):
+    """One step's error and its ground truth. ``variance_state`` is 0-based."""
+
+    failure_indicator: int  # lambda(k) (7)
+    mean_jump: float  # m(k) (9)
+    variance_state: int  # index of theta(k) (10)
+    variance: float  # theta(k) (U^2)
+    fluctuation: float  # xi(k) (8)
+    error: float  # eps(k) = lambda(k) m(k) + xi(k) (7)
+    failure_scheduled: bool  # lambda(k) was set by a scheduled failure
+    variance_scheduled: bool  # theta(k) was set by a scheduled variance state
+
+
+class Fix(NamedTuple):
+    """One receiver fix, SI: what the MAVLink messages encode."""
+
+    time_s: float
+    latitude_deg: float
+    longitude_deg: float
+    altitude_msl_m: float
+    altitude_m: float  # WGS-84 ellipsoid
+    ground_speed_mps: float  # max(W_m, 0)
+    course_deg: float  # the true course over ground
+    v_north_mps: float
+    v_east_mps: float
+    v_down_mps: float
+    speed_accuracy_mps: float
+    speed_clamped: bool
+
+
+class Sample(NamedTuple):
+    """Receiver sample ``index`` (k, from 0) as every output of the run sees it."""
+
+    index: int
+    truth: TruthSample
+    errors: Mapping[str, ErrorSample]  # channel name -> its error (ground_speed always)
+    fix: Fix

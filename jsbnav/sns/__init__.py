@@ -1,0 +1,7 @@
+"""The satellite navigation system's side: the paper's error model and the receiver's fix.
+
+- :mod:`.markov`: the Markov chains of the failure indicator (7) and the variance state (10);
+- :mod:`.model`: the fault-aware error model (5)-(10), streaming and batch;
+- :mod:`.channels`: the navigation parameters that carry an error model, and their units;
+- :mod:`.receiver`: the truth plus the channels' errors, as one receiver fix.
+"""
