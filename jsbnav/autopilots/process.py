@@ -1,0 +1,152 @@
+"""An autopilot's SITL binary as a child of the run: started, watched, and always stopped.
+
+Both autopilots jsbnav launches (ArduPlane SITL, PX4 SITL) share what a launcher must get right:
+
+- the binary is found from an option or an environment variable, and a missing or non-executable
+  path is a one-line :class:`AutopilotError` naming it;
+- it runs in a scratch folder of the run folder (it writes its parameters, logs and eeprom there)
+  with its output going to a log file in the run folder, never to the terminal;
+- it gets a process group of its own, so that a Ctrl-C on the terminal reaches jsbnav only, and
+  jsbnav decides how it ends;
+- :meth:`AutopilotProcess.stop` ends it whatever state it is in: SIGTERM, and SIGKILL after a
+  grace period (ArduPlane ignores SIGTERM while it waits for frames, a hung PX4 ignores both);
+- an exit the run did not ask for is an :class:`AutopilotError` with the exit status and the last
+  lines of its output.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from ..errors import JsbnavError
+
+__all__ = ["AutopilotError", "AutopilotProcess", "find_binary"]
+
+STOP_GRACE_S = 3.0  # SIGTERM, then this long, then SIGKILL
+LAST_LINES = 5  # of its output, in an error
+
+
+class AutopilotError(JsbnavError):
+    """The autopilot binary is missing, could not start, or ended when it should not have."""
+
+
+def find_binary(given: str | Path | None, env_var: str, what: str) -> Path | None:
+    """The binary a user named with an option (``given``) or in ``env_var``; None when neither is set.
+
+    A path that is not an executable file is an :class:`AutopilotError` naming the path and where
+    it came from."""
+    source = "given" if given else f"${env_var}"
+    value = given or os.environ.get(env_var) or None
+    if value is None:
+        return None
+    path = Path(value).expanduser()
+    if not path.is_file():
+        raise AutopilotError(f"{path}: no {what} there (from {source})")
+    if not os.access(path, os.X_OK):
+        raise AutopilotError(f"{path}: the {what} is not executable (from {source})")
+    return path.resolve()
+
+
+def _exit_text(code: int) -> str:
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+class AutopilotProcess:
+    """One autopilot binary running in ``cwd`` with its output in ``log_path``.
+
+    Use it as a context manager: leaving the block stops the process, however the block ends.
+    """
+
+    def __init__(self, name: str, argv: Sequence[str | Path], *, cwd: Path, log_path: Path,
+                 env: Mapping[str, str] | None = None):
+        self.name = name
+        self.argv = [str(a) for a in argv]
+        self.log_path = log_path
+        self.stopping = False
+        cwd.mkdir(parents=True, exist_ok=True)
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        self._log = log_path.open("wb")
+        try:
+            self.process = subprocess.Popen(
+                self.argv, cwd=cwd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
+                env={**os.environ, **(env or {})}, start_new_session=True,
+            )
+        except OSError as exc:
+            self._log.close()
+            raise AutopilotError(f"{self.argv[0]}: cannot start the {name}: {exc.strerror}") from None
+
+    @property
+    def pid(self) -> int:
+        return self.process.pid
+
+    def last_lines(self, n: int = LAST_LINES) -> list[str]:
+        """The last ``n`` non-empty lines of its output so far."""
+        try:
+            self._log.flush()
+            text = self.log_path.read_bytes()[-16384:].decode("utf-8", "replace")
+        except OSError:
+            return []
+        return [line.rstrip() for line in text.splitlines() if line.strip()][-n:]
+
+    def output(self) -> str:
+        """Everything it has printed so far."""
+        self._log.flush()
+        return self.log_path.read_text(encoding="utf-8", errors="replace")
+
+    def check(self) -> None:
+        """Raise :class:`AutopilotError` when it has ended without being asked to."""
+        code = self.process.poll()
+        if code is not None and not self.stopping:
+            raise AutopilotError(self.failure_text(code))
+
+    def failure_text(self, code: int | None = None) -> str:
+        code = self.process.poll() if code is None else code
+        lines = self.last_lines()
+        tail = f"; its last output: {' | '.join(lines)}" if lines else ""
+        return (f"{self.argv[0]}: the {self.name} ended ({_exit_text(code)}) before the run did"
+                f"{tail} (all of it: {self.log_path})")
+
+    def wait_for_output(self, text: str, timeout_s: float, poll_s: float = 0.05) -> bool:
+        """Wait until ``text`` appears in its output; False after ``timeout_s``. A process that ends
+        meanwhile is an :class:`AutopilotError`."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if text in self.output():
+                return True
+            self.check()
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(poll_s)
+
+    def stop(self, grace_s: float = STOP_GRACE_S) -> int | None:
+        """End it: SIGTERM to its process group, SIGKILL after ``grace_s``; returns its exit code."""
+        self.stopping = True
+        if self.process.poll() is None:
+            for sig, wait_s in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 10.0)):
+                try:
+                    os.killpg(self.process.pid, sig)
+                except ProcessLookupError:
+                    break
+                try:
+                    self.process.wait(timeout=wait_s)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        self._log.close()
+        return self.process.poll()
+
+    def __enter__(self) -> "AutopilotProcess":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()

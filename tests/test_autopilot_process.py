@@ -1,0 +1,74 @@
+"""The SITL launcher's process handling, on real child processes that misbehave the ways autopilots do."""
+
+from __future__ import annotations
+
+import os
+import stat
+import sys
+import time
+
+import pytest
+
+from jsbnav.autopilots.process import AutopilotError, AutopilotProcess, find_binary
+
+
+def _script(tmp_path, name, body):
+    path = tmp_path / name
+    path.write_text(f"#!{sys.executable}\n{body}\n")
+    path.chmod(path.stat().st_mode | stat.S_IXUSR)
+    return path
+
+
+def test_find_binary_names_the_path_and_where_it_came_from(tmp_path, monkeypatch):
+    monkeypatch.delenv("JSBNAV_TEST_BINARY", raising=False)
+    assert find_binary(None, "JSBNAV_TEST_BINARY", "autopilot") is None
+    with pytest.raises(AutopilotError, match=r"nothere: no autopilot there \(from given\)"):
+        find_binary(tmp_path / "nothere", "JSBNAV_TEST_BINARY", "autopilot")
+    plain = tmp_path / "plain"
+    plain.write_text("")
+    monkeypatch.setenv("JSBNAV_TEST_BINARY", str(plain))
+    with pytest.raises(AutopilotError, match=r"plain: the autopilot is not executable \(from \$JSBNAV_TEST_BINARY\)"):
+        find_binary(None, "JSBNAV_TEST_BINARY", "autopilot")
+    good = _script(tmp_path, "good", "pass")
+    monkeypatch.setenv("JSBNAV_TEST_BINARY", str(good))
+    assert find_binary(None, "JSBNAV_TEST_BINARY", "autopilot") == good.resolve()
+
+
+def test_a_binary_that_ignores_sigterm_is_killed_after_the_grace_period(tmp_path):
+    binary = _script(tmp_path, "stubborn", "import signal, time\nsignal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+                                           "print('ready', flush=True)\ntime.sleep(600)")
+    with AutopilotProcess("autopilot", [binary], cwd=tmp_path / "scratch", log_path=tmp_path / "ap.log") as ap:
+        assert ap.wait_for_output("ready", timeout_s=30)
+        started = time.monotonic()
+        code = ap.stop(grace_s=0.5)
+    assert code == -9  # SIGKILL: SIGTERM was ignored
+    assert time.monotonic() - started >= 0.5  # it was given its grace period first
+    with pytest.raises(ProcessLookupError):
+        os.kill(ap.pid, 0)
+
+
+def test_an_unexpected_exit_is_one_line_with_the_status_and_the_last_output(tmp_path):
+    binary = _script(tmp_path, "crashing", "import sys\nfor i in range(10): print(f'line {i}')\nsys.exit(3)")
+    ap = AutopilotProcess("autopilot", [binary], cwd=tmp_path / "scratch", log_path=tmp_path / "ap.log")
+    try:
+        ap.process.wait(timeout=30)
+        with pytest.raises(AutopilotError) as err:
+            ap.check()
+        text = str(err.value)
+        assert "\n" not in text
+        assert "exit status 3" in text and str(binary) in text
+        assert "line 5 | line 6 | line 7 | line 8 | line 9" in text and "line 4" not in text
+        assert str(tmp_path / "ap.log") in text
+        with pytest.raises(AutopilotError, match="exit status 3"):
+            ap.wait_for_output("never printed", timeout_s=5)
+    finally:
+        ap.stop()
+    ap.check()  # asked to stop: no error
+
+
+def test_a_binary_that_cannot_start_is_an_autopilot_error(tmp_path):
+    not_elf = tmp_path / "garbage"
+    not_elf.write_bytes(b"\x00\x01garbage")
+    not_elf.chmod(0o755)
+    with pytest.raises(AutopilotError, match="cannot start the autopilot"):
+        AutopilotProcess("autopilot", [not_elf], cwd=tmp_path / "scratch", log_path=tmp_path / "ap.log")
