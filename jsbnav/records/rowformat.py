@@ -81,7 +81,7 @@ class Layout:
 
     def __init__(self, extra_channels: tuple[str, ...] = ()):
         self.extra_channels = tuple(extra_channels)
-        self._corrupts = tuple(CHANNELS[name].corrupts for name in self.extra_channels)
+        self._measures = tuple(CHANNELS[name].measure for name in self.extra_channels)
         self.columns = COLUMNS + tuple(col for name in self.extra_channels for col in channel_columns(CHANNELS[name]))
         self.row = struct.Struct("<" + "".join(code for _, code, _ in self.columns))
         self.header = ",".join(name for name, _, _ in self.columns) + "\n"
@@ -96,9 +96,9 @@ class Layout:
         this module stays free of jsbsim and numpy)."""
         fields = self._error_fields
         extra = []
-        for name, corrupts in zip(self.extra_channels, self._corrupts):
+        for name, measure in zip(self.extra_channels, self._measures):
             c = errors[name]
-            extra += (getattr(truth, corrupts) + c.error, *fields(c))
+            extra += (measure(truth, c.error), *fields(c))
         return self.row.pack(truth.time_s, truth.ground_speed_mps, measured_mps, *fields(errors["ground_speed"]),
                              *self._truth_after(truth), *extra)
 

@@ -1,7 +1,10 @@
 """The navigation parameters that can carry an error model, each its own instance of (4)-(10).
 
-Ground speed is the paper's example channel (5) and always present. Vertical speed and altitude
-may take their own models; without one they pass through from the truth. Every channel has its
+Ground speed is the paper's example channel (5) and always present. Vertical speed, altitude and
+the horizontal position (north and east, in metres) may take their own models; without one they
+pass through from the truth. A position channel's error moves the fix's latitude or longitude by
+that many metres (:func:`jsbnav.units.degrees_latitude_per_m`): a jump of its mean (9) is a GPS
+"glitch", a rise of its variance (10) a noisier position. Every channel has its
 own random streams (the channel name is part of their seed), so adding one leaves the others'
 numbers unchanged.
 
@@ -14,9 +17,12 @@ receiver's fix (:func:`jsbnav.sns.receiver.make_fix` reads ground speed, vertica
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
-__all__ = ["Channel", "CHANNELS", "GROUND_SPEED", "REFERENCE_SPEED"]
+from ..units import degrees_latitude_per_m, degrees_longitude_per_m
+
+__all__ = ["Channel", "CHANNELS", "GROUND_SPEED", "REFERENCE_SPEED", "NORTH_POSITION", "EAST_POSITION"]
 
 
 @dataclass(frozen=True)
@@ -28,10 +34,20 @@ class Channel:
     corrupts: str  # the TruthSample field its error is added to
     truth_prefix: str  # NAMED_VALUE_FLOAT names on the link: PREFIX_lambda, PREFIX_mean, ...
     measured_column: str  # the samples table's column of its measured value (truth + error)
+    # The corrupted field's units per unit of the error at this latitude (deg per m for a position
+    # channel); None: the same unit, the error is added as it is.
+    per_unit: Callable[[float], float] | None = None
+
+    def measure(self, truth, error: float) -> float:
+        """The measured value: the corrupted truth field plus the error, in the field's unit."""
+        value = getattr(truth, self.corrupts)
+        return value + error if self.per_unit is None else value + error * self.per_unit(truth.latitude_deg)
 
 
 GROUND_SPEED = Channel("ground_speed", "mps", "m2ps2", "m/s", "ground_speed_mps", "gt", "measured_ground_speed_mps")
 REFERENCE_SPEED = Channel("reference_speed", "mps", "m2ps2", "m/s", "ground_speed_mps", "ref", "measured_reference_speed_mps")
+NORTH_POSITION = Channel("north_position", "m", "m2", "m", "latitude_deg", "pn", "measured_latitude_deg", degrees_latitude_per_m)
+EAST_POSITION = Channel("east_position", "m", "m2", "m", "longitude_deg", "pe", "measured_longitude_deg", degrees_longitude_per_m)
 CHANNELS: dict[str, Channel] = {
     c.name: c
     for c in (  # the order of the extra channels' columns in the samples table
@@ -39,5 +55,7 @@ CHANNELS: dict[str, Channel] = {
         Channel("vertical_speed", "mps", "m2ps2", "m/s", "v_down_mps", "vs", "measured_v_down_mps"),
         Channel("altitude", "m", "m2", "m", "altitude_msl_m", "alt", "measured_altitude_msl_m"),
         REFERENCE_SPEED,
+        NORTH_POSITION,
+        EAST_POSITION,
     )
 }

@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from ..samples import ErrorSample, Fix, TruthSample
+from .channels import EAST_POSITION, NORTH_POSITION
 from ..units import DEG_TO_RAD
 
 __all__ = ["ReceiverConfig", "make_fix"]
@@ -54,10 +55,12 @@ def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: Rece
     vertical = errors.get("vertical_speed")
     altitude = errors.get("altitude")
     altitude_error = altitude.error if altitude is not None else 0.0
+    north = errors.get("north_position")
+    east = errors.get("east_position")
     return Fix(
         truth.time_s,
-        truth.latitude_deg,
-        truth.longitude_deg,
+        NORTH_POSITION.measure(truth, north.error) if north is not None else truth.latitude_deg,
+        EAST_POSITION.measure(truth, east.error) if east is not None else truth.longitude_deg,
         truth.altitude_msl_m + altitude_error,
         truth.altitude_m + altitude_error,
         speed,
