@@ -35,13 +35,13 @@ from .autopilots.px4_hil import HilSimulator
 from .errors import JsbnavError, RunInterrupted
 from .mavlink.stream import Streamer
 from .pipeline import Pacing, Pipeline, Progress, SampleCallback
-from .records.summary import GroundTruthCounts, package_versions, write_json
+from .records.summary import GroundTruthCounts, ReceiverStateCounts, package_versions, write_json
 from .records.table import OfflineTelemetryLog, SamplesWriter, read_samples
 from .samples import Sample
 from .scenario import Scenario
 from .sim.flight import BoundControls, FixPublisher, Flight
 from .sns.model import SNSErrorModel
-from .sns.receiver import make_fix
+from .sns.receiver import Receiver
 
 __all__ = ["RunResult", "FrameDriver", "run_scenario", "outputs", "default_run_dir", "warn_stderr"]
 
@@ -163,11 +163,13 @@ def outputs(
     """
     pipeline = Pipeline()
     try:
-        pipeline.add(FixPublisher(flight))  # the embedded closed loop: the aircraft's systems read jsbnav/gnss/*
+        pipeline.add(FixPublisher(flight, scenario.receiver.fix_type))  # the embedded closed loop: the aircraft's systems read jsbnav/gnss/*
         pacing = pipeline.add(Pacing(realtime, stop_reason)) if realtime is not None else None
         nominal_std_mps = math.sqrt(scenario.ground_speed.variance_states[0])
         streamer = None
-        if scenario.mavlink.outputs or scenario.hil is not None:  # live: this process sends, and logs what it sent and received
+        # Live, or a receiver whose fixes the table's rows cannot give back (events, latency): this
+        # process encodes, sends (to no link when there are no outputs), and logs what it sent and received.
+        if scenario.mavlink.outputs or scenario.hil is not None or (scenario.receiver.has_state and scenario.mavlink.tlog):
             if scenario.mavlink.outputs:
                 _warn_about_ardupilot(scenario, realtime, warn, lockstep=driver is not None)
             controls = _hil_controls(scenario, flight) if scenario.hil is not None else None
@@ -192,10 +194,13 @@ def outputs(
             offline_log = OfflineTelemetryLog(run_dir / TLOG_FILE, run_dir / JSBSIM_DIR, scenario.mavlink, scenario.receiver,
                                               nominal_std_mps, flight.info.receiver_rate_hz)
         pipeline.add(SamplesWriter(run_dir / SAMPLES_FILE, tuple(name for name in scenario.sns if name != "ground_speed"),
-                                   telemetry=offline_log.helper_files if offline_log is not None else None))
+                                   telemetry=offline_log.helper_files if offline_log is not None else None,
+                                   receiver_nominal=(scenario.receiver.fix_type, scenario.receiver.satellites) if scenario.receiver.has_events else None))
         if offline_log is not None:
             pipeline.add(offline_log)  # after the table: the helper has finished the log when the table is closed
         counts = pipeline.add(GroundTruthCounts(scenario.sns))
+        if scenario.receiver.has_events:
+            pipeline.add(ReceiverStateCounts(1.0 / flight.info.receiver_rate_hz))
         if progress is not None and progress.isatty():
             pipeline.add(Progress(progress, (flight.expected_samples - 1) / flight.info.receiver_rate_hz))
         if on_sample is not None:
@@ -262,12 +267,13 @@ def run_scenario(
             if pacing is not None and frame is not None:  # a free-running driver: the wall clock paces every frame
                 frame = pacing.paced(frame, lambda: flight.time_s)
             consumers = pipeline.consumers()
-            receiver, nominal_std_mps = scenario.receiver, math.sqrt(params.variance_states[0])
+            make_fix = Receiver(scenario.receiver, math.sqrt(params.variance_states[0]), flight.info.receiver_rate_hz,
+                                scenario.seed).fix
             for k, truth in enumerate(flight.samples(frame, steps_per_frame)):
                 if stop.reason is not None:
                     raise RunInterrupted(stop.reason)
                 errors = {name: step() for name, step in steps}
-                sample = Sample(k, truth, errors, make_fix(truth, errors, receiver, nominal_std_mps))
+                sample = Sample(k, truth, errors, make_fix(truth, errors))
                 for consume in consumers:
                     consume(sample)
             if driver is not None:
@@ -336,6 +342,7 @@ def run_scenario(
                 f"{scenario.name} (seed {scenario.seed})",
                 cols["time_s"], cols["true_ground_speed_mps"], cols["measured_ground_speed_mps"],
                 cols["failure_indicator"], cols["variance_state"], params.variance_states, params.sample_period_s,
+                cols.get("receiver_state"),
             )
         except (ValueError, OverflowError, RuntimeError, MemoryError) as exc:  # matplotlib on extreme data
             summary["files"]["plot_error"] = f"{type(exc).__name__}: {exc}"

@@ -14,7 +14,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import NamedTuple
 
-__all__ = ["TruthSample", "BodyState", "ErrorSample", "Fix", "Sample"]
+__all__ = ["TruthSample", "BodyState", "ErrorSample", "ReceiverQuality", "RECEIVER_NOMINAL", "RECEIVER_DEGRADED",
+           "RECEIVER_NO_FIX", "Fix", "Sample"]
 
 
 class TruthSample(NamedTuple):
@@ -79,8 +80,30 @@ class ErrorSample(NamedTuple):
     variance_scheduled: bool  # theta(k) was set by a scheduled variance state
 
 
+class ReceiverQuality(NamedTuple):
+    """What a receiver says of its own fix, as the GPS messages carry it."""
+
+    fix_type: int  # GPS_FIX_TYPE: 0-1 no fix, 2 2D, 3 3D, ...
+    satellites: int
+    hdop: float
+    vdop: float
+    horizontal_accuracy_m: float
+    vertical_accuracy_m: float
+
+
+# The receiver's state at a sample (the samples table's ``receiver_state``, NAMED_VALUE_FLOAT rx_state)
+RECEIVER_NOMINAL = 0  # its nominal fix
+RECEIVER_DEGRADED = 1  # a worse fix (2D, fewer satellites, higher DOPs and accuracies): a scheduled event
+RECEIVER_NO_FIX = 2  # no fix at all: an outage, or the time to fix after one
+
+
 class Fix(NamedTuple):
-    """One receiver fix, SI: what the MAVLink messages encode."""
+    """One receiver fix, SI: what the MAVLink messages encode.
+
+    ``time_s`` is the epoch the fix describes: the sample's time less the receiver's latency.
+    ``quality`` None is the receiver's nominal quality (its ``[receiver]`` configuration); with
+    ``state`` RECEIVER_NO_FIX the position and velocity fields mean nothing and are not sent.
+    """
 
     time_s: float
     latitude_deg: float
@@ -94,6 +117,8 @@ class Fix(NamedTuple):
     v_down_mps: float
     speed_accuracy_mps: float
     speed_clamped: bool
+    quality: ReceiverQuality | None = None
+    state: int = RECEIVER_NOMINAL
 
 
 class Sample(NamedTuple):

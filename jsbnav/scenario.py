@@ -19,12 +19,13 @@ import numpy as np
 from .autopilots.px4_hil import HilConfig, steps_per_frame
 from .errors import ConfigError, FlightError, ScenarioError
 from .mavlink.stream import MESSAGES, MavlinkConfig
+from .samples import ReceiverQuality
 from .sim.flight import find_aircraft, read_script, resolve_script
 from .sim.sensors import SensorNoise, field_from_angles
 from .sns import markov
 from .sns.channels import CHANNELS, GROUND_SPEED, Channel
 from .sns.model import FIXED_VARIANCE, NO_FAILURES, MarkovChainParams, ScheduledFailure, ScheduledVariance, SNSErrorParams
-from .sns.receiver import ReceiverConfig
+from .sns.receiver import OutageChain, ReceiverConfig, ReceiverEvent
 from .tomltable import Table, load_toml
 
 __all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]
@@ -319,13 +320,62 @@ def _receiver(t: Table) -> ReceiverConfig:
         vertical_accuracy_m=t.number("vertical_accuracy_m", d.vertical_accuracy_m, minimum=0.0),
         speed_accuracy_mps=t.number("speed_accuracy_mps", None, minimum=0.0),
         accuracy_follows_variance=t.boolean("accuracy_follows_variance", d.accuracy_follows_variance),
+        events=tuple(_receiver_event(e) for e in t.tables("event")),
+        outages=_outage_chain(t.table("outages")),
+        latency_s=t.number("latency_ms", 0.0, minimum=0.0, maximum=10_000.0) / 1000.0,
     )
-    if config.fix_type > 8:
-        raise t.error(f"{t.name('fix_type')} must be a GPS_FIX_TYPE in 0..8, got {config.fix_type}")
-    if config.satellites > 255:
-        raise t.error(f"{t.name('satellites')} must be <= 255, got {config.satellites}")
+    _check_fix_report(t, config.fix_type, config.satellites)
     t.done()
     return config
+
+
+DEGRADED_DEFAULTS = ReceiverQuality(fix_type=2, satellites=5, hdop=3.0, vdop=5.0, horizontal_accuracy_m=8.0, vertical_accuracy_m=15.0)
+"""What a degraded fix reports where its event does not say: a 2D fix of five satellites."""
+
+
+def _check_fix_report(t: Table, fix_type: int, satellites: int) -> None:
+    if fix_type > 8:
+        raise t.error(f"{t.name('fix_type')} must be a GPS_FIX_TYPE in 0..8, got {fix_type}")
+    if satellites > 255:
+        raise t.error(f"{t.name('satellites')} must be <= 255, got {satellites}")
+
+
+def _receiver_event(t: Table) -> ReceiverEvent:
+    kind = t.string("kind", required=True)
+    if kind not in ("outage", "degraded"):
+        raise t.error(f"{t.name('kind')} must be \"outage\" (no fix) or \"degraded\" (a worse fix), got {kind!r}")
+    start = t.number("start_s", required=True, minimum=0.0)
+    end = t.number("end_s", required=True, allow_inf=True)
+    if not end > start:
+        raise t.error(f"{t.name('end_s')} must be > start_s ({start!r}), got {end!r}")
+    if kind == "outage":
+        event = ReceiverEvent(kind, start, end, time_to_fix_s=t.number("time_to_fix_s", 0.0, minimum=0.0))
+    else:
+        d = DEGRADED_DEFAULTS
+        quality = ReceiverQuality(
+            fix_type=t.integer("fix_type", d.fix_type, minimum=2),
+            satellites=t.integer("satellites", d.satellites, minimum=0),
+            hdop=t.number("hdop", d.hdop, minimum=0.0),
+            vdop=t.number("vdop", d.vdop, minimum=0.0),
+            horizontal_accuracy_m=t.number("horizontal_accuracy_m", d.horizontal_accuracy_m, minimum=0.0),
+            vertical_accuracy_m=t.number("vertical_accuracy_m", d.vertical_accuracy_m, minimum=0.0),
+        )
+        _check_fix_report(t, quality.fix_type, quality.satellites)
+        event = ReceiverEvent(kind, start, end, quality=quality)
+    t.done()  # an outage's table with a degraded fix's keys (or the reverse) is an unknown key here
+    return event
+
+
+def _outage_chain(t: Table | None) -> OutageChain | None:
+    if t is None:
+        return None
+    chain = OutageChain(
+        mean_time_between_s=t.number("mean_time_between_s", required=True, positive=True),
+        mean_duration_s=t.number("mean_duration_s", required=True, positive=True),
+        time_to_fix_s=t.number("time_to_fix_s", 0.0, minimum=0.0),
+    )
+    t.done()
+    return chain
 
 
 def _mavlink(t: Table, receiver_rate_hz: float) -> MavlinkConfig:

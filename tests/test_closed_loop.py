@@ -55,8 +55,8 @@ jump_mps = 4.0
 """))
     original = Flight.publish
 
-    def spy(self, fix):  # what the aircraft's systems read, right after jsbnav wrote it
-        original(self, fix)
+    def spy(self, fix, *more):  # what the aircraft's systems read, right after jsbnav wrote it
+        original(self, fix, *more)
         seen.append((fix.time_s, self.property("jsbnav/gnss/ground-speed-mps"), self.property("velocities/vg-fps") * FT_TO_M))
 
     monkeypatch.setattr(Flight, "publish", spy)

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from ..samples import ErrorSample, Fix
+from ..samples import RECEIVER_NO_FIX, ErrorSample, Fix
 from ..sns.channels import CHANNELS, GROUND_SPEED
 from ..sns.receiver import ReceiverConfig
 from ..units import STANDARD_GRAVITY_MPS2
@@ -59,11 +59,21 @@ TRUTH_FIELDS = {
     "error": "the channel's error eps(k), in its unit (7)",
 }
 TRUTH_NAMES = {f"{GROUND_SPEED.truth_prefix}_{k}": v for k, v in TRUTH_FIELDS.items()}  # ground speed: gt_lambda ...
+RECEIVER_TRUTH_NAME = "rx_state"  # NAMED_VALUE_FLOAT: the receiver's state (events), with the channels' truth
 GPS_EPOCH_UNIX_S = 315964800  # 1980-01-06T00:00:00Z
 GPS_LEAP_SECONDS = 18  # GPS - UTC since 2017-01-01
 SECONDS_PER_WEEK = 604800
 
 _U16_UNKNOWN = 65535  # UINT16_MAX: "unknown" in GPS_RAW_INT and HIL_GPS
+GPS_FIX_TYPE_2D = mavlink2.GPS_FIX_TYPE_2D_FIX
+# GPS_INPUT's ignore_flags: with no fix every field but the fix type and the time; with a 2D fix
+# the vertical ones (a 2D fix has no altitude)
+_GPS_INPUT_IGNORE_ALL = (mavlink2.GPS_INPUT_IGNORE_FLAG_ALT | mavlink2.GPS_INPUT_IGNORE_FLAG_HDOP | mavlink2.GPS_INPUT_IGNORE_FLAG_VDOP
+                         | mavlink2.GPS_INPUT_IGNORE_FLAG_VEL_HORIZ | mavlink2.GPS_INPUT_IGNORE_FLAG_VEL_VERT
+                         | mavlink2.GPS_INPUT_IGNORE_FLAG_SPEED_ACCURACY | mavlink2.GPS_INPUT_IGNORE_FLAG_HORIZONTAL_ACCURACY
+                         | mavlink2.GPS_INPUT_IGNORE_FLAG_VERTICAL_ACCURACY)
+_GPS_INPUT_IGNORE_2D = (mavlink2.GPS_INPUT_IGNORE_FLAG_ALT | mavlink2.GPS_INPUT_IGNORE_FLAG_VDOP | mavlink2.GPS_INPUT_IGNORE_FLAG_VEL_VERT
+                        | mavlink2.GPS_INPUT_IGNORE_FLAG_VERTICAL_ACCURACY)
 _F32_MAX = 3.4028234663852886e38  # the largest finite float32
 
 
@@ -166,9 +176,18 @@ class Encoder:
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "SYSTEM_TIME.time_boot_ms")
         return pack_message(mavlink2.MAVLink_system_time_message(self.unix_us(t_s), boot_ms), self._mav)
 
+    def _quality(self, fix: Fix):
+        """What the receiver reports of this fix: its own quality, else the nominal one."""
+        return self.quality if fix.quality is None else fix.quality
+
     def gps_raw_int(self, fix: Fix) -> bytes:
-        q = self.quality
+        q = self._quality(fix)
         m = "GPS_RAW_INT"
+        if fix.state == RECEIVER_NO_FIX:  # no position, velocity or DOPs: zero or UINT16_MAX ("unknown") as the fields say
+            return pack_message(mavlink2.MAVLink_gps_raw_int_message(
+                time_usec=self.unix_us(fix.time_s), fix_type=q.fix_type, lat=0, lon=0, alt=0, eph=_U16_UNKNOWN,
+                epv=_U16_UNKNOWN, vel=_U16_UNKNOWN, cog=_U16_UNKNOWN, satellites_visible=q.satellites, alt_ellipsoid=0,
+                h_acc=0, v_acc=0, vel_acc=0, hdg_acc=0, yaw=0), self._mav)
         lat, lon = self._lat_lon(fix, m)
         return pack_message(mavlink2.MAVLink_gps_raw_int_message(
             time_usec=self.unix_us(fix.time_s),
@@ -192,13 +211,19 @@ class Encoder:
         ), self._mav)
 
     def gps_input(self, fix: Fix, gps_id: int = 0) -> bytes:
-        q = self.quality
+        q = self._quality(fix)
         week, week_ms = gps_week_and_ms(self.start_unix_s + fix.time_s)
+        if fix.state == RECEIVER_NO_FIX:  # every field but the fix type and the time ignored
+            return pack_message(mavlink2.MAVLink_gps_input_message(
+                time_usec=self.unix_us(fix.time_s), gps_id=gps_id, ignore_flags=_GPS_INPUT_IGNORE_ALL, time_week_ms=week_ms,
+                time_week=week, fix_type=q.fix_type, lat=0, lon=0, alt=0.0, hdop=float(_U16_UNKNOWN), vdop=float(_U16_UNKNOWN),
+                vn=0.0, ve=0.0, vd=0.0, speed_accuracy=0.0, horiz_accuracy=0.0, vert_accuracy=0.0,
+                satellites_visible=q.satellites, yaw=0), self._mav)
         lat, lon = self._lat_lon(fix, "GPS_INPUT")
         return pack_message(mavlink2.MAVLink_gps_input_message(
             time_usec=self.unix_us(fix.time_s),
             gps_id=gps_id,
-            ignore_flags=0,
+            ignore_flags=_GPS_INPUT_IGNORE_2D if q.fix_type == GPS_FIX_TYPE_2D else 0,
             time_week_ms=week_ms,
             time_week=week,
             fix_type=q.fix_type,
@@ -219,8 +244,13 @@ class Encoder:
 
     def hil_gps(self, fix: Fix, gps_id: int = 0) -> bytes:
         """HIL_GPS as PX4's simulator_mavlink reads it: eph/epv are accuracies in cm."""
-        q = self.quality
+        q = self._quality(fix)
         m = "HIL_GPS"
+        if fix.state == RECEIVER_NO_FIX:
+            return pack_message(mavlink2.MAVLink_hil_gps_message(
+                time_usec=self.unix_us(fix.time_s), fix_type=q.fix_type, lat=0, lon=0, alt=0, eph=_U16_UNKNOWN,
+                epv=_U16_UNKNOWN, vel=_U16_UNKNOWN, vn=0, ve=0, vd=0, cog=_U16_UNKNOWN, satellites_visible=q.satellites,
+                id=gps_id, yaw=0), self._mav)
         lat, lon = self._lat_lon(fix, m)
         return pack_message(mavlink2.MAVLink_hil_gps_message(
             time_usec=self.unix_us(fix.time_s),
@@ -267,6 +297,12 @@ class Encoder:
                 message = mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode("ascii"), self._f32(value, f"NAMED_VALUE_FLOAT.{name}"))
                 packets.append(pack_message(message, self._truth))
         return packets
+
+    def receiver_truth(self, t_s: float, state: int) -> bytes:
+        """NAMED_VALUE_FLOAT rx_state: the receiver's state (0 nominal, 1 degraded, 2 no fix)."""
+        boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
+        return pack_message(mavlink2.MAVLink_named_value_float_message(boot_ms, RECEIVER_TRUTH_NAME.encode("ascii"), float(state)),
+                            self._truth)
 
     # -- the simulator side of PX4's HIL (jsbnav.autopilots.px4_hil) ------------------------------------------------
     def hil_sensor(self, time_usec: int, r: "SensorReading", sensor_id: int = 0) -> bytes:

@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2_received
 from pymavlink.dialects.v20 import common as mavlink2
 
 from ..errors import ConfigError
-from ..samples import ErrorSample, Fix, Sample, TruthSample
+from ..samples import RECEIVER_NO_FIX, ErrorSample, Fix, Sample, TruthSample
 from ..sns.channels import REFERENCE_SPEED
 from ..sns.receiver import ReceiverConfig, make_fix
 from .encode import Encoder
@@ -176,6 +176,7 @@ class Streamer:
             raise
         self._reader = MessageReader()  # one parser per link and peer: streams never mix
         self._home_alt_msl_m: float | None = None
+        self._receiver_truth = receiver.has_events  # the receiver's events are ground truth too
 
     def say(self, line: str) -> None:
         """One line to the run's reporter (stderr for ``jsbnav run``), recorded in the summary's events."""
@@ -241,13 +242,16 @@ class Streamer:
             elif name == "HIL_GPS":
                 self._send(name, enc.hil_gps(fix), stamp)
             elif name == "GLOBAL_POSITION_INT":
-                self._send(name, enc.global_position_int(fix, self._home_alt_msl_m), stamp)
+                if fix.state != RECEIVER_NO_FIX:  # no fix, no position to give
+                    self._send(name, enc.global_position_int(fix, self._home_alt_msl_m), stamp)
         reference = errors.get(REFERENCE_SPEED.name)
         if reference is not None:  # a measurement, not truth: sent whether or not the truth is
             self._send("NAMED_VALUE_FLOAT", enc.reference_speed(t, getattr(truth, REFERENCE_SPEED.corrupts) + reference.error), stamp)
         if self.config.ground_truth:
             for packet in enc.ground_truth(t, errors):
                 self._send("NAMED_VALUE_FLOAT", packet, stamp)
+            if self._receiver_truth:
+                self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix.state), stamp)
 
     READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
     STATUSTEXT_KEPT = 200  # received STATUSTEXT kept in the summary (an autopilot's pre-arm reasons)

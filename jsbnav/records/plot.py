@@ -25,14 +25,17 @@ def failure_intervals(time_s: Sequence[float], failure: Sequence[int], sample_pe
     return intervals
 
 
-def plot_run(path: Path, title: str, time_s, true_mps, measured_mps, failure, state, variance_states, sample_period_s: float) -> None:
-    """Draw the run; on data matplotlib cannot draw it raises (ValueError, OverflowError...) quietly."""
+def plot_run(path: Path, title: str, time_s, true_mps, measured_mps, failure, state, variance_states, sample_period_s: float,
+             receiver_state=None) -> None:
+    """Draw the run; on data matplotlib cannot draw it raises (ValueError, OverflowError...) quietly.
+    ``receiver_state`` (a receiver with events): its outages and degraded spells are shaded too."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # overflow chatter on extreme data; the caller reports failures
-        _plot(path, title, time_s, true_mps, measured_mps, failure, state, variance_states, sample_period_s)
+        _plot(path, title, time_s, true_mps, measured_mps, failure, state, variance_states, sample_period_s, receiver_state)
 
 
-def _plot(path: Path, title: str, time_s, true_mps, measured_mps, failure, state, variance_states, sample_period_s: float) -> None:
+def _plot(path: Path, title: str, time_s, true_mps, measured_mps, failure, state, variance_states, sample_period_s: float,
+          receiver_state=None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")  # files only; never a window
@@ -45,6 +48,11 @@ def _plot(path: Path, title: str, time_s, true_mps, measured_mps, failure, state
         for i, (a, b) in enumerate(failure_intervals(time_s, failure, sample_period_s)):
             for ax in (ax_w, ax_s):
                 ax.axvspan(a, b, color="tab:red", alpha=0.15, lw=0, label="failure (λ = 1)" if (i == 0 and ax is ax_w) else None)
+        if receiver_state is not None:
+            for value, color, label in ((2, "tab:gray", "no fix (outage)"), (1, "tab:orange", "degraded fix")):
+                spans = failure_intervals(time_s, [int(s == value) for s in receiver_state], sample_period_s)
+                for i, (a, b) in enumerate(spans):
+                    ax_w.axvspan(a, b, color=color, alpha=0.25, lw=0, hatch="//", label=label if i == 0 else None)
         ax_w.plot(time_s, measured_mps, color="tab:blue", lw=0.7, label="measured W_m (SNS)")
         ax_w.plot(time_s, true_mps, color="black", lw=1.2, label="true W (JSBSim)")
         ax_w.set_ylabel("ground speed (m/s)")

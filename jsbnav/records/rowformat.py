@@ -5,7 +5,7 @@ everything else the simulation loop does per sample together, and JSBSim holds t
 while it runs. So the loop only packs each row into 8-byte binary fields (a fraction of a
 microsecond) and a helper process, on the other core, formats and writes them:
 
-    python -m jsbnav.records.rowformat PATH [--channels CH,...] [--tlog TLOG CONFIG.json SUMMARY.json]   < rows
+    python -m jsbnav.records.rowformat PATH [--channels CH,...] [--receiver FIX,SATS] [--tlog TLOG CONFIG.json SUMMARY.json]   < rows
 
 ``--channels`` names the extra channels whose columns follow the ground-speed ones. With
 ``--tlog`` it also writes the run's telemetry log from the same rows (a run that streams live
@@ -52,7 +52,10 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("true_altitude_m", "d", "%r"),
     ("true_altitude_msl_m", "d", "%r"),
 )
-INTEGER_SUFFIXES = ("failure_indicator", "variance_state", "failure_scheduled", "variance_scheduled")
+INTEGER_SUFFIXES = ("failure_indicator", "variance_state", "failure_scheduled", "variance_scheduled", "receiver_state",
+                    "fix_type", "satellites")
+# A receiver with events adds its state and what it reported, after every channel's columns.
+RECEIVER_COLUMNS: tuple[tuple[str, str, str], ...] = (("receiver_state", "B", "%d"), ("fix_type", "B", "%d"), ("satellites", "B", "%d"))
 
 
 def channel_columns(c: Channel) -> tuple[tuple[str, str, str], ...]:
@@ -79,10 +82,14 @@ class Layout:
     """The table's columns for a run with these extra channels (beyond ground speed), and the one
     place that maps a sample (TruthSample, {channel: ErrorSample}) to a row and back."""
 
-    def __init__(self, extra_channels: tuple[str, ...] = ()):
+    def __init__(self, extra_channels: tuple[str, ...] = (), receiver_nominal: tuple[int, int] | None = None):
+        """``receiver_nominal``: (fix type, satellites) of the receiver's nominal fix, for a receiver
+        with events, whose state and report then follow in every row; None for one without."""
         self.extra_channels = tuple(extra_channels)
         self._measures = tuple(CHANNELS[name].measure for name in self.extra_channels)
-        self.columns = COLUMNS + tuple(col for name in self.extra_channels for col in channel_columns(CHANNELS[name]))
+        self._receiver_nominal = receiver_nominal
+        self.columns = (COLUMNS + tuple(col for name in self.extra_channels for col in channel_columns(CHANNELS[name]))
+                        + (RECEIVER_COLUMNS if receiver_nominal is not None else ()))
         self.row = struct.Struct("<" + "".join(code for _, code, _ in self.columns))
         self.header = ",".join(name for name, _, _ in self.columns) + "\n"
         self.row_format = ",".join(fmt for _, _, fmt in self.columns) + "\n"
@@ -91,14 +98,18 @@ class Layout:
                                         "fluctuation", "failure_scheduled", "variance_scheduled")
         self._truth_after = attrgetter(*_TRUTH_AFTER_ERROR)
 
-    def pack(self, truth, errors, measured_mps: float) -> bytes:
-        """One packed row: ``truth`` a TruthSample, ``errors`` channel -> ErrorSample (duck-typed:
-        this module stays free of jsbsim and numpy)."""
+    def pack(self, truth, errors, measured_mps: float, fix=None) -> bytes:
+        """One packed row: ``truth`` a TruthSample, ``errors`` channel -> ErrorSample, ``fix`` the
+        receiver's Fix where the row has the receiver's columns (duck-typed: this module stays free
+        of jsbsim and numpy)."""
         fields = self._error_fields
         extra = []
         for name, measure in zip(self.extra_channels, self._measures):
             c = errors[name]
             extra += (measure(truth, c.error), *fields(c))
+        if self._receiver_nominal is not None:
+            q = fix.quality
+            extra += (fix.state, *(self._receiver_nominal if q is None else (q.fix_type, q.satellites)))
         return self.row.pack(truth.time_s, truth.ground_speed_mps, measured_mps, *fields(errors["ground_speed"]),
                              *self._truth_after(truth), *extra)
 
@@ -165,8 +176,10 @@ def main(argv: list[str]) -> int:
     ap.add_argument("path")
     ap.add_argument("--channels", default="", help="extra channels, comma-separated, in the table's order")
     ap.add_argument("--tlog", nargs=3, metavar=("TLOG", "CONFIG", "SUMMARY"))
+    ap.add_argument("--receiver", help="FIX_TYPE,SATELLITES of the nominal fix: the rows end with the receiver's columns")
     a = ap.parse_args(argv)
-    layout = Layout(tuple(c for c in a.channels.split(",") if c))
+    receiver = tuple(int(v) for v in a.receiver.split(",")) if a.receiver else None
+    layout = Layout(tuple(c for c in a.channels.split(",") if c), receiver)
     source = sys.stdin.buffer
     pending = b""
     telemetry = None

@@ -21,11 +21,11 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..samples import ErrorSample, Sample
+from ..samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX, ErrorSample, Sample
 from ..sns.channels import CHANNELS, GROUND_SPEED
 from ..sns.model import SNSErrorParams
 
-__all__ = ["RunStats", "GroundTruthCounts", "write_json", "nearest_rank", "package_versions"]
+__all__ = ["RunStats", "GroundTruthCounts", "ReceiverStateCounts", "write_json", "nearest_rank", "package_versions"]
 
 
 @dataclass
@@ -115,6 +115,39 @@ class GroundTruthCounts:
                 if name != GROUND_SPEED.name
             },
         }
+
+
+class ReceiverStateCounts:
+    """The receiver's events as ground truth (a receiver with events or random outages): how many
+    outages and degraded spells, and the time spent in each state, in the summary's
+    ``ground_truth_receiver``."""
+
+    def __init__(self, sample_period_s: float):
+        self.sample_period_s = sample_period_s
+        self.samples = [0, 0, 0]  # per state: nominal, degraded, no fix
+        self.spells = [0, 0, 0]  # entries into each state (a state at t = 0 counts)
+        self._last = None
+
+    def consume(self, sample: Sample) -> None:
+        state = sample.fix.state
+        self.samples[state] += 1
+        if state != self._last:
+            self.spells[state] += 1
+            self._last = state
+
+    def close(self) -> None:
+        pass
+
+    def summary(self) -> dict[str, Any]:
+        dt, n = self.sample_period_s, max(sum(self.samples), 1)
+        return {"ground_truth_receiver": {
+            "outages": self.spells[RECEIVER_NO_FIX],
+            "degraded_spells": self.spells[RECEIVER_DEGRADED],
+            "time_no_fix_s": self.samples[RECEIVER_NO_FIX] * dt,
+            "time_degraded_s": self.samples[RECEIVER_DEGRADED] * dt,
+            "fraction_no_fix": self.samples[RECEIVER_NO_FIX] / n,
+            "fraction_degraded": self.samples[RECEIVER_DEGRADED] / n,
+        }}
 
 
 def nearest_rank(values, q: float) -> float:

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import JsbnavError
-from ..samples import ErrorSample, Sample, TruthSample
+from ..samples import ErrorSample, Fix, Sample, TruthSample
 from .rowformat import COLUMNS, INTEGER_SUFFIXES, Layout
 from .summary import write_json
 
@@ -49,18 +49,23 @@ class SamplesWriter:
     safe to call twice. A helper that fails is a :class:`~jsbnav.errors.JsbnavError`.
     """
 
-    def __init__(self, path: Path, extra_channels: tuple[str, ...] = (), telemetry: tuple[Path, Path, Path] | None = None):
+    def __init__(self, path: Path, extra_channels: tuple[str, ...] = (), telemetry: tuple[Path, Path, Path] | None = None,
+                 receiver_nominal: tuple[int, int] | None = None):
         """``extra_channels``: channels beyond ground speed whose columns follow;
-        ``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too."""
+        ``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too;
+        ``receiver_nominal``: (fix type, satellites) of a receiver with events, whose columns follow."""
         self.path = path
         self.rows = 0
         try:
             path.open("w").close()  # fail here, clearly, rather than in the helper
         except OSError as exc:
             raise JsbnavError(f"{path}: cannot write the samples table: {exc.strerror}") from None
-        self._pack = Layout(extra_channels).pack
+        self._pack = Layout(extra_channels, receiver_nominal).pack
+        self._with_fix = receiver_nominal is not None
         self._pending: list[bytes] = []
         options = ["--channels", ",".join(extra_channels)] if extra_channels else []
+        if receiver_nominal is not None:
+            options += ["--receiver", "%d,%d" % receiver_nominal]
         if telemetry:
             options += ["--tlog", *(str(Path(p).resolve()) for p in telemetry)]
         try:
@@ -81,13 +86,13 @@ class SamplesWriter:
     def consume(self, sample: Sample) -> None:
         """The run's output: one row per sample, with W_m(k) = W(k) + eps(k) (5) as the model gives it."""
         truth, errors = sample.truth, sample.errors
-        self.write(truth, errors, truth.ground_speed_mps + errors["ground_speed"].error)
+        self.write(truth, errors, truth.ground_speed_mps + errors["ground_speed"].error, sample.fix if self._with_fix else None)
 
     def summary(self) -> dict[str, Any]:
         return {}
 
-    def write(self, truth: TruthSample, errors: Mapping[str, ErrorSample], measured_mps: float) -> None:
-        self._pending.append(self._pack(truth, errors, measured_mps))
+    def write(self, truth: TruthSample, errors: Mapping[str, ErrorSample], measured_mps: float, fix: Fix | None = None) -> None:
+        self._pending.append(self._pack(truth, errors, measured_mps, fix))
         self.rows += 1
         if len(self._pending) >= ROWS_PER_SEND:
             self._send()

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import jsbsim
 
 from ..errors import FlightError
-from ..samples import BodyState, TruthSample
+from ..samples import RECEIVER_NO_FIX, BodyState, TruthSample
 from ..tomltable import Table, load_toml
 from ..units import FPS_TO_MPS, FT_TO_M, M_TO_FT, MPS_TO_FPS, PSF_TO_PA, RAD_TO_DEG, RANKINE_TO_K
 from .controls import CONTROLS_FILE, ControlMap, load_controls
@@ -480,11 +480,16 @@ class Flight:
         """The sensors' view of the aircraft now (at JSBSim's current time, between any two steps)."""
         return BodyState(self._time_node.get_double_value(), *[get() * factor for get, factor in self._body_nodes])
 
-    def publish(self, fix: "Fix") -> None:
+    def publish(self, fix: "Fix", fix_type: int = 3) -> None:
         """Write the receiver's fix into JSBSim's property tree (:data:`GNSS_PROPERTIES`), so that
-        the aircraft's systems can fly on what the receiver says. The truth stays where JSBSim keeps it."""
+        the aircraft's systems can fly on what the receiver says. The truth stays where JSBSim keeps it.
+        Without a fix (an outage) only the fix type changes: the last fix is held, as a receiver's
+        output is, and ``fix-count`` does not move."""
+        t, count, gs_mps, gs_fps, course, vn, ve, vd, lat, lon, alt, kind = self._gnss_setters  # GNSS_PROPERTIES' order
+        kind(fix_type)
+        if fix.state == RECEIVER_NO_FIX:
+            return
         self._fixes += 1
-        t, count, gs_mps, gs_fps, course, vn, ve, vd, lat, lon, alt = self._gnss_setters  # GNSS_PROPERTIES' order
         t(fix.time_s)
         count(self._fixes)
         gs_mps(fix.ground_speed_mps)
@@ -608,6 +613,7 @@ GNSS_PROPERTIES = (
     "jsbnav/gnss/latitude-deg",
     "jsbnav/gnss/longitude-deg",
     "jsbnav/gnss/altitude-msl-ft",
+    "jsbnav/gnss/fix-type",  # GPS_FIX_TYPE: 3 a 3D fix, 2 a 2D fix, 0-1 none (the other values held from the last fix)
 )
 
 
@@ -615,11 +621,13 @@ class FixPublisher:
     """The embedded closed loop as an output of the run (:mod:`jsbnav.pipeline`): every sample's
     fix into the flight's property tree, where the aircraft's systems read it (:meth:`Flight.publish`)."""
 
-    def __init__(self, flight: Flight):
+    def __init__(self, flight: Flight, nominal_fix_type: int = 3):
         self._publish = flight.publish
+        self._nominal_fix_type = nominal_fix_type
 
     def consume(self, sample: "Sample") -> None:
-        self._publish(sample.fix)
+        fix = sample.fix
+        self._publish(fix, self._nominal_fix_type if fix.quality is None else fix.quality.fix_type)
 
     def close(self) -> None:
         pass

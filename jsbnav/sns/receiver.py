@@ -1,8 +1,8 @@
 """What the SNS receiver reports: the truth corrupted by the channels' errors, as one fix.
 
-Ground speed always has an error model (5); vertical speed and altitude take theirs when the
-scenario gives one (:mod:`jsbnav.sns.channels`), and otherwise, like the horizontal position, pass
-through from the truth. The measured ground speed W_m goes into the horizontal velocity along the true course,
+Ground speed always has an error model (5); vertical speed, altitude and the horizontal position
+take theirs when the scenario gives one (:mod:`jsbnav.sns.channels`), and otherwise pass through
+from the truth. The measured ground speed W_m goes into the horizontal velocity along the true course,
 vn = W_m cos(course), ve = W_m sin(course), so that every velocity field of every message agrees
 with W_m. A receiver never reports a negative speed: where W_m < 0 (near standstill) the fix
 carries 0 and ``speed_clamped`` says so; the samples table keeps the model's W_m.
@@ -10,24 +10,66 @@ carries 0 and ``speed_clamped`` says so; the samples table keeps the model's W_m
 The accuracies a receiver reports are, by default, the nominal ones: the paper's failures are the
 kind the receiver does not flag, which is what a monitor must catch. With ``accuracy_follows_variance``
 the speed accuracy follows the current variance state instead.
+
+Beyond the paper, the failures a receiver *does* flag (:class:`Receiver`):
+
+- **events**: over scheduled windows, the fix is lost (an outage: GPS_FIX_TYPE_NO_FIX, no position;
+  after it the fix comes back ``time_to_fix_s`` later) or degraded (a 2D fix, fewer satellites,
+  higher DOPs and accuracies, as the event says); outages can also come from a two-state Markov
+  chain of their own (mean time between them and mean duration), with its own random stream;
+- **latency**: the fix describes the state of ``latency_s`` before the sample (a real receiver
+  delivers its solution 50-200 ms after the epoch it is for), interpolated between the flight's
+  samples; the table's truth stays at the sample's own time.
 """
 
 from __future__ import annotations
 
 import math
+import zlib
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from ..samples import ErrorSample, Fix, TruthSample
-from .channels import EAST_POSITION, NORTH_POSITION
-from ..units import DEG_TO_RAD
+import numpy as np
 
-__all__ = ["ReceiverConfig", "make_fix"]
+from ..samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX, RECEIVER_NOMINAL, ErrorSample, Fix, ReceiverQuality, TruthSample
+from ..units import DEG_TO_RAD
+from . import markov
+from .channels import EAST_POSITION, NORTH_POSITION
+
+__all__ = ["ReceiverEvent", "OutageChain", "ReceiverConfig", "Receiver", "make_fix", "NO_FIX_QUALITY"]
+
+GPS_FIX_TYPE_NO_FIX = 1
+
+
+@dataclass(frozen=True)
+class ReceiverEvent:
+    """A scheduled receiver event over [start_s, end_s): ``"outage"`` or ``"degraded"``."""
+
+    kind: str
+    start_s: float
+    end_s: float
+    time_to_fix_s: float = 0.0  # outage: the fix returns this long after end_s
+    quality: ReceiverQuality | None = None  # degraded: what the receiver reports meanwhile
+
+    def active_until_s(self) -> float:
+        return self.end_s + self.time_to_fix_s
+
+
+@dataclass(frozen=True)
+class OutageChain:
+    """Random outages: a two-state Markov chain (fix, no fix) of mean dwell times
+    ``mean_time_between_s`` and ``mean_duration_s``, then ``time_to_fix_s`` without a fix."""
+
+    mean_time_between_s: float
+    mean_duration_s: float
+    time_to_fix_s: float = 0.0
 
 
 @dataclass(frozen=True)
 class ReceiverConfig:
-    """The receiver's self-reported quality (all nominal: it does not see the failures)."""
+    """The receiver's self-reported quality (all nominal: it does not see the failures), and the
+    failures it does see: events, random outages, and its latency."""
 
     fix_type: int = 3  # GPS_FIX_TYPE_3D_FIX
     satellites: int = 12
@@ -37,6 +79,118 @@ class ReceiverConfig:
     vertical_accuracy_m: float = 2.5
     speed_accuracy_mps: float | None = None  # None: the std of variance state 0 of the speed channel
     accuracy_follows_variance: bool = False
+    events: tuple[ReceiverEvent, ...] = ()
+    outages: OutageChain | None = None
+    latency_s: float = 0.0
+
+    @property
+    def nominal_quality(self) -> ReceiverQuality:
+        return ReceiverQuality(self.fix_type, self.satellites, self.hdop, self.vdop, self.horizontal_accuracy_m,
+                               self.vertical_accuracy_m)
+
+    @property
+    def has_events(self) -> bool:
+        """True with scheduled events or random outages: the receiver's state is then ground truth
+        (the table's receiver_state, NAMED_VALUE_FLOAT rx_state)."""
+        return bool(self.events) or self.outages is not None
+
+    @property
+    def has_state(self) -> bool:
+        """True when a fix depends on more than its own sample (events, outages, latency): then the
+        fix cannot be rebuilt from the table's row, and the run encodes its telemetry log itself."""
+        return self.has_events or self.latency_s > 0.0
+
+
+NO_FIX_QUALITY = ReceiverQuality(GPS_FIX_TYPE_NO_FIX, 0, math.inf, math.inf, math.inf, math.inf)
+"""What a receiver without a fix reports: no fix, no satellites used, unknown DOPs and accuracies."""
+
+
+class Receiver:
+    """The receiver of one run: one :class:`Fix` per sample from the truth and the channels' errors.
+
+    With none of the events, outages or latency of its configuration, its fix is :func:`make_fix`'s
+    (and takes no random draw). Random outages draw one uniform per sample from their own stream,
+    whatever the events do, so scheduling an event never changes when the chain's outages come.
+    """
+
+    def __init__(self, config: ReceiverConfig, nominal_speed_std_mps: float, receiver_rate_hz: float, seed: int):
+        self.config = config
+        self.nominal_speed_std_mps = nominal_speed_std_mps
+        self.sample_period_s = 1.0 / receiver_rate_hz
+        self._nominal = config.nominal_quality
+        self._events = tuple(sorted(config.events, key=lambda e: e.start_s))
+        self._chain = None
+        if config.outages is not None:
+            o = config.outages
+            matrix = markov.transition_matrix_from_dwell_times(
+                (o.mean_time_between_s, o.mean_duration_s), self.sample_period_s, "receiver.outages")
+            self._chain = markov.thresholds(matrix)
+            # A stream of its own: the model's streams are keyed by channel, this one by name.
+            self._rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(zlib.crc32(b"receiver"), 0))))
+            self._chain_state = 0
+            self._chain_lost_until_s = -math.inf
+        self.latency_s = config.latency_s
+        keep = int(math.ceil(config.latency_s / self.sample_period_s - 1e-9)) + 2 if config.latency_s > 0 else 0
+        self._history: deque[TruthSample] = deque(maxlen=keep)
+        self._stateless = not config.has_state
+
+    def state_at(self, t_s: float) -> tuple[int, ReceiverQuality | None]:
+        """The receiver's state and reported quality at sample time ``t_s`` (None: nominal);
+        advances the outage chain by one sample."""
+        lost = False
+        if self._chain is not None:
+            u = self._rng.random()
+            previous = self._chain_state
+            self._chain_state = int(np.sum(u >= self._chain[previous]))
+            if self._chain_state:
+                self._chain_lost_until_s = t_s + self.config.outages.time_to_fix_s
+            lost = self._chain_state == 1 or t_s < self._chain_lost_until_s - 1e-9
+        degraded = None
+        for event in self._events:
+            if event.start_s - 1e-9 > t_s:
+                break
+            if event.kind == "outage":
+                if t_s < event.active_until_s() - 1e-9:
+                    lost = True
+            elif t_s < event.end_s - 1e-9:
+                degraded = event.quality
+        if lost:
+            return RECEIVER_NO_FIX, NO_FIX_QUALITY
+        if degraded is not None:
+            return RECEIVER_DEGRADED, degraded
+        return RECEIVER_NOMINAL, None
+
+    def _delayed(self, truth: TruthSample) -> TruthSample:
+        """The truth at ``truth.time_s - latency_s``, linear between the two samples around it (the
+        first sample before there is one that early)."""
+        history = self._history
+        history.append(truth)
+        target = truth.time_s - self.latency_s
+        if target <= history[0].time_s:
+            return history[0]._replace(time_s=target)
+        for newer_index in range(len(history) - 1, 0, -1):
+            older = history[newer_index - 1]
+            if older.time_s <= target:
+                return _interpolate(older, history[newer_index], target)
+        return history[0]._replace(time_s=target)  # not reached: the history is long enough
+
+    def fix(self, truth: TruthSample, errors: Mapping[str, ErrorSample]) -> Fix:
+        if self._stateless:
+            return make_fix(truth, errors, self.config, self.nominal_speed_std_mps)
+        state, quality = self.state_at(truth.time_s)
+        seen = self._delayed(truth) if self.latency_s > 0 else truth
+        fix = make_fix(seen, errors, self.config, self.nominal_speed_std_mps)
+        return fix._replace(quality=quality, state=state) if state != RECEIVER_NOMINAL else fix
+
+
+def _interpolate(a: TruthSample, b: TruthSample, t_s: float) -> TruthSample:
+    """The truth between samples a and b at ``t_s``: each field linear, the course along the shorter arc."""
+    w = (t_s - a.time_s) / (b.time_s - a.time_s)
+    fields = [x + w * (y - x) for x, y in zip(a, b)]
+    turn = (b.course_deg - a.course_deg + 180.0) % 360.0 - 180.0
+    fields[TruthSample._fields.index("course_deg")] = (a.course_deg + w * turn) % 360.0
+    fields[0] = t_s
+    return TruthSample(*fields)
 
 
 def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: ReceiverConfig, nominal_speed_std_mps: float) -> Fix:
