@@ -38,7 +38,7 @@ from .pipeline import Pacing, Pipeline, Progress, SampleCallback
 from .records.summary import GroundTruthCounts, ReceiverStateCounts, package_versions, write_json
 from .records.table import OfflineTelemetryLog, SamplesWriter, read_samples
 from .samples import Sample
-from .scenario import Scenario
+from .scenario import SECOND_RECEIVER, Scenario
 from .sim.flight import BoundControls, FixPublisher, Flight
 from .sns.model import SNSErrorModel
 from .sns.receiver import Receiver
@@ -143,6 +143,11 @@ def warn_stderr(line: str) -> None:
 
 
 
+def _receiver_nominal(receiver) -> tuple[int, int] | None:
+    """(fix type, satellites) of a receiver with events, whose state the table records; None otherwise."""
+    return (receiver.fix_type, receiver.satellites) if receiver.has_events else None
+
+
 def outputs(
     scenario: Scenario,
     flight: Flight,
@@ -169,7 +174,9 @@ def outputs(
         streamer = None
         # Live, or a receiver whose fixes the table's rows cannot give back (events, latency): this
         # process encodes, sends (to no link when there are no outputs), and logs what it sent and received.
-        if scenario.mavlink.outputs or scenario.hil is not None or (scenario.receiver.has_state and scenario.mavlink.tlog):
+        second = scenario.second_receiver
+        rebuildable = not scenario.receiver.has_state and second is None
+        if scenario.mavlink.outputs or scenario.hil is not None or (not rebuildable and scenario.mavlink.tlog):
             if scenario.mavlink.outputs:
                 _warn_about_ardupilot(scenario, realtime, warn, lockstep=driver is not None)
             controls = _hil_controls(scenario, flight) if scenario.hil is not None else None
@@ -177,6 +184,7 @@ def outputs(
                 scenario.mavlink, scenario.receiver, nominal_std_mps, flight.info.receiver_rate_hz,
                 run_dir / TLOG_FILE if scenario.mavlink.tlog else None, warn,
                 hil_url=scenario.hil.url if scenario.hil is not None else None,
+                second_receiver=second.receiver if second is not None else None,
             )
             if scenario.hil is not None:  # jsbnav as a HIL autopilot's simulator: the run's frame driver
                 try:
@@ -195,12 +203,18 @@ def outputs(
                                               nominal_std_mps, flight.info.receiver_rate_hz)
         pipeline.add(SamplesWriter(run_dir / SAMPLES_FILE, tuple(name for name in scenario.sns if name != "ground_speed"),
                                    telemetry=offline_log.helper_files if offline_log is not None else None,
-                                   receiver_nominal=(scenario.receiver.fix_type, scenario.receiver.satellites) if scenario.receiver.has_events else None))
+                                   receiver_nominal=_receiver_nominal(scenario.receiver),
+                                   second=None if second is None else (
+                                       tuple(name for name in second.sns if name != "ground_speed"), _receiver_nominal(second.receiver))))
         if offline_log is not None:
             pipeline.add(offline_log)  # after the table: the helper has finished the log when the table is closed
         counts = pipeline.add(GroundTruthCounts(scenario.sns))
         if scenario.receiver.has_events:
             pipeline.add(ReceiverStateCounts(1.0 / flight.info.receiver_rate_hz))
+        if second is not None:
+            pipeline.add(GroundTruthCounts(second.sns, second=True))
+            if second.receiver.has_events:
+                pipeline.add(ReceiverStateCounts(1.0 / flight.info.receiver_rate_hz, second=True))
         if progress is not None and progress.isatty():
             pipeline.add(Progress(progress, (flight.expected_samples - 1) / flight.info.receiver_rate_hz))
         if on_sample is not None:
@@ -258,6 +272,9 @@ def run_scenario(
     with flight, _StopRequests() as stop:  # from here on, JSBSim's logger and scratch folder are given back whatever happens
         # One model per channel, each with its own random streams (the channel name is in their seed).
         steps = tuple((name, SNSErrorModel(p, scenario.seed, channel=name).step) for name, p in scenario.sns.items())
+        second = scenario.second_receiver  # its own models: its channels' streams are keyed "receiver2.NAME"
+        steps2 = () if second is None else tuple(
+            (name, SNSErrorModel(p, scenario.seed, channel=f"{SECOND_RECEIVER}.{name}").step) for name, p in second.sns.items())
         stop_reason = lambda: stop.reason  # noqa: E731
         pipeline, driver, counts, pacing = outputs(scenario, flight, run_dir, stop_reason=stop_reason, warn=warn,
                                                    realtime=realtime, driver=driver, progress=progress, on_sample=on_sample)
@@ -269,11 +286,18 @@ def run_scenario(
             consumers = pipeline.consumers()
             make_fix = Receiver(scenario.receiver, math.sqrt(params.variance_states[0]), flight.info.receiver_rate_hz,
                                 scenario.seed).fix
+            make_fix2 = None if second is None else Receiver(
+                second.receiver, math.sqrt(second.ground_speed.variance_states[0]), flight.info.receiver_rate_hz, scenario.seed,
+                name=SECOND_RECEIVER, explicit_quality=True).fix
             for k, truth in enumerate(flight.samples(frame, steps_per_frame)):
                 if stop.reason is not None:
                     raise RunInterrupted(stop.reason)
                 errors = {name: step() for name, step in steps}
-                sample = Sample(k, truth, errors, make_fix(truth, errors))
+                if make_fix2 is None:
+                    sample = Sample(k, truth, errors, make_fix(truth, errors))
+                else:
+                    errors2 = {name: step() for name, step in steps2}
+                    sample = Sample(k, truth, errors, make_fix(truth, errors), errors2, make_fix2(truth, errors2))
                 for consume in consumers:
                     consume(sample)
             if driver is not None:

@@ -122,9 +122,12 @@ class Fix(NamedTuple):
 
 
 class Sample(NamedTuple):
-    """Receiver sample ``index`` (k, from 0) as every output of the run sees it."""
+    """Receiver sample ``index`` (k, from 0) as every output of the run sees it; with a second
+    receiver, its errors and fix too (None without one)."""
 
     index: int
     truth: TruthSample
     errors: Mapping[str, ErrorSample]  # channel name -> its error (ground_speed always)
     fix: Fix
+    errors2: Mapping[str, ErrorSample] | None = None
+    fix2: Fix | None = None

@@ -23,12 +23,12 @@ from .samples import ReceiverQuality
 from .sim.flight import find_aircraft, read_script, resolve_script
 from .sim.sensors import SensorNoise, field_from_angles
 from .sns import markov
-from .sns.channels import CHANNELS, GROUND_SPEED, Channel
+from .sns.channels import CHANNELS, GROUND_SPEED, REFERENCE_SPEED, Channel
 from .sns.model import FIXED_VARIANCE, NO_FAILURES, MarkovChainParams, ScheduledFailure, ScheduledVariance, SNSErrorParams
 from .sns.receiver import OutageChain, ReceiverConfig, ReceiverEvent
 from .tomltable import Table, load_toml
 
-__all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]
+__all__ = ["Scenario", "SecondReceiver", "SECOND_RECEIVER", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]
 
 DEFAULT_RECEIVER_RATE_HZ = 10.0
 
@@ -50,6 +50,25 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class SecondReceiver:
+    """A second, independent GNSS receiver (``[receiver2]``): GPS 2 of the autopilot.
+
+    Its own channels (``[receiver2.sns.*]``, ground speed required, the reference speed not: it
+    is no part of a receiver), with their own random streams, and its own ``[receiver]`` keys,
+    events included. It sees the same truth as the first."""
+
+    sns: dict[str, SNSErrorParams]
+    receiver: ReceiverConfig = ReceiverConfig()
+
+    @property
+    def ground_speed(self) -> SNSErrorParams:
+        return self.sns[GROUND_SPEED.name]
+
+
+SECOND_RECEIVER = "receiver2"  # its table, and the key of its random streams ("receiver2.ground_speed", ...)
+
+
+@dataclass(frozen=True)
 class Scenario:
     path: Path
     name: str
@@ -61,6 +80,7 @@ class Scenario:
     receiver: ReceiverConfig = ReceiverConfig()
     mavlink: MavlinkConfig = MavlinkConfig()
     hil: HilConfig | None = None  # None: no external controller (the [hil] table or --hil turn it on)
+    second_receiver: SecondReceiver | None = None
 
     @property
     def ground_speed(self) -> SNSErrorParams:
@@ -126,6 +146,9 @@ class Scenario:
             "mavlink": {**dataclasses.asdict(self.mavlink), "rates_hz": dict(self.mavlink.rates_hz),
                         "effective_rates_hz": self.mavlink.rates(self.flight.receiver_rate_hz)},
             "hil": None if self.hil is None else dataclasses.asdict(self.hil),
+            SECOND_RECEIVER: None if self.second_receiver is None else {
+                "sns": {name: _params_dict(p, CHANNELS[name]) for name, p in self.second_receiver.sns.items()},
+                "receiver": dataclasses.asdict(self.second_receiver.receiver)},
         }
 
 
@@ -215,13 +238,7 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         raise ScenarioError(f"{label}: flight.script: {exc}") from None
     flight = FlightConfig(script, script_text, rate, duration, jsbsim_output, properties)
 
-    sns_t = top.table("sns", required=True)
-    sns = {}
-    for channel in CHANNELS.values():
-        t = sns_t.table(channel.name, required=channel is GROUND_SPEED)
-        if t is not None:
-            sns[channel.name] = _channel(t, 1.0 / rate, label, channel)
-    sns_t.done()
+    sns = _channels(top.table("sns", required=True), rate, label)
 
     out_t = top.table("output") or Table({}, "output", label)
     output = OutputConfig(dir=out_t.string("dir"), plot=out_t.boolean("plot", True))
@@ -229,6 +246,11 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         raise out_t.error(f"{out_t.name('dir')} must not be empty (leave it out for runs/NAME-seedSEED)")
     out_t.done()
     receiver = _receiver(top.table("receiver") or Table({}, "receiver", label))
+    second_t = top.table(SECOND_RECEIVER)
+    second = None
+    if second_t is not None:
+        second_sns = _channels(second_t.table("sns", required=True), rate, label, second=True)
+        second = SecondReceiver(second_sns, _receiver(second_t))
     mavlink = _mavlink(top.table("mavlink") or Table({}, "mavlink", label), rate)
     hil_t = top.table("hil")
     hil = None
@@ -239,7 +261,20 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         except FlightError as exc:
             raise hil_t.error(str(exc)) from None
     top.done()
-    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil)
+    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, second)
+
+
+def _channels(sns_t: Table, rate: float, label: str, second: bool = False) -> dict[str, SNSErrorParams]:
+    """The channels of one receiver's [sns] table, in CHANNELS' order; ground speed required."""
+    sns = {}
+    for channel in CHANNELS.values():
+        t = sns_t.table(channel.name, required=channel is GROUND_SPEED)
+        if t is not None:
+            if second and channel is REFERENCE_SPEED:
+                raise t.error(f"{t.key}: the reference speed is a meter of its own, not part of a receiver: give it in [sns]")
+            sns[channel.name] = _channel(t, 1.0 / rate, label, channel)
+    sns_t.done()
+    return sns
 
 
 def _hil(t: Table, base_dir: Path) -> HilConfig:

@@ -179,6 +179,8 @@ class HilSimulator:
         packet = self.encoder.hil_gps(fix)
         self._pending.append(("HIL_GPS", packet))
         self._last_gps = (fix.time_s, packet)
+        if sample.fix2 is not None:  # a second receiver: PX4's GPS 2 (HIL_GPS id 1)
+            self._pending.append(("HIL_GPS", self.encoder.hil_gps(sample.fix2, gps_id=1)))
 
     def flush(self) -> None:
         """Send what waits for a frame that will not come (the last sample's HIL_GPS)."""

@@ -51,6 +51,7 @@ __all__ = [
 
 TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER1  # 25: jsbnav's ground-truth component
 REFERENCE_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER2  # 26: the reference-speed meter
+SECOND_TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER3  # 27: the second receiver's ground truth (the same names)
 REFERENCE_NAME = "ref_speed"  # its NAMED_VALUE_FLOAT: the measured reference ground speed, m/s
 TRUTH_FIELDS = {
     "lambda": "failure indicator lambda(k), 0 or 1 (7)",
@@ -114,6 +115,7 @@ class Encoder:
         self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._truth = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=truth_component_id)
         self._reference = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=REFERENCE_COMPONENT_ID)
+        self._truth2 = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=SECOND_TRUTH_COMPONENT_ID)
         self.start_unix_s = start_unix_s
         self._start_us = round(start_unix_s * 1e6)
         self.quality = quality
@@ -167,10 +169,10 @@ class Encoder:
             kind, autopilot = mavlink2.MAV_TYPE_GPS, mavlink2.MAV_AUTOPILOT_INVALID
         return pack_message(mavlink2.MAVLink_heartbeat_message(kind, autopilot, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3), self._mav)
 
-    def truth_heartbeat(self) -> bytes:
+    def truth_heartbeat(self, second: bool = False) -> bytes:
         return pack_message(mavlink2.MAVLink_heartbeat_message(
             mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
-        ), self._truth)
+        ), self._truth2 if second else self._truth)
 
     def system_time(self, t_s: float) -> bytes:
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "SYSTEM_TIME.time_boot_ms")
@@ -181,15 +183,22 @@ class Encoder:
         return self.quality if fix.quality is None else fix.quality
 
     def gps_raw_int(self, fix: Fix) -> bytes:
+        return pack_message(mavlink2.MAVLink_gps_raw_int_message(**self._raw_fields(fix, "GPS_RAW_INT")), self._mav)
+
+    def gps2_raw(self, fix: Fix) -> bytes:
+        """GPS2_RAW: a second receiver's fix, field for field as GPS_RAW_INT (no DGPS)."""
+        return pack_message(mavlink2.MAVLink_gps2_raw_message(**self._raw_fields(fix, "GPS2_RAW"), dgps_numch=0, dgps_age=0),
+                            self._mav)
+
+    def _raw_fields(self, fix: Fix, m: str) -> dict:
+        """The fields GPS_RAW_INT and GPS2_RAW share."""
         q = self._quality(fix)
-        m = "GPS_RAW_INT"
         if fix.state == RECEIVER_NO_FIX:  # no position, velocity or DOPs: zero or UINT16_MAX ("unknown") as the fields say
-            return pack_message(mavlink2.MAVLink_gps_raw_int_message(
-                time_usec=self.unix_us(fix.time_s), fix_type=q.fix_type, lat=0, lon=0, alt=0, eph=_U16_UNKNOWN,
-                epv=_U16_UNKNOWN, vel=_U16_UNKNOWN, cog=_U16_UNKNOWN, satellites_visible=q.satellites, alt_ellipsoid=0,
-                h_acc=0, v_acc=0, vel_acc=0, hdg_acc=0, yaw=0), self._mav)
+            return dict(time_usec=self.unix_us(fix.time_s), fix_type=q.fix_type, lat=0, lon=0, alt=0, eph=_U16_UNKNOWN,
+                        epv=_U16_UNKNOWN, vel=_U16_UNKNOWN, cog=_U16_UNKNOWN, satellites_visible=q.satellites, alt_ellipsoid=0,
+                        h_acc=0, v_acc=0, vel_acc=0, hdg_acc=0, yaw=0)
         lat, lon = self._lat_lon(fix, m)
-        return pack_message(mavlink2.MAVLink_gps_raw_int_message(
+        return dict(
             time_usec=self.unix_us(fix.time_s),
             fix_type=q.fix_type,
             lat=lat,
@@ -208,7 +217,7 @@ class Encoder:
             hdg_acc=self._int(math.degrees(math.atan2(fix.speed_accuracy_mps, fix.ground_speed_mps)) * 1e5 if fix.ground_speed_mps > 0 else 180e5,
                               0, 2**32 - 1, f"{m}.hdg_acc"),
             yaw=0,  # 0: the receiver has no yaw (GPS_RAW_INT: 0 means not available)
-        ), self._mav)
+        )
 
     def gps_input(self, fix: Fix, gps_id: int = 0) -> bytes:
         q = self._quality(fix)
@@ -285,8 +294,10 @@ class Encoder:
             hdg=_U16_UNKNOWN,  # the receiver has no heading
         ), self._mav)
 
-    def ground_truth(self, t_s: float, errors: Mapping[str, ErrorSample]) -> list[bytes]:
-        """Four NAMED_VALUE_FLOAT per channel, named PREFIX_lambda, _mean, _vstate, _error."""
+    def ground_truth(self, t_s: float, errors: Mapping[str, ErrorSample], second: bool = False) -> list[bytes]:
+        """Four NAMED_VALUE_FLOAT per channel, named PREFIX_lambda, _mean, _vstate, _error; from
+        component 27 instead of 25 for the second receiver."""
+        source = self._truth2 if second else self._truth
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         packets = []
         for channel, error in errors.items():
@@ -295,14 +306,14 @@ class Encoder:
             for field, value in zip(TRUTH_FIELDS, values):
                 name = f"{prefix}_{field}"
                 message = mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode("ascii"), self._f32(value, f"NAMED_VALUE_FLOAT.{name}"))
-                packets.append(pack_message(message, self._truth))
+                packets.append(pack_message(message, source))
         return packets
 
-    def receiver_truth(self, t_s: float, state: int) -> bytes:
+    def receiver_truth(self, t_s: float, state: int, second: bool = False) -> bytes:
         """NAMED_VALUE_FLOAT rx_state: the receiver's state (0 nominal, 1 degraded, 2 no fix)."""
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         return pack_message(mavlink2.MAVLink_named_value_float_message(boot_ms, RECEIVER_TRUTH_NAME.encode("ascii"), float(state)),
-                            self._truth)
+                            self._truth2 if second else self._truth)
 
     # -- the simulator side of PX4's HIL (jsbnav.autopilots.px4_hil) ------------------------------------------------
     def hil_sensor(self, time_usec: int, r: "SensorReading", sensor_id: int = 0) -> bytes:

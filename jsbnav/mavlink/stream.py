@@ -147,7 +147,10 @@ class Streamer:
 
     def __init__(self, config: MavlinkConfig, receiver: ReceiverConfig, nominal_speed_std_mps: float,
                  receiver_rate_hz: float, tlog_path: Path | None, report: Callable[[str], None],
-                 clock: Callable[[], float] = time.monotonic, hil_url: str | None = None):
+                 clock: Callable[[], float] = time.monotonic, hil_url: str | None = None,
+                 second_receiver: ReceiverConfig | None = None):
+        """``second_receiver``: the configuration of a second receiver, whose fixes go out as GPS 2
+        (GPS2_RAW, GPS_INPUT gps_id 1, HIL_GPS id 1) with its ground truth from component 27."""
         self.config = config
         self.receiver = receiver
         self.nominal_std = nominal_speed_std_mps
@@ -177,6 +180,7 @@ class Streamer:
         self._reader = MessageReader()  # one parser per link and peer: streams never mix
         self._home_alt_msl_m: float | None = None
         self._receiver_truth = receiver.has_events  # the receiver's events are ground truth too
+        self._second_truth = second_receiver is not None and second_receiver.has_events
 
     def say(self, line: str) -> None:
         """One line to the run's reporter (stderr for ``jsbnav run``), recorded in the summary's events."""
@@ -205,15 +209,17 @@ class Streamer:
     # -- the run's output (jsbnav.pipeline) ------------------------------------------------------
     def consume(self, sample: Sample) -> None:
         """One receiver sample: send the messages due, then read what the consumers sent."""
-        self.emit(sample.truth, sample.errors, sample.fix)
+        self.emit(sample.truth, sample.errors, sample.fix, sample.errors2, sample.fix2)
         self.poll(sample.truth.time_s)
 
     def summary(self) -> dict[str, Any]:
         return {"mavlink": self.mavlink_summary()}
 
-    def emit(self, truth: TruthSample, errors: Mapping[str, ErrorSample], fix: Fix | None = None) -> None:
+    def emit(self, truth: TruthSample, errors: Mapping[str, ErrorSample], fix: Fix | None = None,
+             errors2: Mapping[str, ErrorSample] | None = None, fix2: Fix | None = None) -> None:
         """Send the messages due at this sample; ``errors`` maps channel names to their error samples,
-        ``fix`` is the receiver's fix made from them (made here when not given)."""
+        ``fix`` is the receiver's fix made from them (made here when not given); ``errors2`` and
+        ``fix2`` are a second receiver's, sent as GPS 2 beside each GPS message of the first."""
         t = truth.time_s
         self._sim_t = t
         stamp = self.encoder.unix_us(t)
@@ -233,14 +239,22 @@ class Streamer:
                 self._send(name, enc.heartbeat(), stamp)
                 if self.config.ground_truth:
                     self._send(name, enc.truth_heartbeat(), stamp)
+                    if fix2 is not None:
+                        self._send(name, enc.truth_heartbeat(second=True), stamp)
             elif name == "SYSTEM_TIME":
                 self._send(name, enc.system_time(t), stamp)
             elif name == "GPS_RAW_INT":
                 self._send(name, enc.gps_raw_int(fix), stamp)
+                if fix2 is not None:
+                    self._send("GPS2_RAW", enc.gps2_raw(fix2), stamp)
             elif name == "GPS_INPUT":
                 self._send(name, enc.gps_input(fix), stamp)
+                if fix2 is not None:
+                    self._send(name, enc.gps_input(fix2, gps_id=1), stamp)
             elif name == "HIL_GPS":
                 self._send(name, enc.hil_gps(fix), stamp)
+                if fix2 is not None:
+                    self._send(name, enc.hil_gps(fix2, gps_id=1), stamp)
             elif name == "GLOBAL_POSITION_INT":
                 if fix.state != RECEIVER_NO_FIX:  # no fix, no position to give
                     self._send(name, enc.global_position_int(fix, self._home_alt_msl_m), stamp)
@@ -252,6 +266,11 @@ class Streamer:
                 self._send("NAMED_VALUE_FLOAT", packet, stamp)
             if self._receiver_truth:
                 self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix.state), stamp)
+            if errors2 is not None:
+                for packet in enc.ground_truth(t, errors2, second=True):
+                    self._send("NAMED_VALUE_FLOAT", packet, stamp)
+                if self._second_truth:
+                    self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix2.state, second=True), stamp)
 
     READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
     STATUSTEXT_KEPT = 200  # received STATUSTEXT kept in the summary (an autopilot's pre-arm reasons)

@@ -5,7 +5,8 @@ everything else the simulation loop does per sample together, and JSBSim holds t
 while it runs. So the loop only packs each row into 8-byte binary fields (a fraction of a
 microsecond) and a helper process, on the other core, formats and writes them:
 
-    python -m jsbnav.records.rowformat PATH [--channels CH,...] [--receiver FIX,SATS] [--tlog TLOG CONFIG.json SUMMARY.json]   < rows
+    python -m jsbnav.records.rowformat PATH [--channels CH,...] [--receiver FIX,SATS] [--second CH,... [--second-receiver FIX,SATS]]
+                                             [--tlog TLOG CONFIG.json SUMMARY.json]   < rows
 
 ``--channels`` names the extra channels whose columns follow the ground-speed ones. With
 ``--tlog`` it also writes the run's telemetry log from the same rows (a run that streams live
@@ -78,18 +79,33 @@ _TRUTH_AFTER_ERROR = ("v_north_mps", "v_east_mps", "v_down_mps", "course_deg", "
                       "altitude_m", "altitude_msl_m")  # TruthSample fields in the columns after the error's
 
 
+SECOND_PREFIX = "gps2_"  # the second receiver's columns: its ground speed, its channels, its state
+
+
+def second_receiver_columns(extra_channels: tuple[str, ...], receiver_nominal: tuple[int, int] | None) -> tuple:
+    """The columns a second receiver adds after the first's: those of the first but the truth, prefixed."""
+    own = (COLUMNS[2:11] + tuple(col for name in extra_channels for col in channel_columns(CHANNELS[name]))
+           + (RECEIVER_COLUMNS if receiver_nominal is not None else ()))
+    return tuple((SECOND_PREFIX + name, code, fmt) for name, code, fmt in own)
+
+
 class Layout:
     """The table's columns for a run with these extra channels (beyond ground speed), and the one
     place that maps a sample (TruthSample, {channel: ErrorSample}) to a row and back."""
 
-    def __init__(self, extra_channels: tuple[str, ...] = (), receiver_nominal: tuple[int, int] | None = None):
+    def __init__(self, extra_channels: tuple[str, ...] = (), receiver_nominal: tuple[int, int] | None = None,
+                 second: tuple[tuple[str, ...], tuple[int, int] | None] | None = None):
         """``receiver_nominal``: (fix type, satellites) of the receiver's nominal fix, for a receiver
-        with events, whose state and report then follow in every row; None for one without."""
+        with events, whose state and report then follow in every row; None for one without.
+        ``second``: (extra channels, receiver_nominal) of a second receiver, whose columns follow."""
         self.extra_channels = tuple(extra_channels)
         self._measures = tuple(CHANNELS[name].measure for name in self.extra_channels)
         self._receiver_nominal = receiver_nominal
+        self._second = None if second is None else (
+            tuple(second[0]), tuple(CHANNELS[name].measure for name in second[0]), second[1])
         self.columns = (COLUMNS + tuple(col for name in self.extra_channels for col in channel_columns(CHANNELS[name]))
-                        + (RECEIVER_COLUMNS if receiver_nominal is not None else ()))
+                        + (RECEIVER_COLUMNS if receiver_nominal is not None else ())
+                        + (second_receiver_columns(*second) if second is not None else ()))
         self.row = struct.Struct("<" + "".join(code for _, code, _ in self.columns))
         self.header = ",".join(name for name, _, _ in self.columns) + "\n"
         self.row_format = ",".join(fmt for _, _, fmt in self.columns) + "\n"
@@ -98,20 +114,30 @@ class Layout:
                                         "fluctuation", "failure_scheduled", "variance_scheduled")
         self._truth_after = attrgetter(*_TRUTH_AFTER_ERROR)
 
-    def pack(self, truth, errors, measured_mps: float, fix=None) -> bytes:
+    def pack(self, truth, errors, measured_mps: float, fix=None, errors2=None, fix2=None) -> bytes:
         """One packed row: ``truth`` a TruthSample, ``errors`` channel -> ErrorSample, ``fix`` the
-        receiver's Fix where the row has the receiver's columns (duck-typed: this module stays free
-        of jsbsim and numpy)."""
+        receiver's Fix where the row has the receiver's columns, ``errors2`` and ``fix2`` the second
+        receiver's (duck-typed: this module stays free of jsbsim and numpy)."""
+        extra = self._receiver_part(truth, errors, fix, self.extra_channels, self._measures, self._receiver_nominal)
+        if self._second is not None:
+            channels, measures, nominal = self._second
+            speed = errors2["ground_speed"]
+            extra += (truth.ground_speed_mps + speed.error, *self._error_fields(speed),  # W_m(k) = W(k) + eps(k) (5)
+                      *self._receiver_part(truth, errors2, fix2, channels, measures, nominal))
+        return self.row.pack(truth.time_s, truth.ground_speed_mps, measured_mps, *self._error_fields(errors["ground_speed"]),
+                             *self._truth_after(truth), *extra)
+
+    def _receiver_part(self, truth, errors, fix, channels, measures, nominal) -> list:
+        """One receiver's extra channels, then its state and report if it has events."""
         fields = self._error_fields
         extra = []
-        for name, measure in zip(self.extra_channels, self._measures):
+        for name, measure in zip(channels, measures):
             c = errors[name]
             extra += (measure(truth, c.error), *fields(c))
-        if self._receiver_nominal is not None:
+        if nominal is not None:
             q = fix.quality
-            extra += (fix.state, *(self._receiver_nominal if q is None else (q.fix_type, q.satellites)))
-        return self.row.pack(truth.time_s, truth.ground_speed_mps, measured_mps, *fields(errors["ground_speed"]),
-                             *self._truth_after(truth), *extra)
+            extra += (fix.state, *(nominal if q is None else (q.fix_type, q.satellites)))
+        return extra
 
     def split(self, row: tuple) -> tuple[tuple, dict[str, tuple]]:
         """The inverse of :meth:`pack` for an unpacked row: (TruthSample fields, {channel: ErrorSample fields})."""
@@ -177,9 +203,15 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--channels", default="", help="extra channels, comma-separated, in the table's order")
     ap.add_argument("--tlog", nargs=3, metavar=("TLOG", "CONFIG", "SUMMARY"))
     ap.add_argument("--receiver", help="FIX_TYPE,SATELLITES of the nominal fix: the rows end with the receiver's columns")
+    ap.add_argument("--second", metavar="CH,...", help="a second receiver's extra channels ('' for none): its columns follow")
+    ap.add_argument("--second-receiver", help="FIX_TYPE,SATELLITES of the second receiver's nominal fix, if it has events")
     a = ap.parse_args(argv)
     receiver = tuple(int(v) for v in a.receiver.split(",")) if a.receiver else None
-    layout = Layout(tuple(c for c in a.channels.split(",") if c), receiver)
+    second = None
+    if a.second is not None:
+        second = (tuple(c for c in a.second.split(",") if c),
+                  tuple(int(v) for v in a.second_receiver.split(",")) if a.second_receiver else None)
+    layout = Layout(tuple(c for c in a.channels.split(",") if c), receiver, second)
     source = sys.stdin.buffer
     pending = b""
     telemetry = None

@@ -86,16 +86,21 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 class GroundTruthCounts:
-    """The ground truth's counts of every channel, as an output of the run."""
+    """The ground truth's counts of every channel, as an output of the run.
 
-    def __init__(self, channels: Mapping[str, SNSErrorParams]):
+    The first receiver's go into ``ground_truth`` (ground speed) and ``ground_truth_other_channels``;
+    with ``second=True`` those of a second receiver (the sample's ``errors2``) go into
+    ``ground_truth_receiver2``, every channel by name."""
+
+    def __init__(self, channels: Mapping[str, SNSErrorParams], second: bool = False):
         self._params = dict(channels)
+        self._second = second
         self.stats = {name: RunStats(sample_period_s=p.sample_period_s, n_states=len(p.variance_states))
                       for name, p in channels.items()}
         self._adds = tuple((name, s.add) for name, s in self.stats.items())
 
     def consume(self, sample: Sample) -> None:
-        errors = sample.errors
+        errors = sample.errors2 if self._second else sample.errors
         for name, add in self._adds:
             add(errors[name])
 
@@ -108,6 +113,9 @@ class GroundTruthCounts:
 
     def summary(self) -> dict[str, Any]:
         p = self._params
+        if self._second:
+            return {"ground_truth_receiver2": {name: s.summary(p[name].variance_states, CHANNELS[name].unit)
+                                               for name, s in self.stats.items()}}
         return {
             "ground_truth": self.stats[GROUND_SPEED.name].summary(p[GROUND_SPEED.name].variance_states),
             "ground_truth_other_channels": {
@@ -122,14 +130,15 @@ class ReceiverStateCounts:
     outages and degraded spells, and the time spent in each state, in the summary's
     ``ground_truth_receiver``."""
 
-    def __init__(self, sample_period_s: float):
+    def __init__(self, sample_period_s: float, second: bool = False):
         self.sample_period_s = sample_period_s
+        self._second = second  # a second receiver's events: ground_truth_receiver2_events
         self.samples = [0, 0, 0]  # per state: nominal, degraded, no fix
         self.spells = [0, 0, 0]  # entries into each state (a state at t = 0 counts)
         self._last = None
 
     def consume(self, sample: Sample) -> None:
-        state = sample.fix.state
+        state = (sample.fix2 if self._second else sample.fix).state
         self.samples[state] += 1
         if state != self._last:
             self.spells[state] += 1
@@ -140,7 +149,7 @@ class ReceiverStateCounts:
 
     def summary(self) -> dict[str, Any]:
         dt, n = self.sample_period_s, max(sum(self.samples), 1)
-        return {"ground_truth_receiver": {
+        return {"ground_truth_receiver2_events" if self._second else "ground_truth_receiver": {
             "outages": self.spells[RECEIVER_NO_FIX],
             "degraded_spells": self.spells[RECEIVER_DEGRADED],
             "time_no_fix_s": self.samples[RECEIVER_NO_FIX] * dt,

@@ -50,22 +50,28 @@ class SamplesWriter:
     """
 
     def __init__(self, path: Path, extra_channels: tuple[str, ...] = (), telemetry: tuple[Path, Path, Path] | None = None,
-                 receiver_nominal: tuple[int, int] | None = None):
+                 receiver_nominal: tuple[int, int] | None = None,
+                 second: tuple[tuple[str, ...], tuple[int, int] | None] | None = None):
         """``extra_channels``: channels beyond ground speed whose columns follow;
         ``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too;
-        ``receiver_nominal``: (fix type, satellites) of a receiver with events, whose columns follow."""
+        ``receiver_nominal``: (fix type, satellites) of a receiver with events, whose columns follow;
+        ``second``: (extra channels, receiver_nominal) of a second receiver, whose columns follow."""
         self.path = path
         self.rows = 0
         try:
             path.open("w").close()  # fail here, clearly, rather than in the helper
         except OSError as exc:
             raise JsbnavError(f"{path}: cannot write the samples table: {exc.strerror}") from None
-        self._pack = Layout(extra_channels, receiver_nominal).pack
-        self._with_fix = receiver_nominal is not None
+        self._pack = Layout(extra_channels, receiver_nominal, second).pack
+        self._with_fix = receiver_nominal is not None or second is not None
         self._pending: list[bytes] = []
         options = ["--channels", ",".join(extra_channels)] if extra_channels else []
         if receiver_nominal is not None:
             options += ["--receiver", "%d,%d" % receiver_nominal]
+        if second is not None:
+            options += [f"--second={','.join(second[0])}"]
+            if second[1] is not None:
+                options += ["--second-receiver", "%d,%d" % second[1]]
         if telemetry:
             options += ["--tlog", *(str(Path(p).resolve()) for p in telemetry)]
         try:
@@ -86,13 +92,17 @@ class SamplesWriter:
     def consume(self, sample: Sample) -> None:
         """The run's output: one row per sample, with W_m(k) = W(k) + eps(k) (5) as the model gives it."""
         truth, errors = sample.truth, sample.errors
-        self.write(truth, errors, truth.ground_speed_mps + errors["ground_speed"].error, sample.fix if self._with_fix else None)
+        if self._with_fix:
+            self.write(truth, errors, truth.ground_speed_mps + errors["ground_speed"].error, sample.fix, sample.errors2, sample.fix2)
+        else:
+            self.write(truth, errors, truth.ground_speed_mps + errors["ground_speed"].error)
 
     def summary(self) -> dict[str, Any]:
         return {}
 
-    def write(self, truth: TruthSample, errors: Mapping[str, ErrorSample], measured_mps: float, fix: Fix | None = None) -> None:
-        self._pending.append(self._pack(truth, errors, measured_mps, fix))
+    def write(self, truth: TruthSample, errors: Mapping[str, ErrorSample], measured_mps: float, fix: Fix | None = None,
+              errors2: Mapping[str, ErrorSample] | None = None, fix2: Fix | None = None) -> None:
+        self._pending.append(self._pack(truth, errors, measured_mps, fix, errors2, fix2))
         self.rows += 1
         if len(self._pending) >= ROWS_PER_SEND:
             self._send()

@@ -113,7 +113,11 @@ class Receiver:
     whatever the events do, so scheduling an event never changes when the chain's outages come.
     """
 
-    def __init__(self, config: ReceiverConfig, nominal_speed_std_mps: float, receiver_rate_hz: float, seed: int):
+    def __init__(self, config: ReceiverConfig, nominal_speed_std_mps: float, receiver_rate_hz: float, seed: int,
+                 name: str = "receiver", explicit_quality: bool = False):
+        """``name`` keys its random stream (a second receiver's outages are its own);
+        ``explicit_quality``: every fix carries its quality, the nominal one too (a second receiver,
+        whose messages the first receiver's nominal quality must not fill in)."""
         self.config = config
         self.nominal_speed_std_mps = nominal_speed_std_mps
         self.sample_period_s = 1.0 / receiver_rate_hz
@@ -126,13 +130,14 @@ class Receiver:
                 (o.mean_time_between_s, o.mean_duration_s), self.sample_period_s, "receiver.outages")
             self._chain = markov.thresholds(matrix)
             # A stream of its own: the model's streams are keyed by channel, this one by name.
-            self._rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(zlib.crc32(b"receiver"), 0))))
+            self._rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(zlib.crc32(name.encode("utf-8")), 0))))
             self._chain_state = 0
             self._chain_lost_until_s = -math.inf
         self.latency_s = config.latency_s
         keep = int(math.ceil(config.latency_s / self.sample_period_s - 1e-9)) + 2 if config.latency_s > 0 else 0
         self._history: deque[TruthSample] = deque(maxlen=keep)
-        self._stateless = not config.has_state
+        self._stateless = not config.has_state and not explicit_quality
+        self._explicit = explicit_quality
 
     def state_at(self, t_s: float) -> tuple[int, ReceiverQuality | None]:
         """The receiver's state and reported quality at sample time ``t_s`` (None: nominal);
@@ -180,7 +185,9 @@ class Receiver:
         state, quality = self.state_at(truth.time_s)
         seen = self._delayed(truth) if self.latency_s > 0 else truth
         fix = make_fix(seen, errors, self.config, self.nominal_speed_std_mps)
-        return fix._replace(quality=quality, state=state) if state != RECEIVER_NOMINAL else fix
+        if state != RECEIVER_NOMINAL:
+            return fix._replace(quality=quality, state=state)
+        return fix._replace(quality=self._nominal) if self._explicit else fix
 
 
 def _interpolate(a: TruthSample, b: TruthSample, t_s: float) -> TruthSample:
