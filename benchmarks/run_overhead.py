@@ -5,6 +5,10 @@ figure is the median over the repeats. The run's PNG plot is excluded from the r
 reported separately. Target (issue 2): run / bare <= 1.10.
 
     python benchmarks/run_overhead.py [--repeats 3] [--scenario scenarios/long_stochastic_failures.toml]
+                                      [--also benchmarks/receiver_everything.toml]...
+
+``--also`` flies more scenarios of the same script in the same rounds, each against the same bare
+loops (issue 13: every receiver feature on, against the same target).
 """
 
 from __future__ import annotations
@@ -43,9 +47,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--scenario", type=Path, default=REPO / "scenarios" / "long_stochastic_failures.toml")
+    ap.add_argument("--also", type=Path, action="append", default=[], help="another scenario of the same script, in the same rounds")
     a = ap.parse_args()
     scenario = load_scenario(a.scenario)
+    others = [load_scenario(path) for path in a.also]
     bare, runs, plots = [], [], []
+    also = {path: [] for path in a.also}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(a.repeats):
             t, steps = bare_loop(scenario.flight.script, tmp)
@@ -54,6 +61,8 @@ def main() -> None:
             runs.append(result.summary["timing"]["flight_wall_s"])
             if result.summary["timing"]["plot_s"] is not None:
                 plots.append(result.summary["timing"]["plot_s"])
+            for path, other in zip(a.also, others):
+                also[path].append(run_scenario(other, Path(tmp) / f"{path.stem}{i}", plot=False).summary["timing"]["flight_wall_s"])
     b, r = statistics.median(bare), statistics.median(runs)
     sim_s = result.summary["ground_truth"]["simulated_s"]
     print(f"{a.scenario.name}: {sim_s:.0f} s simulated, {steps} FDM steps at {result.summary['flight']['fdm_rate_hz']:.0f} Hz, "
@@ -62,6 +71,9 @@ def main() -> None:
     print(f"jsbnav run         : {r:6.2f} s  ({sim_s / r:5.0f}x real time), plot excluded")
     print(f"PNG plot           : {plots[0]:6.2f} s  (separately)")
     print(f"run / bare = {r / b:.3f}  (target <= 1.10: {'met' if r / b <= 1.10 else 'NOT met'})")
+    for path, times in also.items():
+        o = statistics.median(times)
+        print(f"{path.name}: {o:6.2f} s, / bare = {o / b:.3f}, / {a.scenario.name} = {o / r:.3f}")
 
 
 if __name__ == "__main__":

@@ -91,15 +91,18 @@ def test_every_message_carries_the_corrupted_position_and_its_ground_truth(runs)
     glitch, _ = runs
     c = read_samples(glitch.samples_path)
     log = mavutil.mavlink_connection(str(glitch.run_dir / "telemetry.tlog"), dialect="common")
-    raw, truth = [], {}
+    raw, position, truth = [], [], {}
     while (m := log.recv_match()) is not None:
         if m.get_type() == "GPS_RAW_INT":
             raw.append(m)
+        elif m.get_type() == "GLOBAL_POSITION_INT":
+            position.append(m)
         elif m.get_type() == "NAMED_VALUE_FLOAT":
             truth.setdefault(m.name, []).append(m.value)
     assert len(raw) == len(c["time_s"])
     assert [m.lat for m in raw] == [round(v * 1e7) for v in c["measured_latitude_deg"]]
     assert [m.lon for m in raw] == [round(v * 1e7) for v in c["measured_longitude_deg"]]
+    assert [(m.lat, m.lon) for m in position] == [(m.lat, m.lon) for m in raw]
     assert truth["pn_lambda"] == [float(v) for v in c["north_position_failure_indicator"]]
     assert np.allclose(truth["pe_error"], c["east_position_error_m"], atol=1e-5)
     assert set(truth) >= {"pn_mean", "pn_vstate", "pe_lambda", "pe_mean", "pe_vstate"}
