@@ -134,3 +134,15 @@ def test_ardupilot_and_px4_get_two_gps_devices(runs):
 def test_a_bad_second_receiver_names_the_key(write_scenario, text, message):
     with pytest.raises(ScenarioError, match=message):
         load_scenario(write_scenario(MINIMAL + text))
+
+
+def test_the_live_monitor_reads_gps1_only_and_no_lost_fix(runs):
+    from jsbnav.monitors.monitoring import LinkMonitor
+
+    for profile in ("ardupilot", "px4", "generic"):
+        c = read_samples(runs[profile].samples_path)
+        consumer = LinkMonitor(None, 0.1, 1767225600.0)
+        for m in _messages(runs[profile]):
+            consumer.handle(m)
+        speeds = [consumer._gnss[round(t * 1000)] for t in c["time_s"]]  # GPS 1's, never GPS 2's
+        assert speeds == pytest.approx([max(v, 0.0) for v in c["measured_ground_speed_mps"]], abs=0.006), profile

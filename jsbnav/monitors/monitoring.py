@@ -170,10 +170,12 @@ class LinkMonitor:
             return []  # the ground truth is for scoring, never for the monitor
         if kind == "SYSTEM_TIME" and msg.time_unix_usec:
             self.epoch_us = msg.time_unix_usec - msg.time_boot_ms * 1000
-        elif kind in ("GPS_RAW_INT", "HIL_GPS") and msg.vel != 65535:
-            self._gnss[self._ms(msg.time_usec)] = msg.vel / 100.0
-        elif kind == "GPS_INPUT":
-            self._gnss[self._ms(msg.time_usec)] = math.hypot(msg.vn, msg.ve)
+        elif kind == "GPS_RAW_INT" or (kind == "HIL_GPS" and msg.id == 0):  # GPS 1: a second receiver's is HIL_GPS id 1
+            if msg.vel != 65535 and msg.fix_type >= 2:  # no fix, no speed
+                self._gnss[self._ms(msg.time_usec)] = msg.vel / 100.0
+        elif kind == "GPS_INPUT" and msg.gps_id == 0:
+            if msg.fix_type >= 2:
+                self._gnss[self._ms(msg.time_usec)] = math.hypot(msg.vn, msg.ve)
         elif kind == "NAMED_VALUE_FLOAT" and comp == REFERENCE_COMPONENT_ID and msg.name == REFERENCE_NAME:
             self._ref[msg.time_boot_ms] = msg.value
         else:
