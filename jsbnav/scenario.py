@@ -19,15 +19,16 @@ import numpy as np
 from .autopilots.px4_hil import HilConfig, steps_per_frame
 from .errors import ConfigError, FlightError, ScenarioError
 from .mavlink.stream import MESSAGES, MavlinkConfig
+from .samples import ReceiverQuality
 from .sim.flight import find_aircraft, read_script, resolve_script
 from .sim.sensors import SensorNoise, field_from_angles
 from .sns import markov
-from .sns.channels import CHANNELS, GROUND_SPEED, Channel
+from .sns.channels import CHANNELS, GROUND_SPEED, REFERENCE_SPEED, Channel
 from .sns.model import FIXED_VARIANCE, NO_FAILURES, MarkovChainParams, ScheduledFailure, ScheduledVariance, SNSErrorParams
-from .sns.receiver import ReceiverConfig
+from .sns.receiver import OutageChain, ReceiverConfig, ReceiverEvent
 from .tomltable import Table, load_toml
 
-__all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]
+__all__ = ["Scenario", "SecondReceiver", "SECOND_RECEIVER", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]
 
 DEFAULT_RECEIVER_RATE_HZ = 10.0
 
@@ -49,6 +50,25 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class SecondReceiver:
+    """A second, independent GNSS receiver (``[receiver2]``): GPS 2 of the autopilot.
+
+    Its own channels (``[receiver2.sns.*]``, ground speed required, the reference speed not: it
+    is no part of a receiver), with their own random streams, and its own ``[receiver]`` keys,
+    events included. It sees the same truth as the first."""
+
+    sns: dict[str, SNSErrorParams]
+    receiver: ReceiverConfig = ReceiverConfig()
+
+    @property
+    def ground_speed(self) -> SNSErrorParams:
+        return self.sns[GROUND_SPEED.name]
+
+
+SECOND_RECEIVER = "receiver2"  # its table, and the key of its random streams ("receiver2.ground_speed", ...)
+
+
+@dataclass(frozen=True)
 class Scenario:
     path: Path
     name: str
@@ -60,6 +80,7 @@ class Scenario:
     receiver: ReceiverConfig = ReceiverConfig()
     mavlink: MavlinkConfig = MavlinkConfig()
     hil: HilConfig | None = None  # None: no external controller (the [hil] table or --hil turn it on)
+    second_receiver: SecondReceiver | None = None
 
     @property
     def ground_speed(self) -> SNSErrorParams:
@@ -125,6 +146,9 @@ class Scenario:
             "mavlink": {**dataclasses.asdict(self.mavlink), "rates_hz": dict(self.mavlink.rates_hz),
                         "effective_rates_hz": self.mavlink.rates(self.flight.receiver_rate_hz)},
             "hil": None if self.hil is None else dataclasses.asdict(self.hil),
+            SECOND_RECEIVER: None if self.second_receiver is None else {
+                "sns": {name: _params_dict(p, CHANNELS[name]) for name, p in self.second_receiver.sns.items()},
+                "receiver": dataclasses.asdict(self.second_receiver.receiver)},
         }
 
 
@@ -214,13 +238,7 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         raise ScenarioError(f"{label}: flight.script: {exc}") from None
     flight = FlightConfig(script, script_text, rate, duration, jsbsim_output, properties)
 
-    sns_t = top.table("sns", required=True)
-    sns = {}
-    for channel in CHANNELS.values():
-        t = sns_t.table(channel.name, required=channel is GROUND_SPEED)
-        if t is not None:
-            sns[channel.name] = _channel(t, 1.0 / rate, label, channel)
-    sns_t.done()
+    sns = _channels(top.table("sns", required=True), rate, label)
 
     out_t = top.table("output") or Table({}, "output", label)
     output = OutputConfig(dir=out_t.string("dir"), plot=out_t.boolean("plot", True))
@@ -228,6 +246,11 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         raise out_t.error(f"{out_t.name('dir')} must not be empty (leave it out for runs/NAME-seedSEED)")
     out_t.done()
     receiver = _receiver(top.table("receiver") or Table({}, "receiver", label))
+    second_t = top.table(SECOND_RECEIVER)
+    second = None
+    if second_t is not None:
+        second_sns = _channels(second_t.table("sns", required=True), rate, label, second=True)
+        second = SecondReceiver(second_sns, _receiver(second_t))
     mavlink = _mavlink(top.table("mavlink") or Table({}, "mavlink", label), rate)
     hil_t = top.table("hil")
     hil = None
@@ -238,7 +261,20 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         except FlightError as exc:
             raise hil_t.error(str(exc)) from None
     top.done()
-    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil)
+    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, second)
+
+
+def _channels(sns_t: Table, rate: float, label: str, second: bool = False) -> dict[str, SNSErrorParams]:
+    """The channels of one receiver's [sns] table, in CHANNELS' order; ground speed required."""
+    sns = {}
+    for channel in CHANNELS.values():
+        t = sns_t.table(channel.name, required=channel is GROUND_SPEED)
+        if t is not None:
+            if second and channel is REFERENCE_SPEED:
+                raise t.error(f"{t.key}: the reference speed is a meter of its own, not part of a receiver: give it in [sns]")
+            sns[channel.name] = _channel(t, 1.0 / rate, label, channel)
+    sns_t.done()
+    return sns
 
 
 def _hil(t: Table, base_dir: Path) -> HilConfig:
@@ -319,13 +355,62 @@ def _receiver(t: Table) -> ReceiverConfig:
         vertical_accuracy_m=t.number("vertical_accuracy_m", d.vertical_accuracy_m, minimum=0.0),
         speed_accuracy_mps=t.number("speed_accuracy_mps", None, minimum=0.0),
         accuracy_follows_variance=t.boolean("accuracy_follows_variance", d.accuracy_follows_variance),
+        events=tuple(_receiver_event(e) for e in t.tables("event")),
+        outages=_outage_chain(t.table("outages")),
+        latency_s=t.number("latency_ms", 0.0, minimum=0.0, maximum=10_000.0) / 1000.0,
     )
-    if config.fix_type > 8:
-        raise t.error(f"{t.name('fix_type')} must be a GPS_FIX_TYPE in 0..8, got {config.fix_type}")
-    if config.satellites > 255:
-        raise t.error(f"{t.name('satellites')} must be <= 255, got {config.satellites}")
+    _check_fix_report(t, config.fix_type, config.satellites)
     t.done()
     return config
+
+
+DEGRADED_DEFAULTS = ReceiverQuality(fix_type=2, satellites=5, hdop=3.0, vdop=5.0, horizontal_accuracy_m=8.0, vertical_accuracy_m=15.0)
+"""What a degraded fix reports where its event does not say: a 2D fix of five satellites."""
+
+
+def _check_fix_report(t: Table, fix_type: int, satellites: int) -> None:
+    if fix_type > 8:
+        raise t.error(f"{t.name('fix_type')} must be a GPS_FIX_TYPE in 0..8, got {fix_type}")
+    if satellites > 255:
+        raise t.error(f"{t.name('satellites')} must be <= 255, got {satellites}")
+
+
+def _receiver_event(t: Table) -> ReceiverEvent:
+    kind = t.string("kind", required=True)
+    if kind not in ("outage", "degraded"):
+        raise t.error(f"{t.name('kind')} must be \"outage\" (no fix) or \"degraded\" (a worse fix), got {kind!r}")
+    start = t.number("start_s", required=True, minimum=0.0)
+    end = t.number("end_s", required=True, allow_inf=True)
+    if not end > start:
+        raise t.error(f"{t.name('end_s')} must be > start_s ({start!r}), got {end!r}")
+    if kind == "outage":
+        event = ReceiverEvent(kind, start, end, time_to_fix_s=t.number("time_to_fix_s", 0.0, minimum=0.0))
+    else:
+        d = DEGRADED_DEFAULTS
+        quality = ReceiverQuality(
+            fix_type=t.integer("fix_type", d.fix_type, minimum=2),
+            satellites=t.integer("satellites", d.satellites, minimum=0),
+            hdop=t.number("hdop", d.hdop, minimum=0.0),
+            vdop=t.number("vdop", d.vdop, minimum=0.0),
+            horizontal_accuracy_m=t.number("horizontal_accuracy_m", d.horizontal_accuracy_m, minimum=0.0),
+            vertical_accuracy_m=t.number("vertical_accuracy_m", d.vertical_accuracy_m, minimum=0.0),
+        )
+        _check_fix_report(t, quality.fix_type, quality.satellites)
+        event = ReceiverEvent(kind, start, end, quality=quality)
+    t.done()  # an outage's table with a degraded fix's keys (or the reverse) is an unknown key here
+    return event
+
+
+def _outage_chain(t: Table | None) -> OutageChain | None:
+    if t is None:
+        return None
+    chain = OutageChain(
+        mean_time_between_s=t.number("mean_time_between_s", required=True, positive=True),
+        mean_duration_s=t.number("mean_duration_s", required=True, positive=True),
+        time_to_fix_s=t.number("time_to_fix_s", 0.0, minimum=0.0),
+    )
+    t.done()
+    return chain
 
 
 def _mavlink(t: Table, receiver_rate_hz: float) -> MavlinkConfig:
