@@ -386,10 +386,11 @@ class Flight:
             raise FlightError(f"JSBSim script {script} not found")
         if duration_s is not None and not (duration_s > 0):
             raise FlightError(f"flight duration must be > 0 s, got {duration_s!r}")
+        output_dir = Path(output_dir).absolute()  # JSBSim resolves relative paths against its own root, not ours
         info = read_script(script)
         steps = info.steps_per_sample(receiver_rate_hz)
         aircraft_dir = find_aircraft(info.aircraft, script)
-        load_dir = materialize_aircraft(info.aircraft, aircraft_dir, Path(output_dir) / "aircraft")
+        load_dir = materialize_aircraft(info.aircraft, aircraft_dir, output_dir / "aircraft")
         self.log = _Log()
         self._scratch: tempfile.TemporaryDirectory | None = None
         self._previous_logger = jsbsim.get_logger()
