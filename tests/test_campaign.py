@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 
 import pytest
 
@@ -91,6 +92,10 @@ def test_jsbnav_campaign_writes_the_table_the_aggregate_and_a_roc_per_monitor(sc
     assert "sns.ground_speed.tau_s=10: 3 flight(s)" in text and "at <= 5 FA/h" in text
     rows = list(csv.DictReader((out / "campaign.csv").open()))
     assert len(rows) == 2 * 3 * 3 and {r["monitor"] for r in rows} == {"chi2", "cusum", "imm"}
+    for row in rows:  # numbers a spreadsheet reads: never numpy's repr, np.float64(0.1666...)
+        for column, cell in row.items():
+            if column not in ("point", "monitor", "status") and cell != "":
+                assert math.isfinite(float(cell)), (column, cell)
     summary = json.loads((out / "aggregate.json").read_text())
     assert summary["points"][0]["monitors"]["imm"]["threshold"] == pytest.approx(2.1972245773362196)  # ln(0.9 / 0.1)
     for kind in ("chi2", "cusum", "imm"):

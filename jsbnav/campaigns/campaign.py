@@ -535,7 +535,8 @@ def write_outputs(out_dir: Path, outcomes: Sequence[RunOutcome], summary: dict[s
             w = csv.DictWriter(fh, fieldnames=TABLE_COLUMNS, lineterminator="\n")
             w.writeheader()
             for row in table_rows(outcomes, config.monitors):
-                w.writerow({k: ("" if v is None else repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+                # float() first: numpy's floats are floats whose repr (numpy 2) is np.float64(...), not a number
+                w.writerow({k: ("" if v is None else repr(float(v)) if isinstance(v, float) else v) for k, v in row.items()})
         files = {"table": table, "aggregate": out_dir / "aggregate.json"}
         write_json(files["aggregate"], summary)
     except OSError as exc:

@@ -72,7 +72,7 @@ class GroundTruth:
             raise JsbnavError("no samples to score")
         state = np.asarray(variance_state)
         by_state = {int(s): tuple(episodes(time_s, state == s, sample_period_s)) for s in np.unique(state) if s != 0}
-        return cls((time_s[-1] - time_s[0] + sample_period_s) / 3600.0,
+        return cls(float(time_s[-1] - time_s[0] + sample_period_s) / 3600.0,  # a Python float, whatever time_s holds
                    tuple(episodes(time_s, failure, sample_period_s)), by_state)
 
 
