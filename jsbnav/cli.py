@@ -17,7 +17,7 @@ from .autopilots.px4_hil import DEFAULT_HIL_URL
 from .errors import JsbnavError, RunInterrupted
 from .mavlink.stream import MESSAGES, PROFILES
 from .runner import warn_stderr
-from .scenario import load_scenario
+from .scenario import DEFAULT_RECEIVER_RATE_HZ, load_scenario
 from .sim.flight import PROJECT_AIRCRAFT_DIR, available_aircraft, data_dir
 
 __all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
@@ -420,8 +420,13 @@ def _cmd_validate(args) -> int:
     for path in args.scenarios:
         s = load_scenario(path)
         p = s.ground_speed
+        asked = s.flight.requested_rate_hz
+        rate = f"{s.flight.receiver_rate_hz:.9g} Hz" + (
+            "" if (asked or DEFAULT_RECEIVER_RATE_HZ) == s.flight.receiver_rate_hz else
+            f" (a period of {p.sample_period_s:.9g} s, whole FDM steps; {asked or DEFAULT_RECEIVER_RATE_HZ:g} Hz"
+            f"{' (the default)' if asked is None else ''} asked for)")
         print(
-            f"ok: {path}: {s.name}: {s.flight.script_as_written} at {s.flight.receiver_rate_hz:g} Hz, "
+            f"ok: {path}: {s.name}: {s.flight.script_as_written} at {rate}, "
             f"{len(p.variance_states)} variance state(s), "
             f"P(failed) = {_failure_probability(p)}, {len(p.schedule)} scheduled fault(s)"
         )

@@ -299,7 +299,9 @@ def run_scenario(
             "aircraft": flight.info.aircraft,
             "aircraft_dir": str(flight.info.aircraft_dir),
             "fdm_rate_hz": flight.info.fdm_rate_hz,
-            "receiver_rate_hz": flight.info.receiver_rate_hz,
+            "receiver_rate_hz": flight.info.receiver_rate_hz,  # as flown: whole FDM steps a period
+            "receiver_rate_hz_requested": scenario.flight.requested_rate_hz,  # the scenario's (None: the default)
+            "receiver_period_s": flight.info.receiver_period_s,  # the dt of the error model, f = exp(-dt / tau) (8)
             "fdm_steps_per_sample": flight.info.steps_per_sample,
             "samples_expected": flight.expected_samples,
         },

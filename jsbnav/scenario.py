@@ -40,6 +40,7 @@ class FlightConfig:
     duration_s: float | None
     jsbsim_output: bool = False
     properties: tuple[tuple[str, float], ...] = ()  # JSBSim properties set after the initial conditions
+    requested_rate_hz: float | None = None  # the file's receiver_rate_hz (None: the default); receiver_rate_hz is as flown
 
 
 @dataclass(frozen=True)
@@ -115,6 +116,7 @@ class Scenario:
                 "script": str(self.flight.script),
                 "script_as_written": self.flight.script_as_written,
                 "receiver_rate_hz": self.flight.receiver_rate_hz,
+                "receiver_rate_hz_requested": self.flight.requested_rate_hz,
                 "duration_s": self.flight.duration_s,
                 "jsbsim_output": self.flight.jsbsim_output,
                 "properties": dict(self.flight.properties),
@@ -192,7 +194,7 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
 
     flight_t = top.table("flight", required=True)
     script_text = flight_t.string("script", required=True)
-    rate = flight_t.number("receiver_rate_hz", default=DEFAULT_RECEIVER_RATE_HZ, positive=True, maximum=10000.0)
+    requested_rate = flight_t.number("receiver_rate_hz", positive=True, maximum=10000.0)
     duration = flight_t.number("duration_s", positive=True)
     jsbsim_output = flight_t.boolean("jsbsim_output", False)
     properties_t = flight_t.table("properties")
@@ -209,10 +211,11 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         script = resolve_script(script_text, base_dir=path.resolve().parent)
         info = read_script(script)
         find_aircraft(info.aircraft, script)
-        info.steps_per_sample(rate)
+        # The rate flown: a whole number of FDM steps a period (the default: the nearest to 10 Hz).
+        rate = info.nearest_flown_rate_hz(DEFAULT_RECEIVER_RATE_HZ) if requested_rate is None else info.flown_rate_hz(requested_rate)
     except FlightError as exc:
         raise ScenarioError(f"{label}: flight.script: {exc}") from None
-    flight = FlightConfig(script, script_text, rate, duration, jsbsim_output, properties)
+    flight = FlightConfig(script, script_text, rate, duration, jsbsim_output, properties, requested_rate)
 
     sns_t = top.table("sns", required=True)
     sns = {}

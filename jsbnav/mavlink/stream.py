@@ -97,9 +97,10 @@ class MavlinkConfig:
         # The profile's rates, capped at the receiver rate (a 0.5 Hz receiver beats at 0.5 Hz) ...
         rates = {name: receiver_rate_hz if rate is None else min(rate, receiver_rate_hz) for name, rate in PROFILES[self.profile].items()}
         for name, rate in self.rates_hz:  # ... and the overrides, which must fit
-            if rate > receiver_rate_hz * (1 + 1e-9):
+            # 1e-4: the receiver rate flown may be a hair below the one asked for (whole FDM steps, jsbnav.sim.flight)
+            if rate > receiver_rate_hz * (1 + 1e-4):
                 raise ConfigError(f"rates_hz.{name}", f"cannot exceed the receiver rate {receiver_rate_hz:g} Hz (there is no newer fix to send), got {rate:g} Hz")
-            rates[name] = rate
+            rates[name] = min(rate, receiver_rate_hz)
         return {name: float(rate) for name, rate in rates.items() if rate > 0}
 
 

@@ -57,14 +57,20 @@ def data_dir(name: str) -> Path:
 PROJECT_AIRCRAFT_DIR = data_dir("aircraft_configs")
 """Aircraft of this project; searched before JSBSim's bundled aircraft."""
 
-WHOLE_STEPS_TOLERANCE = 1e-9  # relative: how far a receiver period may be from whole FDM steps
+WHOLE_STEPS_TOLERANCE = 1e-9  # relative: how far a rate may be from whole FDM steps to count as exact
+RECEIVER_PERIOD_TOLERANCE = 1e-4
+"""Relative: how far a receiver period may be from a whole number of FDM steps and still be flown as
+those whole steps. JSBSim's own scripts write 1/120 s as 0.008333, 0.0083333, 0.00833333 (a 0.1 s
+period is then 12.0005, 12.00005, ... steps): such a period is flown as 12 steps, the period actually
+flown (12 x dt) is the one the error model uses and the summary reports, and the samples stay on
+JSBSim's clock. 1e-4 is 10 us in a 0.1 s period; a real rate mismatch (13.3 steps) is still refused."""
 
 
-def whole_steps(steps: float) -> int | None:
-    """``steps`` as a whole number >= 1 of FDM steps, or None when it is not one (to
-    :data:`WHOLE_STEPS_TOLERANCE`, relative): the one test of every rate against the FDM rate."""
+def whole_steps(steps: float, tolerance: float = WHOLE_STEPS_TOLERANCE) -> int | None:
+    """``steps`` as a whole number >= 1 of FDM steps, or None when it is not one (to ``tolerance``,
+    relative): the one test of every rate against the FDM rate."""
     whole = round(steps) if math.isfinite(steps) else 0
-    return int(whole) if whole >= 1 and abs(steps - whole) <= WHOLE_STEPS_TOLERANCE * steps else None
+    return int(whole) if whole >= 1 and abs(steps - whole) <= tolerance * steps else None
 
 
 def jsbsim_root() -> Path:
@@ -147,17 +153,40 @@ class ScriptInfo:
         return 1.0 / self.dt_s
 
     def steps_per_sample(self, receiver_rate_hz: float) -> int:
-        """FDM steps in one receiver period; a FlightError unless it is a whole number."""
+        """FDM steps in one receiver period; a FlightError unless it is a whole number
+        (to :data:`RECEIVER_PERIOD_TOLERANCE`)."""
         if not (math.isfinite(receiver_rate_hz) and receiver_rate_hz > 0):
             raise FlightError(f"receiver rate must be > 0 Hz, got {receiver_rate_hz!r}")
         steps = 1.0 / (receiver_rate_hz * self.dt_s)
-        whole = whole_steps(steps)
+        whole = whole_steps(steps, RECEIVER_PERIOD_TOLERANCE)
+        if whole is None and not math.isfinite(steps):
+            raise FlightError(f"{self.path}: a receiver period of {1.0 / receiver_rate_hz:.6g} s is not a number of FDM steps of {self.dt_s!r} s")
         if whole is None:
+            near = sorted({max(1, math.floor(steps)), max(1, math.ceil(steps))})
+            rates = " or ".join(f"{self.flown_rate_hz_for(n):.6g} Hz ({n} step{'s' if n > 1 else ''})" for n in near)
             raise FlightError(
                 f"{self.path}: a receiver period of {1.0 / receiver_rate_hz:.6g} s is {steps:.6g} FDM steps of {self.dt_s!r} s; "
-                f"it must be a whole number (choose a receiver rate that divides the FDM rate {self.fdm_rate_hz:.6g} Hz)"
+                f"it must be a whole number of them (the nearest receiver rates are {rates}; the FDM rate is {self.fdm_rate_hz:.6g} Hz)"
             )
         return whole
+
+    def flown_rate_hz_for(self, steps: int) -> float:
+        return 1.0 / (steps * self.dt_s)
+
+    def flown_rate_hz(self, receiver_rate_hz: float) -> float:
+        """The receiver rate actually flown for ``receiver_rate_hz``: the same number when its period
+        is whole FDM steps exactly, else 1 / (steps x dt), the period JSBSim's clock gives."""
+        steps = self.steps_per_sample(receiver_rate_hz)
+        exact = whole_steps(1.0 / (receiver_rate_hz * self.dt_s)) is not None
+        return float(receiver_rate_hz) if exact else self.flown_rate_hz_for(steps)
+
+    def nearest_flown_rate_hz(self, receiver_rate_hz: float) -> float:
+        """The flown rate of the whole number of FDM steps nearest to ``receiver_rate_hz``'s period
+        (the default receiver rate on a script whose FDM rate it does not divide)."""
+        steps = 1.0 / (receiver_rate_hz * self.dt_s)
+        if whole_steps(steps, RECEIVER_PERIOD_TOLERANCE) is not None:
+            return self.flown_rate_hz(receiver_rate_hz)
+        return self.flown_rate_hz_for(max(1, round(steps)))
 
 
 def read_script(script: Path) -> ScriptInfo:
@@ -364,9 +393,15 @@ class FlightInfo:
     aircraft: str
     aircraft_dir: Path  # where the aircraft was found (aircraft_configs/ or JSBSim's)
     fdm_rate_hz: float
-    receiver_rate_hz: float
+    receiver_rate_hz: float  # as flown: steps_per_sample FDM steps a period (ScriptInfo.flown_rate_hz)
     steps_per_sample: int
     script_end_s: float
+    requested_rate_hz: float | None = None  # as asked for, when it differs from the flown rate
+
+    @property
+    def receiver_period_s(self) -> float:
+        """The receiver period flown: a whole number of FDM steps, on JSBSim's clock."""
+        return 1.0 / self.receiver_rate_hz
 
 
 class Flight:
@@ -389,6 +424,7 @@ class Flight:
         output_dir = Path(output_dir).absolute()  # JSBSim resolves relative paths against its own root, not ours
         info = read_script(script)
         steps = info.steps_per_sample(receiver_rate_hz)
+        flown_rate_hz = info.flown_rate_hz(receiver_rate_hz)
         aircraft_dir = find_aircraft(info.aircraft, script)
         load_dir = materialize_aircraft(info.aircraft, aircraft_dir, output_dir / "aircraft")
         self.log = _Log()
@@ -430,9 +466,10 @@ class Flight:
                 aircraft=info.aircraft,
                 aircraft_dir=aircraft_dir,
                 fdm_rate_hz=info.fdm_rate_hz,
-                receiver_rate_hz=float(receiver_rate_hz),
+                receiver_rate_hz=flown_rate_hz,
                 steps_per_sample=steps,
                 script_end_s=info.end_s,
+                requested_rate_hz=None if flown_rate_hz == receiver_rate_hz else float(receiver_rate_hz),
             )
             # A duration past the script's end means the script's end.
             self.duration_s = None if duration_s is None or duration_s >= info.end_s else duration_s
