@@ -191,11 +191,12 @@ def _cmd_monitor(args) -> int:
     from .monitors.score import score
 
     run = load_run(args.run)
-    alarms, _, _ = monitor_run(run, spec, **_design(args))
+    alarms, stat, model = monitor_run(run, spec, **_design(args))
     out = args.alarms_out or args.run / f"alarms-{spec.kind}.csv"
     write_alarms(out, spec.kind, alarms)
     c = run.columns
-    result = score(c["time_s"], c["failure_indicator"], c["variance_state"], alarms, run.sample_period_s, args.grace, args.settle)
+    result = score(c["time_s"], c["failure_indicator"], c["variance_state"], alarms, run.sample_period_s, args.grace, args.settle,
+                   in_alarm=stat > spec.statistic_threshold(model.sample_period_s))
     print(json.dumps(result, indent=2))
     _score_line(result, f"{spec.kind}: ", f" -> {out}")
     return 0

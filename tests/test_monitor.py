@@ -156,6 +156,9 @@ def test_jsbnav_monitor_on_a_run_folder_and_its_bad_inputs(tmp_path, write_scena
         result = json.loads(capsys.readouterr().out)
         assert result["failures"]["detected"] == 1 and result["failures"]["delay_max_s"] <= 0.2, kind
         assert main(["score", str(tmp_path / "run"), "--alarms", str(tmp_path / "run" / f"alarms-{kind}.csv"), "--grace", "0.5"]) == 0
+        # The monitor knows its alarm state per sample too: whether a failure started while it was in alarm.
+        assert result["failures"].pop("missed_in_alarm_at_onset") == 0
+        assert [row.pop("in_alarm_at_onset") for row in result["failures"]["per_episode"]] == [False]
         assert json.loads(capsys.readouterr().out) == result
     plain = tmp_path / "plain"
     run_scenario(load_scenario(write_scenario(MINIMAL, "plain.toml")), plain, plot=False)

@@ -117,3 +117,36 @@ def test_jsbnav_score_on_a_run_with_an_alarm_table(tmp_path, capsys):
     assert "needs a time_s column" in capsys.readouterr().err
     assert main(["score", str(tmp_path)]) == 1
     assert "not a run folder" in capsys.readouterr().err
+
+
+def test_alarms_read_back_to_the_millisecond_are_scored_on_their_samples():
+    # 30 Hz: onset at sample 10 (0.3333 s), recovery at sample 20 (0.6667 s); MAVLink's time_boot_ms says 333 and 667.
+    t30 = [k / 30 for k in range(60)]
+    failure = [1 if 10 <= k < 20 else 0 for k in range(60)]
+    r = score(t30, failure, [0] * 60, [round(t30[10] * 1e3) / 1e3], 1 / 30)
+    assert (r["failures"]["detected"], r["false_alarms"], r["alarms_before_first_failure"]) == (1, 0, 0)
+    assert r["failures"]["delay_max_s"] == 0.0
+    # 7.5 Hz: the recovery sample 4 is at 0.5333 s, read back as 0.533: an alarm on it is no detection of the failure.
+    t75 = [k / 7.5 for k in range(20)]
+    r = score(t75, [1 if 2 <= k < 4 else 0 for k in range(20)], [0] * 20, [0.533], 1 / 7.5)
+    assert r["failures"]["detected"] == 0 and r["false_alarm_times_s"] == [t75[4]]
+    # An alarm between two samples belongs to the sample before it (what the monitor had seen).
+    assert score(T, lam((2.0, 3.0)), [0] * 100, [1.96], 0.1)["false_alarm_times_s"] == [pytest.approx(1.9)]
+
+
+def test_one_alarm_detects_one_episode_at_most():
+    failure = [1 if 5.0 <= t < 10.0 or 12.0 <= t < 15.0 else 0 for t in (k / 10 for k in range(200))]
+    r = score([k / 10 for k in range(200)], failure, [0] * 200, [13.0], 0.1, grace_s=5.0)
+    f = r["failures"]
+    assert (f["episodes"], f["detected"], f["missed"]) == (2, 1, 1)
+    assert [e["delay_s"] for e in f["per_episode"]] == [None, pytest.approx(1.0)] and r["false_alarms"] == 0
+
+
+def test_a_failure_that_starts_while_the_monitor_is_in_alarm_is_missed_and_counted():
+    failure = lam((2.0, 3.0), (5.0, 6.0))
+    in_alarm = [4.5 <= t < 5.5 for t in T]  # an alarm at 4.5 s (a false one) still stands when the second failure starts
+    r = score(T, failure, [0] * 100, [4.5], 0.1, in_alarm=in_alarm)
+    f = r["failures"]
+    assert f["detected"] == 0 and f["missed_in_alarm_at_onset"] == 1
+    assert [e["in_alarm_at_onset"] for e in f["per_episode"]] == [False, True]
+    assert "missed_in_alarm_at_onset" not in score(T, failure, [0] * 100, [4.5], 0.1)["failures"]  # unknown without a statistic

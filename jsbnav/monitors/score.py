@@ -2,7 +2,8 @@
 
 A *failure episode* is a maximal stretch of samples with lambda = 1 (7): it starts at the onset
 sample's time and ends at the first normal sample's time. An alarm *detects* an episode when it
-falls in [onset, end + grace); the detection delay is the first such alarm's time minus the
+falls in [onset, end + grace), cut at the next episode's onset (one alarm detects one episode at
+most: the one it falls in); the detection delay is the first such alarm's time minus the
 onset. The *time to alarm* is the first alarm at or after the onset, whenever it comes (a late
 alarm after a missed episode included): how long a user of the receiver would wait. Alarms that
 detect nothing are *false alarms*, except those in [end, end + settle): a change detector flags
@@ -10,6 +11,14 @@ the recovery as readily as the onset, and with ``settle_s`` such an alarm counts
 detection nor a false alarm (so a monitor cannot earn a detection by the recovery, as it can
 with ``grace_s``, nor be charged a false alarm for seeing a real change). Variance failures are scored the same way per variance state
 s >= 1 (10): an episode is a stretch in state s (state 0 is the nominal one).
+
+Every alarm is scored at the sample it was raised on (:func:`snap_to_samples`): times read back
+from MAVLink are rounded to the millisecond, sample times (k / rate) need not be.
+Alarms are events (a monitor's upcrossing of its threshold): a failure that starts while the
+monitor is still in alarm from an earlier one raises none of its own until the statistic has come
+back below the threshold, and is missed unless it does so within the episode's window. Given the
+monitor's per-sample alarm state (``jsbnav monitor`` gives it), :func:`score` says which episodes
+started so (``in_alarm_at_onset``, ``missed_in_alarm_at_onset``).
 
 Alarms come from a CSV with a ``time_s`` column, or from the run's telemetry log: a consumer
 reports an alarm as NAMED_VALUE_INT ``sns_alarm`` with value 1 (its ``time_boot_ms`` is the
@@ -32,7 +41,7 @@ import numpy as np
 from ..errors import JsbnavError
 from ..records.summary import nearest_rank
 
-__all__ = ["Episode", "GroundTruth", "episodes", "score", "score_truth", "read_alarm_csv", "read_alarm_tlog",
+__all__ = ["Episode", "GroundTruth", "episodes", "score", "score_truth", "snap_to_samples", "read_alarm_csv", "read_alarm_tlog",
            "ALARM_NAME", "ALARM_TEXT"]
 
 ALARM_NAME = "sns_alarm"  # NAMED_VALUE_INT name, value 1
@@ -86,9 +95,10 @@ def _score_episodes(eps: Sequence[Episode], alarms: np.ndarray, grace_s: float, 
     """The figures for one kind of episode, and which alarms (sorted) they account for."""
     onset = np.array([e.onset_s for e in eps], dtype=float)
     end = np.array([e.end_s for e in eps], dtype=float)
+    next_onset = np.append(onset[1:], np.inf)  # a window ends where the next episode begins: one alarm, one episode
     first = np.searchsorted(alarms, onset, side="left")  # the first alarm at or after each onset
-    last = np.searchsorted(alarms, end + grace_s, side="left")  # ... and the first at or after [onset, end + grace)
-    excused = np.searchsorted(alarms, end + max(grace_s, settle_s), side="left")
+    last = np.searchsorted(alarms, np.minimum(end + grace_s, next_onset), side="left")  # ... and the first after its window
+    excused = np.searchsorted(alarms, np.minimum(end + max(grace_s, settle_s), next_onset), side="left")
     used = np.zeros(alarms.size, dtype=bool)
     if alarms.size and eps:  # mark every alarm inside a window: +1 at its first alarm, -1 after its last
         marks = np.zeros(alarms.size + 1, dtype=np.int64)
@@ -144,10 +154,47 @@ def score_truth(truth: GroundTruth, alarms: Sequence[float], grace_s: float = 0.
     }
 
 
+TIME_RESOLUTION_S = 1e-3  # MAVLink's time_boot_ms: an alarm read from a telemetry log is a sample's time to the ms
+
+
+def snap_to_samples(alarms: Sequence[float], time_s: Sequence[float], sample_period_s: float) -> np.ndarray:
+    """Each alarm at the sample it was raised on: the last sample at or before its time, allowing
+    for rounding to :data:`TIME_RESOLUTION_S` (up to half of it, and half a period at most). At 30 Hz
+    an alarm on the onset sample (0.3333 s) reads back from MAVLink as 0.333 s: it is the onset's.
+    Alarms before the first sample or more than a period after the last are left where they are."""
+    a = np.asarray(alarms, dtype=float)
+    t = np.asarray(time_s, dtype=float)
+    if a.size == 0 or t.size == 0:
+        return a
+    slack = min(TIME_RESOLUTION_S, sample_period_s) / 2.0
+    i = np.searchsorted(t, a + slack, side="right") - 1  # the last sample at or before the alarm (with the slack)
+    inside = (i >= 0) & (a < t[-1] + sample_period_s)
+    return np.where(inside, t[np.clip(i, 0, t.size - 1)], a)
+
+
 def score(time_s: Sequence[float], failure: Sequence[int], variance_state: Sequence[int], alarms: Sequence[float],
-          sample_period_s: float, grace_s: float = 0.0, settle_s: float = 0.0) -> dict[str, Any]:
-    """Score ``alarms`` (simulated seconds) against one run's truth; see :func:`score_truth`."""
-    return score_truth(GroundTruth.from_samples(time_s, failure, variance_state, sample_period_s), alarms, grace_s, settle_s)
+          sample_period_s: float, grace_s: float = 0.0, settle_s: float = 0.0,
+          in_alarm: Sequence[bool] | None = None) -> dict[str, Any]:
+    """Score ``alarms`` (simulated seconds, each snapped to its sample: :func:`snap_to_samples`)
+    against one run's truth; see :func:`score_truth`.
+
+    ``in_alarm`` (per sample: the monitor's statistic above its threshold) adds, per failure
+    episode, whether the monitor was still in alarm from an earlier alarm on the sample before the
+    onset (``in_alarm_at_onset``), and how many episodes were missed so (``missed_in_alarm_at_onset``):
+    such a failure raises no alarm of its own until the statistic has dropped below the threshold
+    and crossed it again, and alarms are what is scored.
+    """
+    result = score_truth(GroundTruth.from_samples(time_s, failure, variance_state, sample_period_s),
+                         snap_to_samples(alarms, time_s, sample_period_s), grace_s, settle_s)
+    if in_alarm is not None:
+        standing = np.asarray(in_alarm, dtype=bool)
+        lam = np.asarray(failure, dtype=bool)
+        onsets = np.flatnonzero(lam & ~np.concatenate(([False], lam[:-1])))
+        f = result["failures"]
+        for row, k in zip(f["per_episode"], onsets.tolist()):
+            row["in_alarm_at_onset"] = bool(k > 0 and standing[k - 1])
+        f["missed_in_alarm_at_onset"] = sum(r["in_alarm_at_onset"] and r["delay_s"] is None for r in f["per_episode"])
+    return result
 
 
 def read_alarm_csv(path: Path) -> list[float]:
