@@ -214,7 +214,7 @@ def _monitor_online(args, spec) -> int:
                   report=warn_stderr,
                   ready=lambda: print(f"listening on {args.mavlink}", flush=True))
     print(f"{spec.kind}: {stats.pairs} samples monitored, {len(stats.alarms)} alarm(s) reported"
-          + (f", {stats.gaps} gap(s) in the samples" if stats.gaps else "")
+          + (f", {stats.gaps} gap(s) in the samples ({stats.missing} missing, stepped through)" if stats.gaps else "")
           + (f", {stats.clamped} at 0 m/s left out" if stats.clamped else ""), flush=True)
     return 0
 

@@ -207,3 +207,71 @@ def test_the_live_monitor_reports_alarms_that_jsbnav_score_finds_in_the_telemetr
     assert main(["monitor", str(tmp_path / "run"), "--monitor", "imm"]) == 0
     offline = json.loads(capsys.readouterr().out)
     assert offline["failures"]["per_episode"][0]["first_alarm_s"] == live["failures"]["per_episode"][0]["first_alarm_s"] == 5.0
+
+
+def _link_messages(run_dir):
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(run_dir / "telemetry.tlog"), dialect="common")
+    out = []
+    while (m := log.recv_match()) is not None:
+        out.append(m)
+    return out
+
+
+def test_the_live_monitor_pairs_by_sample_at_a_rate_whose_period_is_no_whole_ms(tmp_path, write_scenario):
+    from jsbnav.monitors.monitoring import LinkMonitor, online_model
+    from jsbnav.mavlink.stream import parse_utc
+
+    path = write_scenario(WITH_REFERENCE.replace("duration_s = 20.0", "duration_s = 20.0\nreceiver_rate_hz = 7.5"))
+    scenario = load_scenario(path)
+    run_scenario(scenario, tmp_path / "run", plot=False)
+    messages = _link_messages(tmp_path / "run")
+    spec = MonitorSpec("imm")
+    m = online_model(scenario, spec, "")
+
+    def live(drop=lambda msg: False):
+        consumer = LinkMonitor(make_monitor(spec, m), m.sample_period_s, parse_utc(scenario.mavlink.start_time_utc))
+        for msg in messages:
+            if not drop(msg):
+                consumer.handle(msg)
+        return consumer
+
+    whole = live()
+    assert (whole.stats.pairs, whole.stats.gaps) == (151, 0) and whole.stats.missing == 0  # 20 s at 7.5 Hz: every sample paired
+    assert whole.stats.alarms == [pytest.approx(38 / 7.5)]  # the onset sample, 5.0667 s
+    lost = set(range(60, 63))  # three GPS_RAW_INT lost on the link, after the failure: stepped through
+
+    start_us = round(parse_utc(scenario.mavlink.start_time_utc) * 1e6)
+
+    def gps_lost(msg):
+        return msg.get_type() == "GPS_RAW_INT" and round((msg.time_usec - start_us) / 1e6 * 7.5) in lost
+    partial = live(gps_lost)
+    assert (partial.stats.pairs, partial.stats.gaps, partial.stats.missing) == (148, 1, 3)
+
+
+@pytest.mark.parametrize("kind", ["chi2", "imm"])
+def test_a_lost_sample_is_stepped_through_as_a_measurement_of_infinite_noise(kind):
+    sns = SNSErrorParams(DT, 20.0, (0.1**2,), failure_chain=MarkovChainParams.failures(100.0, 30.0, DT), jump_intensity=1.0)
+    n, gap = 400, range(150, 160)
+    _, res = residuals(sns, n, 1, seed=3)
+    m = model(sns)
+    spec = MonitorSpec(kind)
+    skipping, blind = make_monitor(spec, m), make_monitor(spec, m)
+    stat_skip, stat_blind = [], []
+    for k in range(n):
+        r = float(res[k, 0])
+        if k in gap:
+            skipping.skip()
+            blind._filter.meas = 1e24  # an update that cannot move the state: the prediction alone
+            blind.update(k * DT, r, 0.0)
+            blind._filter.meas = m.measurement_variance_m2ps2
+            if kind == "chi2":  # the window's term of that sample: 0, as skip() puts it
+                blind._window.total -= blind._window.values[(blind._window.k - 1) % blind._window.values.shape[0]]
+                blind._window.values[(blind._window.k - 1) % blind._window.values.shape[0]] = 0.0
+            continue
+        skipping.update(k * DT, r, 0.0)
+        blind.update(k * DT, r, 0.0)
+        stat_skip.append(skipping.statistic)
+        stat_blind.append(blind.statistic)
+    assert np.allclose(stat_skip, stat_blind, rtol=1e-6, atol=1e-6)

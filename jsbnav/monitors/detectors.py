@@ -215,14 +215,23 @@ class NominalFilter:
         self.p11, self.p12, self.p22 = theta, 0.0, s2
         self.started = False
 
+    def _predict(self) -> None:  # x = F x, P = F P F' + Q
+        self.x1 *= self.fc
+        self.x2 *= self.fr
+        self.p11 = self.fc * self.fc * self.p11 + self.q1
+        self.p12 = self.fc * self.fr * self.p12
+        self.p22 = self.fr * self.fr * self.p22 + self.q2
+
+    def skip(self) -> None:
+        """Through a sample that never came: the prediction alone (before the first sample, the
+        stationary prior x(0) stays what it is)."""
+        if self.started:
+            self._predict()
+
     def step(self, r: np.ndarray) -> np.ndarray:
         """The normalized innovation z(k) = nu(k) / sqrt(S(k)) of residual r(k); updates the state."""
-        if self.started:  # predict: x = F x, P = F P F' + Q
-            self.x1 *= self.fc
-            self.x2 *= self.fr
-            self.p11 = self.fc * self.fc * self.p11 + self.q1
-            self.p12 = self.fc * self.fr * self.p12
-            self.p22 = self.fr * self.fr * self.p22 + self.q2
+        if self.started:
+            self._predict()
         self.started = True
         nu = r - (self.x1 - self.x2)  # H = (1, -1)
         s = self.p11 - 2.0 * self.p12 + self.p22 + self.meas
@@ -410,9 +419,16 @@ class Gpb2Filter:
         log_l = -0.5 * (np.log(2.0 * math.pi * s) + nu * g)  # ln N(nu; 0, S)
         return x_new, p_new, log_l
 
-    def step(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Filter residual r(k) (R,); returns (log odds of anomaly, P(failed), P(theta_s) (R, N), E[m | failed])."""
-        r = np.asarray(r, dtype=float)
+    def skip(self) -> None:
+        """Through a sample that never came: every pair (i -> j) predicted, weighted by the
+        transition alone (no likelihood), and merged, as :meth:`step` does with a measurement."""
+        if self.started:
+            self.step(None)
+
+    def step(self, r: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Filter residual r(k) (R,); returns (log odds of anomaly, P(failed), P(theta_s) (R, N), E[m | failed]).
+        ``r`` None (after the first sample): no measurement, the prediction alone (:meth:`skip`)."""
+        r = None if r is None else np.asarray(r, dtype=float)
         m_modes = self.lam.size
         if not self.started:  # k = 0: x(0) ~ N(0, diag(theta_s, s_ref^2, lambda r^2)) (6), (9)
             self.started = True
@@ -428,7 +444,12 @@ class Gpb2Filter:
             p11, p12, p13, p22, p23, p33 = (c[:, :, None] for c in self.p)
             x = (fc * x1, fr * x2, a * x3)
             p = (fc * fc * p11 + self.q_c, fc * fr * p12, fc * a * p13, fr * fr * p22 + self.q_r, fr * a * p23, a * p33 + self.q_m)
-            x, p, log_l = self._update(x, p, self.lam, r[:, None, None])
+            if r is None:  # no measurement: the predictions as they are, every pair equally likely given the data
+                x = tuple(np.broadcast_to(c, (self.r_count, m_modes, m_modes)) for c in x)
+                p = tuple(np.broadcast_to(c, (self.r_count, m_modes, m_modes)) for c in p)
+                log_l = 0.0
+            else:
+                x, p, log_l = self._update(x, p, self.lam, r[:, None, None])
             # Joint posterior of (mode(k-1) = i, mode(k) = j): mu_i T_ij L_ij, normalized.
             log_w = self.log_mu[:, :, None] + self.log_t + log_l
             log_mu_j = _logsumexp(log_w, axis=1)  # (R, M)
@@ -609,6 +630,12 @@ class _Online:
     def _stat(self, r: np.ndarray) -> tuple[float, bool | None]:
         raise NotImplementedError
 
+    def skip(self) -> None:
+        """A sample that never came (lost on the link): the filter predicts through it, so the next
+        sample is filtered one period after the one before the gap's end, as offline. The statistic
+        and the alarm state stay as they were; a chi2 window counts the sample as 0."""
+        raise NotImplementedError
+
     def update(self, t_s: float, w_sns_mps: float, w_ref_mps: float) -> bool:
         stat, alarm = self._stat(np.array([w_sns_mps - w_ref_mps]))
         self.statistic = stat
@@ -632,6 +659,10 @@ class Chi2Monitor(_Online):
         z = self._filter.step(r)
         return float(self._window.step(z * z)[0]), None
 
+    def skip(self) -> None:
+        self._filter.skip()
+        self._window.step(np.zeros(1))  # the window is L samples of time, one of them empty
+
 
 class CusumMonitor(_Online):
     kind = "cusum"
@@ -644,6 +675,9 @@ class CusumMonitor(_Online):
     def _stat(self, r):
         g, alarm = self._cusum.step(self._filter.step(r))
         return float(g[0, 0]), bool(alarm[0, 0])
+
+    def skip(self) -> None:
+        self._filter.skip()  # the sums wait for the next innovation
 
 
 class ImmMonitor(_Online):
@@ -659,6 +693,9 @@ class ImmMonitor(_Online):
         odds, failed, variance, _ = self._filter.step(r)
         self.failure_probability, self.variance_probability = float(failed[0]), variance[0]
         return float(odds[0]), None
+
+    def skip(self) -> None:
+        self._filter.skip()
 
 
 def make_monitor(spec: MonitorSpec, model: ResidualModel) -> _Online:

@@ -10,7 +10,10 @@ Online (``jsbnav monitor --mavlink URL --scenario FILE``): a MAVLink consumer. I
   by ``time_usec`` against the epoch that SYSTEM_TIME gives (time_unix_usec - time_boot_ms), and
 - the reference speed from NAMED_VALUE_FLOAT ``ref_speed`` of component 26, timed by ``time_boot_ms``,
 
-pairs them by sample time, runs the monitor on each pair in time order, and reports every alarm
+pairs them by sample (k = round(t / period): both times are rounded to the microsecond or the
+millisecond on the link, and at 7.5 Hz or 30 Hz their milliseconds disagree), runs the monitor on
+each pair in sample order, stepping its filters through any sample that never came (lost on the
+link, or half of it lost: :meth:`~jsbnav.monitors.detectors._Online.skip`), and reports every alarm
 back on the same link as jsbnav.monitors.score reads it: NAMED_VALUE_INT ``sns_alarm`` = 1 with
 ``time_boot_ms`` the alarm's sample time, followed by a STATUSTEXT ``JSBNAV ALARM ...`` for people,
 from system 1, component 191 (MAV_COMP_ID_ONBOARD_COMPUTER). The ground truth (component 25) is
@@ -140,8 +143,18 @@ class LinkStats:
     pairs: int = 0
     alarms: list[float] = field(default_factory=list)
     gaps: int = 0  # consecutive pairs further apart than one sample period
+    missing: int = 0  # samples in those gaps, stepped through (at most MAX_SKIPPED_SAMPLES a gap)
     messages: int = 0
     clamped: int = 0  # pairs left out: the receiver reported 0 m/s, its clamp of a negative W_m
+
+
+MAX_SKIPPED_SAMPLES = 100_000
+"""A gap longer than this is stepped through this many samples only: by then every filter has long
+forgotten the samples before the gap (its time constants are seconds), and a link that comes back
+after a day must not cost a day of predictions."""
+
+
+MAX_PENDING_HALVES = 1000  # samples waiting for their other half, per half
 
 
 class LinkMonitor:
@@ -150,11 +163,11 @@ class LinkMonitor:
     def __init__(self, monitor, sample_period_s: float, start_unix_s: float, system_id: int = 1,
                  component_id: int = MONITOR_COMPONENT_ID):
         self.monitor = monitor
-        self.period_ms = sample_period_s * 1e3
+        self.period_s = sample_period_s
         self.epoch_us = round(start_unix_s * 1e6)  # until SYSTEM_TIME says otherwise
-        self._gnss: dict[int, float] = {}
+        self._gnss: dict[int, float] = {}  # by sample index k
         self._ref: dict[int, float] = {}
-        self._last_ms: int | None = None
+        self._last_k: int | None = None
         self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.stats = LinkStats()
 
@@ -169,44 +182,53 @@ class LinkMonitor:
         if comp == TRUTH_COMPONENT_ID:
             return []  # the ground truth is for scoring, never for the monitor
         if kind == "SYSTEM_TIME" and msg.time_unix_usec:
-            self.epoch_us = msg.time_unix_usec - msg.time_boot_ms * 1000
+            self.epoch_us = msg.time_unix_usec - msg.time_boot_ms * 1000  # to the ms: time_boot_ms is rounded
         elif kind in ("GPS_RAW_INT", "HIL_GPS") and msg.vel != 65535:
-            self._gnss[self._ms(msg.time_usec)] = msg.vel / 100.0
+            self._gnss[self._sample((msg.time_usec - self.epoch_us) / 1e6)] = msg.vel / 100.0
         elif kind == "GPS_INPUT":
-            self._gnss[self._ms(msg.time_usec)] = math.hypot(msg.vn, msg.ve)
+            self._gnss[self._sample((msg.time_usec - self.epoch_us) / 1e6)] = math.hypot(msg.vn, msg.ve)
         elif kind == "NAMED_VALUE_FLOAT" and comp == REFERENCE_COMPONENT_ID and msg.name == REFERENCE_NAME:
-            self._ref[msg.time_boot_ms] = msg.value
+            self._ref[self._sample(msg.time_boot_ms / 1e3)] = msg.value
         else:
             return []
         return self._run_pairs()
 
-    def _ms(self, time_usec: int) -> int:
-        return round((time_usec - self.epoch_us) / 1000.0)
+    def _sample(self, t_s: float) -> int:
+        """The sample a time on the link belongs to (its rounding, a ms at most, is far below half a period)."""
+        return round(t_s / self.period_s)
 
     def _run_pairs(self) -> list[bytes]:
         out = []
-        for t_ms in sorted(set(self._gnss) & set(self._ref)):
-            w_sns, w_ref = self._gnss.pop(t_ms), self._ref.pop(t_ms)
-            if self._last_ms is not None and t_ms <= self._last_ms:
+        for k in sorted(set(self._gnss) & set(self._ref)):
+            w_sns, w_ref = self._gnss.pop(k), self._ref.pop(k)
+            if self._last_k is not None and k <= self._last_k:
                 continue  # older than what the monitor has seen: it cannot go back
-            if self._last_ms is not None and t_ms - self._last_ms > 1.5 * self.period_ms:
+            missing = 0 if self._last_k is None else k - self._last_k - 1
+            if missing > 0:
                 self.stats.gaps += 1
-            self._last_ms = t_ms
+                for _ in range(min(missing, MAX_SKIPPED_SAMPLES)):
+                    self.monitor.skip()
+                self.stats.missing += missing
+            self._last_k = k
             if w_sns == 0.0:
                 # A receiver never reports a negative speed (jsbnav.sns.receiver): a 0 stands for any W_m <= 0,
-                # and feeding it would bias the residual near standstill. Such a sample is left out.
+                # and feeding it would bias the residual near standstill. Such a sample is stepped through, as a lost one.
                 self.stats.clamped += 1
+                self.monitor.skip()
                 continue
             self.stats.pairs += 1
-            if self.monitor.update(t_ms / 1e3, w_sns, w_ref):
-                self.stats.alarms.append(t_ms / 1e3)
-                out.append(self._pack(mavlink2.MAVLink_named_value_int_message(t_ms, ALARM_NAME.encode("ascii"), 1)))
-                text = f"{ALARM_TEXT} {self.monitor.kind} t={t_ms / 1e3:.1f}s stat={self.monitor.statistic:.3g}"
+            t_s = k * self.period_s
+            if self.monitor.update(t_s, w_sns, w_ref):
+                self.stats.alarms.append(t_s)
+                out.append(self._pack(mavlink2.MAVLink_named_value_int_message(round(t_s * 1e3), ALARM_NAME.encode("ascii"), 1)))
+                text = f"{ALARM_TEXT} {self.monitor.kind} t={t_s:.1f}s stat={self.monitor.statistic:.3g}"
                 out.append(self._pack(mavlink2.MAVLink_statustext_message(mavlink2.MAV_SEVERITY_WARNING, text[:50].encode("ascii"))))
-        if self._last_ms is not None:  # halves of pairs that can no longer complete
-            for pending in (self._gnss, self._ref):
-                for t_ms in [t for t in pending if t <= self._last_ms]:
-                    del pending[t_ms]
+        for pending in (self._gnss, self._ref):
+            if self._last_k is not None:  # halves of pairs that can no longer complete
+                for k in [k for k in pending if k <= self._last_k]:
+                    del pending[k]
+            while len(pending) > MAX_PENDING_HALVES:  # one half never comes (no reference on the link): bounded
+                del pending[min(pending)]
         return out
 
 
