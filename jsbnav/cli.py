@@ -78,7 +78,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
     val = sub.add_parser("validate", help="check scenario files without flying them")
-    val.add_argument("scenarios", nargs="+", type=Path)
+    val.add_argument("scenarios", nargs="+", type=Path, metavar="SCENARIO",
+                     help="scenario files (TOML); each is reported, and the exit code is 1 if any is invalid")
 
     sub.add_parser("list", help="show the bundled scenarios and the aircraft that can be used")
 
@@ -418,8 +419,17 @@ def _cmd_ardupilot(args) -> int:
 
 
 def _cmd_validate(args) -> int:
-    for path in args.scenarios:
-        s = load_scenario(path)
+    from .runner import check_scenario
+
+    bad = 0
+    for path in args.scenarios:  # every file is reported, good or bad
+        try:
+            s = load_scenario(path)
+            check_scenario(s)
+        except JsbnavError as exc:
+            print(f"jsbnav: {exc}", file=sys.stderr, flush=True)
+            bad += 1
+            continue
         p = s.ground_speed
         asked = s.flight.requested_rate_hz
         rate = f"{s.flight.receiver_rate_hz:.9g} Hz" + (
@@ -429,9 +439,11 @@ def _cmd_validate(args) -> int:
         print(
             f"ok: {path}: {s.name}: {s.flight.script_as_written} at {rate}, "
             f"{len(p.variance_states)} variance state(s), "
-            f"P(failed) = {_failure_probability(p)}, {len(p.schedule)} scheduled fault(s)"
+            f"P(failed) = {_failure_probability(p)}, {len(p.schedule)} scheduled fault(s)", flush=True
         )
-    return 0
+    if bad and len(args.scenarios) > 1:
+        print(f"jsbnav: {bad} of {len(args.scenarios)} scenario files are invalid", file=sys.stderr)
+    return EXIT_ERROR if bad else 0
 
 
 def _cmd_score(args) -> int:

@@ -43,7 +43,7 @@ from .sim.flight import BoundControls, FixPublisher, Flight
 from .sns.model import SNSErrorModel
 from .sns.receiver import make_fix
 
-__all__ = ["RunResult", "FrameDriver", "run_scenario", "outputs", "default_run_dir", "warn_stderr"]
+__all__ = ["RunResult", "FrameDriver", "run_scenario", "check_scenario", "check_run_folder", "outputs", "default_run_dir", "warn_stderr"]
 
 SAMPLES_FILE = "samples.csv"
 SUMMARY_FILE = "summary.json"
@@ -143,6 +143,41 @@ def warn_stderr(line: str) -> None:
 
 
 
+def check_run_folder(run_dir: Path) -> None:
+    """A JsbnavError unless ``run_dir`` is, or can be made, a folder this process may write in."""
+    import os
+
+    path = Path(run_dir).absolute()
+    try:
+        if path.exists() and not path.is_dir():
+            raise JsbnavError(f"{str(run_dir)!r}: cannot be the run folder: it is a file")
+        existing = next(p for p in (path, *path.parents) if p.exists())
+        if not existing.is_dir():
+            raise JsbnavError(f"{str(run_dir)!r}: cannot create the run folder: {str(existing)!r} is a file")
+        if not os.access(existing, os.W_OK | os.X_OK):
+            raise JsbnavError(f"{str(run_dir)!r}: cannot create the run folder: {str(existing)!r} is not writable")
+    except (OSError, ValueError) as exc:
+        raise JsbnavError(f"{str(run_dir)!r}: cannot be the run folder: {getattr(exc, 'strerror', None) or exc}") from None
+
+
+def check_scenario(scenario: Scenario, run_dir: Path | None = None) -> None:
+    """What a run would refuse that reading the file cannot tell (``jsbnav validate``): the run
+    folder (``run_dir``, else the scenario's own, from here), and what only JSBSim can say: the
+    script, its aircraft and initial conditions loaded, [flight.properties] set, a [hil] controls
+    mapping bound. JSBSim's files go to a scratch folder that is removed again."""
+    import tempfile
+
+    check_run_folder(run_dir if run_dir is not None else default_run_dir(scenario))
+    with tempfile.TemporaryDirectory(prefix="jsbnav-validate-") as scratch:
+        try:
+            with Flight(scenario.flight.script, scenario.flight.receiver_rate_hz, output_dir=Path(scratch),
+                        duration_s=scenario.flight.duration_s, properties=scenario.flight.properties) as flight:
+                if scenario.hil is not None:
+                    _hil_controls(scenario, flight)
+        except JsbnavError as exc:
+            raise JsbnavError(f"{scenario.path}: {exc}") from None
+
+
 def outputs(
     scenario: Scenario,
     flight: Flight,
@@ -235,6 +270,7 @@ def run_scenario(
         raise JsbnavError("one outside controller per run: the scenario's [hil] and another lockstep driver were both given")
     warn = warn or warn_stderr
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(scenario)
+    check_run_folder(run_dir)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
     except (OSError, ValueError) as exc:

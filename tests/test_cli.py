@@ -33,6 +33,16 @@ def test_validate_and_list(capsys):
     assert "cruise_mean_jump.toml" in out and "c172x" in out and "c172x_gnss" in out and "INVALID" not in out
 
 
+def test_validate_reports_every_file_good_or_bad(write_scenario, capsys):
+    good = write_scenario(MINIMAL, "good.toml")
+    bad = write_scenario(MINIMAL.replace("tau_s = 20.0", "tau_s = 0"), "bad.toml")
+    worse = write_scenario("[flight", "worse.toml")
+    assert main(["validate", str(bad), str(good), str(worse), str(good)]) == 1
+    out, err = capsys.readouterr()
+    assert out.count("ok: ") == 2 and "bad.toml: sns.ground_speed.tau_s must be > 0" in err and "worse.toml" in err
+    assert err.splitlines()[-1] == "jsbnav: 2 of 4 scenario files are invalid" and "Traceback" not in err
+
+
 @pytest.mark.parametrize(
     "argv, fragment",
     [
@@ -183,3 +193,27 @@ def test_an_installed_copy_carries_and_finds_its_bundled_scenarios(tmp_path):
         capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(target)), cwd=tmp_path, timeout=60,
     )
     assert probe.stdout.strip() == str(target / "jsbnav" / "scenarios"), probe.stderr
+
+
+def test_validate_refuses_what_run_would_refuse(tmp_path, write_scenario, capsys):
+    (tmp_path / "a_file").write_text("x")
+    broken_ic = tmp_path / "broken_ic.xml"
+    broken_ic.write_text((SCENARIOS / "scripts" / "c172x_cruise_box.xml").read_text().replace('initialize="reset01"', 'initialize="no_such_ic"'))
+    (tmp_path / "controls.toml").write_text("[[hil_actuator\n")
+    cases = {
+        "output dir a file": (MINIMAL + f'[output]\ndir = "{tmp_path / "a_file"}"\n', "it is a file"),
+        "output dir under a file": (MINIMAL + f'[output]\ndir = "{tmp_path / "a_file" / "run"}"\n', "a_file' is a file"),
+        "udpout without host": (MINIMAL + '[mavlink]\noutputs = ["udpout::14550"]\n', "udpout needs the HOST"),
+        "port 0": (MINIMAL + '[mavlink]\noutputs = ["tcp:127.0.0.1:0"]\n', "expected HOST:PORT"),
+        "bogus scheme": (MINIMAL + '[mavlink]\noutputs = ["http://127.0.0.1:80"]\n', "not a connection string"),
+        "unknown property": (MINIMAL.replace("duration_s = 20.0", 'duration_s = 20.0\n[flight.properties]\n"fcs/no-such" = 1.0'),
+                             "has no JSBSim property 'fcs/no-such'"),
+        "broken initialize": (MINIMAL.replace(str(SCENARIOS / "scripts" / "c172x_cruise_box.xml"), str(broken_ic)), "JSBSim could not load it"),
+        "controls not TOML": ((SCENARIOS / "hil_px4_cruise.toml").read_text().replace('"scripts/', f'"{SCENARIOS}/scripts/')
+                              .replace("[hil]\n", f'[hil]\ncontrols = "{tmp_path / "controls.toml"}"\n'), "controls.toml"),
+    }
+    for name, (text, fragment) in cases.items():
+        path = write_scenario(text, f"{name.replace(' ', '_')}.toml")
+        assert main(["validate", str(path)]) == 1, name
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and fragment in err and "Traceback" not in err, (name, err)

@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 from ..errors import JsbnavError
 
-__all__ = ["Link", "open_link", "LinkError"]
+__all__ = ["Link", "open_link", "check_url", "LinkError"]
 
 Report = Callable[[str, str], None]  # (url, message)
 
@@ -460,6 +460,24 @@ def _writable(sock: socket.socket) -> bool:
     import select
 
     return bool(select.select([], [sock], [], 0)[1])
+
+
+_NEEDS_HOST = ("udpout", "tcp")  # where to send: 0.0.0.0 is nowhere
+
+
+def check_url(url: str) -> None:
+    """A LinkError unless ``open_link`` could try ``url``: the scheme, HOST:PORT with a port in
+    1..65535 (and a host where it must send), the host resolved; nothing is opened."""
+    scheme, sep, rest = url.partition(":")
+    if sep and scheme in ("udpout", "udpin", "udp", "tcp", "tcpin"):
+        host, _, _ = rest.rpartition(":")
+        _host_port(url, rest)
+        if scheme in _NEEDS_HOST and not host:
+            raise LinkError(f"{url}: {scheme} needs the HOST to send to, e.g. {scheme}:127.0.0.1{rest}")
+        return
+    if url.startswith("/dev/") or url.upper().startswith("COM"):
+        return
+    open_link(url, lambda u, m: None, lambda: 0.0)  # raises: not a connection string
 
 
 def open_link(url: str, report: Report, clock: Callable[[], float]) -> Link:

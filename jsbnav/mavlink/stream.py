@@ -28,7 +28,7 @@ from ..samples import ErrorSample, Fix, Sample, TruthSample
 from ..sns.channels import REFERENCE_SPEED
 from ..sns.receiver import ReceiverConfig, make_fix
 from .encode import Encoder
-from .link import Link, open_link
+from .link import Link, LinkError, check_url, open_link
 from .tlog import TlogWriter
 
 __all__ = ["PROFILES", "MESSAGES", "MavlinkConfig", "MessageReader", "Streamer", "parse_utc"]
@@ -82,6 +82,11 @@ class MavlinkConfig:
         if self.component_id is not None and not 1 <= self.component_id <= 255:
             raise ConfigError("component_id", f"must be in 1..255, got {self.component_id!r}")
         parse_utc(self.start_time_utc)
+        for url in self.outputs:  # what the run would refuse, refused when the scenario is read
+            try:
+                check_url(url)
+            except LinkError as exc:
+                raise ConfigError("outputs", f"has {exc}") from None
         for name, rate in self.rates_hz:
             if name not in MESSAGES:
                 raise ConfigError(f"rates_hz.{name}", f"is not a message jsbnav sends (one of {', '.join(MESSAGES)})")
