@@ -10,6 +10,8 @@ from jsbnav.cli import main
 from jsbnav.errors import JsbnavError
 from jsbnav.monitors.score import Episode, episodes, score
 
+from .conftest import MINIMAL
+
 T = [k / 10 for k in range(100)]  # 10 s at 10 Hz
 
 
@@ -150,3 +152,14 @@ def test_a_failure_that_starts_while_the_monitor_is_in_alarm_is_missed_and_count
     assert f["detected"] == 0 and f["missed_in_alarm_at_onset"] == 1
     assert [e["in_alarm_at_onset"] for e in f["per_episode"]] == [False, True]
     assert "missed_in_alarm_at_onset" not in score(T, failure, [0] * 100, [4.5], 0.1)["failures"]  # unknown without a statistic
+
+
+def test_a_telemetry_log_cut_inside_a_packet_is_one_line_not_a_traceback(tmp_path, write_scenario, capsys):
+    run = tmp_path / "run"
+    assert main(["run", str(write_scenario(MINIMAL)), "--out", str(run), "--no-plot", "--quiet"]) == 0
+    # A log whose first record is cut right after its MAVLink 2 header, as kill -9 can leave it: pymavlink's reader
+    # ends in an AttributeError ('NoneType' object has no attribute '_instance_field').
+    (run / "telemetry.tlog").write_bytes(bytes.fromhex("6e9c474846204000fd110000030119fb0000"))
+    assert main(["score", str(run)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a readable telemetry log" in err and "Traceback" not in err, err
