@@ -37,8 +37,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     run = sub.add_parser("run", help="fly a scenario and write its run folder")
-    run.add_argument("scenario", nargs="?", type=Path, default=DEFAULT_SCENARIO,
-                     help="scenario file (default: the bundled scenarios/cruise_mean_jump.toml)")
+    run.add_argument("scenario", nargs="?", type=_scenario_file, default=DEFAULT_SCENARIO,
+                     help="scenario file, or a bundled scenario's name (see jsbnav list; default: cruise_mean_jump.toml)")
     run.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
     run.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
     run.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
@@ -59,7 +59,7 @@ def _parser() -> argparse.ArgumentParser:
                      help="HIL lockstep: end the run when the controller has not answered for S seconds (default 5)")
 
     ap = sub.add_parser("ardupilot", help="be the world of an ArduPilot SITL: its JSON physics backend, with GPS over GPS_INPUT")
-    ap.add_argument("scenario", nargs="?", type=Path, default=ARDUPILOT_SCENARIO,
+    ap.add_argument("scenario", nargs="?", type=_scenario_file, default=ARDUPILOT_SCENARIO,
                     help="scenario file (default: the bundled scenarios/ardupilot_runway.toml)")
     ap.add_argument("--listen", type=_host_port, default=("127.0.0.1", 9002), metavar="HOST:PORT",
                     help="where ArduPilot's servo frames arrive (UDP; default 127.0.0.1:9002, ArduPilot's --model JSON:127.0.0.1)")
@@ -78,7 +78,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
     val = sub.add_parser("validate", help="check scenario files without flying them")
-    val.add_argument("scenarios", nargs="+", type=Path, metavar="SCENARIO",
+    val.add_argument("scenarios", nargs="+", type=_scenario_file, metavar="SCENARIO",
                      help="scenario files (TOML); each is reported, and the exit code is 1 if any is invalid")
 
     sub.add_parser("list", help="show the bundled scenarios and the aircraft that can be used")
@@ -109,17 +109,18 @@ def _monitor_parsers(sub) -> None:
 
     mon = sub.add_parser("monitor", help="run an integrity monitor on a run folder, or live on a MAVLink link")
     mon.add_argument("run", nargs="?", type=Path, help="a run folder (offline); or give --mavlink")
-    mon.add_argument("--monitor", required=True, choices=MONITORS)
+    mon.add_argument("--monitor", required=True, choices=MONITORS,
+                     help="chi2 (a window of squared innovations), cusum (Page's two-sided CUSUM) or imm (the model-matched GPB2 detector)")
     mon.add_argument("--threshold", type=float, metavar="X",
                      help="chi2: on the window sum of z^2; cusum: h; imm: the posterior probability of an anomaly (default: each monitor's)")
     design(mon)
     mon.add_argument("--alarms-out", type=Path, metavar="CSV", help="where the alarms go (default RUN/alarms-MONITOR.csv)")
     mon.add_argument("--mavlink", metavar="URL", help="online: consume this link (e.g. tcpin:127.0.0.1:14550) and report alarms on it")
-    mon.add_argument("--scenario", type=Path, help="online: the scenario being flown (the monitor's design model)")
+    mon.add_argument("--scenario", type=_scenario_file, help="online: the scenario being flown (the monitor's design model; a file or a bundled name)")
     mon.add_argument("--idle-s", type=float, default=5.0, metavar="S", help="online: stop after S seconds without data (default 5)")
 
     camp = sub.add_parser("campaign", help="many flights (seeds, or a grid over scenario keys) with every monitor scored")
-    camp.add_argument("scenario", type=Path)
+    camp.add_argument("scenario", type=_scenario_file, help="scenario file, or a bundled scenario's name (see jsbnav list)")
     camp.add_argument("--runs", type=_positive_int, required=True, metavar="N", help="flights per grid point: seeds S, S+1, ... S+N-1")
     camp.add_argument("--seed", type=_seed, help="the first seed (default: the scenario's)")
     camp.add_argument("--workers", type=_positive_int, metavar="W", help="local worker processes (default: one per core)")
@@ -310,6 +311,22 @@ def _cmd_regress(args) -> int:
           + (f", {sum(c.outcome == 'failed' for c in bad)} failed, {sum(c.outcome == 'error' for c in bad)} error(s)" if bad else "")
           + f" -> {junit}")
     return EXIT_ERROR if bad else 0
+
+
+def _scenario_file(text: str) -> Path:
+    """A scenario file as given, else a bundled scenario by its name (``cruise_mean_jump`` or
+    ``cruise_mean_jump.toml``, as ``jsbnav list`` shows them); a path that is neither stays as
+    given, for the loader to say it is not found."""
+    path = Path(text)
+    try:
+        if path.exists() or path.name != text:
+            return path
+        for name in (text, f"{text}.toml"):
+            if (SCENARIOS_DIR / name).is_file():
+                return SCENARIOS_DIR / name
+    except (OSError, ValueError):  # a name the file system cannot hold
+        pass
+    return path
 
 
 def _seed(text: str) -> int:

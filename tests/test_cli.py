@@ -217,3 +217,12 @@ def test_validate_refuses_what_run_would_refuse(tmp_path, write_scenario, capsys
         assert main(["validate", str(path)]) == 1, name
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and fragment in err and "Traceback" not in err, (name, err)
+
+
+def test_a_bundled_scenario_is_found_by_the_name_jsbnav_list_shows(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # outside scenarios/
+    assert main(["validate", "cruise_mean_jump.toml", "monitor_comparison"]) == 0, capsys.readouterr().err
+    assert capsys.readouterr().out.count(f"ok: {SCENARIOS}") == 2
+    (tmp_path / "cruise_mean_jump.toml").write_text("[flight\n")  # a file of that name here is the one meant
+    assert main(["validate", "cruise_mean_jump.toml"]) == 1
+    assert main(["validate", "no_such_scenario"]) == 1 and "no_such_scenario: scenario file not found" in capsys.readouterr().err
