@@ -117,7 +117,7 @@ def _monitor_parsers(sub) -> None:
     mon.add_argument("--alarms-out", type=Path, metavar="CSV", help="where the alarms go (default RUN/alarms-MONITOR.csv)")
     mon.add_argument("--mavlink", metavar="URL", help="online: consume this link (e.g. tcpin:127.0.0.1:14550) and report alarms on it")
     mon.add_argument("--scenario", type=_scenario_file, help="online: the scenario being flown (the monitor's design model; a file or a bundled name)")
-    mon.add_argument("--idle-s", type=float, default=5.0, metavar="S", help="online: stop after S seconds without data (default 5)")
+    mon.add_argument("--idle-s", type=_factor, default=5.0, metavar="S", help="online: stop after S seconds without data (> 0; default 5)")
 
     camp = sub.add_parser("campaign", help="many flights (seeds, or a grid over scenario keys) with every monitor scored")
     camp.add_argument("scenario", type=_scenario_file, help="scenario file, or a bundled scenario's name (see jsbnav list)")

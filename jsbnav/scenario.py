@@ -215,6 +215,13 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         rate = info.nearest_flown_rate_hz(DEFAULT_RECEIVER_RATE_HZ) if requested_rate is None else info.flown_rate_hz(requested_rate)
     except FlightError as exc:
         raise ScenarioError(f"{label}: flight.script: {exc}") from None
+    if duration is not None and duration > info.end_s:
+        raise flight_t.error(f"{flight_t.name('duration_s')} = {duration:g} s is past the end of {script.name} ({info.end_s:g} s): "
+                             "leave it out to fly the whole script")
+    flown_s = info.end_s if duration is None else duration
+    if 1.0 / rate > flown_s:
+        raise flight_t.error(f"{flight_t.name('receiver_rate_hz')} = {rate:g} Hz: a receiver period of {1.0 / rate:g} s is longer "
+                             f"than the flight ({flown_s:g} s), which would give a single sample")
     flight = FlightConfig(script, script_text, rate, duration, jsbsim_output, properties, requested_rate)
 
     sns_t = top.table("sns", required=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -132,3 +133,34 @@ def test_a_campaign_needs_a_reference_speed_and_a_failure_model_for_imm(tmp_path
     assert main(["campaign", str(no_fail), "--runs", "1", "--model-only", "--monitors", "imm"]) == 1
     assert "never fails (P(0 -> 1) = 0), and the model-matched detector needs a failure model: give the detector one (--mtbf" in capsys.readouterr().err
     assert main(["campaign", str(no_fail), "--runs", "0"]) == 2
+
+
+def test_sigterm_stops_a_big_campaign_at_once(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from .conftest import REPO, SCENARIOS
+
+    proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "campaign", str(SCENARIOS / "monitor_comparison.toml"), "--runs", "1000000",
+                             "--model-only", "--workers", "2", "--out", str(tmp_path / "out"), "--quiet"],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+        deadline = time.monotonic() + 120
+        # Its workers at work (the forkserver and a worker under it): the campaign is under way.
+        while time.monotonic() < deadline and proc.poll() is None:
+            kids = children.read_text().split()
+            if kids and any(Path(f"/proc/{k}/task/{k}/children").read_text().split() for k in kids if Path(f"/proc/{k}").exists()):
+                break
+            time.sleep(0.2)
+        time.sleep(2.0)
+        assert proc.poll() is None
+        os.kill(proc.pid, signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)  # a block of 64 flights takes longer: the workers were stopped
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert err == "jsbnav: interrupted\n", err

@@ -109,6 +109,7 @@ BAD_SCRIPTS = {
     "zero dt": ('<run start="0.0" end="20" dt="0">', "<run dt=...> must be > 0 s"),
     "negative dt": ('<run start="0.0" end="20" dt="-0.01">', "<run dt=...> must be > 0 s"),
     "late start": ('<run start="5.0" end="20" dt="0.00833333333333333333">', "<run start=...> must be 0"),
+    "runaway dt": ('<run start="0.0" end="20" dt="1e-9">', "<run dt=...> must be >= 1e-05 s (an FDM rate of at most 100000 Hz)"),
 }
 
 
@@ -226,3 +227,25 @@ def test_a_bundled_scenario_is_found_by_the_name_jsbnav_list_shows(tmp_path, mon
     (tmp_path / "cruise_mean_jump.toml").write_text("[flight\n")  # a file of that name here is the one meant
     assert main(["validate", "cruise_mean_jump.toml"]) == 1
     assert main(["validate", "no_such_scenario"]) == 1 and "no_such_scenario: scenario file not found" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["monitor", "--mavlink", "udpin:127.0.0.1:1", "--monitor", "imm", "--idle-s", "-1"], "--idle-s: must be a number > 0"),
+    (["monitor", "--mavlink", "udpin:127.0.0.1:1", "--monitor", "imm", "--idle-s", "nan"], "--idle-s: must be a number > 0"),
+])
+def test_a_monitor_that_would_never_stop_is_a_usage_error(argv, fragment, capsys):
+    assert main(argv) == 2 and fragment in capsys.readouterr().err
+
+
+def test_what_is_physically_meaningless_is_refused_with_its_bound(write_scenario, capsys):
+    cases = {
+        "duration past the script": (MINIMAL.replace("duration_s = 20.0", "duration_s = 1e9"), "flight.duration_s = 1e+09 s is past the end of c172x_cruise_box.xml (3600 s)"),
+        "one sample": (MINIMAL.replace("duration_s = 20.0", "duration_s = 20.0\nreceiver_rate_hz = 0.01"),
+                       "a receiver period of 100 s is longer than the flight (20 s)"),
+    }
+    for name, (text, fragment) in cases.items():
+        assert main(["validate", str(write_scenario(text, f"{name.replace(' ', '_')}.toml"))]) == 1, name
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and fragment in err, (name, err)
+    assert main(["campaign", str(write_scenario(MINIMAL)), "--runs", "1000000000", "--model-only"]) == 1
+    assert "--runs must be an integer in 1..1000000" in capsys.readouterr().err

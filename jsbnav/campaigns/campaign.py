@@ -60,6 +60,9 @@ def model_only_block(runs: int) -> int:
     return max(1, min(runs, high, max(low, math.ceil(runs / MODEL_ONLY_TASKS))))
 
 
+MAX_RUNS = 1_000_000  # flights per grid point: a million ten-minute flights is 19 years of flying; more is a typo
+
+
 @dataclass(frozen=True)
 class CampaignConfig:
     scenario_path: Path
@@ -77,8 +80,8 @@ class CampaignConfig:
     first_seed: int | None = None  # None: the scenario's seed
 
     def __post_init__(self):
-        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
-            raise ConfigError("runs", f"must be an integer >= 1, got {self.runs!r}")
+        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or not 1 <= self.runs <= MAX_RUNS:
+            raise ConfigError("runs", f"must be an integer in 1..{MAX_RUNS} (flights per grid point), got {self.runs!r}")
         if not (math.isfinite(self.true_speed_mps) and self.true_speed_mps >= 0):
             raise ConfigError("true_speed_mps", f"must be a finite speed >= 0, got {self.true_speed_mps!r}")
         for name in ("grace_s", "settle_s"):
@@ -380,14 +383,23 @@ def _on_pool(tasks, workers, results, bar) -> None:
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(["jsbnav.campaigns.campaign", "jsbnav.runner"])
     with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context) as pool:
-        futures = {pool.submit(run_task, t): t.index for t in tasks}
-        try:
+        futures = {}
+        try:  # from the first submission on: a signal while thousands are submitted must cancel them too
+            for t in tasks:
+                futures[pool.submit(run_task, t)] = t.index
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
                 bar.update(len(tasks[futures[future]].seeds))
-        except BaseException:
-            for future in futures:
-                future.cancel()
+        except BaseException:  # Ctrl-C, SIGTERM (main turns it into KeyboardInterrupt) or a failure
+            # Stop the workers now: leaving the pool would wait for the flights they are on (a block of
+            # model-only flights takes many seconds). The executor offers no public way before Python 3.14;
+            # it then fails every pending future as a broken pool (cancelling them first would make its
+            # manager thread trip over the cancelled ones).
+            processes = list((getattr(pool, "_processes", None) or {}).values())
+            for process in processes:
+                process.terminate()
+            for process in processes:  # gone before this process is (a worker still starting reads its state)
+                process.join(timeout=5.0)
             raise
 
 

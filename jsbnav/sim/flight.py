@@ -66,6 +66,9 @@ flown (12 x dt) is the one the error model uses and the summary reports, and the
 JSBSim's clock. 1e-4 is 10 us in a 0.1 s period; a real rate mismatch (13.3 steps) is still refused."""
 
 
+MIN_FDM_DT_S = 1e-5  # 100 kHz: ten times JSBSim's fastest bundled script; below that, a runaway
+
+
 def whole_steps(steps: float, tolerance: float = WHOLE_STEPS_TOLERANCE) -> int | None:
     """``steps`` as a whole number >= 1 of FDM steps, or None when it is not one (to ``tolerance``,
     relative): the one test of every rate against the FDM rate."""
@@ -213,6 +216,9 @@ def read_script(script: Path) -> ScriptInfo:
             raise FlightError(f"{script}: <run {attr}=...> must be finite, got {values[attr]!r}")
     if not values["dt"] > 0:
         raise FlightError(f"{script}: <run dt=...> must be > 0 s, got {values['dt']!r}")
+    if values["dt"] < MIN_FDM_DT_S:  # JSBSim would take gigabytes and hours, deaf to SIGTERM inside a sample
+        raise FlightError(f"{script}: <run dt=...> must be >= {MIN_FDM_DT_S:g} s (an FDM rate of at most "
+                          f"{1 / MIN_FDM_DT_S:g} Hz), got {values['dt']!r}")
     if not values["end"] > values["start"]:
         raise FlightError(f"{script}: <run end=...> must be after start={values['start']!r}, got {values['end']!r}")
     if values["start"] != 0.0:
