@@ -30,6 +30,7 @@ from .tomltable import Table, load_toml
 __all__ = ["Scenario", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]
 
 DEFAULT_RECEIVER_RATE_HZ = 10.0
+MAX_DESCRIPTION = 10_000  # characters
 
 
 @dataclass(frozen=True)
@@ -186,9 +187,14 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     top = Table(data, "", label)
     meta = top.table("scenario") or Table({}, "scenario", label)
     name = meta.string("name", default=path.stem)
-    if not name or "/" in name or "\\" in name or name in (".", ".."):
-        raise meta.error(f"{meta.name('name')} must be a plain name (it names the run folder), got {name!r}")
+    if (not name or "/" in name or "\\" in name or name in (".", "..") or len(name) > 100
+            or not name.isprintable() or name != name.strip()):
+        raise meta.error(f"{meta.name('name')} must be a plain name of at most 100 printable characters, no / or \\ "
+                         f"(it names the run folder), got {name[:120]!r}")
     description = meta.string("description", default="")
+    if len(description) > MAX_DESCRIPTION:
+        raise meta.error(f"{meta.name('description')} must be at most {MAX_DESCRIPTION} characters (it is copied into every "
+                         f"summary.json), got {len(description)}")
     seed = meta.integer("seed", default=0, minimum=0)
     meta.done()
 

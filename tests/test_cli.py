@@ -249,3 +249,20 @@ def test_what_is_physically_meaningless_is_refused_with_its_bound(write_scenario
         assert err.count("\n") == 1 and fragment in err, (name, err)
     assert main(["campaign", str(write_scenario(MINIMAL)), "--runs", "1000000000", "--model-only"]) == 1
     assert "--runs must be an integer in 1..1000000" in capsys.readouterr().err
+
+
+def test_nonsense_that_was_accepted_without_a_word_is_refused(write_scenario, capsys):
+    cases = {
+        "newline in name": ('[scenario]\nname = "a\\nb"\n' + MINIMAL, "scenario.name must be a plain name"),
+        "huge description": (f'[scenario]\ndescription = "{"x" * 10_001}"\n' + MINIMAL, "scenario.description must be at most 10000 characters"),
+        "jump 1e308": (MINIMAL + "[[sns.ground_speed.scheduled_failure]]\nstart_s = 1.0\nend_s = 2.0\njump_mps = 1e308\n",
+                       "sns.ground_speed.scheduled_failure.jump_mps must be within +-10000"),
+        "initial error 1e300": (MINIMAL.replace("tau_s = 20.0", "tau_s = 20.0\ninitial_error_mps = 1e300"),
+                                "sns.ground_speed.initial_error_mps must be within +-10000"),
+        "jump std 1e308": (MINIMAL + "[sns.ground_speed.failure]\nmean_time_between_failures_s = 60.0\nmean_time_to_recover_s = 5.0\n"
+                           "jump_std_mps = 1e308\n", "sns.ground_speed.failure.jump_std_mps must be <= 10000"),
+    }
+    for name, (text, fragment) in cases.items():
+        assert main(["validate", str(write_scenario(text, f"{name.replace(' ', '_')}.toml"))]) == 1, name
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and fragment in err, (name, err)

@@ -275,3 +275,26 @@ def test_a_lost_sample_is_stepped_through_as_a_measurement_of_infinite_noise(kin
         stat_skip.append(skipping.statistic)
         stat_blind.append(blind.statistic)
     assert np.allclose(stat_skip, stat_blind, rtol=1e-6, atol=1e-6)
+
+
+def test_monitor_and_score_refuse_a_samples_table_they_would_go_blind_on(tmp_path, write_scenario, capsys):
+    import csv as csvlib
+
+    run_scenario(load_scenario(write_scenario(WITH_REFERENCE)), tmp_path / "run", plot=False)
+    table = tmp_path / "run" / "samples.csv"
+    original = table.read_text()
+    rows = list(csvlib.reader(original.splitlines()))
+    header = rows[0]
+    for column, value, fragment in (("measured_ground_speed_mps", "nan", "measured_ground_speed_mps must be finite, got nan on data row 5"),
+                                    ("measured_reference_speed_mps", "inf", "must be finite, got inf on data row 5"),
+                                    ("failure_indicator", "7", "failure_indicator must be 0 or 1, got 7"),
+                                    ("variance_state", "-1", "variance_state must be a state index >= 0")):
+        edited = [list(r) for r in rows]
+        edited[5][header.index(column)] = value
+        table.write_text("".join(",".join(r) + "\n" for r in edited))
+        for argv in (["monitor", str(tmp_path / "run"), "--monitor", "chi2"], ["score", str(tmp_path / "run")]):
+            assert main(argv) == 1, (column, argv)
+            err = capsys.readouterr().err
+            assert err.count("\n") == 1 and fragment in err and "Traceback" not in err, err
+    table.write_text(original)
+    assert main(["score", str(tmp_path / "run")]) == 0

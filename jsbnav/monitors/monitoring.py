@@ -79,7 +79,33 @@ def load_run(folder: Path) -> RunFolder:
         raise JsbnavError(f"{samples}: not a jsbnav samples table ({type(exc).__name__}: {exc})") from None
     if not columns.get("time_s"):
         raise JsbnavError(f"{samples}: has no samples")
+    _check_columns(samples, columns)
     return RunFolder(folder, summary, columns, period, start)
+
+
+
+
+def _check_columns(path: Path, columns: dict[str, list[float]]) -> None:
+    """What a monitor or a score reads must be what a run writes: finite numbers, times
+    increasing, labels in range; else one line naming the column and the row (a NaN would make
+    a monitor silently blind)."""
+    for name, values in columns.items():
+        a = np.asarray(values, dtype=float)
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            raise JsbnavError(f"{path}: {name} must be finite, got {values[bad[0]]!r} on data row {bad[0] + 1}")
+        if name.endswith("failure_indicator") or name.endswith("_scheduled"):
+            bad = np.flatnonzero((a != 0) & (a != 1))
+            if bad.size:
+                raise JsbnavError(f"{path}: {name} must be 0 or 1, got {values[bad[0]]!r} on data row {bad[0] + 1}")
+        if name.endswith("variance_state"):
+            bad = np.flatnonzero((a < 0) | (a != np.round(a)))
+            if bad.size:
+                raise JsbnavError(f"{path}: {name} must be a state index >= 0, got {values[bad[0]]!r} on data row {bad[0] + 1}")
+    t = np.asarray(columns["time_s"], dtype=float)
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        raise JsbnavError(f"{path}: time_s must increase, got {t[bad[0] + 1]!r} after {t[bad[0]]!r} on data row {bad[0] + 2}")
 
 
 FAILURE_MODEL_HINT = "give the detector one (--mtbf, --mttr, --jump-std; in a suite mtbf_s, mttr_s, jump_std_mps)"

@@ -85,6 +85,12 @@ def noise_generators(seed: int, channel: str) -> dict[NoiseSource, np.random.Gen
     }
 
 
+
+MAX_ERROR = 1e4
+"""The largest error the model takes, in the channel's unit (m/s, m): 10 km/s or 10 km. Beyond it
+nothing is a navigation error any more, and 1e300 would overflow the arithmetic downstream
+(squares, MAVLink's integers) into inf."""
+
 @dataclass(frozen=True)
 class MarkovChainParams:
     """A chain's per-step transition matrix and initial distribution (None: the stationary one)."""
@@ -189,6 +195,8 @@ class SNSErrorParams:
         for i, v in enumerate(states):
             if not math.isfinite(v) or v < 0.0:
                 raise ConfigError("variance.states", f"entry {i} must be a finite variance >= 0, got {v!r}")
+            if v > MAX_ERROR**2:
+                raise ConfigError("variance.states", f"entry {i} must be <= {MAX_ERROR**2:g} (a std of {MAX_ERROR:g}), got {v!r}")
         object.__setattr__(self, "variance_states", states)
         n = len(states)
         pv = markov.validate_transition_matrix(self.variance_chain.transition_matrix, "variance.transition_matrix", n_states=n)
@@ -200,8 +208,12 @@ class SNSErrorParams:
                 markov.validate_distribution(chain.initial_distribution, f"{name}.initial_distribution", p.shape[0])
         if not _is_number(self.jump_intensity) or not math.isfinite(self.jump_intensity) or self.jump_intensity < 0.0:
             raise ConfigError("failure.jump_std", f"must be a finite number >= 0, got {self.jump_intensity!r}")
+        if self.jump_intensity > MAX_ERROR:
+            raise ConfigError("failure.jump_std", f"must be <= {MAX_ERROR:g}, got {self.jump_intensity!r}")
         if self.initial_fluctuation is not None and not (_is_number(self.initial_fluctuation) and math.isfinite(self.initial_fluctuation)):
             raise ConfigError("initial_error", f"must be finite, got {self.initial_fluctuation!r}")
+        if self.initial_fluctuation is not None and abs(self.initial_fluctuation) > MAX_ERROR:
+            raise ConfigError("initial_error", f"must be within +-{MAX_ERROR:g}, got {self.initial_fluctuation!r}")
         object.__setattr__(self, "schedule", tuple(self.schedule))
         _validate_schedule(self.schedule, n, self.sample_period_s)
 
@@ -254,6 +266,8 @@ def _validate_schedule(schedule: Sequence[Scheduled], n_states: int, dt: float) 
                 raise ConfigError(f"{label}.end_s", f"must be > start_s ({w.start_s!r}), got {w.end_s!r}")
             if kind is ScheduledFailure and w.jump is not None and not math.isfinite(w.jump):
                 raise ConfigError(f"{label}.jump", f"must be finite, got {w.jump!r}")
+            if kind is ScheduledFailure and w.jump is not None and abs(w.jump) > MAX_ERROR:
+                raise ConfigError(f"{label}.jump", f"must be within +-{MAX_ERROR:g}, got {w.jump!r}")
             if kind is ScheduledVariance and (isinstance(w.state, bool) or not isinstance(w.state, (int, np.integer)) or not 0 <= w.state < n_states):
                 raise ConfigError(f"{label}.state", f"must be a variance state index in 0..{n_states - 1}, got {w.state!r}")
             if math.isfinite(w.end_s) and math.ceil(w.start_s / dt - 1e-9) >= math.ceil(w.end_s / dt - 1e-9):
