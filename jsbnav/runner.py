@@ -241,6 +241,35 @@ def outputs(
     return pipeline, driver, counts, pacing
 
 
+OWNED_GLOBS = (SAMPLES_FILE, SUMMARY_FILE, PLOT_FILE, TLOG_FILE, "alarms-*.csv")
+"""What a run folder holds of a run (and of ``jsbnav monitor`` on it): cleared before a run reuses
+the folder, with JSBSIM_DIR, so that nothing of an earlier run sits beside the new one. Nothing
+else in the folder is touched."""
+
+
+def _clear_owned(run_dir: Path) -> None:
+    import shutil
+
+    for pattern in OWNED_GLOBS:
+        for path in run_dir.glob(pattern):
+            if path.is_file() or path.is_symlink():
+                path.unlink()
+    if (run_dir / JSBSIM_DIR).is_dir() and not (run_dir / JSBSIM_DIR).is_symlink():
+        shutil.rmtree(run_dir / JSBSIM_DIR)
+
+
+def _write_setup_failure(run_dir: Path, scenario: Scenario, exc: Exception, flight: Flight | None = None) -> None:
+    """The summary of a run that failed before its first sample: what failed, and what was asked for."""
+    if flight is not None:
+        (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
+        (run_dir / JSBSIM_DIR / "jsbsim.log").write_text(flight.log.text(), encoding="utf-8")
+    write_json(run_dir / SUMMARY_FILE, {
+        "status": "failed", "error": str(exc), "seed": scenario.seed, "scenario": scenario.resolved(),
+        "flight": None, "ground_truth": None, "files": {"samples": None, "jsbsim_log": f"{JSBSIM_DIR}/jsbsim.log" if flight else None},
+        "versions": package_versions(), "command": sys.argv,
+    })
+
+
 def run_scenario(
     scenario: Scenario,
     run_dir: Path | None = None,
@@ -273,25 +302,34 @@ def run_scenario(
     check_run_folder(run_dir)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
+        _clear_owned(run_dir)
     except (OSError, ValueError) as exc:
         raise JsbnavError(f"{str(run_dir)!r}: cannot create the run folder: {getattr(exc, 'strerror', None) or exc}") from None
     plot = scenario.output.plot if plot is None else plot
     params = scenario.ground_speed
     started = time.perf_counter()
-    flight = Flight(
-        scenario.flight.script,
-        scenario.flight.receiver_rate_hz,
-        output_dir=run_dir / JSBSIM_DIR,
-        duration_s=scenario.flight.duration_s,
-        jsbsim_output=scenario.flight.jsbsim_output,
-        properties=scenario.flight.properties,
-    )
+    try:
+        flight = Flight(
+            scenario.flight.script,
+            scenario.flight.receiver_rate_hz,
+            output_dir=run_dir / JSBSIM_DIR,
+            duration_s=scenario.flight.duration_s,
+            jsbsim_output=scenario.flight.jsbsim_output,
+            properties=scenario.flight.properties,
+        )
+    except JsbnavError as exc:
+        _write_setup_failure(run_dir, scenario, exc)
+        raise
     with flight, _StopRequests() as stop:  # from here on, JSBSim's logger and scratch folder are given back whatever happens
         # One model per channel, each with its own random streams (the channel name is in their seed).
         steps = tuple((name, SNSErrorModel(p, scenario.seed, channel=name).step) for name, p in scenario.sns.items())
         stop_reason = lambda: stop.reason  # noqa: E731
-        pipeline, driver, counts, pacing = outputs(scenario, flight, run_dir, stop_reason=stop_reason, warn=warn,
-                                                   realtime=realtime, driver=driver, progress=progress, on_sample=on_sample)
+        try:
+            pipeline, driver, counts, pacing = outputs(scenario, flight, run_dir, stop_reason=stop_reason, warn=warn,
+                                                       realtime=realtime, driver=driver, progress=progress, on_sample=on_sample)
+        except JsbnavError as exc:  # a link that cannot be opened, a controls file that does not fit
+            _write_setup_failure(run_dir, scenario, exc, flight)
+            raise
         status, error_text, failure = "completed", None, None
         try:
             frame, steps_per_frame = driver.start(flight, stop_reason) if driver is not None else (None, 1)

@@ -28,3 +28,41 @@ def test_an_aircraft_variant_flies_into_a_relative_and_the_default_run_folder(tm
     assert main(["run", str(path), "--no-plot", "--quiet"]) == 0, capsys.readouterr().err  # runs/NAME-seedN, relative
     (default,) = (tmp_path / "runs").iterdir()
     assert json.loads((default / "summary.json").read_text())["status"] == "completed"
+
+
+def test_a_reused_run_folder_holds_nothing_of_the_earlier_run(tmp_path, write_scenario, capsys):
+    from .conftest import MINIMAL
+
+    path, run = write_scenario(MINIMAL), tmp_path / "run"
+    assert main(["run", str(path), "--out", str(run), "--quiet"]) == 0
+    assert (run / "ground_speed.png").is_file()
+    (run / "alarms-imm.csv").write_text("time_s,monitor\n1.0,imm\n")
+    (run / "jsbsim" / "old.csv").write_text("an earlier JSBSim output\n")
+    (run / "notes.txt").write_text("mine\n")
+    assert main(["run", str(path), "--out", str(run), "--quiet", "--no-plot"]) == 0
+    assert sorted(p.name for p in run.iterdir()) == ["jsbsim", "notes.txt", "samples.csv", "summary.json", "telemetry.tlog"]
+    assert sorted(p.name for p in (run / "jsbsim").iterdir()) == ["jsbsim.log"]  # and no scratch folder left
+
+
+def test_a_failure_during_setup_leaves_a_summary_and_no_scratch_in_the_temp_dir(tmp_path, write_scenario, monkeypatch, capsys):
+    import tempfile
+
+    from jsbnav.errors import JsbnavError
+    from jsbnav.runner import run_scenario
+    from jsbnav.scenario import load_scenario
+
+    from .conftest import MINIMAL
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", 'duration_s = 20.0\n[flight.properties]\n"fcs/no-such" = 1.0')))
+    run = tmp_path / "run"
+    try:
+        run_scenario(scenario, run, plot=False)
+    except JsbnavError as exc:
+        error = str(exc)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["error"] == error and "fcs/no-such" in error
+    assert summary["scenario"]["flight"]["properties"] == {"fcs/no-such": 1.0}
+    assert list((tmp_path / "tmp").iterdir()) == []  # JSBSim's scratch is in the run folder, and gone
+    assert not (run / "jsbsim" / "scratch").exists()

@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import re
 import shutil
-import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
@@ -56,6 +55,8 @@ def data_dir(name: str) -> Path:
 
 PROJECT_AIRCRAFT_DIR = data_dir("aircraft_configs")
 """Aircraft of this project; searched before JSBSim's bundled aircraft."""
+
+SCRATCH_DIR = "scratch"  # in the flight's output folder: where JSBSim's disabled output files go, removed at close
 
 WHOLE_STEPS_TOLERANCE = 1e-9  # relative: how far a rate may be from whole FDM steps to count as exact
 RECEIVER_PERIOD_TOLERANCE = 1e-4
@@ -434,7 +435,8 @@ class Flight:
         aircraft_dir = find_aircraft(info.aircraft, script)
         load_dir = materialize_aircraft(info.aircraft, aircraft_dir, output_dir / "aircraft")
         self.log = _Log()
-        self._scratch: tempfile.TemporaryDirectory | None = None
+        self._scratch: Path | None = None
+        self._made_output_dir = False
         self._previous_logger = jsbsim.get_logger()
         jsbsim.set_logger(self.log)
         try:
@@ -444,9 +446,18 @@ class Flight:
                 output_dir.mkdir(parents=True, exist_ok=True)
                 fdm.set_output_path(str(output_dir))
             else:
-                # JSBSim opens its output files while loading, before they can be disabled.
-                self._scratch = tempfile.TemporaryDirectory(prefix="jsbnav-jsbsim-")
-                fdm.set_output_path(self._scratch.name)
+                # JSBSim opens its output files while loading, before they can be disabled: into a scratch
+                # folder inside the run's (what a kill -9 leaves behind stays with the run, not in /tmp).
+                scratch = output_dir / SCRATCH_DIR
+                self._made_output_dir = not output_dir.exists()
+                try:
+                    if scratch.exists():
+                        shutil.rmtree(scratch)
+                    scratch.mkdir(parents=True)
+                except OSError as exc:
+                    raise FlightError(f"{scratch}: cannot make JSBSim's scratch folder: {exc.strerror}") from None
+                self._scratch = scratch
+                fdm.set_output_path(str(scratch))
             fdm.set_aircraft_path(str(load_dir))
             try:
                 loaded = fdm.load_script(str(script))
@@ -625,7 +636,9 @@ class Flight:
     def close(self) -> None:
         """Give JSBSim's logger back and drop its scratch output; safe to call twice."""
         if self._scratch is not None:
-            self._scratch.cleanup()
+            shutil.rmtree(self._scratch, ignore_errors=True)  # JSBSim's unused output files: ours alone
+            if self._made_output_dir and not any(self._scratch.parent.iterdir()):
+                self._scratch.parent.rmdir()  # made for the scratch alone: nothing of it stays
             self._scratch = None
         if self._previous_logger is not None:
             jsbsim.set_logger(self._previous_logger)
