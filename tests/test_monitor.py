@@ -298,3 +298,19 @@ def test_monitor_and_score_refuse_a_samples_table_they_would_go_blind_on(tmp_pat
             assert err.count("\n") == 1 and fragment in err and "Traceback" not in err, err
     table.write_text(original)
     assert main(["score", str(tmp_path / "run")]) == 0
+
+
+def test_a_live_monitor_that_monitored_nothing_says_why(write_scenario):
+    path = write_scenario(WITH_REFERENCE)
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "monitor", "--mavlink", f"udpin:127.0.0.1:{port}", "--scenario", str(path),
+                             "--monitor", "chi2", "--idle-s", "0.5"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().startswith("listening on"), proc.stderr.read()
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.sendto(b"not MAVLink at all", ("127.0.0.1", port))  # a wrong peer on the monitor's port
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "chi2: 0 samples monitored, 0 alarm(s) reported: 18 bytes that are not MAVLink arrived on udpin:" in out, out

@@ -66,3 +66,12 @@ def test_a_failure_during_setup_leaves_a_summary_and_no_scratch_in_the_temp_dir(
     assert summary["scenario"]["flight"]["properties"] == {"fcs/no-such": 1.0}
     assert list((tmp_path / "tmp").iterdir()) == []  # JSBSim's scratch is in the run folder, and gone
     assert not (run / "jsbsim" / "scratch").exists()
+
+
+def test_the_occupancies_add_up_to_the_sampled_time_one_period_past_the_simulated(tmp_path, write_scenario, capsys):
+    from .conftest import MINIMAL
+
+    assert main(["run", str(write_scenario(MINIMAL)), "--out", str(tmp_path / "run"), "--quiet", "--no-plot"]) == 0
+    gt = json.loads((tmp_path / "run" / "summary.json").read_text())["ground_truth"]
+    assert gt["samples"] == 201 and gt["simulated_s"] == 20.0 and abs(gt["sampled_s"] - 20.1) < 1e-12
+    assert abs(sum(o["time_s"] for o in gt["variance_state_occupancy"]) - gt["sampled_s"]) < 1e-12

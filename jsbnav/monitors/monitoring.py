@@ -170,6 +170,21 @@ class LinkStats:
     alarms: list[float] = field(default_factory=list)
     gaps: int = 0  # consecutive pairs further apart than one sample period
     missing: int = 0  # samples in those gaps, stepped through (at most MAX_SKIPPED_SAMPLES a gap)
+    gnss_messages: int = 0  # GPS_RAW_INT, HIL_GPS, GPS_INPUT with a speed
+    reference_messages: int = 0  # NAMED_VALUE_FLOAT ref_speed from component 26
+    garbage_bytes: int = 0  # bytes on the link that were not MAVLink
+
+    def why_nothing(self, url: str) -> str:
+        """Why no sample was monitored, for the closing line."""
+        if not self.messages:
+            what = f"{self.garbage_bytes} bytes that are not MAVLink" if self.garbage_bytes else "nothing"
+            return f"{what} arrived on {url} (is the run streaming to it?)"
+        if not self.gnss_messages:
+            return f"{self.messages} MAVLink message(s) but no GNSS speed (GPS_RAW_INT, HIL_GPS or GPS_INPUT)"
+        if not self.reference_messages:
+            return (f"{self.gnss_messages} GNSS speed(s) but no NAMED_VALUE_FLOAT ref_speed from component 26: "
+                    "the scenario flown needs [sns.reference_speed]")
+        return "the GNSS and reference speeds never fell on the same sample (a different receiver rate?)"
     messages: int = 0
     clamped: int = 0  # pairs left out: the receiver reported 0 m/s, its clamp of a negative W_m
 
@@ -210,10 +225,13 @@ class LinkMonitor:
         if kind == "SYSTEM_TIME" and msg.time_unix_usec:
             self.epoch_us = msg.time_unix_usec - msg.time_boot_ms * 1000  # to the ms: time_boot_ms is rounded
         elif kind in ("GPS_RAW_INT", "HIL_GPS") and msg.vel != 65535:
+            self.stats.gnss_messages += 1
             self._gnss[self._sample((msg.time_usec - self.epoch_us) / 1e6)] = msg.vel / 100.0
         elif kind == "GPS_INPUT":
+            self.stats.gnss_messages += 1
             self._gnss[self._sample((msg.time_usec - self.epoch_us) / 1e6)] = math.hypot(msg.vn, msg.ve)
         elif kind == "NAMED_VALUE_FLOAT" and comp == REFERENCE_COMPONENT_ID and msg.name == REFERENCE_NAME:
+            self.stats.reference_messages += 1
             self._ref[self._sample(msg.time_boot_ms / 1e3)] = msg.value
         else:
             return []
@@ -279,7 +297,8 @@ def serve(url: str, spec: MonitorSpec, model: ResidualModel, *, start_unix_s: fl
                 continue
             last = now
             for peer, data in chunks:
-                messages, _garbage = reader.decode(peer, data)
+                messages, garbage = reader.decode(peer, data)
+                consumer.stats.garbage_bytes += garbage
                 for msg in messages:
                     for packet in consumer.handle(msg):
                         link.send(packet)

@@ -58,7 +58,9 @@ class RunStats:
         n = max(self.samples, 1)
         return {
             "samples": self.samples,
-            "simulated_s": (self.samples - 1) * self.sample_period_s if self.samples else 0.0,
+            "simulated_s": (self.samples - 1) * self.sample_period_s if self.samples else 0.0,  # first to last sample
+            # what the samples stand for, one receiver period each: what time_failed_s and the occupancies add up to
+            "sampled_s": self.samples * self.sample_period_s,
             "failures": self.failures,
             "time_failed_s": self.failed_samples * self.sample_period_s,
             "time_failed_scheduled_s": self.scheduled_failure_samples * self.sample_period_s,
