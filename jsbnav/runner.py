@@ -205,6 +205,11 @@ def outputs(
         if scenario.mavlink.outputs or scenario.hil is not None:  # live: this process sends, and logs what it sent and received
             if scenario.mavlink.outputs:
                 _warn_about_ardupilot(scenario, realtime, warn, lockstep=driver is not None)
+                if realtime is None and driver is None and scenario.hil is None:
+                    for url in scenario.mavlink.outputs:
+                        if url.startswith(("udpout:", "udpin:", "udp:")):
+                            warn(f"{url}: as fast as possible, a consumer that reads slower than the run loses datagrams "
+                                 "unnoticed (UDP has no flow control): use --realtime, or a TCP link")
             controls = _hil_controls(scenario, flight) if scenario.hil is not None else None
             streamer = Streamer(
                 scenario.mavlink, scenario.receiver, nominal_std_mps, flight.info.receiver_rate_hz,

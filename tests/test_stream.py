@@ -186,6 +186,8 @@ def test_no_listener_is_reported_once_and_the_run_completes(tmp_path, write_scen
     result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lines.append)
     assert result.summary["status"] == "completed"
     assert sorted(lines) == sorted([
+        f"udpout:127.0.0.1:{port}: as fast as possible, a consumer that reads slower than the run loses datagrams "
+        "unnoticed (UDP has no flow control): use --realtime, or a TCP link",  # said before the run, once
         f"tcp:127.0.0.1:{tcp_port}: cannot connect (ECONNREFUSED); retrying every 1 s",
         f"udpout:127.0.0.1:{port}: no listener (port unreachable); still sending",
     ])
@@ -219,8 +221,8 @@ def test_a_late_tcp_consumer_gets_the_rest_of_the_stream(tmp_path, write_scenari
 def test_bad_connection_strings_fail_clearly(tmp_path, write_scenario, urls, fragment):
     from jsbnav.errors import JsbnavError
 
-    scenario = load_scenario(write_scenario(MINIMAL)).with_mavlink(urls)
-    with pytest.raises(JsbnavError, match=fragment):
+    with pytest.raises(JsbnavError, match=fragment):  # refused with the scenario, before any run (issue 14)
+        scenario = load_scenario(write_scenario(MINIMAL)).with_mavlink(urls)
         run_scenario(scenario, tmp_path / "run", plot=False)
 
 
@@ -369,3 +371,29 @@ def test_a_monitor_reporting_over_the_link_is_scored_from_the_telemetry_log(tmp_
     # source, not a second alarm. The NAMED_VALUE_INT carries the onset's own time.
     assert r["alarms"] == 1 and r["failures"]["detected"] == 1 and r["false_alarms"] == 0
     assert r["failures"]["delay_max_s"] == 0.0
+
+
+def test_a_flooding_consumer_is_read_and_logged_within_budgets(tmp_path):
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from jsbnav.mavlink.stream import MavlinkConfig, Streamer
+    from jsbnav.sns.receiver import ReceiverConfig
+
+    port = free_port()
+    lines = []
+    streamer = Streamer(MavlinkConfig(outputs=(f"udpin:127.0.0.1:{port}",)), ReceiverConfig(), 0.1, 10.0, tmp_path / "t.tlog",
+                        lines.append)
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    packet = mavlink2.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3).pack(mav)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        for _ in range(40):  # 40 datagrams of 50 heartbeats: 42 KB waiting when the sample is polled
+            s.sendto(packet * 50, ("127.0.0.1", port))
+    time.sleep(0.2)
+    streamer.poll(0.0)
+    streamer.close()
+    stats = streamer.stats
+    logged = stats.received["HEARTBEAT"] - stats.received_not_logged
+    assert stats.received_not_logged > 0 and logged * len(packet) <= Streamer.LOG_BUDGET
+    assert (tmp_path / "t.tlog").stat().st_size <= Streamer.LOG_BUDGET + logged * 8 + 4096  # the log holds the budget, no more
+    assert sum("than jsbnav logs (16 KiB per sample)" in line for line in lines) == 1

@@ -115,6 +115,7 @@ class StreamStats:
     received: Counter = field(default_factory=Counter)
     garbage_bytes: int = 0  # bytes that did not parse, and frames of unknown messages (no CRC check possible)
     speed_clamped_samples: int = 0  # W_m < 0 sent as 0 (near standstill)
+    received_not_logged: int = 0  # valid messages past a link's LOG_BUDGET in one sample: counted, not logged
     events: list[dict[str, Any]] = field(default_factory=list)
     statustext: list[dict[str, Any]] = field(default_factory=list)  # the first STATUSTEXT_KEPT received
 
@@ -165,6 +166,7 @@ class Streamer:
         self.stats = StreamStats()
         self._report_line = report
         self._sim_t = 0.0
+        self._log_budget = self.LOG_BUDGET
         self.system_id, self.component_id = config.system_id, component
         self.links: list[Link] = []
         # The simulator link of PX4's HIL (jsbnav.autopilots.px4_hil): its own messages, not the profile's.
@@ -256,6 +258,7 @@ class Streamer:
                 self._send("NAMED_VALUE_FLOAT", packet, stamp)
 
     READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
+    LOG_BUDGET = 1 << 14  # bytes of received messages logged per link per sample: a flood cannot fill the disk
     STATUSTEXT_KEPT = 200  # received STATUSTEXT kept in the summary (an autopilot's pre-arm reasons)
 
     def send_hil(self, packets: list[tuple[str, bytes]], t_s: float) -> None:
@@ -285,6 +288,7 @@ class Streamer:
         stamp = self.encoder.unix_us(t_s)
         for index, link in enumerate(self._all_links()):
             budget = self.READ_BUDGET
+            self._log_budget = self.LOG_BUDGET
             while budget > 0:
                 chunks = link.receive_chunks()
                 if not chunks:
@@ -307,7 +311,14 @@ class Streamer:
                 self.stats.statustext.append({"time_s": self._sim_t, "system": msg.get_srcSystem(), "severity": msg.severity,
                                               "text": _text(msg.text)})
             if self.tlog is not None:
-                self.tlog.write(stamp, msg.get_msgbuf())
+                packet = msg.get_msgbuf()
+                if len(packet) <= self._log_budget:
+                    self._log_budget -= len(packet)
+                    self.tlog.write(stamp, packet)
+                else:
+                    self.stats.received_not_logged += 1
+                    link.problem("log_flood", f"a consumer sends more than jsbnav logs ({self.LOG_BUDGET // 1024} KiB per sample); "
+                                              "the rest is counted (mavlink.received_not_logged), not logged")
             if link is self.hil_link and self.on_hil_message is not None:
                 self.on_hil_message(msg)
 
@@ -322,6 +333,7 @@ class Streamer:
             "sent": dict(self.stats.sent),
             "received": dict(self.stats.received),
             "garbage_bytes": self.stats.garbage_bytes,
+            "received_not_logged": self.stats.received_not_logged,
             "clamped": dict(self.encoder.clamped),
             "speed_clamped_samples": self.stats.speed_clamped_samples,
             "rates_hz": self.rates_hz,
