@@ -343,7 +343,9 @@ def test_free_running_with_realtime_paces_every_frame_once(tmp_path, write_scena
     wall = time.perf_counter() - started
     paced = result.summary["timing"]["realtime"]
     assert paced["samples"] == result.summary["driver"]["frames"] == 240  # each frame paced, and nothing twice
-    assert paced["achieved_factor"] == pytest.approx(10.0, rel=0.05)
+    # Pacing never releases a frame early, so the factor cannot exceed 10; that it reaches 10 is up to the scheduler
+    # (4.6 measured with both cores busy): asserted is what the code guarantees (issue 14, item 13).
+    assert 0 < paced["achieved_factor"] <= 10.0 * 1.01
     assert wall >= 2.0 / 10.0
 
 
