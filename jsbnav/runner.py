@@ -43,7 +43,7 @@ from .sim.flight import BoundControls, FixPublisher, Flight
 from .sns.model import SNSErrorModel
 from .sns.receiver import Receiver
 
-__all__ = ["RunResult", "FrameDriver", "run_scenario", "outputs", "default_run_dir", "warn_stderr"]
+__all__ = ["RunResult", "FrameDriver", "run_scenario", "check_scenario", "check_run_folder", "outputs", "default_run_dir", "warn_stderr"]
 
 SAMPLES_FILE = "samples.csv"
 SUMMARY_FILE = "summary.json"
@@ -143,6 +143,41 @@ def warn_stderr(line: str) -> None:
 
 
 
+def check_run_folder(run_dir: Path) -> None:
+    """A JsbnavError unless ``run_dir`` is, or can be made, a folder this process may write in."""
+    import os
+
+    path = Path(run_dir).absolute()
+    try:
+        if path.exists() and not path.is_dir():
+            raise JsbnavError(f"{str(run_dir)!r}: cannot be the run folder: it is a file")
+        existing = next(p for p in (path, *path.parents) if p.exists())
+        if not existing.is_dir():
+            raise JsbnavError(f"{str(run_dir)!r}: cannot create the run folder: {str(existing)!r} is a file")
+        if not os.access(existing, os.W_OK | os.X_OK):
+            raise JsbnavError(f"{str(run_dir)!r}: cannot create the run folder: {str(existing)!r} is not writable")
+    except (OSError, ValueError) as exc:
+        raise JsbnavError(f"{str(run_dir)!r}: cannot be the run folder: {getattr(exc, 'strerror', None) or exc}") from None
+
+
+def check_scenario(scenario: Scenario, run_dir: Path | None = None) -> None:
+    """What a run would refuse that reading the file cannot tell (``jsbnav validate``): the run
+    folder (``run_dir``, else the scenario's own, from here), and what only JSBSim can say: the
+    script, its aircraft and initial conditions loaded, [flight.properties] set, a [hil] controls
+    mapping bound. JSBSim's files go to a scratch folder that is removed again."""
+    import tempfile
+
+    check_run_folder(run_dir if run_dir is not None else default_run_dir(scenario))
+    with tempfile.TemporaryDirectory(prefix="jsbnav-validate-") as scratch:
+        try:
+            with Flight(scenario.flight.script, scenario.flight.receiver_rate_hz, output_dir=Path(scratch),
+                        duration_s=scenario.flight.duration_s, properties=scenario.flight.properties) as flight:
+                if scenario.hil is not None:
+                    _hil_controls(scenario, flight)
+        except JsbnavError as exc:
+            raise JsbnavError(f"{scenario.path}: {exc}") from None
+
+
 def _receiver_nominal(receiver) -> tuple[int, int] | None:
     """(fix type, satellites) of a receiver with events, whose state the table records; None otherwise."""
     return (receiver.fix_type, receiver.satellites) if receiver.has_events else None
@@ -179,6 +214,11 @@ def outputs(
         if scenario.mavlink.outputs or scenario.hil is not None or (not rebuildable and scenario.mavlink.tlog):
             if scenario.mavlink.outputs:
                 _warn_about_ardupilot(scenario, realtime, warn, lockstep=driver is not None)
+                if realtime is None and driver is None and scenario.hil is None:
+                    for url in scenario.mavlink.outputs:
+                        if url.startswith(("udpout:", "udpin:", "udp:")):
+                            warn(f"{url}: as fast as possible, a consumer that reads slower than the run loses datagrams "
+                                 "unnoticed (UDP has no flow control): use --realtime, or a TCP link")
             controls = _hil_controls(scenario, flight) if scenario.hil is not None else None
             streamer = Streamer(
                 scenario.mavlink, scenario.receiver, nominal_std_mps, flight.info.receiver_rate_hz,
@@ -225,6 +265,35 @@ def outputs(
     return pipeline, driver, counts, pacing
 
 
+OWNED_GLOBS = (SAMPLES_FILE, SUMMARY_FILE, PLOT_FILE, TLOG_FILE, "alarms-*.csv")
+"""What a run folder holds of a run (and of ``jsbnav monitor`` on it): cleared before a run reuses
+the folder, with JSBSIM_DIR, so that nothing of an earlier run sits beside the new one. Nothing
+else in the folder is touched."""
+
+
+def _clear_owned(run_dir: Path) -> None:
+    import shutil
+
+    for pattern in OWNED_GLOBS:
+        for path in run_dir.glob(pattern):
+            if path.is_file() or path.is_symlink():
+                path.unlink()
+    if (run_dir / JSBSIM_DIR).is_dir() and not (run_dir / JSBSIM_DIR).is_symlink():
+        shutil.rmtree(run_dir / JSBSIM_DIR)
+
+
+def _write_setup_failure(run_dir: Path, scenario: Scenario, exc: Exception, flight: Flight | None = None) -> None:
+    """The summary of a run that failed before its first sample: what failed, and what was asked for."""
+    if flight is not None:
+        (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
+        (run_dir / JSBSIM_DIR / "jsbsim.log").write_text(flight.log.text(), encoding="utf-8")
+    write_json(run_dir / SUMMARY_FILE, {
+        "status": "failed", "error": str(exc), "seed": scenario.seed, "scenario": scenario.resolved(),
+        "flight": None, "ground_truth": None, "files": {"samples": None, "jsbsim_log": f"{JSBSIM_DIR}/jsbsim.log" if flight else None},
+        "versions": package_versions(), "command": sys.argv,
+    })
+
+
 def run_scenario(
     scenario: Scenario,
     run_dir: Path | None = None,
@@ -254,21 +323,27 @@ def run_scenario(
         raise JsbnavError("one outside controller per run: the scenario's [hil] and another lockstep driver were both given")
     warn = warn or warn_stderr
     run_dir = Path(run_dir) if run_dir is not None else default_run_dir(scenario)
+    check_run_folder(run_dir)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
+        _clear_owned(run_dir)
     except (OSError, ValueError) as exc:
         raise JsbnavError(f"{str(run_dir)!r}: cannot create the run folder: {getattr(exc, 'strerror', None) or exc}") from None
     plot = scenario.output.plot if plot is None else plot
     params = scenario.ground_speed
     started = time.perf_counter()
-    flight = Flight(
-        scenario.flight.script,
-        scenario.flight.receiver_rate_hz,
-        output_dir=run_dir / JSBSIM_DIR,
-        duration_s=scenario.flight.duration_s,
-        jsbsim_output=scenario.flight.jsbsim_output,
-        properties=scenario.flight.properties,
-    )
+    try:
+        flight = Flight(
+            scenario.flight.script,
+            scenario.flight.receiver_rate_hz,
+            output_dir=run_dir / JSBSIM_DIR,
+            duration_s=scenario.flight.duration_s,
+            jsbsim_output=scenario.flight.jsbsim_output,
+            properties=scenario.flight.properties,
+        )
+    except JsbnavError as exc:
+        _write_setup_failure(run_dir, scenario, exc)
+        raise
     with flight, _StopRequests() as stop:  # from here on, JSBSim's logger and scratch folder are given back whatever happens
         # One model per channel, each with its own random streams (the channel name is in their seed).
         steps = tuple((name, SNSErrorModel(p, scenario.seed, channel=name).step) for name, p in scenario.sns.items())
@@ -276,8 +351,12 @@ def run_scenario(
         steps2 = () if second is None else tuple(
             (name, SNSErrorModel(p, scenario.seed, channel=f"{SECOND_RECEIVER}.{name}").step) for name, p in second.sns.items())
         stop_reason = lambda: stop.reason  # noqa: E731
-        pipeline, driver, counts, pacing = outputs(scenario, flight, run_dir, stop_reason=stop_reason, warn=warn,
-                                                   realtime=realtime, driver=driver, progress=progress, on_sample=on_sample)
+        try:
+            pipeline, driver, counts, pacing = outputs(scenario, flight, run_dir, stop_reason=stop_reason, warn=warn,
+                                                       realtime=realtime, driver=driver, progress=progress, on_sample=on_sample)
+        except JsbnavError as exc:  # a link that cannot be opened, a controls file that does not fit
+            _write_setup_failure(run_dir, scenario, exc, flight)
+            raise
         status, error_text, failure = "completed", None, None
         try:
             frame, steps_per_frame = driver.start(flight, stop_reason) if driver is not None else (None, 1)
@@ -329,7 +408,9 @@ def run_scenario(
             "aircraft": flight.info.aircraft,
             "aircraft_dir": str(flight.info.aircraft_dir),
             "fdm_rate_hz": flight.info.fdm_rate_hz,
-            "receiver_rate_hz": flight.info.receiver_rate_hz,
+            "receiver_rate_hz": flight.info.receiver_rate_hz,  # as flown: whole FDM steps a period
+            "receiver_rate_hz_requested": scenario.flight.requested_rate_hz,  # the scenario's (None: the default)
+            "receiver_period_s": flight.info.receiver_period_s,  # the dt of the error model, f = exp(-dt / tau) (8)
             "fdm_steps_per_sample": flight.info.steps_per_sample,
             "samples_expected": flight.expected_samples,
         },

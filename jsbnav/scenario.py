@@ -31,6 +31,7 @@ from .tomltable import Table, load_toml
 __all__ = ["Scenario", "SecondReceiver", "SECOND_RECEIVER", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]
 
 DEFAULT_RECEIVER_RATE_HZ = 10.0
+MAX_DESCRIPTION = 10_000  # characters
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,7 @@ class FlightConfig:
     duration_s: float | None
     jsbsim_output: bool = False
     properties: tuple[tuple[str, float], ...] = ()  # JSBSim properties set after the initial conditions
+    requested_rate_hz: float | None = None  # the file's receiver_rate_hz (None: the default); receiver_rate_hz is as flown
 
 
 @dataclass(frozen=True)
@@ -136,6 +138,7 @@ class Scenario:
                 "script": str(self.flight.script),
                 "script_as_written": self.flight.script_as_written,
                 "receiver_rate_hz": self.flight.receiver_rate_hz,
+                "receiver_rate_hz_requested": self.flight.requested_rate_hz,
                 "duration_s": self.flight.duration_s,
                 "jsbsim_output": self.flight.jsbsim_output,
                 "properties": dict(self.flight.properties),
@@ -208,15 +211,20 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     top = Table(data, "", label)
     meta = top.table("scenario") or Table({}, "scenario", label)
     name = meta.string("name", default=path.stem)
-    if not name or "/" in name or "\\" in name or name in (".", ".."):
-        raise meta.error(f"{meta.name('name')} must be a plain name (it names the run folder), got {name!r}")
+    if (not name or "/" in name or "\\" in name or name in (".", "..") or len(name) > 100
+            or not name.isprintable() or name != name.strip()):
+        raise meta.error(f"{meta.name('name')} must be a plain name of at most 100 printable characters, no / or \\ "
+                         f"(it names the run folder), got {name[:120]!r}")
     description = meta.string("description", default="")
+    if len(description) > MAX_DESCRIPTION:
+        raise meta.error(f"{meta.name('description')} must be at most {MAX_DESCRIPTION} characters (it is copied into every "
+                         f"summary.json), got {len(description)}")
     seed = meta.integer("seed", default=0, minimum=0)
     meta.done()
 
     flight_t = top.table("flight", required=True)
     script_text = flight_t.string("script", required=True)
-    rate = flight_t.number("receiver_rate_hz", default=DEFAULT_RECEIVER_RATE_HZ, positive=True, maximum=10000.0)
+    requested_rate = flight_t.number("receiver_rate_hz", positive=True, maximum=10000.0)
     duration = flight_t.number("duration_s", positive=True)
     jsbsim_output = flight_t.boolean("jsbsim_output", False)
     properties_t = flight_t.table("properties")
@@ -233,10 +241,18 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         script = resolve_script(script_text, base_dir=path.resolve().parent)
         info = read_script(script)
         find_aircraft(info.aircraft, script)
-        info.steps_per_sample(rate)
+        # The rate flown: a whole number of FDM steps a period (the default: the nearest to 10 Hz).
+        rate = info.nearest_flown_rate_hz(DEFAULT_RECEIVER_RATE_HZ) if requested_rate is None else info.flown_rate_hz(requested_rate)
     except FlightError as exc:
         raise ScenarioError(f"{label}: flight.script: {exc}") from None
-    flight = FlightConfig(script, script_text, rate, duration, jsbsim_output, properties)
+    if duration is not None and duration > info.end_s:
+        raise flight_t.error(f"{flight_t.name('duration_s')} = {duration:g} s is past the end of {script.name} ({info.end_s:g} s): "
+                             "leave it out to fly the whole script")
+    flown_s = info.end_s if duration is None else duration
+    if 1.0 / rate > flown_s:
+        raise flight_t.error(f"{flight_t.name('receiver_rate_hz')} = {rate:g} Hz: a receiver period of {1.0 / rate:g} s is longer "
+                             f"than the flight ({flown_s:g} s), which would give a single sample")
+    flight = FlightConfig(script, script_text, rate, duration, jsbsim_output, properties, requested_rate)
 
     sns = _channels(top.table("sns", required=True), rate, label)
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import csv
 import json
+import math
+from pathlib import Path
 
 import pytest
 
@@ -91,6 +93,10 @@ def test_jsbnav_campaign_writes_the_table_the_aggregate_and_a_roc_per_monitor(sc
     assert "sns.ground_speed.tau_s=10: 3 flight(s)" in text and "at <= 5 FA/h" in text
     rows = list(csv.DictReader((out / "campaign.csv").open()))
     assert len(rows) == 2 * 3 * 3 and {r["monitor"] for r in rows} == {"chi2", "cusum", "imm"}
+    for row in rows:  # numbers a spreadsheet reads: never numpy's repr, np.float64(0.1666...)
+        for column, cell in row.items():
+            if column not in ("point", "monitor", "status") and cell != "":
+                assert math.isfinite(float(cell)), (column, cell)
     summary = json.loads((out / "aggregate.json").read_text())
     assert summary["points"][0]["monitors"]["imm"]["threshold"] == pytest.approx(2.1972245773362196)  # ln(0.9 / 0.1)
     for kind in ("chi2", "cusum", "imm"):
@@ -127,3 +133,34 @@ def test_a_campaign_needs_a_reference_speed_and_a_failure_model_for_imm(tmp_path
     assert main(["campaign", str(no_fail), "--runs", "1", "--model-only", "--monitors", "imm"]) == 1
     assert "never fails (P(0 -> 1) = 0), and the model-matched detector needs a failure model: give the detector one (--mtbf" in capsys.readouterr().err
     assert main(["campaign", str(no_fail), "--runs", "0"]) == 2
+
+
+def test_sigterm_stops_a_big_campaign_at_once(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from .conftest import REPO, SCENARIOS
+
+    proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "campaign", str(SCENARIOS / "monitor_comparison.toml"), "--runs", "1000000",
+                             "--model-only", "--workers", "2", "--out", str(tmp_path / "out"), "--quiet"],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+        deadline = time.monotonic() + 120
+        # Its workers at work (the forkserver and a worker under it): the campaign is under way.
+        while time.monotonic() < deadline and proc.poll() is None:
+            kids = children.read_text().split()
+            if kids and any(Path(f"/proc/{k}/task/{k}/children").read_text().split() for k in kids if Path(f"/proc/{k}").exists()):
+                break
+            time.sleep(0.2)
+        time.sleep(2.0)
+        assert proc.poll() is None
+        os.kill(proc.pid, signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)  # a block of 64 flights takes longer: the workers were stopped
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert err == "jsbnav: interrupted\n", err

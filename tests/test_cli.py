@@ -33,6 +33,16 @@ def test_validate_and_list(capsys):
     assert "cruise_mean_jump.toml" in out and "c172x" in out and "c172x_gnss" in out and "INVALID" not in out
 
 
+def test_validate_reports_every_file_good_or_bad(write_scenario, capsys):
+    good = write_scenario(MINIMAL, "good.toml")
+    bad = write_scenario(MINIMAL.replace("tau_s = 20.0", "tau_s = 0"), "bad.toml")
+    worse = write_scenario("[flight", "worse.toml")
+    assert main(["validate", str(bad), str(good), str(worse), str(good)]) == 1
+    out, err = capsys.readouterr()
+    assert out.count("ok: ") == 2 and "bad.toml: sns.ground_speed.tau_s must be > 0" in err and "worse.toml" in err
+    assert err.splitlines()[-1] == "jsbnav: 2 of 4 scenario files are invalid" and "Traceback" not in err
+
+
 @pytest.mark.parametrize(
     "argv, fragment",
     [
@@ -99,6 +109,7 @@ BAD_SCRIPTS = {
     "zero dt": ('<run start="0.0" end="20" dt="0">', "<run dt=...> must be > 0 s"),
     "negative dt": ('<run start="0.0" end="20" dt="-0.01">', "<run dt=...> must be > 0 s"),
     "late start": ('<run start="5.0" end="20" dt="0.00833333333333333333">', "<run start=...> must be 0"),
+    "runaway dt": ('<run start="0.0" end="20" dt="1e-9">', "<run dt=...> must be >= 1e-05 s (an FDM rate of at most 100000 Hz)"),
 }
 
 
@@ -183,3 +194,75 @@ def test_an_installed_copy_carries_and_finds_its_bundled_scenarios(tmp_path):
         capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(target)), cwd=tmp_path, timeout=60,
     )
     assert probe.stdout.strip() == str(target / "jsbnav" / "scenarios"), probe.stderr
+
+
+def test_validate_refuses_what_run_would_refuse(tmp_path, write_scenario, capsys):
+    (tmp_path / "a_file").write_text("x")
+    broken_ic = tmp_path / "broken_ic.xml"
+    broken_ic.write_text((SCENARIOS / "scripts" / "c172x_cruise_box.xml").read_text().replace('initialize="reset01"', 'initialize="no_such_ic"'))
+    (tmp_path / "controls.toml").write_text("[[hil_actuator\n")
+    cases = {
+        "output dir a file": (MINIMAL + f'[output]\ndir = "{tmp_path / "a_file"}"\n', "it is a file"),
+        "output dir under a file": (MINIMAL + f'[output]\ndir = "{tmp_path / "a_file" / "run"}"\n', "a_file' is a file"),
+        "udpout without host": (MINIMAL + '[mavlink]\noutputs = ["udpout::14550"]\n', "udpout needs the HOST"),
+        "port 0": (MINIMAL + '[mavlink]\noutputs = ["tcp:127.0.0.1:0"]\n', "expected HOST:PORT"),
+        "bogus scheme": (MINIMAL + '[mavlink]\noutputs = ["http://127.0.0.1:80"]\n', "not a connection string"),
+        "unknown property": (MINIMAL.replace("duration_s = 20.0", 'duration_s = 20.0\n[flight.properties]\n"fcs/no-such" = 1.0'),
+                             "has no JSBSim property 'fcs/no-such'"),
+        "broken initialize": (MINIMAL.replace(str(SCENARIOS / "scripts" / "c172x_cruise_box.xml"), str(broken_ic)), "JSBSim could not load it"),
+        "controls not TOML": ((SCENARIOS / "hil_px4_cruise.toml").read_text().replace('"scripts/', f'"{SCENARIOS}/scripts/')
+                              .replace("[hil]\n", f'[hil]\ncontrols = "{tmp_path / "controls.toml"}"\n'), "controls.toml"),
+    }
+    for name, (text, fragment) in cases.items():
+        path = write_scenario(text, f"{name.replace(' ', '_')}.toml")
+        assert main(["validate", str(path)]) == 1, name
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and fragment in err and "Traceback" not in err, (name, err)
+
+
+def test_a_bundled_scenario_is_found_by_the_name_jsbnav_list_shows(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # outside scenarios/
+    assert main(["validate", "cruise_mean_jump.toml", "monitor_comparison"]) == 0, capsys.readouterr().err
+    assert capsys.readouterr().out.count(f"ok: {SCENARIOS}") == 2
+    (tmp_path / "cruise_mean_jump.toml").write_text("[flight\n")  # a file of that name here is the one meant
+    assert main(["validate", "cruise_mean_jump.toml"]) == 1
+    assert main(["validate", "no_such_scenario"]) == 1 and "no_such_scenario: scenario file not found" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["monitor", "--mavlink", "udpin:127.0.0.1:1", "--monitor", "imm", "--idle-s", "-1"], "--idle-s: must be a number > 0"),
+    (["monitor", "--mavlink", "udpin:127.0.0.1:1", "--monitor", "imm", "--idle-s", "nan"], "--idle-s: must be a number > 0"),
+])
+def test_a_monitor_that_would_never_stop_is_a_usage_error(argv, fragment, capsys):
+    assert main(argv) == 2 and fragment in capsys.readouterr().err
+
+
+def test_what_is_physically_meaningless_is_refused_with_its_bound(write_scenario, capsys):
+    cases = {
+        "duration past the script": (MINIMAL.replace("duration_s = 20.0", "duration_s = 1e9"), "flight.duration_s = 1e+09 s is past the end of c172x_cruise_box.xml (3600 s)"),
+        "one sample": (MINIMAL.replace("duration_s = 20.0", "duration_s = 20.0\nreceiver_rate_hz = 0.01"),
+                       "a receiver period of 100 s is longer than the flight (20 s)"),
+    }
+    for name, (text, fragment) in cases.items():
+        assert main(["validate", str(write_scenario(text, f"{name.replace(' ', '_')}.toml"))]) == 1, name
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and fragment in err, (name, err)
+    assert main(["campaign", str(write_scenario(MINIMAL)), "--runs", "1000000000", "--model-only"]) == 1
+    assert "--runs must be an integer in 1..1000000" in capsys.readouterr().err
+
+
+def test_nonsense_that_was_accepted_without_a_word_is_refused(write_scenario, capsys):
+    cases = {
+        "newline in name": ('[scenario]\nname = "a\\nb"\n' + MINIMAL, "scenario.name must be a plain name"),
+        "huge description": (f'[scenario]\ndescription = "{"x" * 10_001}"\n' + MINIMAL, "scenario.description must be at most 10000 characters"),
+        "jump 1e308": (MINIMAL + "[[sns.ground_speed.scheduled_failure]]\nstart_s = 1.0\nend_s = 2.0\njump_mps = 1e308\n",
+                       "sns.ground_speed.scheduled_failure.jump_mps must be within +-10000"),
+        "initial error 1e300": (MINIMAL.replace("tau_s = 20.0", "tau_s = 20.0\ninitial_error_mps = 1e300"),
+                                "sns.ground_speed.initial_error_mps must be within +-10000"),
+        "jump std 1e308": (MINIMAL + "[sns.ground_speed.failure]\nmean_time_between_failures_s = 60.0\nmean_time_to_recover_s = 5.0\n"
+                           "jump_std_mps = 1e308\n", "sns.ground_speed.failure.jump_std_mps must be <= 10000"),
+    }
+    for name, (text, fragment) in cases.items():
+        assert main(["validate", str(write_scenario(text, f"{name.replace(' ', '_')}.toml"))]) == 1, name
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and fragment in err, (name, err)

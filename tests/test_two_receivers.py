@@ -144,5 +144,5 @@ def test_the_live_monitor_reads_gps1_only_and_no_lost_fix(runs):
         consumer = LinkMonitor(None, 0.1, 1767225600.0)
         for m in _messages(runs[profile]):
             consumer.handle(m)
-        speeds = [consumer._gnss[round(t * 1000)] for t in c["time_s"]]  # GPS 1's, never GPS 2's
+        speeds = [consumer._gnss[k] for k in range(len(c["time_s"]))]  # GPS 1's, never GPS 2's
         assert speeds == pytest.approx([max(v, 0.0) for v in c["measured_ground_speed_mps"]], abs=0.006), profile

@@ -28,7 +28,7 @@ from ..samples import RECEIVER_NO_FIX, ErrorSample, Fix, Sample, TruthSample
 from ..sns.channels import REFERENCE_SPEED
 from ..sns.receiver import ReceiverConfig, make_fix
 from .encode import Encoder
-from .link import Link, open_link
+from .link import Link, LinkError, check_url, open_link
 from .tlog import TlogWriter
 
 __all__ = ["PROFILES", "MESSAGES", "MavlinkConfig", "MessageReader", "Streamer", "parse_utc"]
@@ -82,6 +82,11 @@ class MavlinkConfig:
         if self.component_id is not None and not 1 <= self.component_id <= 255:
             raise ConfigError("component_id", f"must be in 1..255, got {self.component_id!r}")
         parse_utc(self.start_time_utc)
+        for url in self.outputs:  # what the run would refuse, refused when the scenario is read
+            try:
+                check_url(url)
+            except LinkError as exc:
+                raise ConfigError("outputs", f"has {exc}") from None
         for name, rate in self.rates_hz:
             if name not in MESSAGES:
                 raise ConfigError(f"rates_hz.{name}", f"is not a message jsbnav sends (one of {', '.join(MESSAGES)})")
@@ -97,9 +102,10 @@ class MavlinkConfig:
         # The profile's rates, capped at the receiver rate (a 0.5 Hz receiver beats at 0.5 Hz) ...
         rates = {name: receiver_rate_hz if rate is None else min(rate, receiver_rate_hz) for name, rate in PROFILES[self.profile].items()}
         for name, rate in self.rates_hz:  # ... and the overrides, which must fit
-            if rate > receiver_rate_hz * (1 + 1e-9):
+            # 1e-4: the receiver rate flown may be a hair below the one asked for (whole FDM steps, jsbnav.sim.flight)
+            if rate > receiver_rate_hz * (1 + 1e-4):
                 raise ConfigError(f"rates_hz.{name}", f"cannot exceed the receiver rate {receiver_rate_hz:g} Hz (there is no newer fix to send), got {rate:g} Hz")
-            rates[name] = rate
+            rates[name] = min(rate, receiver_rate_hz)
         return {name: float(rate) for name, rate in rates.items() if rate > 0}
 
 
@@ -109,6 +115,7 @@ class StreamStats:
     received: Counter = field(default_factory=Counter)
     garbage_bytes: int = 0  # bytes that did not parse, and frames of unknown messages (no CRC check possible)
     speed_clamped_samples: int = 0  # W_m < 0 sent as 0 (near standstill)
+    received_not_logged: int = 0  # valid messages past a link's LOG_BUDGET in one sample: counted, not logged
     events: list[dict[str, Any]] = field(default_factory=list)
     statustext: list[dict[str, Any]] = field(default_factory=list)  # the first STATUSTEXT_KEPT received
 
@@ -162,6 +169,7 @@ class Streamer:
         self.stats = StreamStats()
         self._report_line = report
         self._sim_t = 0.0
+        self._log_budget = self.LOG_BUDGET
         self.system_id, self.component_id = config.system_id, component
         self.links: list[Link] = []
         # The simulator link of PX4's HIL (jsbnav.autopilots.px4_hil): its own messages, not the profile's.
@@ -273,6 +281,7 @@ class Streamer:
                     self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix2.state, second=True), stamp)
 
     READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
+    LOG_BUDGET = 1 << 14  # bytes of received messages logged per link per sample: a flood cannot fill the disk
     STATUSTEXT_KEPT = 200  # received STATUSTEXT kept in the summary (an autopilot's pre-arm reasons)
 
     def send_hil(self, packets: list[tuple[str, bytes]], t_s: float) -> None:
@@ -302,6 +311,7 @@ class Streamer:
         stamp = self.encoder.unix_us(t_s)
         for index, link in enumerate(self._all_links()):
             budget = self.READ_BUDGET
+            self._log_budget = self.LOG_BUDGET
             while budget > 0:
                 chunks = link.receive_chunks()
                 if not chunks:
@@ -324,7 +334,14 @@ class Streamer:
                 self.stats.statustext.append({"time_s": self._sim_t, "system": msg.get_srcSystem(), "severity": msg.severity,
                                               "text": _text(msg.text)})
             if self.tlog is not None:
-                self.tlog.write(stamp, msg.get_msgbuf())
+                packet = msg.get_msgbuf()
+                if len(packet) <= self._log_budget:
+                    self._log_budget -= len(packet)
+                    self.tlog.write(stamp, packet)
+                else:
+                    self.stats.received_not_logged += 1
+                    link.problem("log_flood", f"a consumer sends more than jsbnav logs ({self.LOG_BUDGET // 1024} KiB per sample); "
+                                              "the rest is counted (mavlink.received_not_logged), not logged")
             if link is self.hil_link and self.on_hil_message is not None:
                 self.on_hil_message(msg)
 
@@ -339,6 +356,7 @@ class Streamer:
             "sent": dict(self.stats.sent),
             "received": dict(self.stats.received),
             "garbage_bytes": self.stats.garbage_bytes,
+            "received_not_logged": self.stats.received_not_logged,
             "clamped": dict(self.encoder.clamped),
             "speed_clamped_samples": self.stats.speed_clamped_samples,
             "rates_hz": self.rates_hz,

@@ -10,7 +10,10 @@ Online (``jsbnav monitor --mavlink URL --scenario FILE``): a MAVLink consumer. I
   by ``time_usec`` against the epoch that SYSTEM_TIME gives (time_unix_usec - time_boot_ms), and
 - the reference speed from NAMED_VALUE_FLOAT ``ref_speed`` of component 26, timed by ``time_boot_ms``,
 
-pairs them by sample time, runs the monitor on each pair in time order, and reports every alarm
+pairs them by sample (k = round(t / period): both times are rounded to the microsecond or the
+millisecond on the link, and at 7.5 Hz or 30 Hz their milliseconds disagree), runs the monitor on
+each pair in sample order, stepping its filters through any sample that never came (lost on the
+link, or half of it lost: :meth:`~jsbnav.monitors.detectors._Online.skip`), and reports every alarm
 back on the same link as jsbnav.monitors.score reads it: NAMED_VALUE_INT ``sns_alarm`` = 1 with
 ``time_boot_ms`` the alarm's sample time, followed by a STATUSTEXT ``JSBNAV ALARM ...`` for people,
 from system 1, component 191 (MAV_COMP_ID_ONBOARD_COMPUTER). The ground truth (component 25) is
@@ -76,7 +79,33 @@ def load_run(folder: Path) -> RunFolder:
         raise JsbnavError(f"{samples}: not a jsbnav samples table ({type(exc).__name__}: {exc})") from None
     if not columns.get("time_s"):
         raise JsbnavError(f"{samples}: has no samples")
+    _check_columns(samples, columns)
     return RunFolder(folder, summary, columns, period, start)
+
+
+
+
+def _check_columns(path: Path, columns: dict[str, list[float]]) -> None:
+    """What a monitor or a score reads must be what a run writes: finite numbers, times
+    increasing, labels in range; else one line naming the column and the row (a NaN would make
+    a monitor silently blind)."""
+    for name, values in columns.items():
+        a = np.asarray(values, dtype=float)
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            raise JsbnavError(f"{path}: {name} must be finite, got {values[bad[0]]!r} on data row {bad[0] + 1}")
+        if name.endswith("failure_indicator") or name.endswith("_scheduled"):
+            bad = np.flatnonzero((a != 0) & (a != 1))
+            if bad.size:
+                raise JsbnavError(f"{path}: {name} must be 0 or 1, got {values[bad[0]]!r} on data row {bad[0] + 1}")
+        if name.endswith("variance_state"):
+            bad = np.flatnonzero((a < 0) | (a != np.round(a)))
+            if bad.size:
+                raise JsbnavError(f"{path}: {name} must be a state index >= 0, got {values[bad[0]]!r} on data row {bad[0] + 1}")
+    t = np.asarray(columns["time_s"], dtype=float)
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        raise JsbnavError(f"{path}: time_s must increase, got {t[bad[0] + 1]!r} after {t[bad[0]]!r} on data row {bad[0] + 2}")
 
 
 FAILURE_MODEL_HINT = "give the detector one (--mtbf, --mttr, --jump-std; in a suite mtbf_s, mttr_s, jump_std_mps)"
@@ -140,8 +169,33 @@ class LinkStats:
     pairs: int = 0
     alarms: list[float] = field(default_factory=list)
     gaps: int = 0  # consecutive pairs further apart than one sample period
+    missing: int = 0  # samples in those gaps, stepped through (at most MAX_SKIPPED_SAMPLES a gap)
+    gnss_messages: int = 0  # GPS_RAW_INT, HIL_GPS, GPS_INPUT with a speed
+    reference_messages: int = 0  # NAMED_VALUE_FLOAT ref_speed from component 26
+    garbage_bytes: int = 0  # bytes on the link that were not MAVLink
+
+    def why_nothing(self, url: str) -> str:
+        """Why no sample was monitored, for the closing line."""
+        if not self.messages:
+            what = f"{self.garbage_bytes} bytes that are not MAVLink" if self.garbage_bytes else "nothing"
+            return f"{what} arrived on {url} (is the run streaming to it?)"
+        if not self.gnss_messages:
+            return f"{self.messages} MAVLink message(s) but no GNSS speed (GPS_RAW_INT, HIL_GPS or GPS_INPUT)"
+        if not self.reference_messages:
+            return (f"{self.gnss_messages} GNSS speed(s) but no NAMED_VALUE_FLOAT ref_speed from component 26: "
+                    "the scenario flown needs [sns.reference_speed]")
+        return "the GNSS and reference speeds never fell on the same sample (a different receiver rate?)"
     messages: int = 0
     clamped: int = 0  # pairs left out: the receiver reported 0 m/s, its clamp of a negative W_m
+
+
+MAX_SKIPPED_SAMPLES = 100_000
+"""A gap longer than this is stepped through this many samples only: by then every filter has long
+forgotten the samples before the gap (its time constants are seconds), and a link that comes back
+after a day must not cost a day of predictions."""
+
+
+MAX_PENDING_HALVES = 1000  # samples waiting for their other half, per half
 
 
 class LinkMonitor:
@@ -150,11 +204,11 @@ class LinkMonitor:
     def __init__(self, monitor, sample_period_s: float, start_unix_s: float, system_id: int = 1,
                  component_id: int = MONITOR_COMPONENT_ID):
         self.monitor = monitor
-        self.period_ms = sample_period_s * 1e3
+        self.period_s = sample_period_s
         self.epoch_us = round(start_unix_s * 1e6)  # until SYSTEM_TIME says otherwise
-        self._gnss: dict[int, float] = {}
+        self._gnss: dict[int, float] = {}  # by sample index k
         self._ref: dict[int, float] = {}
-        self._last_ms: int | None = None
+        self._last_k: int | None = None
         self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.stats = LinkStats()
 
@@ -169,46 +223,60 @@ class LinkMonitor:
         if comp == TRUTH_COMPONENT_ID:
             return []  # the ground truth is for scoring, never for the monitor
         if kind == "SYSTEM_TIME" and msg.time_unix_usec:
-            self.epoch_us = msg.time_unix_usec - msg.time_boot_ms * 1000
+            self.epoch_us = msg.time_unix_usec - msg.time_boot_ms * 1000  # to the ms: time_boot_ms is rounded
         elif kind == "GPS_RAW_INT" or (kind == "HIL_GPS" and msg.id == 0):  # GPS 1: a second receiver's is HIL_GPS id 1
-            if msg.vel != 65535 and msg.fix_type >= 2:  # no fix, no speed
-                self._gnss[self._ms(msg.time_usec)] = msg.vel / 100.0
+            if msg.vel == 65535 or msg.fix_type < 2:  # no fix, no speed
+                return []
+            self.stats.gnss_messages += 1
+            self._gnss[self._sample((msg.time_usec - self.epoch_us) / 1e6)] = msg.vel / 100.0
         elif kind == "GPS_INPUT" and msg.gps_id == 0:
-            if msg.fix_type >= 2:
-                self._gnss[self._ms(msg.time_usec)] = math.hypot(msg.vn, msg.ve)
+            if msg.fix_type < 2:
+                return []
+            self.stats.gnss_messages += 1
+            self._gnss[self._sample((msg.time_usec - self.epoch_us) / 1e6)] = math.hypot(msg.vn, msg.ve)
         elif kind == "NAMED_VALUE_FLOAT" and comp == REFERENCE_COMPONENT_ID and msg.name == REFERENCE_NAME:
-            self._ref[msg.time_boot_ms] = msg.value
+            self.stats.reference_messages += 1
+            self._ref[self._sample(msg.time_boot_ms / 1e3)] = msg.value
         else:
             return []
         return self._run_pairs()
 
-    def _ms(self, time_usec: int) -> int:
-        return round((time_usec - self.epoch_us) / 1000.0)
+    def _sample(self, t_s: float) -> int:
+        """The sample a time on the link belongs to (its rounding, a ms at most, is far below half a period)."""
+        return round(t_s / self.period_s)
 
     def _run_pairs(self) -> list[bytes]:
         out = []
-        for t_ms in sorted(set(self._gnss) & set(self._ref)):
-            w_sns, w_ref = self._gnss.pop(t_ms), self._ref.pop(t_ms)
-            if self._last_ms is not None and t_ms <= self._last_ms:
+        for k in sorted(set(self._gnss) & set(self._ref)):
+            w_sns, w_ref = self._gnss.pop(k), self._ref.pop(k)
+            if self._last_k is not None and k <= self._last_k:
                 continue  # older than what the monitor has seen: it cannot go back
-            if self._last_ms is not None and t_ms - self._last_ms > 1.5 * self.period_ms:
+            missing = 0 if self._last_k is None else k - self._last_k - 1
+            if missing > 0:
                 self.stats.gaps += 1
-            self._last_ms = t_ms
+                for _ in range(min(missing, MAX_SKIPPED_SAMPLES)):
+                    self.monitor.skip()
+                self.stats.missing += missing
+            self._last_k = k
             if w_sns == 0.0:
                 # A receiver never reports a negative speed (jsbnav.sns.receiver): a 0 stands for any W_m <= 0,
-                # and feeding it would bias the residual near standstill. Such a sample is left out.
+                # and feeding it would bias the residual near standstill. Such a sample is stepped through, as a lost one.
                 self.stats.clamped += 1
+                self.monitor.skip()
                 continue
             self.stats.pairs += 1
-            if self.monitor.update(t_ms / 1e3, w_sns, w_ref):
-                self.stats.alarms.append(t_ms / 1e3)
-                out.append(self._pack(mavlink2.MAVLink_named_value_int_message(t_ms, ALARM_NAME.encode("ascii"), 1)))
-                text = f"{ALARM_TEXT} {self.monitor.kind} t={t_ms / 1e3:.1f}s stat={self.monitor.statistic:.3g}"
+            t_s = k * self.period_s
+            if self.monitor.update(t_s, w_sns, w_ref):
+                self.stats.alarms.append(t_s)
+                out.append(self._pack(mavlink2.MAVLink_named_value_int_message(round(t_s * 1e3), ALARM_NAME.encode("ascii"), 1)))
+                text = f"{ALARM_TEXT} {self.monitor.kind} t={t_s:.1f}s stat={self.monitor.statistic:.3g}"
                 out.append(self._pack(mavlink2.MAVLink_statustext_message(mavlink2.MAV_SEVERITY_WARNING, text[:50].encode("ascii"))))
-        if self._last_ms is not None:  # halves of pairs that can no longer complete
-            for pending in (self._gnss, self._ref):
-                for t_ms in [t for t in pending if t <= self._last_ms]:
-                    del pending[t_ms]
+        for pending in (self._gnss, self._ref):
+            if self._last_k is not None:  # halves of pairs that can no longer complete
+                for k in [k for k in pending if k <= self._last_k]:
+                    del pending[k]
+            while len(pending) > MAX_PENDING_HALVES:  # one half never comes (no reference on the link): bounded
+                del pending[min(pending)]
         return out
 
 
@@ -233,7 +301,8 @@ def serve(url: str, spec: MonitorSpec, model: ResidualModel, *, start_unix_s: fl
                 continue
             last = now
             for peer, data in chunks:
-                messages, _garbage = reader.decode(peer, data)
+                messages, garbage = reader.decode(peer, data)
+                consumer.stats.garbage_bytes += garbage
                 for msg in messages:
                     for packet in consumer.handle(msg):
                         link.send(packet)
