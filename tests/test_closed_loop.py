@@ -175,8 +175,8 @@ def test_control_mappings_are_linear_clipped_and_reversible(tmp_path):
 
 @pytest.mark.parametrize(("text", "message"), [
     ('[[hil_actuator]]\nindex = 16\nproperty = "fcs/x"', r"hil_actuator\[0\].index must be in 0..15, got 16"),
-    ('[[hil_actuator]]\nindex = 1\nproperty = "a"\n[[hil_actuator]]\nindex = 1\nproperty = "b"',
-     r"hil_actuator index 1 is mapped twice"),
+    ('[[hil_actuator]]\nindex = 1\nproperty = "a"\n[[hil_actuator]]\nindex = 3\nproperty = "a"',
+     r": a is mapped twice from hil_actuator \(index 3, and index 1 in hil_actuator\[0\]\)"),
     ('[[servo]]\nchannel = 1\nproperty = "a"\nmin = -1.0\nmax = 1.0\npwm_min = 1900\npwm_max = 1100',
      r"servo\[0\].pwm_max must be > pwm_min = 1900, got 1100"),
     ('[[servo]]\nchannel = 1\nproperty = "a"', r"are required for a servo"),
@@ -211,14 +211,38 @@ def test_the_shipped_mapping_yaws_right_on_a_right_yaw_input(tmp_path, source, y
         assert f.property("velocities/r-rad_sec") > 0.02
 
 
+@pytest.mark.parametrize(("index", "rate", "axis"), [(6, "velocities/p-rad_sec", "roll right"),
+                                                     (7, "velocities/q-rad_sec", "pitch up")])
+def test_the_shipped_mapping_turns_px4s_positive_torque_the_right_way(tmp_path, index, rate, axis):
+    """PX4's control allocation: a + servo value is a + torque (airframe 1030's right aileron is output
+    7 = index 6, its elevator index 7); c172x's elevator-cmd-norm +1 is nose DOWN."""
+    script = tmp_path / "s.xml"
+    script.write_text(CRUISE_SCRIPT.read_text().replace('aircraft="c172x"', 'aircraft="c172x_gnss"'))
+    with Flight(script, 10.0, output_dir=tmp_path, duration_s=8.0) as f:
+        bound = f.bind_controls(load_controls(f.controls_file()))
+        samples = f.samples()
+        for truth in samples:
+            if truth.time_s >= 6.0:
+                break
+            f.fdm["ap/heading_hold"] = 0
+            f.fdm["ap/altitude_hold"] = 0
+        bound.apply("hil_actuator", lambda i: 0.5 if i == index else None)
+        for _ in zip(range(5), samples):  # half a second
+            pass
+        assert f.property(rate) > 0.02, axis
+
+
 def test_the_shipped_mapping_binds_to_its_aircraft(tmp_path):
     script = tmp_path / "s.xml"
     script.write_text(CRUISE_SCRIPT.read_text().replace('aircraft="c172x"', 'aircraft="c172x_gnss"'))
     with Flight(script, 10.0, output_dir=tmp_path, duration_s=1.0) as f:
         mapping = load_controls(f.controls_file())
         bound = f.bind_controls(mapping)
-        assert bound.apply("hil_actuator", lambda i: [0.5, -0.25, 0.1, 0.8][i]) == 4
+        px4 = {2: 0.1, 4: 0.8, 5: -0.5, 6: 0.5, 7: 0.25}  # airframe 1030's outputs: rudder, throttle, ailerons, elevator
+        assert bound.apply("hil_actuator", lambda i: px4.get(i, 0.0)) == 5  # the rudder also steers
         assert f.property("fcs/aileron-cmd-norm") == 0.5
         assert f.property("fcs/throttle-cmd-norm") == 0.8
+        assert f.property("fcs/rudder-cmd-norm") == -0.1 and f.property("jsbnav/steer-cmd-norm") == 0.1
+        assert f.property("fcs/elevator-cmd-norm") == -0.25
         assert bound.apply("rc_override", lambda i: None) == 0  # "no change" leaves the properties
         assert f.property("fcs/elevator-cmd-norm") == -0.25

@@ -8,7 +8,10 @@ controller can send onto a JSBSim control property. Every entry is linear and cl
 The inputs, each an array of tables in the file:
 
 ``[[hil_actuator]]``
-    HIL_ACTUATOR_CONTROLS ``controls[index]`` (index 0-15; PX4 sends -1..1, throttle 0..1).
+    HIL_ACTUATOR_CONTROLS ``controls[index]`` (index 0-15). With control allocation (PX4 v1.14 on)
+    index i is PX4's output channel i + 1, whose function ``PWM_MAIN_FUNC<i+1>`` sets (SITL; HITL:
+    ``HIL_ACT_FUNC<i+1>``): motors 0..1, servos -1..1 with + the positive torque, and all 0 while
+    PX4 is disarmed (PX4's pwm_out_sim/PWMSim.cpp, simulator_mavlink actuator_controls_from_outputs).
 ``[[manual_control]]``
     MANUAL_CONTROL axes, index 0-3 = x (pitch), y (roll), z (thrust), r (yaw); -1000..1000
     (z 0..1000 by convention). An axis sent as INT16_MAX is "not used" and leaves the property.
@@ -114,12 +117,16 @@ def load_controls(path: Path) -> ControlMap:
     top.string("description", default="")
     inputs: list[ControlInput] = []
     for source in SOURCES:
-        seen: dict[int, str] = {}
+        # One input may drive several properties (PX4's rudder output also steers the nose wheel, as a
+        # C172's pedals do), but a property takes one input of a source: two would overwrite each other.
+        setters: dict[str, tuple[int, str]] = {}
         for t in top.tables(source):
             entry = _entry(t, source)
-            if entry.index in seen:
-                raise t.error(f"{source} {SOURCES[source][1]} {entry.index} is mapped twice (also in {seen[entry.index]})")
-            seen[entry.index] = t.key
+            if entry.property in setters:
+                index, key = setters[entry.property]
+                what = SOURCES[source][1]
+                raise t.error(f"{entry.property} is mapped twice from {source} ({what} {entry.index}, and {what} {index} in {key})")
+            setters[entry.property] = (entry.index, t.key)
             inputs.append(entry)
     top.done()
     return ControlMap(Path(path), tuple(inputs))

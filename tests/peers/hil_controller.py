@@ -4,7 +4,8 @@
 
 Connects to jsbnav's simulator link over TCP (retrying, as PX4 does), or with udp: sends a
 HEARTBEAT to a jsbnav listening on udpin so that it learns where to send, then answers every HIL_SENSOR with
-one HIL_ACTUATOR_CONTROLS stamped with the sensor's time (lockstep), and flies the aircraft:
+one HIL_ACTUATOR_CONTROLS stamped with the sensor's time, in PX4's layout (:func:`px4_outputs`),
+and flies the aircraft (it answers from the first frame on; PX4 answers only after its start-up):
 
 * heading hold: roll command from the heading error, ailerons from the roll error and roll rate;
 * altitude hold: pitch command from the error of the barometric altitude (HIL_SENSOR.pressure_alt)
@@ -47,6 +48,19 @@ def euler(q) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def px4_outputs(aileron: float, elevator: float, rudder: float, throttle: float) -> list[float]:
+    """HIL_ACTUATOR_CONTROLS.controls as PX4's airframe 1030 fills them with control allocation:
+    2 rudder, 4 throttle, 5 left aileron, 6 right aileron, 7 elevator, each + the positive torque
+    (roll right, pitch up, yaw right). Inputs in c172x's conventions: aileron +1 rolls right,
+    elevator +1 pushes the nose down, rudder +1 yaws right."""
+    controls = [0.0] * 16
+    controls[2] = rudder
+    controls[4] = throttle
+    controls[5], controls[6] = -aileron, aileron
+    controls[7] = -elevator
+    return controls
+
+
 class Autopilot:
     def __init__(self, heading_deg: float, altitude_m: float, speed_mps: float):
         self.heading = math.radians(heading_deg)
@@ -82,7 +96,7 @@ class Autopilot:
             e = self.speed - self.gps_speed
             self.throttle_i = clip(self.throttle_i + 0.005 * e * dt, -0.4, 0.3)
             throttle = clip(0.72 + self.throttle_i + 0.05 * e, 0.05, 1.0)
-        return [aileron, elevator, 0.0, throttle] + [0.0] * 12
+        return px4_outputs(aileron, elevator, 0.0, throttle)
 
 
 def connect(host: str, port: int, give_up_s: float = 60.0) -> socket.socket:
@@ -109,6 +123,8 @@ def main() -> int:
     ap.add_argument("--speed-mps", type=float, default=54.0)
     ap.add_argument("--settle-s", type=float, default=30.0)
     ap.add_argument("--connect-after", type=float, default=0.0, help="wall seconds to wait before connecting")
+    ap.add_argument("--start-up-s", type=float, default=0.0,
+                    help="like PX4: send nothing until its clock (HIL_SENSOR's time) has moved this far")
     ap.add_argument("--silent-at", type=float, help="simulated time at which to stop answering (stay connected)")
     ap.add_argument("--disconnect-at", type=float, help="simulated time at which to close the connection")
     ap.add_argument("--reconnect-after", type=float, help="wall seconds after a disconnect to connect again")
@@ -154,7 +170,7 @@ def main() -> int:
                 if start_usec is None:
                     start_usec = msg.time_usec
                 sim_t = (msg.time_usec - start_usec) / 1e6
-                if a.silent_at is not None and sim_t >= a.silent_at:
+                if sim_t < a.start_up_s or (a.silent_at is not None and sim_t >= a.silent_at):
                     continue
                 controls = pilot.step(sim_t, att, rates, msg.pressure_alt)
                 if sim_t >= a.settle_s:
