@@ -189,6 +189,42 @@ def test_a_controller_that_connects_late_is_waited_for(tmp_path, write_scenario)
     assert report["gps_messages"] == 101  # it got the fix of t = 0 too, sent again when it connected
 
 
+def test_lockstep_starts_with_a_controller_that_answers_only_after_its_start_up(tmp_path, write_scenario):
+    """PX4 sends no HIL_ACTUATOR_CONTROLS until its clock has moved: frames go out at the wall clock's
+    pace until its first answer, then in lockstep."""
+    port = free_port(socket.SOCK_STREAM)
+    scenario = hil_scenario(write_scenario, port, 10.0)
+    proc = controller(port, tmp_path, "--start-up-s", "1.5")
+    started = time.monotonic()
+    result = run_scenario(scenario, tmp_path / "run", plot=False)
+    wall = time.monotonic() - started
+    report = finish(proc, tmp_path)
+    hil = result.summary["driver"]
+    assert result.summary["status"] == "completed"
+    assert hil["frames"] == 1200
+    quiet_frames = round(1.5 * FDM_HZ)  # frames 0 .. t < 1.5 s, which it did not answer
+    assert report["answered"] == hil["received"]["HIL_ACTUATOR_CONTROLS"] == hil["frames"] - quiet_frames
+    assert hil["lockstep_started_at_s"] >= 1.5 - 1e-9 and hil["startup_frames"] >= quiet_frames
+    assert wall >= 1.5  # the start-up went at the wall clock's pace
+    assert "the controller answered; lockstep running" in [e["event"] for e in hil["events"]]
+    assert len(read_samples(result.samples_path)["time_s"]) == 101
+
+
+def test_a_controller_that_connects_but_never_answers_is_a_clear_error(tmp_path, write_scenario):
+    port = free_port(socket.SOCK_STREAM)
+    scenario = hil_scenario(write_scenario, port, 30.0)
+    scenario = dataclasses.replace(scenario, hil=dataclasses.replace(scenario.hil, connect_timeout_s=1.0))
+    proc = controller(port, tmp_path, "--start-up-s", "1000")
+    try:
+        with pytest.raises(FlightError, match=rf"HIL: the controller on tcpin:127.0.0.1:{port} connected but sent no "
+                                              r"HIL_ACTUATOR_CONTROLS in 1 s of free-running start-up"):
+            run_scenario(scenario, tmp_path / "run", plot=False)
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "failed"
+
+
 def test_a_controller_that_disconnects_and_comes_back_continues_the_flight(tmp_path, write_scenario):
     port = free_port(socket.SOCK_STREAM)
     scenario = hil_scenario(write_scenario, port, 20.0)

@@ -15,15 +15,24 @@ string :mod:`jsbnav.mavlink.link` opens) and speaks the simulator's side of PX4'
 It takes HIL_ACTUATOR_CONTROLS, MANUAL_CONTROL and RC_CHANNELS_OVERRIDE and sets JSBSim's control
 properties through the aircraft's mapping file (:mod:`jsbnav.sim.controls`).
 
-**Lockstep** (the default): after a frame's HIL_SENSOR the simulation waits for the controller's
-answer, the first HIL_ACTUATOR_CONTROLS stamped with that frame's time or later (or unstamped,
-``time_usec`` 0). Older answers still set the controls but do not release the frame, so a
-controller can never get a frame ahead. What happens when it does not answer:
+**Lockstep** (the default) starts the way PX4's own simulators start it, because PX4 sends no
+HIL_ACTUATOR_CONTROLS until its start-up has finished, and its start-up needs its clock (which
+follows HIL_SENSOR) to move: a simulator that waited for the answer to its first frame would wait
+forever (PX4's Gazebo bridge runs freely until the first actuator message, then locks; measured
+with PX4 v1.16 main, see ../shared/sitl/README.md):
 
-* **not connected yet**: jsbnav waits up to ``connect_timeout_s`` for the first answer, sending
-  the first frame again to every controller that connects; the flight starts when one answers.
-* **silent** for ``timeout_s``: the run ends as failed, with a one-line error naming the time;
-  every sample recorded up to then is kept, as with any failed run.
+* **not connected yet**: jsbnav waits up to ``connect_timeout_s`` for a controller, without
+  advancing the flight, and sends the first frame again to every controller that connects;
+* **start-up**: while connected and not yet answering, frames go out at the wall clock's pace
+  (real time, each frame's messages as in lockstep) and the flight advances; the first
+  HIL_ACTUATOR_CONTROLS ends the start-up, and the summary's ``lockstep_started_at_s`` says when.
+  No answer within ``connect_timeout_s`` of the connection is an error;
+* **locked**: after a frame's HIL_SENSOR the simulation waits for the controller's answer, the
+  first HIL_ACTUATOR_CONTROLS stamped with that frame's time or later (or unstamped, ``time_usec``
+  0). Older answers still set the controls but do not release the frame (``stale_answers``), so a
+  controller can never get a frame ahead;
+* **silent** for ``timeout_s`` once locked: the run ends as failed, with a one-line error naming
+  the time; every sample recorded up to then is kept, as with any failed run;
 * **disconnected**: jsbnav waits ``timeout_s`` for it (or another controller) to connect again,
   sends it the frame it is waiting on, and goes on where the flight stopped; otherwise as silent.
 
@@ -132,6 +141,12 @@ class HilSimulator:
         self._pending: list[tuple[str, bytes]] = []  # HIL_GPS waiting for the next frame's write
         self._answered = False
         self._ever_answered = False
+        self.lockstep_started_at_s: float | None = None  # simulated time of the first answer (lockstep)
+        self.startup_frames = 0  # frames released at the wall clock's pace before the first answer
+        self.earlier_frame_answers = 0  # free-running: answers to an earlier frame (normal there)
+        self._startup_wall0: float | None = None
+        self._connected_wall0: float | None = None
+        self._connected_sim0 = 0.0
         self._next_heartbeat_s = 0.0
         self._peers = 0
 
@@ -167,10 +182,12 @@ class HilSimulator:
         self._pending = []
         self._peers = self._peer_key()  # whoever is connected now has this frame
         self.frames += 1
-        if self.config.lockstep:
+        if not self.config.lockstep:
+            self.streamer.poll(t)
+        elif self._ever_answered:
             self._await_answer(t)
         else:
-            self.streamer.poll(t)
+            self._start_up(t)
 
     def consume(self, sample: Sample) -> None:
         """HIL_GPS with the receiver's fault-aware fix, at the receiver rate; it goes out with the
@@ -186,6 +203,47 @@ class HilSimulator:
             self.streamer.send_hil(self._pending, self._last_gps[0])
             self._pending = []
 
+    def _start_up(self, t: float) -> None:
+        """Before the controller's first answer: wait for a controller to connect (the flight does not
+        advance without one), then release frames at the wall clock's pace until it answers."""
+        now = self.clock()
+        if self._startup_wall0 is None:  # the very first frame
+            self._startup_wall0 = now
+        waiting_since = self._startup_wall0 if self._connected_wall0 is None else now  # or since it went away
+        while self.link.peers == 0 and not self._ever_answered:
+            if (reason := self.stop_reason()) is not None:
+                raise RunInterrupted(reason)
+            if self.clock() - waiting_since >= self.config.connect_timeout_s:
+                raise FlightError(self._timeout_message(t, self.config.connect_timeout_s))
+            self.streamer.wait_hil(_WAIT_SLICE_S)
+            self.streamer.poll(t)
+            self._resend_to_new_peers(t)
+        if self._ever_answered:
+            return
+        now = self.clock()
+        if self._connected_wall0 is not None and now - waiting_since > _WAIT_SLICE_S / 2:  # it came back: start-up again
+            self._connected_wall0, self._connected_sim0 = now, t
+        if self._connected_wall0 is None:
+            self._connected_wall0, self._connected_sim0 = now, t
+            self.wait_s.append(now - self._startup_wall0)  # frame 0 waited this long for its controller
+        elif now - self._connected_wall0 >= self.config.connect_timeout_s:
+            raise FlightError(self._startup_timeout_message(t))
+        self._resend_to_new_peers(t)
+        # Real time: this frame is released one frame period after the previous one.
+        due = self._connected_wall0 + (t - self._connected_sim0) + self.steps_per_frame / self.flight.info.fdm_rate_hz
+        while not self._ever_answered and (left := due - self.clock()) > 0:
+            if (reason := self.stop_reason()) is not None:
+                raise RunInterrupted(reason)
+            self.streamer.wait_hil(min(_WAIT_SLICE_S, left))
+            self.streamer.poll(t)
+        self.streamer.poll(t)
+        self.startup_frames += 1
+
+    def _startup_timeout_message(self, t: float) -> str:
+        return (f"HIL: the controller on {self.link.url} connected but sent no HIL_ACTUATOR_CONTROLS in "
+                f"{self.config.connect_timeout_s:g} s of free-running start-up (hil.connect_timeout_s; "
+                f"t = {t:.3f} s); is it the autopilot, and does its start-up finish?")
+
     def _await_answer(self, t: float) -> None:
         started = self.clock()
         self.streamer.poll(t)
@@ -200,7 +258,7 @@ class HilSimulator:
             self._resend_to_new_peers(t)
             now = self.clock()
             waited = now - started
-            limit = self.config.timeout_s if self._ever_answered else self.config.connect_timeout_s
+            limit = self.config.timeout_s
             if waited >= limit:
                 raise FlightError(self._timeout_message(t, limit))
             self.streamer.wait_hil(min(_WAIT_SLICE_S, limit - waited))
@@ -244,14 +302,18 @@ class HilSimulator:
             controls = msg.controls
             self.controls.apply("hil_actuator", lambda i: controls[i])
             self.received[kind] += 1
-            if msg.time_usec == 0 or msg.time_usec >= self._frame_usec:
-                if not self._answered:
-                    self._answered = True
-                    if not self._ever_answered:
-                        self._ever_answered = True
-                        self._event(self.flight.body_state().time_s, "the controller answered; lockstep running")
-            else:
+            if not self._ever_answered:  # the end of its start-up: lockstep from the next frame on
+                self._ever_answered = self._answered = True
+                t = self.flight.body_state().time_s
+                self.lockstep_started_at_s = t if self.config.lockstep else None
+                self._event(t, "the controller answered; lockstep running" if self.config.lockstep
+                            else "the controller answered")
+            elif msg.time_usec == 0 or msg.time_usec >= self._frame_usec:
+                self._answered = True
+            elif self.config.lockstep:
                 self.stale_answers += 1
+            else:
+                self.earlier_frame_answers += 1
         elif kind == "MANUAL_CONTROL":
             axes = (msg.x, msg.y, msg.z, msg.r)
             self.controls.apply("manual_control", lambda i: None if axes[i] == _INT16_MAX else axes[i])
@@ -280,8 +342,15 @@ class HilSimulator:
             "sensor_rate_hz": self.flight.info.fdm_rate_hz / self.steps_per_frame,
             "fdm_steps_per_frame": self.steps_per_frame,
             "frames": self.frames,
+            # lockstep: the simulated time of the controller's first answer, and the frames released at
+            # the wall clock's pace before it (its start-up); None when it never answered
+            "lockstep_started_at_s": self.lockstep_started_at_s,
+            "startup_frames": self.startup_frames,
             "received": dict(self.received),
+            # lockstep: answers stamped before the frame waited on (they set the controls, release nothing)
             "stale_answers": self.stale_answers,
+            # free-running: answers to an earlier frame than the newest sent, normal when frames outpace them
+            "answers_to_earlier_frames": self.earlier_frame_answers,
             "frames_resent_to_new_controllers": self.resent_frames,
             # wall time a frame waited for its answer (the controller's own time plus the round trip)
             "answer_wait_p50_s": pick(0.5),
