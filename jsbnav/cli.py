@@ -25,6 +25,7 @@ __all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
 SCENARIOS_DIR = data_dir("scenarios")
 DEFAULT_SCENARIO = SCENARIOS_DIR / "cruise_mean_jump.toml"
 ARDUPILOT_SCENARIO = SCENARIOS_DIR / "ardupilot_runway.toml"
+PX4_SCENARIO = SCENARIOS_DIR / "px4_runway.toml"
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
@@ -76,6 +77,24 @@ def _parser() -> argparse.ArgumentParser:
                     help="override one message's rate, e.g. GPS_INPUT=5; repeatable")
     ap.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     ap.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
+
+    px4 = sub.add_parser("px4", help="fly PX4 SITL: its HIL simulator in lockstep and its ground station (parameters, arm, takeoff)")
+    px4.add_argument("scenario", nargs="?", type=Path, default=PX4_SCENARIO,
+                     help="scenario file with a [hil] table (default: the bundled scenarios/px4_runway.toml)")
+    px4.add_argument("--px4", metavar="PATH", help="the PX4 SITL binary (bin/px4 of a px4_sitl_default build) to start and stop; "
+                                                  "default $JSBNAV_PX4; without either, wait for a PX4 started by hand")
+    px4.add_argument("--px4-romfs", type=Path, metavar="DIR",
+                     help="its ROMFS (default $JSBNAV_PX4_ROMFS, else etc/ beside the binary's bin/)")
+    px4.add_argument("--instance", type=_instance, metavar="N",
+                     help="PX4 instance (-i N: simulator TCP 4560+N, GCS UDP 18570+N); default: the first with free ports "
+                          "when jsbnav starts PX4, else 0")
+    px4.add_argument("--params", type=Path, metavar="FILE",
+                     help="PX4 parameters to set over MAVLink before arming (default: the aircraft's px4.params)")
+    px4.add_argument("--no-takeoff", action="store_true", help="set the parameters but do not arm or take off")
+    px4.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
+    px4.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
+    px4.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
+    px4.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
     val = sub.add_parser("validate", help="check scenario files without flying them")
     val.add_argument("scenarios", nargs="+", type=Path)
@@ -344,6 +363,16 @@ def _host_port(text: str) -> tuple[str, int]:
     return host, int(port)
 
 
+def _instance(text: str) -> int:
+    try:
+        value = int(text, 10)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 249:
+        raise argparse.ArgumentTypeError(f"must be an integer in 0..249 (PX4's MAV_SYS_ID is N + 1), got {text!r}")
+    return value
+
+
 def _factor(text: str) -> float:
     try:
         value = float(text)
@@ -416,6 +445,29 @@ def _cmd_ardupilot(args) -> int:
     return 0
 
 
+def _cmd_px4(args) -> int:
+    from .autopilots.px4_sitl import PX4_ROMFS_ENV, fly_px4
+
+    scenario = load_scenario(args.scenario)
+    if args.seed is not None:
+        scenario = scenario.with_seed(args.seed)
+    romfs = args.px4_romfs or (Path(os.environ[PX4_ROMFS_ENV]) if os.environ.get(PX4_ROMFS_ENV) else None)
+    try:
+        result = fly_px4(scenario, args.out, binary=args.px4, romfs=romfs, instance=args.instance, params=args.params,
+                         takeoff=not args.no_takeoff, plot=False if args.no_plot else None,
+                         progress=None if args.quiet else sys.stderr, warn=warn_stderr)
+    except RunInterrupted as exc:
+        print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not args.quiet:
+        s = result.summary
+        gt, p = s["ground_truth"], s["px4"]
+        print(f"{scenario.name}: {gt['samples']} samples over {gt['simulated_s']:.1f} s "
+              f"({s['timing']['speedup_vs_real_time']:.1f}x real time); PX4 armed at t = {p['armed_at_s']} s, "
+              f"takeoff detected at t = {p['takeoff_detected_at_s']} s -> {result.run_dir}")
+    return 0
+
+
 def _cmd_validate(args) -> int:
     for path in args.scenarios:
         s = load_scenario(path)
@@ -471,7 +523,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse has printed its usage line already
         return EXIT_USAGE if exc.code else 0
-    handler = {"run": _cmd_run, "ardupilot": _cmd_ardupilot, "validate": _cmd_validate, "list": _cmd_list,
+    handler = {"run": _cmd_run, "ardupilot": _cmd_ardupilot, "px4": _cmd_px4, "validate": _cmd_validate, "list": _cmd_list,
                "score": _cmd_score, "monitor": _cmd_monitor, "campaign": _cmd_campaign, "regress": _cmd_regress}[args.command]
     try:  # SIGTERM before a run has taken over the signals (loading, checking) ends like Ctrl-C
         previous_sigterm = signal.signal(signal.SIGTERM, _terminate)

@@ -26,7 +26,7 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, TextIO
@@ -34,7 +34,7 @@ from typing import Any, Protocol, TextIO
 from .autopilots.px4_hil import HilSimulator
 from .errors import JsbnavError, RunInterrupted
 from .mavlink.stream import Streamer
-from .pipeline import Pacing, Pipeline, Progress, SampleCallback
+from .pipeline import Consumer, Pacing, Pipeline, Progress, SampleCallback
 from .records.summary import GroundTruthCounts, package_versions, write_json
 from .records.table import OfflineTelemetryLog, SamplesWriter, read_samples
 from .samples import Sample
@@ -154,12 +154,17 @@ def outputs(
     driver: FrameDriver | None = None,
     progress: TextIO | None = None,
     on_sample: Callable[[int], None] | None = None,
+    companions: Sequence[Callable[[Streamer], Consumer]] = (),
+    autopilot_check: Callable[[], None] | None = None,
 ) -> tuple[Pipeline, FrameDriver | None, GroundTruthCounts, Pacing | None]:
     """The run's outputs for this scenario, in the order every sample reaches them.
 
     Returns the pipeline, the run's frame driver (``driver``, or the HIL simulator of a scenario
     with [hil]), the ground truth's counts and the pacing (with ``realtime``). What fails while
-    they are made closes what was made before it.
+    they are made closes what was made before it. ``companions`` make more outputs on the live
+    stream's links and log (PX4's ground station, :mod:`jsbnav.autopilots.px4_sitl`), after it;
+    ``autopilot_check`` raises when an autopilot process the caller started has ended (the HIL
+    simulator calls it while it waits for answers).
     """
     pipeline = Pipeline()
     try:
@@ -182,9 +187,13 @@ def outputs(
                 except BaseException:
                     streamer.close()
                     raise
+                if autopilot_check is not None:
+                    driver.peer_check = autopilot_check
             elif driver is not None:
                 pipeline.add(driver, close=False)  # the caller's: it closes it
             pipeline.add(streamer)  # after the driver: a HIL_GPS goes out with the frame that follows its sample
+            for make in companions:
+                pipeline.add(make(streamer))
         elif driver is not None:
             pipeline.add(driver, close=False)
         offline_log = None
@@ -216,6 +225,8 @@ def run_scenario(
     realtime: float | None = None,
     warn: Callable[[str], None] | None = None,
     driver: FrameDriver | None = None,
+    companions: Sequence[Callable[[Streamer], Consumer]] = (),
+    autopilot_check: Callable[[], None] | None = None,
 ) -> RunResult:
     """Fly ``scenario`` and write its run folder; returns the folder and the summary.
 
@@ -224,7 +235,7 @@ def run_scenario(
     ``realtime`` locks simulated time to the wall clock at that factor (2.0: twice as fast);
     None runs as fast as possible. ``warn`` receives one line per link problem (default: stderr).
     ``driver`` flies the run in lockstep with an outside controller (:class:`FrameDriver`); the
-    caller owns it (opens and closes it).
+    caller owns it (opens and closes it). ``companions`` and ``autopilot_check``: see :func:`outputs`.
     """
     if realtime is not None and not (realtime > 0 and math.isfinite(realtime)):
         raise JsbnavError(f"the real-time factor must be > 0, got {realtime!r}")
@@ -255,7 +266,8 @@ def run_scenario(
         steps = tuple((name, SNSErrorModel(p, scenario.seed, channel=name).step) for name, p in scenario.sns.items())
         stop_reason = lambda: stop.reason  # noqa: E731
         pipeline, driver, counts, pacing = outputs(scenario, flight, run_dir, stop_reason=stop_reason, warn=warn,
-                                                   realtime=realtime, driver=driver, progress=progress, on_sample=on_sample)
+                                                   realtime=realtime, driver=driver, progress=progress, on_sample=on_sample,
+                                                   companions=companions, autopilot_check=autopilot_check)
         status, error_text, failure = "completed", None, None
         try:
             frame, steps_per_frame = driver.start(flight, stop_reason) if driver is not None else (None, 1)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import textwrap
 from pathlib import Path
@@ -44,3 +45,25 @@ tau_s = 20.0
 [sns.ground_speed.variance]
 std_mps = [0.1]
 """
+
+
+def sitl_binary(env_var: str, what: str) -> Path:
+    """The autopilot binary a test flies, from ``env_var``. Unset: the test skips, naming the variable,
+    unless JSBNAV_REQUIRE_SITL=1 (CI), where it fails; set to something that is not an executable
+    file: it fails (a misconfigured run must not pass as a skip)."""
+    value = os.environ.get(env_var)
+    if not value:
+        reason = f"${env_var} is not set: no {what} to test against (CI sets it from ../shared/sitl)"
+        if os.environ.get("JSBNAV_REQUIRE_SITL") == "1":
+            pytest.fail(f"{reason}, and JSBNAV_REQUIRE_SITL=1 requires it")
+        pytest.skip(reason)
+    path = Path(value)
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        pytest.fail(f"${env_var} = {value}: not an executable {what}")
+    return path
+
+
+@pytest.fixture(scope="session")
+def px4_binary() -> Path:
+    """PX4 SITL's bin/px4 (a px4_sitl_default build; its ROMFS is etc/ beside bin/), from $JSBNAV_PX4."""
+    return sitl_binary("JSBNAV_PX4", "PX4 SITL binary")

@@ -103,6 +103,15 @@ class AutopilotProcess:
         self._log.flush()
         return self.log_path.read_text(encoding="utf-8", errors="replace")
 
+    def cpu_s(self) -> float | None:
+        """CPU seconds (user + system) it has used so far, its threads included; None once it has
+        been reaped or where /proc is not there (Linux's /proc/PID/stat, fields 14 and 15)."""
+        try:
+            fields = Path(f"/proc/{self.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            return None
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
     def check(self) -> None:
         """Raise :class:`AutopilotError` when it has ended without being asked to."""
         code = self.process.poll()

@@ -128,6 +128,7 @@ class HilSimulator:
         self.clock = clock
         self.steps_per_frame = steps_per_frame(flight.info.fdm_rate_hz, flight.info.steps_per_sample, config.sensor_rate_hz)
         self.stop_reason: Callable[[], str | None] = lambda: None
+        self.peer_check: Callable[[], None] = lambda: None  # raises when the controller's process has ended
         streamer.on_hil_message = self._on_message
         self.frames = 0
         self.received: Counter[str] = Counter()
@@ -213,6 +214,7 @@ class HilSimulator:
         while self.link.peers == 0 and not self._ever_answered:
             if (reason := self.stop_reason()) is not None:
                 raise RunInterrupted(reason)
+            self.peer_check()
             if self.clock() - waiting_since >= self.config.connect_timeout_s:
                 raise FlightError(self._timeout_message(t, self.config.connect_timeout_s))
             self.streamer.wait_hil(_WAIT_SLICE_S)
@@ -234,6 +236,7 @@ class HilSimulator:
         while not self._ever_answered and (left := due - self.clock()) > 0:
             if (reason := self.stop_reason()) is not None:
                 raise RunInterrupted(reason)
+            self.peer_check()
             self.streamer.wait_hil(min(_WAIT_SLICE_S, left))
             self.streamer.poll(t)
         self.streamer.poll(t)
@@ -255,6 +258,7 @@ class HilSimulator:
         while not self._answered:
             if (reason := self.stop_reason()) is not None:
                 raise RunInterrupted(reason)
+            self.peer_check()
             self._resend_to_new_peers(t)
             now = self.clock()
             waited = now - started

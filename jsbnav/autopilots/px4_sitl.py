@@ -1,0 +1,434 @@
+"""PX4 SITL flown by jsbnav: the binary started and stopped, and the ground station PX4 needs.
+
+Two parts, used by ``jsbnav px4`` together with the HIL simulator (:mod:`.px4_hil`):
+
+- :class:`Px4Sitl` starts PX4's ``px4`` binary (:class:`~.process.AutopilotProcess`: its own
+  process group, output in the run folder, SIGKILL after a grace period whatever happens) as
+  instance ``-i N`` with airframe ``PX4_SYS_AUTOSTART``. The instance shifts PX4's ports
+  (PX4 ROMFS ``init.d-posix/px4-rc.mavlinksim``: simulator TCP ``4560 + N``; ``px4-rc.mavlink``:
+  ground-station UDP ``18570 + N``, onboard ``14580 + N``, payload ``14280 + N``, gimbal
+  ``13030 + N``) and its system id (``rcS``: ``MAV_SYS_ID = N + 1``), so :func:`free_instance`
+  picks one whose ports are free.
+- :class:`Px4GroundStation`, an output of the run: jsbnav as the ground station on PX4's GCS
+  port. It sends the HEARTBEAT without which PX4 refuses to arm ("Preflight Fail: No connection
+  to the GCS"), asks PX4 for its telemetry at useful rates (MAV_CMD_SET_MESSAGE_INTERVAL), sets
+  the aircraft's PX4 parameters (``px4.params`` beside its ``controls.toml``: PARAM_REQUEST_READ
+  for the type, PARAM_SET, the PARAM_VALUE echo as confirmation), switches to Takeoff mode and
+  arms, retrying until PX4 accepts. Everything PX4 sends on that link goes into the run's
+  ``telemetry.tlog``, stamped with the simulated time.
+
+All times here are simulated seconds: PX4 in lockstep lives on the simulator's clock.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TextIO
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from ..errors import JsbnavError
+from ..mavlink.encode import pack_message
+from ..mavlink.link import open_link
+from ..mavlink.stream import MessageReader, Streamer
+from ..samples import Sample
+from ..sim.flight import PROJECT_AIRCRAFT_DIR, script_aircraft
+from .process import AutopilotError, AutopilotProcess, find_binary
+
+if TYPE_CHECKING:
+    from ..runner import RunResult
+    from ..scenario import Scenario
+
+__all__ = ["PX4_ENV", "PX4_ROMFS_ENV", "PX4_PARAMS_FILE", "Px4Config", "Px4GroundStation", "Px4Sitl",
+           "fly_px4", "free_instance", "load_px4_params", "px4_ports"]
+
+PX4_ENV = "JSBNAV_PX4"
+PX4_ROMFS_ENV = "JSBNAV_PX4_ROMFS"
+PX4_PARAMS_FILE = "px4.params"
+DEFAULT_AIRFRAME = 1030  # PX4's standard fixed-wing SITL plane (ROMFS init.d-posix/airframes/1030_gazebo-classic_plane)
+SIM_TCP_PORT = 4560  # + instance (px4-rc.mavlinksim)
+GCS_UDP_PORT = 18570  # + instance (px4-rc.mavlink)
+_OTHER_UDP_PORTS = (14580, 14280, 13030)  # onboard, payload, gimbal links: + instance (px4-rc.mavlink)
+GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, mavlink2.MAV_COMP_ID_MISSIONPLANNER  # what ground stations use
+
+# Telemetry PX4 is asked for on the GCS link, Hz of simulated time (PX4's GCS link streams some of
+# these at 50 Hz by default, px4-rc.mavlink). 0 turns a stream off.
+TELEMETRY_RATES_HZ = {
+    "GPS_RAW_INT": 5.0,  # the GPS as PX4 sees it
+    "ESTIMATOR_STATUS": 5.0,  # EKF2's test ratios (vel_ratio, pos_ratio, ...)
+    "GLOBAL_POSITION_INT": 5.0,  # EKF2's position and velocity
+    "ATTITUDE": 10.0,  # roll, for the bank limit
+    "EXTENDED_SYS_STATE": 2.0,  # landed state
+    "SYS_STATUS": 1.0,
+    "VFR_HUD": 5.0,  # airspeed, throttle, climb
+    "ATTITUDE_QUATERNION": 0.0,
+    "ATTITUDE_TARGET": 0.0,
+    "POSITION_TARGET_LOCAL_NED": 0.0,
+    "LOCAL_POSITION_NED": 0.0,
+    "SERVO_OUTPUT_RAW": 0.0,
+    "RC_CHANNELS": 0.0,
+}
+_PARAM_NAME = re.compile(r"[A-Z][A-Z0-9_]{0,15}")
+_RETRY_S = 1.0  # how often an unanswered request is sent again
+_ARM_RETRY_S = 2.0
+_PARAM_TRIES = 10
+# PX4's custom_mode in HEARTBEAT (PX4 src/modules/commander/px4_custom_mode.h): main mode in bits
+# 16-23, sub mode in bits 24-31; AUTO = 4, AUTO_TAKEOFF = 2.
+_PX4_MAIN_AUTO, _PX4_AUTO_TAKEOFF = 4, 2
+
+
+def px4_ports(instance: int) -> dict[str, int]:
+    """PX4's ports for instance ``-i N`` (PX4 ROMFS init.d-posix/px4-rc.mavlinksim, px4-rc.mavlink)."""
+    return {"simulator_tcp": SIM_TCP_PORT + instance, "gcs_udp": GCS_UDP_PORT + instance,
+            **{f"udp_{base}": base + instance for base in _OTHER_UDP_PORTS}}
+
+
+def _port_free(port: int, kind: int) -> bool:
+    with socket.socket(socket.AF_INET, kind) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_instance(first: int = 0, last: int = 249) -> int:
+    """A PX4 instance whose simulator, GCS and other ports are free now (MAV_SYS_ID = N + 1 <= 250)."""
+    for n in range(first, last + 1):
+        ports = px4_ports(n)
+        if _port_free(ports["simulator_tcp"], socket.SOCK_STREAM) and all(
+                _port_free(p, socket.SOCK_DGRAM) for k, p in ports.items() if k != "simulator_tcp"):
+            return n
+    raise AutopilotError(f"no PX4 instance in {first}..{last} has its ports free (4560 + N, 18570 + N, ...)")
+
+
+def load_px4_params(path: Path) -> tuple[tuple[str, float], ...]:
+    """A PX4 parameter file: ``NAME VALUE`` per line, ``#`` comments. One line errors name the file and line."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise JsbnavError(f"{path}: cannot read the PX4 parameters: {exc.strerror}") from None
+    params: dict[str, float] = {}
+    for number, line in enumerate(text.splitlines(), 1):
+        words = line.split("#", 1)[0].split()
+        if not words:
+            continue
+        if len(words) != 2 or not _PARAM_NAME.fullmatch(words[0]):
+            raise JsbnavError(f"{path}:{number}: expected NAME VALUE (a PX4 parameter name, up to 16 characters), got {line.strip()!r}")
+        try:
+            value = float(words[1])
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise JsbnavError(f"{path}:{number}: {words[0]}'s value must be a finite number, got {words[1]!r}")
+        if words[0] in params:
+            raise JsbnavError(f"{path}:{number}: {words[0]} is set twice")
+        params[words[0]] = value
+    return tuple(params.items())
+
+
+@dataclass(frozen=True)
+class Px4Config:
+    """What the ground station does (``jsbnav px4``'s options)."""
+
+    gcs_url: str = f"udpout:127.0.0.1:{GCS_UDP_PORT}"
+    params: tuple[tuple[str, float], ...] = ()  # set over MAVLink before arming
+    params_file: str | None = None  # where they came from, for the summary
+    takeoff: bool = True  # Takeoff mode and arm once PX4 accepts
+    ready_timeout_s: float = 120.0  # simulated s: PX4 must have taken the parameters and armed by then
+
+
+def _encode_param(value: float, param_type: int) -> float:
+    """PARAM_SET's float for ``param_type``: PX4 reads the 4 bytes as the parameter's own type
+    (byte-wise, MAVLink's parameter protocol; PX4 src/modules/mavlink/mavlink_parameters.cpp)."""
+    import struct
+
+    if param_type in (mavlink2.MAV_PARAM_TYPE_REAL32,):
+        return float(value)
+    return struct.unpack("<f", struct.pack("<i", int(round(value))))[0]
+
+
+def _decode_param(value: float, param_type: int) -> float:
+    import struct
+
+    if param_type in (mavlink2.MAV_PARAM_TYPE_REAL32,):
+        return float(value)
+    return float(struct.unpack("<i", struct.pack("<f", value))[0])
+
+
+def _text(value: bytes | str) -> str:
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", errors="replace")
+    return value.rstrip("\x00")
+
+
+class Px4GroundStation:
+    """jsbnav as PX4's ground station on its GCS link: an output of the run, stepped every sample."""
+
+    def __init__(self, config: Px4Config, streamer: Streamer, report: Callable[[str], None],
+                 check: Callable[[], None] = lambda: None):
+        self.config = config
+        self.streamer = streamer
+        self.report = report
+        self.check = check  # raises when the PX4 process has ended (Px4Sitl.check)
+        self.link = open_link(config.gcs_url, lambda url, message: report(f"{url}: {message}"), time.monotonic)
+        self._mav = mavlink2.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
+        self._reader = MessageReader()
+        self.px4_system: int | None = None
+        self.armed = False
+        self.custom_mode = 0
+        self.landed_state = 0
+        self.received: dict[str, int] = {}
+        self.statustext: list[dict[str, Any]] = []
+        self.acks: list[dict[str, Any]] = []
+        self.events: list[dict[str, Any]] = []
+        self.param_types: dict[str, int] = {}
+        self.param_values: dict[str, float] = {}
+        self._param_tries: dict[str, int] = {}
+        self._param_last_s: dict[str, float] = {}
+        self.params_done_at_s: float | None = None
+        self.armed_at_s: float | None = None
+        self.takeoff_detected_at_s: float | None = None
+        self._next_heartbeat_s = 0.0
+        self._intervals_sent = False
+        self._next_arm_s = 0.0
+        self._t = 0.0
+
+    # -- the run's output -------------------------------------------------------------------------
+    def consume(self, sample: Sample) -> None:
+        t = self._t = sample.truth.time_s
+        self.check()
+        self._poll(t)
+        if t + 1e-9 >= self._next_heartbeat_s:  # 1 Hz of PX4's (the simulated) clock
+            self._next_heartbeat_s = math.floor(t + 1e-9) + 1.0
+            self._send(mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                          mavlink2.MAV_STATE_ACTIVE, 3), t)
+        if self.px4_system is None:
+            return
+        if not self._intervals_sent:
+            self._intervals_sent = True
+            for name, hz in TELEMETRY_RATES_HZ.items():
+                msg_id = getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")
+                interval_us = -1 if hz == 0 else round(1e6 / hz)
+                self._command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, t, msg_id, interval_us)
+        if self.params_done_at_s is None:
+            self._set_params(t)
+        elif self.config.takeoff and not self.armed and t >= self._next_arm_s:
+            self._next_arm_s = t + _ARM_RETRY_S
+            # Takeoff mode first (NaN: PX4's MIS_TAKEOFF_ALT above home), then arm: PX4 starts its
+            # runway takeoff when armed in Takeoff mode (PX4 commander handles MAV_CMD_NAV_TAKEOFF).
+            nan = math.nan
+            self._command(mavlink2.MAV_CMD_NAV_TAKEOFF, t, nan, 0, 0, nan, nan, nan, nan)
+            self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, t, 1)
+        deadline = self.config.ready_timeout_s
+        if t >= deadline and (self.params_done_at_s is None or (self.config.takeoff and self.armed_at_s is None)):
+            said = "; ".join(s["text"] for s in self.statustext[-3:]) or "nothing"
+            what = "take its parameters" if self.params_done_at_s is None else "arm"
+            raise AutopilotError(f"PX4 did not {what} by t = {deadline:g} s (px4 ready_timeout_s); it last said: {said}")
+
+    def _set_params(self, t: float) -> None:
+        pending = [(n, v) for n, v in self.config.params if not self._param_confirmed(n, v)]
+        if not pending:
+            self.params_done_at_s = t
+            self._event(t, f"PX4 took {len(self.config.params)} parameter(s)")
+            return
+        for name, value in pending:
+            if t < self._param_last_s.get(name, -math.inf) + _RETRY_S:
+                continue
+            tries = self._param_tries[name] = self._param_tries.get(name, 0) + 1
+            if tries > _PARAM_TRIES:
+                if name not in self.param_types:
+                    raise AutopilotError(f"PX4 has no parameter {name} (no answer to {_PARAM_TRIES} reads; "
+                                         f"from {self.config.params_file or 'the parameters given'})")
+                raise AutopilotError(f"PX4 did not take {name} = {value:g} (it says {self.param_values.get(name)!r})")
+            self._param_last_s[name] = t
+            pid = name.encode()
+            if name not in self.param_types:
+                self._send(mavlink2.MAVLink_param_request_read_message(self.px4_system, 1, pid, -1), t)
+            else:
+                kind = self.param_types[name]
+                self._send(mavlink2.MAVLink_param_set_message(self.px4_system, 1, pid, _encode_param(value, kind), kind), t)
+
+    def _param_confirmed(self, name: str, value: float) -> bool:
+        have = self.param_values.get(name)
+        return have is not None and math.isclose(have, value, rel_tol=1e-6, abs_tol=1e-6)
+
+    def _command(self, command: int, t: float, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self._send(mavlink2.MAVLink_command_long_message(self.px4_system, 1, command, 0, *p), t)
+
+    def _send(self, message, t: float) -> None:
+        packet = pack_message(message, self._mav)
+        self.link.send(packet)
+        if self.streamer.tlog is not None:
+            self.streamer.tlog.write(self.streamer.encoder.unix_us(t), packet)
+
+    def _poll(self, t: float) -> None:
+        stamp = self.streamer.encoder.unix_us(t)
+        budget = 1 << 18
+        while budget > 0 and (data := self.link.receive()):
+            budget -= len(data)
+            messages, _ = self._reader.decode("px4", data)
+            for msg in messages:
+                if self.streamer.tlog is not None:
+                    self.streamer.tlog.write(stamp, msg.get_msgbuf())
+                self._on_message(msg, t)
+
+    def _on_message(self, msg, t: float) -> None:
+        kind = msg.get_type()
+        self.received[kind] = self.received.get(kind, 0) + 1
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == mavlink2.MAV_COMP_ID_AUTOPILOT1 \
+                and msg.autopilot != mavlink2.MAV_AUTOPILOT_INVALID:
+            if self.px4_system is None:
+                self.px4_system = msg.get_srcSystem()
+                self._event(t, f"PX4 (system {self.px4_system}) on the ground-station link")
+            armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+            if armed and not self.armed:
+                self.armed_at_s = self.armed_at_s if self.armed_at_s is not None else t
+                self._event(t, "PX4 armed")
+            elif self.armed and not armed:
+                self._event(t, "PX4 disarmed")
+            self.armed = armed
+            self.custom_mode = msg.custom_mode
+        elif kind == "PARAM_VALUE":
+            name = _text(msg.param_id)
+            self.param_types[name] = msg.param_type
+            self.param_values[name] = _decode_param(msg.param_value, msg.param_type)
+        elif kind == "STATUSTEXT":
+            if len(self.statustext) < 500:
+                self.statustext.append({"time_s": t, "severity": msg.severity, "text": _text(msg.text)})
+        elif kind == "COMMAND_ACK":
+            if len(self.acks) < 500:
+                self.acks.append({"time_s": t, "command": msg.command, "result": msg.result})
+        elif kind == "EXTENDED_SYS_STATE":
+            # PX4 says TAKEOFF (3) while it climbs out in Takeoff mode, IN_AIR (2) after
+            airborne = (mavlink2.MAV_LANDED_STATE_IN_AIR, mavlink2.MAV_LANDED_STATE_TAKEOFF, mavlink2.MAV_LANDED_STATE_LANDING)
+            if msg.landed_state in airborne and self.takeoff_detected_at_s is None:
+                self.takeoff_detected_at_s = t
+                self._event(t, "PX4 detected its takeoff (EXTENDED_SYS_STATE)")
+            self.landed_state = msg.landed_state
+
+    def _event(self, t: float, text: str) -> None:
+        self.events.append({"time_s": t, "event": text})
+        self.report(f"t = {t:.1f} s: {text}")
+
+    def close(self) -> None:
+        self.link.close()
+
+    def summary(self) -> dict[str, Any]:
+        return {"px4": {
+            "gcs_url": self.config.gcs_url,
+            "system_id": self.px4_system,
+            "params_file": self.config.params_file,
+            "params_wanted": dict(self.config.params),
+            "params_read_back": {n: self.param_values.get(n) for n, _ in self.config.params},
+            "params_done_at_s": self.params_done_at_s,
+            "armed_at_s": self.armed_at_s,
+            "takeoff_detected_at_s": self.takeoff_detected_at_s,
+            "armed_at_end": self.armed,
+            "received": self.received,
+            "events": self.events,
+            "command_acks": self.acks,
+            "statustext": self.statustext,
+        }}
+
+
+class Px4Sitl:
+    """PX4's ``px4`` binary as a child of the run, in ``run_dir/px4/`` (its rootfs: parameters,
+    dataman, ULog logs) with its output in ``run_dir/px4/px4.log``. A context manager: leaving the
+    block stops it (SIGTERM, SIGKILL after the grace period: a hung PX4 ignores SIGTERM)."""
+
+    def __init__(self, binary: Path, run_dir: Path, *, instance: int, romfs: Path | None = None,
+                 airframe: int = DEFAULT_AIRFRAME):
+        romfs = Path(romfs) if romfs is not None else Path(binary).resolve().parent.parent / "etc"
+        if not (romfs / "init.d-posix" / "rcS").is_file():
+            raise AutopilotError(f"{romfs}: no PX4 ROMFS there (init.d-posix/rcS); give it with ${PX4_ROMFS_ENV} or --px4-romfs")
+        self.binary, self.romfs, self.instance, self.airframe = Path(binary), romfs, instance, airframe
+        self.ports = px4_ports(instance)
+        folder = Path(run_dir).resolve() / "px4"
+        self.log_path = folder / "px4.log"
+        # px4 [-d] [-i instance] ROOTFS: -d without its interactive shell (PX4 platforms/posix/src/px4/common/main.cpp)
+        self.process = AutopilotProcess("PX4 SITL", [self.binary, "-d", "-i", str(instance), romfs],
+                                        cwd=folder / "rootfs", log_path=self.log_path,
+                                        env={"PX4_SYS_AUTOSTART": str(airframe)})
+
+    @staticmethod
+    def find(given: str | Path | None) -> Path | None:
+        return find_binary(given, PX4_ENV, "PX4 SITL binary")
+
+    def check(self) -> None:
+        self.process.check()
+
+    def stop(self) -> int | None:
+        return self.process.stop()
+
+    # -- an output of the run (consume nothing; closed by fly_px4, after the run) --------------------
+    consume = None
+
+    def close(self) -> None:
+        """PX4 is stopped after the run (fly_px4), not with the run's outputs."""
+
+    def summary(self) -> dict[str, Any]:
+        return {"px4_process": {
+            "binary": str(self.binary), "romfs": str(self.romfs), "instance": self.instance, "airframe": self.airframe,
+            "ports": self.ports, "log": str(self.log_path), "pid": self.process.pid,
+            "cpu_s": self.process.cpu_s(),  # PX4's CPU time up to the end of the flight
+            "exit_code": self.process.process.poll()}}
+
+    def __enter__(self) -> "Px4Sitl":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | None = None, romfs: Path | None = None,
+            instance: int | None = None, params: Path | None = None, takeoff: bool = True, plot: bool | None = None,
+            progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
+    """``jsbnav px4``: fly ``scenario`` (it needs a lockstep [hil]) with PX4 SITL as its autopilot.
+
+    With ``binary`` (or $JSBNAV_PX4) jsbnav starts PX4 as instance ``instance`` (default: the first
+    with free ports) and stops it however the run ends; without, it waits for a PX4 started by
+    hand as instance ``instance`` (default 0). ``params``: the PX4 parameters to set (default the
+    aircraft's ``px4.params``). Returns the run as :func:`~jsbnav.runner.run_scenario` does.
+    """
+    from ..runner import default_run_dir, run_scenario
+
+    if scenario.hil is None:
+        raise JsbnavError(f"{scenario.path}: no [hil] table: PX4 SITL needs jsbnav as its simulator")
+    if not scenario.hil.lockstep:
+        raise JsbnavError(f"{scenario.path}: hil.lockstep = false: PX4 SITL runs in lockstep with its simulator")
+    found = Px4Sitl.find(binary)
+    if instance is None:
+        instance = free_instance() if found is not None else 0
+    ports = px4_ports(instance)
+    scenario = scenario.with_hil(f"tcpin:127.0.0.1:{ports['simulator_tcp']}")
+    if params is None:
+        shipped = PROJECT_AIRCRAFT_DIR / script_aircraft(scenario.flight.script) / PX4_PARAMS_FILE
+        params = shipped if shipped.is_file() else None
+    config = Px4Config(gcs_url=f"udpout:127.0.0.1:{ports['gcs_udp']}",
+                       params=load_px4_params(params) if params is not None else (),
+                       params_file=str(params) if params is not None else None, takeoff=takeoff)
+    run_dir = Path(run_dir if run_dir is not None else default_run_dir(scenario)).resolve()
+    px4 = Px4Sitl(found, run_dir, instance=instance, romfs=romfs) if found is not None else None
+    try:
+        if px4 is None:
+            warn(f"start PX4 SITL now as instance {instance}: PX4_SYS_AUTOSTART={DEFAULT_AIRFRAME} px4 -d -i {instance} ROMFS "
+                 f"(it connects to TCP {ports['simulator_tcp']}; jsbnav is its ground station on UDP {ports['gcs_udp']})")
+        else:
+            warn(f"started PX4 SITL {found} as instance {instance} (pid {px4.process.pid}); its output goes to {px4.log_path}")
+        check = px4.check if px4 is not None else (lambda: None)
+        companions = [lambda streamer: Px4GroundStation(config, streamer, warn, check)]
+        if px4 is not None:
+            companions.append(lambda streamer: px4)
+        return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn,
+                            autopilot_check=check if px4 is not None else None, companions=companions)
+    finally:
+        if px4 is not None:
+            px4.stop()

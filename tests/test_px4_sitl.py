@@ -1,0 +1,206 @@
+"""PX4 SITL flies jsbnav, for real: the binary from $JSBNAV_PX4 (CI: ../shared/sitl/px4-sitl.tar.gz),
+started, flown and stopped by jsbnav (jsbnav.autopilots.px4_sitl), everything asserted from PX4's
+own telemetry in the run's telemetry.tlog and from the samples table.
+
+One flight is shared by the assertions (scenarios/px4_runway.toml, shortened): PX4 boots, takes
+the c172x parameters, arms, takes off from the runway in Takeoff mode and climbs to
+MIS_TAKEOFF_ALT; a +3 m/s jump of the GNSS ground speed's mean over [JUMP_START_S, JUMP_END_S).
+"""
+
+from __future__ import annotations
+
+import calendar
+import json
+import math
+import os
+import re
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from jsbnav.autopilots.px4_sitl import fly_px4, load_px4_params
+from jsbnav.records.table import read_samples
+from jsbnav.scenario import load_scenario
+
+from .conftest import REPO, SCENARIOS
+
+DURATION_S = 100.0
+JUMP_START_S, JUMP_END_S, JUMP_MPS = 60.0, 85.0, 3.0
+PARAMS = dict(load_px4_params(REPO / "aircraft_configs" / "c172x_gnss" / "px4.params"))
+FW_R_LIM_DEG = 50.0  # PX4's roll limit, its default (not changed by airframe 1030 nor px4.params)
+
+
+def px4_scenario(tmp_path: Path, duration_s: float = DURATION_S) -> Path:
+    text = (SCENARIOS / "px4_runway.toml").read_text()
+    text = text.replace('script = "scripts/', f'script = "{SCENARIOS}/scripts/')
+    text = re.sub(r"duration_s = [0-9.]+", f"duration_s = {duration_s}", text)
+    text = re.sub(r"start_s = [0-9.]+", f"start_s = {JUMP_START_S}", text)
+    text = re.sub(r"end_s = [0-9.]+", f"end_s = {JUMP_END_S}", text)
+    path = tmp_path / "px4_test.toml"
+    path.write_text(text)
+    return path
+
+
+def tlog(path: Path) -> dict[str, list]:
+    """Messages by type, each with ._t: the simulated time it was logged at."""
+    start = load_scenario(SCENARIOS / "px4_runway.toml").mavlink.start_time_utc
+    start_unix = calendar.timegm(time.strptime(start, "%Y-%m-%dT%H:%M:%SZ"))
+    conn = mavutil.mavlink_connection(str(path), dialect="common")
+    out: dict[str, list] = {}
+    while (msg := conn.recv_match()) is not None:
+        msg._t = msg._timestamp - start_unix
+        out.setdefault(msg.get_type(), []).append(msg)
+    return out
+
+
+@pytest.fixture(scope="module")
+def flight(px4_binary, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("px4")
+    started = time.monotonic()
+    result = fly_px4(load_scenario(px4_scenario(tmp)), tmp / "run", binary=px4_binary, plot=False)
+    wall_s = time.monotonic() - started
+    msgs = tlog(result.run_dir / "telemetry.tlog")
+    px4_id = result.summary["px4"]["system_id"]
+    own = {k: [m for m in v if m.get_srcSystem() == px4_id and m.get_srcComponent() == 1] for k, v in msgs.items()}
+    return result, own, read_samples(result.samples_path), wall_s
+
+
+def test_px4_armed_took_off_and_climbed_to_the_takeoff_altitude(flight):
+    result, own, cols, wall_s = flight
+    s = result.summary
+    assert s["status"] == "completed", s["error"]
+    p = s["px4"]
+    assert p["params_read_back"] == pytest.approx(p["params_wanted"], rel=1e-6)  # PX4 took every parameter
+    armed = [m for m in own["HEARTBEAT"] if m.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED]
+    assert armed and p["armed_at_s"] is not None and p["armed_at_end"]
+    assert any("Takeoff detected" in t["text"] for t in p["statustext"])
+    # PX4's own altitude above home (GLOBAL_POSITION_INT.relative_alt, mm) once the climb is over:
+    # within 15 m of MIS_TAKEOFF_ALT (PX4's fixed-wing Takeoff mode climbs to it and then loiters
+    # around the takeoff point; altitude is held by TECS to a few metres).
+    target_m = PARAMS["MIS_TAKEOFF_ALT"]
+    level = np.array([m.relative_alt / 1000.0 for m in own["GLOBAL_POSITION_INT"] if 45.0 <= m._t < DURATION_S])
+    assert level.size > 100
+    assert np.all(np.abs(level - target_m) < 15.0), (level.min(), level.max())
+    t, alt = np.asarray(cols["time_s"]), np.asarray(cols["true_altitude_msl_m"])
+    assert alt[t >= 45.0].min() > alt[0] + 25.0  # the truth climbed too: JSBSim's c172x is in the air
+    assert s["driver"]["lockstep_started_at_s"] is not None
+
+
+def test_px4_held_its_bank_limit(flight):
+    _, own, _, _ = flight
+    roll_deg = np.degrees([abs(m.roll) for m in own["ATTITUDE"]])
+    assert roll_deg.size > 500
+    # PX4 limits its roll setpoint to FW_R_LIM; the attitude loop may overshoot it by a few degrees.
+    assert roll_deg.max() < FW_R_LIM_DEG + 5.0
+
+
+def test_px4s_gps_speed_is_the_tables_measured_speed(flight):
+    _, own, cols, _ = flight
+    t = np.asarray(cols["time_s"])
+    sent = np.round(np.maximum(np.asarray(cols["measured_ground_speed_mps"]), 0.0) * 100.0) / 100.0  # HIL_GPS.vel, cm/s
+    gps = [m for m in own["GPS_RAW_INT"] if m.fix_type >= 3]
+    assert len(gps) > 200
+    # GPS_RAW_INT.time_usec is PX4's clock when the fix arrived: HIL_SENSOR's, boot 1 s before t = 0,
+    # one frame before the sample's time (the fix goes out with the next frame).
+    k = np.clip(np.round(np.array([m.time_usec / 1e6 - 1.0 for m in gps]) * 10.0).astype(int), 0, len(t) - 1)
+    received = np.array([m.vel / 100.0 for m in gps])
+    # Equal to the cm/s, except that PX4 truncates when it turns its float m/s back into cm/s for
+    # GPS_RAW_INT (30.52 m/s -> 3051.9999 -> 3051): its value is the same or 0.01 m/s below, never above.
+    diff = received - sent[k]
+    assert diff.max() <= 1e-9 and diff.min() >= -0.01 - 1e-9
+    assert np.mean(diff == 0.0) > 0.5
+
+
+def test_during_the_jump_px4_rejects_gnss_velocity_while_the_truth_is_untouched(flight):
+    _, own, cols, _ = flight
+    status = own["ESTIMATOR_STATUS"]
+    before = [m.vel_ratio for m in status if JUMP_START_S - 15.0 <= m._t < JUMP_START_S]
+    during = [m.vel_ratio for m in status if JUMP_START_S + 2.0 <= m._t < JUMP_END_S]
+    assert len(before) > 50 and len(during) > 50
+    assert max(before) < 1.0  # EKF2 fused GNSS velocity before the jump
+    assert np.median(during) > 1.0  # and rejected it during the jump: its test ratio above 1
+    t = np.asarray(cols["time_s"])
+    true = np.asarray(cols["true_ground_speed_mps"])
+    err = np.asarray(cols["error_mps"])
+    in_jump = (t >= JUMP_START_S) & (t < JUMP_END_S)
+    assert err[in_jump].mean() == pytest.approx(JUMP_MPS, abs=0.3)  # the table's ground truth: the fault
+    # the aircraft flies on: the true ground speed during the jump stays where it was before it
+    # (PX4 holds airspeed, not GNSS speed; 1 m/s covers the loiter's wind-free speed changes)
+    assert abs(true[in_jump].mean() - true[(t >= JUMP_START_S - 15.0) & (t < JUMP_START_S)].mean()) < 1.0
+
+
+def test_ctrl_c_stops_jsbnav_and_the_px4_it_started(px4_binary, tmp_path):
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "px4", str(px4_scenario(tmp_path)), "--px4", str(px4_binary),
+                             "--out", str(run), "--quiet", "--no-plot"], stderr=subprocess.PIPE, text=True, cwd=REPO)
+    pid = None
+    deadline = time.monotonic() + 60
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        lines.append(line)
+        if pid is None and (m := re.search(r"\(pid (\d+)\)", line)):
+            pid = int(m.group(1))
+        if "PX4 armed" in line or not line:
+            break
+    assert pid is not None, lines
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in err
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+    assert json.loads((run / "summary.json").read_text())["status"] == "interrupted"
+    assert (run / "px4" / "px4.log").stat().st_size > 0  # PX4's output kept in the run folder
+
+
+def _fake_px4(tmp_path: Path, body: str) -> Path:
+    """A stand-in for a PX4 that crashes at start (the real one cannot be made to), with a ROMFS beside it."""
+    root = tmp_path / "fake-px4"
+    (root / "etc" / "init.d-posix").mkdir(parents=True)
+    (root / "etc" / "init.d-posix" / "rcS").write_text("")
+    (root / "bin").mkdir()
+    binary = root / "bin" / "px4"
+    binary.write_text(f"#!{sys.executable}\n{body}\n")
+    binary.chmod(binary.stat().st_mode | stat.S_IXUSR)
+    return binary
+
+
+def test_a_px4_that_crashes_is_one_line_with_its_exit_status_and_its_output_kept(tmp_path):
+    binary = _fake_px4(tmp_path, "import sys\nprint('INFO  [px4] starting', flush=True)\nprint('ERROR [px4] boom')\nsys.exit(3)")
+    run = tmp_path / "run"
+    out = subprocess.run([sys.executable, "-m", "jsbnav", "px4", str(px4_scenario(tmp_path, 20.0)), "--px4", str(binary),
+                          "--out", str(run), "--quiet", "--no-plot"], capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    last = out.stderr.strip().splitlines()[-1]
+    assert str(binary) in last and "exit status 3" in last and "ERROR [px4] boom" in last
+    assert "ERROR [px4] boom" in (run / "px4" / "px4.log").read_text()
+    assert json.loads((run / "summary.json").read_text())["status"] == "failed"
+
+
+def test_a_missing_px4_binary_is_one_line(tmp_path):
+    env = {**os.environ, "JSBNAV_PX4": str(tmp_path / "nowhere" / "px4")}
+    out = subprocess.run([sys.executable, "-m", "jsbnav", "px4", "--out", str(tmp_path / "run"), "--quiet"],
+                         capture_output=True, text=True, timeout=60, cwd=REPO, env=env)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.stderr.strip() == f"jsbnav: {tmp_path / 'nowhere' / 'px4'}: no PX4 SITL binary there (from $JSBNAV_PX4)"
+
+
+def test_px4_parameter_files_are_checked(tmp_path):
+    bad = tmp_path / "bad.params"
+    bad.write_text("FW_AIRSPD_MIN 27\nfw_thr_trim 0.6\n")
+    with pytest.raises(Exception, match=r"bad.params:2: expected NAME VALUE"):
+        load_px4_params(bad)
+    bad.write_text("FW_AIRSPD_MIN 27\nFW_AIRSPD_MIN 28\n")
+    with pytest.raises(Exception, match=r"bad.params:2: FW_AIRSPD_MIN is set twice"):
+        load_px4_params(bad)
+    bad.write_text("FW_AIRSPD_MIN fast\n")
+    with pytest.raises(Exception, match=r"FW_AIRSPD_MIN's value must be a finite number, got 'fast'"):
+        load_px4_params(bad)
+    assert math.isclose(PARAMS["FW_THR_TRIM"], 0.65)
