@@ -446,7 +446,8 @@ def _cmd_ardupilot(args) -> int:
 
 
 def _cmd_px4(args) -> int:
-    from .autopilots.px4_sitl import PX4_ROMFS_ENV, fly_px4
+    from .autopilots.px4_sitl import PX4_ROMFS_ENV
+    from .runner import fly_px4
 
     scenario = load_scenario(args.scenario)
     if args.seed is not None:

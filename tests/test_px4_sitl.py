@@ -25,8 +25,9 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from jsbnav.autopilots.px4_sitl import fly_px4, load_px4_params
+from jsbnav.autopilots.px4_sitl import load_px4_params
 from jsbnav.records.table import read_samples
+from jsbnav.runner import fly_px4
 from jsbnav.scenario import load_scenario
 
 from .conftest import REPO, SCENARIOS

@@ -1,6 +1,8 @@
 """The autopilots jsbnav is the world of, each a lockstep frame driver of the run.
 
 - :mod:`.px4_hil`: PX4's simulator link (HIL_SENSOR, HIL_GPS, HIL_ACTUATOR_CONTROLS);
+- :mod:`.px4_sitl`: PX4 SITL started and stopped by jsbnav, and the ground station it needs to arm
+  (HEARTBEAT, parameters, Takeoff mode), for ``jsbnav px4``;
 - :mod:`.ardupilot_json`: ArduPilot's JSON SITL physics backend (servo frames in, state out).
 - :mod:`.process`: an autopilot's SITL binary as a child of the run: found, started, watched, always stopped.
 """

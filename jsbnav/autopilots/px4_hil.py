@@ -144,6 +144,7 @@ class HilSimulator:
         self._ever_answered = False
         self.lockstep_started_at_s: float | None = None  # simulated time of the first answer (lockstep)
         self.startup_frames = 0  # frames released at the wall clock's pace before the first answer
+        self.startup_wall_s: float | None = None  # wall time from the first frame to the first answer
         self.earlier_frame_answers = 0  # free-running: answers to an earlier frame (normal there)
         self._startup_wall0: float | None = None
         self._connected_wall0: float | None = None
@@ -308,6 +309,8 @@ class HilSimulator:
             self.received[kind] += 1
             if not self._ever_answered:  # the end of its start-up: lockstep from the next frame on
                 self._ever_answered = self._answered = True
+                if self._startup_wall0 is not None:
+                    self.startup_wall_s = self.clock() - self._startup_wall0
                 t = self.flight.body_state().time_s
                 self.lockstep_started_at_s = t if self.config.lockstep else None
                 self._event(t, "the controller answered; lockstep running" if self.config.lockstep
@@ -350,6 +353,7 @@ class HilSimulator:
             # the wall clock's pace before it (its start-up); None when it never answered
             "lockstep_started_at_s": self.lockstep_started_at_s,
             "startup_frames": self.startup_frames,
+            "startup_wall_s": self.startup_wall_s,
             "received": dict(self.received),
             # lockstep: answers stamped before the frame waited on (they set the controls, release nothing)
             "stale_answers": self.stale_answers,

@@ -1,6 +1,6 @@
 """PX4 SITL flown by jsbnav: the binary started and stopped, and the ground station PX4 needs.
 
-Two parts, used by ``jsbnav px4`` together with the HIL simulator (:mod:`.px4_hil`):
+Two parts, used by ``jsbnav px4`` (:func:`jsbnav.runner.fly_px4`) with the HIL simulator (:mod:`.px4_hil`):
 
 - :class:`Px4Sitl` starts PX4's ``px4`` binary (:class:`~.process.AutopilotProcess`: its own
   process group, output in the run folder, SIGKILL after a grace period whatever happens) as
@@ -29,7 +29,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -38,15 +38,10 @@ from ..mavlink.encode import pack_message
 from ..mavlink.link import open_link
 from ..mavlink.stream import MessageReader, Streamer
 from ..samples import Sample
-from ..sim.flight import PROJECT_AIRCRAFT_DIR, script_aircraft
 from .process import AutopilotError, AutopilotProcess, find_binary
 
-if TYPE_CHECKING:
-    from ..runner import RunResult
-    from ..scenario import Scenario
-
 __all__ = ["PX4_ENV", "PX4_ROMFS_ENV", "PX4_PARAMS_FILE", "Px4Config", "Px4GroundStation", "Px4Sitl",
-           "fly_px4", "free_instance", "load_px4_params", "px4_ports"]
+           "free_instance", "load_px4_params", "px4_ports"]
 
 PX4_ENV = "JSBNAV_PX4"
 PX4_ROMFS_ENV = "JSBNAV_PX4_ROMFS"
@@ -386,49 +381,3 @@ class Px4Sitl:
 
     def __exit__(self, *exc) -> None:
         self.stop()
-
-
-def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | None = None, romfs: Path | None = None,
-            instance: int | None = None, params: Path | None = None, takeoff: bool = True, plot: bool | None = None,
-            progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
-    """``jsbnav px4``: fly ``scenario`` (it needs a lockstep [hil]) with PX4 SITL as its autopilot.
-
-    With ``binary`` (or $JSBNAV_PX4) jsbnav starts PX4 as instance ``instance`` (default: the first
-    with free ports) and stops it however the run ends; without, it waits for a PX4 started by
-    hand as instance ``instance`` (default 0). ``params``: the PX4 parameters to set (default the
-    aircraft's ``px4.params``). Returns the run as :func:`~jsbnav.runner.run_scenario` does.
-    """
-    from ..runner import default_run_dir, run_scenario
-
-    if scenario.hil is None:
-        raise JsbnavError(f"{scenario.path}: no [hil] table: PX4 SITL needs jsbnav as its simulator")
-    if not scenario.hil.lockstep:
-        raise JsbnavError(f"{scenario.path}: hil.lockstep = false: PX4 SITL runs in lockstep with its simulator")
-    found = Px4Sitl.find(binary)
-    if instance is None:
-        instance = free_instance() if found is not None else 0
-    ports = px4_ports(instance)
-    scenario = scenario.with_hil(f"tcpin:127.0.0.1:{ports['simulator_tcp']}")
-    if params is None:
-        shipped = PROJECT_AIRCRAFT_DIR / script_aircraft(scenario.flight.script) / PX4_PARAMS_FILE
-        params = shipped if shipped.is_file() else None
-    config = Px4Config(gcs_url=f"udpout:127.0.0.1:{ports['gcs_udp']}",
-                       params=load_px4_params(params) if params is not None else (),
-                       params_file=str(params) if params is not None else None, takeoff=takeoff)
-    run_dir = Path(run_dir if run_dir is not None else default_run_dir(scenario)).resolve()
-    px4 = Px4Sitl(found, run_dir, instance=instance, romfs=romfs) if found is not None else None
-    try:
-        if px4 is None:
-            warn(f"start PX4 SITL now as instance {instance}: PX4_SYS_AUTOSTART={DEFAULT_AIRFRAME} px4 -d -i {instance} ROMFS "
-                 f"(it connects to TCP {ports['simulator_tcp']}; jsbnav is its ground station on UDP {ports['gcs_udp']})")
-        else:
-            warn(f"started PX4 SITL {found} as instance {instance} (pid {px4.process.pid}); its output goes to {px4.log_path}")
-        check = px4.check if px4 is not None else (lambda: None)
-        companions = [lambda streamer: Px4GroundStation(config, streamer, warn, check)]
-        if px4 is not None:
-            companions.append(lambda streamer: px4)
-        return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn,
-                            autopilot_check=check if px4 is not None else None, companions=companions)
-    finally:
-        if px4 is not None:
-            px4.stop()
