@@ -22,6 +22,7 @@ receiver samples, the error models and the records are those of a scripted run, 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 import sys
@@ -370,8 +371,10 @@ def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | No
 
     With ``binary`` (or $JSBNAV_PX4) jsbnav starts PX4 as instance ``instance`` (default: the first
     with free ports) and stops it however the run ends; without, it waits for a PX4 started by
-    hand as instance ``instance`` (default 0). ``params``: the PX4 parameters to set (default the
-    aircraft's ``px4.params``). Returns the run as :func:`~jsbnav.runner.run_scenario` does.
+    hand as instance ``instance`` (default 0). The ground station follows the scenario's [px4]
+    (:class:`~jsbnav.autopilots.px4_sitl.Px4Config`); ``params``, the PX4 parameter file, overrides
+    its ``params`` (default the aircraft's ``px4.params``); ``takeoff = False`` only sets them.
+    Returns the run as :func:`run_scenario` does.
     """
     if scenario.hil is None:
         raise JsbnavError(f"{scenario.path}: no [hil] table: PX4 SITL needs jsbnav as its simulator")
@@ -382,12 +385,15 @@ def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | No
         instance = free_instance() if found is not None else 0
     ports = px4_ports(instance)
     scenario = scenario.with_hil(f"tcpin:127.0.0.1:{ports['simulator_tcp']}")
+    base = scenario.px4 or Px4Config()
+    if params is None and base.params_file is not None:
+        params = Path(base.params_file)
     if params is None:
         shipped = PROJECT_AIRCRAFT_DIR / script_aircraft(scenario.flight.script) / PX4_PARAMS_FILE
         params = shipped if shipped.is_file() else None
-    config = Px4Config(gcs_url=f"udpout:127.0.0.1:{ports['gcs_udp']}",
-                       params=load_px4_params(params) if params is not None else (),
-                       params_file=str(params) if params is not None else None, takeoff=takeoff)
+    values = load_px4_params(params) if params is not None else ()
+    config = dataclasses.replace(base, gcs_url=f"udpout:127.0.0.1:{ports['gcs_udp']}", params=values,
+                                 params_file=str(params) if params is not None else None, takeoff=takeoff and base.takeoff)
     run_dir = Path(run_dir if run_dir is not None else default_run_dir(scenario)).resolve()
     px4 = Px4Sitl(found, run_dir, instance=instance, romfs=romfs) if found is not None else None
     try:

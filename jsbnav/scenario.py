@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from .autopilots.px4_hil import HilConfig, steps_per_frame
+from .autopilots.px4_sitl import Px4Config
 from .errors import ConfigError, FlightError, ScenarioError
 from .mavlink.stream import MESSAGES, MavlinkConfig
 from .sim.flight import find_aircraft, read_script, resolve_script
@@ -60,6 +61,7 @@ class Scenario:
     receiver: ReceiverConfig = ReceiverConfig()
     mavlink: MavlinkConfig = MavlinkConfig()
     hil: HilConfig | None = None  # None: no external controller (the [hil] table or --hil turn it on)
+    px4: Px4Config | None = None  # [px4]: what jsbnav px4's ground station does (None: its defaults)
 
     @property
     def ground_speed(self) -> SNSErrorParams:
@@ -125,6 +127,7 @@ class Scenario:
             "mavlink": {**dataclasses.asdict(self.mavlink), "rates_hz": dict(self.mavlink.rates_hz),
                         "effective_rates_hz": self.mavlink.rates(self.flight.receiver_rate_hz)},
             "hil": None if self.hil is None else dataclasses.asdict(self.hil),
+            "px4": None if self.px4 is None else dataclasses.asdict(self.px4),
         }
 
 
@@ -237,8 +240,36 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
             steps_per_frame(info.fdm_rate_hz, info.steps_per_sample(rate), hil.sensor_rate_hz)
         except FlightError as exc:
             raise hil_t.error(str(exc)) from None
+    px4_t = top.table("px4")
+    px4 = _px4(px4_t, path.resolve().parent) if px4_t is not None else None
     top.done()
-    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil)
+    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, px4)
+
+
+def _px4(t: Table, base_dir: Path) -> Px4Config:
+    """[px4]: jsbnav px4's ground station: parameters, takeoff, a mission."""
+    d = Px4Config()
+    params = t.string("params")
+    waypoints: list[tuple[float, float]] = []
+    if t.has("waypoints_ne_m"):
+        rows = t.matrix("waypoints_ne_m")
+        for i, row in enumerate(rows):
+            if len(row) != 2 or not all(math.isfinite(x) and abs(x) <= 100_000.0 for x in row):
+                raise t.error(f"{t.name('waypoints_ne_m')}[{i}] must be [north_m, east_m] within 100 km of the start, got {row!r}")
+            waypoints.append((row[0], row[1]))
+    config = Px4Config(
+        params_file=str((base_dir / params).resolve()) if params else None,
+        takeoff=t.boolean("takeoff", d.takeoff),
+        ready_timeout_s=t.number("ready_timeout_s", d.ready_timeout_s, positive=True),
+        waypoints_ne_m=tuple(waypoints),
+        mission_altitude_m=t.number("mission_altitude_m", d.mission_altitude_m, positive=True),
+    )
+    if config.params_file is not None and not Path(config.params_file).is_file():
+        raise t.error(f"{t.name('params')}: no PX4 parameter file {config.params_file!r}")
+    if config.waypoints_ne_m and not config.takeoff:
+        raise t.error(f"{t.name('waypoints_ne_m')} needs {t.name('takeoff')} = true: the mission follows the takeoff")
+    t.done()
+    return config
 
 
 def _hil(t: Table, base_dir: Path) -> HilConfig:

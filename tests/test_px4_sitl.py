@@ -3,8 +3,9 @@ started, flown and stopped by jsbnav (jsbnav.autopilots.px4_sitl), everything as
 own telemetry in the run's telemetry.tlog and from the samples table.
 
 One flight is shared by the assertions (scenarios/px4_runway.toml, shortened): PX4 boots, takes
-the c172x parameters, arms, takes off from the runway in Takeoff mode and climbs to
-MIS_TAKEOFF_ALT; a +3 m/s jump of the GNSS ground speed's mean over [JUMP_START_S, JUMP_END_S).
+the c172x parameters and a mission, arms, takes off from the runway in Takeoff mode, climbs to
+MIS_TAKEOFF_ALT and flies three waypoints in Mission mode; a +3 m/s jump of the GNSS ground
+speed's mean over [JUMP_START_S, JUMP_END_S).
 """
 
 from __future__ import annotations
@@ -32,10 +33,11 @@ from jsbnav.scenario import load_scenario
 
 from .conftest import REPO, SCENARIOS
 
-DURATION_S = 100.0
+DURATION_S = 125.0
 JUMP_START_S, JUMP_END_S, JUMP_MPS = 60.0, 85.0, 3.0
+WAYPOINTS_NE_M = [[1200.0, 0.0], [1200.0, 700.0], [400.0, 700.0]]  # shorter legs than the bundled scenario's
 PARAMS = dict(load_px4_params(REPO / "aircraft_configs" / "c172x_gnss" / "px4.params"))
-FW_R_LIM_DEG = 50.0  # PX4's roll limit, its default (not changed by airframe 1030 nor px4.params)
+FW_R_LIM_DEG = PARAMS["FW_R_LIM"]  # PX4's roll limit, from px4.params
 
 
 def px4_scenario(tmp_path: Path, duration_s: float = DURATION_S) -> Path:
@@ -44,6 +46,7 @@ def px4_scenario(tmp_path: Path, duration_s: float = DURATION_S) -> Path:
     text = re.sub(r"duration_s = [0-9.]+", f"duration_s = {duration_s}", text)
     text = re.sub(r"start_s = [0-9.]+", f"start_s = {JUMP_START_S}", text)
     text = re.sub(r"end_s = [0-9.]+", f"end_s = {JUMP_END_S}", text)
+    text = re.sub(r"waypoints_ne_m = .*", f"waypoints_ne_m = {WAYPOINTS_NE_M}", text)
     path = tmp_path / "px4_test.toml"
     path.write_text(text)
     return path
@@ -94,12 +97,31 @@ def test_px4_armed_took_off_and_climbed_to_the_takeoff_altitude(flight):
     assert s["driver"]["lockstep_started_at_s"] is not None
 
 
+def test_px4_passed_its_waypoints(flight):
+    result, own, cols, _ = flight
+    reached = sorted({m.seq: m._t for m in own.get("MISSION_ITEM_REACHED", [])}.items())
+    assert [seq for seq, _ in reached] == list(range(len(WAYPOINTS_NE_M)))  # PX4 says so, each in turn
+    assert all(a[1] < b[1] for a, b in zip(reached, reached[1:]))
+    assert result.summary["px4"]["mission_started_at_s"] is not None
+    # and the truth went there: JSBSim's track within 20 m of each waypoint (PX4's NPFG flies the
+    # legs through them; NAV_ACC_RAD 10 m in airframe 1030)
+    lat, lon = np.asarray(cols["true_latitude_deg"]), np.asarray(cols["true_longitude_deg"])
+    north = np.radians(lat - lat[0]) * 6378137.0
+    east = np.radians(lon - lon[0]) * 6378137.0 * math.cos(math.radians(lat[0]))
+    for n, e in WAYPOINTS_NE_M:
+        assert np.hypot(north - n, east - e).min() < 20.0, (n, e)
+
+
 def test_px4_held_its_bank_limit(flight):
     _, own, _, _ = flight
     roll_deg = np.degrees([abs(m.roll) for m in own["ATTITUDE"]])
     assert roll_deg.size > 500
-    # PX4 limits its roll setpoint to FW_R_LIM; the attitude loop may overshoot it by a few degrees.
-    assert roll_deg.max() < FW_R_LIM_DEG + 5.0
+    # PX4 limits its roll setpoint to FW_R_LIM (35 deg in px4.params); its attitude loop, airframe
+    # 1030's tuned for a small plane, lets the c172x overbank it by a few degrees in the mission's
+    # turns (measured: peak 41.5 deg, 95th percentile 38.6). With 1030's own FW_R_LIM 50 and FW_RR_P
+    # 0.3 it reached 59 deg (95th percentile 56): that fails here.
+    assert roll_deg.max() < FW_R_LIM_DEG + 10.0
+    assert np.percentile(roll_deg, 95) < FW_R_LIM_DEG + 5.0
 
 
 def test_px4s_gps_speed_is_the_tables_measured_speed(flight):
@@ -132,9 +154,12 @@ def test_during_the_jump_px4_rejects_gnss_velocity_while_the_truth_is_untouched(
     err = np.asarray(cols["error_mps"])
     in_jump = (t >= JUMP_START_S) & (t < JUMP_END_S)
     assert err[in_jump].mean() == pytest.approx(JUMP_MPS, abs=0.3)  # the table's ground truth: the fault
-    # the aircraft flies on: the true ground speed during the jump stays where it was before it
-    # (PX4 holds airspeed, not GNSS speed; 1 m/s covers the loiter's wind-free speed changes)
-    assert abs(true[in_jump].mean() - true[(t >= JUMP_START_S - 15.0) & (t < JUMP_START_S)].mean()) < 1.0
+    assert np.all(np.asarray(cols["failure_indicator"])[in_jump] == 1)
+    # the aircraft flies on: PX4 holds its airspeed, FW_AIRSPD_TRIM, and without wind the true ground
+    # speed is the airspeed; the turns move it by about 1 m/s, the fault's 3 m/s shows in the fix only
+    assert abs(true[in_jump].mean() - PARAMS["FW_AIRSPD_TRIM"]) < 1.5
+    measured = np.asarray(cols["measured_ground_speed_mps"])
+    assert (measured - true)[in_jump].mean() == pytest.approx(JUMP_MPS, abs=0.3)
 
 
 def test_ctrl_c_stops_jsbnav_and_the_px4_it_started(px4_binary, tmp_path):

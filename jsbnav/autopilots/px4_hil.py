@@ -157,7 +157,7 @@ class HilSimulator:
         self.stop_reason = stop_reason
         if self.config.lockstep:
             self.streamer.say(f"HIL: waiting up to {self.config.connect_timeout_s:g} s for a controller on {self.link.url} "
-                              "(PX4 SITL connects to TCP 4560)")
+                              "(PX4 SITL connects to TCP 4560 + its instance)")
         return self.frame, self.steps_per_frame
 
     def finish(self) -> None:

@@ -75,7 +75,9 @@ _ARM_RETRY_S = 2.0
 _PARAM_TRIES = 10
 # PX4's custom_mode in HEARTBEAT (PX4 src/modules/commander/px4_custom_mode.h): main mode in bits
 # 16-23, sub mode in bits 24-31; AUTO = 4, AUTO_TAKEOFF = 2.
-_PX4_MAIN_AUTO, _PX4_AUTO_TAKEOFF = 4, 2
+_PX4_MAIN_AUTO, _PX4_AUTO_MISSION = 4, 4
+TAKEOFF_DONE_M = 5.0  # the takeoff is over within this of the mission's altitude (PX4's own altitude above home)
+_EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial: waypoints a few km from the start, flat-earth is exact enough
 
 
 def px4_ports(instance: int) -> dict[str, int]:
@@ -86,6 +88,8 @@ def px4_ports(instance: int) -> dict[str, int]:
 
 def _port_free(port: int, kind: int) -> bool:
     with socket.socket(socket.AF_INET, kind) as s:
+        if kind == socket.SOCK_STREAM:  # a port in TIME_WAIT from an earlier run is free to a server
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError:
@@ -137,6 +141,10 @@ class Px4Config:
     params_file: str | None = None  # where they came from, for the summary
     takeoff: bool = True  # Takeoff mode and arm once PX4 accepts
     ready_timeout_s: float = 120.0  # simulated s: PX4 must have taken the parameters and armed by then
+    # Mission mode once the takeoff is over: waypoints (north, east) in m from the start point, at
+    # mission_altitude_m above home
+    waypoints_ne_m: tuple[tuple[float, float], ...] = ()
+    mission_altitude_m: float = 40.0
 
 
 def _encode_param(value: float, param_type: int) -> float:
@@ -194,10 +202,21 @@ class Px4GroundStation:
         self._intervals_sent = False
         self._next_arm_s = 0.0
         self._t = 0.0
+        self._start: tuple[float, float] | None = None  # the first sample's true latitude, longitude (deg)
+        self.mission_uploaded_at_s: float | None = None
+        self.mission_started_at_s: float | None = None
+        self.waypoints_reached: dict[int, float] = {}  # MISSION_ITEM_REACHED seq -> simulated time
+        self._mission_count_last_s = -math.inf
+        self._mission_tries = 0
+        self._mission_mode_last_s = -math.inf
+        self._mission_mode_tries = 0
+        self._climbed = False
 
     # -- the run's output -------------------------------------------------------------------------
     def consume(self, sample: Sample) -> None:
         t = self._t = sample.truth.time_s
+        if self._start is None:
+            self._start = (sample.truth.latitude_deg, sample.truth.longitude_deg)
         self.check()
         self._poll(t)
         if t + 1e-9 >= self._next_heartbeat_s:  # 1 Hz of PX4's (the simulated) clock
@@ -214,6 +233,8 @@ class Px4GroundStation:
                 self._command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, t, msg_id, interval_us)
         if self.params_done_at_s is None:
             self._set_params(t)
+        elif self.config.waypoints_ne_m and self.mission_uploaded_at_s is None:
+            self._upload_mission(t)
         elif self.config.takeoff and not self.armed and t >= self._next_arm_s:
             self._next_arm_s = t + _ARM_RETRY_S
             # Takeoff mode first (NaN: PX4's MIS_TAKEOFF_ALT above home), then arm: PX4 starts its
@@ -221,6 +242,17 @@ class Px4GroundStation:
             nan = math.nan
             self._command(mavlink2.MAV_CMD_NAV_TAKEOFF, t, nan, 0, 0, nan, nan, nan, nan)
             self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, t, 1)
+        if self.config.waypoints_ne_m and self.armed and self.mission_started_at_s is None and self._climbed \
+                and t >= self._mission_mode_last_s + _RETRY_S:
+            # climbed out: the mission, DO_SET_MODE to AUTO / MISSION (PX4 commander, px4_custom_mode.h)
+            self._mission_mode_last_s = t
+            self._mission_mode_tries += 1
+            if self._mission_mode_tries > _PARAM_TRIES:
+                said = "; ".join(x["text"] for x in self.statustext[-2:]) or "nothing"
+                raise AutopilotError(f"PX4 did not switch to its mission in {_PARAM_TRIES} tries by t = {t:.1f} s; it last said: "
+                                     f"{said} (its own output says why, e.g. MIS_TKO_LAND_REQ wanting a landing)")
+            self._command(mavlink2.MAV_CMD_DO_SET_MODE, t, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, _PX4_MAIN_AUTO,
+                          _PX4_AUTO_MISSION)
         deadline = self.config.ready_timeout_s
         if t >= deadline and (self.params_done_at_s is None or (self.config.takeoff and self.armed_at_s is None)):
             said = "; ".join(s["text"] for s in self.statustext[-3:]) or "nothing"
@@ -249,6 +281,31 @@ class Px4GroundStation:
             else:
                 kind = self.param_types[name]
                 self._send(mavlink2.MAVLink_param_set_message(self.px4_system, 1, pid, _encode_param(value, kind), kind), t)
+
+    def mission_items(self) -> list:
+        """MISSION_ITEM_INT for each waypoint: NAV_WAYPOINT at mission_altitude_m above home."""
+        lat0, lon0 = self._start
+        items = []
+        for seq, (north_m, east_m) in enumerate(self.config.waypoints_ne_m):
+            lat = lat0 + math.degrees(north_m / _EARTH_RADIUS_M)
+            lon = lon0 + math.degrees(east_m / (_EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+            items.append(mavlink2.MAVLink_mission_item_int_message(
+                self.px4_system, 1, seq, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink2.MAV_CMD_NAV_WAYPOINT,
+                0, 1, 0.0, 0.0, 0.0, math.nan, round(lat * 1e7), round(lon * 1e7), self.config.mission_altitude_m,
+                mavlink2.MAV_MISSION_TYPE_MISSION))
+        return items
+
+    def _upload_mission(self, t: float) -> None:
+        """MAVLink's mission protocol: MISSION_COUNT; PX4 asks for each item (MISSION_REQUEST_INT)
+        and acknowledges the whole (MISSION_ACK); the count is sent again while PX4 says nothing."""
+        if t >= self._mission_count_last_s + 2 * _RETRY_S:
+            self._mission_tries += 1
+            if self._mission_tries > _PARAM_TRIES:
+                raise AutopilotError(f"PX4 did not take the mission of {len(self.config.waypoints_ne_m)} waypoint(s) "
+                                     f"(no MISSION_ACK after {_PARAM_TRIES} tries)")
+            self._mission_count_last_s = t
+            self._send(mavlink2.MAVLink_mission_count_message(self.px4_system, 1, len(self.config.waypoints_ne_m),
+                                                              mavlink2.MAV_MISSION_TYPE_MISSION), t)
 
     def _param_confirmed(self, name: str, value: float) -> bool:
         have = self.param_values.get(name)
@@ -291,6 +348,26 @@ class Px4GroundStation:
                 self._event(t, "PX4 disarmed")
             self.armed = armed
             self.custom_mode = msg.custom_mode
+            main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF  # px4_custom_mode.h
+            if armed and main == _PX4_MAIN_AUTO and sub == _PX4_AUTO_MISSION and self.mission_started_at_s is None:
+                self.mission_started_at_s = t
+                self._event(t, "PX4 flies the mission")
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            if self.mission_uploaded_at_s is None and msg.mission_type == mavlink2.MAV_MISSION_TYPE_MISSION:
+                items = self.mission_items()
+                if 0 <= msg.seq < len(items):
+                    self._send(items[msg.seq], t)
+        elif kind == "MISSION_ACK":
+            if self.mission_uploaded_at_s is None and msg.mission_type == mavlink2.MAV_MISSION_TYPE_MISSION:
+                if msg.type != mavlink2.MAV_MISSION_ACCEPTED:
+                    raise AutopilotError(f"PX4 refused the mission (MISSION_ACK type {msg.type}); it last said: "
+                                         + ("; ".join(x["text"] for x in self.statustext[-3:]) or "nothing"))
+                self.mission_uploaded_at_s = t
+                self._event(t, f"PX4 took the mission of {len(self.config.waypoints_ne_m)} waypoint(s)")
+        elif kind == "MISSION_ITEM_REACHED":
+            if msg.seq not in self.waypoints_reached:
+                self.waypoints_reached[msg.seq] = t
+                self._event(t, f"PX4 reached waypoint {msg.seq}")
         elif kind == "PARAM_VALUE":
             name = _text(msg.param_id)
             self.param_types[name] = msg.param_type
@@ -301,6 +378,12 @@ class Px4GroundStation:
         elif kind == "COMMAND_ACK":
             if len(self.acks) < 500:
                 self.acks.append({"time_s": t, "command": msg.command, "result": msg.result})
+        elif kind == "GLOBAL_POSITION_INT":
+            # PX4's fixed-wing Takeoff mode stays in AUTO_TAKEOFF and circles once it has climbed: the
+            # takeoff is over when PX4 is within TAKEOFF_DONE_M of the mission's altitude
+            if self.armed and not self._climbed and msg.relative_alt / 1000.0 >= self.config.mission_altitude_m - TAKEOFF_DONE_M:
+                self._climbed = True
+                self._event(t, f"PX4 climbed to {msg.relative_alt / 1000.0:.1f} m above home")
         elif kind == "EXTENDED_SYS_STATE":
             # PX4 says TAKEOFF (3) while it climbs out in Takeoff mode, IN_AIR (2) after
             airborne = (mavlink2.MAV_LANDED_STATE_IN_AIR, mavlink2.MAV_LANDED_STATE_TAKEOFF, mavlink2.MAV_LANDED_STATE_LANDING)
@@ -327,6 +410,11 @@ class Px4GroundStation:
             "armed_at_s": self.armed_at_s,
             "takeoff_detected_at_s": self.takeoff_detected_at_s,
             "armed_at_end": self.armed,
+            "waypoints_ne_m": [list(w) for w in self.config.waypoints_ne_m],
+            "mission_altitude_m": self.config.mission_altitude_m,
+            "mission_uploaded_at_s": self.mission_uploaded_at_s,
+            "mission_started_at_s": self.mission_started_at_s,
+            "waypoints_reached_at_s": {str(k): v for k, v in sorted(self.waypoints_reached.items())},
             "received": self.received,
             "events": self.events,
             "command_acks": self.acks,
