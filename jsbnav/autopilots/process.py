@@ -141,16 +141,25 @@ class AutopilotProcess:
         """End it: SIGTERM to its process group, SIGKILL after ``grace_s``; returns its exit code."""
         self.stopping = True
         if self.process.poll() is None:
-            for sig, wait_s in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 10.0)):
+            try:
+                for sig, wait_s in ((signal.SIGTERM, grace_s), (signal.SIGKILL, 10.0)):
+                    try:
+                        os.killpg(self.process.pid, sig)
+                    except ProcessLookupError:
+                        break
+                    try:
+                        self.process.wait(timeout=wait_s)
+                        break
+                    except subprocess.TimeoutExpired:
+                        continue
+            except KeyboardInterrupt:  # a second Ctrl-C during the grace period: no more waiting
                 try:
-                    os.killpg(self.process.pid, sig)
+                    os.killpg(self.process.pid, signal.SIGKILL)
                 except ProcessLookupError:
-                    break
-                try:
-                    self.process.wait(timeout=wait_s)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
+                    pass
+                self.process.wait()
+                self._log.close()
+                raise
         self._log.close()
         return self.process.poll()
 
