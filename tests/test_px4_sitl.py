@@ -230,3 +230,22 @@ def test_px4_parameter_files_are_checked(tmp_path):
     with pytest.raises(Exception, match=r"FW_AIRSPD_MIN's value must be a finite number, got 'fast'"):
         load_px4_params(bad)
     assert math.isclose(PARAMS["FW_THR_TRIM"], 0.65)
+
+
+@pytest.mark.parametrize(("table", "message"), [
+    ("waypoints_ne_m = [[100.0, 0.0, 5.0]]", r"px4.waypoints_ne_m\[0\] must be \[north_m, east_m\] within 100 km of the start"),
+    ("waypoints_ne_m = [[1e6, 0.0]]", r"px4.waypoints_ne_m\[0\] must be \[north_m, east_m\] within 100 km"),
+    ('params = "nowhere.params"', r"px4.params: no PX4 parameter file"),
+    ("takeoff = false\nwaypoints_ne_m = [[100.0, 0.0]]", r"px4.waypoints_ne_m needs px4.takeoff = true"),
+    ("ready_timeout_s = 0", r"px4.ready_timeout_s must be > 0"),
+    ("mission_alt_m = 40", r"unknown key px4.mission_alt_m \(did you mean px4.mission_altitude_m\?\)"),
+])
+def test_a_bad_px4_table_is_a_clear_error(tmp_path, table, message):
+    from jsbnav.errors import ScenarioError
+
+    text = px4_scenario(tmp_path).read_text()
+    text = text[: text.index("[px4]")] + "[px4]\n" + table + "\n"
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(path)
