@@ -223,6 +223,7 @@ class Px4GroundStation:
             self._next_heartbeat_s = math.floor(t + 1e-9) + 1.0
             self._send(mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
                                                           mavlink2.MAV_STATE_ACTIVE, 3), t)
+        self._check_ready(t)
         if self.px4_system is None:
             return
         if not self._intervals_sent:
@@ -253,11 +254,18 @@ class Px4GroundStation:
                                      f"{said} (its own output says why, e.g. MIS_TKO_LAND_REQ wanting a landing)")
             self._command(mavlink2.MAV_CMD_DO_SET_MODE, t, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, _PX4_MAIN_AUTO,
                           _PX4_AUTO_MISSION)
+
+    def _check_ready(self, t: float) -> None:
+        """PX4 must be on the link, have taken its parameters and (with takeoff) be armed by ready_timeout_s."""
         deadline = self.config.ready_timeout_s
-        if t >= deadline and (self.params_done_at_s is None or (self.config.takeoff and self.armed_at_s is None)):
-            said = "; ".join(s["text"] for s in self.statustext[-3:]) or "nothing"
-            what = "take its parameters" if self.params_done_at_s is None else "arm"
-            raise AutopilotError(f"PX4 did not {what} by t = {deadline:g} s (px4 ready_timeout_s); it last said: {said}")
+        if t < deadline or (self.params_done_at_s is not None and (not self.config.takeoff or self.armed_at_s is not None)):
+            return
+        if self.px4_system is None:
+            raise AutopilotError(f"PX4 did not answer on its ground-station link {self.link.url} by t = {deadline:g} s "
+                                 "(px4.ready_timeout_s): no HEARTBEAT from its autopilot")
+        said = "; ".join(s["text"] for s in self.statustext[-3:]) or "nothing"
+        what = "take its parameters" if self.params_done_at_s is None else "arm"
+        raise AutopilotError(f"PX4 did not {what} by t = {deadline:g} s (px4.ready_timeout_s); it last said: {said}")
 
     def _set_params(self, t: float) -> None:
         pending = [(n, v) for n, v in self.config.params if not self._param_confirmed(n, v)]
