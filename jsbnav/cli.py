@@ -396,6 +396,9 @@ def _cmd_run(args) -> int:
         return EXIT_USAGE
     if args.hil is not None or args.free_run or args.hil_timeout is not None:
         scenario = scenario.with_hil(args.hil, False if args.free_run else None, args.hil_timeout)
+    if scenario.px4 is not None:
+        warn_stderr(f"{args.scenario}: its [px4] table is for jsbnav px4 (PX4's ground station: parameters, arming, "
+                    "the mission); jsbnav run only serves the simulator link")
     try:
         result = run_scenario(scenario, args.out, plot=False if args.no_plot else None,
                               progress=None if args.quiet else sys.stderr, realtime=args.realtime)
