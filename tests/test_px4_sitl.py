@@ -86,8 +86,8 @@ def test_px4_armed_took_off_and_climbed_to_the_takeoff_altitude(flight):
     assert armed and p["armed_at_s"] is not None and p["armed_at_end"]
     assert any("Takeoff detected" in t["text"] for t in p["statustext"])
     # PX4's own altitude above home (GLOBAL_POSITION_INT.relative_alt, mm) once the climb is over:
-    # within 15 m of MIS_TAKEOFF_ALT (PX4's fixed-wing Takeoff mode climbs to it and then loiters
-    # around the takeoff point; altitude is held by TECS to a few metres).
+    # within 15 m of MIS_TAKEOFF_ALT, the mission's altitude too (Takeoff mode climbs to it, TECS holds
+    # it in the mission's legs and turns; measured 35.5-42.5 m).
     target_m = PARAMS["MIS_TAKEOFF_ALT"]
     level = np.array([m.relative_alt / 1000.0 for m in own["GLOBAL_POSITION_INT"] if 45.0 <= m._t < DURATION_S])
     assert level.size > 100
