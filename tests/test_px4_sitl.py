@@ -249,3 +249,27 @@ def test_a_bad_px4_table_is_a_clear_error(tmp_path, table, message):
     path.write_text(text)
     with pytest.raises(ScenarioError, match=message):
         load_scenario(path)
+
+
+def test_a_px4_without_its_romfs_is_one_line(tmp_path):
+    binary = _fake_px4(tmp_path, "pass")
+    (binary.parent.parent / "etc" / "init.d-posix" / "rcS").unlink()
+    out = subprocess.run([sys.executable, "-m", "jsbnav", "px4", str(px4_scenario(tmp_path, 20.0)), "--px4", str(binary),
+                          "--out", str(tmp_path / "run"), "--quiet"], capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert out.stderr.strip().splitlines()[-1] == (
+        f"jsbnav: {binary.parent.parent / 'etc'}: no PX4 ROMFS there (init.d-posix/rcS); give it with $JSBNAV_PX4_ROMFS or --px4-romfs")
+
+
+@pytest.mark.parametrize(("require", "outcome"), [("1", "1 error"), ("", "1 skipped")])
+def test_without_jsbnav_px4_the_flights_skip_or_fail_in_ci(tmp_path, require, outcome):
+    """CI (JSBNAV_REQUIRE_SITL=1) must never pass a PX4 test by skipping it."""
+    env = {k: v for k, v in os.environ.items() if k not in ("JSBNAV_PX4", "JSBNAV_REQUIRE_SITL")}
+    env["COLUMNS"] = "400"  # the summary line whole
+    if require:
+        env["JSBNAV_REQUIRE_SITL"] = require
+    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--basetemp={tmp_path / 'pt'}",
+                          "-rsE", "tests/test_px4_sitl.py::test_px4_held_its_bank_limit"],
+                         capture_output=True, text=True, timeout=120, cwd=REPO, env=env)
+    assert outcome in out.stdout, out.stdout[-2000:]
+    assert "$JSBNAV_PX4 is not set: no PX4 SITL binary to test against" in out.stdout
