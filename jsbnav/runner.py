@@ -22,28 +22,32 @@ receiver samples, the error models and the records are those of a scripted run, 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
 from .autopilots.px4_hil import HilSimulator
+from .autopilots.px4_sitl import (DEFAULT_AIRFRAME, PX4_PARAMS_FILE, Px4Config, Px4GroundStation, Px4Sitl, free_instance,
+                                  load_px4_params, px4_ports)
 from .errors import JsbnavError, RunInterrupted
 from .mavlink.stream import Streamer
-from .pipeline import Pacing, Pipeline, Progress, SampleCallback
+from .pipeline import Consumer, Pacing, Pipeline, Progress, SampleCallback
 from .records.summary import GroundTruthCounts, ReceiverStateCounts, package_versions, write_json
 from .records.table import OfflineTelemetryLog, SamplesWriter, read_samples
 from .samples import Sample
 from .scenario import SECOND_RECEIVER, Scenario
-from .sim.flight import BoundControls, FixPublisher, Flight
+from .sim.flight import PROJECT_AIRCRAFT_DIR, BoundControls, FixPublisher, Flight, script_aircraft
 from .sns.model import SNSErrorModel
 from .sns.receiver import Receiver
 
-__all__ = ["RunResult", "FrameDriver", "run_scenario", "check_scenario", "check_run_folder", "outputs", "default_run_dir", "warn_stderr"]
+__all__ = ["RunResult", "FrameDriver", "run_scenario", "fly_px4", "check_scenario", "check_run_folder", "outputs", "default_run_dir",
+           "warn_stderr"]
 
 SAMPLES_FILE = "samples.csv"
 SUMMARY_FILE = "summary.json"
@@ -194,12 +198,17 @@ def outputs(
     driver: FrameDriver | None = None,
     progress: TextIO | None = None,
     on_sample: Callable[[int], None] | None = None,
+    companions: Sequence[Callable[[Streamer], Consumer]] = (),
+    autopilot_check: Callable[[], None] | None = None,
 ) -> tuple[Pipeline, FrameDriver | None, GroundTruthCounts, Pacing | None]:
     """The run's outputs for this scenario, in the order every sample reaches them.
 
     Returns the pipeline, the run's frame driver (``driver``, or the HIL simulator of a scenario
     with [hil]), the ground truth's counts and the pacing (with ``realtime``). What fails while
-    they are made closes what was made before it.
+    they are made closes what was made before it. ``companions`` make more outputs on the live
+    stream's links and log (PX4's ground station, :mod:`jsbnav.autopilots.px4_sitl`), after it;
+    ``autopilot_check`` raises when an autopilot process the caller started has ended (the HIL
+    simulator calls it while it waits for answers).
     """
     pipeline = Pipeline()
     try:
@@ -232,9 +241,13 @@ def outputs(
                 except BaseException:
                     streamer.close()
                     raise
+                if autopilot_check is not None:
+                    driver.peer_check = autopilot_check
             elif driver is not None:
                 pipeline.add(driver, close=False)  # the caller's: it closes it
             pipeline.add(streamer)  # after the driver: a HIL_GPS goes out with the frame that follows its sample
+            for make in companions:
+                pipeline.add(make(streamer))
         elif driver is not None:
             pipeline.add(driver, close=False)
         offline_log = None
@@ -304,6 +317,8 @@ def run_scenario(
     realtime: float | None = None,
     warn: Callable[[str], None] | None = None,
     driver: FrameDriver | None = None,
+    companions: Sequence[Callable[[Streamer], Consumer]] = (),
+    autopilot_check: Callable[[], None] | None = None,
 ) -> RunResult:
     """Fly ``scenario`` and write its run folder; returns the folder and the summary.
 
@@ -312,7 +327,7 @@ def run_scenario(
     ``realtime`` locks simulated time to the wall clock at that factor (2.0: twice as fast);
     None runs as fast as possible. ``warn`` receives one line per link problem (default: stderr).
     ``driver`` flies the run in lockstep with an outside controller (:class:`FrameDriver`); the
-    caller owns it (opens and closes it).
+    caller owns it (opens and closes it). ``companions`` and ``autopilot_check``: see :func:`outputs`.
     """
     if realtime is not None and not (realtime > 0 and math.isfinite(realtime)):
         raise JsbnavError(f"the real-time factor must be > 0, got {realtime!r}")
@@ -353,7 +368,8 @@ def run_scenario(
         stop_reason = lambda: stop.reason  # noqa: E731
         try:
             pipeline, driver, counts, pacing = outputs(scenario, flight, run_dir, stop_reason=stop_reason, warn=warn,
-                                                       realtime=realtime, driver=driver, progress=progress, on_sample=on_sample)
+                                                       realtime=realtime, driver=driver, progress=progress, on_sample=on_sample,
+                                                       companions=companions, autopilot_check=autopilot_check)
         except JsbnavError as exc:  # a link that cannot be opened, a controls file that does not fit
             _write_setup_failure(run_dir, scenario, exc, flight)
             raise
@@ -459,3 +475,52 @@ def run_scenario(
     if failure is not None:
         raise failure
     return RunResult(run_dir, summary)
+
+
+def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | None = None, romfs: Path | None = None,
+            instance: int | None = None, params: Path | None = None, takeoff: bool = True, plot: bool | None = None,
+            progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
+    """``jsbnav px4``: fly ``scenario`` (it needs a lockstep [hil]) with PX4 SITL as its autopilot.
+
+    With ``binary`` (or $JSBNAV_PX4) jsbnav starts PX4 as instance ``instance`` (default: the first
+    with free ports) and stops it however the run ends; without, it waits for a PX4 started by
+    hand as instance ``instance`` (default 0). The ground station follows the scenario's [px4]
+    (:class:`~jsbnav.autopilots.px4_sitl.Px4Config`); ``params``, the PX4 parameter file, overrides
+    its ``params`` (default the aircraft's ``px4.params``); ``takeoff = False`` only sets them.
+    Returns the run as :func:`run_scenario` does.
+    """
+    if scenario.hil is None:
+        raise JsbnavError(f"{scenario.path}: no [hil] table: PX4 SITL needs jsbnav as its simulator")
+    if not scenario.hil.lockstep:
+        raise JsbnavError(f"{scenario.path}: hil.lockstep = false: PX4 SITL runs in lockstep with its simulator")
+    found = Px4Sitl.find(binary)
+    if instance is None:
+        instance = free_instance() if found is not None else 0
+    ports = px4_ports(instance)
+    scenario = scenario.with_hil(f"tcpin:127.0.0.1:{ports['simulator_tcp']}")
+    base = scenario.px4 or Px4Config()
+    if params is None and base.params_file is not None:
+        params = Path(base.params_file)
+    if params is None:
+        shipped = PROJECT_AIRCRAFT_DIR / script_aircraft(scenario.flight.script) / PX4_PARAMS_FILE
+        params = shipped if shipped.is_file() else None
+    values = load_px4_params(params) if params is not None else ()
+    config = dataclasses.replace(base, gcs_url=f"udpout:127.0.0.1:{ports['gcs_udp']}", params=values,
+                                 params_file=str(params) if params is not None else None, takeoff=takeoff and base.takeoff)
+    run_dir = Path(run_dir if run_dir is not None else default_run_dir(scenario)).resolve()
+    px4 = Px4Sitl(found, run_dir, instance=instance, romfs=romfs) if found is not None else None
+    try:
+        if px4 is None:
+            warn(f"start PX4 SITL now as instance {instance}: PX4_SYS_AUTOSTART={DEFAULT_AIRFRAME} px4 -d -i {instance} ROMFS "
+                 f"(it connects to TCP {ports['simulator_tcp']}; jsbnav is its ground station on UDP {ports['gcs_udp']})")
+        else:
+            warn(f"started PX4 SITL {found} as instance {instance} (pid {px4.process.pid}); its output goes to {px4.log_path}")
+        check = px4.check if px4 is not None else (lambda: None)
+        companions = [lambda streamer: Px4GroundStation(config, streamer, warn, check)]
+        if px4 is not None:
+            companions.append(lambda streamer: px4)
+        return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn,
+                            autopilot_check=check if px4 is not None else None, companions=companions)
+    finally:
+        if px4 is not None:
+            px4.stop()

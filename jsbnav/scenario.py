@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from .autopilots.px4_hil import HilConfig, steps_per_frame
+from .autopilots.px4_sitl import Px4Config
 from .errors import ConfigError, FlightError, ScenarioError
 from .mavlink.stream import MESSAGES, MavlinkConfig
 from .samples import ReceiverQuality
@@ -83,6 +84,7 @@ class Scenario:
     mavlink: MavlinkConfig = MavlinkConfig()
     hil: HilConfig | None = None  # None: no external controller (the [hil] table or --hil turn it on)
     second_receiver: SecondReceiver | None = None
+    px4: Px4Config | None = None  # [px4]: what jsbnav px4's ground station does (None: its defaults)
 
     @property
     def ground_speed(self) -> SNSErrorParams:
@@ -152,6 +154,7 @@ class Scenario:
             SECOND_RECEIVER: None if self.second_receiver is None else {
                 "sns": {name: _params_dict(p, CHANNELS[name]) for name, p in self.second_receiver.sns.items()},
                 "receiver": dataclasses.asdict(self.second_receiver.receiver)},
+            "px4": None if self.px4 is None else dataclasses.asdict(self.px4),
         }
 
 
@@ -276,8 +279,10 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
             steps_per_frame(info.fdm_rate_hz, info.steps_per_sample(rate), hil.sensor_rate_hz)
         except FlightError as exc:
             raise hil_t.error(str(exc)) from None
+    px4_t = top.table("px4")
+    px4 = _px4(px4_t, path.resolve().parent) if px4_t is not None else None
     top.done()
-    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, second)
+    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, second_receiver=second, px4=px4)
 
 
 def _channels(sns_t: Table, rate: float, label: str, second: bool = False) -> dict[str, SNSErrorParams]:
@@ -291,6 +296,32 @@ def _channels(sns_t: Table, rate: float, label: str, second: bool = False) -> di
             sns[channel.name] = _channel(t, 1.0 / rate, label, channel)
     sns_t.done()
     return sns
+
+
+def _px4(t: Table, base_dir: Path) -> Px4Config:
+    """[px4]: jsbnav px4's ground station: parameters, takeoff, a mission."""
+    d = Px4Config()
+    params = t.string("params")
+    waypoints: list[tuple[float, float]] = []
+    if t.has("waypoints_ne_m"):
+        rows = t.matrix("waypoints_ne_m")
+        for i, row in enumerate(rows):
+            if len(row) != 2 or not all(math.isfinite(x) and abs(x) <= 100_000.0 for x in row):
+                raise t.error(f"{t.name('waypoints_ne_m')}[{i}] must be [north_m, east_m] within 100 km of the start, got {row!r}")
+            waypoints.append((row[0], row[1]))
+    config = Px4Config(
+        params_file=str((base_dir / params).resolve()) if params else None,
+        takeoff=t.boolean("takeoff", d.takeoff),
+        ready_timeout_s=t.number("ready_timeout_s", d.ready_timeout_s, positive=True),
+        waypoints_ne_m=tuple(waypoints),
+        mission_altitude_m=t.number("mission_altitude_m", d.mission_altitude_m, positive=True),
+    )
+    if config.params_file is not None and not Path(config.params_file).is_file():
+        raise t.error(f"{t.name('params')}: no PX4 parameter file {config.params_file!r}")
+    if config.waypoints_ne_m and not config.takeoff:
+        raise t.error(f"{t.name('waypoints_ne_m')} needs {t.name('takeoff')} = true: the mission follows the takeoff")
+    t.done()
+    return config
 
 
 def _hil(t: Table, base_dir: Path) -> HilConfig:
