@@ -67,8 +67,8 @@ flight: the run completes with everything it recorded.
 
 from __future__ import annotations
 
-import json
 import math
+import select
 import socket
 import struct
 import time
@@ -76,7 +76,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 from ..errors import ConfigError, FlightError, JsbnavError, RunInterrupted
 from ..mavlink.link import LinkError
@@ -169,26 +169,35 @@ def equivalent_airspeed_mps(dynamic_pressure_pa: float) -> float:
     return math.sqrt(2.0 * dynamic_pressure_pa / SEA_LEVEL_DENSITY_KGPM3) if dynamic_pressure_pa > 0.0 else 0.0
 
 
+# The reply, as a format string: ``%r`` of a Python float is its shortest round-trip text, exactly
+# what json.dumps writes for it, at a fraction of json.dumps's cost per frame (the frame path,
+# benchmarks/json_lockstep.py). Key order as the readme lists them; no spaces (SIM_JSON's strstr).
+_STATE_FORMAT = ('\n{"timestamp":%r,"imu":{"gyro":[%r,%r,%r],"accel_body":[%r,%r,%r]},"position":[%r,%r,%r],'
+                 '"velocity":[%r,%r,%r],"attitude":[%r,%r,%r],"airspeed":%r,"latitude":%r,"longitude":%r,"altitude":%r}\n')
+
+
 def state_json(body: BodyState, origin: Origin) -> bytes:
     """The reply to one servo frame: ``\\n{...}\\n``, compact, strict JSON (see the module docstring)."""
     north, east, down = ned_from_origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m, origin)
-    state = {
-        "timestamp": body.time_s,
-        "imu": {"gyro": [body.p_rad_s, body.q_rad_s, body.r_rad_s],
-                "accel_body": [body.accel_x_mps2, body.accel_y_mps2, body.accel_z_mps2]},
-        "position": [north, east, down],
-        "velocity": [body.v_north_mps, body.v_east_mps, body.v_down_mps],
-        "attitude": [body.roll_rad, body.pitch_rad, body.yaw_rad],
-        "airspeed": equivalent_airspeed_mps(body.dynamic_pressure_pa),
-        "latitude": body.latitude_deg,
-        "longitude": body.longitude_deg,
-        "altitude": body.altitude_msl_m,
-    }
-    try:
-        text = json.dumps(state, separators=(",", ":"), allow_nan=False)
-    except ValueError:
-        raise FlightError(f"the flight's state at t = {body.time_s:.3f} s is not finite; ArduPilot's JSON cannot carry it") from None
-    return b"\n" + text.encode("ascii") + b"\n"
+    values = (float(body.time_s), float(body.p_rad_s), float(body.q_rad_s), float(body.r_rad_s),
+              float(body.accel_x_mps2), float(body.accel_y_mps2), float(body.accel_z_mps2), north, east, down,
+              float(body.v_north_mps), float(body.v_east_mps), float(body.v_down_mps),
+              float(body.roll_rad), float(body.pitch_rad), float(body.yaw_rad), equivalent_airspeed_mps(body.dynamic_pressure_pa),
+              float(body.latitude_deg), float(body.longitude_deg), float(body.altitude_msl_m))
+    if not math.isfinite(sum(values)):  # inf - inf is nan: one test catches both; JSON has neither
+        raise FlightError(f"the flight's state at t = {body.time_s:.3f} s is not finite; ArduPilot's JSON cannot carry it")
+    return (_STATE_FORMAT % values).encode("ascii")
+
+
+class StateEncoder:
+    """:func:`state_json` of the flight's state now, for the frame path."""
+
+    def __init__(self, flight: Flight, origin: Callable[[], Origin]):
+        self._body_state = flight.body_state
+        self._origin = origin
+
+    def encode(self) -> bytes:
+        return state_json(self._body_state(), self._origin())
 
 
 class FrameClock:
@@ -221,7 +230,8 @@ class JsonBackendConfig:
     host: str = "127.0.0.1"
     port: int = DEFAULT_PORT  # 0: any free port (see ArduPilotJSON.address)
     silence_report_s: float = 5.0  # say so when ArduPilot has been silent this long
-    timeout_s: float | None = None  # end the flight when ArduPilot has been silent this long
+    timeout_s: float | None = None  # after its first frame: end the flight when ArduPilot has been silent this long
+    connect_timeout_s: float | None = None  # before its first frame: give up after this long (None: wait)
     controls: Path | None = None  # None: the aircraft's controls.toml
 
     def __post_init__(self):
@@ -231,6 +241,20 @@ class JsonBackendConfig:
             raise ConfigError("silence_report_s", f"must be > 0 s, got {self.silence_report_s!r}")
         if self.timeout_s is not None and not (self.timeout_s > 0 and math.isfinite(self.timeout_s)):
             raise ConfigError("timeout_s", f"must be > 0 s, got {self.timeout_s!r}")
+        if self.connect_timeout_s is not None and not (self.connect_timeout_s > 0 and math.isfinite(self.connect_timeout_s)):
+            raise ConfigError("connect_timeout_s", f"must be > 0 s, got {self.connect_timeout_s!r}")
+
+
+class Launcher(Protocol):
+    """What starts the ArduPilot the backend serves (:class:`~jsbnav.autopilots.arduplane.ArduPlaneLauncher`)."""
+
+    def start(self, home: str) -> None: ...  # the flight's start point, as --home wants it
+
+    def check(self) -> None: ...  # raise when the launched ArduPilot has ended by itself
+
+    def stop(self) -> None: ...  # end it; safe to call twice
+
+    def summary(self) -> dict[str, Any]: ...
 
 
 class ArduPilotJSON:
@@ -238,12 +262,14 @@ class ArduPilotJSON:
     when it is made (a port in use fails here, before any flight); close it when done."""
 
     WAIT_SLICE_S = 0.25
+    SETTLING_FRAMES = 50  # frames ArduPilot takes to reach SIM_RATE_HZ (1 Hz a frame from the first rate)
     SPIN_S = 0.0005  # how long a wait for the next frame polls before it blocks
     RECEIVE_BYTES = 2048  # a servo packet is 72 bytes at most: anything longer is garbage anyway
 
-    def __init__(self, config: JsonBackendConfig, report: Callable[[str], None]):
+    def __init__(self, config: JsonBackendConfig, report: Callable[[str], None], launcher: "Launcher | None" = None):
         self.config = config
         self._report = report
+        self._launcher = launcher
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self._sock.bind((config.host, config.port))
@@ -251,6 +277,7 @@ class ArduPilotJSON:
             self._sock.close()
             raise LinkError(f"udp {config.host}:{config.port}: cannot listen for ArduPilot's servo frames: "
                             f"{getattr(exc, 'strerror', None) or exc}") from None
+        self._sock.setblocking(False)  # the frame path reads without waiting; waits go through select
         self.address: tuple[str, int] = self._sock.getsockname()
         self._flight: Flight | None = None
         self._controls: BoundControls | None = None
@@ -263,6 +290,9 @@ class ArduPilotJSON:
         self._owed = False  # the last frame's steps are made and its reply not yet sent
         self._remaining = 0  # steps of the current frame still to make
         self._said: set[str] = set()
+        self._said_silent = False
+        self._encoder: StateEncoder | None = None
+        self._fdm_rate_hz = 0.0
         self._announce: str | None = None  # said when the wait for the first frame begins
         self.steps = 0  # FDM steps made under this backend, over restarts: the run's time base
         self.frames = 0  # frames that moved the flight on (not duplicates)
@@ -287,13 +317,19 @@ class ArduPilotJSON:
                                                                    "with --controls")
         self._flight = flight
         self._clock = FrameClock(1.0 / flight.info.fdm_rate_hz)
+        self._fdm_rate_hz = flight.info.fdm_rate_hz
         self._stop_reason = stop_reason
         body = flight.body_state()
         self._origin = Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
+        self._encoder = StateEncoder(flight, lambda: self._origin)
         host, port = self.address
-        where = "HOST" if host == "0.0.0.0" else host
-        self._announce = (f"waiting for ArduPilot's servo frames on {self.listen} (arduplane --model JSON:{where} "
-                          f"{'' if port == DEFAULT_PORT else f'--sim-port-out {port} '}--home {home_argument(body)})")
+        if self._launcher is not None:
+            self._launcher.start(home_argument(body))
+            self._announce = f"waiting for ArduPlane's servo frames on {self.listen}"
+        else:
+            where = "HOST" if host == "0.0.0.0" else host
+            self._announce = (f"waiting for ArduPilot's servo frames on {self.listen} (arduplane --model JSON:{where} "
+                              f"{'' if port == DEFAULT_PORT else f'--sim-port-out {port} '}--home {home_argument(body)})")
         return self._frame, 1
 
     consume = None  # nothing per sample: ArduPilot's GPS comes as GPS_INPUT through the run's MAVLink outputs
@@ -304,7 +340,11 @@ class ArduPilotJSON:
             self._reply()
 
     def summary(self) -> dict[str, Any]:
-        return {"driver": self.driver_summary()}
+        d = self.driver_summary()
+        if self._launcher is not None:  # the run is over: ArduPlane is stopped first, so that its exit and logs are in it
+            self._launcher.stop()
+            d["arduplane"] = self._launcher.summary()
+        return {"driver": d}
 
     def driver_summary(self) -> dict[str, Any]:
         dt = self._clock.fdm_dt_s if self._clock is not None else None
@@ -392,37 +432,31 @@ class ArduPilotJSON:
         steps = self._clock.advance(frame.frame_rate_hz)
         if not steps:
             self.stepless += 1
+        # ArduPilot's first frames come at its default rate (1200 Hz in 4.7) before SIM_RATE_HZ applies
+        # (SIM_JSON.cpp: frame_rate follows our timestamps): only frames after those say anything.
+        if frame.frame_rate_hz > self._fdm_rate_hz * (1 + 1e-9) and self.frames > self.SETTLING_FRAMES:
             self._once("stepless", f"{frame.frame_rate_hz} Hz frames are shorter than the FDM step "
                                    f"({self._clock.fdm_dt_s:g} s): some are answered without a step; set SIM_RATE_HZ "
                                    "to the FDM rate or a whole divisor of it")
         return steps
 
     def _receive(self) -> ServoFrame | None:
-        """The next servo packet; None when ArduPilot has been silent for ``timeout_s``."""
-        waiting_since = time.monotonic()
-        spin_until = waiting_since + self.SPIN_S
-        said_silent = False
-        silence_s, timeout_s = self.config.silence_report_s, self.config.timeout_s
+        """The next servo packet; None when ArduPilot has been silent for ``timeout_s`` (or has not
+        sent its first frame within ``connect_timeout_s``).
+
+        The fast path is one non-blocking ``recvfrom``: ArduPilot on the same machine usually has
+        its next frame ready by the time the reply is sent. Only when it has not does :meth:`_wait`
+        look at the clock, the stop requests and the launched process."""
+        recvfrom, size = self._sock.recvfrom, self.RECEIVE_BYTES
+        waiting_since = None
         while True:
-            reason = self._stop_reason()
-            if reason is not None:
-                raise RunInterrupted(reason)
-            silent_s = time.monotonic() - waiting_since
-            if timeout_s is not None and silent_s >= timeout_s:
-                self.ended = f"ArduPilot silent for {timeout_s:g} s"
-                self._report(f"no servo frames from ArduPilot for {timeout_s:g} s (the timeout): ending the flight")
-                return None
-            if not said_silent and silent_s >= silence_s:
-                said_silent = True
-                self._report(f"no servo frames from ArduPilot for {silence_s:g} s on {self.listen}; still waiting")
-            deadlines = ([] if said_silent else [silence_s]) + ([] if timeout_s is None else [timeout_s])
-            wait_s = min([self.WAIT_SLICE_S] + [deadline - silent_s for deadline in deadlines])
-            # ArduPilot on the same machine answers within a fraction of a millisecond: look without
-            # sleeping for that long (a sleeping core takes ~0.1 ms to wake), then block.
-            self._sock.settimeout(0.0 if time.monotonic() < spin_until else max(wait_s, 0.001))
             try:
-                data, sender = self._sock.recvfrom(self.RECEIVE_BYTES)
-            except (TimeoutError, BlockingIOError):
+                data, sender = recvfrom(size)
+            except BlockingIOError:
+                if waiting_since is None:
+                    waiting_since = time.monotonic()
+                if not self._wait(waiting_since):
+                    return None
                 continue
             except OSError as exc:
                 raise LinkError(f"{self.listen}: cannot receive ArduPilot's servo frames: {exc.strerror}") from None
@@ -432,19 +466,62 @@ class ArduPilotJSON:
                 self.garbage += 1
                 self._once("garbage", f"{self.listen}: ignoring {exc} from {sender[0]}:{sender[1]}, and counting any more")
                 continue
-            silent_s = time.monotonic() - waiting_since
-            self.longest_silence_s = max(self.longest_silence_s, silent_s)
-            if said_silent:
-                self.silences.append({"run_time_s": self.steps * self._clock.fdm_dt_s, "silent_s": silent_s})
-                self._report(f"servo frames from ArduPilot again, after {silent_s:.1f} s of silence")
+            if waiting_since is not None:
+                self._waited(time.monotonic() - waiting_since)
             self._peer = sender
             return frame
 
+    def _wait(self, waiting_since: float) -> bool:
+        """Nothing to read: spin for :attr:`SPIN_S` (a sleeping core takes ~0.1 ms to wake), then block
+        in slices, checking the stop requests, the launched ArduPlane, the reports and the timeouts.
+        False: the flight ends (the timeout)."""
+        now = time.monotonic()
+        silent_s = now - waiting_since
+        if silent_s < self.SPIN_S:
+            return True
+        reason = self._stop_reason()
+        if reason is not None:
+            raise RunInterrupted(reason)
+        if self._launcher is not None:
+            self._launcher.check()
+        first = self._last_count is None
+        timeout_s = self.config.connect_timeout_s if first else self.config.timeout_s
+        silence_s = self.config.silence_report_s
+        if timeout_s is not None and silent_s >= timeout_s:
+            if first:
+                raise LinkError(f"no servo frame from ArduPilot within {timeout_s:g} s on {self.listen}")
+            self.ended = f"ArduPilot silent for {timeout_s:g} s"
+            self._report(f"no servo frames from ArduPilot for {timeout_s:g} s (the timeout): ending the flight")
+            return False
+        if not self._said_silent and silent_s >= silence_s:
+            self._said_silent = True
+            if first:
+                self._report(f"no servo frame from ArduPilot yet after {silence_s:g} s on {self.listen}; still waiting")
+            else:
+                self._report(f"no servo frames from ArduPilot for {silence_s:g} s on {self.listen}; still waiting")
+        deadlines = ([] if self._said_silent else [silence_s]) + ([] if timeout_s is None else [timeout_s])
+        wait_s = min([self.WAIT_SLICE_S] + [deadline - silent_s for deadline in deadlines])
+        select.select([self._sock], [], [], max(wait_s, 0.001))
+        return True
+
+    def _waited(self, silent_s: float) -> None:
+        """A frame came after a wait of ``silent_s``: a silence ends (the wait for the first frame is none)."""
+        said, self._said_silent = self._said_silent, False
+        if self._last_count is None:
+            return
+        self.longest_silence_s = max(self.longest_silence_s, silent_s)
+        if said:
+            self.silences.append({"run_time_s": self.steps * self._clock.fdm_dt_s, "silent_s": silent_s})
+            self._report(f"servo frames from ArduPilot again, after {silent_s:.1f} s of silence")
+
     def _reply(self) -> None:
         self._owed = False
-        data = state_json(self._flight.body_state(), self._origin)
+        data = self._encoder.encode()
         try:
             self._sock.sendto(data, self._peer)
+        except BlockingIOError:  # the socket buffer is full: ArduPilot resends the frame, and it is answered again
+            self._once("send_full", f"{self.listen}: the reply to ArduPilot could not be sent at once (socket buffer full)")
+            return
         except OSError as exc:
             self._once("send", f"{self.listen}: cannot answer ArduPilot at {self._peer[0]}:{self._peer[1]}: {exc.strerror}")
             return
