@@ -348,6 +348,7 @@ def _mavlink(t: Table, receiver_rate_hz: float) -> MavlinkConfig:
             component_id=t.integer("component_id"),
             start_time_utc=t.string("start_time_utc", MavlinkConfig.start_time_utc),
             ground_truth=t.boolean("ground_truth", True),
+            ground_truth_on_links=t.boolean("ground_truth_on_links", False) if "ground_truth_on_links" in t.data else None,
             rates_hz=tuple(rates),
             tlog=t.boolean("tlog", True),
         )

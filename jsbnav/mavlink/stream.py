@@ -71,6 +71,10 @@ class MavlinkConfig:
     component_id: int | None = None  # None: the profile's
     start_time_utc: str = DEFAULT_START_UTC
     ground_truth: bool = True
+    # The ground truth (and SYSTEM_TIME) on the links, or in the telemetry log only. None: the
+    # profile's choice, off for ``ardupilot``: its outputs are the autopilot's GPS port, and ArduPilot
+    # forwards what arrives there to its ground stations as if the vehicle had said it.
+    ground_truth_on_links: bool | None = None
     rates_hz: tuple[tuple[str, float], ...] = ()  # overrides of the profile's rates
     tlog: bool = True  # every run writes telemetry.tlog unless this is false
 
@@ -87,6 +91,10 @@ class MavlinkConfig:
                 raise ConfigError(f"rates_hz.{name}", f"is not a message jsbnav sends (one of {', '.join(MESSAGES)})")
             if not rate >= 0:
                 raise ConfigError(f"rates_hz.{name}", f"must be >= 0 Hz (0 turns it off), got {rate!r}")
+
+    @property
+    def truth_on_links(self) -> bool:
+        return self.profile != "ardupilot" if self.ground_truth_on_links is None else self.ground_truth_on_links
 
     def rates(self, receiver_rate_hz: float) -> dict[str, float]:
         """Message -> rate in Hz after the profile and the overrides; messages turned off are left out.
@@ -186,9 +194,11 @@ class Streamer:
         self.stats.events.append({"time_s": self._sim_t, "link": url, "event": message})
         self._report_line(f"{url}: {message}")
 
-    def _send(self, name: str, packet: bytes, stamp: int) -> None:
-        for link in self.links:
-            link.send(packet)
+    def _send(self, name: str, packet: bytes, stamp: int, on_links: bool = True) -> None:
+        """On every link (unless not ``on_links``: the log only), and into the log."""
+        if on_links:
+            for link in self.links:
+                link.send(packet)
         if self.tlog is not None:
             self.tlog.write(stamp, packet)
         self.stats.sent[name] += 1
@@ -222,6 +232,7 @@ class Streamer:
             fix = make_fix(truth, errors, self.receiver, self.nominal_std)
         self.stats.speed_clamped_samples += fix.speed_clamped
         enc = self.encoder
+        truth_on_links = self.config.truth_on_links
         # The profile's messages go out on the outputs. A HIL run with none encodes none: its log keeps
         # what was sent (the HIL link's) and the truth. Without any link (the offline log of a run
         # that streams nothing) they are encoded as if streamed.
@@ -231,9 +242,9 @@ class Streamer:
             if name == "HEARTBEAT":
                 self._send(name, enc.heartbeat(), stamp)
                 if self.config.ground_truth:
-                    self._send(name, enc.truth_heartbeat(), stamp)
+                    self._send(name, enc.truth_heartbeat(), stamp, truth_on_links)
             elif name == "SYSTEM_TIME":
-                self._send(name, enc.system_time(t), stamp)
+                self._send(name, enc.system_time(t), stamp, truth_on_links)
             elif name == "GPS_RAW_INT":
                 self._send(name, enc.gps_raw_int(fix), stamp)
             elif name == "GPS_INPUT":
@@ -244,10 +255,11 @@ class Streamer:
                 self._send(name, enc.global_position_int(fix, self._home_alt_msl_m), stamp)
         reference = errors.get(REFERENCE_SPEED.name)
         if reference is not None:  # a measurement, not truth: sent whether or not the truth is
-            self._send("NAMED_VALUE_FLOAT", enc.reference_speed(t, getattr(truth, REFERENCE_SPEED.corrupts) + reference.error), stamp)
+            self._send("NAMED_VALUE_FLOAT", enc.reference_speed(t, getattr(truth, REFERENCE_SPEED.corrupts) + reference.error), stamp,
+                       truth_on_links)
         if self.config.ground_truth:
             for packet in enc.ground_truth(t, errors):
-                self._send("NAMED_VALUE_FLOAT", packet, stamp)
+                self._send("NAMED_VALUE_FLOAT", packet, stamp, truth_on_links)
 
     READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
     STATUSTEXT_KEPT = 200  # received STATUSTEXT kept in the summary (an autopilot's pre-arm reasons)
@@ -313,6 +325,7 @@ class Streamer:
             "system_id": self.system_id,
             "component_id": self.component_id,
             "start_time_utc": self.config.start_time_utc,
+            "ground_truth_on_links": self.config.truth_on_links,
             "sent": dict(self.stats.sent),
             "received": dict(self.stats.received),
             "garbage_bytes": self.stats.garbage_bytes,
