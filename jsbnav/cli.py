@@ -69,7 +69,19 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--controls", type=Path, metavar="FILE",
                     help="the servo mapping ([[servo]] entries; default: the aircraft's controls.toml)")
     ap.add_argument("--timeout", type=_factor, metavar="S",
-                    help="end the run when ArduPilot has sent nothing for S seconds (default: wait until Ctrl-C)")
+                    help="end the run when ArduPilot, after its first frame, has sent nothing for S seconds "
+                         "(default: wait until Ctrl-C; 10 with --arduplane)")
+    ap.add_argument("--connect-timeout", type=_factor, metavar="S",
+                    help="fail when ArduPilot's first frame has not come within S seconds (default: wait; 60 with --arduplane)")
+    ap.add_argument("--arduplane", metavar="PATH",
+                    help="start this ArduPlane SITL binary (default: $JSBNAV_ARDUPLANE; neither: wait for one started by hand)")
+    ap.add_argument("--defaults", metavar="FILE[,FILE]",
+                    help="ArduPilot defaults files loaded before the aircraft's ardupilot.parm, e.g. ArduPilot's "
+                         "Tools/autotest/models/plane.parm (default: $JSBNAV_ARDUPILOT_DEFAULTS)")
+    ap.add_argument("--mission", type=Path, metavar="FILE",
+                    help="a QGC WPL 110 .waypoints mission: uploaded, then AUTO and armed (needs --arduplane)")
+    ap.add_argument("--speedup", type=_factor, metavar="X",
+                    help="with --arduplane: SIM_SPEEDUP, how much faster than real time ArduPilot may run (default 100)")
     ap.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
     ap.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
     ap.add_argument("--rate", action="append", type=_rate, metavar="MESSAGE=HZ", default=[],
@@ -385,25 +397,46 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_ardupilot(args) -> int:
+    from .autopilots.arduplane import ArduPlaneConfig, ArduPlaneLauncher, free_instance, ports
     from .autopilots.ardupilot_json import ArduPilotJSON, JsonBackendConfig
-    from .runner import run_scenario
+    from .runner import default_run_dir, run_scenario
+    from .sim.flight import find_aircraft, read_script
 
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
         scenario = scenario.with_seed(args.seed)
-    scenario = scenario.with_mavlink(args.mavlink, "ardupilot", args.rate)
+    aircraft = read_script(scenario.flight.script).aircraft
+    parm = find_aircraft(aircraft, scenario.flight.script) / aircraft / "ardupilot.parm"
+    launch = ArduPlaneConfig.resolve(args.arduplane, args.defaults, parm if parm.is_file() else None, args.mission, args.speedup)
+    launcher = None
+    host, port = args.listen
+    # Absolute: JSBSim resolves an aircraft variant's folder (in the run folder) against its own root.
+    run_dir = (Path(args.out) if args.out else default_run_dir(scenario)).absolute()
+    if launch is not None:  # jsbnav starts ArduPlane: its ports follow a free SITL instance
+        instance = free_instance()
+        sitl = ports(instance)
+        host, port = "127.0.0.1", sitl.servo_udp
+        mavlink = args.mavlink or [f"tcp:127.0.0.1:{sitl.serial1_tcp}"]
+        launcher = ArduPlaneLauncher(launch, run_dir, instance, warn_stderr)
+    else:
+        mavlink = args.mavlink
+    scenario = scenario.with_mavlink(mavlink, "ardupilot", args.rate)
     if not scenario.mavlink.outputs:
         raise JsbnavError(f"{args.scenario}: no MAVLink output for GPS_INPUT: give ArduPilot's MAVLink port with --mavlink, "
                           "e.g. --mavlink tcp:127.0.0.1:5762")
-    host, port = args.listen
-    config = JsonBackendConfig(host=host, port=port, timeout_s=args.timeout, controls=args.controls)
-    with ArduPilotJSON(config, warn_stderr) as backend:
+    timeout_s = args.timeout if args.timeout is not None or launch is None else 10.0
+    connect_s = args.connect_timeout if args.connect_timeout is not None or launch is None else 60.0
+    config = JsonBackendConfig(host=host, port=port, timeout_s=timeout_s, connect_timeout_s=connect_s, controls=args.controls)
+    with ArduPilotJSON(config, warn_stderr, launcher) as backend:
         try:
-            result = run_scenario(scenario, args.out, plot=False if args.no_plot else None,
+            result = run_scenario(scenario, run_dir, plot=False if args.no_plot else None,
                                   progress=None if args.quiet else sys.stderr, warn=warn_stderr, driver=backend)
         except RunInterrupted as exc:
             print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
             return EXIT_INTERRUPTED
+        finally:
+            if launcher is not None:
+                launcher.stop()
     if not args.quiet:
         s = result.summary
         gt, d = s["ground_truth"], s["driver"]
