@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import textwrap
 from pathlib import Path
@@ -44,3 +45,22 @@ tau_s = 20.0
 [sns.ground_speed.variance]
 std_mps = [0.1]
 """
+
+
+def _sitl_binary(env_var: str, what: str) -> Path:
+    """The SITL binary named in ``env_var``; without it the test skips with the reason, or fails
+    when ``JSBNAV_REQUIRE_SITL=1`` (CI: ``.ci/run`` sets both from ../shared/sitl)."""
+    value = os.environ.get(env_var)
+    if value and Path(value).is_file() and os.access(value, os.X_OK):
+        return Path(value)
+    reason = (f"${env_var} is not set: no {what} to fly" if not value
+              else f"${env_var}={value} is not an executable file")
+    if os.environ.get("JSBNAV_REQUIRE_SITL") == "1":
+        pytest.fail(f"{reason} (JSBNAV_REQUIRE_SITL=1)")
+    pytest.skip(reason)
+
+
+@pytest.fixture(scope="session")
+def arduplane_binary() -> Path:
+    """ArduPlane SITL from $JSBNAV_ARDUPLANE (CI: ../shared/sitl/arduplane)."""
+    return _sitl_binary("JSBNAV_ARDUPLANE", "ArduPlane SITL binary")

@@ -1,0 +1,207 @@
+"""The real ArduPlane SITL ($JSBNAV_ARDUPLANE; CI: ../shared/sitl/arduplane) flown by ``jsbnav ardupilot``:
+started, given a mission, armed, flown on jsbnav's fault-aware GPS, stopped. Everything asserted
+comes from ArduPilot's own telemetry in the run's telemetry.tlog (system 1, component 1), set
+against the run's samples table."""
+
+from __future__ import annotations
+
+import bisect
+import json
+import math
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from jsbnav.autopilots.arduplane import read_waypoints
+from jsbnav.cli import main
+from jsbnav.errors import JsbnavError
+from jsbnav.mavlink.stream import parse_utc
+from jsbnav.records.table import read_samples
+
+from .conftest import SCENARIOS
+
+START_S = parse_utc("2026-01-01T00:00:00Z")
+ROLL_LIMIT_DEG = 45.0  # aircraft_configs/c172x_gnss/ardupilot.parm
+JUMP_MPS, JUMP_START_S, JUMP_END_S = 3.0, 150.0, 165.0
+DURATION_S = 175.0
+HOME = (29.7595260, -95.1638390)
+
+# A box from the runway at 100 m: north 2.5 km (takeoff on the way), east 1.5 km, back south.
+_D_LAT, _D_LON = 2500 / 110860.0, 1500 / 96740.0
+MISSION = "\n".join(["QGC WPL 110",
+                     f"0\t1\t0\t16\t0\t0\t0\t0\t{HOME[0]:.7f}\t{HOME[1]:.7f}\t1.31\t1",
+                     f"1\t0\t3\t22\t10\t0\t0\t0\t{HOME[0] + 0.004:.7f}\t{HOME[1]:.7f}\t60\t1",
+                     f"2\t0\t3\t16\t0\t0\t0\t0\t{HOME[0] + _D_LAT:.7f}\t{HOME[1]:.7f}\t100\t1",
+                     f"3\t0\t3\t16\t0\t0\t0\t0\t{HOME[0] + _D_LAT:.7f}\t{HOME[1] + _D_LON:.7f}\t100\t1",
+                     f"4\t0\t3\t16\t0\t0\t0\t0\t{HOME[0]:.7f}\t{HOME[1] + _D_LON:.7f}\t100\t1",
+                     "5\t0\t0\t177\t2\t-1\t0\t0\t0\t0\t0\t1", ""])
+
+SCENARIO = f"""
+[scenario]
+name = "arduplane_box"
+seed = 1
+
+[flight]
+script = "{SCENARIOS / 'scripts' / 'c172x_gnss_runway.xml'}"
+receiver_rate_hz = 10.0
+duration_s = {DURATION_S}
+
+[sns.ground_speed]
+tau_s = 20.0
+
+[sns.ground_speed.variance]
+std_mps = [0.1]
+
+[[sns.ground_speed.scheduled_failure]]
+start_s = {JUMP_START_S}
+end_s = {JUMP_END_S}
+jump_mps = {JUMP_MPS}
+
+[mavlink]
+profile = "ardupilot"
+"""
+
+
+def arduPilot_messages(tlog: Path) -> list:
+    """ArduPilot's own messages in the run's log, each with ``t`` its run time (s)."""
+    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    out = []
+    while (msg := log.recv_match()) is not None:
+        if (msg.get_srcSystem(), msg.get_srcComponent()) == (1, 1):
+            msg.t = msg._timestamp - START_S
+            out.append(msg)
+    return out
+
+
+@pytest.fixture(scope="module")
+def flight(arduplane_binary, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("arduplane")
+    (folder / "box.waypoints").write_text(MISSION)
+    (folder / "box.toml").write_text(SCENARIO)
+    code = main(["ardupilot", str(folder / "box.toml"), "--arduplane", str(arduplane_binary), "--mission",
+                 str(folder / "box.waypoints"), "--out", str(folder / "run"), "--no-plot", "--quiet"])
+    run = folder / "run"
+    summary = json.loads((run / "summary.json").read_text())
+    assert code == 0, summary["error"]
+    return run, summary, arduPilot_messages(run / "telemetry.tlog"), read_samples(run / "samples.csv")
+
+
+def test_jsbnav_starts_and_stops_arduplane_and_keeps_its_logs(flight):
+    run, summary, _, cols = flight
+    assert summary["status"] == "completed" and cols["time_s"][-1] == pytest.approx(DURATION_S)
+    ap = summary["driver"]["arduplane"]
+    assert ap["exit_code"] is not None  # stopped at the end
+    assert ap["dataflash_logs"] and all((run / p).stat().st_size > 0 for p in ap["dataflash_logs"])
+    assert [e["event"] for e in ap["ground_station"]] == ["uploaded the mission (6 items)", "armed in AUTO: ArduPilot flies the mission"]
+    d = summary["driver"]
+    assert d["lost_frames"] == 0 and d["restarts"] == [] and set(d["frame_rates_hz"]) >= {"400"}
+    # The ground truth stayed off ArduPilot's port, and is in the log.
+    assert summary["mavlink"]["ground_truth_on_links"] is False and summary["mavlink"]["sent"]["NAMED_VALUE_FLOAT"] > 0
+
+
+def test_arduplane_uses_jsbnavs_gps_arms_and_flies_the_mission(flight):
+    _, _, msgs, _ = flight
+    texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
+    assert "GPS 1: detected MAV" in texts and "EKF3 IMU0 is using GPS" in texts
+    armed = [m.t for m in msgs if m.get_type() == "HEARTBEAT" and m.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED]
+    assert armed and armed[0] < 60.0
+    assert max(m.relative_alt for m in msgs if m.get_type() == "GLOBAL_POSITION_INT") > 80_000  # mm: took off
+    reached = [m.seq for m in msgs if m.get_type() == "MISSION_ITEM_REACHED"]
+    assert reached[:3] == [1, 2, 3]  # the takeoff, the north corner, the east corner
+
+
+def test_the_tune_holds_its_bank_limit_and_its_altitude(flight):
+    _, _, msgs, _ = flight
+    rolls = [(m.t, math.degrees(m.roll)) for m in msgs if m.get_type() == "ATTITUDE"]
+    assert len(rolls) > 5 * DURATION_S  # ATTITUDE at 10 Hz (MAV2_EXTRA1 / SR1_EXTRA1)
+    assert max(abs(r) for _, r in rolls) <= ROLL_LIMIT_DEG + 5.0
+    first_turn_done = [m.t for m in msgs if m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 2][0] + 20.0
+    errors = [m.alt_error for m in msgs if m.get_type() == "NAV_CONTROLLER_OUTPUT" and m.t >= first_turn_done]
+    assert len(errors) > 50 and max(abs(e) for e in errors) <= 15.0
+    # No sustained roll oscillation: on the straight leg after the first turn the bank stays small.
+    leg = [r for t, r in rolls if first_turn_done <= t < first_turn_done + 15.0]
+    assert leg and max(abs(r) for r in leg) <= 15.0
+
+
+def test_arduplanes_gps_is_jsbnavs_measured_speed_and_its_ekf_sees_the_jump(flight):
+    _, _, msgs, cols = flight
+    times, measured, true = cols["time_s"], cols["measured_ground_speed_mps"], cols["true_ground_speed_mps"]
+    gps = [m for m in msgs if m.get_type() == "GPS_RAW_INT" and m.fix_type >= 3]
+    assert len(gps) > 5 * (DURATION_S - 30)  # GPS_RAW_INT at 10 Hz (MAV2_EXT_STAT / SR1_EXT_STAT)
+    jumped = []
+    for m in gps:
+        # logged when jsbnav read it: ArduPilot's fix is one of the samples sent in the half second before
+        k = bisect.bisect_right(times, m.t + 1e-6)
+        candidates = [max(measured[j], 0.0) for j in range(max(0, k - 5), k)]
+        # vel is uint16 cm/s, ArduPilot's float speed truncated: never more than 1 cm/s below
+        assert min(abs(m.vel / 100.0 - w) for w in candidates) <= 0.0101, (m.t, m.vel, candidates)
+        if JUMP_START_S + 0.5 <= m.t < JUMP_END_S:
+            jumped.append(m.vel / 100.0 - true[k - 1])
+    assert jumped and min(jumped) > JUMP_MPS - 0.5
+    ekf = [(m.t, m.velocity_variance) for m in msgs if m.get_type() == "EKF_STATUS_REPORT"]
+    before = sorted(v for t, v in ekf if JUMP_START_S - 10.0 <= t < JUMP_START_S)
+    onset = [v for t, v in ekf if JUMP_START_S <= t < JUMP_START_S + 5.0]
+    assert before and onset and max(onset) > 2.0 * before[len(before) // 2]  # the innovation test ratio jumps
+
+
+def _process_in(folder: Path) -> int | None:
+    """The pid of the process whose working directory is ``folder`` (the ArduPlane this test started)."""
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and Path(os.readlink(entry / "cwd")) == folder:
+                return int(entry.name)
+        except OSError:
+            continue
+    return None
+
+
+def test_a_missing_or_crashing_binary_is_one_line_and_the_rows_are_kept(tmp_path, capsys, arduplane_binary):
+    assert main(["ardupilot", "--arduplane", str(tmp_path / "nothing"), "--out", str(tmp_path / "r0"), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no ArduPlane SITL binary there" in err[0]
+    # ArduPlane dying in the middle of the run (SIGKILL: what a crash looks like from outside).
+    run = tmp_path / "r1"
+    killed = []
+
+    def kill_when_flying():
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and not killed:
+            log = run / "arduplane.log"
+            if log.is_file() and "JSON received" in log.read_text(errors="replace"):
+                pid = _process_in(run / "arduplane")
+                if pid is not None:
+                    time.sleep(1.0)
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+            time.sleep(0.1)
+
+    killer = threading.Thread(target=kill_when_flying)
+    killer.start()
+    try:
+        code = main(["ardupilot", "--arduplane", str(arduplane_binary), "--out", str(run), "--quiet", "--no-plot"])
+    finally:
+        killed.append(None)
+        killer.join()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and killed[0] is not None
+    assert "the ArduPlane SITL ended (killed by SIGKILL) before the run did; its last output:" in err[-1], err
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["status"] == "failed" and "killed by SIGKILL" in summary["error"]
+    assert len(read_samples(run / "samples.csv")["time_s"]) == summary["ground_truth"]["samples"] > 1
+
+
+def test_a_mission_file_is_checked_line_by_line(tmp_path):
+    path = tmp_path / "m.waypoints"
+    path.write_text(MISSION)
+    assert [item.command for item in read_waypoints(path)] == [16, 22, 16, 16, 16, 177]
+    path.write_text(MISSION.replace("\t100\t1\n", "\tx\t1\n", 1))
+    with pytest.raises(JsbnavError, match=r"m.waypoints:4: a field that is not a number"):
+        read_waypoints(path)
+    path.write_text("QGC WPL 100\n")
+    with pytest.raises(JsbnavError, match="not a QGC WPL 110 mission"):
+        read_waypoints(path)
