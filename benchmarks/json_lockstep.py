@@ -8,13 +8,20 @@ samples table, GPS_INPUT at 10 Hz to a UDP listener, the telemetry log. Reported
 frames on a 120 Hz copy of the script (the policy for a rate above the FDM rate: 3 frames in 10
 get a step, the others are answered at once), next to the bare FDM loop of the same script.
 
-    python benchmarks/json_lockstep.py [--seconds 60]
+With the real ArduPlane SITL (``--arduplane PATH`` or ``$JSBNAV_ARDUPLANE``; ArduPilot's own
+defaults from ``$JSBNAV_ARDUPILOT_DEFAULTS`` if set), the same flight is flown in lockstep with it,
+started by jsbnav as ``jsbnav ardupilot`` does, at SIM_RATE_HZ 50 and 400 (on the runway, disarmed:
+ArduPlane's per-frame work is the same in the air): real-time factor, the CPU of jsbnav and of
+ArduPlane as shares of one core, and jsbnav's CPU per frame.
+
+    python benchmarks/json_lockstep.py [--seconds 60] [--arduplane PATH]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -23,6 +30,8 @@ import textwrap
 import time
 from pathlib import Path
 
+from jsbnav.autopilots.arduplane import ARDUPLANE_ENV, DEFAULTS_ENV, ArduPlaneConfig, ArduPlaneLauncher, free_instance, ports
+from jsbnav.autopilots.process import find_binary
 from jsbnav.autopilots.ardupilot_json import ArduPilotJSON, JsonBackendConfig
 from jsbnav.sim.flight import Flight
 from jsbnav.runner import run_scenario
@@ -91,6 +100,49 @@ def lockstep(folder: Path, script: Path, frame_rate_hz: int, seconds: float, lab
           f"{d['fdm_steps'] * d['fdm_dt_s']:g} s flown)")
 
 
+class _TimedLauncher(ArduPlaneLauncher):
+    """Reads ArduPlane's CPU time (/proc/PID/stat utime + stime) just before it is stopped."""
+
+    cpu_s: float | None = None
+
+    def stop(self) -> None:
+        if self.process is not None and self.cpu_s is None:
+            try:
+                fields = Path(f"/proc/{self.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+                self.cpu_s = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+            except (OSError, IndexError, ValueError):
+                self.cpu_s = float("nan")
+        super().stop()
+
+
+def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int, seconds: float) -> None:
+    parm = REPO / "aircraft_configs" / "c172x_gnss" / "ardupilot.parm"
+    rate = folder / f"rate{frame_rate_hz}.parm"
+    rate.write_text(f"SIM_RATE_HZ {frame_rate_hz}\n")
+    own = [Path(p) for p in os.environ.get(DEFAULTS_ENV, "").split(",") if p.strip()]
+    config = ArduPlaneConfig(binary, tuple(own) + (parm, rate), speedup=1000.0)
+    instance = free_instance()
+    label = f"real ArduPlane, SIM_RATE_HZ {frame_rate_hz}"
+    run_dir = folder / f"arduplane{frame_rate_hz}"
+    launcher = _TimedLauncher(config, run_dir, instance, lambda line: None)
+    sc = load_scenario(scenario(folder, script, seconds, f"ap{frame_rate_hz}")).with_mavlink(
+        [f"tcp:127.0.0.1:{ports(instance).serial1_tcp}"], "ardupilot")
+    cpu0 = time.process_time()
+    with ArduPilotJSON(JsonBackendConfig(port=ports(instance).servo_udp, timeout_s=10.0, connect_timeout_s=60.0),
+                       lambda line: None, launcher) as backend:
+        try:
+            result = run_scenario(sc, run_dir, plot=False, warn=lambda line: None, driver=backend)
+        finally:
+            launcher.stop()
+    jsbnav_cpu_s = time.process_time() - cpu0
+    d = result.summary["driver"]
+    wall_s = d["lockstep_wall_s"]
+    flown_s = d["fdm_steps"] * d["fdm_dt_s"]
+    print(f"{label:34s} {d['frames'] / wall_s:8.0f} frames/s  {flown_s / wall_s:6.1f}x real time  "
+          f"(jsbnav {jsbnav_cpu_s / wall_s:4.0%} of a core, {jsbnav_cpu_s / d['frames'] * 1e6:5.0f} us a frame; "
+          f"ArduPlane {launcher.cpu_s / wall_s:4.0%}; {d['frames']} frames, {flown_s:g} s flown)")
+
+
 def bare(script: Path, seconds: float) -> None:
     with tempfile.TemporaryDirectory() as tmp, Flight(script, 10.0, output_dir=Path(tmp)) as flight:
         steps = round(seconds * flight.info.fdm_rate_hz)
@@ -105,7 +157,9 @@ def bare(script: Path, seconds: float) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per measurement")
+    ap.add_argument("--arduplane", help=f"ArduPlane SITL binary (default ${ARDUPLANE_ENV}; neither: the stand-in only)")
     a = ap.parse_args()
+    binary = find_binary(a.arduplane, ARDUPLANE_ENV, "ArduPlane SITL binary")
     seconds = a.seconds
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -115,6 +169,9 @@ def main() -> None:
         lockstep(folder, RUNWAY, 50, seconds, "50 Hz frames, 400 Hz FDM")
         lockstep(folder, RUNWAY, 400, seconds, "400 Hz frames, 400 Hz FDM")
         lockstep(folder, script_120, 400, seconds, "400 Hz frames, 120 Hz FDM (policy)")
+        if binary is not None:
+            real_arduplane(folder, binary, RUNWAY, 50, seconds)
+            real_arduplane(folder, binary, RUNWAY, 400, seconds)
         bare(RUNWAY, seconds)
 
 

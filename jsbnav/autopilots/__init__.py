@@ -3,4 +3,6 @@
 - :mod:`.px4_hil`: PX4's simulator link (HIL_SENSOR, HIL_GPS, HIL_ACTUATOR_CONTROLS);
 - :mod:`.ardupilot_json`: ArduPilot's JSON SITL physics backend (servo frames in, state out).
 - :mod:`.process`: an autopilot's SITL binary as a child of the run: found, started, watched, always stopped.
+- :mod:`.arduplane`: ArduPlane SITL for ``jsbnav ardupilot``: its command line and ports, a mission
+  uploaded, AUTO and arming from a ground station on SERIAL0.
 """

@@ -291,6 +291,8 @@ class ArduPilotJSON:
         self._remaining = 0  # steps of the current frame still to make
         self._said: set[str] = set()
         self._said_silent = False
+        self._replied_at = time.monotonic()  # the wait for the first frame runs from the start
+        self._first_frame_at: float | None = None
         self._encoder: StateEncoder | None = None
         self._fdm_rate_hz = 0.0
         self._announce: str | None = None  # said when the wait for the first frame begins
@@ -322,6 +324,7 @@ class ArduPilotJSON:
         body = flight.body_state()
         self._origin = Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
         self._encoder = StateEncoder(flight, lambda: self._origin)
+        self._replied_at = time.monotonic()
         host, port = self.address
         if self._launcher is not None:
             self._launcher.start(home_argument(body))
@@ -332,7 +335,14 @@ class ArduPilotJSON:
                               f"{'' if port == DEFAULT_PORT else f'--sim-port-out {port} '}--home {home_argument(body)})")
         return self._frame, 1
 
-    consume = None  # nothing per sample: ArduPilot's GPS comes as GPS_INPUT through the run's MAVLink outputs
+    def consume(self, sample: Any) -> None:
+        """A receiver sample is about to go through the run's outputs (the table, GPS_INPUT, reading
+        ArduPilot's telemetry): when it ends a frame, answer that frame first, so that ArduPilot
+        computes its next frame while jsbnav records, instead of waiting for it (the pipeline puts
+        the driver before the stream and the table). ArduPilot's GPS comes as GPS_INPUT through the
+        run's MAVLink outputs, right after."""
+        if self._owed and not self._remaining:
+            self._reply()
 
     def finish(self) -> None:
         """The flight has ended: answer the last frame, so that ArduPilot is not left waiting on it."""
@@ -366,6 +376,8 @@ class ArduPilotJSON:
             "longest_silence_s": self.longest_silence_s,
             "ended": self.ended,
             "fdm_dt_s": dt,
+            # wall time from ArduPilot's first frame to the last reply: the lockstep's own pace
+            "lockstep_wall_s": None if self._first_frame_at is None else self._replied_at - self._first_frame_at,
         }
 
     def close(self) -> None:
@@ -404,6 +416,7 @@ class ArduPilotJSON:
         """Account for one frame and set the controls; the FDM steps it gets (0: answer at once)."""
         count, last = frame.frame_count, self._last_count
         if last is None:
+            self._first_frame_at = time.monotonic()
             self._report(f"ArduPilot connected from {self._peer[0]}:{self._peer[1]} "
                          f"({frame.frame_rate_hz} Hz frames, {len(frame.pwm_us)} channels)")
         elif count == last:
@@ -453,8 +466,8 @@ class ArduPilotJSON:
             try:
                 data, sender = recvfrom(size)
             except BlockingIOError:
-                if waiting_since is None:
-                    waiting_since = time.monotonic()
+                if waiting_since is None:  # ArduPilot's silence runs from our last reply
+                    waiting_since = self._replied_at
                 if not self._wait(waiting_since):
                     return None
                 continue
@@ -517,6 +530,7 @@ class ArduPilotJSON:
     def _reply(self) -> None:
         self._owed = False
         data = self._encoder.encode()
+        self._replied_at = time.monotonic()
         try:
             self._sock.sendto(data, self._peer)
         except BlockingIOError:  # the socket buffer is full: ArduPilot resends the frame, and it is answered again
