@@ -130,7 +130,16 @@ def test_ardupilot_profile_sends_gps_input_with_gps_time(tmp_path, write_scenari
         assert (m["hdop"], m["vdop"], m["speed_accuracy"], m["horiz_accuracy"], m["vert_accuracy"]) == (f32(0.8), f32(1.2), f32(0.1), 1.5, 2.5)
         assert (m["lat"], m["lon"]) == (round(cols["true_latitude_deg"][k] * 1e7), round(cols["true_longitude_deg"][k] * 1e7))
         assert (m["ignore_flags"], m["comp"], m["satellites_visible"], m["fix_type"], m["gps_id"], m["yaw"]) == (0, 220, 12, 3, 0, 0)
-    assert {(b["comp"], b["type"], b["autopilot"]) for b in by_type(msgs, "HEARTBEAT") if b["comp"] == 220} == {(220, 41, 8)}  # a GPS
+    assert {(b["comp"], b["type"], b["autopilot"]) for b in by_type(msgs, "HEARTBEAT")} == {(220, 41, 8)}  # a GPS, and nothing else
+    # The autopilot's GPS port gets no ground truth and no SYSTEM_TIME (ArduPilot forwards them to its
+    # ground stations as the vehicle's); the telemetry log has them.
+    assert not by_type(msgs, "NAMED_VALUE_FLOAT") and not by_type(msgs, "SYSTEM_TIME")
+    logged = mavutil.mavlink_connection(str(result.run_dir / "telemetry.tlog"), dialect="common")
+    kinds = []
+    while (msg := logged.recv_match()) is not None:
+        kinds.append(msg.get_type())
+    assert kinds.count("NAMED_VALUE_FLOAT") == 4 * 201 and kinds.count("SYSTEM_TIME") == 21
+    assert result.summary["mavlink"]["ground_truth_on_links"] is False
     jumped = [math.hypot(m["vn"], m["ve"]) - cols["true_ground_speed_mps"][k] for k, m in enumerate(gi) if 5.0 <= cols["time_s"][k] < 10.0]
     assert min(jumped) > 3.0  # +4 m/s with xi of sigma 0.1
 
