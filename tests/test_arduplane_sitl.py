@@ -26,7 +26,7 @@ from jsbnav.records.table import read_samples
 from .conftest import SCENARIOS
 
 START_S = parse_utc("2026-01-01T00:00:00Z")
-ROLL_LIMIT_DEG = 45.0  # aircraft_configs/c172x_gnss/ardupilot.parm
+ROLL_LIMIT_DEG = 30.0  # aircraft_configs/c172x_gnss/ardupilot.parm
 JUMP_MPS, JUMP_START_S, JUMP_END_S = 3.0, 150.0, 165.0
 DURATION_S = 175.0
 HOME = (29.7595260, -95.1638390)

@@ -222,10 +222,12 @@ class ArduPlaneLauncher:
     STOP_GRACE_S = 1.0  # ArduPlane ignores SIGTERM while it waits for a frame: do not wait long for it
 
     def stop(self) -> None:
-        if self.station is not None:
-            self.station.stop()
-        if self.process is not None and not self.process.stopping:
-            self.process.stop(self.STOP_GRACE_S)
+        try:
+            if self.station is not None:
+                self.station.stop()
+        finally:  # whatever the ground station does, ArduPlane does not outlive the run
+            if self.process is not None and not self.process.stopping:
+                self.process.stop(self.STOP_GRACE_S)
 
     def summary(self) -> dict[str, Any]:
         logs = sorted(str(p.relative_to(self.run_dir)) for p in (self.run_dir / SCRATCH_DIR / "logs").glob("*.BIN")) \
