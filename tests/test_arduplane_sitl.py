@@ -27,8 +27,8 @@ from .conftest import SCENARIOS
 
 START_S = parse_utc("2026-01-01T00:00:00Z")
 ROLL_LIMIT_DEG = 30.0  # aircraft_configs/c172x_gnss/ardupilot.parm
-JUMP_MPS, JUMP_START_S, JUMP_END_S = 3.0, 150.0, 165.0
-DURATION_S = 175.0
+JUMP_MPS, JUMP_START_S, JUMP_END_S = 3.0, 165.0, 180.0
+DURATION_S = 185.0
 HOME = (29.7595260, -95.1638390)
 
 # A box from the runway at 100 m: north 2.5 km (takeoff on the way), east 1.5 km, back south.
@@ -123,9 +123,11 @@ def test_the_tune_holds_its_bank_limit_and_its_altitude(flight):
     first_turn_done = [m.t for m in msgs if m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 2][0] + 20.0
     errors = [m.alt_error for m in msgs if m.get_type() == "NAV_CONTROLLER_OUTPUT" and m.t >= first_turn_done]
     assert len(errors) > 50 and max(abs(e) for e in errors) <= 15.0
-    # No sustained roll oscillation: on the straight leg after the first turn the bank stays small.
-    leg = [r for t, r in rolls if first_turn_done <= t < first_turn_done + 15.0]
-    assert leg and max(abs(r) for r in leg) <= 15.0
+    # No sustained roll oscillation: once on the leg after the first turn, the wings stay near level
+    # until the next turn.
+    reached = {m.seq: m.t for m in msgs if m.get_type() == "MISSION_ITEM_REACHED"}
+    leg = [r for t, r in rolls if reached[2] + 30.0 <= t < reached[3]]
+    assert len(leg) > 50 and max(abs(r) for r in leg) <= 10.0
 
 
 def test_arduplanes_gps_is_jsbnavs_measured_speed_and_its_ekf_sees_the_jump(flight):
