@@ -151,12 +151,18 @@ def test_the_reply_is_the_flights_state_as_strict_compact_json_between_newlines(
     text = data.decode("ascii")
     assert ": " not in text and ", " not in text  # SIM_JSON reads the value right after "key":
     state = json.loads(text, parse_constant=lambda name: pytest.fail(f"not strict JSON: {name}"))
-    assert state["timestamp"] == body.time_s == pytest.approx(1.0, abs=1e-9)  # JSBSim's clock, 400 steps of 0.0025 s
-    assert state["imu"] == {"gyro": [body.p_rad_s, body.q_rad_s, body.r_rad_s], "accel_body": [body.accel_x_mps2, body.accel_y_mps2, body.accel_z_mps2]}
-    assert state["velocity"] == [body.v_north_mps, body.v_east_mps, body.v_down_mps]
-    assert state["attitude"] == [body.roll_rad, body.pitch_rad, body.yaw_rad]
-    assert (state["latitude"], state["longitude"], state["altitude"]) == (body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
-    assert state["position"] == list(ned_from_origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m, Origin(28.0, -90.0, 1000.0)))
+    # SIM_JSON.h keeps timestamp, position and location as doubles (12 significant digits sent), the
+    # rest as float32 (9 digits: a float32 exactly, relative error under 5e-9 of the double).
+    singles = lambda v: pytest.approx(v, rel=5e-9, abs=1e-30)  # noqa: E731
+    assert state["timestamp"] == pytest.approx(body.time_s, rel=5e-12) and body.time_s == pytest.approx(1.0, abs=1e-9)  # 400 steps of 0.0025 s
+    assert state["imu"] == {"gyro": singles([body.p_rad_s, body.q_rad_s, body.r_rad_s]),
+                            "accel_body": singles([body.accel_x_mps2, body.accel_y_mps2, body.accel_z_mps2])}
+    assert state["velocity"] == singles([body.v_north_mps, body.v_east_mps, body.v_down_mps])
+    assert state["attitude"] == singles([body.roll_rad, body.pitch_rad, body.yaw_rad])
+    assert [state["latitude"], state["longitude"], state["altitude"]] == pytest.approx(
+        [body.latitude_deg, body.longitude_deg, body.altitude_msl_m], rel=5e-12)
+    assert state["position"] == pytest.approx(
+        list(ned_from_origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m, Origin(28.0, -90.0, 1000.0))), rel=5e-12, abs=1e-9)
     # airspeed is the equivalent airspeed, as JSBSim has it too (its sea-level density is 1.2250 kg/m^3 to 5 digits)
     assert state["airspeed"] == pytest.approx(eas_jsbsim, rel=2e-5) and state["airspeed"] < math.hypot(*state["velocity"])
     assert equivalent_airspeed_mps(0.5 * 1.225 * 40.0**2) == pytest.approx(40.0, rel=1e-15)

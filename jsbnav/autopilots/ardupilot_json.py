@@ -169,11 +169,14 @@ def equivalent_airspeed_mps(dynamic_pressure_pa: float) -> float:
     return math.sqrt(2.0 * dynamic_pressure_pa / SEA_LEVEL_DENSITY_KGPM3) if dynamic_pressure_pa > 0.0 else 0.0
 
 
-# The reply, as a format string: ``%r`` of a Python float is its shortest round-trip text, exactly
-# what json.dumps writes for it, at a fraction of json.dumps's cost per frame (the frame path,
-# benchmarks/json_lockstep.py). Key order as the readme lists them; no spaces (SIM_JSON's strstr).
-_STATE_FORMAT = ('\n{"timestamp":%r,"imu":{"gyro":[%r,%r,%r],"accel_body":[%r,%r,%r]},"position":[%r,%r,%r],'
-                 '"velocity":[%r,%r,%r],"attitude":[%r,%r,%r],"airspeed":%r,"latitude":%r,"longitude":%r,"altitude":%r}\n')
+# The reply, as a format string (json.dumps, or %r, of the 20 floats cost about 5x as much: the
+# frame path, benchmarks/json_lockstep.py). SIM_JSON keeps the IMU, velocity, attitude and airspeed
+# as float32 (SIM_JSON.h ``state``): 9 significant digits carry a float32 exactly. The timestamp
+# (whose differences are ArduPilot's time steps), the position and the location get 12 (1e-8 s,
+# 1e-8 m, 1e-10 deg at their largest). Key order as the readme lists them; no spaces (SIM_JSON's strstr).
+_STATE_FORMAT = ('\n{"timestamp":%.12g,"imu":{"gyro":[%.9g,%.9g,%.9g],"accel_body":[%.9g,%.9g,%.9g]},'
+                 '"position":[%.12g,%.12g,%.12g],"velocity":[%.9g,%.9g,%.9g],"attitude":[%.9g,%.9g,%.9g],'
+                 '"airspeed":%.9g,"latitude":%.12g,"longitude":%.12g,"altitude":%.12g}\n')
 
 
 def state_json(body: BodyState, origin: Origin) -> bytes:
