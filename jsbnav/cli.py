@@ -79,7 +79,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="ArduPilot defaults files loaded before the aircraft's ardupilot.parm, e.g. ArduPilot's "
                          "Tools/autotest/models/plane.parm (default: $JSBNAV_ARDUPILOT_DEFAULTS)")
     ap.add_argument("--mission", type=Path, metavar="FILE",
-                    help="a QGC WPL 110 .waypoints mission: uploaded, then AUTO and armed (needs --arduplane)")
+                    help="a QGC WPL 110 .waypoints mission: uploaded, then AUTO and armed (needs --arduplane; "
+                         "default: the scenario's ardupilot.mission)")
     ap.add_argument("--speedup", type=_factor, metavar="X",
                     help="with --arduplane: SIM_SPEEDUP, how much faster than real time ArduPilot may run (default 100)")
     ap.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
@@ -407,7 +408,10 @@ def _cmd_ardupilot(args) -> int:
         scenario = scenario.with_seed(args.seed)
     aircraft = read_script(scenario.flight.script).aircraft
     parm = find_aircraft(aircraft, scenario.flight.script) / aircraft / "ardupilot.parm"
-    launch = ArduPlaneConfig.resolve(args.arduplane, args.defaults, parm if parm.is_file() else None, args.mission, args.speedup)
+    mission = args.mission or scenario.ardupilot.mission  # the scenario's [ardupilot] mission, unless --mission
+    if args.mission is None and mission is not None and not (args.arduplane or os.environ.get("JSBNAV_ARDUPLANE")):
+        mission = None  # an ArduPilot started by hand is flown from its own ground station
+    launch = ArduPlaneConfig.resolve(args.arduplane, args.defaults, parm if parm.is_file() else None, mission, args.speedup)
     launcher = None
     host, port = args.listen
     # Absolute: JSBSim resolves an aircraft variant's folder (in the run folder) against its own root.

@@ -49,6 +49,13 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class ArduPilotConfig:
+    """``[ardupilot]``: what ``jsbnav ardupilot`` does with the ArduPlane it starts."""
+
+    mission: Path | None = None  # a QGC WPL 110 file, resolved against the scenario's folder
+
+
+@dataclass(frozen=True)
 class Scenario:
     path: Path
     name: str
@@ -60,6 +67,7 @@ class Scenario:
     receiver: ReceiverConfig = ReceiverConfig()
     mavlink: MavlinkConfig = MavlinkConfig()
     hil: HilConfig | None = None  # None: no external controller (the [hil] table or --hil turn it on)
+    ardupilot: ArduPilotConfig = ArduPilotConfig()
 
     @property
     def ground_speed(self) -> SNSErrorParams:
@@ -125,6 +133,7 @@ class Scenario:
             "mavlink": {**dataclasses.asdict(self.mavlink), "rates_hz": dict(self.mavlink.rates_hz),
                         "effective_rates_hz": self.mavlink.rates(self.flight.receiver_rate_hz)},
             "hil": None if self.hil is None else dataclasses.asdict(self.hil),
+            "ardupilot": {"mission": None if self.ardupilot.mission is None else str(self.ardupilot.mission)},
         }
 
 
@@ -237,8 +246,16 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
             steps_per_frame(info.fdm_rate_hz, info.steps_per_sample(rate), hil.sensor_rate_hz)
         except FlightError as exc:
             raise hil_t.error(str(exc)) from None
+    ap_t = top.table("ardupilot") or Table({}, "ardupilot", label)
+    mission = ap_t.string("mission")
+    if mission is not None:
+        mission_path = (path.resolve().parent / mission).resolve()
+        if not mission_path.is_file():
+            raise ap_t.error(f"{ap_t.name('mission')}: no mission file {mission_path}")
+    ap_t.done()
+    ardupilot = ArduPilotConfig(mission_path if mission is not None else None)
     top.done()
-    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil)
+    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, ardupilot)
 
 
 def _hil(t: Table, base_dir: Path) -> HilConfig:
