@@ -95,8 +95,9 @@ def lockstep(folder: Path, script: Path, frame_rate_hz: int, seconds: float, lab
     sink.close()
     d = result.summary["driver"]
     asked_s = timing["frames"] / frame_rate_hz  # the time the frames answered in the timed window asked for
+    cpu = f"jsbnav {d['lockstep_cpu_s'] / d['lockstep_wall_s']:4.0%} of a core, {d['lockstep_cpu_s'] / d['frames'] * 1e6:5.0f} us a frame; "
     print(f"{label:34s} {timing['frames'] / timing['wall_s']:8.0f} frames/s  {asked_s / timing['wall_s']:6.1f}x real time  "
-          f"({d['frames']} frames, {d['fdm_steps']} FDM steps, {d['stepless_frames']} without a step, "
+          f"({cpu}{d['frames']} frames, {d['fdm_steps']} FDM steps, {d['stepless_frames']} without a step, "
           f"{d['fdm_steps'] * d['fdm_dt_s']:g} s flown)")
 
 
@@ -127,15 +128,14 @@ def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int,
     launcher = _TimedLauncher(config, run_dir, instance, lambda line: None)
     sc = load_scenario(scenario(folder, script, seconds, f"ap{frame_rate_hz}")).with_mavlink(
         [f"tcp:127.0.0.1:{ports(instance).serial1_tcp}"], "ardupilot")
-    cpu0 = time.process_time()
     with ArduPilotJSON(JsonBackendConfig(port=ports(instance).servo_udp, timeout_s=10.0, connect_timeout_s=60.0),
                        lambda line: None, launcher) as backend:
         try:
             result = run_scenario(sc, run_dir, plot=False, warn=lambda line: None, driver=backend)
         finally:
             launcher.stop()
-    jsbnav_cpu_s = time.process_time() - cpu0
     d = result.summary["driver"]
+    jsbnav_cpu_s = d["lockstep_cpu_s"]  # from ArduPlane's first frame to the flight's end
     wall_s = d["lockstep_wall_s"]
     flown_s = d["fdm_steps"] * d["fdm_dt_s"]
     print(f"{label:34s} {d['frames'] / wall_s:8.0f} frames/s  {flown_s / wall_s:6.1f}x real time  "

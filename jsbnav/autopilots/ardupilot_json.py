@@ -296,6 +296,8 @@ class ArduPilotJSON:
         self._said_silent = False
         self._replied_at = time.monotonic()  # the wait for the first frame runs from the start
         self._first_frame_at: float | None = None
+        self._first_frame_cpu_s = 0.0
+        self._last_frame_cpu_s: float | None = None
         self._encoder: StateEncoder | None = None
         self._fdm_rate_hz = 0.0
         self._announce: str | None = None  # said when the wait for the first frame begins
@@ -351,6 +353,7 @@ class ArduPilotJSON:
         """The flight has ended: answer the last frame, so that ArduPilot is not left waiting on it."""
         if self._owed:
             self._reply()
+        self._last_frame_cpu_s = time.process_time()
 
     def summary(self) -> dict[str, Any]:
         d = self.driver_summary()
@@ -381,6 +384,9 @@ class ArduPilotJSON:
             "fdm_dt_s": dt,
             # wall time from ArduPilot's first frame to the last reply: the lockstep's own pace
             "lockstep_wall_s": None if self._first_frame_at is None else self._replied_at - self._first_frame_at,
+            # this process's CPU over the same span (to the flight's normal end): jsbnav's cost of the frames
+            "lockstep_cpu_s": None if self._first_frame_at is None or self._last_frame_cpu_s is None
+            else self._last_frame_cpu_s - self._first_frame_cpu_s,
         }
 
     def close(self) -> None:
@@ -420,6 +426,7 @@ class ArduPilotJSON:
         count, last = frame.frame_count, self._last_count
         if last is None:
             self._first_frame_at = time.monotonic()
+            self._first_frame_cpu_s = time.process_time()
             self._report(f"ArduPilot connected from {self._peer[0]}:{self._peer[1]} "
                          f"({frame.frame_rate_hz} Hz frames, {len(frame.pwm_us)} channels)")
         elif count == last:
