@@ -28,7 +28,7 @@ so the JSON is compact (no space after a colon), no key name is part of another,
     ``airspeed``        m/s, equivalent airspeed sqrt(2 qbar / 1.225): what ArduPilot's SITL
                         pitot reads (:func:`equivalent_airspeed_mps`)
     ``latitude``, ``longitude`` (deg, WGS-84), ``altitude`` (m, MSL): newer SIM_JSON takes its
-                        location, and its home when none is set, from these; older ones ignore them
+                        location, and its home when none is set, from these; older ones (4.7-dev of 2025-10) ignore them
 
 SIM_JSON advances ArduPilot's clock by the difference of two timestamps, so the flight's time is
 ArduPilot's time: GPS_INPUT streamed from the same flight (:mod:`jsbnav.mavlink.stream`) is on its clock.
