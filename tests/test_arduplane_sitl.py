@@ -10,6 +10,8 @@ import json
 import math
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -207,3 +209,31 @@ def test_a_mission_file_is_checked_line_by_line(tmp_path):
     path.write_text("QGC WPL 100\n")
     with pytest.raises(JsbnavError, match="not a QGC WPL 110 mission"):
         read_waypoints(path)
+
+
+def test_ctrl_c_stops_arduplane_and_keeps_the_rows(tmp_path, arduplane_binary):
+    """`jsbnav ardupilot` in its own process with the bundled scenario (its mission flown), Ctrl-C
+    once ArduPlane flies in lockstep: exit 130, the summary says so, no ArduPlane left behind."""
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "ardupilot", "--arduplane", str(arduplane_binary),
+                             "--out", str(run), "--no-plot", "--quiet"], stderr=subprocess.PIPE, text=True)
+    try:
+        lines = []
+        for line in proc.stderr:  # until ArduPlane has sent its first frame
+            lines.append(line)
+            if "ArduPilot connected" in line:
+                break
+        pid = _process_in(run / "arduplane")
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGINT)
+        rest = proc.communicate(timeout=30)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, lines + [rest]
+    assert "interrupted by Ctrl-C (SIGINT); the samples recorded so far are kept" in rest
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["driver"]["arduplane"]["exit_code"] is not None
+    assert pid is not None and not Path(f"/proc/{pid}").exists()  # stopped, and reaped
+    assert len(read_samples(run / "samples.csv")["time_s"]) == summary["ground_truth"]["samples"] > 1

@@ -269,14 +269,14 @@ class GroundStation(threading.Thread):
         self._mav = None
         self._deadline = 0.0
         self._refusal: str | None = None
-        self._started = time.monotonic()
+        self._t0 = time.monotonic()
 
     def stop(self) -> None:
         self._stopping.set()
         self.join(timeout=5.0)
 
     def _say(self, text: str) -> None:
-        self.events.append({"wall_s": time.monotonic() - self._started, "event": text})  # since the station started
+        self.events.append({"wall_s": time.monotonic() - self._t0, "event": text})  # since the station started
         self._report(f"ground station: {text}")
 
     # -- transport ------------------------------------------------------------------------------
@@ -319,8 +319,8 @@ class GroundStation(threading.Thread):
 
     # -- the sequence -----------------------------------------------------------------------------
     def run(self) -> None:
-        self._started = time.monotonic()
-        self._deadline = self._started + self.timeout_s
+        self._t0 = time.monotonic()
+        self._deadline = self._t0 + self.timeout_s
         try:
             self._connect()
             self._sequence()
