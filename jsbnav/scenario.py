@@ -72,6 +72,13 @@ SECOND_RECEIVER = "receiver2"  # its table, and the key of its random streams ("
 
 
 @dataclass(frozen=True)
+class ArduPilotConfig:
+    """``[ardupilot]``: what ``jsbnav ardupilot`` does with the ArduPlane it starts."""
+
+    mission: Path | None = None  # a QGC WPL 110 file, resolved against the scenario's folder
+
+
+@dataclass(frozen=True)
 class Scenario:
     path: Path
     name: str
@@ -85,6 +92,7 @@ class Scenario:
     hil: HilConfig | None = None  # None: no external controller (the [hil] table or --hil turn it on)
     second_receiver: SecondReceiver | None = None
     px4: Px4Config | None = None  # [px4]: what jsbnav px4's ground station does (None: its defaults)
+    ardupilot: ArduPilotConfig = ArduPilotConfig()
 
     @property
     def ground_speed(self) -> SNSErrorParams:
@@ -155,6 +163,7 @@ class Scenario:
                 "sns": {name: _params_dict(p, CHANNELS[name]) for name, p in self.second_receiver.sns.items()},
                 "receiver": dataclasses.asdict(self.second_receiver.receiver)},
             "px4": None if self.px4 is None else dataclasses.asdict(self.px4),
+            "ardupilot": {"mission": None if self.ardupilot.mission is None else str(self.ardupilot.mission)},
         }
 
 
@@ -281,8 +290,17 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
             raise hil_t.error(str(exc)) from None
     px4_t = top.table("px4")
     px4 = _px4(px4_t, path.resolve().parent) if px4_t is not None else None
+    ap_t = top.table("ardupilot") or Table({}, "ardupilot", label)
+    mission = ap_t.string("mission")
+    if mission is not None:
+        mission_path = (path.resolve().parent / mission).resolve()
+        if not mission_path.is_file():
+            raise ap_t.error(f"{ap_t.name('mission')}: no mission file {mission_path}")
+    ap_t.done()
+    ardupilot = ArduPilotConfig(mission_path if mission is not None else None)
     top.done()
-    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, second_receiver=second, px4=px4)
+    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, second_receiver=second, px4=px4,
+                    ardupilot=ardupilot)
 
 
 def _channels(sns_t: Table, rate: float, label: str, second: bool = False) -> dict[str, SNSErrorParams]:
@@ -480,6 +498,7 @@ def _mavlink(t: Table, receiver_rate_hz: float) -> MavlinkConfig:
             component_id=t.integer("component_id"),
             start_time_utc=t.string("start_time_utc", MavlinkConfig.start_time_utc),
             ground_truth=t.boolean("ground_truth", True),
+            ground_truth_on_links=t.boolean("ground_truth_on_links", False) if "ground_truth_on_links" in t.data else None,
             rates_hz=tuple(rates),
             tlog=t.boolean("tlog", True),
         )

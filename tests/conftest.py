@@ -67,3 +67,9 @@ def sitl_binary(env_var: str, what: str) -> Path:
 def px4_binary() -> Path:
     """PX4 SITL's bin/px4 (a px4_sitl_default build; its ROMFS is etc/ beside bin/), from $JSBNAV_PX4."""
     return sitl_binary("JSBNAV_PX4", "PX4 SITL binary")
+
+
+@pytest.fixture(scope="session")
+def arduplane_binary() -> Path:
+    """ArduPlane SITL from $JSBNAV_ARDUPLANE (CI: ../shared/sitl/arduplane)."""
+    return sitl_binary("JSBNAV_ARDUPLANE", "ArduPlane SITL binary")

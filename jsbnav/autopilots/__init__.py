@@ -5,4 +5,6 @@
   (HEARTBEAT, parameters, Takeoff mode), for ``jsbnav px4``;
 - :mod:`.ardupilot_json`: ArduPilot's JSON SITL physics backend (servo frames in, state out).
 - :mod:`.process`: an autopilot's SITL binary as a child of the run: found, started, watched, always stopped.
+- :mod:`.arduplane`: ArduPlane SITL for ``jsbnav ardupilot``: its command line and ports, a mission
+  uploaded, AUTO and arming from a ground station on SERIAL0.
 """
