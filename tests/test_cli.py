@@ -143,7 +143,8 @@ def test_a_jsbsim_exception_mid_flight_is_one_line_and_keeps_the_rows(tmp_path, 
 
 
 def test_an_unplottable_run_still_writes_its_summary(tmp_path, write_scenario, capsys):
-    text = MINIMAL + "\n[sns.ground_speed.failure]\ntransition_matrix = [[0.5, 0.5], [0.5, 0.5]]\njump_std_mps = 1e308\n"
+    # The largest jumps a scenario may give (1e308 is refused now: test_nonsense_that_was_accepted_without_a_word_is_refused).
+    text = MINIMAL + "\n[sns.ground_speed.failure]\ntransition_matrix = [[0.5, 0.5], [0.5, 0.5]]\njump_std_mps = 1e4\n"
     path = write_scenario(text)
     assert main(["run", str(path), "--out", str(tmp_path / "r"), "--quiet"]) == 0
     err = capsys.readouterr().err
