@@ -217,7 +217,7 @@ def _monitor_online(args, spec) -> int:
                   ready=lambda: print(f"listening on {args.mavlink}", flush=True))
     print(f"{spec.kind}: {stats.pairs} samples monitored, {len(stats.alarms)} alarm(s) reported"
           + (f", {stats.gaps} gap(s) in the samples ({stats.missing} missing, stepped through)" if stats.gaps else "")
-          + (f", {stats.clamped} at 0 m/s left out" if stats.clamped else "")
+          + (f", {stats.clamped} at 0 m/s stepped through" if stats.clamped else "")
           + (f": {stats.why_nothing(args.mavlink)}" if not stats.pairs else ""), flush=True)
     return 0
 

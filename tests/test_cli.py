@@ -208,6 +208,7 @@ def test_validate_refuses_what_run_would_refuse(tmp_path, write_scenario, capsys
         "udpout without host": (MINIMAL + '[mavlink]\noutputs = ["udpout::14550"]\n', "udpout needs the HOST"),
         "port 0": (MINIMAL + '[mavlink]\noutputs = ["tcp:127.0.0.1:0"]\n', "expected HOST:PORT"),
         "bogus scheme": (MINIMAL + '[mavlink]\noutputs = ["http://127.0.0.1:80"]\n', "not a connection string"),
+        "IPv6": (MINIMAL + '[mavlink]\noutputs = ["udpout:[::1]:14550"]\n', "IPv6 addresses are not supported"),
         "unknown property": (MINIMAL.replace("duration_s = 20.0", 'duration_s = 20.0\n[flight.properties]\n"fcs/no-such" = 1.0'),
                              "has no JSBSim property 'fcs/no-such'"),
         "broken initialize": (MINIMAL.replace(str(SCENARIOS / "scripts" / "c172x_cruise_box.xml"), str(broken_ic)), "JSBSim could not load it"),

@@ -30,7 +30,10 @@ def _host_port(url: str, rest: str) -> tuple[str, int]:
     """HOST:PORT, the host resolved once here (a lookup that fails is a clear error, not a retry)."""
     host, sep, port = rest.rpartition(":")
     if not sep or not port.isdigit() or not 0 < int(port) < 65536:
-        raise LinkError(f"{url}: expected HOST:PORT after the scheme, e.g. udpout:127.0.0.1:14550")
+        raise LinkError(f"{url}: expected HOST:PORT after the scheme, with PORT in 1..65535, e.g. udpout:127.0.0.1:14550")
+    if host.startswith("[") or ":" in host:
+        raise LinkError(f"{url}: IPv6 addresses are not supported (jsbnav's links are IPv4, as pymavlink's): "
+                        "give an IPv4 address or a host name, e.g. 127.0.0.1")
     try:
         address = socket.gethostbyname(host or "0.0.0.0")  # IPv4, as pymavlink's links
     except (OSError, UnicodeError) as exc:
