@@ -143,7 +143,8 @@ def test_a_jsbsim_exception_mid_flight_is_one_line_and_keeps_the_rows(tmp_path, 
 
 
 def test_an_unplottable_run_still_writes_its_summary(tmp_path, write_scenario, capsys):
-    text = MINIMAL + "\n[sns.ground_speed.failure]\ntransition_matrix = [[0.5, 0.5], [0.5, 0.5]]\njump_std_mps = 1e308\n"
+    # The largest jumps a scenario may give (1e308 is refused now: test_nonsense_that_was_accepted_without_a_word_is_refused).
+    text = MINIMAL + "\n[sns.ground_speed.failure]\ntransition_matrix = [[0.5, 0.5], [0.5, 0.5]]\njump_std_mps = 1e4\n"
     path = write_scenario(text)
     assert main(["run", str(path), "--out", str(tmp_path / "r"), "--quiet"]) == 0
     err = capsys.readouterr().err
@@ -207,6 +208,7 @@ def test_validate_refuses_what_run_would_refuse(tmp_path, write_scenario, capsys
         "udpout without host": (MINIMAL + '[mavlink]\noutputs = ["udpout::14550"]\n', "udpout needs the HOST"),
         "port 0": (MINIMAL + '[mavlink]\noutputs = ["tcp:127.0.0.1:0"]\n', "expected HOST:PORT"),
         "bogus scheme": (MINIMAL + '[mavlink]\noutputs = ["http://127.0.0.1:80"]\n', "not a connection string"),
+        "IPv6": (MINIMAL + '[mavlink]\noutputs = ["udpout:[::1]:14550"]\n', "IPv6 addresses are not supported"),
         "unknown property": (MINIMAL.replace("duration_s = 20.0", 'duration_s = 20.0\n[flight.properties]\n"fcs/no-such" = 1.0'),
                              "has no JSBSim property 'fcs/no-such'"),
         "broken initialize": (MINIMAL.replace(str(SCENARIOS / "scripts" / "c172x_cruise_box.xml"), str(broken_ic)), "JSBSim could not load it"),
