@@ -40,6 +40,14 @@ from jsbnav.units import FT_TO_M
 
 from .conftest import REPO, SCENARIOS, free_port
 
+
+@pytest.fixture(autouse=True)
+def _no_arduplane_binary(monkeypatch):
+    """These tests fly the JSON backend against stand-ins and an ArduPilot "started by hand": with
+    $JSBNAV_ARDUPLANE set (CI), jsbnav ardupilot would start the real binary instead
+    (tests/test_arduplane_sitl.py flies that one)."""
+    monkeypatch.delenv("JSBNAV_ARDUPLANE", raising=False)
+
 C172X_GNSS = PROJECT_AIRCRAFT_DIR / "c172x_gnss"
 START_US = round(parse_utc("2026-01-01T00:00:00Z") * 1e6)
 
