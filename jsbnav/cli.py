@@ -450,8 +450,8 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_ardupilot(args) -> int:
-    from .autopilots.arduplane import ArduPlaneConfig, ArduPlaneLauncher, free_instance, ports
     from .autopilots.ardupilot_json import ArduPilotJSON, JsonBackendConfig
+    from .autopilots.arduplane import ArduPlaneConfig, ArduPlaneLauncher, free_instance, ports
     from .runner import default_run_dir, run_scenario
     from .sim.flight import find_aircraft, read_script
 
@@ -507,7 +507,7 @@ def _cmd_ardupilot(args) -> int:
 
 def _cmd_px4(args) -> int:
     from .autopilots.px4_sitl import PX4_ROMFS_ENV
-    from .runner import fly_px4
+    from .sitl import fly_px4
 
     scenario = load_scenario(args.scenario)
     if args.seed is not None:

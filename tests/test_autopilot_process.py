@@ -72,3 +72,24 @@ def test_a_binary_that_cannot_start_is_an_autopilot_error(tmp_path):
     not_elf.chmod(0o755)
     with pytest.raises(AutopilotError, match="cannot start the autopilot"):
         AutopilotProcess("autopilot", [not_elf], cwd=tmp_path / "scratch", log_path=tmp_path / "ap.log")
+
+
+def test_free_instance_skips_an_instance_with_a_port_taken():
+    import socket
+
+    from jsbnav.autopilots.process import free_instance, port_free
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        taken = held.getsockname()[1]
+        assert not port_free(taken, socket.SOCK_STREAM)
+
+        def ports_of(n):  # instance n uses taken + n (TCP) and, for n = 2, the taken port again
+            return [(taken + n, socket.SOCK_STREAM)] + ([(taken, socket.SOCK_STREAM)] if n == 2 else [])
+
+        free = [n for n in range(1, 4) if port_free(taken + n, socket.SOCK_STREAM)]
+        assert free_instance(ports_of, 4, "test") == min(free)
+        assert free_instance(ports_of, 4, "test", start=2) != 2
+        with pytest.raises(AutopilotError, match="no test instance among 0..0 has its ports free"):
+            free_instance(ports_of, 1, "test")

@@ -28,8 +28,8 @@ from pymavlink import mavutil
 
 from jsbnav.autopilots.px4_sitl import load_px4_params
 from jsbnav.records.table import read_samples
-from jsbnav.runner import fly_px4
 from jsbnav.scenario import load_scenario
+from jsbnav.sitl import fly_px4
 
 from .conftest import REPO, SCENARIOS
 

@@ -37,6 +37,7 @@ from typing import Any, NamedTuple
 
 from ..errors import JsbnavError
 from .process import AutopilotError, AutopilotProcess, find_binary
+from .process import free_instance as process_free_instance
 
 __all__ = [
     "ARDUPLANE_ENV",
@@ -126,27 +127,16 @@ def ports(instance: int) -> Ports:
     return Ports(9002 + shift, 5760 + shift, 5762 + shift, 5763 + shift)
 
 
-def _free(kind: int, port: int) -> bool:
-    with socket.socket(socket.AF_INET, kind) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 def free_instance(first: int | None = None, count: int = 200) -> int:
     """A SITL instance whose ports (:func:`ports`, and SIM_IN 9003 + 10 N) are free now. The search
     starts at a point that depends on this process, so that runs started together rarely try the
     same one; the servo port is then held by the JSON backend."""
-    start = (os.getpid() % count) if first is None else first
-    for i in range(count):
-        n = (start + i) % count
+    def ports_of(n: int) -> list[tuple[int, int]]:
         p = ports(n)
-        if (_free(socket.SOCK_DGRAM, p.servo_udp) and _free(socket.SOCK_DGRAM, p.servo_udp + 1)
-                and all(_free(socket.SOCK_STREAM, port) for port in (p.serial0_tcp, p.serial1_tcp, p.serial2_tcp))):
-            return n
-    raise AutopilotError(f"no free ArduPilot SITL instance among -I 0..{count - 1} (their TCP and UDP ports are all taken)")
+        return [(p.servo_udp, socket.SOCK_DGRAM), (p.servo_udp + 1, socket.SOCK_DGRAM),
+                *((port, socket.SOCK_STREAM) for port in (p.serial0_tcp, p.serial1_tcp, p.serial2_tcp))]
+    return process_free_instance(ports_of, count, "ArduPilot SITL (-I N: ports + 10 N)",
+                                 start=(os.getpid() % count) if first is None else first)
 
 
 def arduplane_argv(binary: Path, home: str, instance: int, defaults: Sequence[Path], speedup: float) -> list[str]:

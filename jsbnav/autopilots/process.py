@@ -18,14 +18,15 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
 from ..errors import JsbnavError
 
-__all__ = ["AutopilotError", "AutopilotProcess", "find_binary"]
+__all__ = ["AutopilotError", "AutopilotProcess", "find_binary", "port_free", "free_instance"]
 
 STOP_GRACE_S = 3.0  # SIGTERM, then this long, then SIGKILL
 LAST_LINES = 5  # of its output, in an error
@@ -50,6 +51,31 @@ def find_binary(given: str | Path | None, env_var: str, what: str) -> Path | Non
     if not os.access(path, os.X_OK):
         raise AutopilotError(f"{path}: the {what} is not executable (from {source})")
     return path.resolve()
+
+
+def port_free(port: int, kind: int) -> bool:
+    """True when ``port`` on 127.0.0.1 can be bound now (``kind``: SOCK_STREAM or SOCK_DGRAM). A TCP
+    port in TIME_WAIT from an earlier run counts as free, as it is to a server."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        if kind == socket.SOCK_STREAM:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_instance(ports_of: Callable[[int], Iterable[tuple[int, int]]], count: int, what: str, start: int = 0) -> int:
+    """The first SITL instance, from ``start`` round ``count`` of them, whose (port, kind) pairs
+    ``ports_of(n)`` are all free now: an autopilot's ``-I N`` / ``-i N`` shifts every port it uses,
+    so runs side by side never collide (one started at the same moment may take the same; its
+    start then fails with a clear error)."""
+    for i in range(count):
+        n = (start + i) % count
+        if all(port_free(port, kind) for port, kind in ports_of(n)):
+            return n
+    raise AutopilotError(f"no {what} instance among 0..{count - 1} has its ports free")
 
 
 def _exit_text(code: int) -> str:

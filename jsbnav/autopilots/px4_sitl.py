@@ -1,6 +1,6 @@
 """PX4 SITL flown by jsbnav: the binary started and stopped, and the ground station PX4 needs.
 
-Two parts, used by ``jsbnav px4`` (:func:`jsbnav.runner.fly_px4`) with the HIL simulator (:mod:`.px4_hil`):
+Two parts, used by ``jsbnav px4`` (:func:`jsbnav.sitl.fly_px4`) with the HIL simulator (:mod:`.px4_hil`):
 
 - :class:`Px4Sitl` starts PX4's ``px4`` binary (:class:`~.process.AutopilotProcess`: its own
   process group, output in the run folder, SIGKILL after a grace period whatever happens) as
@@ -39,6 +39,7 @@ from ..mavlink.link import open_link
 from ..mavlink.stream import MessageReader, Streamer
 from ..samples import Sample
 from .process import AutopilotError, AutopilotProcess, find_binary
+from .process import free_instance as process_free_instance
 
 __all__ = ["PX4_ENV", "PX4_ROMFS_ENV", "PX4_PARAMS_FILE", "Px4Config", "Px4GroundStation", "Px4Sitl",
            "free_instance", "load_px4_params", "px4_ports"]
@@ -86,25 +87,12 @@ def px4_ports(instance: int) -> dict[str, int]:
             **{f"udp_{base}": base + instance for base in _OTHER_UDP_PORTS}}
 
 
-def _port_free(port: int, kind: int) -> bool:
-    with socket.socket(socket.AF_INET, kind) as s:
-        if kind == socket.SOCK_STREAM:  # a port in TIME_WAIT from an earlier run is free to a server
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def free_instance(first: int = 0, last: int = 249) -> int:
+def free_instance() -> int:
     """A PX4 instance whose simulator, GCS and other ports are free now (MAV_SYS_ID = N + 1 <= 250)."""
-    for n in range(first, last + 1):
+    def ports_of(n: int) -> list[tuple[int, int]]:
         ports = px4_ports(n)
-        if _port_free(ports["simulator_tcp"], socket.SOCK_STREAM) and all(
-                _port_free(p, socket.SOCK_DGRAM) for k, p in ports.items() if k != "simulator_tcp"):
-            return n
-    raise AutopilotError(f"no PX4 instance in {first}..{last} has its ports free (4560 + N, 18570 + N, ...)")
+        return [(p, socket.SOCK_STREAM if k == "simulator_tcp" else socket.SOCK_DGRAM) for k, p in ports.items()]
+    return process_free_instance(ports_of, 250, "PX4 SITL (-i N: 4560 + N, 18570 + N, ...)")
 
 
 def load_px4_params(path: Path) -> tuple[tuple[str, float], ...]:
