@@ -28,7 +28,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from jsbnav.runner import fly_px4, run_scenario  # noqa: E402
+from jsbnav.runner import run_scenario  # noqa: E402
+from jsbnav.sitl import fly_px4  # noqa: E402
 from jsbnav.scenario import load_scenario  # noqa: E402
 
 

@@ -150,3 +150,15 @@ def test_the_readme_examples_import_only_the_public_surface():
                 assert node.module == "jsbnav", ast.unparse(node)
             elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "jsbnav":
                 assert node.attr in jsbnav.__all__, f"jsbnav.{node.attr} is not in jsbnav.__all__"
+
+
+def test_the_benchmarks_import_what_exists():
+    """The benchmarks run by hand, not in the suite: their imports are checked here."""
+    import importlib
+
+    for path in sorted((PACKAGE.parent / "benchmarks").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "jsbnav":
+                module = importlib.import_module(node.module)
+                for alias in node.names:
+                    assert hasattr(module, alias.name), f"{path.name}: {node.module} has no {alias.name}"
