@@ -412,19 +412,13 @@ def override(data: dict[str, Any], key: str, value: Any, label: str) -> dict[str
 def _receiver(t: Table) -> ReceiverConfig:
     d = ReceiverConfig()
     config = ReceiverConfig(
-        fix_type=t.integer("fix_type", d.fix_type, minimum=0),
-        satellites=t.integer("satellites", d.satellites, minimum=0),
-        hdop=t.number("hdop", d.hdop, minimum=0.0),
-        vdop=t.number("vdop", d.vdop, minimum=0.0),
-        horizontal_accuracy_m=t.number("horizontal_accuracy_m", d.horizontal_accuracy_m, minimum=0.0),
-        vertical_accuracy_m=t.number("vertical_accuracy_m", d.vertical_accuracy_m, minimum=0.0),
+        *_quality(t, d.nominal_quality, min_fix_type=0),
         speed_accuracy_mps=t.number("speed_accuracy_mps", None, minimum=0.0),
         accuracy_follows_variance=t.boolean("accuracy_follows_variance", d.accuracy_follows_variance),
         events=tuple(_receiver_event(e) for e in t.tables("event")),
         outages=_outage_chain(t.table("outages")),
         latency_s=t.number("latency_ms", 0.0, minimum=0.0, maximum=10_000.0) / 1000.0,
     )
-    _check_fix_report(t, config.fix_type, config.satellites)
     t.done()
     return config
 
@@ -433,11 +427,21 @@ DEGRADED_DEFAULTS = ReceiverQuality(fix_type=2, satellites=5, hdop=3.0, vdop=5.0
 """What a degraded fix reports where its event does not say: a 2D fix of five satellites."""
 
 
-def _check_fix_report(t: Table, fix_type: int, satellites: int) -> None:
-    if fix_type > 8:
-        raise t.error(f"{t.name('fix_type')} must be a GPS_FIX_TYPE in 0..8, got {fix_type}")
-    if satellites > 255:
-        raise t.error(f"{t.name('satellites')} must be <= 255, got {satellites}")
+def _quality(t: Table, d: ReceiverQuality, min_fix_type: int) -> ReceiverQuality:
+    """What a receiver reports of its fix, [receiver]'s keys or a degraded event's, ``d`` where not given."""
+    quality = ReceiverQuality(
+        fix_type=t.integer("fix_type", d.fix_type, minimum=min_fix_type),
+        satellites=t.integer("satellites", d.satellites, minimum=0),
+        hdop=t.number("hdop", d.hdop, minimum=0.0),
+        vdop=t.number("vdop", d.vdop, minimum=0.0),
+        horizontal_accuracy_m=t.number("horizontal_accuracy_m", d.horizontal_accuracy_m, minimum=0.0),
+        vertical_accuracy_m=t.number("vertical_accuracy_m", d.vertical_accuracy_m, minimum=0.0),
+    )
+    if quality.fix_type > 8:
+        raise t.error(f"{t.name('fix_type')} must be a GPS_FIX_TYPE in 0..8, got {quality.fix_type}")
+    if quality.satellites > 255:
+        raise t.error(f"{t.name('satellites')} must be <= 255, got {quality.satellites}")
+    return quality
 
 
 def _receiver_event(t: Table) -> ReceiverEvent:
@@ -451,17 +455,7 @@ def _receiver_event(t: Table) -> ReceiverEvent:
     if kind == "outage":
         event = ReceiverEvent(kind, start, end, time_to_fix_s=t.number("time_to_fix_s", 0.0, minimum=0.0))
     else:
-        d = DEGRADED_DEFAULTS
-        quality = ReceiverQuality(
-            fix_type=t.integer("fix_type", d.fix_type, minimum=2),
-            satellites=t.integer("satellites", d.satellites, minimum=0),
-            hdop=t.number("hdop", d.hdop, minimum=0.0),
-            vdop=t.number("vdop", d.vdop, minimum=0.0),
-            horizontal_accuracy_m=t.number("horizontal_accuracy_m", d.horizontal_accuracy_m, minimum=0.0),
-            vertical_accuracy_m=t.number("vertical_accuracy_m", d.vertical_accuracy_m, minimum=0.0),
-        )
-        _check_fix_report(t, quality.fix_type, quality.satellites)
-        event = ReceiverEvent(kind, start, end, quality=quality)
+        event = ReceiverEvent(kind, start, end, quality=_quality(t, DEGRADED_DEFAULTS, min_fix_type=2))
     t.done()  # an outage's table with a degraded fix's keys (or the reverse) is an unknown key here
     return event
 
