@@ -95,33 +95,94 @@ def lockstep(folder: Path, script: Path, frame_rate_hz: int, seconds: float, lab
     sink.close()
     d = result.summary["driver"]
     asked_s = timing["frames"] / frame_rate_hz  # the time the frames answered in the timed window asked for
-    cpu = f"jsbnav {d['lockstep_cpu_s'] / d['lockstep_wall_s']:4.0%} of a core, {d['lockstep_cpu_s'] / d['frames'] * 1e6:5.0f} us a frame; "
     print(f"{label:34s} {timing['frames'] / timing['wall_s']:8.0f} frames/s  {asked_s / timing['wall_s']:6.1f}x real time  "
-          f"({cpu}{d['frames']} frames, {d['fdm_steps']} FDM steps, {d['stepless_frames']} without a step, "
+          f"({turns(d, 'the sender')}; {d['frames']} frames, {d['fdm_steps']} FDM steps, {d['stepless_frames']} without a step, "
           f"{d['fdm_steps'] * d['fdm_dt_s']:g} s flown)")
 
 
+def turns(d: dict, peer: str) -> str:
+    """A frame's wall time split into jsbnav's turn (frame in -> reply out: the controls, the FDM steps,
+    the state's reply) and the peer's (reply out -> next frame in: its work and the wake-ups both
+    ways), per frame; and jsbnav's CPU, a share of the wall time and per frame. jsbnav's CPU
+    includes its poll for the next frame (ArduPilotJSON.SPIN_S), which overlaps the peer's turn."""
+    wall_s, peer_s, cpu_s, frames = d["lockstep_wall_s"], d["lockstep_peer_s"], d["lockstep_cpu_s"], d["frames"]
+    return (f"jsbnav's turn {(wall_s - peer_s) / frames * 1e6:4.0f} us, {peer}'s {peer_s / frames * 1e6:4.0f} us a frame; "
+            f"jsbnav CPU {cpu_s / wall_s:4.0%} of a core, {cpu_s / frames * 1e6:4.0f} us a frame")
+
+
+def cpu_of(pid: int) -> float:
+    """A process's CPU time so far, s (/proc/PID/stat utime + stime); nan when it cannot be read."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
 class _TimedLauncher(ArduPlaneLauncher):
-    """Reads ArduPlane's CPU time (/proc/PID/stat utime + stime) just before it is stopped."""
+    """Reads ArduPlane's CPU time when its first frame comes (:meth:`mark`) and just before it is
+    stopped: ``cpu_s``, its CPU over the lockstep, without its boot."""
 
     cpu_s: float | None = None
+    _at_first_frame_s = 0.0
+
+    def mark(self, line: str) -> None:  # the backend's report: "ArduPilot connected ..." is its first frame
+        if line.startswith("ArduPilot connected") and self.process is not None:
+            self._at_first_frame_s = cpu_of(self.process.pid)
 
     def stop(self) -> None:
         if self.process is not None and self.cpu_s is None:
-            try:
-                fields = Path(f"/proc/{self.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
-                self.cpu_s = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-            except (OSError, IndexError, ValueError):
-                self.cpu_s = float("nan")
+            self.cpu_s = cpu_of(self.process.pid) - self._at_first_frame_s
         super().stop()
 
 
-def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int, seconds: float) -> None:
+def arduplane_config(folder: Path, binary: Path, frame_rate_hz: int) -> ArduPlaneConfig:
+    """ArduPilot's own defaults (if given), the c172x_gnss parameters, SIM_RATE_HZ; SIM_SPEEDUP 1000,
+    so that ArduPlane's pacing (SIM_Aircraft::sync_frame_time) never sleeps."""
     parm = REPO / "aircraft_configs" / "c172x_gnss" / "ardupilot.parm"
     rate = folder / f"rate{frame_rate_hz}.parm"
     rate.write_text(f"SIM_RATE_HZ {frame_rate_hz}\n")
     own = [Path(p) for p in os.environ.get(DEFAULTS_ENV, "").split(",") if p.strip()]
-    config = ArduPlaneConfig(binary, tuple(own) + (parm, rate), speedup=1000.0)
+    return ArduPlaneConfig(binary, tuple(own) + (parm, rate), speedup=1000.0)
+
+
+# The physics-free peer's reply: at rest on the ground, level, north; only the timestamp moves.
+_AT_REST = ('\n{"timestamp":%.12g,"imu":{"gyro":[0,0,0],"accel_body":[0,0,-9.80665]},"position":[0,0,0],'
+            '"velocity":[0,0,0],"attitude":[0,0,0],"airspeed":0}\n')
+
+
+def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: float) -> None:
+    """ArduPlane's own ceiling: its frames answered at once by a peer with no physics and no
+    recording (a formatted timestamp, a blocking socket), timed after its first 2 s of frames."""
+    instance = free_instance()
+    run_dir = folder / f"alone{frame_rate_hz}"
+    (run_dir / "arduplane").mkdir(parents=True)
+    launcher = ArduPlaneLauncher(arduplane_config(folder, binary, frame_rate_hz), run_dir, instance, lambda line: None)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", ports(instance).servo_udp))
+    sock.settimeout(60.0)
+    dt_s, warmup, frames = 1.0 / frame_rate_hz, 2 * frame_rate_hz, round(seconds * frame_rate_hz)
+    try:
+        launcher.start("29.7595260,-95.1638390,1.31,0")
+        t_s = 0.0
+        for n in range(warmup + frames):
+            if n == warmup:
+                wall0, own0, its0 = time.perf_counter(), time.process_time(), cpu_of(launcher.process.pid)
+            _, sender = sock.recvfrom(2048)
+            t_s += dt_s
+            sock.sendto((_AT_REST % t_s).encode("ascii"), sender)
+        wall_s, own_s, its_s = time.perf_counter() - wall0, time.process_time() - own0, cpu_of(launcher.process.pid) - its0
+    finally:
+        sock.close()
+        launcher.stop()
+    label = f"ArduPlane alone, SIM_RATE_HZ {frame_rate_hz}"
+    print(f"{label:34s} {frames / wall_s:8.0f} frames/s  {frames * dt_s / wall_s:6.1f}x real time  "
+          f"(ArduPlane CPU {its_s / wall_s:4.0%}, {its_s / frames * 1e6:4.0f} us a frame; the peer {own_s / wall_s:4.0%}; "
+          f"{frames} frames: what ArduPlane allows)")
+
+
+def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int, seconds: float) -> None:
+    config = arduplane_config(folder, binary, frame_rate_hz)
     instance = free_instance()
     label = f"real ArduPlane, SIM_RATE_HZ {frame_rate_hz}"
     run_dir = folder / f"arduplane{frame_rate_hz}"
@@ -129,18 +190,17 @@ def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int,
     sc = load_scenario(scenario(folder, script, seconds, f"ap{frame_rate_hz}")).with_mavlink(
         [f"tcp:127.0.0.1:{ports(instance).serial1_tcp}"], "ardupilot")
     with ArduPilotJSON(JsonBackendConfig(port=ports(instance).servo_udp, timeout_s=10.0, connect_timeout_s=60.0),
-                       lambda line: None, launcher) as backend:
+                       launcher.mark, launcher) as backend:
         try:
             result = run_scenario(sc, run_dir, plot=False, warn=lambda line: None, driver=backend)
         finally:
             launcher.stop()
     d = result.summary["driver"]
-    jsbnav_cpu_s = d["lockstep_cpu_s"]  # from ArduPlane's first frame to the flight's end
     wall_s = d["lockstep_wall_s"]
     flown_s = d["fdm_steps"] * d["fdm_dt_s"]
     print(f"{label:34s} {d['frames'] / wall_s:8.0f} frames/s  {flown_s / wall_s:6.1f}x real time  "
-          f"(jsbnav {jsbnav_cpu_s / wall_s:4.0%} of a core, {jsbnav_cpu_s / d['frames'] * 1e6:5.0f} us a frame; "
-          f"ArduPlane {launcher.cpu_s / wall_s:4.0%}; {d['frames']} frames, {flown_s:g} s flown)")
+          f"({turns(d, 'ArduPlane')}; ArduPlane CPU {launcher.cpu_s / wall_s:4.0%}, {launcher.cpu_s / d['frames'] * 1e6:4.0f} us a frame; "
+          f"{d['frames']} frames, {flown_s:g} s flown)")
 
 
 def bare(script: Path, seconds: float) -> None:
@@ -172,6 +232,8 @@ def main() -> None:
         if binary is not None:
             real_arduplane(folder, binary, RUNWAY, 50, seconds)
             real_arduplane(folder, binary, RUNWAY, 400, seconds)
+            arduplane_alone(folder, binary, 50, seconds)
+            arduplane_alone(folder, binary, 400, seconds)
         bare(RUNWAY, seconds)
 
 

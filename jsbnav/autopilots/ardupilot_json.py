@@ -122,8 +122,16 @@ class ServoFrame(NamedTuple):
     pwm_us: tuple[int, ...]  # 16 or 32 channels; pwm_us[0] is SERVO1
 
 
+_BY_SIZE = {layout.size: (magic, layout.unpack) for magic, layout in _PACKETS.items()}
+
+
 def decode_servo_packet(data: bytes) -> ServoFrame:
     """One servo packet; a :class:`ServoPacketError` saying what is wrong otherwise."""
+    known = _BY_SIZE.get(len(data))
+    if known is not None:  # the frame path: one lookup, one unpack
+        fields = known[1](data)
+        if fields[0] == known[0] and fields[1]:
+            return ServoFrame(fields[1], fields[2], fields[3:])
     magic = _MAGIC.unpack_from(data)[0] if len(data) >= _MAGIC.size else None
     layout = _PACKETS.get(magic)
     if layout is None or len(data) != layout.size:
@@ -192,15 +200,30 @@ def state_json(body: BodyState, origin: Origin) -> bytes:
     return (_STATE_FORMAT % values).encode("ascii")
 
 
-class StateEncoder:
-    """:func:`state_json` of the flight's state now, for the frame path."""
+# BodyState's fields behind the reply, in the order state_json uses them.
+_JSON_FIELDS = ("time_s", "p_rad_s", "q_rad_s", "r_rad_s", "accel_x_mps2", "accel_y_mps2", "accel_z_mps2",
+                "v_north_mps", "v_east_mps", "v_down_mps", "roll_rad", "pitch_rad", "yaw_rad", "dynamic_pressure_pa",
+                "latitude_deg", "longitude_deg", "altitude_msl_m")
 
-    def __init__(self, flight: Flight, origin: Callable[[], Origin]):
-        self._body_state = flight.body_state
-        self._origin = origin
+
+class StateEncoder:
+    """:func:`state_json` of the flight's state now, for the frame path: the same bytes, from the 17
+    values it needs read straight from their property nodes (:meth:`Flight.body_readers`) instead
+    of a whole BodyState of 23 (benchmarks/json_lockstep.py: a fifth of jsbnav's share of a frame
+    went into reading and formatting the state)."""
+
+    def __init__(self, flight: Flight, origin: Origin):
+        self._readers = flight.body_readers(_JSON_FIELDS)
+        self.origin = origin  # the restart of a flight moves it
 
     def encode(self) -> bytes:
-        return state_json(self._body_state(), self._origin())
+        t, p, q, r, ax, ay, az, vn, ve, vd, roll, pitch, yaw, qbar, lat, lon, alt = [read() * factor for read, factor in self._readers]
+        north, east, down = ned_from_origin(lat, lon, alt, self.origin)
+        values = (t, p, q, r, ax, ay, az, north, east, down, vn, ve, vd, roll, pitch, yaw,
+                  equivalent_airspeed_mps(qbar), lat, lon, alt)
+        if not math.isfinite(sum(values)):
+            raise FlightError(f"the flight's state at t = {t:.3f} s is not finite; ArduPilot's JSON cannot carry it")
+        return (_STATE_FORMAT % values).encode("ascii")
 
 
 class FrameClock:
@@ -208,6 +231,7 @@ class FrameClock:
 
     def __init__(self, fdm_dt_s: float):
         self.fdm_dt_s = fdm_dt_s
+        self._per_rate: dict[float, float] = {}  # frame rate -> steps a frame asks for
         self.reset()
 
     def reset(self) -> None:
@@ -216,10 +240,13 @@ class FrameClock:
 
     def advance(self, frame_rate_hz: float) -> int:
         """Steps for one frame of 1 / frame_rate_hz s: round(sum asked for) minus the steps made."""
-        exact = 1.0 / (frame_rate_hz * self.fdm_dt_s)
-        whole = whole_steps(exact)
-        if whole is not None:
-            exact = float(whole)  # a rate that divides the FDM rate: whole steps, no drift
+        exact = self._per_rate.get(frame_rate_hz)
+        if exact is None:  # a rate is worked out once: ArduPilot keeps one rate for millions of frames
+            exact = 1.0 / (frame_rate_hz * self.fdm_dt_s)
+            whole = whole_steps(exact)
+            if whole is not None:
+                exact = float(whole)  # a rate that divides the FDM rate: whole steps, no drift
+            self._per_rate[frame_rate_hz] = exact
         self._due += exact
         steps = math.floor(self._due + 0.5) - self.steps
         self.steps += steps
@@ -266,7 +293,8 @@ class ArduPilotJSON:
 
     WAIT_SLICE_S = 0.25
     SETTLING_FRAMES = 50  # frames ArduPilot takes to reach SIM_RATE_HZ (1 Hz a frame from the first rate)
-    SPIN_S = 0.0005  # how long a wait for the next frame polls before it blocks
+    SPIN_S = 0.0005  # how long a wait for the next frame polls before it blocks (while ArduPilot's turns are short)
+    TURN_WEIGHT = 0.01  # of each new turn in the running mean of ArduPilot's turns: about the last 100 frames
     RECEIVE_BYTES = 2048  # a servo packet is 72 bytes at most: anything longer is garbage anyway
 
     def __init__(self, config: JsonBackendConfig, report: Callable[[str], None], launcher: "Launcher | None" = None):
@@ -299,6 +327,9 @@ class ArduPilotJSON:
         self._first_frame_cpu_s = 0.0
         self._last_frame_cpu_s: float | None = None
         self._encoder: StateEncoder | None = None
+        self._servos: tuple = ()  # BoundControls.linear("servo")
+        self._peer_s = 0.0  # wall time from each reply to the next frame, after the first: ArduPilot's turns
+        self._turn_s = 0.0  # their running mean (TURN_WEIGHT): whether a poll for the next frame pays (_wait)
         self._fdm_rate_hz = 0.0
         self._announce: str | None = None  # said when the wait for the first frame begins
         self.steps = 0  # FDM steps made under this backend, over restarts: the run's time base
@@ -328,7 +359,8 @@ class ArduPilotJSON:
         self._stop_reason = stop_reason
         body = flight.body_state()
         self._origin = Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
-        self._encoder = StateEncoder(flight, lambda: self._origin)
+        self._encoder = StateEncoder(flight, self._origin)
+        self._servos = self._controls.linear("servo")
         self._replied_at = time.monotonic()
         host, port = self.address
         if self._launcher is not None:
@@ -387,6 +419,9 @@ class ArduPilotJSON:
             # this process's CPU over the same span (to the flight's normal end): jsbnav's cost of the frames
             "lockstep_cpu_s": None if self._first_frame_at is None or self._last_frame_cpu_s is None
             else self._last_frame_cpu_s - self._first_frame_cpu_s,
+            # of lockstep_wall_s, the time from each reply to the next frame: ArduPilot's turns (its work
+            # and the wake-ups both ways); the rest is jsbnav's turns, from a frame to its reply
+            "lockstep_peer_s": None if self._first_frame_at is None else self._peer_s,
         }
 
     def close(self) -> None:
@@ -438,7 +473,7 @@ class ArduPilotJSON:
             self._flight.reset()
             self._clock.reset()
             body = self._flight.body_state()
-            self._origin = Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
+            self._origin = self._encoder.origin = Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
             run_time_s = self.steps * self._clock.fdm_dt_s
             self.restarts.append({"run_time_s": run_time_s, "frame_count_before": last, "frame_count": count})
             self._report(f"ArduPilot restarted (frame_count {last} -> {count}) at {run_time_s:.3f} s of the run: "
@@ -451,7 +486,12 @@ class ArduPilotJSON:
         self.frames += 1
         self.frame_rates[frame.frame_rate_hz] += 1
         pwm = frame.pwm_us
-        self._controls.apply("servo", lambda channel: pwm[channel - 1] if channel <= len(pwm) and pwm[channel - 1] else None)
+        channels = len(pwm)
+        for channel, scale, offset, low, high, set_value in self._servos:  # BoundControls.apply("servo", ...), unrolled
+            raw = pwm[channel - 1] if channel <= channels else 0
+            if raw:  # 0: an output ArduPilot does not drive leaves the property
+                v = raw * scale + offset
+                set_value(low if v < low else high if v > high else v)  # noqa: FURB136 (ControlInput.value, to the bit)
         steps = self._clock.advance(frame.frame_rate_hz)
         if not steps:
             self.stepless += 1
@@ -489,18 +529,28 @@ class ArduPilotJSON:
                 self.garbage += 1
                 self._once("garbage", f"{self.listen}: ignoring {exc} from {sender[0]}:{sender[1]}, and counting any more")
                 continue
+            now = time.monotonic()
             if waiting_since is not None:
-                self._waited(time.monotonic() - waiting_since)
+                self._waited(now - waiting_since)
+            if self._first_frame_at is not None:
+                turn_s = now - self._replied_at
+                self._peer_s += turn_s
+                self._turn_s += (turn_s - self._turn_s) * self.TURN_WEIGHT
             self._peer = sender
             return frame
 
     def _wait(self, waiting_since: float) -> bool:
         """Nothing to read: spin for :attr:`SPIN_S` (a sleeping core takes ~0.1 ms to wake), then block
         in slices, checking the stop requests, the launched ArduPlane, the reports and the timeouts.
-        False: the flight ends (the timeout)."""
+        False: the flight ends (the timeout).
+
+        The spin only while ArduPilot's turns (reply to next frame) average under half of SPIN_S: on a
+        machine whose cores are busy its turns grow past that, most of a spin is then wasted, and the
+        spin takes CPU from ArduPilot itself (benchmarks/json_lockstep.py with both cores loaded:
+        1.1-2x the frame rate without it)."""
         now = time.monotonic()
         silent_s = now - waiting_since
-        if silent_s < self.SPIN_S:
+        if silent_s < self.SPIN_S and self._turn_s < self.SPIN_S / 2:
             return True
         reason = self._stop_reason()
         if reason is not None:

@@ -535,6 +535,18 @@ class Flight:
         """The sensors' view of the aircraft now (at JSBSim's current time, between any two steps)."""
         return BodyState(self._time_node.get_double_value(), *[get() * factor for get, factor in self._body_nodes])
 
+    def body_readers(self, fields: Iterable[str]) -> tuple[tuple[Callable[[], float], float], ...]:
+        """(read, factor) for some of :meth:`body_state`'s fields, by name: ``read() * factor`` is
+        exactly what that field would hold (``time_s``: JSBSim's clock, factor 1). For a frame path
+        that needs a few of them every FDM step, where building the whole BodyState costs more than
+        the values it uses; each read is one property node's ``get_double_value``, looked up once."""
+        by_name = dict(zip(BodyState._fields[1:], self._body_nodes))
+        by_name["time_s"] = (self._time_node.get_double_value, 1.0)
+        missing = [name for name in fields if name not in by_name]
+        if missing:
+            raise ValueError(f"BodyState has no field {missing[0]!r}")
+        return tuple(by_name[name] for name in fields)
+
     def publish(self, fix: "Fix", fix_type: int = 3) -> None:
         """Write the receiver's fix into JSBSim's property tree (:data:`GNSS_PROPERTIES`), so that
         the aircraft's systems can fly on what the receiver says. The truth stays where JSBSim keeps it.
@@ -698,10 +710,16 @@ class BoundControls:
 
     def __init__(self, mapping: ControlMap, nodes: Mapping[str, object]):
         self.mapping = mapping
-        self._by_source = {
-            source: tuple((i.index, i.value, nodes[i.property]) for i in mapping.of(source))
-            for source in {i.source for i in mapping.inputs}
-        }
+        self._inputs = {source: tuple((i, nodes[i.property]) for i in mapping.of(source))
+                        for source in {i.source for i in mapping.inputs}}
+        self._by_source = {source: tuple((i.index, i.value, node) for i, node in inputs) for source, inputs in self._inputs.items()}
+
+    def linear(self, source: str) -> tuple[tuple[int, float, float, float, float, Callable[[float], None]], ...]:
+        """``source``'s inputs as (index, scale, offset, min, max, set_value) for a caller that applies
+        them every frame itself: ``set_value(min(max(raw * scale + offset, min), max))``, as
+        :meth:`apply` would (the same arithmetic, :meth:`ControlInput.value`), without a call per input."""
+        return tuple((i.index, i.scale, i.offset, i.minimum, i.maximum, node.set_double_value)
+                     for i, node in self._inputs.get(source, ()))
 
     def apply(self, source: str, values: Callable[[int], float | None]) -> int:
         """Set every property mapped from ``source``; ``values(index)`` gives the raw input or None
