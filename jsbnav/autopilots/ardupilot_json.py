@@ -295,6 +295,7 @@ class ArduPilotJSON:
     SETTLING_FRAMES = 50  # frames ArduPilot takes to reach SIM_RATE_HZ (1 Hz a frame from the first rate)
     SPIN_S = 0.0005  # how long a wait for the next frame polls before it blocks (while ArduPilot's turns are short)
     TURN_WEIGHT = 0.01  # of each new turn in the running mean of ArduPilot's turns: about the last 100 frames
+    QUICK_WAIT_S = 0.01  # a wait this short only blocks: the stop requests, the process and the timeouts come after it
     RECEIVE_BYTES = 2048  # a servo packet is 72 bytes at most: anything longer is garbage anyway
 
     def __init__(self, config: JsonBackendConfig, report: Callable[[str], None], launcher: "Launcher | None" = None):
@@ -308,7 +309,10 @@ class ArduPilotJSON:
             self._sock.close()
             raise LinkError(f"udp {config.host}:{config.port}: cannot listen for ArduPilot's servo frames: "
                             f"{getattr(exc, 'strerror', None) or exc}") from None
-        self._sock.setblocking(False)  # the frame path reads without waiting; waits go through select
+        self._sock.setblocking(False)  # the frame path reads without waiting; waits go through poll and select
+        poller = select.poll()
+        poller.register(self._sock, select.POLLIN)
+        self._poll = poller.poll  # milliseconds
         self.address: tuple[str, int] = self._sock.getsockname()
         self._flight: Flight | None = None
         self._controls: BoundControls | None = None
@@ -544,13 +548,17 @@ class ArduPilotJSON:
         in slices, checking the stop requests, the launched ArduPlane, the reports and the timeouts.
         False: the flight ends (the timeout).
 
-        The spin only while ArduPilot's turns (reply to next frame) average under half of SPIN_S: on a
+        A wait shorter than :attr:`QUICK_WAIT_S` (a frame's turn) blocks without the checks, which
+        cost as much as a frame's reply. The spin only while ArduPilot's turns (reply to next frame) average under half of SPIN_S: on a
         machine whose cores are busy its turns grow past that, most of a spin is then wasted, and the
         spin takes CPU from ArduPilot itself (benchmarks/json_lockstep.py with both cores loaded:
         1.1-2x the frame rate without it)."""
         now = time.monotonic()
         silent_s = now - waiting_since
         if silent_s < self.SPIN_S and self._turn_s < self.SPIN_S / 2:
+            return True
+        if silent_s < self.QUICK_WAIT_S and self._last_count is not None:  # the usual wait: a frame's turn
+            self._poll((self.QUICK_WAIT_S - silent_s) * 1e3)
             return True
         reason = self._stop_reason()
         if reason is not None:
