@@ -19,6 +19,7 @@ speed in m/s, so that a monitor can take it without reading the ground truth.
 from __future__ import annotations
 
 import math
+import struct
 from collections import Counter
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
@@ -85,7 +86,28 @@ def pack_message(message, mav: mavlink2.MAVLink) -> bytes:
     return packet
 
 
+_V2_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: STX 0xFD, len, incompat, compat, seq, sysid, compid, msgid (24 bits)
+_CRC = struct.Struct("<H")
+
+
+def pack_v2(payload: bytes, msg_id: int, crc_extra: bytes, mav: mavlink2.MAVLink) -> bytes:
+    """A MAVLink 2 packet of ``payload`` (the message's fields packed in wire order) with ``mav``'s ids
+    and sequence number, advancing it: the bytes pymavlink's ``MAVLink_message._pack`` gives (the
+    payload's trailing zero bytes cut, at least one kept; X.25 CRC over the header after STX, the
+    payload and the message's CRC_EXTRA), without building a message object, for a message sent
+    every lockstep frame. Unsigned: an outgoing signature needs pymavlink's own packing."""
+    if mav.signing.sign_outgoing:
+        raise ValueError("pack_v2 does not sign; use pymavlink's pack for a signing link")
+    payload = payload.rstrip(b"\x00") or payload[:1]
+    packet = _V2_HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16) + payload
+    mav.seq = (mav.seq + 1) % 256
+    return packet + _CRC.pack(mavlink2.x25crc(packet[1:] + crc_extra).crc)
+
+
 HIL_SENSOR_ALL_FIELDS = 0x1FFF  # fields_updated: accel, gyro, mag (3 bits each), 2 pressures, altitude, temperature
+_HIL_SENSOR = mavlink2.MAVLink_hil_sensor_message
+_HIL_SENSOR_FLOATS = tuple(f"HIL_SENSOR.{name}" for name in _HIL_SENSOR.ordered_fieldnames[1:14])  # xacc .. temperature
+_HIL_SENSOR_CRC_EXTRA = bytes([_HIL_SENSOR.crc_extra])
 
 
 def quaternion_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
@@ -318,21 +340,13 @@ class Encoder:
     # -- the simulator side of PX4's HIL (jsbnav.autopilots.px4_hil) ------------------------------------------------
     def hil_sensor(self, time_usec: int, r: "SensorReading", sensor_id: int = 0) -> bytes:
         """HIL_SENSOR: accelerations m/s^2, rates rad/s, field gauss, pressures hPa, temperature degC.
-        ``time_usec`` is the simulator's clock, which PX4 takes as its own (:mod:`jsbnav.autopilots.px4_hil`)."""
-        m = "HIL_SENSOR"
-        f = self._f32
-        return pack_message(mavlink2.MAVLink_hil_sensor_message(
-            time_usec=time_usec,
-            xacc=f(r.accel_mps2[0], f"{m}.xacc"), yacc=f(r.accel_mps2[1], f"{m}.yacc"), zacc=f(r.accel_mps2[2], f"{m}.zacc"),
-            xgyro=f(r.gyro_rad_s[0], f"{m}.xgyro"), ygyro=f(r.gyro_rad_s[1], f"{m}.ygyro"), zgyro=f(r.gyro_rad_s[2], f"{m}.zgyro"),
-            xmag=f(r.mag_gauss[0], f"{m}.xmag"), ymag=f(r.mag_gauss[1], f"{m}.ymag"), zmag=f(r.mag_gauss[2], f"{m}.zmag"),
-            abs_pressure=f(r.abs_pressure_hpa, f"{m}.abs_pressure"),
-            diff_pressure=f(r.diff_pressure_hpa, f"{m}.diff_pressure"),
-            pressure_alt=f(r.pressure_alt_m, f"{m}.pressure_alt"),
-            temperature=f(r.temperature_c, f"{m}.temperature"),
-            fields_updated=HIL_SENSOR_ALL_FIELDS,
-            id=sensor_id,
-        ), self._mav)
+        ``time_usec`` is the simulator's clock, which PX4 takes as its own (:mod:`jsbnav.autopilots.px4_hil`).
+        Sent every lockstep frame, so packed by :func:`pack_v2` (pymavlink's bytes, a fifth of its time)."""
+        values = (*r.accel_mps2, *r.gyro_rad_s, *r.mag_gauss, r.abs_pressure_hpa, r.diff_pressure_hpa, r.pressure_alt_m, r.temperature_c)
+        if not (-_F32_MAX <= min(values) and max(values) <= _F32_MAX):  # a NaN first also lands here; _f32 keeps it
+            values = tuple(self._f32(v, name) for v, name in zip(values, _HIL_SENSOR_FLOATS))
+        payload = _HIL_SENSOR.unpacker.pack(time_usec, *values, HIL_SENSOR_ALL_FIELDS, sensor_id)
+        return pack_v2(payload, _HIL_SENSOR.id, _HIL_SENSOR_CRC_EXTRA, self._mav)
 
     def hil_state_quaternion(self, time_usec: int, s: "BodyState") -> bytes:
         """HIL_STATE_QUATERNION: the true state (attitude quaternion w, x, y, z; NED cm/s; mG)."""

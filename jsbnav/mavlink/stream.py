@@ -143,10 +143,24 @@ class MessageReader:
         if parser is None:
             parser = self._parsers[source] = mavlink2_received.MAVLink(None)
             parser.robust_parsing = True
-        try:
-            messages = parser.parse_buffer(data) or []
-        except mavlink2_received.MAVError:
-            return [], len(data)
+        messages = None
+        if len(data) >= 12 and data[0] == 0xFD and data[2] == 0 and len(data) == data[1] + 12 and not parser.buf_len():
+            # One whole unsigned MAVLink 2 frame and nothing pending: what a lockstep controller sends
+            # every frame (HIL_ACTUATOR_CONTROLS). Decoded as parse_buffer would (its framing finds
+            # exactly this frame and calls decode on it), without its byte-wise framing: half the cost.
+            try:
+                messages = [parser.decode(bytearray(data))]
+            except mavlink2_received.MAVError:
+                messages = None  # parse_buffer says what it is (BAD_DATA), from the same empty state
+            else:
+                parser.total_bytes_received += len(data)
+                parser.total_packets_received += 1
+                parser.have_prefix_error = False
+        if messages is None:
+            try:
+                messages = parser.parse_buffer(data) or []
+            except mavlink2_received.MAVError:
+                return [], len(data)
         good, garbage = [], 0
         for msg in messages:
             kind = msg.get_type()

@@ -109,16 +109,20 @@ class SensorModel:
         self._rngs = [np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(zlib.crc32(b"hil-" + s.encode()),))))
                       for s in self._SENSORS]
         self._widths = (3, 3, 3, 2, 1)
-        self._blocks: list[list[float]] = [[] for _ in self._SENSORS]
+        self._rows: list[list[float]] = []  # one read's 12 draws a row, the sensors' in _SENSORS' order
+        self._row = 0  # the next read's row
         self._field: tuple[tuple[float, float], tuple[float, float, float]] | None = None
 
-    def _draw(self, sensor: int) -> list[float]:
-        width = self._widths[sensor]
-        block = self._blocks[sensor]
-        if len(block) < width:
-            block.extend(self._rngs[sensor].standard_normal(self._BLOCK * width).tolist())
-            block.reverse()  # pop() from the end takes them in the order drawn
-        return [block.pop() for _ in range(width)]
+    def _draws(self) -> list[float]:
+        """The next read's standard normal draws: each sensor's stream gives its width of them every
+        read, made _BLOCK reads at a time (one numpy call per sensor and block: a call per read would
+        cost more than the frame), so every sensor's block runs out at the same read."""
+        if self._row == len(self._rows):
+            self._rows = np.concatenate([rng.standard_normal(self._BLOCK * width).reshape(self._BLOCK, width)
+                                         for rng, width in zip(self._rngs, self._widths)], axis=1).tolist()
+            self._row = 0
+        self._row += 1
+        return self._rows[self._row - 1]
 
     def _earth_field(self, lat: float, lon: float) -> tuple[float, float, float]:
         if self.field_ned_gauss is not None:
@@ -131,11 +135,7 @@ class SensorModel:
 
     def read(self, s: BodyState) -> SensorReading:
         n = self.noise
-        ax, ay, az = self._draw(0)
-        gx, gy, gz = self._draw(1)
-        mx, my, mz = self._draw(2)
-        pa, pd = self._draw(3)
-        (tc,) = self._draw(4)
+        ax, ay, az, gx, gy, gz, mx, my, mz, pa, pd, tc = self._draws()
         field = body_from_ned(self._earth_field(s.latitude_deg, s.longitude_deg), s.roll_rad, s.pitch_rad, s.yaw_rad)
         return SensorReading(
             (s.accel_x_mps2 + n.accel_mps2 * ax, s.accel_y_mps2 + n.accel_mps2 * ay, s.accel_z_mps2 + n.accel_mps2 * az),
