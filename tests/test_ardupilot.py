@@ -178,6 +178,28 @@ def test_the_reply_is_the_flights_state_as_strict_compact_json_between_newlines(
         state_json(body._replace(v_north_mps=math.nan), Origin(28.0, -90.0, 1000.0))
 
 
+def test_the_frame_paths_reply_is_state_json_of_the_flight_to_the_byte(tmp_path, air_script):
+    """The backend encodes its replies from the 17 values they need (StateEncoder, Flight.body_readers):
+    the same bytes as state_json of the whole BodyState, in the air with the controls moving, and
+    after the origin moves (a restart)."""
+    from jsbnav.autopilots.ardupilot_json import StateEncoder
+
+    with Flight(air_script, 10.0, output_dir=tmp_path / "j") as flight:
+        controls, _ = flight.load_controls(None, "servos", "servo", "here")
+        origin = Origin(28.0, -90.0, 1000.0)
+        encoder = StateEncoder(flight, origin)
+        for step in range(1200):
+            if step % 100 == 0:
+                controls.apply("servo", lambda channel: 1000 + (step * 7 + channel * 131) % 1001)
+            if step == 800:
+                origin = encoder.origin = Origin(28.1, -90.1, 900.0)
+            assert encoder.encode() == state_json(flight.body_state(), origin)
+            flight.fdm.run()
+        assert flight.body_readers(["time_s"])[0][0]() == flight.time_s
+        with pytest.raises(ValueError, match="no field 'qbar'"):
+            flight.body_readers(["qbar"])
+
+
 @pytest.mark.parametrize(
     "fdm_hz, frame_hz, steps",
     [

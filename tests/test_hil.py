@@ -334,6 +334,13 @@ def test_sensor_noise_is_seeded_and_its_streams_independent():
     many = SensorModel(SensorNoise(), 4)
     draws = np.array([many.read(state).gyro_rad_s for _ in range(5000)])
     assert draws.std() == pytest.approx(SensorNoise().gyro_rad_s, rel=5 * math.sqrt(1 / (2 * draws.size)))  # 5 sigma
+    # Each sensor's noise is its own stream, drawn in order across the blocks of draws (4096 reads each):
+    # the gyroscope's is seed 4's "hil-gyroscope" generator, whatever the other sensors draw.
+    import zlib
+
+    gyro = np.random.Generator(np.random.PCG64(np.random.SeedSequence(4, spawn_key=(zlib.crc32(b"hil-gyroscope"),))))
+    expected = np.concatenate([gyro.standard_normal(4096 * 3), gyro.standard_normal(4096 * 3)])[:5000 * 3].reshape(5000, 3)
+    assert np.array_equal(draws, expected * SensorNoise().gyro_rad_s)
 
 
 @pytest.mark.parametrize(("extra", "message"), [

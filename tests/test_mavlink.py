@@ -121,3 +121,72 @@ def test_float32_fields_are_clamped_and_counted_too(enc):
     values = [decode(p).value for p in enc.ground_truth(1.0, {"ground_speed": sample})]
     assert values[1] == values[3] == pytest.approx(3.4028234663852886e38)
     assert enc.clamped == {"NAMED_VALUE_FLOAT.gt_mean": 1, "NAMED_VALUE_FLOAT.gt_error": 1}
+
+
+def test_hil_sensor_is_the_packet_pymavlink_packs_for_any_reading(enc):
+    """HIL_SENSOR goes out every lockstep frame through jsbnav's own MAVLink 2 framing (pack_v2):
+    byte for byte pymavlink's packet, over the sequence number's wrap, with trailing zero bytes cut,
+    out-of-range floats clamped and counted, NaN passed on."""
+    import random
+
+    from jsbnav.mavlink.encode import HIL_SENSOR_ALL_FIELDS, pack_message
+    from jsbnav.sim.sensors import SensorReading
+
+    f32_max = 3.4028234663852886e38
+    reference = mavlink2.MAVLink(None, srcSystem=1, srcComponent=220)
+    rng = random.Random(5)
+    odd = [0.0, -0.0, 1e39, -1e300, math.inf, 5e-324, f32_max]
+    for _ in range(600):  # past the 8-bit sequence number's wrap
+        values = [rng.choice(odd) if rng.random() < 0.1 else rng.gauss(0.0, 100.0) for _ in range(13)]
+        if rng.random() < 0.05:
+            values[rng.randrange(13)] = math.nan
+        reading = SensorReading(tuple(values[0:3]), tuple(values[3:6]), tuple(values[6:9]), *values[9:13])
+        time_usec = rng.choice([0, 1, 2**64 - 1, rng.getrandbits(40)])
+        sensor_id = rng.choice([0, 0, 1])
+        clamped = [min(max(v, -f32_max), f32_max) if not math.isnan(v) else v for v in values]
+        expected = pack_message(mavlink2.MAVLink_hil_sensor_message(time_usec, *clamped, HIL_SENSOR_ALL_FIELDS, sensor_id), reference)
+        assert enc.hil_sensor(time_usec, reading, sensor_id) == expected
+    assert enc.clamped["HIL_SENSOR.xacc"] > 0 and set(enc.clamped) <= {f"HIL_SENSOR.{name}" for name in mavlink2.MAVLink_hil_sensor_message.fieldnames}
+    zeros = SensorReading((0.0,) * 3, (0.0,) * 3, (0.0,) * 3, 0.0, 0.0, 0.0, 0.0)
+    packet = enc.hil_sensor(0, zeros)  # all but fields_updated (0x1FFF, 2 of its 4 bytes) zero: cut after them
+    assert packet[1] == 8 + 13 * 4 + 2 and decode(packet).fields_updated == HIL_SENSOR_ALL_FIELDS
+
+
+def test_the_whole_frame_decoder_reads_any_stream_as_pymavlink_does():
+    """MessageReader decodes a chunk that is one whole MAVLink 2 frame without pymavlink's byte-wise
+    framing: on any stream, cut anywhere, with corrupt frames and noise, it gives the same messages
+    and garbage counts as pymavlink's parse_buffer."""
+    import random
+
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    from jsbnav.mavlink.stream import MessageReader
+
+    rng = random.Random(9)
+    mav = ardupilotmega.MAVLink(None, srcSystem=1, srcComponent=1)
+    for _ in range(60):
+        stream = b""
+        for _ in range(20):
+            kind = rng.random()
+            if kind < 0.6:
+                stream += ardupilotmega.MAVLink_hil_actuator_controls_message(rng.getrandbits(40), [rng.random() for _ in range(16)], 129, 1).pack(mav)
+            elif kind < 0.8:
+                stream += ardupilotmega.MAVLink_heartbeat_message(1, 2, 3, 4, 5, 3).pack(mav)
+            elif kind < 0.9:
+                bad = bytearray(ardupilotmega.MAVLink_hil_actuator_controls_message(1, [0.5] * 16, 1, 1).pack(mav))
+                bad[rng.randrange(len(bad))] ^= 0x55
+                stream += bytes(bad)
+            else:
+                stream += bytes(rng.getrandbits(8) for _ in range(rng.randrange(1, 20)))
+        reader, parser = MessageReader(), ardupilotmega.MAVLink(None)
+        parser.robust_parsing = True
+        at = 0
+        while at < len(stream):
+            chunk = stream[at:at + rng.choice([93, 93, 21, 1, 7, 200])]
+            at += len(chunk)
+            got, garbage = reader.decode("peer", chunk)
+            expected = parser.parse_buffer(chunk) or []
+            good = [m for m in expected if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN_")]
+            assert [m.get_msgbuf() for m in got] == [m.get_msgbuf() for m in good]
+            assert [m.to_dict() for m in got] == [m.to_dict() for m in good]
+            assert garbage == sum(len(m.get_msgbuf()) for m in expected if m not in good)
