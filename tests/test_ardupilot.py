@@ -190,7 +190,7 @@ def test_the_frame_paths_reply_is_state_json_of_the_flight_to_the_byte(tmp_path,
         encoder = StateEncoder(flight, origin)
         for step in range(1200):
             if step % 100 == 0:
-                controls.apply("servo", lambda channel: 1000 + (step * 7 + channel * 131) % 1001)
+                controls.apply("servo", lambda channel, step=step: 1000 + (step * 7 + channel * 131) % 1001)
             if step == 800:
                 origin = encoder.origin = Origin(28.1, -90.1, 900.0)
             assert encoder.encode() == state_json(flight.body_state(), origin)
