@@ -12,7 +12,11 @@ With the real ArduPlane SITL (``--arduplane PATH`` or ``$JSBNAV_ARDUPLANE``; Ard
 defaults from ``$JSBNAV_ARDUPILOT_DEFAULTS`` if set), the same flight is flown in lockstep with it,
 started by jsbnav as ``jsbnav ardupilot`` does, at SIM_RATE_HZ 50 and 400 (on the runway, disarmed:
 ArduPlane's per-frame work is the same in the air): real-time factor, the CPU of jsbnav and of
-ArduPlane as shares of one core, and jsbnav's CPU per frame.
+ArduPlane as shares of one core and per frame (ArduPlane's from its first frame on), and each
+frame's wall time split into jsbnav's turn (frame in to reply out) and ArduPlane's (reply out to
+next frame in). Then "ArduPlane alone": the same ArduPlane answered by a peer with no physics and
+no recording, the ceiling ArduPlane itself sets; a lockstep whose figure nears it is
+ArduPlane-limited. Measure on a quiet machine: with its cores busy, the wake-ups dominate.
 
     python benchmarks/json_lockstep.py [--seconds 60] [--arduplane PATH]
 """
