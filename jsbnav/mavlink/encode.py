@@ -48,6 +48,7 @@ __all__ = [
     "HIL_SENSOR_ALL_FIELDS",
     "Encoder",
     "pack_message",
+    "pack_v2",
 ]
 
 TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER1  # 25: jsbnav's ground-truth component
@@ -341,7 +342,7 @@ class Encoder:
     def hil_sensor(self, time_usec: int, r: "SensorReading", sensor_id: int = 0) -> bytes:
         """HIL_SENSOR: accelerations m/s^2, rates rad/s, field gauss, pressures hPa, temperature degC.
         ``time_usec`` is the simulator's clock, which PX4 takes as its own (:mod:`jsbnav.autopilots.px4_hil`).
-        Sent every lockstep frame, so packed by :func:`pack_v2` (pymavlink's bytes, a fifth of its time)."""
+        Sent every lockstep frame, so packed by :func:`pack_v2` (pymavlink's bytes, in a third of its time)."""
         values = (*r.accel_mps2, *r.gyro_rad_s, *r.mag_gauss, r.abs_pressure_hpa, r.diff_pressure_hpa, r.pressure_alt_m, r.temperature_c)
         if not (-_F32_MAX <= min(values) and max(values) <= _F32_MAX):  # a NaN first also lands here; _f32 keeps it
             values = tuple(self._f32(v, name) for v, name in zip(values, _HIL_SENSOR_FLOATS))
