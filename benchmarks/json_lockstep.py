@@ -108,7 +108,9 @@ def turns(d: dict, peer: str) -> str:
     """A frame's wall time split into jsbnav's turn (frame in -> reply out: the controls, the FDM steps,
     the state's reply) and the peer's (reply out -> next frame in: its work and the wake-ups both
     ways), per frame; and jsbnav's CPU, a share of the wall time and per frame. jsbnav's CPU
-    includes its poll for the next frame (ArduPilotJSON.SPIN_S), which overlaps the peer's turn."""
+    includes its poll for the next frame (ArduPilotJSON.SPIN_S), which overlaps the peer's turn.
+    The split is by wall clock: when the reply's send wakes the peer on jsbnav's own core, the
+    peer may run inside that send (its turn then counts as jsbnav's); the CPU figures do not move."""
     wall_s, peer_s, cpu_s, frames = d["lockstep_wall_s"], d["lockstep_peer_s"], d["lockstep_cpu_s"], d["frames"]
     return (f"jsbnav's turn {(wall_s - peer_s) / frames * 1e6:4.0f} us, {peer}'s {peer_s / frames * 1e6:4.0f} us a frame; "
             f"jsbnav CPU {cpu_s / wall_s:4.0%} of a core, {cpu_s / frames * 1e6:4.0f} us a frame")
