@@ -162,11 +162,19 @@ def _monitor_parsers(sub) -> None:
     camp.add_argument("--model-only", action="store_true", help="no JSBSim: the error model alone on a true speed")
     camp.add_argument("--true-speed", metavar="MPS|RUN", help="with --model-only: a constant true speed (m/s; default 50) "
                                                                "or a run folder whose recorded true speed to use")
-    camp.add_argument("--monitors", default=",".join(MONITORS), metavar="LIST", help="monitors to score (default chi2,cusum,imm)")
+    camp.add_argument("--monitors", default=",".join(MONITORS), metavar="LIST",
+                      help="jsbnav monitors to score (default chi2,cusum,imm; 'none' with --autopilot: the autopilot only)")
     camp.add_argument("--threshold", action="append", default=[], metavar="MONITOR=X", help="a monitor's threshold (repeatable)")
     design(camp)
     camp.add_argument("--far", type=float, default=1.0, metavar="PER_H",
                       help="compare the monitors at this false-alarm rate per flight hour (default 1)")
+    camp.add_argument("--autopilot", choices=("ardupilot", "px4"),
+                      help="fly every flight with this SITL autopilot (started and stopped by jsbnav, one instance per worker) "
+                           "and score its estimator as a monitor too")
+    camp.add_argument("--arduplane", metavar="PATH", help="with --autopilot ardupilot: the ArduPlane SITL binary (default $JSBNAV_ARDUPLANE)")
+    camp.add_argument("--defaults", metavar="FILE[,FILE]",
+                      help="with --autopilot ardupilot: ArduPilot defaults before the aircraft's (default $JSBNAV_ARDUPILOT_DEFAULTS)")
+    camp.add_argument("--px4", metavar="PATH", help="with --autopilot px4: PX4 SITL's bin/px4 (default $JSBNAV_PX4)")
     camp.add_argument("--out", type=_folder, help="results folder (default runs/campaign-NAME)")
     camp.add_argument("--keep-runs", action="store_true", help="keep each flight's run folder under OUT/runs/")
     camp.add_argument("--quiet", action="store_true", help="no progress bar, no closing lines")
@@ -261,8 +269,16 @@ def _campaign_config(args):
     from .errors import ConfigError
     from .monitors.detectors import MONITORS
 
-    kinds = [k.strip() for k in args.monitors.split(",") if k.strip()]
-    if not kinds or any(k not in MONITORS for k in kinds) or len(set(kinds)) != len(kinds):
+    from .campaigns.campaign import AutopilotFlight
+
+    autopilot = None
+    if args.autopilot is not None:
+        autopilot = AutopilotFlight.resolve(args.autopilot, args.arduplane if args.autopilot == "ardupilot" else args.px4,
+                                            args.defaults)
+    elif args.arduplane or args.px4 or args.defaults:
+        raise JsbnavError("--arduplane, --px4 and --defaults go with --autopilot ardupilot or --autopilot px4")
+    kinds = [] if args.monitors.strip() == "none" and autopilot is not None else [k.strip() for k in args.monitors.split(",") if k.strip()]
+    if (not kinds and autopilot is None) or any(k not in MONITORS for k in kinds) or len(set(kinds)) != len(kinds):
         raise JsbnavError(f"--monitors must list some of {', '.join(MONITORS)} once each, got {args.monitors!r}")
     thresholds = {}
     for item in args.threshold:
@@ -287,7 +303,7 @@ def _campaign_config(args):
             scenario_path=args.scenario, runs=args.runs, monitors=tuple(_spec(k, thresholds.get(k), args) for k in kinds),
             grid=parse_grid(args.grid), model_only=args.model_only, true_speed_mps=speed, true_speed_from=recorded,
             design=tuple(_design(args).items()), grace_s=args.grace, settle_s=args.settle, far_per_hour=args.far,
-            first_seed=args.seed,
+            first_seed=args.seed, autopilot=autopilot,
         )
     except ConfigError as exc:
         flag = _CAMPAIGN_FLAGS.get(exc.field, exc.field.replace("_", "-"))
@@ -312,12 +328,20 @@ def _cmd_campaign(args) -> int:
         for p in summary["points"]:
             print(f"{p['label']}: {p['runs']} flight(s), {p['flight_hours']:.3g} flight hours")
             for kind, m in p["monitors"].items():
+                if ":" in kind:  # an autopilot's rule: no threshold of ours to sweep
+                    print(f"  {kind:16s} Pd {fmt(m['detection_probability'])}, {fmt(m['false_alarms_per_flight_hour'])} FA/h, "
+                          f"delay mean {fmt(m['delay_mean_s'])} s, accepts again {fmt(m['recovery_mean_s'])} s after the end")
+                    continue
                 at = m["at_false_alarm_rate"]
                 print(f"  {kind:6s} Pd {fmt(m['detection_probability'])}, {fmt(m['false_alarms_per_flight_hour'])} FA/h, "
                       f"delay mean {fmt(m['delay_mean_s'])} s"
                       + (f"; at <= {args.far:g} FA/h: Pd {fmt(at['detection_probability'])}, delay {fmt(at['delay_mean_s'])} s"
                          if at else f"; no threshold swept reaches <= {args.far:g} FA/h"))
-        print(f"-> {files['table']}, {files['aggregate'].name}, " + ", ".join(f.name for k, f in files.items() if k.startswith("roc")))
+            if p.get("leak") and p["leak"]["failures"]:
+                leak = p["leak"]
+                print(f"  {summary['autopilot']} leak: its ground-speed estimate moved {fmt(leak['leak_mean_mps'])} m/s with a "
+                      f"{fmt(leak['fault_mean_mps'])} m/s fault (fraction {fmt(leak['leak_fraction_mean'])})")
+        print(f"-> {files['table']}, " + ", ".join(f.name for k, f in files.items() if k != "table"))
     failed = [f for p in summary["points"] for f in p["failed_runs"]]
     for f in failed:
         print(f"jsbnav: seed {f['seed']}: {f['error']}", file=sys.stderr)
@@ -450,49 +474,19 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_ardupilot(args) -> int:
-    from .autopilots.ardupilot_json import ArduPilotJSON, JsonBackendConfig
-    from .autopilots.arduplane import ArduPlaneConfig, ArduPlaneLauncher, free_instance, ports
-    from .runner import default_run_dir, run_scenario
-    from .sim.flight import find_aircraft, read_script
+    from .sitl import fly_ardupilot
 
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
         scenario = scenario.with_seed(args.seed)
-    aircraft = read_script(scenario.flight.script).aircraft
-    parm = find_aircraft(aircraft, scenario.flight.script) / aircraft / "ardupilot.parm"
-    mission = args.mission or scenario.ardupilot.mission  # the scenario's [ardupilot] mission, unless --mission
-    if args.mission is None and mission is not None and not (args.arduplane or os.environ.get("JSBNAV_ARDUPLANE")):
-        mission = None  # an ArduPilot started by hand is flown from its own ground station
-    launch = ArduPlaneConfig.resolve(args.arduplane, args.defaults, parm if parm.is_file() else None, mission, args.speedup)
-    launcher = None
-    host, port = args.listen
-    # Absolute: JSBSim resolves an aircraft variant's folder (in the run folder) against its own root.
-    run_dir = (Path(args.out) if args.out else default_run_dir(scenario)).absolute()
-    if launch is not None:  # jsbnav starts ArduPlane: its ports follow a free SITL instance
-        instance = free_instance()
-        sitl = ports(instance)
-        host, port = "127.0.0.1", sitl.servo_udp
-        mavlink = args.mavlink or [f"tcp:127.0.0.1:{sitl.serial1_tcp}"]
-        launcher = ArduPlaneLauncher(launch, run_dir, instance, warn_stderr)
-    else:
-        mavlink = args.mavlink
-    scenario = scenario.with_mavlink(mavlink, "ardupilot", args.rate)
-    if not scenario.mavlink.outputs:
-        raise JsbnavError(f"{args.scenario}: no MAVLink output for GPS_INPUT: give ArduPilot's MAVLink port with --mavlink, "
-                          "e.g. --mavlink tcp:127.0.0.1:5762")
-    timeout_s = args.timeout if args.timeout is not None or launch is None else 10.0
-    connect_s = args.connect_timeout if args.connect_timeout is not None or launch is None else 60.0
-    config = JsonBackendConfig(host=host, port=port, timeout_s=timeout_s, connect_timeout_s=connect_s, controls=args.controls)
-    with ArduPilotJSON(config, warn_stderr, launcher) as backend:
-        try:
-            result = run_scenario(scenario, run_dir, plot=False if args.no_plot else None,
-                                  progress=None if args.quiet else sys.stderr, warn=warn_stderr, driver=backend)
-        except RunInterrupted as exc:
-            print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
-            return EXIT_INTERRUPTED
-        finally:
-            if launcher is not None:
-                launcher.stop()
+    try:
+        result = fly_ardupilot(scenario, args.out, binary=args.arduplane, defaults=args.defaults, mission=args.mission,
+                               speedup=args.speedup, listen=args.listen, mavlink=args.mavlink, rates=args.rate,
+                               timeout_s=args.timeout, connect_timeout_s=args.connect_timeout, controls=args.controls,
+                               plot=False if args.no_plot else None, progress=None if args.quiet else sys.stderr, warn=warn_stderr)
+    except RunInterrupted as exc:
+        print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
+        return EXIT_INTERRUPTED
     if not args.quiet:
         s = result.summary
         gt, d = s["ground_truth"], s["driver"]

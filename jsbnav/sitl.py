@@ -1,34 +1,105 @@
 """Flights with a real autopilot's SITL binary: start it, be its ground station, fly, stop it.
 
-``jsbnav px4`` (:func:`fly_px4`): PX4 SITL on jsbnav's HIL link, in lockstep, with jsbnav as its
-ground station (:mod:`jsbnav.autopilots.px4_sitl`). The autopilots' modules know their binaries,
-ports and protocols; this one puts them together with a run (:func:`jsbnav.runner.run_scenario`),
-which is why it sits beside the runner rather than in :mod:`jsbnav.autopilots`.
+- ``jsbnav ardupilot`` (:func:`fly_ardupilot`): ArduPlane SITL on jsbnav's JSON physics backend,
+  in lockstep, its GPS jsbnav's GPS_INPUT, a mission uploaded and flown
+  (:mod:`jsbnav.autopilots.ardupilot_json`, :mod:`jsbnav.autopilots.arduplane`);
+- ``jsbnav px4`` (:func:`fly_px4`): PX4 SITL on jsbnav's HIL link, in lockstep, with jsbnav as its
+  ground station (:mod:`jsbnav.autopilots.px4_sitl`).
+
+Both take the binary from an argument or their environment variable, and without one wait for an
+autopilot started by hand. An instance jsbnav starts is claimed for the run
+(:func:`jsbnav.autopilots.process.claim_instance`), so flights side by side (a campaign's workers)
+never share ports. The autopilots' modules know their binaries, ports and protocols; this one puts
+them together with a run (:func:`jsbnav.runner.run_scenario`), which is why it sits beside the
+runner rather than in :mod:`jsbnav.autopilots`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import TextIO
 
+from .autopilots import arduplane
+from .autopilots.ardupilot_json import ArduPilotJSON, JsonBackendConfig
+from .autopilots.process import InstanceClaim
 from .autopilots.px4_sitl import (
     DEFAULT_AIRFRAME,
     PX4_PARAMS_FILE,
     Px4Config,
     Px4GroundStation,
     Px4Sitl,
-    free_instance,
+    claim_instance,
     load_px4_params,
     px4_ports,
 )
 from .errors import JsbnavError
 from .runner import RunResult, default_run_dir, run_scenario
 from .scenario import Scenario
-from .sim.flight import PROJECT_AIRCRAFT_DIR, script_aircraft
+from .sim.flight import PROJECT_AIRCRAFT_DIR, find_aircraft, read_script, script_aircraft
 
-__all__ = ["fly_px4"]
+__all__ = ["fly_ardupilot", "fly_px4", "ARDUPILOT_TIMEOUT_S", "ARDUPILOT_CONNECT_TIMEOUT_S"]
+
+ARDUPILOT_TIMEOUT_S = 10.0  # an ArduPlane jsbnav started: silence after its first frame ends the run
+ARDUPILOT_CONNECT_TIMEOUT_S = 60.0  # and its first frame must come within this
+
+
+def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | None = None, defaults: str | None = None,
+                  mission: Path | None = None, speedup: float | None = None, listen: tuple[str, int] = ("127.0.0.1", 9002),
+                  mavlink: list[str] | None = None, rates: list[tuple[str, float]] | tuple = (), timeout_s: float | None = None,
+                  connect_timeout_s: float | None = None, controls: Path | None = None, plot: bool | None = None,
+                  progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
+    """``jsbnav ardupilot``: fly ``scenario`` with ArduPlane SITL through jsbnav's JSON backend.
+
+    With ``binary`` (or $JSBNAV_ARDUPLANE) jsbnav starts ArduPlane on a claimed instance, with
+    ``defaults`` (comma-separated, or $JSBNAV_ARDUPILOT_DEFAULTS) before the aircraft's
+    ``ardupilot.parm``, uploads ``mission`` (default: the scenario's ``[ardupilot] mission``), arms
+    in AUTO and stops it however the run ends; silence then ends the run after ``timeout_s``
+    (default 10 s) and the first frame must come within ``connect_timeout_s`` (default 60 s).
+    Without a binary it waits on ``listen`` for an ArduPilot started by hand (flown from its own
+    ground station: the scenario's mission is not used), with no time-outs unless given.
+    ``mavlink`` replaces the scenario's outputs (ArduPilot's port for GPS_INPUT), ``rates`` its
+    message rates. Returns the run as :func:`run_scenario` does.
+    """
+    aircraft = read_script(scenario.flight.script).aircraft
+    parm = find_aircraft(aircraft, scenario.flight.script) / aircraft / "ardupilot.parm"
+    given_mission = mission is not None
+    mission = mission if given_mission else scenario.ardupilot.mission
+    launch = arduplane.ArduPlaneConfig.resolve(binary, defaults, parm if parm.is_file() else None,
+                                               mission if given_mission else None, speedup)
+    if launch is not None and not given_mission and mission is not None:
+        launch = dataclasses.replace(launch, mission=tuple(arduplane.read_waypoints(mission)))
+    # Absolute: JSBSim resolves an aircraft variant's folder (in the run folder) against its own root.
+    run_dir = Path(run_dir if run_dir is not None else default_run_dir(scenario)).absolute()
+    claim: InstanceClaim | None = None
+    launcher = None
+    host, port = listen
+    if launch is not None:  # jsbnav starts ArduPlane: its ports follow the instance it claims
+        claim = arduplane.claim_instance(first=os.getpid() % arduplane.INSTANCES)
+        sitl = arduplane.ports(claim.number)
+        host, port = "127.0.0.1", sitl.servo_udp
+        mavlink = mavlink or [f"tcp:127.0.0.1:{sitl.serial1_tcp}"]
+        launcher = arduplane.ArduPlaneLauncher(launch, run_dir, claim.number, warn)
+        timeout_s = ARDUPILOT_TIMEOUT_S if timeout_s is None else timeout_s
+        connect_timeout_s = ARDUPILOT_CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s
+    try:
+        scenario = scenario.with_mavlink(mavlink, "ardupilot", list(rates))
+        if not scenario.mavlink.outputs:
+            raise JsbnavError(f"{scenario.path}: no MAVLink output for GPS_INPUT: give ArduPilot's MAVLink port with --mavlink, "
+                              "e.g. --mavlink tcp:127.0.0.1:5762")
+        config = JsonBackendConfig(host=host, port=port, timeout_s=timeout_s, connect_timeout_s=connect_timeout_s,
+                                   controls=controls)
+        with ArduPilotJSON(config, warn, launcher) as backend:
+            try:
+                return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn, driver=backend)
+            finally:
+                if launcher is not None:
+                    launcher.stop()
+    finally:
+        if claim is not None:
+            claim.release()
 
 
 def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | None = None, romfs: Path | None = None,
@@ -48,8 +119,16 @@ def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | No
     if not scenario.hil.lockstep:
         raise JsbnavError(f"{scenario.path}: hil.lockstep = false: PX4 SITL runs in lockstep with its simulator")
     found = Px4Sitl.find(binary)
-    if instance is None:
-        instance = free_instance() if found is not None else 0
+    claim = claim_instance() if found is not None and instance is None else None
+    try:
+        return _fly_px4(scenario, run_dir, found, claim.number if claim is not None else instance or 0, romfs, params,
+                        takeoff, plot, progress, warn)
+    finally:
+        if claim is not None:
+            claim.release()
+
+
+def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, progress, warn) -> RunResult:
     ports = px4_ports(instance)
     scenario = scenario.with_hil(f"tcpin:127.0.0.1:{ports['simulator_tcp']}")
     base = scenario.px4 or Px4Config()

@@ -36,7 +36,8 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from ..errors import JsbnavError
-from .process import AutopilotError, AutopilotProcess, find_binary
+from .process import AutopilotError, AutopilotProcess, InstanceClaim, find_binary
+from .process import claim_instance as process_claim_instance
 from .process import free_instance as process_free_instance
 
 __all__ = [
@@ -48,6 +49,7 @@ __all__ = [
     "Ports",
     "ports",
     "free_instance",
+    "claim_instance",
     "arduplane_argv",
     "ArduPlaneConfig",
     "ArduPlaneLauncher",
@@ -127,16 +129,27 @@ def ports(instance: int) -> Ports:
     return Ports(9002 + shift, 5760 + shift, 5762 + shift, 5763 + shift)
 
 
-def free_instance(first: int | None = None, count: int = 200) -> int:
+INSTANCES = 200
+_WHAT = "ArduPilot SITL (-I N: ports + 10 N)"
+
+
+def _ports_of(n: int) -> list[tuple[int, int]]:
+    p = ports(n)
+    return [(p.servo_udp, socket.SOCK_DGRAM), (p.servo_udp + 1, socket.SOCK_DGRAM),
+            *((port, socket.SOCK_STREAM) for port in (p.serial0_tcp, p.serial1_tcp, p.serial2_tcp))]
+
+
+def free_instance(first: int | None = None, count: int = INSTANCES) -> int:
     """A SITL instance whose ports (:func:`ports`, and SIM_IN 9003 + 10 N) are free now. The search
     starts at a point that depends on this process, so that runs started together rarely try the
     same one; the servo port is then held by the JSON backend."""
-    def ports_of(n: int) -> list[tuple[int, int]]:
-        p = ports(n)
-        return [(p.servo_udp, socket.SOCK_DGRAM), (p.servo_udp + 1, socket.SOCK_DGRAM),
-                *((port, socket.SOCK_STREAM) for port in (p.serial0_tcp, p.serial1_tcp, p.serial2_tcp))]
-    return process_free_instance(ports_of, count, "ArduPilot SITL (-I N: ports + 10 N)",
-                                 start=(os.getpid() % count) if first is None else first)
+    return process_free_instance(_ports_of, count, _WHAT, start=(os.getpid() % count) if first is None else first)
+
+
+def claim_instance(first: int = 0, count: int = INSTANCES) -> InstanceClaim:
+    """A free SITL instance (:func:`free_instance`) that no other jsbnav run takes until the claim is
+    released (:func:`jsbnav.autopilots.process.claim_instance`): what runs side by side use."""
+    return process_claim_instance("arduplane", _ports_of, count, _WHAT, start=first)
 
 
 def arduplane_argv(binary: Path, home: str, instance: int, defaults: Sequence[Path], speedup: float) -> list[str]:

@@ -16,17 +16,19 @@ Both autopilots jsbnav launches (ArduPlane SITL, PX4 SITL) share what a launcher
 
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
 import socket
 import subprocess
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
 from ..errors import JsbnavError
 
-__all__ = ["AutopilotError", "AutopilotProcess", "find_binary", "port_free", "free_instance"]
+__all__ = ["AutopilotError", "AutopilotProcess", "InstanceClaim", "claim_instance", "find_binary", "port_free", "free_instance"]
 
 STOP_GRACE_S = 3.0  # SIGTERM, then this long, then SIGKILL
 LAST_LINES = 5  # of its output, in an error
@@ -76,6 +78,63 @@ def free_instance(ports_of: Callable[[int], Iterable[tuple[int, int]]], count: i
         if all(port_free(port, kind) for port, kind in ports_of(n)):
             return n
     raise AutopilotError(f"no {what} instance among 0..{count - 1} has its ports free")
+
+
+class InstanceClaim:
+    """SITL instance :attr:`number`, held by this process until :meth:`release` (or the process
+    ends): an exclusive lock on ``jsbnav-sitl/NAME-N.lock`` in the temporary folder. Free ports
+    alone cannot keep two runs apart that start at the same moment (a campaign's workers do): the
+    first binds its ports only once its autopilot is up. The lock closes that window between
+    jsbnav runs; the port check still keeps out whatever else holds the ports."""
+
+    def __init__(self, number: int, fd: int | None):
+        self.number = number
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the file releases its lock
+            self._fd = None
+
+    def __enter__(self) -> "InstanceClaim":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def _lock(path: Path) -> int | None:
+    """An open descriptor of ``path`` holding its exclusive lock, or None when another process holds it."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def claim_instance(name: str, ports_of: Callable[[int], Iterable[tuple[int, int]]], count: int, what: str,
+                   start: int = 0, lock_dir: Path | None = None) -> InstanceClaim:
+    """Like :func:`free_instance`, and the instance is this process's until the claim is released:
+    no other jsbnav run takes it meanwhile (:class:`InstanceClaim`)."""
+    folder = Path(lock_dir) if lock_dir is not None else Path(tempfile.gettempdir()) / "jsbnav-sitl"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise AutopilotError(f"{folder}: cannot keep the SITL instance locks there: {exc.strerror}") from None
+    for i in range(count):
+        n = (start + i) % count
+        try:
+            fd = _lock(folder / f"{name}-{n}.lock")
+        except OSError as exc:
+            raise AutopilotError(f"{folder}: cannot lock SITL instance {n} there: {exc.strerror}") from None
+        if fd is None:
+            continue  # another jsbnav run holds it
+        if all(port_free(port, kind) for port, kind in ports_of(n)):
+            return InstanceClaim(n, fd)
+        os.close(fd)
+    raise AutopilotError(f"no {what} instance among 0..{count - 1} is free (ports taken or held by other jsbnav runs)")
 
 
 def _exit_text(code: int) -> str:

@@ -38,11 +38,12 @@ from ..mavlink.encode import pack_message
 from ..mavlink.link import open_link
 from ..mavlink.stream import MessageReader, Streamer
 from ..samples import Sample
-from .process import AutopilotError, AutopilotProcess, find_binary
+from .process import AutopilotError, AutopilotProcess, InstanceClaim, find_binary
+from .process import claim_instance as process_claim_instance
 from .process import free_instance as process_free_instance
 
 __all__ = ["PX4_ENV", "PX4_ROMFS_ENV", "PX4_PARAMS_FILE", "Px4Config", "Px4GroundStation", "Px4Sitl",
-           "free_instance", "load_px4_params", "px4_ports"]
+           "free_instance", "claim_instance", "load_px4_params", "px4_ports"]
 
 PX4_ENV = "JSBNAV_PX4"
 PX4_ROMFS_ENV = "JSBNAV_PX4_ROMFS"
@@ -87,12 +88,23 @@ def px4_ports(instance: int) -> dict[str, int]:
             **{f"udp_{base}": base + instance for base in _OTHER_UDP_PORTS}}
 
 
+INSTANCES = 250  # MAV_SYS_ID = N + 1 <= 250
+_WHAT = "PX4 SITL (-i N: 4560 + N, 18570 + N, ...)"
+
+
+def _ports_of(n: int) -> list[tuple[int, int]]:
+    return [(p, socket.SOCK_STREAM if k == "simulator_tcp" else socket.SOCK_DGRAM) for k, p in px4_ports(n).items()]
+
+
 def free_instance() -> int:
     """A PX4 instance whose simulator, GCS and other ports are free now (MAV_SYS_ID = N + 1 <= 250)."""
-    def ports_of(n: int) -> list[tuple[int, int]]:
-        ports = px4_ports(n)
-        return [(p, socket.SOCK_STREAM if k == "simulator_tcp" else socket.SOCK_DGRAM) for k, p in ports.items()]
-    return process_free_instance(ports_of, 250, "PX4 SITL (-i N: 4560 + N, 18570 + N, ...)")
+    return process_free_instance(_ports_of, INSTANCES, _WHAT)
+
+
+def claim_instance() -> InstanceClaim:
+    """A free PX4 instance (:func:`free_instance`) that no other jsbnav run takes until the claim is
+    released (:func:`jsbnav.autopilots.process.claim_instance`): what runs side by side use."""
+    return process_claim_instance("px4", _ports_of, INSTANCES, _WHAT)
 
 
 def load_px4_params(path: Path) -> tuple[tuple[str, float], ...]:

@@ -11,6 +11,13 @@ Per flight and monitor the table has the figures of :mod:`jsbnav.monitors.score`
 and for a sweep of thresholds the counts a ROC curve needs (failures detected, false alarms, the
 sum of the delays). The aggregate pools them over the seeds of each grid point.
 
+With an autopilot in the loop (``autopilot``: ArduPlane SITL or PX4 SITL, :class:`AutopilotFlight`)
+every flight is a real lockstep SITL flight started and stopped by jsbnav (:func:`jsbnav.sitl.fly_ardupilot`,
+:func:`jsbnav.sitl.fly_px4`), each worker's on an instance of its own, and the autopilot is
+scored as a monitor too: its estimator's rules (:mod:`jsbnav.monitors.autopilot`, named
+``AUTOPILOT:RULE``) on the same ground truth, with the time it took to accept the GNSS again after
+each failure and the *leak* of the fault into its own ground-speed estimate.
+
 The error-model-only mode flies nothing: the true ground speed is a constant or the one recorded in a
 run folder, and the errors of both meters are the model's own for each seed. The monitors see the
 residual, in which the true speed cancels (:mod:`jsbnav.monitors.detectors`), so with the recorded speed of
@@ -44,8 +51,9 @@ from ..records.summary import nearest_rank
 from ..scenario import Scenario, load_scenario
 from ..sns.channels import GROUND_SPEED, REFERENCE_SPEED
 
-__all__ = ["CampaignConfig", "Task", "RunOutcome", "parse_grid", "plan", "run_task", "run_campaign", "aggregate", "safe_name",
-           "write_outputs", "TABLE_COLUMNS", "DEFAULT_TRUE_SPEED_MPS"]
+__all__ = ["CampaignConfig", "AutopilotFlight", "Task", "RunOutcome", "parse_grid", "plan", "run_task", "run_campaign", "aggregate",
+           "monitor_kinds", "safe_name", "write_outputs", "fault_axis", "detection_curves", "plot_detection", "TABLE_COLUMNS",
+           "DEFAULT_TRUE_SPEED_MPS"]
 
 DEFAULT_TRUE_SPEED_MPS = 50.0  # about a c172 in cruise
 MODEL_ONLY_BLOCK = (16, 64)  # flights per task in the error-model-only mode, at least and at most: the
@@ -78,6 +86,7 @@ class CampaignConfig:
     far_per_hour: float = 1.0  # the false-alarm rate at which the monitors are compared
     keep_runs_dir: Path | None = None  # JSBSim flights: keep their run folders here
     first_seed: int | None = None  # None: the scenario's seed
+    autopilot: "AutopilotFlight | None" = None  # every flight flown by a SITL autopilot
 
     def __post_init__(self):
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or not 1 <= self.runs <= MAX_RUNS:
@@ -89,6 +98,40 @@ class CampaignConfig:
                 raise ConfigError(name, f"must be a finite time >= 0 s, got {getattr(self, name)!r}")
         if not (math.isfinite(self.far_per_hour) and self.far_per_hour >= 0):
             raise ConfigError("far_per_hour", f"must be >= 0, got {self.far_per_hour!r}")
+
+
+@dataclass(frozen=True)
+class AutopilotFlight:
+    """Who flies a campaign's flights: ``kind`` "ardupilot" (ArduPlane SITL through the JSON backend,
+    the scenario's [ardupilot] mission) or "px4" (PX4 SITL on the HIL link, the scenario's [px4]),
+    the binary's path (as the workers see it: a Dask worker needs the same path) and, for
+    ArduPilot, its defaults files (comma-separated, before the aircraft's ardupilot.parm)."""
+
+    kind: str
+    binary: Path
+    defaults: str | None = None
+
+    KINDS = ("ardupilot", "px4")
+
+    @classmethod
+    def resolve(cls, kind: str, binary: str | Path | None, defaults: str | None = None) -> "AutopilotFlight":
+        """From the command line and the environment ($JSBNAV_ARDUPLANE, $JSBNAV_ARDUPILOT_DEFAULTS,
+        $JSBNAV_PX4); a missing binary is a one-line error."""
+        from ..autopilots.arduplane import ARDUPLANE_ENV, DEFAULTS_ENV
+        from ..autopilots.process import find_binary
+        from ..autopilots.px4_sitl import PX4_ENV
+
+        if kind not in cls.KINDS:
+            raise JsbnavError(f"--autopilot must be one of {', '.join(cls.KINDS)}, got {kind!r}")
+        env, what, option = ((ARDUPLANE_ENV, "ArduPlane SITL binary", "--arduplane") if kind == "ardupilot"
+                             else (PX4_ENV, "PX4 SITL binary", "--px4"))
+        found = find_binary(binary, env, what)
+        if found is None:
+            raise JsbnavError(f"--autopilot {kind}: jsbnav starts the autopilot of every flight: give its binary with {option} PATH "
+                              f"or ${env}")
+        if kind == "ardupilot" and defaults is None:
+            defaults = os.environ.get(DEFAULTS_ENV) or None
+        return cls(kind, found, defaults if kind == "ardupilot" else None)
 
 
 @dataclass(frozen=True)
@@ -108,6 +151,7 @@ class Task:
     settle_s: float
     keep_dir: str | None
     keep_series: bool = False  # return each flight's time and true speed (regression suites check them)
+    autopilot: AutopilotFlight | None = None
 
 
 @dataclass
@@ -123,6 +167,7 @@ class RunOutcome:
     thresholds: dict[str, float] = field(default_factory=dict)  # monitor -> the threshold its scores are at
     series: dict[str, list[float]] | None = None
     wall_s: float = 0.0  # this flight's share of its task's time in the worker
+    leaks: list[dict[str, Any]] = field(default_factory=list)  # with an autopilot: per failure (jsbnav.monitors.autopilot.leaks)
 
 
 # -- planning ----------------------------------------------------------------------------------
@@ -205,6 +250,8 @@ def _design_model(scenario: Scenario, config: CampaignConfig, label: str) -> Res
 def plan(config: CampaignConfig) -> list[Task]:
     """Every task of the campaign, validated here (a bad grid value fails before anything runs)."""
     base = load_scenario(config.scenario_path)
+    if config.autopilot is not None and config.model_only:
+        raise JsbnavError("--autopilot flies every flight with a SITL autopilot; --model-only flies none: choose one")
     first = base.seed if config.first_seed is None else config.first_seed
     seeds = list(range(first, first + config.runs))
     recorded = _recorded_speed(config.true_speed_from) if config.true_speed_from is not None else None
@@ -218,11 +265,20 @@ def plan(config: CampaignConfig) -> list[Task]:
         except ScenarioError as exc:
             given = " ".join(f"{k}={v!r}" for k, v in point)
             raise JsbnavError(f"--grid {given}: {exc}") from None
-        if scenario.hil is not None:
+        ap = config.autopilot
+        if ap is None and scenario.hil is not None:
             raise JsbnavError(f"{label}a campaign flies without outside controllers, but the scenario has a [hil] table "
-                              "(it would wait for a HIL autopilot on every flight)")
-        # Campaign flights stream nothing and log nothing: the table and the monitors are the output.
-        scenario = dataclasses.replace(scenario, mavlink=dataclasses.replace(scenario.mavlink, outputs=(), tlog=False))
+                              "(it would wait for a HIL autopilot on every flight; --autopilot px4 flies PX4 SITL)")
+        if ap is not None and ap.kind == "px4" and (scenario.hil is None or not scenario.hil.lockstep):
+            raise JsbnavError(f"{label}--autopilot px4 needs a lockstep [hil] table (PX4 SITL's simulator link), "
+                              "as scenarios/px4_runway.toml has")
+        if ap is not None and ap.kind == "ardupilot" and scenario.ardupilot.mission is None:
+            raise JsbnavError(f"{label}--autopilot ardupilot needs a mission to fly: [ardupilot] mission = FILE.waypoints, "
+                              "as scenarios/ardupilot_runway.toml has")
+        if ap is None:  # flights stream nothing and log nothing: the table and the monitors are the output
+            scenario = dataclasses.replace(scenario, mavlink=dataclasses.replace(scenario.mavlink, outputs=(), tlog=False))
+        else:  # the autopilot's own telemetry is what scores it: the telemetry log stays on
+            scenario = dataclasses.replace(scenario, mavlink=dataclasses.replace(scenario.mavlink, tlog=True))
         model = _design_model(scenario, config, label) if config.monitors else None
         if config.model_only:
             size = model_only_block(len(seeds))
@@ -235,7 +291,7 @@ def plan(config: CampaignConfig) -> list[Task]:
             keep = str(config.keep_runs_dir / f"{point_index:03d}-{safe_name(_point_label(point))}" if len(points) > 1 else config.keep_runs_dir)
         for block in blocks:
             tasks.append(Task(len(tasks), point, scenario, block, config.monitors, model, config.model_only,
-                              config.true_speed_mps, recorded, config.grace_s, config.settle_s, keep))
+                              config.true_speed_mps, recorded, config.grace_s, config.settle_s, keep, autopilot=config.autopilot))
     return tasks
 
 
@@ -266,7 +322,6 @@ def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | Non
             yield seed, "completed", cols
         return
     from ..records.table import read_samples
-    from ..runner import run_scenario
 
     for seed in task.seeds:
         scenario = task.scenario.with_seed(seed)
@@ -276,7 +331,7 @@ def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | Non
             scratch = tempfile.mkdtemp(prefix="jsbnav-campaign-")
             run_dir = Path(scratch) / "run"
         try:
-            run_scenario(scenario, run_dir, plot=False, warn=lambda line: None)
+            autopilot = _fly(task, scenario, run_dir)
             cols = read_samples(run_dir / "samples.csv")
         except JsbnavError as exc:
             yield seed, f"failed: {exc}", None
@@ -284,9 +339,40 @@ def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | Non
         finally:
             if scratch is not None:
                 shutil.rmtree(scratch, ignore_errors=True)
-        yield seed, "completed", {name: np.array(cols[name]) for name in (
+        out = {name: np.array(cols[name]) for name in (
             "time_s", "true_ground_speed_mps", GROUND_SPEED.measured_column, REFERENCE_SPEED.measured_column,
             "failure_indicator", "variance_state") if name in cols}
+        if autopilot is not None:
+            out[AUTOPILOT_KEY] = autopilot
+        yield seed, "completed", out
+
+
+AUTOPILOT_KEY = "autopilot"  # a flight's columns carry the autopilot's score under this key
+
+
+def _fly(task: Task, scenario: Scenario, run_dir: Path) -> dict[str, Any] | None:
+    """One flight into ``run_dir``: JSBSim alone, or with the task's SITL autopilot (then its score,
+    :func:`jsbnav.monitors.autopilot.score_autopilot`, read back from the run's telemetry log).
+    A flight that did not complete is a :class:`JsbnavError` with the run's own error."""
+    from ..runner import run_scenario
+
+    ap = task.autopilot
+    if ap is None:
+        run_scenario(scenario, run_dir, plot=False, warn=lambda line: None)
+        return None
+    from ..monitors.autopilot import read_autopilot_telemetry, score_autopilot
+    from ..monitors.monitoring import load_run
+    from ..sitl import fly_ardupilot, fly_px4
+
+    if ap.kind == "ardupilot":
+        result = fly_ardupilot(scenario, run_dir, binary=ap.binary, defaults=ap.defaults, plot=False)
+    else:
+        result = fly_px4(scenario, run_dir, binary=ap.binary, plot=False)
+    if result.summary.get("status") != "completed":
+        raise JsbnavError(f"{ap.kind} flight {result.summary.get('status')}: {result.summary.get('error')}")
+    run = load_run(run_dir)
+    telemetry = read_autopilot_telemetry(run_dir / "telemetry.tlog", run.start_unix_s, ap.kind)
+    return score_autopilot(telemetry, run.columns, run.sample_period_s, task.grace_s, task.settle_s)
 
 
 def _roc_counts(truth: GroundTruth, time_s: np.ndarray, alarms: np.ndarray, grace_s: float, settle_s: float) -> dict[str, list[float]]:
@@ -341,6 +427,13 @@ def run_task(task: Task) -> list[RunOutcome]:
             outcome.thresholds[kind] = float(thresholds_used[kind])
             outcome.scores[kind] = score_truth(truth, times, task.grace_s, task.settle_s)
             outcome.roc[kind] = {"thresholds": sweep.tolist(), **_roc_counts(truth, time_s, a[:, :-1], task.grace_s, task.settle_s)}
+        autopilot = cols.get(AUTOPILOT_KEY)
+        if autopilot is not None:
+            for rule, result in autopilot["rules"].items():
+                kind = f"{autopilot['autopilot']}:{rule}"
+                outcome.scores[kind] = result
+                outcome.alarms[kind] = result["alarm_times_s"]
+            outcome.leaks = autopilot["leaks"]
         if task.keep_series:
             outcome.series = {"time_s": time_s.tolist(), "true_ground_speed_mps": cols["true_ground_speed_mps"].tolist()}
         j += 1
@@ -442,22 +535,49 @@ def _pooled(values: list[float]) -> dict[str, float | None]:
             "delay_max_s": v[-1] if v else None}
 
 
+def monitor_kinds(config: CampaignConfig) -> list[str]:
+    """What a campaign scores, in the table's order: jsbnav's monitors, then the autopilot's rules (``AUTOPILOT:RULE``)."""
+    from ..monitors.autopilot import RULES
+
+    kinds = [m.kind for m in config.monitors]
+    if config.autopilot is not None:
+        kinds += [f"{config.autopilot.kind}:{rule}" for rule in RULES]
+    return kinds
+
+
+def _pooled_leaks(runs: list[RunOutcome]) -> dict[str, Any]:
+    """The autopilot's leaks pooled over a point's flights: means over the failures with a figure."""
+    rows = [r for o in runs for r in o.leaks if r["leak_mean_mps"] is not None]
+    if not rows:
+        return {"failures": 0, "fault_mean_mps": None, "leak_mean_mps": None, "leak_max_mps": None, "leak_fraction_mean": None}
+    fractions = [r["leak_fraction"] for r in rows if r["leak_fraction"] is not None]
+    return {"failures": len(rows),
+            "fault_mean_mps": math.fsum(r["fault_mps"] for r in rows) / len(rows),
+            "leak_mean_mps": math.fsum(r["leak_mean_mps"] for r in rows) / len(rows),
+            "leak_max_mps": max(r["leak_max_mps"] for r in rows),
+            "leak_fraction_mean": math.fsum(fractions) / len(fractions) if fractions else None}
+
+
 def aggregate(outcomes: Sequence[RunOutcome], config: CampaignConfig) -> dict[str, Any]:
     """Pooled figures per grid point and monitor, their ROC curves and their operating points at
-    the campaign's false-alarm rate; every sum taken in the table's order (deterministic)."""
+    the campaign's false-alarm rate; every sum taken in the table's order (deterministic). With an
+    autopilot, its rules are monitors without a threshold sweep (no ROC), with the time it took
+    to accept the GNSS again (``recovery_*``), and the point has the autopilot's pooled ``leak``."""
     points: dict[tuple, list[RunOutcome]] = {}
     for o in outcomes:
         points.setdefault(o.point, []).append(o)
     out = {"scenario": str(config.scenario_path), "runs_per_point": config.runs, "model_only": config.model_only,
-           "grace_s": config.grace_s, "settle_s": config.settle_s, "far_per_hour": config.far_per_hour, "points": []}
+           "grace_s": config.grace_s, "settle_s": config.settle_s, "far_per_hour": config.far_per_hour,
+           "autopilot": config.autopilot.kind if config.autopilot is not None else None,
+           "grid": {k: list(v) for k, v in config.grid}, "points": []}
     for point, runs in points.items():
         ok = [o for o in runs if o.status == "completed"]
         hours = math.fsum(o.flight_hours for o in ok)
         entry = {"point": {k: v for k, v in point}, "label": _point_label(point), "runs": len(runs),
+                 "seeds": [o.seed for o in runs],
                  "failed_runs": [{"seed": o.seed, "error": o.status} for o in runs if o.status != "completed"],
                  "flight_hours": hours, "monitors": {}}
-        for spec in config.monitors:
-            k = spec.kind
+        for k in monitor_kinds(config):
             scores = [o.scores[k] for o in ok]
             episodes = sum(s["failures"]["episodes"] for s in scores)
             detected = sum(s["failures"]["detected"] for s in scores)
@@ -465,17 +585,26 @@ def aggregate(outcomes: Sequence[RunOutcome], config: CampaignConfig) -> dict[st
             delays = [e["delay_s"] for s in scores for e in s["failures"]["per_episode"] if e["delay_s"] is not None]
             var_eps = sum(v["episodes"] for s in scores for v in s["variance_states"].values())
             var_det = sum(v["detected"] for s in scores for v in s["variance_states"].values())
-            roc = _roc(ok, k, episodes, hours)
+            swept = bool(ok) and k in ok[0].roc
+            roc = _roc(ok, k, episodes, hours) if swept else []
             entry["monitors"][k] = {
-                "threshold": ok[0].thresholds[k] if ok else None,
+                "threshold": ok[0].thresholds[k] if swept else None,
                 "episodes": episodes, "detected": detected, "missed": episodes - detected,
                 "detection_probability": detected / episodes if episodes else None,
                 "false_alarms": false_alarms, "false_alarms_per_flight_hour": false_alarms / hours if hours else None,
                 **_pooled(delays),
                 "variance_episodes": var_eps, "variance_detected": var_det,
                 "roc": roc,
-                "at_false_alarm_rate": _operating_point(roc, config.far_per_hour),
+                "at_false_alarm_rate": _operating_point(roc, config.far_per_hour) if swept else None,
             }
+            if ":" in k:  # an autopilot's rule: how long it kept rejecting after each failure
+                recovery = sorted(e["recovery_s"] for s in scores for e in s["failures"]["per_episode"]
+                                  if e.get("recovery_s") is not None)
+                entry["monitors"][k].update(
+                    recovery_mean_s=math.fsum(recovery) / len(recovery) if recovery else None,
+                    recovery_max_s=recovery[-1] if recovery else None)
+        if config.autopilot is not None:
+            entry["leak"] = _pooled_leaks(ok)
         out["points"].append(entry)
     return out
 
@@ -511,15 +640,22 @@ def _operating_point(roc: list[dict[str, Any]], far: float) -> dict[str, Any] | 
 
 TABLE_COLUMNS = ("point", "seed", "monitor", "status", "samples", "flight_hours", "alarms", "episodes", "detected", "missed",
                  "delay_mean_s", "delay_max_s", "time_to_alarm_mean_s", "false_alarms", "false_alarms_per_flight_hour",
-                 "alarms_before_first_failure", "variance_episodes", "variance_detected")
+                 "alarms_before_first_failure", "variance_episodes", "variance_detected",
+                 # an autopilot's rules only: how long it kept rejecting after the failures ended, and its leak
+                 "recovery_mean_s", "fault_mean_mps", "leak_mean_mps", "leak_fraction")
 
 
-def table_rows(outcomes: Sequence[RunOutcome], monitors: Sequence[MonitorSpec]) -> list[dict[str, Any]]:
+def _mean(values: list[float]) -> float | None:
+    return math.fsum(values) / len(values) if values else None
+
+
+def table_rows(outcomes: Sequence[RunOutcome], kinds: Sequence[str]) -> list[dict[str, Any]]:
+    """One row per flight and monitor (``kinds``: :func:`monitor_kinds`)."""
     rows = []
     for o in outcomes:
-        for spec in monitors:
-            s = o.scores.get(spec.kind)
-            row = {"point": _point_label(o.point), "seed": o.seed, "monitor": spec.kind, "status": o.status,
+        for kind in kinds:
+            s = o.scores.get(kind)
+            row = {"point": _point_label(o.point), "seed": o.seed, "monitor": kind, "status": o.status,
                    "samples": o.samples, "flight_hours": o.flight_hours}
             if s is not None:
                 f = s["failures"]
@@ -530,12 +666,19 @@ def table_rows(outcomes: Sequence[RunOutcome], monitors: Sequence[MonitorSpec]) 
                            alarms_before_first_failure=s["alarms_before_first_failure"],
                            variance_episodes=sum(v["episodes"] for v in s["variance_states"].values()),
                            variance_detected=sum(v["detected"] for v in s["variance_states"].values()))
+                if ":" in kind:
+                    leaks = [r for r in o.leaks if r["leak_mean_mps"] is not None]
+                    row.update(recovery_mean_s=_mean([e["recovery_s"] for e in f["per_episode"] if e.get("recovery_s") is not None]),
+                               fault_mean_mps=_mean([r["fault_mps"] for r in leaks]),
+                               leak_mean_mps=_mean([r["leak_mean_mps"] for r in leaks]),
+                               leak_fraction=_mean([r["leak_fraction"] for r in leaks if r["leak_fraction"] is not None]))
             rows.append(row)
     return rows
 
 
 def write_outputs(out_dir: Path, outcomes: Sequence[RunOutcome], summary: dict[str, Any], config: CampaignConfig) -> dict[str, Path]:
-    """campaign.csv, aggregate.json and roc-MONITOR.png in ``out_dir``."""
+    """campaign.csv, aggregate.json, roc-MONITOR.png per jsbnav monitor and, over a numeric grid key
+    (the fault's size), detection.png (:func:`plot_detection`) in ``out_dir``."""
     import csv
 
     from ..records.summary import write_json
@@ -546,7 +689,7 @@ def write_outputs(out_dir: Path, outcomes: Sequence[RunOutcome], summary: dict[s
         with table.open("w", newline="", encoding="utf-8") as fh:
             w = csv.DictWriter(fh, fieldnames=TABLE_COLUMNS, lineterminator="\n")
             w.writeheader()
-            for row in table_rows(outcomes, config.monitors):
+            for row in table_rows(outcomes, monitor_kinds(config)):
                 # float() first: numpy's floats are floats whose repr (numpy 2) is np.float64(...), not a number
                 w.writerow({k: ("" if v is None else repr(float(v)) if isinstance(v, float) else v) for k, v in row.items()})
         files = {"table": table, "aggregate": out_dir / "aggregate.json"}
@@ -556,7 +699,104 @@ def write_outputs(out_dir: Path, outcomes: Sequence[RunOutcome], summary: dict[s
     for spec in config.monitors:
         files[f"roc_{spec.kind}"] = out_dir / f"roc-{spec.kind}.png"
         plot_roc(files[f"roc_{spec.kind}"], spec.kind, summary)
+    if fault_axis(summary) is not None and (config.monitors or config.autopilot is not None):
+        files["detection"] = out_dir / "detection.png"
+        plot_detection(files["detection"], [summary])
     return files
+
+
+def fault_axis(summary: dict[str, Any]) -> str | None:
+    """The grid key a detection figure puts on its x axis: the first whose values are all numbers
+    (a fault's size: its jump, its duration, a variance state), preferring one that ends in
+    ``jump_mps``; None when the grid has none."""
+    numeric = [k for k, values in summary.get("grid", {}).items()
+               if values and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)]
+    jumps = [k for k in numeric if k.endswith("jump_mps")]
+    return (jumps or numeric or [None])[0]
+
+
+DETECTION_RULE = "any"  # the autopilot rule a detection figure shows: it noticed, by any of its rules
+
+
+def detection_curves(summaries: Sequence[dict[str, Any]]) -> tuple[str, list[dict[str, Any]]]:
+    """The curves of :func:`plot_detection`: per campaign, its autopilot's :data:`DETECTION_RULE` and
+    every jsbnav monitor (of the first campaign only when several fly the same faults: they see
+    the same residual), each over the fault axis and the other grid keys' values."""
+    key = fault_axis(summaries[0])
+    if key is None:
+        raise JsbnavError(f"{summaries[0]['scenario']}: the campaign's grid has no numeric key to draw against (e.g. --grid "
+                          "sns.ground_speed.scheduled_failure.0.jump_mps=0.5,1,2,5,10)")
+    curves: dict[tuple[str, str], dict[str, Any]] = {}
+    for n, summary in enumerate(summaries):
+        if fault_axis(summary) != key:
+            raise JsbnavError(f"{summary['scenario']}: its grid has no {key}: compare campaigns over the same fault grid")
+        for entry in summary["points"]:
+            rest = " ".join(f"{k}={v}" for k, v in entry["point"].items() if k != key)
+            x = entry["point"][key]
+            for kind, m in entry["monitors"].items():
+                is_rule = ":" in kind
+                if (is_rule and not kind.endswith(f":{DETECTION_RULE}")) or (not is_rule and n > 0):
+                    continue
+                name = kind.split(":")[0] if is_rule else f"jsbnav {kind}"
+                c = curves.setdefault((name, rest), {"name": name, "rest": rest, "x": [], "detection": [], "leak": []})
+                c["x"].append(x)
+                c["detection"].append(m["detection_probability"])
+                c["leak"].append(entry["leak"]["leak_fraction_mean"] if is_rule and "leak" in entry else None)
+    for c in curves.values():
+        order = sorted(range(len(c["x"])), key=lambda i: c["x"][i])
+        for field_name in ("x", "detection", "leak"):
+            c[field_name] = [c[field_name][i] for i in order]
+    return key, list(curves.values())
+
+
+def plot_detection(path: Path, summaries: Sequence[dict[str, Any]]) -> None:
+    """Detection probability, and the autopilots' leak fraction, against the fault's size: one
+    curve per autopilot and per jsbnav monitor, on the same faults (``summaries``: the aggregates of
+    one or more campaigns over the same grid)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    key, curves = detection_curves(summaries)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True, constrained_layout=True)
+    try:
+        colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        for n, c in enumerate(curves):  # one colour per curve in both panels
+            label = c["name"] + (f" ({c['rest']})" if c["rest"] else "")
+            style = {"color": colors[n % len(colors)], "lw": 1.4, "label": label}
+            pts = [(x, y) for x, y in zip(c["x"], c["detection"]) if y is not None]
+            if pts:
+                top.plot(*zip(*pts), marker="o", **style)
+            pts = [(x, y) for x, y in zip(c["x"], c["leak"]) if y is not None]
+            if pts:
+                bottom.plot(*zip(*pts), marker="s", **style)
+        xs = [x for c in curves for x in c["x"]]
+        if xs and min(xs) > 0 and max(xs) >= 10 * min(xs):  # 0.5 to 10 m/s: each size its room
+            bottom.set_xscale("log")
+            bottom.set_xticks(sorted(set(xs)), [f"{x:g}" for x in sorted(set(xs))])
+        top.set_ylabel("detection probability (failures)")
+        top.set_ylim(-0.03, 1.03)
+        top.grid(alpha=0.3)
+        top.legend(fontsize=8, loc="lower right")
+        names = ", ".join(sorted({Path(s["scenario"]).name for s in summaries}))
+        runs = summaries[0]["runs_per_point"]
+        top.set_title(f"Who notices the GNSS fault ({names}; {runs} seed(s) a point)\n"
+                      f"autopilots: their estimator rejected or flagged the GNSS (rule '{DETECTION_RULE}'); "
+                      "jsbnav's monitors at their thresholds", fontsize=10)
+        bottom.axhline(1.0, color="grey", lw=0.8, ls="--")
+        bottom.axhline(0.0, color="grey", lw=0.8)
+        bottom.set_ylabel("leak: estimate's error / fault")
+        bottom.set_xlabel("jump of the GNSS ground-speed mean (m/s)  [" + key + "]" if key.endswith("jump_mps") else key)
+        bottom.grid(alpha=0.3)
+        if any(y is not None for c in curves for y in c["leak"]):
+            bottom.legend(fontsize=8, loc="best")
+        else:
+            bottom.text(0.5, 0.5, "no autopilot in these campaigns: no estimate to leak into", ha="center",
+                        transform=bottom.transAxes, color="grey")
+        fig.savefig(path, dpi=100)
+    finally:
+        plt.close(fig)
 
 
 def plot_roc(path: Path, kind: str, summary: dict[str, Any]) -> None:
