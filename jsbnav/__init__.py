@@ -57,12 +57,18 @@ _EXPORTS = {
     "RunResult": "jsbnav.runner",
     "Flight": "jsbnav.sim.flight",
     "read_samples": "jsbnav.records.table",
+    # flights with a real autopilot's SITL binary
+    "fly_ardupilot": "jsbnav.sitl",
+    "fly_px4": "jsbnav.sitl",
     # monitors, scoring, campaigns
     "MonitorSpec": "jsbnav.monitors.detectors",
     "ResidualModel": "jsbnav.monitors.detectors",
     "score": "jsbnav.monitors.score",
     "episodes": "jsbnav.monitors.score",
+    "read_autopilot_telemetry": "jsbnav.monitors.autopilot",
+    "score_autopilot": "jsbnav.monitors.autopilot",
     "CampaignConfig": "jsbnav.campaigns.campaign",
+    "AutopilotFlight": "jsbnav.campaigns.campaign",
     "run_campaign": "jsbnav.campaigns.campaign",
     "load_suite": "jsbnav.campaigns.regress",
     "run_suite": "jsbnav.campaigns.regress",
@@ -92,12 +98,14 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # for type checkers and editors: the same names, eagerly
-    from .campaigns.campaign import CampaignConfig, run_campaign
+    from .campaigns.campaign import AutopilotFlight, CampaignConfig, run_campaign
     from .campaigns.regress import load_suite, run_suite
     from .errors import ConfigError, FlightError, JsbnavError, RunInterrupted, ScenarioError, SuiteError
+    from .monitors.autopilot import read_autopilot_telemetry, score_autopilot
     from .monitors.detectors import MonitorSpec, ResidualModel
     from .monitors.score import episodes, score
     from .records.table import read_samples
+    from .sitl import fly_ardupilot, fly_px4
     from .runner import RunResult, run_scenario
     from .samples import ErrorSample, Fix, Sample, TruthSample
     from .scenario import Scenario, load_scenario

@@ -121,6 +121,9 @@ def _parser() -> argparse.ArgumentParser:
     sc.add_argument("--grace", type=float, default=0.0, metavar="S", help="an alarm up to S seconds after a failure ended still detects it")
     sc.add_argument("--settle", type=float, default=0.0, metavar="S",
                     help="an alarm up to S seconds after a failure ended (the recovery) is no false alarm, nor a detection")
+    sc.add_argument("--autopilot", action="store_true",
+                    help="score the autopilot's own estimator (ArduPilot EKF3, PX4 EKF2) from its telemetry in the run's log: "
+                         "every rule of jsbnav.monitors.autopilot, the time to accept again and the leak")
     _monitor_parsers(sub)
     return p
 
@@ -178,6 +181,10 @@ def _monitor_parsers(sub) -> None:
     camp.add_argument("--out", type=_folder, help="results folder (default runs/campaign-NAME)")
     camp.add_argument("--keep-runs", action="store_true", help="keep each flight's run folder under OUT/runs/")
     camp.add_argument("--quiet", action="store_true", help="no progress bar, no closing lines")
+
+    cmp = sub.add_parser("compare", help="several campaigns over the same faults on one detection figure (e.g. ArduPilot against PX4)")
+    cmp.add_argument("campaigns", type=Path, nargs="+", metavar="FOLDER", help="campaign results folders (their aggregate.json)")
+    cmp.add_argument("--out", type=Path, required=True, metavar="PNG", help="the figure")
 
     reg = sub.add_parser("regress", help="fly a regression suite and check its expectations; JUnit XML report")
     reg.add_argument("suite", type=Path, help="a suite file (TOML)")
@@ -346,6 +353,15 @@ def _cmd_campaign(args) -> int:
     for f in failed:
         print(f"jsbnav: seed {f['seed']}: {f['error']}", file=sys.stderr)
     return EXIT_ERROR if failed else 0
+
+
+def _cmd_compare(args) -> int:
+    from .campaigns.campaign import compare
+
+    summaries = compare(args.campaigns, args.out)
+    who = ", ".join(s.get("autopilot") or "jsbnav only" for s in summaries)
+    print(f"{len(summaries)} campaigns ({who}) over the same faults -> {args.out}")
+    return 0
 
 
 def _cmd_regress(args) -> int:
@@ -559,6 +575,22 @@ def _cmd_score(args) -> int:
 
     run = load_run(args.run)
     cols = run.columns
+    if args.autopilot:
+        from .monitors.autopilot import read_autopilot_telemetry, score_autopilot
+
+        if args.alarms:
+            raise JsbnavError("--autopilot scores the autopilot's own telemetry; --alarms scores a file of alarms: choose one")
+        telemetry = read_autopilot_telemetry(args.run / "telemetry.tlog", run.start_unix_s)
+        result = score_autopilot(telemetry, cols, run.sample_period_s, args.grace, args.settle)
+        print(json.dumps(result, indent=2))
+        for rule, r in result["rules"].items():
+            _score_line(r, f"{result['autopilot']}:{rule}: ")
+        for leak in result["leaks"]:
+            if leak["leak_mean_mps"] is not None:
+                print(f"{result['autopilot']} leak over [{leak['onset_s']:g}, {leak['end_s']:g}) s: its ground-speed estimate moved "
+                      f"{leak['leak_mean_mps']:.3g} m/s with the {leak['fault_mps']:.3g} m/s fault (fraction {leak['leak_fraction']:.3g})",
+                      file=sys.stderr)
+        return 0
     alarms = read_alarm_csv(args.alarms) if args.alarms else read_alarm_tlog(args.run / "telemetry.tlog", run.start_unix_s)
     result = score(cols["time_s"], cols["failure_indicator"], cols["variance_state"], alarms, run.sample_period_s, args.grace, args.settle)
     print(json.dumps(result, indent=2))
@@ -595,7 +627,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse has printed its usage line already
         return EXIT_USAGE if exc.code else 0
     handler = {"run": _cmd_run, "ardupilot": _cmd_ardupilot, "px4": _cmd_px4, "validate": _cmd_validate, "list": _cmd_list,
-               "score": _cmd_score, "monitor": _cmd_monitor, "campaign": _cmd_campaign, "regress": _cmd_regress}[args.command]
+               "score": _cmd_score, "monitor": _cmd_monitor, "campaign": _cmd_campaign, "compare": _cmd_compare,
+               "regress": _cmd_regress}[args.command]
     try:  # SIGTERM before a run has taken over the signals (loading, checking) ends like Ctrl-C
         previous_sigterm = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread

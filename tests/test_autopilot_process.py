@@ -22,7 +22,7 @@ def _script(tmp_path, name, body):
 def test_find_binary_names_the_path_and_where_it_came_from(tmp_path, monkeypatch):
     monkeypatch.delenv("JSBNAV_TEST_BINARY", raising=False)
     assert find_binary(None, "JSBNAV_TEST_BINARY", "autopilot") is None
-    with pytest.raises(AutopilotError, match=r"nothere: no autopilot there \(from given\)"):
+    with pytest.raises(AutopilotError, match=r"nothere: no autopilot there \(from the command line\)"):
         find_binary(tmp_path / "nothere", "JSBNAV_TEST_BINARY", "autopilot")
     plain = tmp_path / "plain"
     plain.write_text("")

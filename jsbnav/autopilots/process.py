@@ -43,7 +43,7 @@ def find_binary(given: str | Path | None, env_var: str, what: str) -> Path | Non
 
     A path that is not an executable file is an :class:`AutopilotError` naming the path and where
     it came from."""
-    source = "given" if given else f"${env_var}"
+    source = "the command line" if given else f"${env_var}"
     value = given or os.environ.get(env_var) or None
     if value is None:
         return None

@@ -52,7 +52,7 @@ from ..scenario import Scenario, load_scenario
 from ..sns.channels import GROUND_SPEED, REFERENCE_SPEED
 
 __all__ = ["CampaignConfig", "AutopilotFlight", "Task", "RunOutcome", "parse_grid", "plan", "run_task", "run_campaign", "aggregate",
-           "monitor_kinds", "safe_name", "write_outputs", "fault_axis", "detection_curves", "plot_detection", "TABLE_COLUMNS",
+           "monitor_kinds", "faults_fingerprint", "compare", "safe_name", "write_outputs", "fault_axis", "detection_curves", "plot_detection", "TABLE_COLUMNS",
            "DEFAULT_TRUE_SPEED_MPS"]
 
 DEFAULT_TRUE_SPEED_MPS = 50.0  # about a c172 in cruise
@@ -545,6 +545,49 @@ def monitor_kinds(config: CampaignConfig) -> list[str]:
     return kinds
 
 
+def faults_fingerprint(scenario_path: Path, point: tuple[tuple[str, Any], ...]) -> str:
+    """A digest of what decides a grid point's faults: its error model ([sns], resolved: chains,
+    schedules, jumps) and the receiver's rate. Two campaigns with the same digest and seeds put the
+    same errors on every sample, whatever flies them (:func:`compare`)."""
+    import hashlib
+    import json
+
+    resolved = load_scenario(scenario_path, dict(point)).resolved()
+    text = json.dumps({"sns": resolved["sns"], "receiver_rate_hz": resolved["flight"]["receiver_rate_hz"]}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def compare(folders: Sequence[Path], out_png: Path) -> list[dict[str, Any]]:
+    """The detection figure (:func:`plot_detection`) of several campaigns' ``aggregate.json`` on one
+    chart: one curve per autopilot and per jsbnav monitor. They must have flown the same faults (the
+    same grid, seeds and :func:`faults_fingerprint` at every point), else a one-line error names the
+    first difference. Returns the aggregates."""
+    import json
+
+    summaries = []
+    for folder in folders:
+        path = Path(folder) / "aggregate.json" if Path(folder).is_dir() else Path(folder)
+        try:
+            summaries.append(json.loads(path.read_text(encoding="utf-8")))
+        except FileNotFoundError:
+            raise JsbnavError(f"{path}: no campaign aggregate there (jsbnav campaign --out FOLDER writes FOLDER/aggregate.json)") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise JsbnavError(f"{path}: not a campaign aggregate ({type(exc).__name__}: {exc})") from None
+        if not isinstance(summaries[-1], dict) or "points" not in summaries[-1]:
+            raise JsbnavError(f"{path}: not a campaign aggregate (no points)")
+    first = summaries[0]
+    for folder, other in zip(folders[1:], summaries[1:]):
+        if other.get("grid") != first.get("grid"):
+            raise JsbnavError(f"{folder}: its grid {other.get('grid')} is not {folders[0]}'s {first.get('grid')}: not the same faults")
+        for a, b in zip(first["points"], other["points"]):
+            if a.get("seeds") != b.get("seeds"):
+                raise JsbnavError(f"{folder}: {b['label']}: seeds {b.get('seeds')}, {folders[0]} flew {a.get('seeds')}: not the same faults")
+            if a.get("faults_sha256") != b.get("faults_sha256") or a.get("faults_sha256") is None:
+                raise JsbnavError(f"{folder}: {b['label']}: its error model ([sns]) differs from {folders[0]}'s: not the same faults")
+    plot_detection(Path(out_png), summaries)
+    return summaries
+
+
 def _pooled_leaks(runs: list[RunOutcome]) -> dict[str, Any]:
     """The autopilot's leaks pooled over a point's flights: means over the failures with a figure."""
     rows = [r for o in runs for r in o.leaks if r["leak_mean_mps"] is not None]
@@ -574,7 +617,7 @@ def aggregate(outcomes: Sequence[RunOutcome], config: CampaignConfig) -> dict[st
         ok = [o for o in runs if o.status == "completed"]
         hours = math.fsum(o.flight_hours for o in ok)
         entry = {"point": {k: v for k, v in point}, "label": _point_label(point), "runs": len(runs),
-                 "seeds": [o.seed for o in runs],
+                 "seeds": [o.seed for o in runs], "faults_sha256": faults_fingerprint(config.scenario_path, point),
                  "failed_runs": [{"seed": o.seed, "error": o.status} for o in runs if o.status != "completed"],
                  "flight_hours": hours, "monitors": {}}
         for k in monitor_kinds(config):
