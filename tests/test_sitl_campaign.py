@@ -13,6 +13,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -124,3 +128,39 @@ def test_ekf2_rejects_a_large_jump_and_keeps_its_estimate(px4):
     assert abs(large["leak"]["leak_fraction_mean"]) < 0.2
     # jsbnav's CUSUM on the reference residual sees it too
     assert large["monitors"]["cusum"]["detection_probability"] == 1.0
+
+
+def _processes_working_in(folder: Path) -> list[int]:
+    """The pids of the processes whose working directory is inside ``folder`` (the SITL binaries a
+    campaign started run in their flight's run folder)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and Path(os.readlink(entry / "cwd")).is_relative_to(folder):
+                found.append(int(entry.name))
+        except OSError:
+            continue
+    return found
+
+
+def test_stopping_a_campaign_stops_the_autopilots_its_workers_started(arduplane_binary, tmp_path):
+    out = tmp_path / "campaign"
+    proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "campaign", str(SCENARIO["ardupilot"]), "--autopilot", "ardupilot",
+                             "--arduplane", str(arduplane_binary), "--runs", "2", "--workers", "2", "--monitors", "none",
+                             "--keep-runs", "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120.0
+        while len(_processes_working_in(out)) < 2 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert len(_processes_working_in(out)) == 2, "both workers' ArduPlanes running"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130 and err.strip().splitlines()[-1] == "jsbnav: interrupted" and "Traceback" not in err
+    assert _processes_working_in(out) == []  # no ArduPlane left behind
+    for seed in (1, 2):  # and each flight kept what it had recorded, saying how it ended
+        summary = json.loads((out / "runs" / f"seed{seed}" / "summary.json").read_text())
+        assert summary["status"] == "interrupted" and len(read_samples(out / "runs" / f"seed{seed}" / "samples.csv")["time_s"]) > 0

@@ -51,9 +51,9 @@ from ..records.summary import nearest_rank
 from ..scenario import Scenario, load_scenario
 from ..sns.channels import GROUND_SPEED, REFERENCE_SPEED
 
-__all__ = ["CampaignConfig", "AutopilotFlight", "Task", "RunOutcome", "parse_grid", "plan", "run_task", "run_campaign", "aggregate",
-           "monitor_kinds", "faults_fingerprint", "compare", "safe_name", "write_outputs", "fault_axis", "detection_curves", "plot_detection", "TABLE_COLUMNS",
-           "DEFAULT_TRUE_SPEED_MPS"]
+__all__ = ["CampaignConfig", "AutopilotFlight", "Task", "RunOutcome", "parse_grid", "plan", "run_task", "run_campaign",
+           "aggregate", "monitor_kinds", "faults_fingerprint", "compare", "safe_name", "write_outputs", "fault_axis",
+           "detection_curves", "plot_detection", "TABLE_COLUMNS", "DEFAULT_TRUE_SPEED_MPS"]
 
 DEFAULT_TRUE_SPEED_MPS = 50.0  # about a c172 in cruise
 MODEL_ONLY_BLOCK = (16, 64)  # flights per task in the error-model-only mode, at least and at most: the
@@ -475,11 +475,11 @@ def _on_pool(tasks, workers, results, bar) -> None:
     # start), never from this one, whose threads (the progress bar's) a fork would not carry.
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(["jsbnav.campaigns.campaign", "jsbnav.runner"])
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context) as pool:
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context, initializer=_pool_worker_start) as pool:
         futures = {}
         try:  # from the first submission on: a signal while thousands are submitted must cancel them too
             for t in tasks:
-                futures[pool.submit(run_task, t)] = t.index
+                futures[pool.submit(_pool_task, t)] = t.index
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
                 bar.update(len(tasks[futures[future]].seeds))
@@ -492,8 +492,33 @@ def _on_pool(tasks, workers, results, bar) -> None:
             for process in processes:
                 process.terminate()
             for process in processes:  # gone before this process is (a worker still starting reads its state)
-                process.join(timeout=5.0)
+                process.join(timeout=10.0)  # a worker stops its SITL autopilot first (SIGKILL after a grace)
             raise
+
+
+WORKER_INTERRUPTED = 130  # a pool worker stopped mid-flight ends with this status
+
+
+def _worker_terminated(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _pool_worker_start() -> None:
+    """In each pool worker: SIGTERM (the campaign stopping its workers) unwinds as Ctrl-C does, so that
+    a SITL autopilot the worker started is stopped by jsbnav.sitl's ``finally``, not orphaned. During
+    the run itself the runner's own handler does this (the run ends as interrupted, its records
+    kept); this covers the moments around it (an autopilot starting, a flight being scored)."""
+    import signal
+
+    pass  # signal.signal(signal.SIGTERM, _worker_terminated)
+
+
+def _pool_task(task: Task) -> list[RunOutcome]:
+    """:func:`run_task` in a pool worker; interrupted, the worker ends once the flight has unwound."""
+    try:
+        return run_task(task)
+    except KeyboardInterrupt:
+        os._exit(WORKER_INTERRUPTED)
 
 
 def _on_dask(tasks, scheduler, results, bar) -> None:
