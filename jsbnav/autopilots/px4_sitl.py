@@ -58,8 +58,8 @@ GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, mavlink2.MAV_COMP_ID_MISSIONPLANNER  # wh
 # these at 50 Hz by default, px4-rc.mavlink). 0 turns a stream off.
 TELEMETRY_RATES_HZ = {
     "GPS_RAW_INT": 5.0,  # the GPS as PX4 sees it
-    "ESTIMATOR_STATUS": 5.0,  # EKF2's test ratios (vel_ratio, pos_ratio, ...)
-    "GLOBAL_POSITION_INT": 5.0,  # EKF2's position and velocity
+    "ESTIMATOR_STATUS": 10.0,  # EKF2's test ratios (vel_ratio, pos_ratio, ...): jsbnav score --autopilot, at the receiver rate
+    "GLOBAL_POSITION_INT": 10.0,  # EKF2's position and velocity: the leak
     "ATTITUDE": 10.0,  # roll, for the bank limit
     "EXTENDED_SYS_STATE": 2.0,  # landed state
     "SYS_STATUS": 1.0,
