@@ -406,3 +406,44 @@ def test_a_flooding_consumer_is_read_and_logged_within_budgets(tmp_path):
     assert stats.received_not_logged > 0 and logged * len(packet) <= Streamer.LOG_BUDGET
     assert (tmp_path / "t.tlog").stat().st_size <= Streamer.LOG_BUDGET + logged * 8 + 4096  # the log holds the budget, no more
     assert sum("than jsbnav logs (16 KiB per sample)" in line for line in lines) == 1
+
+
+IPV6_PEER = r"""
+import socket, sys
+from pymavlink.dialects.v20 import common
+kind = sys.argv[1]
+sock = socket.socket(socket.AF_INET6, socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM)
+sock.bind(("::1", 0))
+if kind == "tcp":
+    sock.listen(1)
+print(sock.getsockname()[1], flush=True)
+mav = common.MAVLink(None)
+mav.robust_parsing = True
+count = 0
+if kind == "tcp":
+    conn, _ = sock.accept()
+    while data := conn.recv(65536):
+        count += sum(m.get_type() == "GPS_RAW_INT" for m in mav.parse_buffer(data) or [])
+else:
+    sock.settimeout(3.0)
+    try:
+        while True:
+            count += sum(m.get_type() == "GPS_RAW_INT" for m in mav.parse_buffer(sock.recv(65536)) or [])
+    except TimeoutError:
+        pass
+print(count, flush=True)
+"""
+
+
+def test_links_to_ipv6_peers_in_brackets(tmp_path, write_scenario):
+    """udpout:[::1]:PORT and tcp:[::1]:PORT reach peers in another process that listen on IPv6 only."""
+    peers = {kind: subprocess.Popen([sys.executable, "-c", IPV6_PEER, kind], stdout=subprocess.PIPE, text=True) for kind in ("tcp", "udp")}
+    ports = {kind: int(p.stdout.readline()) for kind, p in peers.items()}
+    scenario = load_scenario(write_scenario(MINIMAL)).with_mavlink([f"tcp:[::1]:{ports['tcp']}", f"udpout:[::1]:{ports['udp']}"], "generic")
+    lines = []
+    result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=20.0, warn=lines.append)
+    counts = {kind: int(p.communicate(timeout=30)[0]) for kind, p in peers.items()}
+    assert result.summary["status"] == "completed"
+    assert counts["tcp"] == 201  # every sample over TCP
+    assert 0 < counts["udp"] <= 201  # UDP over loopback, paced: all or nearly all
+    assert not [line for line in lines if "cannot" in line or "unreachable" in line], lines

@@ -26,19 +26,32 @@ class LinkError(JsbnavError):
     """A connection string that cannot be opened at all (bad syntax, address in use)."""
 
 
-def _host_port(url: str, rest: str) -> tuple[str, int]:
-    """HOST:PORT, the host resolved once here (a lookup that fails is a clear error, not a retry)."""
+def _host_port(url: str, rest: str) -> tuple[int, tuple]:
+    """HOST:PORT as (address family, socket address), the host resolved once here (a lookup that
+    fails is a clear error, not a retry). HOST is an IPv4 address, an IPv6 one in brackets
+    (``udpout:[::1]:14550``, as in URLs: the brackets keep its colons apart from the port's) or a
+    name, which resolves to its IPv4 address when it has one (as pymavlink's links do), else to
+    its IPv6 one."""
     host, sep, port = rest.rpartition(":")
     if not sep or not port.isdigit() or not 0 < int(port) < 65536:
         raise LinkError(f"{url}: expected HOST:PORT after the scheme, with PORT in 1..65535, e.g. udpout:127.0.0.1:14550")
-    if host.startswith("[") or ":" in host:
-        raise LinkError(f"{url}: IPv6 addresses are not supported (jsbnav's links are IPv4, as pymavlink's): "
-                        "give an IPv4 address or a host name, e.g. 127.0.0.1")
+    if host.startswith("[") and host.endswith("]"):
+        try:
+            info = socket.getaddrinfo(host[1:-1], int(port), socket.AF_INET6, socket.SOCK_DGRAM, 0, socket.AI_NUMERICHOST)
+        except (OSError, UnicodeError):
+            raise LinkError(f"{url}: {host} is not an IPv6 address") from None
+        return socket.AF_INET6, info[0][4]
+    if ":" in host:
+        raise LinkError(f"{url}: an IPv6 address goes in brackets, e.g. udpout:[::1]:14550")
     try:
-        address = socket.gethostbyname(host or "0.0.0.0")  # IPv4, as pymavlink's links
+        return socket.AF_INET, (socket.gethostbyname(host or "0.0.0.0"), int(port))
+    except (OSError, UnicodeError):
+        pass
+    try:
+        info = socket.getaddrinfo(host, int(port), socket.AF_INET6, socket.SOCK_DGRAM)
     except (OSError, UnicodeError) as exc:
         raise LinkError(f"{url}: cannot resolve host {host!r}: {getattr(exc, 'strerror', None) or exc}") from None
-    return address, int(port)
+    return socket.AF_INET6, info[0][4]
 
 
 class Link:
@@ -83,12 +96,12 @@ class Link:
 class _UdpOut(Link):
     """Sends to a fixed address; replies from the peer are read from the same socket."""
 
-    def __init__(self, url: str, report: Report, host: str, port: int):
+    def __init__(self, url: str, report: Report, family: int, address: tuple):
         super().__init__(url, report)
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock = socket.socket(family, socket.SOCK_DGRAM)
         self._sock.setblocking(False)
         try:
-            self._sock.connect((host, port))  # connected: ICMP "port unreachable" comes back as ECONNREFUSED
+            self._sock.connect(address)  # connected: ICMP "port unreachable" comes back as ECONNREFUSED
         except OSError as exc:
             self._sock.close()
             raise LinkError(f"{url}: {exc.strerror}") from None
@@ -125,16 +138,16 @@ class _UdpOut(Link):
 class _UdpIn(Link):
     """Listens; sends to every peer it has heard from (none yet: nothing goes out)."""
 
-    def __init__(self, url: str, report: Report, host: str, port: int):
+    def __init__(self, url: str, report: Report, family: int, address: tuple):
         super().__init__(url, report)
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock = socket.socket(family, socket.SOCK_DGRAM)
         self._sock.setblocking(False)
         try:
-            self._sock.bind((host, port))
+            self._sock.bind(address)
         except OSError as exc:
             self._sock.close()
             raise LinkError(f"{url}: cannot listen: {exc.strerror}") from None
-        self._peers: list[tuple[str, int]] = []
+        self._peers: list[tuple] = []
 
     def send(self, data: bytes) -> None:
         if not self._peers:
@@ -182,9 +195,9 @@ class _TcpClient(Link):
 
     RETRY_S = 1.0
 
-    def __init__(self, url: str, report: Report, host: str, port: int, clock: Callable[[], float]):
+    def __init__(self, url: str, report: Report, family: int, address: tuple, clock: Callable[[], float]):
         super().__init__(url, report)
-        self._address = (host, port)
+        self._family, self._address = family, address
         self._clock = clock
         self._sock: socket.socket | None = None
         self._connected = False
@@ -195,7 +208,7 @@ class _TcpClient(Link):
 
     def _connect(self) -> None:
         self._next_try = self._clock() + self.RETRY_S
-        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock = socket.socket(self._family, socket.SOCK_STREAM)
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         code = sock.connect_ex(self._address)
@@ -275,13 +288,13 @@ class _TcpClient(Link):
 class _TcpServer(Link):
     """Listens; every accepted client gets every packet; a client that leaves is dropped."""
 
-    def __init__(self, url: str, report: Report, host: str, port: int):
+    def __init__(self, url: str, report: Report, family: int, address: tuple):
         super().__init__(url, report)
-        self._server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._server = socket.socket(family, socket.SOCK_STREAM)
         self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._server.setblocking(False)
         try:
-            self._server.bind((host, port))
+            self._server.bind(address)
             self._server.listen(8)
         except OSError as exc:
             self._server.close()
