@@ -272,11 +272,9 @@ def _monitor_online(args, spec) -> int:
 def _campaign_config(args):
     import dataclasses
 
-    from .campaigns.campaign import DEFAULT_TRUE_SPEED_MPS, CampaignConfig, parse_grid
+    from .campaigns.campaign import DEFAULT_TRUE_SPEED_MPS, AutopilotFlight, CampaignConfig, parse_grid
     from .errors import ConfigError
     from .monitors.detectors import MONITORS
-
-    from .campaigns.campaign import AutopilotFlight
 
     autopilot = None
     if args.autopilot is not None:
