@@ -607,7 +607,10 @@ def compare(folders: Sequence[Path], out_png: Path) -> list[dict[str, Any]]:
         for a, b in zip(first["points"], other["points"]):
             if a.get("seeds") != b.get("seeds"):
                 raise JsbnavError(f"{folder}: {b['label']}: seeds {b.get('seeds')}, {folders[0]} flew {a.get('seeds')}: not the same faults")
-            if a.get("faults_sha256") != b.get("faults_sha256") or a.get("faults_sha256") is None:
+            if a.get("faults_sha256") is None or b.get("faults_sha256") is None:
+                raise JsbnavError(f"{folder if b.get('faults_sha256') is None else folders[0]}: an aggregate without faults_sha256 "
+                                  "(an older jsbnav's): cannot tell that the faults are the same; run the campaign again")
+            if a["faults_sha256"] != b["faults_sha256"]:
                 raise JsbnavError(f"{folder}: {b['label']}: its error model ([sns]) differs from {folders[0]}'s: not the same faults")
     plot_detection(Path(out_png), summaries)
     return summaries
