@@ -121,6 +121,9 @@ def _parser() -> argparse.ArgumentParser:
     sc.add_argument("--grace", type=float, default=0.0, metavar="S", help="an alarm up to S seconds after a failure ended still detects it")
     sc.add_argument("--settle", type=float, default=0.0, metavar="S",
                     help="an alarm up to S seconds after a failure ended (the recovery) is no false alarm, nor a detection")
+    sc.add_argument("--autopilot", action="store_true",
+                    help="score the autopilot's own estimator (ArduPilot EKF3, PX4 EKF2) from its telemetry in the run's log: "
+                         "every rule of jsbnav.monitors.autopilot, the time to accept again and the leak")
     _monitor_parsers(sub)
     return p
 
@@ -162,14 +165,26 @@ def _monitor_parsers(sub) -> None:
     camp.add_argument("--model-only", action="store_true", help="no JSBSim: the error model alone on a true speed")
     camp.add_argument("--true-speed", metavar="MPS|RUN", help="with --model-only: a constant true speed (m/s; default 50) "
                                                                "or a run folder whose recorded true speed to use")
-    camp.add_argument("--monitors", default=",".join(MONITORS), metavar="LIST", help="monitors to score (default chi2,cusum,imm)")
+    camp.add_argument("--monitors", default=",".join(MONITORS), metavar="LIST",
+                      help="jsbnav monitors to score (default chi2,cusum,imm; 'none' with --autopilot: the autopilot only)")
     camp.add_argument("--threshold", action="append", default=[], metavar="MONITOR=X", help="a monitor's threshold (repeatable)")
     design(camp)
     camp.add_argument("--far", type=float, default=1.0, metavar="PER_H",
                       help="compare the monitors at this false-alarm rate per flight hour (default 1)")
+    camp.add_argument("--autopilot", choices=("ardupilot", "px4"),
+                      help="fly every flight with this SITL autopilot (started and stopped by jsbnav, one instance per worker) "
+                           "and score its estimator as a monitor too")
+    camp.add_argument("--arduplane", metavar="PATH", help="with --autopilot ardupilot: the ArduPlane SITL binary (default $JSBNAV_ARDUPLANE)")
+    camp.add_argument("--defaults", metavar="FILE[,FILE]",
+                      help="with --autopilot ardupilot: ArduPilot defaults before the aircraft's (default $JSBNAV_ARDUPILOT_DEFAULTS)")
+    camp.add_argument("--px4", metavar="PATH", help="with --autopilot px4: PX4 SITL's bin/px4 (default $JSBNAV_PX4)")
     camp.add_argument("--out", type=_folder, help="results folder (default runs/campaign-NAME)")
     camp.add_argument("--keep-runs", action="store_true", help="keep each flight's run folder under OUT/runs/")
     camp.add_argument("--quiet", action="store_true", help="no progress bar, no closing lines")
+
+    cmp = sub.add_parser("compare", help="several campaigns over the same faults on one detection figure (e.g. ArduPilot against PX4)")
+    cmp.add_argument("campaigns", type=Path, nargs="+", metavar="FOLDER", help="campaign results folders (their aggregate.json)")
+    cmp.add_argument("--out", type=Path, required=True, metavar="PNG", help="the figure")
 
     reg = sub.add_parser("regress", help="fly a regression suite and check its expectations; JUnit XML report")
     reg.add_argument("suite", type=Path, help="a suite file (TOML)")
@@ -257,12 +272,18 @@ def _monitor_online(args, spec) -> int:
 def _campaign_config(args):
     import dataclasses
 
-    from .campaigns.campaign import DEFAULT_TRUE_SPEED_MPS, CampaignConfig, parse_grid
+    from .campaigns.campaign import DEFAULT_TRUE_SPEED_MPS, AutopilotFlight, CampaignConfig, parse_grid
     from .errors import ConfigError
     from .monitors.detectors import MONITORS
 
-    kinds = [k.strip() for k in args.monitors.split(",") if k.strip()]
-    if not kinds or any(k not in MONITORS for k in kinds) or len(set(kinds)) != len(kinds):
+    autopilot = None
+    if args.autopilot is not None:
+        autopilot = AutopilotFlight.resolve(args.autopilot, args.arduplane if args.autopilot == "ardupilot" else args.px4,
+                                            args.defaults)
+    elif args.arduplane or args.px4 or args.defaults:
+        raise JsbnavError("--arduplane, --px4 and --defaults go with --autopilot ardupilot or --autopilot px4")
+    kinds = [] if args.monitors.strip() == "none" and autopilot is not None else [k.strip() for k in args.monitors.split(",") if k.strip()]
+    if (not kinds and autopilot is None) or any(k not in MONITORS for k in kinds) or len(set(kinds)) != len(kinds):
         raise JsbnavError(f"--monitors must list some of {', '.join(MONITORS)} once each, got {args.monitors!r}")
     thresholds = {}
     for item in args.threshold:
@@ -287,7 +308,7 @@ def _campaign_config(args):
             scenario_path=args.scenario, runs=args.runs, monitors=tuple(_spec(k, thresholds.get(k), args) for k in kinds),
             grid=parse_grid(args.grid), model_only=args.model_only, true_speed_mps=speed, true_speed_from=recorded,
             design=tuple(_design(args).items()), grace_s=args.grace, settle_s=args.settle, far_per_hour=args.far,
-            first_seed=args.seed,
+            first_seed=args.seed, autopilot=autopilot,
         )
     except ConfigError as exc:
         flag = _CAMPAIGN_FLAGS.get(exc.field, exc.field.replace("_", "-"))
@@ -312,16 +333,33 @@ def _cmd_campaign(args) -> int:
         for p in summary["points"]:
             print(f"{p['label']}: {p['runs']} flight(s), {p['flight_hours']:.3g} flight hours")
             for kind, m in p["monitors"].items():
+                if ":" in kind:  # an autopilot's rule: no threshold of ours to sweep
+                    print(f"  {kind:16s} Pd {fmt(m['detection_probability'])}, {fmt(m['false_alarms_per_flight_hour'])} FA/h, "
+                          f"delay mean {fmt(m['delay_mean_s'])} s, accepts again {fmt(m['recovery_mean_s'])} s after the end")
+                    continue
                 at = m["at_false_alarm_rate"]
                 print(f"  {kind:6s} Pd {fmt(m['detection_probability'])}, {fmt(m['false_alarms_per_flight_hour'])} FA/h, "
                       f"delay mean {fmt(m['delay_mean_s'])} s"
                       + (f"; at <= {args.far:g} FA/h: Pd {fmt(at['detection_probability'])}, delay {fmt(at['delay_mean_s'])} s"
                          if at else f"; no threshold swept reaches <= {args.far:g} FA/h"))
-        print(f"-> {files['table']}, {files['aggregate'].name}, " + ", ".join(f.name for k, f in files.items() if k.startswith("roc")))
+            if p.get("leak") and p["leak"]["failures"]:
+                leak = p["leak"]
+                print(f"  {summary['autopilot']} leak: its ground-speed estimate moved {fmt(leak['leak_mean_mps'])} m/s with a "
+                      f"{fmt(leak['fault_mean_mps'])} m/s fault (fraction {fmt(leak['leak_fraction_mean'])})")
+        print(f"-> {files['table']}, " + ", ".join(f.name for k, f in files.items() if k != "table"))
     failed = [f for p in summary["points"] for f in p["failed_runs"]]
     for f in failed:
         print(f"jsbnav: seed {f['seed']}: {f['error']}", file=sys.stderr)
     return EXIT_ERROR if failed else 0
+
+
+def _cmd_compare(args) -> int:
+    from .campaigns.campaign import compare
+
+    summaries = compare(args.campaigns, args.out)
+    who = ", ".join(s.get("autopilot") or "jsbnav only" for s in summaries)
+    print(f"{len(summaries)} campaigns ({who}) over the same faults -> {args.out}")
+    return 0
 
 
 def _cmd_regress(args) -> int:
@@ -450,49 +488,19 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_ardupilot(args) -> int:
-    from .autopilots.ardupilot_json import ArduPilotJSON, JsonBackendConfig
-    from .autopilots.arduplane import ArduPlaneConfig, ArduPlaneLauncher, free_instance, ports
-    from .runner import default_run_dir, run_scenario
-    from .sim.flight import find_aircraft, read_script
+    from .sitl import fly_ardupilot
 
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
         scenario = scenario.with_seed(args.seed)
-    aircraft = read_script(scenario.flight.script).aircraft
-    parm = find_aircraft(aircraft, scenario.flight.script) / aircraft / "ardupilot.parm"
-    mission = args.mission or scenario.ardupilot.mission  # the scenario's [ardupilot] mission, unless --mission
-    if args.mission is None and mission is not None and not (args.arduplane or os.environ.get("JSBNAV_ARDUPLANE")):
-        mission = None  # an ArduPilot started by hand is flown from its own ground station
-    launch = ArduPlaneConfig.resolve(args.arduplane, args.defaults, parm if parm.is_file() else None, mission, args.speedup)
-    launcher = None
-    host, port = args.listen
-    # Absolute: JSBSim resolves an aircraft variant's folder (in the run folder) against its own root.
-    run_dir = (Path(args.out) if args.out else default_run_dir(scenario)).absolute()
-    if launch is not None:  # jsbnav starts ArduPlane: its ports follow a free SITL instance
-        instance = free_instance()
-        sitl = ports(instance)
-        host, port = "127.0.0.1", sitl.servo_udp
-        mavlink = args.mavlink or [f"tcp:127.0.0.1:{sitl.serial1_tcp}"]
-        launcher = ArduPlaneLauncher(launch, run_dir, instance, warn_stderr)
-    else:
-        mavlink = args.mavlink
-    scenario = scenario.with_mavlink(mavlink, "ardupilot", args.rate)
-    if not scenario.mavlink.outputs:
-        raise JsbnavError(f"{args.scenario}: no MAVLink output for GPS_INPUT: give ArduPilot's MAVLink port with --mavlink, "
-                          "e.g. --mavlink tcp:127.0.0.1:5762")
-    timeout_s = args.timeout if args.timeout is not None or launch is None else 10.0
-    connect_s = args.connect_timeout if args.connect_timeout is not None or launch is None else 60.0
-    config = JsonBackendConfig(host=host, port=port, timeout_s=timeout_s, connect_timeout_s=connect_s, controls=args.controls)
-    with ArduPilotJSON(config, warn_stderr, launcher) as backend:
-        try:
-            result = run_scenario(scenario, run_dir, plot=False if args.no_plot else None,
-                                  progress=None if args.quiet else sys.stderr, warn=warn_stderr, driver=backend)
-        except RunInterrupted as exc:
-            print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
-            return EXIT_INTERRUPTED
-        finally:
-            if launcher is not None:
-                launcher.stop()
+    try:
+        result = fly_ardupilot(scenario, args.out, binary=args.arduplane, defaults=args.defaults, mission=args.mission,
+                               speedup=args.speedup, listen=args.listen, mavlink=args.mavlink, rates=args.rate,
+                               timeout_s=args.timeout, connect_timeout_s=args.connect_timeout, controls=args.controls,
+                               plot=False if args.no_plot else None, progress=None if args.quiet else sys.stderr, warn=warn_stderr)
+    except RunInterrupted as exc:
+        print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
+        return EXIT_INTERRUPTED
     if not args.quiet:
         s = result.summary
         gt, d = s["ground_truth"], s["driver"]
@@ -565,6 +573,22 @@ def _cmd_score(args) -> int:
 
     run = load_run(args.run)
     cols = run.columns
+    if args.autopilot:
+        from .monitors.autopilot import read_autopilot_telemetry, score_autopilot
+
+        if args.alarms:
+            raise JsbnavError("--autopilot scores the autopilot's own telemetry; --alarms scores a file of alarms: choose one")
+        telemetry = read_autopilot_telemetry(args.run / "telemetry.tlog", run.start_unix_s)
+        result = score_autopilot(telemetry, cols, run.sample_period_s, args.grace, args.settle)
+        print(json.dumps(result, indent=2))
+        for rule, r in result["rules"].items():
+            _score_line(r, f"{result['autopilot']}:{rule}: ")
+        for leak in result["leaks"]:
+            if leak["leak_mean_mps"] is not None:
+                print(f"{result['autopilot']} leak over [{leak['onset_s']:g}, {leak['end_s']:g}) s: its ground-speed estimate moved "
+                      f"{leak['leak_mean_mps']:.3g} m/s with the {leak['fault_mps']:.3g} m/s fault (fraction {leak['leak_fraction']:.3g})",
+                      file=sys.stderr)
+        return 0
     alarms = read_alarm_csv(args.alarms) if args.alarms else read_alarm_tlog(args.run / "telemetry.tlog", run.start_unix_s)
     result = score(cols["time_s"], cols["failure_indicator"], cols["variance_state"], alarms, run.sample_period_s, args.grace, args.settle)
     print(json.dumps(result, indent=2))
@@ -601,7 +625,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # argparse has printed its usage line already
         return EXIT_USAGE if exc.code else 0
     handler = {"run": _cmd_run, "ardupilot": _cmd_ardupilot, "px4": _cmd_px4, "validate": _cmd_validate, "list": _cmd_list,
-               "score": _cmd_score, "monitor": _cmd_monitor, "campaign": _cmd_campaign, "regress": _cmd_regress}[args.command]
+               "score": _cmd_score, "monitor": _cmd_monitor, "campaign": _cmd_campaign, "compare": _cmd_compare,
+               "regress": _cmd_regress}[args.command]
     try:  # SIGTERM before a run has taken over the signals (loading, checking) ends like Ctrl-C
         previous_sigterm = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread
