@@ -510,7 +510,7 @@ def _pool_worker_start() -> None:
     kept); this covers the moments around it (an autopilot starting, a flight being scored)."""
     import signal
 
-    pass  # signal.signal(signal.SIGTERM, _worker_terminated)
+    signal.signal(signal.SIGTERM, _worker_terminated)
 
 
 def _pool_task(task: Task) -> list[RunOutcome]:
