@@ -19,7 +19,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from jsbnav.campaigns.campaign import AutopilotFlight, CampaignConfig, compare, run_campaign
