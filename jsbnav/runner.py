@@ -10,7 +10,8 @@ the one place that decides, from the scenario, which of them a run has.
 The run folder holds ``samples.csv`` (one row per receiver sample, :mod:`jsbnav.records.table`),
 ``summary.json``, ``ground_speed.png``, ``jsbsim/`` (JSBSim's own log and output files) and
 ``telemetry.tlog`` (:mod:`jsbnav.mavlink.stream`): written by this process when it streams live, by the
-table's helper process otherwise.
+table's helper process otherwise (from the rows, which then carry the receivers' fixes where the
+table's columns cannot give them back: events, latency, a second receiver).
 Whatever stops a run (the end of the script, Ctrl-C or SIGTERM, a JSBSim divergence), the rows
 recorded so far and a summary saying how it ended are written before the error goes up.
 
@@ -213,11 +214,9 @@ def outputs(
         pacing = pipeline.add(Pacing(realtime, stop_reason)) if realtime is not None else None
         nominal_std_mps = math.sqrt(scenario.ground_speed.variance_states[0])
         streamer = None
-        # Live, or a receiver whose fixes the table's rows cannot give back (events, latency): this
-        # process encodes, sends (to no link when there are no outputs), and logs what it sent and received.
+        # Live: this process encodes, sends, and logs what it sent and received.
         second = scenario.second_receiver
-        rebuildable = not scenario.receiver.has_state and second is None
-        if scenario.mavlink.outputs or scenario.hil is not None or (not rebuildable and scenario.mavlink.tlog):
+        if scenario.mavlink.outputs or scenario.hil is not None:
             if scenario.mavlink.outputs:
                 _warn_about_ardupilot(scenario, realtime, warn, lockstep=driver is not None)
                 if realtime is None and driver is None and scenario.hil is None:
@@ -250,12 +249,17 @@ def outputs(
         offline_log = None
         if streamer is None and scenario.mavlink.tlog:  # nothing live: the table's helper encodes the log, on the other core
             offline_log = OfflineTelemetryLog(run_dir / TLOG_FILE, run_dir / JSBSIM_DIR, scenario.mavlink, scenario.receiver,
-                                              nominal_std_mps, flight.info.receiver_rate_hz)
+                                              nominal_std_mps, flight.info.receiver_rate_hz,
+                                              second_receiver=second.receiver if second is not None else None)
+        # A fix that depends on more than its own sample (events, outages, latency), or a second
+        # receiver's, cannot be made again from the row: the rows carry the fixes to the helper.
+        ship_fixes = offline_log is not None and (scenario.receiver.has_state or second is not None)
         pipeline.add(SamplesWriter(run_dir / SAMPLES_FILE, tuple(name for name in scenario.sns if name != "ground_speed"),
                                    telemetry=offline_log.helper_files if offline_log is not None else None,
                                    receiver_nominal=_receiver_nominal(scenario.receiver),
                                    second=None if second is None else (
-                                       tuple(name for name in second.sns if name != "ground_speed"), _receiver_nominal(second.receiver))))
+                                       tuple(name for name in second.sns if name != "ground_speed"), _receiver_nominal(second.receiver)),
+                                   fixes=ship_fixes))
         if offline_log is not None:
             pipeline.add(offline_log)  # after the table: the helper has finished the log when the table is closed
         counts = pipeline.add(GroundTruthCounts(scenario.sns))

@@ -6,11 +6,15 @@ while it runs. So the loop only packs each row into 8-byte binary fields (a frac
 microsecond) and a helper process, on the other core, formats and writes them:
 
     python -m jsbnav.records.rowformat PATH [--channels CH,...] [--receiver FIX,SATS] [--second CH,... [--second-receiver FIX,SATS]]
-                                             [--tlog TLOG CONFIG.json SUMMARY.json]   < rows
+                                             [--tlog TLOG CONFIG.json SUMMARY.json [--fixes]]   < rows
 
 ``--channels`` names the extra channels whose columns follow the ground-speed ones. With
 ``--tlog`` it also writes the run's telemetry log from the same rows (a run that streams live
-writes its log itself, with what it really sent and received).
+writes its log itself, with what it really sent and received). A receiver whose fix depends on
+more than its own sample (events, random outages, latency), or a second receiver, makes a fix the
+row's columns cannot give back: with ``--fixes`` every row ends with the fixes themselves
+(:data:`FIX_FIELDS`, the first receiver's then the second's), which the log is encoded from and
+the table does not show.
 
 The helper runs in a session of its own, so a Ctrl-C on the terminal (which signals the whole
 foreground process group) does not reach it, not even in the milliseconds before it can ignore
@@ -59,6 +63,13 @@ INTEGER_SUFFIXES = ("failure_indicator", "variance_state", "failure_scheduled", 
 RECEIVER_COLUMNS: tuple[tuple[str, str, str], ...] = (("receiver_state", "B", "%d"), ("fix_type", "B", "%d"), ("satellites", "B", "%d"))
 
 
+# A Fix as the rows carry it for the telemetry log (--fixes), in the order of jsbnav.samples.Fix:
+# its 11 doubles and speed_clamped, whether it has a quality of its own, that quality (zeros when
+# it has none: the receiver's nominal one), and the receiver's state. Doubles pack to the bit, inf included.
+FIX_FIELDS = "ddddddddddd?" + "?" + "BBdddd" + "B"
+_NO_QUALITY = (0, 0, 0.0, 0.0, 0.0, 0.0)
+
+
 def channel_columns(c: Channel) -> tuple[tuple[str, str, str], ...]:
     """The columns an extra channel adds: its measured value, then its error with every label."""
     u, n = c.unit, c.name
@@ -94,11 +105,13 @@ class Layout:
     place that maps a sample (TruthSample, {channel: ErrorSample}) to a row and back."""
 
     def __init__(self, extra_channels: tuple[str, ...] = (), receiver_nominal: tuple[int, int] | None = None,
-                 second: tuple[tuple[str, ...], tuple[int, int] | None] | None = None):
+                 second: tuple[tuple[str, ...], tuple[int, int] | None] | None = None, fixes: bool = False):
         """``receiver_nominal``: (fix type, satellites) of the receiver's nominal fix, for a receiver
         with events, whose state and report then follow in every row; None for one without.
-        ``second``: (extra channels, receiver_nominal) of a second receiver, whose columns follow."""
+        ``second``: (extra channels, receiver_nominal) of a second receiver, whose columns follow.
+        ``fixes``: every row ends with the receivers' fixes (:data:`FIX_FIELDS`), not in the table."""
         self.extra_channels = tuple(extra_channels)
+        self.fixes = fixes
         self._measures = tuple(CHANNELS[name].measure for name in self.extra_channels)
         self._receiver_nominal = receiver_nominal
         self._second = None if second is None else (
@@ -106,13 +119,18 @@ class Layout:
         self.columns = (COLUMNS + tuple(col for name in self.extra_channels for col in channel_columns(CHANNELS[name]))
                         + (RECEIVER_COLUMNS if receiver_nominal is not None else ())
                         + (second_receiver_columns(*second) if second is not None else ()))
-        self.row = struct.Struct("<" + "".join(code for _, code, _ in self.columns))
+        self.fix_count = (2 if second is not None else 1) if fixes else 0
+        self.row = struct.Struct("<" + "".join(code for _, code, _ in self.columns) + FIX_FIELDS * self.fix_count)
         self.header = ",".join(name for name, _, _ in self.columns) + "\n"
         self.row_format = ",".join(fmt for _, _, fmt in self.columns) + "\n"
         # attrgetter reads many fields in one C call: the main loop packs a row every sample
         self._error_fields = attrgetter("error", "failure_indicator", "mean_jump", "variance_state", "variance",
                                         "fluctuation", "failure_scheduled", "variance_scheduled")
         self._truth_after = attrgetter(*_TRUTH_AFTER_ERROR)
+        # Where each receiver's columns start in an unpacked row, for split()
+        base = len(COLUMNS) + 9 * len(self.extra_channels) + (len(RECEIVER_COLUMNS) if receiver_nominal is not None else 0)
+        self._second_at = base if second is not None else None
+        self._fixes_at = len(self.columns)
 
     def pack(self, truth, errors, measured_mps: float, fix=None, errors2=None, fix2=None) -> bytes:
         """One packed row: ``truth`` a TruthSample, ``errors`` channel -> ErrorSample, ``fix`` the
@@ -124,6 +142,10 @@ class Layout:
             speed = errors2["ground_speed"]
             extra += (truth.ground_speed_mps + speed.error, *self._error_fields(speed),  # W_m(k) = W(k) + eps(k) (5)
                       *self._receiver_part(truth, errors2, fix2, channels, measures, nominal))
+        if self.fix_count:
+            extra += _fix_fields(fix)
+            if self.fix_count == 2:
+                extra += _fix_fields(fix2)
         return self.row.pack(truth.time_s, truth.ground_speed_mps, measured_mps, *self._error_fields(errors["ground_speed"]),
                              *self._truth_after(truth), *extra)
 
@@ -141,18 +163,51 @@ class Layout:
 
     def split(self, row: tuple) -> tuple[tuple, dict[str, tuple]]:
         """The inverse of :meth:`pack` for an unpacked row: (TruthSample fields, {channel: ErrorSample fields})."""
-        t, w, _measured, eps, lam, m, state, theta, xi, f_sched, v_sched = row[:11]
-        truth = (t, w, *row[11:19])
-        errors = {"ground_speed": (lam, m, state, theta, xi, eps, f_sched, v_sched)}
-        for i, name in enumerate(self.extra_channels):
-            c_eps, c_lam, c_m, c_state, c_theta, c_xi, c_f, c_v = row[20 + 9 * i: 28 + 9 * i]
-            errors[name] = (c_lam, c_m, c_state, c_theta, c_xi, c_eps, c_f, c_v)
-        return truth, errors
+        truth = (row[0], row[1], *row[11:19])
+        return truth, _split_errors(row, 3, 19, self.extra_channels)
+
+    def split_receivers(self, row: tuple) -> tuple[dict[str, tuple] | None, tuple | None, tuple | None]:
+        """The rest of the inverse of :meth:`pack`: (the second receiver's {channel: ErrorSample
+        fields} or None, the first receiver's Fix fields, the second's), the fixes None in a row
+        without them. A fix's quality is None (nominal) or the ReceiverQuality fields."""
+        errors2 = None
+        if self._second_at is not None:
+            errors2 = _split_errors(row, self._second_at + 1, self._second_at + 9, self._second[0])
+        fixes = [None, None]
+        at = self._fixes_at
+        for i in range(self.fix_count):
+            f = row[at: at + _FIX_SIZE]
+            fixes[i] = (*f[:12], f[13:19] if f[12] else None, f[19])
+            at += _FIX_SIZE
+        return errors2, fixes[0], fixes[1]
 
     def format_rows(self, packed: bytes) -> str:
-        """CSV lines for a whole number of packed rows."""
+        """CSV lines for a whole number of packed rows (without the fixes some rows end with)."""
         fmt = self.row_format
+        if self.fix_count:
+            n = len(self.columns)
+            return "".join([fmt % row[:n] for row in self.row.iter_unpack(packed)])
         return "".join([fmt % row for row in self.row.iter_unpack(packed)])
+
+
+_FIX_SIZE = len(FIX_FIELDS)
+
+
+def _fix_fields(fix) -> tuple:
+    """A Fix as :data:`FIX_FIELDS` packs it."""
+    q = fix.quality
+    return (*fix[:12], False, *_NO_QUALITY, fix.state) if q is None else (*fix[:12], True, *q, fix.state)
+
+
+def _split_errors(row: tuple, ground_speed_at: int, channels_at: int, channels: tuple[str, ...]) -> dict[str, tuple]:
+    """{channel: ErrorSample fields} of one receiver: its ground speed's 8 fields at ``ground_speed_at``
+    (error first, as packed), then 9 columns per extra channel (measured value first) from ``channels_at``."""
+    eps, lam, m, state, theta, xi, f_sched, v_sched = row[ground_speed_at: ground_speed_at + 8]
+    errors = {"ground_speed": (lam, m, state, theta, xi, eps, f_sched, v_sched)}
+    for i, name in enumerate(channels):
+        c_eps, c_lam, c_m, c_state, c_theta, c_xi, c_f, c_v = row[channels_at + 1 + 9 * i: channels_at + 9 + 9 * i]
+        errors[name] = (c_lam, c_m, c_state, c_theta, c_xi, c_eps, c_f, c_v)
+    return errors
 
 
 ROWS_PER_READ = 512
@@ -160,30 +215,46 @@ ROWS_PER_READ = 512
 
 class _TelemetryLog:
     """The run's telemetry log when nothing streams live: the helper encodes every row's messages
-    exactly as a streaming run would send them (jsbnav.mavlink.stream, loaded only for this)."""
+    exactly as a streaming run would send them (jsbnav.mavlink.stream, loaded only for this): from
+    the fixes the rows end with (``layout.fixes``), else from fixes made again from the row."""
 
     def __init__(self, layout: Layout, tlog_path: str, config_path: str, summary_path: str):
         import json
 
         from ..mavlink.stream import MavlinkConfig, Streamer
-        from ..samples import ErrorSample, TruthSample
-        from ..sns.receiver import ReceiverConfig
+        from ..samples import ErrorSample, Fix, ReceiverQuality, TruthSample
+        from ..sns.receiver import receiver_config_from_dict
 
         with open(config_path, encoding="utf-8") as fh:
             c = json.load(fh)
         m = c["mavlink"]
         mavlink = MavlinkConfig(**{**m, "outputs": tuple(m["outputs"]), "rates_hz": tuple(tuple(r) for r in m["rates_hz"])})
-        self._streamer = Streamer(mavlink, ReceiverConfig(**c["receiver"]), c["nominal_speed_std_mps"],
-                                  c["receiver_rate_hz"], Path(tlog_path), report=lambda line: None)
-        self._truth, self._error = TruthSample, ErrorSample
+        second = c.get("second_receiver")
+        self._streamer = Streamer(mavlink, receiver_config_from_dict(c["receiver"]), c["nominal_speed_std_mps"],
+                                  c["receiver_rate_hz"], Path(tlog_path), report=lambda line: None,
+                                  second_receiver=None if second is None else receiver_config_from_dict(second))
+        self._truth, self._error, self._fix, self._quality = TruthSample, ErrorSample, Fix, ReceiverQuality
         self._layout = layout
         self._summary_path = summary_path
 
     def add(self, packed: bytes) -> None:
         truth_sample, error_sample, emit, split = self._truth, self._error, self._streamer.emit, self._layout.split
+        if not self._layout.fix_count:
+            for row in self._layout.row.iter_unpack(packed):
+                truth, errors = split(row)
+                emit(truth_sample(*truth), {name: error_sample(*e) for name, e in errors.items()})
+            return
+        split_receivers, make_fix = self._layout.split_receivers, self._make_fix
         for row in self._layout.row.iter_unpack(packed):
             truth, errors = split(row)
-            emit(truth_sample(*truth), {name: error_sample(*e) for name, e in errors.items()})
+            errors2, fix, fix2 = split_receivers(row)
+            emit(truth_sample(*truth), {name: error_sample(*e) for name, e in errors.items()}, make_fix(fix),
+                 None if errors2 is None else {name: error_sample(*e) for name, e in errors2.items()},
+                 None if fix2 is None else make_fix(fix2))
+
+    def _make_fix(self, fields: tuple):
+        *values, quality, state = fields
+        return self._fix(*values, None if quality is None else self._quality(*quality), state)
 
     def close(self) -> None:
         import json
@@ -205,13 +276,14 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--receiver", help="FIX_TYPE,SATELLITES of the nominal fix: the rows end with the receiver's columns")
     ap.add_argument("--second", metavar="CH,...", help="a second receiver's extra channels ('' for none): its columns follow")
     ap.add_argument("--second-receiver", help="FIX_TYPE,SATELLITES of the second receiver's nominal fix, if it has events")
+    ap.add_argument("--fixes", action="store_true", help="the rows end with the receivers' fixes, for the telemetry log")
     a = ap.parse_args(argv)
     receiver = tuple(int(v) for v in a.receiver.split(",")) if a.receiver else None
     second = None
     if a.second is not None:
         second = (tuple(c for c in a.second.split(",") if c),
                   tuple(int(v) for v in a.second_receiver.split(",")) if a.second_receiver else None)
-    layout = Layout(tuple(c for c in a.channels.split(",") if c), receiver, second)
+    layout = Layout(tuple(c for c in a.channels.split(",") if c), receiver, second, fixes=a.fixes)
     source = sys.stdin.buffer
     pending = b""
     telemetry = None

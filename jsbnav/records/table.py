@@ -6,7 +6,8 @@ shortest text that reads back to the same double, so a table is exact and the sa
 same bytes. Rows are handed to a formatting helper process as they come (see
 :mod:`jsbnav.records.rowformat` for why): an interrupted or failed run keeps every row it had.
 When nothing streams live, the same helper encodes the run's telemetry log from the rows
-(:class:`OfflineTelemetryLog`), on the other core.
+(:class:`OfflineTelemetryLog`), on the other core; where a fix cannot be made again from its row
+(a receiver with events or latency, a second receiver), the rows carry the fixes too.
 """
 
 from __future__ import annotations
@@ -51,9 +52,11 @@ class SamplesWriter:
 
     def __init__(self, path: Path, extra_channels: tuple[str, ...] = (), telemetry: tuple[Path, Path, Path] | None = None,
                  receiver_nominal: tuple[int, int] | None = None,
-                 second: tuple[tuple[str, ...], tuple[int, int] | None] | None = None):
+                 second: tuple[tuple[str, ...], tuple[int, int] | None] | None = None, fixes: bool = False):
         """``extra_channels``: channels beyond ground speed whose columns follow;
         ``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too;
+        ``fixes``: with ``telemetry``, every row carries the receivers' fixes for the log (a receiver
+        whose fix the row's columns cannot give back: events, latency, or a second receiver);
         ``receiver_nominal``: (fix type, satellites) of a receiver with events, whose columns follow;
         ``second``: (extra channels, receiver_nominal) of a second receiver, whose columns follow."""
         self.path = path
@@ -62,8 +65,9 @@ class SamplesWriter:
             path.open("w").close()  # fail here, clearly, rather than in the helper
         except OSError as exc:
             raise JsbnavError(f"{path}: cannot write the samples table: {exc.strerror}") from None
-        self._pack = Layout(extra_channels, receiver_nominal, second).pack
-        self._with_fix = receiver_nominal is not None or second is not None
+        fixes = fixes and telemetry is not None
+        self._pack = Layout(extra_channels, receiver_nominal, second, fixes=fixes).pack
+        self._with_fix = receiver_nominal is not None or second is not None or fixes
         self._pending: list[bytes] = []
         options = ["--channels", ",".join(extra_channels)] if extra_channels else []
         if receiver_nominal is not None:
@@ -74,6 +78,8 @@ class SamplesWriter:
                 options += ["--second-receiver", "%d,%d" % second[1]]
         if telemetry:
             options += ["--tlog", *(str(Path(p).resolve()) for p in telemetry)]
+            if fixes:
+                options += ["--fixes"]
         try:
             self._helper: subprocess.Popen | None = subprocess.Popen(
                 [sys.executable, "-m", "jsbnav.records.rowformat", str(path.resolve()), *options],
@@ -155,12 +161,13 @@ class OfflineTelemetryLog:
     consume = None  # nothing per sample in this process: the rows reach the helper through the table
 
     def __init__(self, tlog_path: Path, scratch_dir: Path, mavlink: "MavlinkConfig", receiver: "ReceiverConfig",
-                 nominal_speed_std_mps: float, receiver_rate_hz: float):
+                 nominal_speed_std_mps: float, receiver_rate_hz: float, second_receiver: "ReceiverConfig | None" = None):
         self.helper_files = (tlog_path, scratch_dir / ".telemetry-config.json", scratch_dir / ".telemetry-summary.json")
         scratch_dir.mkdir(exist_ok=True)
         write_json(self.helper_files[1], {
             "mavlink": dataclasses.asdict(mavlink),
             "receiver": dataclasses.asdict(receiver),
+            "second_receiver": None if second_receiver is None else dataclasses.asdict(second_receiver),
             "nominal_speed_std_mps": nominal_speed_std_mps,
             "receiver_rate_hz": receiver_rate_hz,
         })
