@@ -19,6 +19,7 @@ speed in m/s, so that a monitor can take it without reading the ground truth.
 from __future__ import annotations
 
 import math
+import struct
 from collections import Counter
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
@@ -47,6 +48,7 @@ __all__ = [
     "HIL_SENSOR_ALL_FIELDS",
     "Encoder",
     "pack_message",
+    "pack_named_value_float",
 ]
 
 TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER1  # 25: jsbnav's ground-truth component
@@ -61,6 +63,10 @@ TRUTH_FIELDS = {
 }
 TRUTH_NAMES = {f"{GROUND_SPEED.truth_prefix}_{k}": v for k, v in TRUTH_FIELDS.items()}  # ground speed: gt_lambda ...
 RECEIVER_TRUTH_NAME = "rx_state"  # NAMED_VALUE_FLOAT: the receiver's state (events), with the channels' truth
+_RECEIVER_TRUTH_NAME_BYTES = RECEIVER_TRUTH_NAME.encode("ascii")
+# Per channel, (NAMED_VALUE_FLOAT name, the field as Encoder.clamped counts it) of each of TRUTH_FIELDS, in order
+_TRUTH_NAMES_BYTES = {c.name: tuple((f"{c.truth_prefix}_{k}".encode("ascii"), f"NAMED_VALUE_FLOAT.{c.truth_prefix}_{k}")
+                                    for k in TRUTH_FIELDS) for c in CHANNELS.values()}
 GPS_EPOCH_UNIX_S = 315964800  # 1980-01-06T00:00:00Z
 GPS_LEAP_SECONDS = 18  # GPS - UTC since 2017-01-01
 SECONDS_PER_WEEK = 604800
@@ -83,6 +89,28 @@ def pack_message(message, mav: mavlink2.MAVLink) -> bytes:
     packet = message.pack(mav)
     mav.seq = (mav.seq + 1) % 256
     return packet
+
+
+_V2_HEADER = struct.Struct("<BBBBBBBHB")  # STX, payload length, incompat and compat flags, seq, system, component, msgid (24 bit)
+_NAMED_VALUE_FLOAT = mavlink2.MAVLink_named_value_float_message
+_NAMED_VALUE_FLOAT_ID = _NAMED_VALUE_FLOAT.id
+_NAMED_VALUE_FLOAT_CRC_EXTRA = bytes([_NAMED_VALUE_FLOAT.crc_extra])
+
+
+def pack_named_value_float(mav: mavlink2.MAVLink, time_boot_ms: int, name: bytes, value: float) -> bytes:
+    """NAMED_VALUE_FLOAT packed as :func:`pack_message` packs it, byte for byte, without making a
+    message object: the ground truth is most of what a run sends (four a channel a sample), and
+    pymavlink's general path costs several times more. Unsigned MAVLink 2, as jsbnav sends."""
+    if mav.signing.sign_outgoing:  # not jsbnav's: pymavlink signs
+        return pack_message(_NAMED_VALUE_FLOAT(time_boot_ms, name, value), mav)
+    payload = _NAMED_VALUE_FLOAT.unpacker.pack(time_boot_ms, value, name)
+    payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 drops the payload's trailing zeros, keeping one byte
+    msgid = _NAMED_VALUE_FLOAT_ID
+    packet = _V2_HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16) + payload
+    crc = mavlink2.x25crc(packet[1:])  # over everything but the STX, then the message's CRC_EXTRA
+    crc.accumulate(_NAMED_VALUE_FLOAT_CRC_EXTRA)
+    mav.seq = (mav.seq + 1) % 256
+    return packet + struct.pack("<H", crc.crc)
 
 
 HIL_SENSOR_ALL_FIELDS = 0x1FFF  # fields_updated: accel, gyro, mag (3 bits each), 2 pressures, altitude, temperature
@@ -300,20 +328,17 @@ class Encoder:
         source = self._truth2 if second else self._truth
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         packets = []
+        f32 = self._f32
         for channel, error in errors.items():
-            prefix = CHANNELS[channel].truth_prefix
             values = (float(error.failure_indicator), error.mean_jump, float(error.variance_state), error.error)
-            for field, value in zip(TRUTH_FIELDS, values):
-                name = f"{prefix}_{field}"
-                message = mavlink2.MAVLink_named_value_float_message(boot_ms, name.encode("ascii"), self._f32(value, f"NAMED_VALUE_FLOAT.{name}"))
-                packets.append(pack_message(message, source))
+            for (name, field), value in zip(_TRUTH_NAMES_BYTES[channel], values):
+                packets.append(pack_named_value_float(source, boot_ms, name, f32(value, field)))
         return packets
 
     def receiver_truth(self, t_s: float, state: int, second: bool = False) -> bytes:
         """NAMED_VALUE_FLOAT rx_state: the receiver's state (0 nominal, 1 degraded, 2 no fix)."""
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
-        return pack_message(mavlink2.MAVLink_named_value_float_message(boot_ms, RECEIVER_TRUTH_NAME.encode("ascii"), float(state)),
-                            self._truth2 if second else self._truth)
+        return pack_named_value_float(self._truth2 if second else self._truth, boot_ms, _RECEIVER_TRUTH_NAME_BYTES, float(state))
 
     # -- the simulator side of PX4's HIL (jsbnav.autopilots.px4_hil) ------------------------------------------------
     def hil_sensor(self, time_usec: int, r: "SensorReading", sensor_id: int = 0) -> bytes:

@@ -111,6 +111,8 @@ def receiver_config_from_dict(d: Mapping) -> ReceiverConfig:
     return ReceiverConfig(**{**d, "events": events, "outages": outages})
 
 
+_DRAWS = 1024  # uniforms fetched at a time for the outage chain; any size gives the same numbers
+
 NO_FIX_QUALITY = ReceiverQuality(GPS_FIX_TYPE_NO_FIX, 0, math.inf, math.inf, math.inf, math.inf)
 """What a receiver without a fix reports: no fix, no satellites used, unknown DOPs and accuracies."""
 
@@ -138,9 +140,11 @@ class Receiver:
             o = config.outages
             matrix = markov.transition_matrix_from_dwell_times(
                 (o.mean_time_between_s, o.mean_duration_s), self.sample_period_s, "receiver.outages")
-            self._chain = markov.thresholds(matrix)
+            self._chain = markov.thresholds(matrix).tolist()  # plain floats: the per-sample path runs in the loop
             # A stream of its own: the model's streams are keyed by channel, this one by name.
             self._rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(zlib.crc32(name.encode("utf-8")), 0))))
+            self._draws: list[float] = []  # fetched _DRAWS at a time: the same numbers as one a sample
+            self._draw = _DRAWS
             self._chain_state = 0
             self._chain_lost_until_s = -math.inf
         self.latency_s = config.latency_s
@@ -154,9 +158,13 @@ class Receiver:
         advances the outage chain by one sample."""
         lost = False
         if self._chain is not None:
-            u = self._rng.random()
-            previous = self._chain_state
-            self._chain_state = int(np.sum(u >= self._chain[previous]))
+            if self._draw == _DRAWS:
+                self._draws = self._rng.random(_DRAWS).tolist()
+                self._draw = 0
+            u = self._draws[self._draw]
+            self._draw += 1
+            # the next state: the number of thresholds u reaches (jsbnav.sns.markov.thresholds)
+            self._chain_state = sum(1 for thr in self._chain[self._chain_state] if u >= thr)
             if self._chain_state:
                 self._chain_lost_until_s = t_s + self.config.outages.time_to_fix_s
             lost = self._chain_state == 1 or t_s < self._chain_lost_until_s - 1e-9
@@ -194,10 +202,12 @@ class Receiver:
             return make_fix(truth, errors, self.config, self.nominal_speed_std_mps)
         state, quality = self.state_at(truth.time_s)
         seen = self._delayed(truth) if self.latency_s > 0 else truth
-        fix = make_fix(seen, errors, self.config, self.nominal_speed_std_mps)
-        if state != RECEIVER_NOMINAL:
-            return fix._replace(quality=quality, state=state)
-        return fix._replace(quality=self._nominal) if self._explicit else fix
+        if state == RECEIVER_NOMINAL and self._explicit:
+            quality = self._nominal
+        return make_fix(seen, errors, self.config, self.nominal_speed_std_mps, quality, state)
+
+
+_COURSE = TruthSample._fields.index("course_deg")
 
 
 def _interpolate(a: TruthSample, b: TruthSample, t_s: float) -> TruthSample:
@@ -205,13 +215,15 @@ def _interpolate(a: TruthSample, b: TruthSample, t_s: float) -> TruthSample:
     w = (t_s - a.time_s) / (b.time_s - a.time_s)
     fields = [x + w * (y - x) for x, y in zip(a, b)]
     turn = (b.course_deg - a.course_deg + 180.0) % 360.0 - 180.0
-    fields[TruthSample._fields.index("course_deg")] = (a.course_deg + w * turn) % 360.0
+    fields[_COURSE] = (a.course_deg + w * turn) % 360.0
     fields[0] = t_s
-    return TruthSample(*fields)
+    return TruthSample._make(fields)
 
 
-def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: ReceiverConfig, nominal_speed_std_mps: float) -> Fix:
-    """The fix for one sample; ``errors`` maps channel names to their error samples."""
+def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: ReceiverConfig, nominal_speed_std_mps: float,
+             quality: ReceiverQuality | None = None, state: int = RECEIVER_NOMINAL) -> Fix:
+    """The fix for one sample; ``errors`` maps channel names to their error samples; ``quality``
+    and ``state`` what the receiver says of it (None: its nominal quality)."""
     speed_error = errors["ground_speed"]
     measured = truth.ground_speed_mps + speed_error.error  # W_m(k) = W(k) + eps(k) (5)
     clamped = measured < 0.0
@@ -241,4 +253,6 @@ def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: Rece
         truth.v_down_mps + vertical.error if vertical is not None else truth.v_down_mps,
         accuracy,
         clamped,
+        quality,
+        state,
     )
