@@ -119,6 +119,10 @@ class Fix(NamedTuple):
     speed_clamped: bool
     quality: ReceiverQuality | None = None
     state: int = RECEIVER_NOMINAL
+    # With position_follows_velocity: the position error integrated from the velocity error so far,
+    # already in latitude and longitude (ground truth for the table; not sent)
+    north_drift_m: float = 0.0
+    east_drift_m: float = 0.0
 
 
 class Sample(NamedTuple):

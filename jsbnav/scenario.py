@@ -415,6 +415,7 @@ def _receiver(t: Table) -> ReceiverConfig:
         *_quality(t, d.nominal_quality, min_fix_type=0),
         speed_accuracy_mps=t.number("speed_accuracy_mps", None, minimum=0.0),
         accuracy_follows_variance=t.boolean("accuracy_follows_variance", d.accuracy_follows_variance),
+        position_follows_velocity=t.boolean("position_follows_velocity", d.position_follows_velocity),
         events=tuple(_receiver_event(e) for e in t.tables("event")),
         outages=_outage_chain(t.table("outages")),
         latency_s=t.number("latency_ms", 0.0, minimum=0.0, maximum=10_000.0) / 1000.0,

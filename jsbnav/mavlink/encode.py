@@ -107,10 +107,17 @@ def pack_named_value_float(mav: mavlink2.MAVLink, time_boot_ms: int, name: bytes
     payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 drops the payload's trailing zeros, keeping one byte
     msgid = _NAMED_VALUE_FLOAT_ID
     packet = _V2_HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16) + payload
-    crc = mavlink2.x25crc(packet[1:])  # over everything but the STX, then the message's CRC_EXTRA
-    crc.accumulate(_NAMED_VALUE_FLOAT_CRC_EXTRA)
     mav.seq = (mav.seq + 1) % 256
-    return packet + struct.pack("<H", crc.crc)
+    return packet + _CRC.pack(_x25(packet[1:] + _NAMED_VALUE_FLOAT_CRC_EXTRA))  # over all but the STX, then CRC_EXTRA
+
+
+def _x25_slow(data: bytes) -> int:
+    return mavlink2.x25crc(data).crc
+
+
+_CRC = struct.Struct("<H")
+# MAVLink's CRC-16/MCRF4XX from 0xFFFF: fastcrc's, as pymavlink uses when it is installed (it is a dependency)
+_x25 = (lambda data: mavlink2.mcrf4xx(data, 0xFFFF)) if mavlink2.mcrf4xx is not None else _x25_slow
 
 
 HIL_SENSOR_ALL_FIELDS = 0x1FFF  # fields_updated: accel, gyro, mag (3 bits each), 2 pressures, altitude, temperature

@@ -216,6 +216,16 @@ class Streamer:
             self.tlog.write(stamp, packet)
         self.stats.sent[name] += 1
 
+    def _send_many(self, name: str, packets: list[bytes], stamp: int, on_links: bool = True) -> None:
+        """As many :meth:`_send` calls, in order (the ground truth: four messages a channel a sample)."""
+        if on_links:
+            for link in self.links:
+                for packet in packets:
+                    link.send(packet)
+        if self.tlog is not None:
+            self.tlog.write_many(stamp, packets)
+        self.stats.sent[name] += len(packets)
+
     def _due(self, name: str, t_s: float) -> bool:
         """True on the first sample at or after the start of each of the message's periods."""
         n = self._sent_periods[name]
@@ -282,13 +292,11 @@ class Streamer:
             self._send("NAMED_VALUE_FLOAT", enc.reference_speed(t, getattr(truth, REFERENCE_SPEED.corrupts) + reference.error), stamp,
                        truth_on_links)
         if self.config.ground_truth:
-            for packet in enc.ground_truth(t, errors):
-                self._send("NAMED_VALUE_FLOAT", packet, stamp, truth_on_links)
+            self._send_many("NAMED_VALUE_FLOAT", enc.ground_truth(t, errors), stamp, truth_on_links)
             if self._receiver_truth:
                 self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix.state), stamp, truth_on_links)
             if errors2 is not None:
-                for packet in enc.ground_truth(t, errors2, second=True):
-                    self._send("NAMED_VALUE_FLOAT", packet, stamp, truth_on_links)
+                self._send_many("NAMED_VALUE_FLOAT", enc.ground_truth(t, errors2, second=True), stamp, truth_on_links)
                 if self._second_truth:
                     self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix2.state, second=True), stamp, truth_on_links)
 

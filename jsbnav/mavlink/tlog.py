@@ -34,6 +34,15 @@ class TlogWriter:
             raise JsbnavError(f"{self.path}: cannot write the telemetry log: {exc.strerror}") from None
         self.records += 1
 
+    def write_many(self, unix_us: int, packets: list[bytes]) -> None:
+        """Several packets of one time, in order: what as many :meth:`write` calls would write."""
+        stamp = _STAMP.pack(unix_us)
+        try:
+            self._fh.write(b"".join([stamp + packet for packet in packets]))
+        except OSError as exc:
+            raise JsbnavError(f"{self.path}: cannot write the telemetry log: {exc.strerror}") from None
+        self.records += len(packets)
+
     def close(self) -> None:
         if not self._fh.closed:
             try:

@@ -5,7 +5,8 @@ everything else the simulation loop does per sample together, and JSBSim holds t
 while it runs. So the loop only packs each row into 8-byte binary fields (a fraction of a
 microsecond) and a helper process, on the other core, formats and writes them:
 
-    python -m jsbnav.records.rowformat PATH [--channels CH,...] [--receiver FIX,SATS] [--second CH,... [--second-receiver FIX,SATS]]
+    python -m jsbnav.records.rowformat PATH [--channels CH,...] [--receiver FIX,SATS] [--drift]
+                                             [--second CH,... [--second-receiver FIX,SATS] [--second-drift]]
                                              [--tlog TLOG CONFIG.json SUMMARY.json [--fixes]]   < rows
 
 ``--channels`` names the extra channels whose columns follow the ground-speed ones. With
@@ -61,6 +62,8 @@ INTEGER_SUFFIXES = ("failure_indicator", "variance_state", "failure_scheduled", 
                     "fix_type", "satellites")
 # A receiver with events adds its state and what it reported, after every channel's columns.
 RECEIVER_COLUMNS: tuple[tuple[str, str, str], ...] = (("receiver_state", "B", "%d"), ("fix_type", "B", "%d"), ("satellites", "B", "%d"))
+# A receiver whose position integrates its velocity (position_follows_velocity) adds the drift, after those.
+DRIFT_COLUMNS: tuple[tuple[str, str, str], ...] = (("north_drift_m", "d", "%r"), ("east_drift_m", "d", "%r"))
 
 
 # A Fix as the rows carry it for the telemetry log (--fixes), in the order of jsbnav.samples.Fix:
@@ -93,10 +96,10 @@ _TRUTH_AFTER_ERROR = ("v_north_mps", "v_east_mps", "v_down_mps", "course_deg", "
 SECOND_PREFIX = "gps2_"  # the second receiver's columns: its ground speed, its channels, its state
 
 
-def second_receiver_columns(extra_channels: tuple[str, ...], receiver_nominal: tuple[int, int] | None) -> tuple:
+def second_receiver_columns(extra_channels: tuple[str, ...], receiver_nominal: tuple[int, int] | None, drift: bool = False) -> tuple:
     """The columns a second receiver adds after the first's: those of the first but the truth, prefixed."""
     own = (COLUMNS[2:11] + tuple(col for name in extra_channels for col in channel_columns(CHANNELS[name]))
-           + (RECEIVER_COLUMNS if receiver_nominal is not None else ()))
+           + (RECEIVER_COLUMNS if receiver_nominal is not None else ()) + (DRIFT_COLUMNS if drift else ()))
     return tuple((SECOND_PREFIX + name, code, fmt) for name, code, fmt in own)
 
 
@@ -105,19 +108,24 @@ class Layout:
     place that maps a sample (TruthSample, {channel: ErrorSample}) to a row and back."""
 
     def __init__(self, extra_channels: tuple[str, ...] = (), receiver_nominal: tuple[int, int] | None = None,
-                 second: tuple[tuple[str, ...], tuple[int, int] | None] | None = None, fixes: bool = False):
+                 second: tuple[tuple[str, ...], tuple[int, int] | None] | tuple[tuple[str, ...], tuple[int, int] | None, bool] | None = None,
+                 fixes: bool = False, drift: bool = False):
         """``receiver_nominal``: (fix type, satellites) of the receiver's nominal fix, for a receiver
         with events, whose state and report then follow in every row; None for one without.
-        ``second``: (extra channels, receiver_nominal) of a second receiver, whose columns follow.
-        ``fixes``: every row ends with the receivers' fixes (:data:`FIX_FIELDS`), not in the table."""
+        ``second``: (extra channels, receiver_nominal[, drift]) of a second receiver, whose columns follow.
+        ``fixes``: every row ends with the receivers' fixes (:data:`FIX_FIELDS`), not in the table.
+        ``drift``: the receiver's position integrates its velocity: its drift's columns follow its own."""
         self.extra_channels = tuple(extra_channels)
         self.fixes = fixes
+        self._drift = drift
+        if second is not None and len(second) == 2:
+            second = (*second, False)
         self._measures = tuple(CHANNELS[name].measure for name in self.extra_channels)
         self._receiver_nominal = receiver_nominal
         self._second = None if second is None else (
-            tuple(second[0]), tuple(CHANNELS[name].measure for name in second[0]), second[1])
+            tuple(second[0]), tuple(CHANNELS[name].measure for name in second[0]), second[1], second[2])
         self.columns = (COLUMNS + tuple(col for name in self.extra_channels for col in channel_columns(CHANNELS[name]))
-                        + (RECEIVER_COLUMNS if receiver_nominal is not None else ())
+                        + (RECEIVER_COLUMNS if receiver_nominal is not None else ()) + (DRIFT_COLUMNS if drift else ())
                         + (second_receiver_columns(*second) if second is not None else ()))
         self.fix_count = (2 if second is not None else 1) if fixes else 0
         self.row = struct.Struct("<" + "".join(code for _, code, _ in self.columns) + FIX_FIELDS * self.fix_count)
@@ -128,7 +136,8 @@ class Layout:
                                         "fluctuation", "failure_scheduled", "variance_scheduled")
         self._truth_after = attrgetter(*_TRUTH_AFTER_ERROR)
         # Where each receiver's columns start in an unpacked row, for split()
-        base = len(COLUMNS) + 9 * len(self.extra_channels) + (len(RECEIVER_COLUMNS) if receiver_nominal is not None else 0)
+        base = (len(COLUMNS) + 9 * len(self.extra_channels) + (len(RECEIVER_COLUMNS) if receiver_nominal is not None else 0)
+                + (len(DRIFT_COLUMNS) if drift else 0))
         self._second_at = base if second is not None else None
         self._fixes_at = len(self.columns)
 
@@ -136,12 +145,12 @@ class Layout:
         """One packed row: ``truth`` a TruthSample, ``errors`` channel -> ErrorSample, ``fix`` the
         receiver's Fix where the row has the receiver's columns, ``errors2`` and ``fix2`` the second
         receiver's (duck-typed: this module stays free of jsbsim and numpy)."""
-        extra = self._receiver_part(truth, errors, fix, self.extra_channels, self._measures, self._receiver_nominal)
+        extra = self._receiver_part(truth, errors, fix, self.extra_channels, self._measures, self._receiver_nominal, self._drift)
         if self._second is not None:
-            channels, measures, nominal = self._second
+            channels, measures, nominal, drift = self._second
             speed = errors2["ground_speed"]
             extra += (truth.ground_speed_mps + speed.error, *self._error_fields(speed),  # W_m(k) = W(k) + eps(k) (5)
-                      *self._receiver_part(truth, errors2, fix2, channels, measures, nominal))
+                      *self._receiver_part(truth, errors2, fix2, channels, measures, nominal, drift))
         if self.fix_count:
             extra += _fix_fields(fix)
             if self.fix_count == 2:
@@ -149,8 +158,8 @@ class Layout:
         return self.row.pack(truth.time_s, truth.ground_speed_mps, measured_mps, *self._error_fields(errors["ground_speed"]),
                              *self._truth_after(truth), *extra)
 
-    def _receiver_part(self, truth, errors, fix, channels, measures, nominal) -> list:
-        """One receiver's extra channels, then its state and report if it has events."""
+    def _receiver_part(self, truth, errors, fix, channels, measures, nominal, drift) -> list:
+        """One receiver's extra channels, then its state and report if it has events, then its drift."""
         fields = self._error_fields
         extra = []
         for name, measure in zip(channels, measures):
@@ -159,6 +168,8 @@ class Layout:
         if nominal is not None:
             q = fix.quality
             extra += (fix.state, *(nominal if q is None else (q.fix_type, q.satellites)))
+        if drift:
+            extra += (fix.north_drift_m, fix.east_drift_m)
         return extra
 
     def split(self, row: tuple) -> tuple[tuple, dict[str, tuple]]:
@@ -277,13 +288,15 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--second", metavar="CH,...", help="a second receiver's extra channels ('' for none): its columns follow")
     ap.add_argument("--second-receiver", help="FIX_TYPE,SATELLITES of the second receiver's nominal fix, if it has events")
     ap.add_argument("--fixes", action="store_true", help="the rows end with the receivers' fixes, for the telemetry log")
+    ap.add_argument("--drift", action="store_true", help="the receiver's drift columns follow its own (position_follows_velocity)")
+    ap.add_argument("--second-drift", action="store_true", help="the same for the second receiver")
     a = ap.parse_args(argv)
     receiver = tuple(int(v) for v in a.receiver.split(",")) if a.receiver else None
     second = None
     if a.second is not None:
         second = (tuple(c for c in a.second.split(",") if c),
-                  tuple(int(v) for v in a.second_receiver.split(",")) if a.second_receiver else None)
-    layout = Layout(tuple(c for c in a.channels.split(",") if c), receiver, second, fixes=a.fixes)
+                  tuple(int(v) for v in a.second_receiver.split(",")) if a.second_receiver else None, a.second_drift)
+    layout = Layout(tuple(c for c in a.channels.split(",") if c), receiver, second, fixes=a.fixes, drift=a.drift)
     source = sys.stdin.buffer
     pending = b""
     telemetry = None

@@ -52,13 +52,15 @@ class SamplesWriter:
 
     def __init__(self, path: Path, extra_channels: tuple[str, ...] = (), telemetry: tuple[Path, Path, Path] | None = None,
                  receiver_nominal: tuple[int, int] | None = None,
-                 second: tuple[tuple[str, ...], tuple[int, int] | None] | None = None, fixes: bool = False):
+                 second: tuple[tuple[str, ...], tuple[int, int] | None] | tuple[tuple[str, ...], tuple[int, int] | None, bool] | None = None,
+                 fixes: bool = False, drift: bool = False):
         """``extra_channels``: channels beyond ground speed whose columns follow;
         ``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too;
         ``fixes``: with ``telemetry``, every row carries the receivers' fixes for the log (a receiver
         whose fix the row's columns cannot give back: events, latency, or a second receiver);
         ``receiver_nominal``: (fix type, satellites) of a receiver with events, whose columns follow;
-        ``second``: (extra channels, receiver_nominal) of a second receiver, whose columns follow."""
+        ``second``: (extra channels, receiver_nominal[, drift]) of a second receiver, whose columns follow;
+        ``drift``: the receiver's position integrates its velocity: its drift's columns follow."""
         self.path = path
         self.rows = 0
         try:
@@ -66,16 +68,20 @@ class SamplesWriter:
         except OSError as exc:
             raise JsbnavError(f"{path}: cannot write the samples table: {exc.strerror}") from None
         fixes = fixes and telemetry is not None
-        self._pack = Layout(extra_channels, receiver_nominal, second, fixes=fixes).pack
-        self._with_fix = receiver_nominal is not None or second is not None or fixes
+        self._pack = Layout(extra_channels, receiver_nominal, second, fixes=fixes, drift=drift).pack
+        self._with_fix = receiver_nominal is not None or second is not None or fixes or drift
         self._pending: list[bytes] = []
         options = ["--channels", ",".join(extra_channels)] if extra_channels else []
         if receiver_nominal is not None:
             options += ["--receiver", "%d,%d" % receiver_nominal]
+        if drift:
+            options += ["--drift"]
         if second is not None:
             options += [f"--second={','.join(second[0])}"]
             if second[1] is not None:
                 options += ["--second-receiver", "%d,%d" % second[1]]
+            if len(second) > 2 and second[2]:
+                options += ["--second-drift"]
         if telemetry:
             options += ["--tlog", *(str(Path(p).resolve()) for p in telemetry)]
             if fixes:

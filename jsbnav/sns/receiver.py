@@ -19,7 +19,14 @@ Beyond the paper, the failures a receiver *does* flag (:class:`Receiver`):
   chain of their own (mean time between them and mean duration), with its own random stream;
 - **latency**: the fix describes the state of ``latency_s`` before the sample (a real receiver
   delivers its solution 50-200 ms after the epoch it is for), interpolated between the flight's
-  samples; the table's truth stays at the sample's own time.
+  samples; the table's truth stays at the sample's own time;
+- **position_follows_velocity**: a receiver whose position integrates its velocity, so that a
+  velocity failure drifts the position too: the ground-speed error eps(k) of (7), along the true
+  course chi(k), moves the position by eps(k) dt each sample period dt (the rectangle rule, the
+  sample's own velocity over the period that ends at it): D_N(k) = D_N(k-1) + eps(k) cos(chi(k)) dt,
+  D_E(k) = D_E(k-1) + eps(k) sin(chi(k)) dt, D(0) = eps(0) (cos, sin)(chi(0)) dt. The drift adds to
+  the north and east position errors (whether or not those channels have models of their own) in
+  the fix, and is the table's ``north_drift_m``, ``east_drift_m``.
 """
 
 from __future__ import annotations
@@ -83,6 +90,7 @@ class ReceiverConfig:
     events: tuple[ReceiverEvent, ...] = ()
     outages: OutageChain | None = None
     latency_s: float = 0.0
+    position_follows_velocity: bool = False  # the position error integrates the velocity error (the module's docstring)
 
     @property
     def nominal_quality(self) -> ReceiverQuality:
@@ -97,9 +105,9 @@ class ReceiverConfig:
 
     @property
     def has_state(self) -> bool:
-        """True when a fix depends on more than its own sample (events, outages, latency): then the
-        fix cannot be rebuilt from the table's row, and the run encodes its telemetry log itself."""
-        return self.has_events or self.latency_s > 0.0
+        """True when a fix depends on more than its own sample (events, outages, latency, a position
+        that integrates the velocity): then the fix cannot be rebuilt from the table's row's columns."""
+        return self.has_events or self.latency_s > 0.0 or self.position_follows_velocity
 
 
 def receiver_config_from_dict(d: Mapping) -> ReceiverConfig:
@@ -152,6 +160,7 @@ class Receiver:
         self._history: deque[TruthSample] = deque(maxlen=keep)
         self._stateless = not config.has_state and not explicit_quality
         self._explicit = explicit_quality
+        self._drift_n_m = self._drift_e_m = 0.0  # position_follows_velocity: D_N(k), D_E(k)
 
     def state_at(self, t_s: float) -> tuple[int, ReceiverQuality | None]:
         """The receiver's state and reported quality at sample time ``t_s`` (None: nominal);
@@ -204,7 +213,14 @@ class Receiver:
         seen = self._delayed(truth) if self.latency_s > 0 else truth
         if state == RECEIVER_NOMINAL and self._explicit:
             quality = self._nominal
-        return make_fix(seen, errors, self.config, self.nominal_speed_std_mps, quality, state)
+        if not self.config.position_follows_velocity:
+            return make_fix(seen, errors, self.config, self.nominal_speed_std_mps, quality, state)
+        # D(k) = D(k-1) + eps(k) dt (cos chi(k), sin chi(k)): the speed error along the true track (7)
+        step_m = errors["ground_speed"].error * self.sample_period_s
+        course = truth.course_deg * DEG_TO_RAD
+        self._drift_n_m += step_m * math.cos(course)
+        self._drift_e_m += step_m * math.sin(course)
+        return make_fix(seen, errors, self.config, self.nominal_speed_std_mps, quality, state, self._drift_n_m, self._drift_e_m)
 
 
 _COURSE = TruthSample._fields.index("course_deg")
@@ -221,9 +237,11 @@ def _interpolate(a: TruthSample, b: TruthSample, t_s: float) -> TruthSample:
 
 
 def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: ReceiverConfig, nominal_speed_std_mps: float,
-             quality: ReceiverQuality | None = None, state: int = RECEIVER_NOMINAL) -> Fix:
+             quality: ReceiverQuality | None = None, state: int = RECEIVER_NOMINAL,
+             north_drift_m: float = 0.0, east_drift_m: float = 0.0) -> Fix:
     """The fix for one sample; ``errors`` maps channel names to their error samples; ``quality``
-    and ``state`` what the receiver says of it (None: its nominal quality)."""
+    and ``state`` what the receiver says of it (None: its nominal quality); ``north_drift_m`` and
+    ``east_drift_m`` a position error beyond the position channels' (position_follows_velocity)."""
     speed_error = errors["ground_speed"]
     measured = truth.ground_speed_mps + speed_error.error  # W_m(k) = W(k) + eps(k) (5)
     clamped = measured < 0.0
@@ -240,10 +258,16 @@ def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: Rece
     altitude_error = altitude.error if altitude is not None else 0.0
     north = errors.get("north_position")
     east = errors.get("east_position")
+    if north_drift_m or east_drift_m:
+        latitude = NORTH_POSITION.measure(truth, (north.error if north is not None else 0.0) + north_drift_m)
+        longitude = EAST_POSITION.measure(truth, (east.error if east is not None else 0.0) + east_drift_m)
+    else:
+        latitude = NORTH_POSITION.measure(truth, north.error) if north is not None else truth.latitude_deg
+        longitude = EAST_POSITION.measure(truth, east.error) if east is not None else truth.longitude_deg
     return Fix(
         truth.time_s,
-        NORTH_POSITION.measure(truth, north.error) if north is not None else truth.latitude_deg,
-        EAST_POSITION.measure(truth, east.error) if east is not None else truth.longitude_deg,
+        latitude,
+        longitude,
         truth.altitude_msl_m + altitude_error,
         truth.altitude_m + altitude_error,
         speed,
@@ -255,4 +279,6 @@ def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: Rece
         clamped,
         quality,
         state,
+        north_drift_m,
+        east_drift_m,
     )
