@@ -608,11 +608,27 @@ def statistic_alarms(spec: MonitorSpec, residual_mps: np.ndarray, model: Residua
 
 
 def run_monitor(spec: MonitorSpec, model: ResidualModel, time_s: Sequence[float], w_sns_mps: Sequence[float],
-                w_ref_mps: Sequence[float]) -> tuple[list[float], np.ndarray]:
-    """Offline: the alarm times and the statistic of one run's two speed columns."""
+                w_ref_mps: Sequence[float], measured: Sequence[bool] | None = None) -> tuple[list[float], np.ndarray]:
+    """Offline: the alarm times and the statistic of one run's two speed columns.
+
+    ``measured`` False marks a sample with no measurement (the receiver had no fix, or a value is
+    missing): the monitor steps through it as through a sample lost on a link (:meth:`_Online.skip`),
+    its statistic there is NaN and no alarm can fall on it. Without such samples the batch form runs.
+    """
     r = np.asarray(w_sns_mps, dtype=float) - np.asarray(w_ref_mps, dtype=float)
-    stat, alarms = statistic_alarms(spec, r, model, spec.statistic_threshold(model.sample_period_s))
-    return np.asarray(time_s, dtype=float)[alarms].tolist(), stat
+    t = np.asarray(time_s, dtype=float)
+    if measured is None or np.all(measured):
+        stat, alarms = statistic_alarms(spec, r, model, spec.statistic_threshold(model.sample_period_s))
+        return t[alarms].tolist(), stat
+    online = make_monitor(spec, model)
+    stat = np.full(r.shape, math.nan)
+    for k, ok in enumerate(np.asarray(measured, dtype=bool)):
+        if ok:
+            online.update(float(t[k]), float(r[k]), 0.0)
+            stat[k] = online.statistic
+        else:
+            online.skip()
+    return online.alarms, stat
 
 
 class _Online:

@@ -39,12 +39,13 @@ from ..errors import ConfigError, JsbnavError
 from ..mavlink.encode import REFERENCE_COMPONENT_ID, REFERENCE_NAME, TRUTH_COMPONENT_ID, pack_message
 from ..mavlink.link import open_link
 from ..mavlink.stream import MessageReader
+from ..samples import RECEIVER_NO_FIX
 from ..sns.channels import GROUND_SPEED, REFERENCE_SPEED
 from .detectors import LINK_QUANTUM_MPS, MonitorSpec, ResidualModel, make_monitor, params_from_resolved, run_monitor
 from .score import ALARM_NAME, ALARM_TEXT
 
-__all__ = ["RunFolder", "load_run", "model_for", "monitor_run", "online_model", "write_alarms", "LinkMonitor", "serve",
-           "MONITOR_COMPONENT_ID"]
+__all__ = ["RunFolder", "load_run", "model_for", "monitor_run", "measured_samples", "online_model", "write_alarms", "LinkMonitor",
+           "serve", "MONITOR_COMPONENT_ID"]
 
 MONITOR_COMPONENT_ID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 
@@ -91,9 +92,11 @@ def _check_columns(path: Path, columns: dict[str, list[float]]) -> None:
     a monitor silently blind)."""
     for name, values in columns.items():
         a = np.asarray(values, dtype=float)
-        bad = np.flatnonzero(~np.isfinite(a))
+        # a measured value may be missing (empty or NaN: no measurement, which the monitors step through)
+        bad = np.flatnonzero(np.isinf(a) if _MAY_BE_MISSING(name) else ~np.isfinite(a))
         if bad.size:
-            raise JsbnavError(f"{path}: {name} must be finite, got {values[bad[0]]!r} on data row {bad[0] + 1}")
+            raise JsbnavError(f"{path}: {name} must be finite{' or empty' if _MAY_BE_MISSING(name) else ''}, "
+                              f"got {values[bad[0]]!r} on data row {bad[0] + 1}")
         if name.endswith("failure_indicator") or name.endswith("_scheduled"):
             bad = np.flatnonzero((a != 0) & (a != 1))
             if bad.size:
@@ -106,6 +109,10 @@ def _check_columns(path: Path, columns: dict[str, list[float]]) -> None:
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         raise JsbnavError(f"{path}: time_s must increase, got {t[bad[0] + 1]!r} after {t[bad[0]]!r} on data row {bad[0] + 2}")
+
+
+def _MAY_BE_MISSING(name: str) -> bool:
+    return name.startswith(("measured_", "gps2_measured_"))
 
 
 FAILURE_MODEL_HINT = "give the detector one (--mtbf, --mttr, --jump-std; in a suite mtbf_s, mttr_s, jump_std_mps)"
@@ -140,8 +147,21 @@ def monitor_run(run: RunFolder, spec: MonitorSpec, **design) -> tuple[list[float
         raise JsbnavError(f"{run.path / 'summary.json'}: {exc}") from None
     model = model_for(ground, reference, kinds=(spec.kind,), label=f"{run.path}: ", **design)
     c = run.columns
-    alarms, stat = run_monitor(spec, model, c["time_s"], c[GROUND_SPEED.measured_column], c[REFERENCE_SPEED.measured_column])
+    alarms, stat = run_monitor(spec, model, c["time_s"], c[GROUND_SPEED.measured_column], c[REFERENCE_SPEED.measured_column],
+                               measured_samples(c))
     return alarms, stat, model
+
+
+def measured_samples(columns: dict[str, list[float]]) -> np.ndarray | None:
+    """Which rows are measurements a monitor may use (None: all of them). A row is not one when the
+    receiver had no fix (``receiver_state`` 2: it reported no speed, whatever the table's model
+    column says the speed error was) or when either speed is missing (an empty field or NaN)."""
+    gnss = np.asarray(columns[GROUND_SPEED.measured_column], dtype=float)
+    reference = np.asarray(columns[REFERENCE_SPEED.measured_column], dtype=float)
+    ok = ~np.isnan(gnss) & ~np.isnan(reference)
+    if "receiver_state" in columns:
+        ok &= np.asarray(columns["receiver_state"]) != RECEIVER_NO_FIX
+    return None if ok.all() else ok
 
 
 def online_model(scenario, spec: MonitorSpec, label: str, **design) -> ResidualModel:

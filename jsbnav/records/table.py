@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import fcntl
+import math
 import json
 import signal
 import subprocess
@@ -193,12 +194,14 @@ class OfflineTelemetryLog:
 
 
 def read_samples(path: Path) -> dict[str, list[float]]:
-    """Read a samples table back into columns (for tests, plots and scoring)."""
+    """Read a samples table back into columns (for tests, plots and scoring). An empty float field
+    (a value missing, as a table exported from elsewhere may have) reads as NaN; an empty integer
+    field is a ValueError."""
     with Path(path).open(encoding="ascii") as fh:
         header = fh.readline().rstrip("\n").split(",")
         columns: dict[str, list[float]] = {name: [] for name in header}
         integer = [name.endswith(INTEGER_SUFFIXES) for name in header]
         for line in fh:
             for name, is_int, text in zip(header, integer, line.rstrip("\n").split(",")):
-                columns[name].append(int(text) if is_int else float(text))
+                columns[name].append(int(text) if is_int else float(text) if text else math.nan)
     return columns
