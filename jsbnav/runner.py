@@ -258,8 +258,8 @@ def outputs(
                                    telemetry=offline_log.helper_files if offline_log is not None else None,
                                    receiver_nominal=_receiver_nominal(scenario.receiver),
                                    second=None if second is None else (
-                                       tuple(name for name in second.sns if name != "ground_speed"), _receiver_nominal(second.receiver),
-                                       second.receiver.position_follows_velocity),
+                                       tuple(name for name in second.sns if name != "ground_speed"),
+                                       _receiver_nominal(second.receiver), second.receiver.position_follows_velocity),
                                    fixes=ship_fixes, drift=scenario.receiver.position_follows_velocity))
         if offline_log is not None:
             pipeline.add(offline_log)  # after the table: the helper has finished the log when the table is closed

@@ -285,8 +285,9 @@ def test_monitor_and_score_refuse_a_samples_table_they_would_go_blind_on(tmp_pat
     original = table.read_text()
     rows = list(csvlib.reader(original.splitlines()))
     header = rows[0]
-    for column, value, fragment in (("measured_ground_speed_mps", "nan", "measured_ground_speed_mps must be finite, got nan on data row 5"),
-                                    ("measured_reference_speed_mps", "inf", "must be finite, got inf on data row 5"),
+    # (a measured speed may be missing, empty or NaN: no measurement, stepped through; test_monitor_outage.py)
+    for column, value, fragment in (("true_ground_speed_mps", "nan", "true_ground_speed_mps must be finite, got nan on data row 5"),
+                                    ("measured_reference_speed_mps", "inf", "must be finite or empty, got inf on data row 5"),
                                     ("failure_indicator", "7", "failure_indicator must be 0 or 1, got 7"),
                                     ("variance_state", "-1", "variance_state must be a state index >= 0")):
         edited = [list(r) for r in rows]

@@ -49,7 +49,8 @@ def test_no_alarm_without_a_fix_and_the_jump_is_caught_when_it_returns(run, kind
     folder = load_run(run.run_dir)
     c = folder.columns
     spec = MonitorSpec(kind, threshold={"chi2": None, "cusum": 6.0, "imm": 0.9}[kind])
-    design = {"mtbf_s": 600.0, "mttr_s": 30.0, "jump_std_mps": 2.0} if kind == "imm" else {}  # the scenario's failures are scheduled
+    # the scenario's failures are scheduled: the model-matched detector is given a failure model
+    design = {"mtbf_s": 600.0, "mttr_s": 30.0, "jump_std_mps": 2.0} if kind == "imm" else {}
     alarms, stat, model = monitor_run(folder, spec, **design)
     t, state = np.asarray(c["time_s"]), np.asarray(c["receiver_state"])
     lost = state == 2
@@ -90,6 +91,8 @@ def test_a_table_with_empty_measured_values_reads_and_monitors_the_same(run, tmp
     assert json.loads(capsys.readouterr().out) == from_copy
     assert (copy / "alarms-cusum.csv").read_text() == (run.run_dir / "alarms-cusum.csv").read_text()
     # a value that is there but not finite is still refused, in one line
-    (copy / "samples.csv").write_text("\n".join(edited[:1] + [edited[1].replace(edited[1].split(",")[gs], "inf", 1)] + edited[2:]) + "\n")
+    first = edited[1].split(",")
+    first[gs] = "inf"
+    (copy / "samples.csv").write_text("\n".join([edited[0], ",".join(first), *edited[2:]]) + "\n")
     assert main(["monitor", str(copy), "--monitor", "cusum"]) == 1
     assert "measured_ground_speed_mps must be finite or empty, got inf on data row 1" in capsys.readouterr().err

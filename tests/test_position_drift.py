@@ -53,8 +53,8 @@ def test_the_drift_integrates_the_speed_error_along_the_true_track(runs):
         assert e[k] - previous_e == pytest.approx(c["error_mps"][k] * dt * math.sin(course), rel=1e-9, abs=1e-12)
         previous_n, previous_e = n[k], e[k]
     # the +3 m/s jump over 7 s moves the position about 21 m along the track, and then it stays
-    end = c["time_s"].index(12.0)
-    assert math.hypot(n[end] - n[c["time_s"].index(5.0) - 1], e[end] - e[c["time_s"].index(5.0) - 1]) == pytest.approx(21.0, abs=1.0)
+    start, end = c["time_s"].index(5.0) - 1, c["time_s"].index(12.0)
+    assert math.hypot(n[end] - n[start], e[end] - e[start]) == pytest.approx(21.0, abs=1.0)
 
 
 def test_the_fix_carries_the_drift_beside_the_position_channels_error(runs):

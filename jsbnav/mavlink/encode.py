@@ -106,7 +106,8 @@ def pack_named_value_float(mav: mavlink2.MAVLink, time_boot_ms: int, name: bytes
     payload = _NAMED_VALUE_FLOAT.unpacker.pack(time_boot_ms, value, name)
     payload = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 drops the payload's trailing zeros, keeping one byte
     msgid = _NAMED_VALUE_FLOAT_ID
-    packet = _V2_HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16) + payload
+    header = _V2_HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
+    packet = header + payload
     mav.seq = (mav.seq + 1) % 256
     return packet + _CRC.pack(_x25(packet[1:] + _NAMED_VALUE_FLOAT_CRC_EXTRA))  # over all but the STX, then CRC_EXTRA
 

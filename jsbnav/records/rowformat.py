@@ -96,7 +96,8 @@ _TRUTH_AFTER_ERROR = ("v_north_mps", "v_east_mps", "v_down_mps", "course_deg", "
 SECOND_PREFIX = "gps2_"  # the second receiver's columns: its ground speed, its channels, its state
 
 
-def second_receiver_columns(extra_channels: tuple[str, ...], receiver_nominal: tuple[int, int] | None, drift: bool = False) -> tuple:
+def second_receiver_columns(extra_channels: tuple[str, ...], receiver_nominal: tuple[int, int] | None,
+                            drift: bool = False) -> tuple:
     """The columns a second receiver adds after the first's: those of the first but the truth, prefixed."""
     own = (COLUMNS[2:11] + tuple(col for name in extra_channels for col in channel_columns(CHANNELS[name]))
            + (RECEIVER_COLUMNS if receiver_nominal is not None else ()) + (DRIFT_COLUMNS if drift else ()))
@@ -108,7 +109,7 @@ class Layout:
     place that maps a sample (TruthSample, {channel: ErrorSample}) to a row and back."""
 
     def __init__(self, extra_channels: tuple[str, ...] = (), receiver_nominal: tuple[int, int] | None = None,
-                 second: tuple[tuple[str, ...], tuple[int, int] | None] | tuple[tuple[str, ...], tuple[int, int] | None, bool] | None = None,
+                 second: tuple | None = None,
                  fixes: bool = False, drift: bool = False):
         """``receiver_nominal``: (fix type, satellites) of the receiver's nominal fix, for a receiver
         with events, whose state and report then follow in every row; None for one without.
@@ -288,7 +289,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--second", metavar="CH,...", help="a second receiver's extra channels ('' for none): its columns follow")
     ap.add_argument("--second-receiver", help="FIX_TYPE,SATELLITES of the second receiver's nominal fix, if it has events")
     ap.add_argument("--fixes", action="store_true", help="the rows end with the receivers' fixes, for the telemetry log")
-    ap.add_argument("--drift", action="store_true", help="the receiver's drift columns follow its own (position_follows_velocity)")
+    ap.add_argument("--drift", action="store_true", help="the receiver's drift columns follow (position_follows_velocity)")
     ap.add_argument("--second-drift", action="store_true", help="the same for the second receiver")
     a = ap.parse_args(argv)
     receiver = tuple(int(v) for v in a.receiver.split(",")) if a.receiver else None

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import dataclasses
 import fcntl
-import math
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -53,7 +53,7 @@ class SamplesWriter:
 
     def __init__(self, path: Path, extra_channels: tuple[str, ...] = (), telemetry: tuple[Path, Path, Path] | None = None,
                  receiver_nominal: tuple[int, int] | None = None,
-                 second: tuple[tuple[str, ...], tuple[int, int] | None] | tuple[tuple[str, ...], tuple[int, int] | None, bool] | None = None,
+                 second: tuple | None = None,
                  fixes: bool = False, drift: bool = False):
         """``extra_channels``: channels beyond ground speed whose columns follow;
         ``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too;
