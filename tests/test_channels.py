@@ -174,3 +174,32 @@ def test_a_row_packs_and_splits_back_to_the_same_sample():
     assert TruthSample(*back_truth) == truth
     assert {n: ErrorSample(*e) for n, e in back_errors.items()} == errors
     assert row[19] == 1219.2 + 4.2  # measured_altitude_msl_m
+
+
+def test_the_generated_pack_is_the_reference_pack_for_every_layout():
+    import itertools
+    import random
+
+    from jsbnav.records.rowformat import Layout
+    from jsbnav.samples import ErrorSample, Fix, ReceiverQuality, TruthSample
+
+    r = random.Random(7)
+
+    def error():
+        return ErrorSample(r.randint(0, 1), r.gauss(0, 3), r.randint(0, 2), r.random(), r.gauss(0, 1), r.gauss(0, 3),
+                           r.random() < 0.5, r.random() < 0.5)
+
+    def fix(quality):
+        return Fix(*(r.gauss(0, 50) for _ in range(11)), r.random() < 0.5, quality, r.randint(0, 2), r.gauss(0, 9), r.gauss(0, 9))
+
+    truth = TruthSample(12.5, 50.1, -3.2, 49.9, 0.7, 93.6, 29.1, -95.2, 1219.1, 1219.2)
+    errors = {name: error() for name in ("ground_speed", "vertical_speed", "north_position", "east_position")}
+    errors2 = {name: error() for name in ("ground_speed", "altitude", "east_position")}
+    quality = ReceiverQuality(2, 5, 3.0, 5.0, 8.0, 15.0)
+    for channels, nominal, second, fixes, drift in itertools.product(
+            [(), ("vertical_speed", "north_position", "east_position")], [None, (3, 12)],
+            [None, (("altitude", "east_position"), (3, 10), True), ((), None, False)], [False, True], [False, True]):
+        layout = Layout(channels, nominal, second, fixes=fixes, drift=drift)
+        for q1, q2 in ((None, None), (quality, quality)):
+            args = (truth, errors, 53.0, fix(q1), errors2 if second else None, fix(q2) if second else None)
+            assert layout.pack(*args) == layout.reference_pack(*args), (channels, nominal, second, fixes, drift)

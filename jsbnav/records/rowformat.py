@@ -141,11 +141,53 @@ class Layout:
                 + (len(DRIFT_COLUMNS) if drift else 0))
         self._second_at = base if second is not None else None
         self._fixes_at = len(self.columns)
+        self.pack = self._compile_pack()
 
-    def pack(self, truth, errors, measured_mps: float, fix=None, errors2=None, fix2=None) -> bytes:
+    def _compile_pack(self):
+        """:meth:`reference_pack` as one generated function of this layout: every field read by its
+        index, no loops, no intermediate tuples (the main loop packs a row every sample; with every
+        receiver feature on this is a third of the cost). tests/test_channels.py holds the two equal."""
+        g = "errors['ground_speed']"
+        lines = [f"g = {g}", "c = truth"]
+        # ErrorSample (lambda, m, state, theta, xi, eps, f_sched, v_sched) -> the table's order, eps first
+        def error_fields(e):
+            return [f"{e}[5]", *(f"{e}[{i}]" for i in (0, 1, 2, 3, 4, 6, 7))]
+        args = ["c[0]", "c[1]", "measured_mps", *error_fields("g"), *(f"c[{i}]" for i in range(2, 10))]
+        env = {"_NO_QUALITY": _NO_QUALITY, "row_pack": self.row.pack}
+
+        def receiver(prefix, errors_name, fix_name, channels, measures, nominal, drift):
+            for i, (name, measure) in enumerate(zip(channels, measures)):
+                e = f"{prefix}{i}"
+                lines.append(f"{e} = {errors_name}[{name!r}]")
+                env[f"m_{e}"] = measure
+                args.extend([f"m_{e}(c, {e}[5])", *error_fields(e)])
+            if nominal is not None:
+                env[f"nominal_{prefix}"] = nominal
+                lines.append(f"q_{prefix} = nominal_{prefix} if {fix_name}[12] is None else {fix_name}[12][:2]")
+                args.extend([f"{fix_name}[13]", f"q_{prefix}[0]", f"q_{prefix}[1]"])
+            if drift:
+                args.extend([f"{fix_name}[14]", f"{fix_name}[15]"])
+
+        receiver("a", "errors", "fix", self.extra_channels, self._measures, self._receiver_nominal, self._drift)
+        if self._second is not None:
+            channels, measures, nominal, drift = self._second
+            lines.append("g2 = errors2['ground_speed']")
+            args.extend(["c[1] + g2[5]", *error_fields("g2")])  # W_m(k) = W(k) + eps(k) (5)
+            receiver("b", "errors2", "fix2", channels, measures, nominal, drift)
+        for i, f in enumerate(("fix", "fix2")[: self.fix_count]):  # FIX_FIELDS: 12 values, has quality, quality, state
+            lines.append(f"q{i} = {f}[12]")
+            args.extend([*(f"{f}[{j}]" for j in range(12)), f"q{i} is not None", f"*(_NO_QUALITY if q{i} is None else q{i})",
+                         f"{f}[13]"])
+        source = ("def pack(truth, errors, measured_mps, fix=None, errors2=None, fix2=None):\n"
+                  + "".join(f"    {line}\n" for line in lines) + f"    return row_pack({', '.join(args)})\n")
+        exec(compile(source, f"<jsbnav.records.rowformat.Layout.pack {self.header[:40]}...>", "exec"), env)
+        return env["pack"]
+
+    def reference_pack(self, truth, errors, measured_mps: float, fix=None, errors2=None, fix2=None) -> bytes:
         """One packed row: ``truth`` a TruthSample, ``errors`` channel -> ErrorSample, ``fix`` the
         receiver's Fix where the row has the receiver's columns, ``errors2`` and ``fix2`` the second
-        receiver's (duck-typed: this module stays free of jsbsim and numpy)."""
+        receiver's (duck-typed: this module stays free of jsbsim and numpy). The readable definition
+        of a row; :attr:`pack` is the same, generated for speed."""
         extra = self._receiver_part(truth, errors, fix, self.extra_channels, self._measures, self._receiver_nominal, self._drift)
         if self._second is not None:
             channels, measures, nominal, drift = self._second

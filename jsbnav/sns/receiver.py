@@ -161,6 +161,8 @@ class Receiver:
         self._stateless = not config.has_state and not explicit_quality
         self._explicit = explicit_quality
         self._drift_n_m = self._drift_e_m = 0.0  # position_follows_velocity: D_N(k), D_E(k)
+        self._events_from_s, self._events_until_s = math.inf, -math.inf  # nothing looked up yet (_events_at)
+        self._events_state: tuple[bool, ReceiverQuality | None] = (False, None)
 
     def state_at(self, t_s: float) -> tuple[int, ReceiverQuality | None]:
         """The receiver's state and reported quality at sample time ``t_s`` (None: nominal);
@@ -177,7 +179,20 @@ class Receiver:
             if self._chain_state:
                 self._chain_lost_until_s = t_s + self.config.outages.time_to_fix_s
             lost = self._chain_state == 1 or t_s < self._chain_lost_until_s - 1e-9
-        degraded = None
+        if not self._events_from_s <= t_s < self._events_until_s:
+            self._events_state = self._events_at(t_s)
+        event_lost, degraded = self._events_state
+        if lost or event_lost:
+            return RECEIVER_NO_FIX, NO_FIX_QUALITY
+        if degraded is not None:
+            return RECEIVER_DEGRADED, degraded
+        return RECEIVER_NOMINAL, None
+
+    def _events_at(self, t_s: float) -> tuple[bool, ReceiverQuality | None]:
+        """(lost, degraded quality or None) of the scheduled events at ``t_s``, and the span of time
+        around it where that holds (between two of the events' edges), which :meth:`state_at` keeps
+        so that it looks the events up again only when an edge has passed."""
+        lost, degraded = False, None
         for event in self._events:
             if event.start_s - 1e-9 > t_s:
                 break
@@ -186,11 +201,11 @@ class Receiver:
                     lost = True
             elif t_s < event.end_s - 1e-9:
                 degraded = event.quality
-        if lost:
-            return RECEIVER_NO_FIX, NO_FIX_QUALITY
-        if degraded is not None:
-            return RECEIVER_DEGRADED, degraded
-        return RECEIVER_NOMINAL, None
+        # the conditions above change only where t_s crosses one of these (t >= edge on its far side)
+        edges = [x for e in self._events for x in (e.start_s - 1e-9, (e.active_until_s() if e.kind == "outage" else e.end_s) - 1e-9)]
+        self._events_from_s = max((x for x in edges if x <= t_s), default=-math.inf)
+        self._events_until_s = min((x for x in edges if x > t_s), default=math.inf)
+        return lost, degraded
 
     def _delayed(self, truth: TruthSample) -> TruthSample:
         """The truth at ``truth.time_s - latency_s``, linear between the two samples around it (the
