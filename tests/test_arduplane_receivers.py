@@ -1,7 +1,8 @@
 """The receiver beyond the paper against the real ArduPlane SITL ($JSBNAV_ARDUPLANE): one flight of
 the runway mission with two receivers (GPS1_TYPE and GPS2_TYPE 14: GPS_INPUT gps_id 0 and 1), GPS 1
 glitching 60 m north and later losing its fix while GPS 2 stays good. Everything asserted comes from
-ArduPilot's own telemetry in the run's telemetry.tlog, set against the samples table.
+ArduPilot's own telemetry in the run's telemetry.tlog, set against the samples table. GPS 1 is
+ArduPilot's primary while it has a 3D fix (GPS_AUTO_SWITCH 4), GPS 2 its fallback.
 
 What ArduPilot says, from its sources (ArduPilot master, libraries/): AP_GPS_MAV takes GPS_INPUT's
 fix type as the GPS status (no fix: status 1, the EKF stops using that GPS) and AP_GPS announces
@@ -78,7 +79,11 @@ def flight(arduplane_binary, tmp_path_factory):
     folder = tmp_path_factory.mktemp("arduplane_receivers")
     (folder / "box.waypoints").write_text(MISSION)
     (folder / "receivers.toml").write_text(SCENARIO)
-    (folder / "gps2.parm").write_text("GPS2_TYPE 14   # GPS 2 is a MAVLink GPS too: GPS_INPUT gps_id 1\n")
+    # GPS 2 is a MAVLink GPS too (GPS_INPUT gps_id 1). Which GPS the EKF takes is ArduPilot's choice
+    # (AP_GPS::update_primary): GPS_AUTO_SWITCH 4 keeps GPS_PRIMARY (GPS 1) while it has a 3D fix and
+    # falls back to the best other one when it has not; the default, 1 (UseBest), may start on either
+    # of two equal receivers, and then GPS 1's glitch would never reach the EKF.
+    (folder / "gps2.parm").write_text("GPS2_TYPE 14\nGPS_AUTO_SWITCH 4\nGPS_PRIMARY 0\n")
     defaults = [p for p in os.environ.get("JSBNAV_ARDUPILOT_DEFAULTS", "").split(",") if p] + [str(folder / "gps2.parm")]
     code = main(["ardupilot", str(folder / "receivers.toml"), "--arduplane", str(arduplane_binary), "--mission",
                  str(folder / "box.waypoints"), "--defaults", ",".join(defaults), "--out", str(folder / "run"),

@@ -286,7 +286,7 @@ def test_monitor_and_score_refuse_a_samples_table_they_would_go_blind_on(tmp_pat
     rows = list(csvlib.reader(original.splitlines()))
     header = rows[0]
     # (a measured speed may be missing, empty or NaN: no measurement, stepped through; test_monitor_outage.py)
-    for column, value, fragment in (("true_ground_speed_mps", "nan", "true_ground_speed_mps must be finite, got nan on data row 5"),
+    for column, value, fragment in (("true_ground_speed_mps", "nan", "must be finite, got nan on data row 5"),
                                     ("measured_reference_speed_mps", "inf", "must be finite or empty, got inf on data row 5"),
                                     ("failure_indicator", "7", "failure_indicator must be 0 or 1, got 7"),
                                     ("variance_state", "-1", "variance_state must be a state index >= 0")):

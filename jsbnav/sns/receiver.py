@@ -202,7 +202,8 @@ class Receiver:
             elif t_s < event.end_s - 1e-9:
                 degraded = event.quality
         # the conditions above change only where t_s crosses one of these (t >= edge on its far side)
-        edges = [x for e in self._events for x in (e.start_s - 1e-9, (e.active_until_s() if e.kind == "outage" else e.end_s) - 1e-9)]
+        edges = [x for e in self._events
+                 for x in (e.start_s - 1e-9, (e.active_until_s() if e.kind == "outage" else e.end_s) - 1e-9)]
         self._events_from_s = max((x for x in edges if x <= t_s), default=-math.inf)
         self._events_until_s = min((x for x in edges if x > t_s), default=math.inf)
         return lost, degraded
