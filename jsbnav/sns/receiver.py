@@ -19,7 +19,14 @@ Beyond the paper, the failures a receiver *does* flag (:class:`Receiver`):
   chain of their own (mean time between them and mean duration), with its own random stream;
 - **latency**: the fix describes the state of ``latency_s`` before the sample (a real receiver
   delivers its solution 50-200 ms after the epoch it is for), interpolated between the flight's
-  samples; the table's truth stays at the sample's own time.
+  samples; the table's truth stays at the sample's own time;
+- **position_follows_velocity**: a receiver whose position integrates its velocity, so that a
+  velocity failure drifts the position too: the ground-speed error eps(k) of (7), along the true
+  course chi(k), moves the position by eps(k) dt each sample period dt (the rectangle rule, the
+  sample's own velocity over the period that ends at it): D_N(k) = D_N(k-1) + eps(k) cos(chi(k)) dt,
+  D_E(k) = D_E(k-1) + eps(k) sin(chi(k)) dt, D(0) = eps(0) (cos, sin)(chi(0)) dt. The drift adds to
+  the north and east position errors (whether or not those channels have models of their own) in
+  the fix, and is the table's ``north_drift_m``, ``east_drift_m``.
 """
 
 from __future__ import annotations
@@ -37,7 +44,8 @@ from ..units import DEG_TO_RAD
 from . import markov
 from .channels import EAST_POSITION, NORTH_POSITION
 
-__all__ = ["ReceiverEvent", "OutageChain", "ReceiverConfig", "Receiver", "make_fix", "NO_FIX_QUALITY"]
+__all__ = ["ReceiverEvent", "OutageChain", "ReceiverConfig", "Receiver", "make_fix", "NO_FIX_QUALITY",
+           "receiver_config_from_dict"]
 
 GPS_FIX_TYPE_NO_FIX = 1
 
@@ -82,6 +90,7 @@ class ReceiverConfig:
     events: tuple[ReceiverEvent, ...] = ()
     outages: OutageChain | None = None
     latency_s: float = 0.0
+    position_follows_velocity: bool = False  # the position error integrates the velocity error (the module's docstring)
 
     @property
     def nominal_quality(self) -> ReceiverQuality:
@@ -96,10 +105,21 @@ class ReceiverConfig:
 
     @property
     def has_state(self) -> bool:
-        """True when a fix depends on more than its own sample (events, outages, latency): then the
-        fix cannot be rebuilt from the table's row, and the run encodes its telemetry log itself."""
-        return self.has_events or self.latency_s > 0.0
+        """True when a fix depends on more than its own sample (events, outages, latency, a position
+        that integrates the velocity): then the fix cannot be rebuilt from the table's row's columns."""
+        return self.has_events or self.latency_s > 0.0 or self.position_follows_velocity
 
+
+def receiver_config_from_dict(d: Mapping) -> ReceiverConfig:
+    """The inverse of ``dataclasses.asdict`` on a ReceiverConfig, once through JSON (the table's
+    helper process gets the run's receivers so, :mod:`jsbnav.records.rowformat`): equal to the original."""
+    events = tuple(ReceiverEvent(e["kind"], e["start_s"], e["end_s"], e["time_to_fix_s"],
+                                 None if e["quality"] is None else ReceiverQuality(*e["quality"])) for e in d["events"])
+    outages = None if d["outages"] is None else OutageChain(**d["outages"])
+    return ReceiverConfig(**{**d, "events": events, "outages": outages})
+
+
+_DRAWS = 1024  # uniforms fetched at a time for the outage chain; any size gives the same numbers
 
 NO_FIX_QUALITY = ReceiverQuality(GPS_FIX_TYPE_NO_FIX, 0, math.inf, math.inf, math.inf, math.inf)
 """What a receiver without a fix reports: no fix, no satellites used, unknown DOPs and accuracies."""
@@ -128,9 +148,11 @@ class Receiver:
             o = config.outages
             matrix = markov.transition_matrix_from_dwell_times(
                 (o.mean_time_between_s, o.mean_duration_s), self.sample_period_s, "receiver.outages")
-            self._chain = markov.thresholds(matrix)
+            self._chain = markov.thresholds(matrix).tolist()  # plain floats: the per-sample path runs in the loop
             # A stream of its own: the model's streams are keyed by channel, this one by name.
             self._rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(zlib.crc32(name.encode("utf-8")), 0))))
+            self._draws: list[float] = []  # fetched _DRAWS at a time: the same numbers as one a sample
+            self._draw = _DRAWS
             self._chain_state = 0
             self._chain_lost_until_s = -math.inf
         self.latency_s = config.latency_s
@@ -138,19 +160,39 @@ class Receiver:
         self._history: deque[TruthSample] = deque(maxlen=keep)
         self._stateless = not config.has_state and not explicit_quality
         self._explicit = explicit_quality
+        self._drift_n_m = self._drift_e_m = 0.0  # position_follows_velocity: D_N(k), D_E(k)
+        self._events_from_s, self._events_until_s = math.inf, -math.inf  # nothing looked up yet (_events_at)
+        self._events_state: tuple[bool, ReceiverQuality | None] = (False, None)
 
     def state_at(self, t_s: float) -> tuple[int, ReceiverQuality | None]:
         """The receiver's state and reported quality at sample time ``t_s`` (None: nominal);
         advances the outage chain by one sample."""
         lost = False
         if self._chain is not None:
-            u = self._rng.random()
-            previous = self._chain_state
-            self._chain_state = int(np.sum(u >= self._chain[previous]))
+            if self._draw == _DRAWS:
+                self._draws = self._rng.random(_DRAWS).tolist()
+                self._draw = 0
+            u = self._draws[self._draw]
+            self._draw += 1
+            # the next state: the number of thresholds u reaches (jsbnav.sns.markov.thresholds)
+            self._chain_state = sum(1 for thr in self._chain[self._chain_state] if u >= thr)
             if self._chain_state:
                 self._chain_lost_until_s = t_s + self.config.outages.time_to_fix_s
             lost = self._chain_state == 1 or t_s < self._chain_lost_until_s - 1e-9
-        degraded = None
+        if not self._events_from_s <= t_s < self._events_until_s:
+            self._events_state = self._events_at(t_s)
+        event_lost, degraded = self._events_state
+        if lost or event_lost:
+            return RECEIVER_NO_FIX, NO_FIX_QUALITY
+        if degraded is not None:
+            return RECEIVER_DEGRADED, degraded
+        return RECEIVER_NOMINAL, None
+
+    def _events_at(self, t_s: float) -> tuple[bool, ReceiverQuality | None]:
+        """(lost, degraded quality or None) of the scheduled events at ``t_s``, and the span of time
+        around it where that holds (between two of the events' edges), which :meth:`state_at` keeps
+        so that it looks the events up again only when an edge has passed."""
+        lost, degraded = False, None
         for event in self._events:
             if event.start_s - 1e-9 > t_s:
                 break
@@ -159,11 +201,12 @@ class Receiver:
                     lost = True
             elif t_s < event.end_s - 1e-9:
                 degraded = event.quality
-        if lost:
-            return RECEIVER_NO_FIX, NO_FIX_QUALITY
-        if degraded is not None:
-            return RECEIVER_DEGRADED, degraded
-        return RECEIVER_NOMINAL, None
+        # the conditions above change only where t_s crosses one of these (t >= edge on its far side)
+        edges = [x for e in self._events
+                 for x in (e.start_s - 1e-9, (e.active_until_s() if e.kind == "outage" else e.end_s) - 1e-9)]
+        self._events_from_s = max((x for x in edges if x <= t_s), default=-math.inf)
+        self._events_until_s = min((x for x in edges if x > t_s), default=math.inf)
+        return lost, degraded
 
     def _delayed(self, truth: TruthSample) -> TruthSample:
         """The truth at ``truth.time_s - latency_s``, linear between the two samples around it (the
@@ -184,10 +227,19 @@ class Receiver:
             return make_fix(truth, errors, self.config, self.nominal_speed_std_mps)
         state, quality = self.state_at(truth.time_s)
         seen = self._delayed(truth) if self.latency_s > 0 else truth
-        fix = make_fix(seen, errors, self.config, self.nominal_speed_std_mps)
-        if state != RECEIVER_NOMINAL:
-            return fix._replace(quality=quality, state=state)
-        return fix._replace(quality=self._nominal) if self._explicit else fix
+        if state == RECEIVER_NOMINAL and self._explicit:
+            quality = self._nominal
+        if not self.config.position_follows_velocity:
+            return make_fix(seen, errors, self.config, self.nominal_speed_std_mps, quality, state)
+        # D(k) = D(k-1) + eps(k) dt (cos chi(k), sin chi(k)): the speed error along the true track (7)
+        step_m = errors["ground_speed"].error * self.sample_period_s
+        course = truth.course_deg * DEG_TO_RAD
+        self._drift_n_m += step_m * math.cos(course)
+        self._drift_e_m += step_m * math.sin(course)
+        return make_fix(seen, errors, self.config, self.nominal_speed_std_mps, quality, state, self._drift_n_m, self._drift_e_m)
+
+
+_COURSE = TruthSample._fields.index("course_deg")
 
 
 def _interpolate(a: TruthSample, b: TruthSample, t_s: float) -> TruthSample:
@@ -195,13 +247,17 @@ def _interpolate(a: TruthSample, b: TruthSample, t_s: float) -> TruthSample:
     w = (t_s - a.time_s) / (b.time_s - a.time_s)
     fields = [x + w * (y - x) for x, y in zip(a, b)]
     turn = (b.course_deg - a.course_deg + 180.0) % 360.0 - 180.0
-    fields[TruthSample._fields.index("course_deg")] = (a.course_deg + w * turn) % 360.0
+    fields[_COURSE] = (a.course_deg + w * turn) % 360.0
     fields[0] = t_s
-    return TruthSample(*fields)
+    return TruthSample._make(fields)
 
 
-def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: ReceiverConfig, nominal_speed_std_mps: float) -> Fix:
-    """The fix for one sample; ``errors`` maps channel names to their error samples."""
+def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: ReceiverConfig, nominal_speed_std_mps: float,
+             quality: ReceiverQuality | None = None, state: int = RECEIVER_NOMINAL,
+             north_drift_m: float = 0.0, east_drift_m: float = 0.0) -> Fix:
+    """The fix for one sample; ``errors`` maps channel names to their error samples; ``quality``
+    and ``state`` what the receiver says of it (None: its nominal quality); ``north_drift_m`` and
+    ``east_drift_m`` a position error beyond the position channels' (position_follows_velocity)."""
     speed_error = errors["ground_speed"]
     measured = truth.ground_speed_mps + speed_error.error  # W_m(k) = W(k) + eps(k) (5)
     clamped = measured < 0.0
@@ -218,10 +274,16 @@ def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: Rece
     altitude_error = altitude.error if altitude is not None else 0.0
     north = errors.get("north_position")
     east = errors.get("east_position")
+    if north_drift_m or east_drift_m:
+        latitude = NORTH_POSITION.measure(truth, (north.error if north is not None else 0.0) + north_drift_m)
+        longitude = EAST_POSITION.measure(truth, (east.error if east is not None else 0.0) + east_drift_m)
+    else:
+        latitude = NORTH_POSITION.measure(truth, north.error) if north is not None else truth.latitude_deg
+        longitude = EAST_POSITION.measure(truth, east.error) if east is not None else truth.longitude_deg
     return Fix(
         truth.time_s,
-        NORTH_POSITION.measure(truth, north.error) if north is not None else truth.latitude_deg,
-        EAST_POSITION.measure(truth, east.error) if east is not None else truth.longitude_deg,
+        latitude,
+        longitude,
         truth.altitude_msl_m + altitude_error,
         truth.altitude_m + altitude_error,
         speed,
@@ -231,4 +293,8 @@ def make_fix(truth: TruthSample, errors: Mapping[str, ErrorSample], config: Rece
         truth.v_down_mps + vertical.error if vertical is not None else truth.v_down_mps,
         accuracy,
         clamped,
+        quality,
+        state,
+        north_drift_m,
+        east_drift_m,
     )
