@@ -9,11 +9,13 @@ itself, for what it sends and what it receives alike. The timestamps are the sim
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 from ..errors import JsbnavError
 
-__all__ = ["TlogWriter"]
+__all__ = ["TlogWriter", "read_tlog"]
 
 _STAMP = struct.Struct(">Q")
 
@@ -49,3 +51,25 @@ class TlogWriter:
                 self._fh.close()
             except OSError as exc:
                 raise JsbnavError(f"{self.path}: cannot write the telemetry log: {exc.strerror}") from None
+
+
+def read_tlog(path: Path, types: Sequence[str], dialect: str = "common", hint: str = "") -> Iterator[Any]:
+    """The messages of ``types`` in a telemetry log, in order, as pymavlink reads them (each with its
+    ``_timestamp``, Unix seconds). A missing, unreadable, corrupt or cut-off log is a one-line
+    :class:`JsbnavError` naming it (``hint`` is appended to the corrupt case: what to do instead)."""
+    from pymavlink import mavutil
+
+    if not Path(path).is_file():
+        raise JsbnavError(f"{path}: telemetry log not found")
+    try:
+        log = mavutil.mavlink_connection(str(path), dialect=dialect)
+        try:
+            while (message := log.recv_match(type=list(types))) is not None:
+                yield message
+        finally:
+            log.close()
+    except OSError as exc:
+        raise JsbnavError(f"{path}: cannot read the telemetry log: {exc.strerror}") from None
+    except (AttributeError, TypeError, ValueError, IndexError, KeyError, struct.error) as exc:
+        # pymavlink's reader on a corrupt or cut-off log (a packet cut at the end: 'NoneType' has no attribute ...)
+        raise JsbnavError(f"{path}: not a readable telemetry log (pymavlink: {type(exc).__name__}: {exc}){hint}") from None

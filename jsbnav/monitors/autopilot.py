@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import math
 import re
-import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -118,30 +117,19 @@ def read_autopilot_telemetry(path: Path, start_unix_s: float, autopilot: str | N
     """The autopilot's own messages in a run's telemetry log: the one source whose HEARTBEAT names
     ArduPilot or PX4 (``autopilot`` picks one of them when given). One-line errors for a missing,
     unreadable or autopilot-less log."""
-    from pymavlink import mavutil
+    from ..mavlink.tlog import read_tlog
 
     path = Path(path)
     if autopilot is not None and autopilot not in MESSAGES:
         raise JsbnavError(f"autopilot must be one of {', '.join(MESSAGES)}, got {autopilot!r}")
-    if not path.is_file():
-        raise JsbnavError(f"{path}: telemetry log not found")
-    wanted = {"HEARTBEAT", "EKF_STATUS_REPORT", "ESTIMATOR_STATUS", "STATUSTEXT", "GLOBAL_POSITION_INT"}
+    wanted = ["HEARTBEAT", "EKF_STATUS_REPORT", "ESTIMATOR_STATUS", "STATUSTEXT", "GLOBAL_POSITION_INT"]
     by_source: dict[tuple[int, int], list] = {}
     heartbeats: dict[tuple[int, int], int] = {}
-    try:
-        log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
-        try:
-            while (m := log.recv_match(type=list(wanted))) is not None:
-                src = (m.get_srcSystem(), m.get_srcComponent())
-                if m.get_type() == "HEARTBEAT":
-                    heartbeats.setdefault(src, m.autopilot)
-                by_source.setdefault(src, []).append((round(m._timestamp - start_unix_s, 6), m))
-        finally:
-            log.close()
-    except OSError as exc:
-        raise JsbnavError(f"{path}: cannot read the telemetry log: {exc.strerror}") from None
-    except (AttributeError, TypeError, ValueError, IndexError, KeyError, struct.error) as exc:
-        raise JsbnavError(f"{path}: not a readable telemetry log (pymavlink: {type(exc).__name__}: {exc})") from None
+    for m in read_tlog(path, wanted, dialect="ardupilotmega"):
+        src = (m.get_srcSystem(), m.get_srcComponent())
+        if m.get_type() == "HEARTBEAT":
+            heartbeats.setdefault(src, m.autopilot)
+        by_source.setdefault(src, []).append((round(m._timestamp - start_unix_s, 6), m))
     source, name = _find_source(heartbeats, autopilot, path)
     msgs = by_source[source]
     counts: dict[str, int] = {}

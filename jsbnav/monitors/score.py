@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import csv
 import math
-import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -223,29 +222,16 @@ def read_alarm_csv(path: Path) -> list[float]:
 
 def read_alarm_tlog(path: Path, start_unix_s: float) -> list[float]:
     """Alarm times reported by consumers in a telemetry log (see the module docstring)."""
-    from pymavlink import mavutil
+    from ..mavlink.tlog import read_tlog
 
-    if not Path(path).is_file():
-        raise JsbnavError(f"{path}: telemetry log not found")
     named: dict[tuple[int, int], list[float]] = {}
     texts: dict[tuple[int, int], list[float]] = {}
-    try:
-        log = mavutil.mavlink_connection(str(path), dialect="common")
-        try:
-            while (m := log.recv_match(type=["NAMED_VALUE_INT", "STATUSTEXT"])) is not None:
-                source = (m.get_srcSystem(), m.get_srcComponent())
-                if m.get_type() == "NAMED_VALUE_INT" and m.name == ALARM_NAME and m.value == 1:
-                    named.setdefault(source, []).append(m.time_boot_ms / 1000.0)
-                elif m.get_type() == "STATUSTEXT" and isinstance(m.text, str) and m.text.startswith(ALARM_TEXT):
-                    texts.setdefault(source, []).append(round(m._timestamp - start_unix_s, 6))
-        finally:
-            log.close()
-    except OSError as exc:
-        raise JsbnavError(f"{path}: cannot read the telemetry log: {exc.strerror}") from None
-    except (AttributeError, TypeError, ValueError, IndexError, KeyError, struct.error) as exc:
-        # pymavlink's reader on a corrupt or cut-off log (a packet cut at the end: 'NoneType' has no attribute ...)
-        raise JsbnavError(f"{path}: not a readable telemetry log (pymavlink: {type(exc).__name__}: {exc}); "
-                          "score it with --alarms CSV instead") from None
+    for m in read_tlog(path, ["NAMED_VALUE_INT", "STATUSTEXT"], hint="; score it with --alarms CSV instead"):
+        source = (m.get_srcSystem(), m.get_srcComponent())
+        if m.get_type() == "NAMED_VALUE_INT" and m.name == ALARM_NAME and m.value == 1:
+            named.setdefault(source, []).append(m.time_boot_ms / 1000.0)
+        elif m.get_type() == "STATUSTEXT" and isinstance(m.text, str) and m.text.startswith(ALARM_TEXT):
+            texts.setdefault(source, []).append(round(m._timestamp - start_unix_s, 6))
     out = [t for times in named.values() for t in times]
     out += [t for source, times in texts.items() if source not in named for t in times]
     return sorted(out)
