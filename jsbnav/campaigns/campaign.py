@@ -297,8 +297,9 @@ def plan(config: CampaignConfig) -> list[Task]:
 
 # -- one task (runs in a worker) -----------------------------------------------------------------
 
-def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | None]]:
-    """(seed, status, columns) per flight: time_s, true and measured speeds, failure, variance state."""
+def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | None, dict[str, Any] | None]]:
+    """(seed, status, columns, autopilot) per flight: the columns time_s, true and measured speeds,
+    failure, variance state; with the task's SITL autopilot, its score (:func:`_fly`), else None."""
     if task.model_only:
         from ..sns.model import simulate
 
@@ -319,7 +320,7 @@ def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | Non
                     "failure_indicator": gnss.failure_indicator[:, j], "variance_state": gnss.variance_state[:, j]}
             if ref is not None:
                 cols[REFERENCE_SPEED.measured_column] = true + ref.error[:, j]
-            yield seed, "completed", cols
+            yield seed, "completed", cols, None
         return
     from ..records.table import read_samples
 
@@ -334,20 +335,14 @@ def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | Non
             autopilot = _fly(task, scenario, run_dir)
             cols = read_samples(run_dir / "samples.csv")
         except JsbnavError as exc:
-            yield seed, f"failed: {exc}", None
+            yield seed, f"failed: {exc}", None, None
             continue
         finally:
             if scratch is not None:
                 shutil.rmtree(scratch, ignore_errors=True)
-        out = {name: np.array(cols[name]) for name in (
+        yield seed, "completed", {name: np.array(cols[name]) for name in (
             "time_s", "true_ground_speed_mps", GROUND_SPEED.measured_column, REFERENCE_SPEED.measured_column,
-            "failure_indicator", "variance_state") if name in cols}
-        if autopilot is not None:
-            out[AUTOPILOT_KEY] = autopilot
-        yield seed, "completed", out
-
-
-AUTOPILOT_KEY = "autopilot"  # a flight's columns carry the autopilot's score under this key
+            "failure_indicator", "variance_state") if name in cols}, autopilot
 
 
 def _fly(task: Task, scenario: Scenario, run_dir: Path) -> dict[str, Any] | None:
@@ -397,7 +392,7 @@ def run_task(task: Task) -> list[RunOutcome]:
     period = task.scenario.ground_speed.sample_period_s
     flights = list(_flights(task))
     outcomes = []
-    done = [(seed, cols) for seed, status, cols in flights if cols is not None]
+    done = [(seed, cols) for seed, status, cols, _ in flights if cols is not None]
     residual = None
     if done and task.monitors:
         residual = np.column_stack([c[GROUND_SPEED.measured_column] - c[REFERENCE_SPEED.measured_column] for _, c in done])
@@ -412,7 +407,7 @@ def run_task(task: Task) -> list[RunOutcome]:
         per_monitor[spec.kind] = (alarms, sweep)
         thresholds_used[spec.kind] = default
     j = 0
-    for seed, status, cols in flights:
+    for seed, status, cols, autopilot in flights:
         outcome = RunOutcome(task.point, seed, status)
         outcomes.append(outcome)
         if cols is None:
@@ -427,7 +422,6 @@ def run_task(task: Task) -> list[RunOutcome]:
             outcome.thresholds[kind] = float(thresholds_used[kind])
             outcome.scores[kind] = score_truth(truth, times, task.grace_s, task.settle_s)
             outcome.roc[kind] = {"thresholds": sweep.tolist(), **_roc_counts(truth, time_s, a[:, :-1], task.grace_s, task.settle_s)}
-        autopilot = cols.get(AUTOPILOT_KEY)
         if autopilot is not None:
             for rule, result in autopilot["rules"].items():
                 kind = f"{autopilot['autopilot']}:{rule}"
