@@ -73,3 +73,16 @@ def px4_binary() -> Path:
 def arduplane_binary() -> Path:
     """ArduPlane SITL from $JSBNAV_ARDUPLANE (CI: ../shared/sitl/arduplane)."""
     return sitl_binary("JSBNAV_ARDUPLANE", "ArduPlane SITL binary")
+
+
+def processes_working_in(folder: Path) -> dict[int, Path]:
+    """pid -> working directory of every process working in ``folder`` or below it (a SITL binary
+    jsbnav started runs in its run folder); read from /proc."""
+    found = {}
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and (cwd := Path(os.readlink(entry / "cwd"))).is_relative_to(folder):
+                found[int(entry.name)] = cwd
+        except OSError:
+            continue
+    return found

@@ -25,7 +25,7 @@ from jsbnav.errors import JsbnavError
 from jsbnav.mavlink.stream import parse_utc
 from jsbnav.records.table import read_samples
 
-from .conftest import SCENARIOS
+from .conftest import SCENARIOS, processes_working_in
 
 START_S = parse_utc("2026-01-01T00:00:00Z")
 ROLL_LIMIT_DEG = 30.0  # aircraft_configs/c172x_gnss/ardupilot.parm
@@ -155,13 +155,7 @@ def test_arduplanes_gps_is_jsbnavs_measured_speed_and_its_ekf_sees_the_jump(flig
 
 def _process_in(folder: Path) -> int | None:
     """The pid of the process whose working directory is ``folder`` (the ArduPlane this test started)."""
-    for entry in Path("/proc").iterdir():
-        try:
-            if entry.name.isdigit() and Path(os.readlink(entry / "cwd")) == folder:
-                return int(entry.name)
-        except OSError:
-            continue
-    return None
+    return next((pid for pid, cwd in processes_working_in(folder).items() if cwd == folder), None)
 
 
 def test_a_missing_or_crashing_binary_is_one_line_and_the_rows_are_kept(tmp_path, capsys, arduplane_binary):

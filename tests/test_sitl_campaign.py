@@ -26,7 +26,7 @@ from jsbnav.cli import main
 from jsbnav.monitors.detectors import MonitorSpec
 from jsbnav.records.table import read_samples
 
-from .conftest import SCENARIOS
+from .conftest import SCENARIOS, processes_working_in
 
 JUMP_KEY = "sns.ground_speed.scheduled_failure.0.jump_mps"
 JUMPS_MPS = (1.0, 5.0)
@@ -129,19 +129,6 @@ def test_ekf2_rejects_a_large_jump_and_keeps_its_estimate(px4):
     assert large["monitors"]["cusum"]["detection_probability"] == 1.0
 
 
-def _processes_working_in(folder: Path) -> list[int]:
-    """The pids of the processes whose working directory is inside ``folder`` (the SITL binaries a
-    campaign started run in their flight's run folder)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        try:
-            if entry.name.isdigit() and Path(os.readlink(entry / "cwd")).is_relative_to(folder):
-                found.append(int(entry.name))
-        except OSError:
-            continue
-    return found
-
-
 def test_stopping_a_campaign_stops_the_autopilots_its_workers_started(arduplane_binary, tmp_path):
     out = tmp_path / "campaign"
     proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "campaign", str(SCENARIO["ardupilot"]), "--autopilot", "ardupilot",
@@ -150,16 +137,16 @@ def test_stopping_a_campaign_stops_the_autopilots_its_workers_started(arduplane_
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120.0
-        while len(_processes_working_in(out)) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        while len(processes_working_in(out)) < 2 and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert len(_processes_working_in(out)) == 2, "both workers' ArduPlanes running"
+        assert len(processes_working_in(out)) == 2, "both workers' ArduPlanes running"
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60.0)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130 and err.strip().splitlines()[-1] == "jsbnav: interrupted" and "Traceback" not in err
-    assert _processes_working_in(out) == []  # no ArduPlane left behind
+    assert processes_working_in(out) == {}  # no ArduPlane left behind
     for seed in (1, 2):  # and each flight kept what it had recorded, saying how it ended
         summary = json.loads((out / "runs" / f"seed{seed}" / "summary.json").read_text())
         assert summary["status"] == "interrupted" and len(read_samples(out / "runs" / f"seed{seed}" / "samples.csv")["time_s"]) > 0
