@@ -229,7 +229,7 @@ def outputs(
                 scenario.mavlink, scenario.receiver, nominal_std_mps, flight.info.receiver_rate_hz,
                 run_dir / TLOG_FILE if scenario.mavlink.tlog else None, warn,
                 hil_url=scenario.hil.url if scenario.hil is not None else None,
-                second_receiver=second.receiver if second is not None else None,
+                second_receiver=second.receiver if second is not None else None, realtime=realtime,
             )
             if scenario.hil is not None:  # jsbnav as a HIL autopilot's simulator: the run's frame driver
                 try:

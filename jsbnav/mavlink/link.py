@@ -6,12 +6,19 @@ pymavlink's mavutil, a serial device (``/dev/ttyUSB0`` or ``/dev/ttyUSB0,57600``
 A link never blocks the simulation and never raises for a peer's fault: no listener, a refused or
 dropped connection, garbage on the wire. Each kind of problem is reported once per link and run
 through the ``report`` callback, however often it comes back; the summary counts every occurrence.
+A UDP link counts the datagrams the kernel dropped because its receive buffer was full (Linux's
+SO_RXQ_OVFL: what a consumer sent faster than jsbnav read it); a TCP link can say how many bytes
+wait unread in its sockets (TCP has flow control: a consumer that sends faster waits, nothing drops).
 """
 
 from __future__ import annotations
 
 import errno
+import fcntl
+import select
 import socket
+import sys
+import termios
 import time
 from collections.abc import Callable
 
@@ -63,15 +70,31 @@ class Link:
         self.problem_counts: dict[str, int] = {}
         self.bytes_sent = 0
         self.bytes_received = 0
+        self.dropped_datagrams = 0  # UDP: what the kernel dropped, its receive buffer full
+
+    def waiting(self) -> bool:
+        """Whether something waits to be read now (a poll that stopped early asks)."""
+        sockets = self._data_sockets()
+        return bool(sockets) and bool(select.select(sockets, [], [], 0)[0])
+
+    def unread_bytes(self) -> int:
+        """Bytes waiting in the link's stream sockets (TCP); 0 where they cannot be counted (UDP:
+        the kernel gives the size of the next datagram only)."""
+        return 0
+
+    def _data_sockets(self) -> list:
+        return self.selectables()
 
     def problem(self, kind: str, message: str) -> None:
         self.problem_counts[kind] = self.problem_counts.get(kind, 0) + 1
         if self.problem_counts[kind] == 1:
             self._report(self.url, message)
 
-    def receive_chunks(self) -> list[tuple[object, bytes]]:
-        """What arrived, as (peer, bytes) pairs: one parser per peer keeps streams apart."""
-        data = self.receive()
+    def receive_chunks(self, max_bytes: int = 65536) -> list[tuple[object, bytes]]:
+        """What arrived, as (peer, bytes) pairs: one parser per peer keeps streams apart. A stream
+        (TCP, serial) gives at most ``max_bytes`` a peer, the rest waits in its socket; a datagram
+        comes whole, whatever its size."""
+        data = self.receive(max_bytes)
         return [(None, data)] if data else []
 
     def selectables(self) -> list:
@@ -86,20 +109,59 @@ class Link:
     def send(self, data: bytes) -> None:
         raise NotImplementedError
 
-    def receive(self) -> bytes:
+    def receive(self, max_bytes: int = 65536) -> bytes:
         raise NotImplementedError
 
     def close(self) -> None:
         raise NotImplementedError
 
 
-class _UdpOut(Link):
+# Linux's socket option (asm-generic/socket.h; Python's socket module does not name it): each datagram
+# read comes with the count of datagrams the socket has dropped so far, its receive buffer full.
+_SO_RXQ_OVFL = 40
+_DROPS_SPACE = socket.CMSG_SPACE(4)
+
+
+def _count_drops(sock: socket.socket) -> bool:
+    """Ask the kernel to count the datagrams ``sock`` drops; False where it cannot (not Linux)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_RXQ_OVFL, 1)
+    except OSError:
+        return False
+    return True
+
+
+class _Datagrams(Link):
+    """What both UDP links share: reading a datagram with the kernel's count of those it dropped."""
+
+    _sock: socket.socket
+    _drops_counted = False
+
+    def _recv(self) -> tuple[bytes, tuple]:
+        """One datagram and its sender; raises what ``recvfrom`` raises."""
+        if not self._drops_counted:
+            return self._sock.recvfrom(65536)
+        data, ancillary, _, peer = self._sock.recvmsg(65536, _DROPS_SPACE)
+        for level, kind, value in ancillary:
+            if level == socket.SOL_SOCKET and kind == _SO_RXQ_OVFL and len(value) >= 4:
+                dropped = int.from_bytes(value[:4], sys.byteorder)  # since the socket opened
+                if dropped > self.dropped_datagrams:
+                    self.dropped_datagrams = dropped
+                    self.problem("dropped", "the kernel dropped datagrams a consumer sent faster than jsbnav read them "
+                                            "(its receive buffer was full); counted in mavlink.links[].dropped_datagrams")
+        return data, peer
+
+
+class _UdpOut(_Datagrams):
     """Sends to a fixed address; replies from the peer are read from the same socket."""
 
     def __init__(self, url: str, report: Report, family: int, address: tuple):
         super().__init__(url, report)
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
         self._sock.setblocking(False)
+        self._drops_counted = _count_drops(self._sock)
         try:
             self._sock.connect(address)  # connected: ICMP "port unreachable" comes back as ECONNREFUSED
         except OSError as exc:
@@ -117,9 +179,9 @@ class _UdpOut(Link):
         except OSError as exc:
             self.problem("error", f"send failed: {exc.strerror}")
 
-    def receive(self) -> bytes:
+    def receive(self, max_bytes: int = 65536) -> bytes:
         try:
-            data = self._sock.recv(65536)
+            data, _ = self._recv()
         except (BlockingIOError, ConnectionRefusedError):
             return b""
         except OSError as exc:
@@ -135,13 +197,14 @@ class _UdpOut(Link):
         self._sock.close()
 
 
-class _UdpIn(Link):
+class _UdpIn(_Datagrams):
     """Listens; sends to every peer it has heard from (none yet: nothing goes out)."""
 
     def __init__(self, url: str, report: Report, family: int, address: tuple):
         super().__init__(url, report)
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
         self._sock.setblocking(False)
+        self._drops_counted = _count_drops(self._sock)
         try:
             self._sock.bind(address)
         except OSError as exc:
@@ -160,14 +223,14 @@ class _UdpIn(Link):
             except OSError as exc:
                 self.problem("error", f"send to {peer[0]}:{peer[1]} failed: {exc.strerror}")
 
-    def receive(self) -> bytes:
+    def receive(self, max_bytes: int = 65536) -> bytes:
         return b"".join(data for _, data in self.receive_chunks())
 
-    def receive_chunks(self) -> list[tuple[object, bytes]]:
+    def receive_chunks(self, max_bytes: int = 65536) -> list[tuple[object, bytes]]:
         chunks = []
         for _ in range(64):  # one datagram per call; a bounded batch per poll
             try:
-                data, peer = self._sock.recvfrom(65536)
+                data, peer = self._recv()
             except (BlockingIOError, ConnectionRefusedError):
                 break
             except OSError as exc:
@@ -256,11 +319,11 @@ class _TcpClient(Link):
         if dropped:
             self.problem("full", "peer is not reading; dropping whole packets")
 
-    def receive(self) -> bytes:
+    def receive(self, max_bytes: int = 65536) -> bytes:
         if not self._ready():
             return b""
         try:
-            data = self._sock.recv(65536)
+            data = self._sock.recv(max_bytes)
         except BlockingIOError:
             return b""
         except OSError as exc:
@@ -274,6 +337,9 @@ class _TcpClient(Link):
 
     def selectables(self) -> list:
         return [self._sock] if self._sock is not None and self._connected else []
+
+    def unread_bytes(self) -> int:
+        return sum(_queued(sock) for sock in self.selectables())
 
     @property
     def peers(self) -> int:
@@ -343,15 +409,15 @@ class _TcpServer(Link):
             if dropped:
                 self.problem("full", "a client is not reading; dropping whole packets")
 
-    def receive(self) -> bytes:
-        return b"".join(data for _, data in self.receive_chunks())
+    def receive(self, max_bytes: int = 65536) -> bytes:
+        return b"".join(data for _, data in self.receive_chunks(max_bytes))
 
-    def receive_chunks(self) -> list[tuple[object, bytes]]:
+    def receive_chunks(self, max_bytes: int = 65536) -> list[tuple[object, bytes]]:
         self._accept()
         chunks = []
         for client in list(self._clients):
             try:
-                data = client.recv(65536)
+                data = client.recv(max_bytes)
             except BlockingIOError:
                 continue
             except OSError:
@@ -365,6 +431,12 @@ class _TcpServer(Link):
 
     def selectables(self) -> list:
         return [self._server, *self._clients]
+
+    def _data_sockets(self) -> list:
+        return list(self._clients)  # a client waiting to be accepted is not data
+
+    def unread_bytes(self) -> int:
+        return sum(_queued(client) for client in self._clients)
 
     @property
     def peers(self) -> int:
@@ -407,9 +479,9 @@ class _Mavutil(Link):
         except (OSError, serial.SerialException) as exc:
             self.problem("error", f"write failed: {exc}")
 
-    def receive(self) -> bytes:
+    def receive(self, max_bytes: int = 65536) -> bytes:
         try:
-            data = self._conn.recv(65536)
+            data = self._conn.recv(max_bytes)
         except OSError as exc:
             self.problem("error", f"read failed: {exc}")
             return b""
@@ -458,8 +530,6 @@ class _StreamOut:
 
     def drain(self, sock: socket.socket, seconds: float = 1.0) -> None:
         """At the end: give a reading peer up to ``seconds`` to take what is queued."""
-        import select
-
         deadline = time.monotonic() + seconds
         try:
             while self._buffer and time.monotonic() < deadline:
@@ -473,9 +543,15 @@ class _StreamOut:
 
 
 def _writable(sock: socket.socket) -> bool:
-    import select
-
     return bool(select.select([], [sock], [], 0)[1])
+
+
+def _queued(sock: socket.socket) -> int:
+    """Bytes received on a stream socket and not read yet (FIONREAD); 0 if it cannot say."""
+    try:
+        return int.from_bytes(fcntl.ioctl(sock.fileno(), termios.FIONREAD, bytes(4)), sys.byteorder)
+    except OSError:
+        return 0
 
 
 _NEEDS_HOST = ("udpout", "tcp")  # where to send: 0.0.0.0 is nowhere

@@ -7,14 +7,26 @@ received from a consumer, goes into the run's ``telemetry.tlog`` with the simula
 timestamp. Received messages are parsed with pymavlink's ``ardupilotmega`` dialect (``common`` and
 ArduPilot's own messages, such as EKF_STATUS_REPORT), so an autopilot's telemetry is logged rather
 than counted as garbage. Bytes that do not parse as MAVLink are counted and reported once per link.
+
+What consumers send is read once a sample (:meth:`Streamer.poll`), in pieces of at most
+``READ_PIECE`` bytes, at most ``READ_BUDGET`` bytes a link. A run paced to the wall clock
+(``realtime``) also gives reading a time budget: ``READ_SHARE`` of the sample's wall-clock period,
+shared among the links (link i may read until i + 1 of n shares of it are used). Reading stops at
+the first piece that would start after its share, once every link has parsed one piece in the sample
+(none is starved), so reading takes at most the budget plus n + 1 pieces (each a read of the link
+and the parse of at most READ_PIECE bytes); what is left waits in the socket, where the kernel
+drops UDP datagrams once its receive buffer is full (counted per link) and TCP holds the sender
+back. A run that is not paced (as fast as possible, lockstep) reads up to the byte budget: an
+autopilot's telemetry is never cut there.
 """
 
 from __future__ import annotations
 
 import calendar
+import math
 import select
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -124,6 +136,13 @@ class StreamStats:
     garbage_bytes: int = 0  # bytes that did not parse, and frames of unknown messages (no CRC check possible)
     speed_clamped_samples: int = 0  # W_m < 0 sent as 0 (near standstill)
     received_not_logged: int = 0  # valid messages past a link's LOG_BUDGET in one sample: counted, not logged
+    # Reading under a time budget (paced runs): wall-clock seconds spent reading in all, in the
+    # sample that spent most, in the longest single step (one read of a link and one piece parsed),
+    # and how many samples stopped at the budget with something left to read.
+    read_s: float = 0.0
+    read_s_max: float = 0.0
+    read_step_s_max: float = 0.0
+    read_stopped_samples: int = 0
     events: list[dict[str, Any]] = field(default_factory=list)
     statustext: list[dict[str, Any]] = field(default_factory=list)  # the first STATUSTEXT_KEPT received
 
@@ -177,9 +196,11 @@ class Streamer:
     def __init__(self, config: MavlinkConfig, receiver: ReceiverConfig, nominal_speed_std_mps: float,
                  receiver_rate_hz: float, tlog_path: Path | None, report: Callable[[str], None],
                  clock: Callable[[], float] = time.monotonic, hil_url: str | None = None,
-                 second_receiver: ReceiverConfig | None = None):
+                 second_receiver: ReceiverConfig | None = None, realtime: float | None = None):
         """``second_receiver``: the configuration of a second receiver, whose fixes go out as GPS 2
-        (GPS2_RAW, GPS_INPUT gps_id 1, HIL_GPS id 1) with its ground truth from component 27."""
+        (GPS2_RAW, GPS_INPUT gps_id 1, HIL_GPS id 1) with its ground truth from component 27.
+        ``realtime``: the run is paced to the wall clock at this factor, and reading what consumers
+        send gets ``READ_SHARE`` of each sample's wall-clock period (see the module docstring)."""
         self.config = config
         self.receiver = receiver
         self.nominal_std = nominal_speed_std_mps
@@ -192,12 +213,25 @@ class Streamer:
         self._report_line = report
         self._sim_t = 0.0
         self._log_budget = self.LOG_BUDGET
+        self._receiver_rate_hz = receiver_rate_hz
+        # None: not paced, no time budget. Else seconds of wall clock per sample for reading.
+        self.read_budget_s = None if realtime is None else self.READ_SHARE / (receiver_rate_hz * realtime)
+        self._window = -1  # the receiver sample whose time budget is being spent
+        self._window_read_s = 0.0
+        self._window_stopped = False
         self.system_id, self.component_id = config.system_id, component
         self.links: list[Link] = []
         # The simulator link of PX4's HIL (jsbnav.autopilots.px4_hil): its own messages, not the profile's.
         self.hil_link: Link | None = None
         self.on_hil_message: Callable[[Any], None] | None = None
         self.tlog = None
+        # Per link: what was read and not parsed yet ([peer, bytes, offset]; parsed first next time),
+        # the last sample in which it parsed a piece (each link parses one in every sample), and
+        # at close what it left unread (read and not parsed, or waiting in a TCP socket).
+        self._pending: list[deque] = []
+        self._stepped: list[int] = []
+        self._unread_bytes: list[int] = []
+        self._closed = False
         try:  # the links first: a bad connection string leaves no half-made log behind
             for url in config.outputs:
                 self.links.append(open_link(url, self._report, clock))
@@ -208,6 +242,9 @@ class Streamer:
             self.close()
             raise
         self._reader = MessageReader()  # one parser per link and peer: streams never mix
+        self._pending = [deque() for _ in self._all_links()]
+        self._stepped = [-1] * len(self._pending)
+        self._unread_bytes = [0] * len(self._pending)
         self._home_alt_msl_m: float | None = None
         self._receiver_truth = receiver.has_events  # the receiver's events are ground truth too
         self._second_truth = second_receiver is not None and second_receiver.has_events
@@ -315,6 +352,8 @@ class Streamer:
                     self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix2.state, second=True), stamp, truth_on_links)
 
     READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
+    READ_PIECE = 1 << 10  # bytes parsed at once: ~1 ms on this machine, the step a time budget is kept in
+    READ_SHARE = 0.25  # of each sample's wall-clock period, for reading when paced: ~250 KB/s parsed here
     LOG_BUDGET = 1 << 14  # bytes of received messages logged per link per sample: a flood cannot fill the disk
     STATUSTEXT_KEPT = 200  # received STATUSTEXT kept in the summary (an autopilot's pre-arm reasons)
 
@@ -340,21 +379,77 @@ class Streamer:
         return self.links if self.hil_link is None else [*self.links, self.hil_link]
 
     def poll(self, t_s: float) -> None:
-        """Read what the consumers sent, without blocking; log the valid messages, stamped t_s."""
+        """Read what the consumers sent, without blocking; log the valid messages, stamped t_s.
+
+        Paced, within the sample's time budget (the module docstring): several polls in one receiver
+        period (a HIL run's frames) share it.
+        """
         self._sim_t = t_s
         stamp = self.encoder.unix_us(t_s)
-        for index, link in enumerate(self._all_links()):
-            budget = self.READ_BUDGET
-            self._log_budget = self.LOG_BUDGET
-            while budget > 0:
-                chunks = link.receive_chunks()
+        links = self._all_links()
+        if self.read_budget_s is None:
+            for index, link in enumerate(links):
+                self._read(index, link, stamp, None)
+            return
+        window = math.floor(t_s * self._receiver_rate_hz + 1e-6)
+        if window != self._window:
+            self._window, self._window_read_s, self._window_stopped = window, 0.0, False
+        left_s = max(self.read_budget_s - self._window_read_s, 0.0)
+        start = time.perf_counter()
+        for index, link in enumerate(links):
+            self._read(index, link, stamp, start + left_s * (index + 1) / len(links))
+        self.stats.read_s_max = max(self.stats.read_s_max, self._window_read_s)
+
+    def _read(self, index: int, link: Link, stamp: int, deadline: float | None) -> None:
+        """Parse what ``link`` has, a piece at a time: what was left last time first, then new reads,
+        until nothing is left, the byte budget is read or (paced) ``deadline`` passes on perf_counter."""
+        pending = self._pending[index]
+        budget = self.READ_BUDGET
+        piece = self.READ_PIECE
+        stats = self.stats
+        if deadline is not None:
+            clock = time.perf_counter
+            max_bytes = 4 * piece  # a stream is read in small parts when paced: the rest waits in its socket
+        else:
+            max_bytes = self.READ_BUDGET
+        while True:
+            if deadline is not None:
+                now = clock()
+                if now >= deadline and self._stepped[index] == self._window:
+                    if pending or link.waiting():
+                        if not self._window_stopped:
+                            self._window_stopped = True
+                            stats.read_stopped_samples += 1
+                        link.problem("flood", f"a consumer sends more than jsbnav reads in its time budget "
+                                              f"({self.READ_SHARE:.0%} of each sample's wall-clock period when paced); the rest waits "
+                                              "in the socket (mavlink.inbound)")
+                    return
+            if not pending:
+                if budget <= 0:
+                    link.problem("flood", f"a consumer sends more than jsbnav reads ({self.READ_BUDGET // 1024} KiB per sample); the rest waits")
+                    return
+                chunks = link.receive_chunks(max_bytes)
                 if not chunks:
-                    break
-                for peer, data in chunks:
-                    budget -= len(data)
-                    self._parse(index, link, peer, data, stamp)
-            if budget <= 0:
-                link.problem("flood", f"a consumer sends more than jsbnav reads ({self.READ_BUDGET // 1024} KiB per sample); the rest waits")
+                    return
+                pending.extend([peer, data, 0] for peer, data in chunks)
+            item = pending[0]
+            peer, data, offset = item
+            if offset == 0 and len(data) <= piece:
+                part = data
+                pending.popleft()
+            else:
+                part = data[offset:offset + piece]
+                item[2] = offset + piece
+                if item[2] >= len(data):
+                    pending.popleft()
+            budget -= len(part)
+            self._parse(index, link, peer, part, stamp)
+            if deadline is not None:
+                self._stepped[index] = self._window
+                step_s = clock() - now
+                stats.read_s += step_s
+                self._window_read_s += step_s
+                stats.read_step_s_max = max(stats.read_step_s_max, step_s)
 
     def _parse(self, index: int, link: Link, peer: object, data: bytes, stamp: int) -> None:
         messages, garbage = self._reader.decode((index, peer), data)
@@ -392,22 +487,29 @@ class Streamer:
             "received": dict(self.stats.received),
             "garbage_bytes": self.stats.garbage_bytes,
             "received_not_logged": self.stats.received_not_logged,
+            "inbound": {"read_budget_s": self.read_budget_s, "read_s": self.stats.read_s, "read_s_max": self.stats.read_s_max,
+                        "read_step_s_max": self.stats.read_step_s_max, "read_stopped_samples": self.stats.read_stopped_samples},
             "clamped": dict(self.encoder.clamped),
             "speed_clamped_samples": self.stats.speed_clamped_samples,
             "rates_hz": self.rates_hz,
             "link_events": self.stats.events,
             "statustext": self.stats.statustext,
-            "links": [{"url": l.url, "bytes_sent": l.bytes_sent, "bytes_received": l.bytes_received,
-                       "problems": dict(l.problem_counts)} for l in self.links],
-            "hil_link": None if self.hil_link is None else {
-                "url": self.hil_link.url, "bytes_sent": self.hil_link.bytes_sent,
-                "bytes_received": self.hil_link.bytes_received, "problems": dict(self.hil_link.problem_counts)},
+            "links": [self._link_summary(index, link) for index, link in enumerate(self.links)],
+            "hil_link": None if self.hil_link is None else self._link_summary(len(self.links), self.hil_link),
         }
+
+    def _link_summary(self, index: int, link: Link) -> dict[str, Any]:
+        return {"url": link.url, "bytes_sent": link.bytes_sent, "bytes_received": link.bytes_received,
+                "dropped_datagrams": link.dropped_datagrams, "unread_bytes": self._unread_bytes[index],
+                "problems": dict(link.problem_counts)}
 
     def close(self) -> None:
         """Close the links and the log; safe to call twice (the summary stays available)."""
-        for link in self._all_links():
+        for index, link in enumerate(self._all_links()):
+            if not self._closed and index < len(self._pending):  # what the run leaves unread
+                self._unread_bytes[index] = link.unread_bytes() + sum(len(data) - offset for _, data, offset in self._pending[index])
             link.close()
+        self._closed = True
         if self.tlog is not None:
             self.tlog.close()
 
