@@ -447,3 +447,68 @@ def test_links_to_ipv6_peers_in_brackets(tmp_path, write_scenario):
     assert counts["tcp"] == 201  # every sample over TCP
     assert 0 < counts["udp"] <= 201  # UDP over loopback, paced: all or nearly all
     assert not [line for line in lines if "cannot" in line or "unreachable" in line], lines
+
+
+def start_inbound_peer(*args: object) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-m", "tests.peers.inbound_peer", *map(str, args)], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
+    return proc
+
+
+def peer_report(proc: subprocess.Popen) -> dict:
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    return json.loads(out.splitlines()[-1])
+
+
+def test_a_paced_run_reads_a_flood_within_its_time_budget_and_telemetry_in_full(tmp_path, write_scenario):
+    """A consumer floods a TCP and a UDP link from another process while an autopilot's telemetry
+    comes in on a third, during a --realtime run: reading stays within the time budget the code
+    keeps, the flood is said once a link, what it left unread or the kernel dropped is counted, the
+    log stays bounded, and every telemetry message is read."""
+    from jsbnav.mavlink.stream import Streamer
+    from jsbnav.mavlink.tlog import read_tlog
+
+    tcp_port, flood_port, telemetry_port = free_port(socket.SOCK_STREAM), free_port(), free_port()
+    urls = (f"udpin:127.0.0.1:{telemetry_port}", f"udpin:127.0.0.1:{flood_port}", f"tcpin:127.0.0.1:{tcp_port}")
+    scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 4.0"))).with_mavlink(list(urls))
+    lines = []
+    flood = start_inbound_peer("flood", tcp_port, flood_port)
+    telemetry = start_inbound_peer("telemetry", telemetry_port, 2.0)  # 2 s of the run's 4: then the backlog is read
+    try:
+        result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=1.0, warn=lines.append)
+    finally:
+        flood.terminate()
+    flooded = peer_report(flood)
+    telemetry_sent = peer_report(telemetry)
+    mav = result.summary["mavlink"]
+    inbound = mav["inbound"]
+    samples = result.summary["timing"]["realtime"]["samples"]
+    # The guarantee: per sample, reading stops at the first step past its budget (a quarter of
+    # the 0.1 s period) once each link has taken one step, so it spends at most the budget and
+    # links + 1 steps (each measured: one read of a link, one piece of 1 KiB parsed).
+    assert inbound["read_budget_s"] == pytest.approx(Streamer.READ_SHARE * 0.1)
+    assert inbound["read_s_max"] <= inbound["read_budget_s"] + (len(urls) + 1) * inbound["read_step_s_max"]
+    assert 0 < inbound["read_stopped_samples"] <= samples  # the flood was cut, in samples the summary counts
+    links = {link["url"]: link for link in mav["links"]}
+    tcp, udp, normal = links[urls[2]], links[urls[1]], links[urls[0]]
+    for url in urls[1:]:  # said once a flooded link, counted every time
+        assert sum(line.startswith(f"{url}: a consumer sends more than jsbnav reads in its time budget") for line in lines) == 1
+        assert links[url]["problems"]["flood"] >= 1
+    # What the flood left: the kernel's drops on UDP (said once), the bytes waiting on TCP.
+    assert udp["dropped_datagrams"] > 0 and udp["problems"]["dropped"] >= 1
+    assert sum(line.startswith(f"{urls[1]}: the kernel dropped datagrams") for line in lines) == 1
+    assert udp["bytes_received"] // flooded["datagram_bytes"] + udp["dropped_datagrams"] <= flooded["datagrams"]
+    assert tcp["unread_bytes"] > 0 and tcp["bytes_received"] + tcp["unread_bytes"] <= flooded["tcp_bytes"]
+    # The log: at most LOG_BUDGET of the flood a link and sample, and all of the telemetry.
+    flood_logged, telemetry_logged = {}, dict.fromkeys(telemetry_sent, 0)
+    for msg in read_tlog(result.run_dir / "telemetry.tlog", ["HEARTBEAT", *telemetry_sent]):
+        if msg.get_srcSystem() == 42:
+            flood_logged[msg._timestamp] = flood_logged.get(msg._timestamp, 0) + len(msg.get_msgbuf())
+        elif msg.get_srcSystem() == 43 and msg.get_type() != "HEARTBEAT":
+            telemetry_logged[msg.get_type()] += 1
+    assert len(flood_logged) > samples // 2 and max(flood_logged.values()) <= 2 * Streamer.LOG_BUDGET
+    # The autopilot's telemetry beside the flood: every message read and logged, none dropped.
+    assert normal["dropped_datagrams"] == 0 and telemetry_sent["ATTITUDE"] >= 50
+    assert {kind: mav["received"].get(kind) for kind in telemetry_sent} == telemetry_sent == telemetry_logged

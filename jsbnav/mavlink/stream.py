@@ -405,6 +405,7 @@ class Streamer:
         until nothing is left, the byte budget is read or (paced) ``deadline`` passes on perf_counter."""
         pending = self._pending[index]
         budget = self.READ_BUDGET
+        self._log_budget = self.LOG_BUDGET
         piece = self.READ_PIECE
         stats = self.stats
         if deadline is not None:
