@@ -352,8 +352,8 @@ class Streamer:
                     self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix2.state, second=True), stamp, truth_on_links)
 
     READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
-    READ_PIECE = 1 << 10  # bytes parsed at once: ~1 ms on this machine, the step a time budget is kept in
-    READ_SHARE = 0.25  # of each sample's wall-clock period, for reading when paced: ~250 KB/s parsed here
+    READ_PIECE = 1 << 10  # bytes parsed at once (about 1 ms here): the step in which a time budget is kept
+    READ_SHARE = 0.25  # of each sample's wall-clock period, for reading when paced; the rest for the flight and outputs
     LOG_BUDGET = 1 << 14  # bytes of received messages logged per link per sample: a flood cannot fill the disk
     STATUSTEXT_KEPT = 200  # received STATUSTEXT kept in the summary (an autopilot's pre-arm reasons)
 
