@@ -408,6 +408,68 @@ def test_a_flooding_consumer_is_read_and_logged_within_budgets(tmp_path):
     assert sum("than jsbnav logs (16 KiB per sample)" in line for line in lines) == 1
 
 
+def test_a_paced_poll_stops_at_its_time_budget_and_reads_the_rest_in_later_samples(tmp_path):
+    """42 KB wait on a UDP and on a TCP link; a budget of 25 us a sample (10 Hz at 1000x) lets each
+    link parse one 1 KiB piece a sample: nothing is lost, it is read later, and logged."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from jsbnav.mavlink.stream import MavlinkConfig, Streamer
+    from jsbnav.mavlink.tlog import read_tlog
+    from jsbnav.sns.receiver import ReceiverConfig
+
+    udp_port, tcp_port = free_port(), free_port(socket.SOCK_STREAM)
+    lines = []
+    streamer = Streamer(MavlinkConfig(outputs=(f"udpin:127.0.0.1:{udp_port}", f"tcpin:127.0.0.1:{tcp_port}")), ReceiverConfig(),
+                        0.1, 10.0, tmp_path / "t.tlog", lines.append, realtime=1000.0)
+    assert streamer.read_budget_s == pytest.approx(Streamer.READ_SHARE / 10_000)
+    mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
+    packet = mavlink2.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3).pack(mav)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp, socket.create_connection(("127.0.0.1", tcp_port)) as tcp:
+        udp.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        for _ in range(40):  # 40 datagrams of 50 heartbeats on each link
+            udp.sendto(packet * 50, ("127.0.0.1", udp_port))
+        tcp.sendall(packet * 2000)
+        time.sleep(0.2)
+        sent = 2 * 2000
+        streamer.poll(0.0)
+        stats = streamer.stats
+        assert stats.read_stopped_samples == 1 and 0 < stats.received["HEARTBEAT"] < sent // 4
+        k = 1
+        while stats.received["HEARTBEAT"] < sent and k < 1000:  # a piece a link and sample: about 44 samples
+            streamer.poll(k / 10.0)
+            k += 1
+        streamer.close()
+    assert stats.received["HEARTBEAT"] == sent and stats.garbage_bytes == 0 and k > 40
+    assert stats.read_stopped_samples >= 20  # stopped with more waiting, sample after sample
+    assert stats.read_s_max <= streamer.read_budget_s + 3 * stats.read_step_s_max
+    assert sum("than jsbnav reads in its time budget" in line for line in lines) == 2  # once a link
+    summary = streamer.mavlink_summary()
+    assert [link["unread_bytes"] for link in summary["links"]] == [0, 0]
+    assert sum(m.get_srcSystem() == 7 for m in read_tlog(tmp_path / "t.tlog", ["HEARTBEAT"])) == sent  # all logged
+
+
+def test_the_datagrams_the_kernel_drops_are_counted_and_said_once(tmp_path):
+    from jsbnav.mavlink.link import open_link
+
+    port = free_port()
+    lines = []
+    link = open_link(f"udpin:127.0.0.1:{port}", lambda url, message: lines.append(message), time.monotonic)
+    read = sent = 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for _ in range(2):  # two floods: the count grows, the line is said once
+            for _ in range(50):  # 3000 datagrams of 1000 bytes into a receive buffer of about 200 KB
+                for _ in range(60):
+                    s.sendto(bytes(1000), ("127.0.0.1", port))
+                sent += 60
+                time.sleep(0.005)  # loopback delivers between bursts: only the socket can drop them
+            while chunks := link.receive_chunks():
+                read += len(chunks)
+            assert link.dropped_datagrams > 0 and read + link.dropped_datagrams == sent
+    link.close()
+    assert link.problem_counts["dropped"] == 2
+    assert sum(message.startswith("the kernel dropped datagrams") for message in lines) == 1
+
+
 IPV6_PEER = r"""
 import socket, sys
 from pymavlink.dialects.v20 import common

@@ -7,7 +7,7 @@ A link never blocks the simulation and never raises for a peer's fault: no liste
 dropped connection, garbage on the wire. Each kind of problem is reported once per link and run
 through the ``report`` callback, however often it comes back; the summary counts every occurrence.
 A UDP link counts the datagrams the kernel dropped because its receive buffer was full (Linux's
-SO_RXQ_OVFL: what a consumer sent faster than jsbnav read it); a TCP link can say how many bytes
+SO_MEMINFO: what a consumer sent faster than jsbnav read it); a TCP link can say how many bytes
 wait unread in its sockets (TCP has flow control: a consumer that sends faster waits, nothing drops).
 """
 
@@ -116,42 +116,38 @@ class Link:
         raise NotImplementedError
 
 
-# Linux's socket option (asm-generic/socket.h; Python's socket module does not name it): each datagram
-# read comes with the count of datagrams the socket has dropped so far, its receive buffer full.
-_SO_RXQ_OVFL = 40
-_DROPS_SPACE = socket.CMSG_SPACE(4)
-
-
-def _count_drops(sock: socket.socket) -> bool:
-    """Ask the kernel to count the datagrams ``sock`` drops; False where it cannot (not Linux)."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, _SO_RXQ_OVFL, 1)
-    except OSError:
-        return False
-    return True
+# Linux's SO_MEMINFO (asm-generic/socket.h; Python's socket module does not name it): the socket's
+# memory counters, of which the ninth (SK_MEMINFO_DROPS) counts the datagrams it dropped, its
+# receive buffer full, since it was opened.
+_SO_MEMINFO = 55
+_MEMINFO_DROPS = 8
 
 
 class _Datagrams(Link):
-    """What both UDP links share: reading a datagram with the kernel's count of those it dropped."""
+    """What both UDP links share: the kernel's count of the datagrams the socket dropped."""
 
     _sock: socket.socket
-    _drops_counted = False
+    _drops_counted = sys.platform.startswith("linux")
 
-    def _recv(self) -> tuple[bytes, tuple]:
-        """One datagram and its sender; raises what ``recvfrom`` raises."""
+    def _update_drops(self) -> None:
+        """Read the kernel's drop count; said once when it first grows, counted in the summary."""
         if not self._drops_counted:
-            return self._sock.recvfrom(65536)
-        data, ancillary, _, peer = self._sock.recvmsg(65536, _DROPS_SPACE)
-        for level, kind, value in ancillary:
-            if level == socket.SOL_SOCKET and kind == _SO_RXQ_OVFL and len(value) >= 4:
-                dropped = int.from_bytes(value[:4], sys.byteorder)  # since the socket opened
-                if dropped > self.dropped_datagrams:
-                    self.dropped_datagrams = dropped
-                    self.problem("dropped", "the kernel dropped datagrams a consumer sent faster than jsbnav read them "
-                                            "(its receive buffer was full); counted in mavlink.links[].dropped_datagrams")
-        return data, peer
+            return
+        try:
+            info = self._sock.getsockopt(socket.SOL_SOCKET, _SO_MEMINFO, 4 * (_MEMINFO_DROPS + 1))
+        except OSError:  # a kernel before 4.6
+            self._drops_counted = False
+            return
+        dropped = int.from_bytes(info[4 * _MEMINFO_DROPS:4 * (_MEMINFO_DROPS + 1)], sys.byteorder)
+        if dropped > self.dropped_datagrams:
+            self.dropped_datagrams = dropped
+            self.problem("dropped", "the kernel dropped datagrams a consumer sent faster than jsbnav read them "
+                                    "(its receive buffer was full); counted in mavlink.links[].dropped_datagrams")
+
+    def close(self) -> None:
+        if self._sock.fileno() >= 0:
+            self._update_drops()  # the last ones too
+        self._sock.close()
 
 
 class _UdpOut(_Datagrams):
@@ -161,7 +157,6 @@ class _UdpOut(_Datagrams):
         super().__init__(url, report)
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
         self._sock.setblocking(False)
-        self._drops_counted = _count_drops(self._sock)
         try:
             self._sock.connect(address)  # connected: ICMP "port unreachable" comes back as ECONNREFUSED
         except OSError as exc:
@@ -181,20 +176,19 @@ class _UdpOut(_Datagrams):
 
     def receive(self, max_bytes: int = 65536) -> bytes:
         try:
-            data, _ = self._recv()
+            data = self._sock.recv(65536)
         except (BlockingIOError, ConnectionRefusedError):
             return b""
         except OSError as exc:
             self.problem("error", f"receive failed: {exc.strerror}")
             return b""
+        finally:
+            self._update_drops()  # what could not wait while jsbnav was not reading
         self.bytes_received += len(data)
         return data
 
     def selectables(self) -> list:
         return [self._sock]
-
-    def close(self) -> None:
-        self._sock.close()
 
 
 class _UdpIn(_Datagrams):
@@ -204,7 +198,6 @@ class _UdpIn(_Datagrams):
         super().__init__(url, report)
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
         self._sock.setblocking(False)
-        self._drops_counted = _count_drops(self._sock)
         try:
             self._sock.bind(address)
         except OSError as exc:
@@ -230,7 +223,7 @@ class _UdpIn(_Datagrams):
         chunks = []
         for _ in range(64):  # one datagram per call; a bounded batch per poll
             try:
-                data, peer = self._recv()
+                data, peer = self._sock.recvfrom(65536)
             except (BlockingIOError, ConnectionRefusedError):
                 break
             except OSError as exc:
@@ -240,6 +233,7 @@ class _UdpIn(_Datagrams):
                 self._peers.append(peer)
             self.bytes_received += len(data)
             chunks.append((peer, data))
+        self._update_drops()  # what could not wait while jsbnav was not reading
         return chunks
 
     def selectables(self) -> list:
@@ -248,9 +242,6 @@ class _UdpIn(_Datagrams):
     @property
     def peers(self) -> int:
         return len(self._peers)
-
-    def close(self) -> None:
-        self._sock.close()
 
 
 class _TcpClient(Link):
