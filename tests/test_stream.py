@@ -408,6 +408,68 @@ def test_a_flooding_consumer_is_read_and_logged_within_budgets(tmp_path):
     assert sum("than jsbnav logs (16 KiB per sample)" in line for line in lines) == 1
 
 
+def test_a_paced_poll_stops_at_its_time_budget_and_reads_the_rest_in_later_samples(tmp_path):
+    """42 KB wait on a UDP and on a TCP link; a budget of 25 us a sample (10 Hz at 1000x) lets each
+    link parse one 1 KiB piece a sample: nothing is lost, it is read later, and logged."""
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from jsbnav.mavlink.stream import MavlinkConfig, Streamer
+    from jsbnav.mavlink.tlog import read_tlog
+    from jsbnav.sns.receiver import ReceiverConfig
+
+    udp_port, tcp_port = free_port(), free_port(socket.SOCK_STREAM)
+    lines = []
+    streamer = Streamer(MavlinkConfig(outputs=(f"udpin:127.0.0.1:{udp_port}", f"tcpin:127.0.0.1:{tcp_port}")), ReceiverConfig(),
+                        0.1, 10.0, tmp_path / "t.tlog", lines.append, realtime=1000.0)
+    assert streamer.read_budget_s == pytest.approx(Streamer.READ_SHARE / 10_000)
+    mav = mavlink2.MAVLink(None, srcSystem=7, srcComponent=1)
+    packet = mavlink2.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3).pack(mav)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp, socket.create_connection(("127.0.0.1", tcp_port)) as tcp:
+        udp.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        for _ in range(40):  # 40 datagrams of 50 heartbeats on each link
+            udp.sendto(packet * 50, ("127.0.0.1", udp_port))
+        tcp.sendall(packet * 2000)
+        time.sleep(0.2)
+        sent = 2 * 2000
+        streamer.poll(0.0)
+        stats = streamer.stats
+        assert stats.read_stopped_samples == 1 and 0 < stats.received["HEARTBEAT"] < sent // 4
+        k = 1
+        while stats.received["HEARTBEAT"] < sent and k < 1000:  # a piece a link and sample: about 44 samples
+            streamer.poll(k / 10.0)
+            k += 1
+        streamer.close()
+    assert stats.received["HEARTBEAT"] == sent and stats.garbage_bytes == 0 and k > 40
+    assert stats.read_stopped_samples >= 20  # stopped with more waiting, sample after sample
+    assert stats.read_s_max <= streamer.read_budget_s + 3 * stats.read_step_s_max
+    assert sum("than jsbnav reads in its time budget" in line for line in lines) == 2  # once a link
+    summary = streamer.mavlink_summary()
+    assert [link["unread_bytes"] for link in summary["links"]] == [0, 0]
+    assert sum(m.get_srcSystem() == 7 for m in read_tlog(tmp_path / "t.tlog", ["HEARTBEAT"])) == sent  # all logged
+
+
+def test_the_datagrams_the_kernel_drops_are_counted_and_said_once(tmp_path):
+    from jsbnav.mavlink.link import open_link
+
+    port = free_port()
+    lines = []
+    link = open_link(f"udpin:127.0.0.1:{port}", lambda url, message: lines.append(message), time.monotonic)
+    read = sent = 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for _ in range(2):  # two floods: the count grows, the line is said once
+            for _ in range(50):  # 3000 datagrams of 1000 bytes into a receive buffer of about 200 KB
+                for _ in range(60):
+                    s.sendto(bytes(1000), ("127.0.0.1", port))
+                sent += 60
+                time.sleep(0.005)  # loopback delivers between bursts: only the socket can drop them
+            while chunks := link.receive_chunks():
+                read += len(chunks)
+            assert link.dropped_datagrams > 0 and read + link.dropped_datagrams == sent
+    link.close()
+    assert link.problem_counts["dropped"] == 2
+    assert sum(message.startswith("the kernel dropped datagrams") for message in lines) == 1
+
+
 IPV6_PEER = r"""
 import socket, sys
 from pymavlink.dialects.v20 import common
@@ -447,3 +509,68 @@ def test_links_to_ipv6_peers_in_brackets(tmp_path, write_scenario):
     assert counts["tcp"] == 201  # every sample over TCP
     assert 0 < counts["udp"] <= 201  # UDP over loopback, paced: all or nearly all
     assert not [line for line in lines if "cannot" in line or "unreachable" in line], lines
+
+
+def start_inbound_peer(*args: object) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-m", "tests.peers.inbound_peer", *map(str, args)], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
+    return proc
+
+
+def peer_report(proc: subprocess.Popen) -> dict:
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    return json.loads(out.splitlines()[-1])
+
+
+def test_a_paced_run_reads_a_flood_within_its_time_budget_and_telemetry_in_full(tmp_path, write_scenario):
+    """A consumer floods a TCP and a UDP link from another process while an autopilot's telemetry
+    comes in on a third, during a --realtime run: reading stays within the time budget the code
+    keeps, the flood is said once a link, what it left unread or the kernel dropped is counted, the
+    log stays bounded, and every telemetry message is read."""
+    from jsbnav.mavlink.stream import Streamer
+    from jsbnav.mavlink.tlog import read_tlog
+
+    tcp_port, flood_port, telemetry_port = free_port(socket.SOCK_STREAM), free_port(), free_port()
+    urls = (f"udpin:127.0.0.1:{telemetry_port}", f"udpin:127.0.0.1:{flood_port}", f"tcpin:127.0.0.1:{tcp_port}")
+    scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 4.0"))).with_mavlink(list(urls))
+    lines = []
+    flood = start_inbound_peer("flood", tcp_port, flood_port)
+    telemetry = start_inbound_peer("telemetry", telemetry_port, 2.0)  # 2 s of the run's 4: then the backlog is read
+    try:
+        result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=1.0, warn=lines.append)
+    finally:
+        flood.terminate()
+    flooded = peer_report(flood)
+    telemetry_sent = peer_report(telemetry)
+    mav = result.summary["mavlink"]
+    inbound = mav["inbound"]
+    samples = result.summary["timing"]["realtime"]["samples"]
+    # The guarantee: per sample, reading stops at the first step past its budget (a quarter of
+    # the 0.1 s period) once each link has taken one step, so it spends at most the budget and
+    # links + 1 steps (each measured: one read of a link, one piece of 1 KiB parsed).
+    assert inbound["read_budget_s"] == pytest.approx(Streamer.READ_SHARE * 0.1)
+    assert inbound["read_s_max"] <= inbound["read_budget_s"] + (len(urls) + 1) * inbound["read_step_s_max"]
+    assert 0 < inbound["read_stopped_samples"] <= samples  # the flood was cut, in samples the summary counts
+    links = {link["url"]: link for link in mav["links"]}
+    tcp, udp, normal = links[urls[2]], links[urls[1]], links[urls[0]]
+    for url in urls[1:]:  # said once a flooded link, counted every time
+        assert sum(line.startswith(f"{url}: a consumer sends more than jsbnav reads in its time budget") for line in lines) == 1
+        assert links[url]["problems"]["flood"] >= 1
+    # What the flood left: the kernel's drops on UDP (said once), the bytes waiting on TCP.
+    assert udp["dropped_datagrams"] > 0 and udp["problems"]["dropped"] >= 1
+    assert sum(line.startswith(f"{urls[1]}: the kernel dropped datagrams") for line in lines) == 1
+    assert udp["bytes_received"] // flooded["datagram_bytes"] + udp["dropped_datagrams"] <= flooded["datagrams"]
+    assert tcp["unread_bytes"] > 0 and tcp["bytes_received"] + tcp["unread_bytes"] <= flooded["tcp_bytes"]
+    # The log: at most LOG_BUDGET of the flood a link and sample, and all of the telemetry.
+    flood_logged, telemetry_logged = {}, dict.fromkeys(telemetry_sent, 0)
+    for msg in read_tlog(result.run_dir / "telemetry.tlog", ["HEARTBEAT", *telemetry_sent]):
+        if msg.get_srcSystem() == 42:
+            flood_logged[msg._timestamp] = flood_logged.get(msg._timestamp, 0) + len(msg.get_msgbuf())
+        elif msg.get_srcSystem() == 43 and msg.get_type() != "HEARTBEAT":
+            telemetry_logged[msg.get_type()] += 1
+    assert len(flood_logged) > samples // 2 and max(flood_logged.values()) <= 2 * Streamer.LOG_BUDGET
+    # The autopilot's telemetry beside the flood: every message read and logged, none dropped.
+    assert normal["dropped_datagrams"] == 0 and telemetry_sent["ATTITUDE"] >= 50
+    assert {kind: mav["received"].get(kind) for kind in telemetry_sent} == telemetry_sent == telemetry_logged

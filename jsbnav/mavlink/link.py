@@ -6,12 +6,19 @@ pymavlink's mavutil, a serial device (``/dev/ttyUSB0`` or ``/dev/ttyUSB0,57600``
 A link never blocks the simulation and never raises for a peer's fault: no listener, a refused or
 dropped connection, garbage on the wire. Each kind of problem is reported once per link and run
 through the ``report`` callback, however often it comes back; the summary counts every occurrence.
+A UDP link counts the datagrams the kernel dropped because its receive buffer was full (Linux's
+SO_MEMINFO: what a consumer sent faster than jsbnav read it); a TCP link can say how many bytes
+wait unread in its sockets (TCP has flow control: a consumer that sends faster waits, nothing drops).
 """
 
 from __future__ import annotations
 
 import errno
+import fcntl
+import select
 import socket
+import sys
+import termios
 import time
 from collections.abc import Callable
 
@@ -63,15 +70,31 @@ class Link:
         self.problem_counts: dict[str, int] = {}
         self.bytes_sent = 0
         self.bytes_received = 0
+        self.dropped_datagrams = 0  # UDP: what the kernel dropped, its receive buffer full
+
+    def waiting(self) -> bool:
+        """Whether something waits to be read now (a poll that stopped early asks)."""
+        sockets = self._data_sockets()
+        return bool(sockets) and bool(select.select(sockets, [], [], 0)[0])
+
+    def unread_bytes(self) -> int:
+        """Bytes waiting in the link's stream sockets (TCP); 0 where they cannot be counted (UDP:
+        the kernel gives the size of the next datagram only)."""
+        return 0
+
+    def _data_sockets(self) -> list:
+        return self.selectables()
 
     def problem(self, kind: str, message: str) -> None:
         self.problem_counts[kind] = self.problem_counts.get(kind, 0) + 1
         if self.problem_counts[kind] == 1:
             self._report(self.url, message)
 
-    def receive_chunks(self) -> list[tuple[object, bytes]]:
-        """What arrived, as (peer, bytes) pairs: one parser per peer keeps streams apart."""
-        data = self.receive()
+    def receive_chunks(self, max_bytes: int = 65536) -> list[tuple[object, bytes]]:
+        """What arrived, as (peer, bytes) pairs: one parser per peer keeps streams apart. A stream
+        (TCP, serial) gives at most ``max_bytes`` a peer, the rest waits in its socket; a datagram
+        comes whole, whatever its size."""
+        data = self.receive(max_bytes)
         return [(None, data)] if data else []
 
     def selectables(self) -> list:
@@ -86,14 +109,48 @@ class Link:
     def send(self, data: bytes) -> None:
         raise NotImplementedError
 
-    def receive(self) -> bytes:
+    def receive(self, max_bytes: int = 65536) -> bytes:
         raise NotImplementedError
 
     def close(self) -> None:
         raise NotImplementedError
 
 
-class _UdpOut(Link):
+# Linux's SO_MEMINFO (asm-generic/socket.h; Python's socket module does not name it): the socket's
+# memory counters, of which the ninth (SK_MEMINFO_DROPS) counts the datagrams it dropped, its
+# receive buffer full, since it was opened.
+_SO_MEMINFO = 55
+_MEMINFO_DROPS = 8
+
+
+class _Datagrams(Link):
+    """What both UDP links share: the kernel's count of the datagrams the socket dropped."""
+
+    _sock: socket.socket
+    _drops_counted = sys.platform.startswith("linux")
+
+    def _update_drops(self) -> None:
+        """Read the kernel's drop count; said once when it first grows, counted in the summary."""
+        if not self._drops_counted:
+            return
+        try:
+            info = self._sock.getsockopt(socket.SOL_SOCKET, _SO_MEMINFO, 4 * (_MEMINFO_DROPS + 1))
+        except OSError:  # a kernel before 4.6
+            self._drops_counted = False
+            return
+        dropped = int.from_bytes(info[4 * _MEMINFO_DROPS:4 * (_MEMINFO_DROPS + 1)], sys.byteorder)
+        if dropped > self.dropped_datagrams:
+            self.dropped_datagrams = dropped
+            self.problem("dropped", "the kernel dropped datagrams a consumer sent faster than jsbnav read them "
+                                    "(its receive buffer was full); counted in mavlink.links[].dropped_datagrams")
+
+    def close(self) -> None:
+        if self._sock.fileno() >= 0:
+            self._update_drops()  # the last ones too
+        self._sock.close()
+
+
+class _UdpOut(_Datagrams):
     """Sends to a fixed address; replies from the peer are read from the same socket."""
 
     def __init__(self, url: str, report: Report, family: int, address: tuple):
@@ -117,7 +174,7 @@ class _UdpOut(Link):
         except OSError as exc:
             self.problem("error", f"send failed: {exc.strerror}")
 
-    def receive(self) -> bytes:
+    def receive(self, max_bytes: int = 65536) -> bytes:
         try:
             data = self._sock.recv(65536)
         except (BlockingIOError, ConnectionRefusedError):
@@ -125,17 +182,16 @@ class _UdpOut(Link):
         except OSError as exc:
             self.problem("error", f"receive failed: {exc.strerror}")
             return b""
+        finally:
+            self._update_drops()  # what could not wait while jsbnav was not reading
         self.bytes_received += len(data)
         return data
 
     def selectables(self) -> list:
         return [self._sock]
 
-    def close(self) -> None:
-        self._sock.close()
 
-
-class _UdpIn(Link):
+class _UdpIn(_Datagrams):
     """Listens; sends to every peer it has heard from (none yet: nothing goes out)."""
 
     def __init__(self, url: str, report: Report, family: int, address: tuple):
@@ -160,10 +216,10 @@ class _UdpIn(Link):
             except OSError as exc:
                 self.problem("error", f"send to {peer[0]}:{peer[1]} failed: {exc.strerror}")
 
-    def receive(self) -> bytes:
+    def receive(self, max_bytes: int = 65536) -> bytes:
         return b"".join(data for _, data in self.receive_chunks())
 
-    def receive_chunks(self) -> list[tuple[object, bytes]]:
+    def receive_chunks(self, max_bytes: int = 65536) -> list[tuple[object, bytes]]:
         chunks = []
         for _ in range(64):  # one datagram per call; a bounded batch per poll
             try:
@@ -177,6 +233,7 @@ class _UdpIn(Link):
                 self._peers.append(peer)
             self.bytes_received += len(data)
             chunks.append((peer, data))
+        self._update_drops()  # what could not wait while jsbnav was not reading
         return chunks
 
     def selectables(self) -> list:
@@ -185,9 +242,6 @@ class _UdpIn(Link):
     @property
     def peers(self) -> int:
         return len(self._peers)
-
-    def close(self) -> None:
-        self._sock.close()
 
 
 class _TcpClient(Link):
@@ -256,11 +310,11 @@ class _TcpClient(Link):
         if dropped:
             self.problem("full", "peer is not reading; dropping whole packets")
 
-    def receive(self) -> bytes:
+    def receive(self, max_bytes: int = 65536) -> bytes:
         if not self._ready():
             return b""
         try:
-            data = self._sock.recv(65536)
+            data = self._sock.recv(max_bytes)
         except BlockingIOError:
             return b""
         except OSError as exc:
@@ -274,6 +328,9 @@ class _TcpClient(Link):
 
     def selectables(self) -> list:
         return [self._sock] if self._sock is not None and self._connected else []
+
+    def unread_bytes(self) -> int:
+        return sum(_queued(sock) for sock in self.selectables())
 
     @property
     def peers(self) -> int:
@@ -343,15 +400,15 @@ class _TcpServer(Link):
             if dropped:
                 self.problem("full", "a client is not reading; dropping whole packets")
 
-    def receive(self) -> bytes:
-        return b"".join(data for _, data in self.receive_chunks())
+    def receive(self, max_bytes: int = 65536) -> bytes:
+        return b"".join(data for _, data in self.receive_chunks(max_bytes))
 
-    def receive_chunks(self) -> list[tuple[object, bytes]]:
+    def receive_chunks(self, max_bytes: int = 65536) -> list[tuple[object, bytes]]:
         self._accept()
         chunks = []
         for client in list(self._clients):
             try:
-                data = client.recv(65536)
+                data = client.recv(max_bytes)
             except BlockingIOError:
                 continue
             except OSError:
@@ -365,6 +422,12 @@ class _TcpServer(Link):
 
     def selectables(self) -> list:
         return [self._server, *self._clients]
+
+    def _data_sockets(self) -> list:
+        return list(self._clients)  # a client waiting to be accepted is not data
+
+    def unread_bytes(self) -> int:
+        return sum(_queued(client) for client in self._clients)
 
     @property
     def peers(self) -> int:
@@ -407,9 +470,9 @@ class _Mavutil(Link):
         except (OSError, serial.SerialException) as exc:
             self.problem("error", f"write failed: {exc}")
 
-    def receive(self) -> bytes:
+    def receive(self, max_bytes: int = 65536) -> bytes:
         try:
-            data = self._conn.recv(65536)
+            data = self._conn.recv(max_bytes)
         except OSError as exc:
             self.problem("error", f"read failed: {exc}")
             return b""
@@ -458,8 +521,6 @@ class _StreamOut:
 
     def drain(self, sock: socket.socket, seconds: float = 1.0) -> None:
         """At the end: give a reading peer up to ``seconds`` to take what is queued."""
-        import select
-
         deadline = time.monotonic() + seconds
         try:
             while self._buffer and time.monotonic() < deadline:
@@ -473,9 +534,15 @@ class _StreamOut:
 
 
 def _writable(sock: socket.socket) -> bool:
-    import select
-
     return bool(select.select([], [sock], [], 0)[1])
+
+
+def _queued(sock: socket.socket) -> int:
+    """Bytes received on a stream socket and not read yet (FIONREAD); 0 if it cannot say."""
+    try:
+        return int.from_bytes(fcntl.ioctl(sock.fileno(), termios.FIONREAD, bytes(4)), sys.byteorder)
+    except OSError:
+        return 0
 
 
 _NEEDS_HOST = ("udpout", "tcp")  # where to send: 0.0.0.0 is nowhere
