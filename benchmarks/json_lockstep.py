@@ -36,7 +36,7 @@ from pathlib import Path
 
 from jsbnav.autopilots.arduplane import ARDUPLANE_ENV, DEFAULTS_ENV, ArduPlaneConfig, ArduPlaneLauncher, free_instance, ports
 from jsbnav.autopilots.process import find_binary
-from jsbnav.autopilots.ardupilot_json import ArduPilotJSON, JsonBackendConfig
+from jsbnav.autopilots.ardupilot_json import LOCKSTEP_MODES, ArduPilotJSON, JsonBackendConfig
 from jsbnav.sim.flight import Flight
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
@@ -86,20 +86,21 @@ def scenario(folder: Path, script: Path, seconds: float, name: str) -> Path:
     return path
 
 
-def lockstep(folder: Path, script: Path, frame_rate_hz: int, seconds: float, label: str) -> None:
+def lockstep(folder: Path, script: Path, frame_rate_hz: int, seconds: float, label: str, mode: str = "strict") -> None:
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # GPS_INPUT's listener: it need not read
     sink.bind(("127.0.0.1", 0))
-    with ArduPilotJSON(JsonBackendConfig(port=0), lambda line: None) as backend:
+    label = f"{label}, {mode}"
+    with ArduPilotJSON(JsonBackendConfig(port=0, lockstep=mode), lambda line: None) as backend:
         sender = subprocess.Popen([sys.executable, "-c", SENDER, str(backend.address[1]), str(frame_rate_hz)],
                                   stdout=subprocess.PIPE, text=True)
-        path = scenario(folder, script, seconds, label)
+        path = scenario(folder, script, seconds, label.replace(" ", "_").replace(",", ""))
         sc = load_scenario(path).with_mavlink([f"udpout:127.0.0.1:{sink.getsockname()[1]}"], "ardupilot")
-        result = run_scenario(sc, folder / label, plot=False, warn=lambda line: None, driver=backend)
+        result = run_scenario(sc, folder / path.stem, plot=False, warn=lambda line: None, driver=backend)
         timing = json.loads(sender.communicate(timeout=300)[0])
     sink.close()
     d = result.summary["driver"]
     asked_s = timing["frames"] / frame_rate_hz  # the time the frames answered in the timed window asked for
-    print(f"{label:34s} {timing['frames'] / timing['wall_s']:8.0f} frames/s  {asked_s / timing['wall_s']:6.1f}x real time  "
+    print(f"{label:44s} {timing['frames'] / timing['wall_s']:8.0f} frames/s  {asked_s / timing['wall_s']:6.1f}x real time  "
           f"({turns(d, 'the sender')}; {d['frames']} frames, {d['fdm_steps']} FDM steps, {d['stepless_frames']} without a step, "
           f"{d['fdm_steps'] * d['fdm_dt_s']:g} s flown)")
 
@@ -112,7 +113,9 @@ def turns(d: dict, peer: str) -> str:
     The split is by wall clock: when the reply's send wakes the peer on jsbnav's own core, the
     peer may run inside that send (its turn then counts as jsbnav's); the CPU figures do not move."""
     wall_s, peer_s, cpu_s, frames = d["lockstep_wall_s"], d["lockstep_peer_s"], d["lockstep_cpu_s"], d["frames"]
-    return (f"jsbnav's turn {(wall_s - peer_s) / frames * 1e6:4.0f} us, {peer}'s {peer_s / frames * 1e6:4.0f} us a frame; "
+    idle_s = d["lockstep_idle_s"]
+    return (f"jsbnav's turn {(wall_s - peer_s) / frames * 1e6:4.0f} us, {peer}'s {peer_s / frames * 1e6:4.0f} us, "
+            f"jsbnav idle {idle_s / frames * 1e6:4.0f} us a frame; "
             f"jsbnav CPU {cpu_s / wall_s:4.0%} of a core, {cpu_s / frames * 1e6:4.0f} us a frame")
 
 
@@ -182,21 +185,21 @@ def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: flo
         sock.close()
         launcher.stop()
     label = f"ArduPlane alone, SIM_RATE_HZ {frame_rate_hz}"
-    print(f"{label:34s} {frames / wall_s:8.0f} frames/s  {frames * dt_s / wall_s:6.1f}x real time  "
+    print(f"{label:44s} {frames / wall_s:8.0f} frames/s  {frames * dt_s / wall_s:6.1f}x real time  "
           f"(ArduPlane CPU {its_s / wall_s:4.0%}, {its_s / frames * 1e6:4.0f} us a frame; the peer {own_s / wall_s:4.0%}; "
           f"{frames} frames: what ArduPlane allows)")
 
 
-def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int, seconds: float) -> None:
+def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int, seconds: float, mode: str) -> None:
     config = arduplane_config(folder, binary, frame_rate_hz)
     instance = free_instance()
-    label = f"real ArduPlane, SIM_RATE_HZ {frame_rate_hz}"
-    run_dir = folder / f"arduplane{frame_rate_hz}"
+    label = f"real ArduPlane, SIM_RATE_HZ {frame_rate_hz}, {mode}"
+    run_dir = folder / f"arduplane{frame_rate_hz}{mode}"
     launcher = _TimedLauncher(config, run_dir, instance, lambda line: None)
-    sc = load_scenario(scenario(folder, script, seconds, f"ap{frame_rate_hz}")).with_mavlink(
+    sc = load_scenario(scenario(folder, script, seconds, f"ap{frame_rate_hz}{mode}")).with_mavlink(
         [f"tcp:127.0.0.1:{ports(instance).serial1_tcp}"], "ardupilot")
-    with ArduPilotJSON(JsonBackendConfig(port=ports(instance).servo_udp, timeout_s=10.0, connect_timeout_s=60.0),
-                       launcher.mark, launcher) as backend:
+    backend_config = JsonBackendConfig(port=ports(instance).servo_udp, timeout_s=10.0, connect_timeout_s=60.0, lockstep=mode)
+    with ArduPilotJSON(backend_config, launcher.mark, launcher) as backend:
         try:
             result = run_scenario(sc, run_dir, plot=False, warn=lambda line: None, driver=backend)
         finally:
@@ -204,7 +207,7 @@ def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int,
     d = result.summary["driver"]
     wall_s = d["lockstep_wall_s"]
     flown_s = d["fdm_steps"] * d["fdm_dt_s"]
-    print(f"{label:34s} {d['frames'] / wall_s:8.0f} frames/s  {flown_s / wall_s:6.1f}x real time  "
+    print(f"{label:44s} {d['frames'] / wall_s:8.0f} frames/s  {flown_s / wall_s:6.1f}x real time  "
           f"({turns(d, 'ArduPlane')}; ArduPlane CPU {launcher.cpu_s / wall_s:4.0%}, {launcher.cpu_s / d['frames'] * 1e6:4.0f} us a frame; "
           f"{d['frames']} frames, {flown_s:g} s flown)")
 
@@ -232,12 +235,14 @@ def main() -> None:
         script_120 = folder / "runway_120hz.xml"
         script_120.write_text(RUNWAY.read_text().replace('dt="0.0025"', 'dt="0.00833333333333333333"'))
         print(f"ArduPilot JSON lockstep, {seconds:g} s of flight each (c172x_gnss on the runway, 10 Hz receiver, GPS_INPUT over UDP)")
-        lockstep(folder, RUNWAY, 50, seconds, "50 Hz frames, 400 Hz FDM")
-        lockstep(folder, RUNWAY, 400, seconds, "400 Hz frames, 400 Hz FDM")
+        for mode in LOCKSTEP_MODES:
+            lockstep(folder, RUNWAY, 50, seconds, "50 Hz frames, 400 Hz FDM", mode)
+            lockstep(folder, RUNWAY, 400, seconds, "400 Hz frames, 400 Hz FDM", mode)
         lockstep(folder, script_120, 400, seconds, "400 Hz frames, 120 Hz FDM (policy)")
         if binary is not None:
-            real_arduplane(folder, binary, RUNWAY, 50, seconds)
-            real_arduplane(folder, binary, RUNWAY, 400, seconds)
+            for mode in LOCKSTEP_MODES:
+                real_arduplane(folder, binary, RUNWAY, 50, seconds, mode)
+                real_arduplane(folder, binary, RUNWAY, 400, seconds, mode)
             arduplane_alone(folder, binary, 50, seconds)
             arduplane_alone(folder, binary, 400, seconds)
         bare(RUNWAY, seconds)

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
+from .autopilots.ardupilot_json import LOCKSTEP_MODES
 from .autopilots.px4_hil import DEFAULT_HIL_URL
 from .errors import JsbnavError, RunInterrupted
 from .mavlink.stream import MESSAGES, PROFILES
@@ -82,6 +83,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--mission", type=Path, metavar="FILE",
                     help="a QGC WPL 110 .waypoints mission: uploaded, then AUTO and armed (needs --arduplane; "
                          "default: the scenario's ardupilot.mission)")
+    ap.add_argument("--lockstep", choices=LOCKSTEP_MODES,
+                    help="pipelined: answer each frame at once and step the flight while ArduPilot computes the next "
+                         "(its servos act one frame later); strict: step, then answer (default: the scenario's "
+                         "ardupilot.lockstep, pipelined)")
     ap.add_argument("--speedup", type=_factor, metavar="X",
                     help="with --arduplane: SIM_SPEEDUP, how much faster than real time ArduPilot may run (default 100)")
     ap.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
@@ -497,6 +502,7 @@ def _cmd_ardupilot(args) -> int:
         result = fly_ardupilot(scenario, args.out, binary=args.arduplane, defaults=args.defaults, mission=args.mission,
                                speedup=args.speedup, listen=args.listen, mavlink=args.mavlink, rates=args.rate,
                                timeout_s=args.timeout, connect_timeout_s=args.connect_timeout, controls=args.controls,
+                               lockstep=args.lockstep,
                                plot=False if args.no_plot else None, progress=None if args.quiet else sys.stderr, warn=warn_stderr)
     except RunInterrupted as exc:
         print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)

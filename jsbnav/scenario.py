@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .autopilots.ardupilot_json import LOCKSTEP_MODES
 from .autopilots.px4_hil import HilConfig, steps_per_frame
 from .autopilots.px4_sitl import Px4Config
 from .errors import ConfigError, FlightError, ScenarioError
@@ -76,6 +77,7 @@ class ArduPilotConfig:
     """``[ardupilot]``: what ``jsbnav ardupilot`` does with the ArduPlane it starts."""
 
     mission: Path | None = None  # a QGC WPL 110 file, resolved against the scenario's folder
+    lockstep: str = "pipelined"  # how the JSON backend answers a frame (ardupilot_json.LOCKSTEP_MODES)
 
 
 @dataclass(frozen=True)
@@ -163,7 +165,8 @@ class Scenario:
                 "sns": {name: _params_dict(p, CHANNELS[name]) for name, p in self.second_receiver.sns.items()},
                 "receiver": dataclasses.asdict(self.second_receiver.receiver)},
             "px4": None if self.px4 is None else dataclasses.asdict(self.px4),
-            "ardupilot": {"mission": None if self.ardupilot.mission is None else str(self.ardupilot.mission)},
+            "ardupilot": {"mission": None if self.ardupilot.mission is None else str(self.ardupilot.mission),
+                          "lockstep": self.ardupilot.lockstep},
         }
 
 
@@ -296,8 +299,11 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         mission_path = (path.resolve().parent / mission).resolve()
         if not mission_path.is_file():
             raise ap_t.error(f"{ap_t.name('mission')}: no mission file {mission_path}")
+    lockstep = ap_t.string("lockstep", ArduPilotConfig.lockstep)
+    if lockstep not in LOCKSTEP_MODES:
+        raise ap_t.error(f"{ap_t.name('lockstep')} must be one of {', '.join(LOCKSTEP_MODES)}, got {lockstep!r}")
     ap_t.done()
-    ardupilot = ArduPilotConfig(mission_path if mission is not None else None)
+    ardupilot = ArduPilotConfig(mission_path if mission is not None else None, lockstep)
     top.done()
     return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, second_receiver=second, px4=px4,
                     ardupilot=ardupilot)

@@ -49,7 +49,8 @@ ARDUPILOT_CONNECT_TIMEOUT_S = 60.0  # and its first frame must come within this
 def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | None = None, defaults: str | None = None,
                   mission: Path | None = None, speedup: float | None = None, listen: tuple[str, int] = ("127.0.0.1", 9002),
                   mavlink: list[str] | None = None, rates: list[tuple[str, float]] | tuple = (), timeout_s: float | None = None,
-                  connect_timeout_s: float | None = None, controls: Path | None = None, plot: bool | None = None,
+                  connect_timeout_s: float | None = None, controls: Path | None = None, lockstep: str | None = None,
+                  plot: bool | None = None,
                   progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
     """``jsbnav ardupilot``: fly ``scenario`` with ArduPlane SITL through jsbnav's JSON backend.
 
@@ -90,7 +91,7 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
             raise JsbnavError(f"{scenario.path}: no MAVLink output for GPS_INPUT: give ArduPilot's MAVLink port with --mavlink, "
                               "e.g. --mavlink tcp:127.0.0.1:5762")
         config = JsonBackendConfig(host=host, port=port, timeout_s=timeout_s, connect_timeout_s=connect_timeout_s,
-                                   controls=controls)
+                                   controls=controls, lockstep=lockstep or scenario.ardupilot.lockstep)
         with ArduPilotJSON(config, warn, launcher) as backend:
             try:
                 return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn, driver=backend)

@@ -18,6 +18,7 @@ import pytest
 from pymavlink import mavutil
 
 from jsbnav.autopilots.ardupilot_json import (
+    LOCKSTEP_MODES,
     ArduPilotJSON,
     FrameClock,
     JsonBackendConfig,
@@ -89,12 +90,15 @@ def air_script(tmp_path) -> Path:
     return path
 
 
-def fly_with_peer(tmp_path, scenario_path: Path, *peer_args: str, silence_report_s: float = 5.0, timeout_s: float = 5.0):
+def fly_with_peer(tmp_path, scenario_path: Path, *peer_args: str, silence_report_s: float = 5.0, timeout_s: float = 5.0,
+                  lockstep: str = "strict"):
     """jsbnav in this process, the ArduPilot stand-in in its own; (run result, peer report, jsbnav's lines).
     The timeout ends the run when the peer has given up (a failed check) instead of waiting for ever."""
     mavlink_port = free_port(socket.SOCK_STREAM)
     lines: list[str] = []
-    config = JsonBackendConfig(port=0, silence_report_s=silence_report_s, timeout_s=timeout_s)
+    config = JsonBackendConfig(port=0, silence_report_s=silence_report_s, timeout_s=timeout_s, lockstep=lockstep)
+    if lockstep == "pipelined":
+        peer_args = (*peer_args, "--pipelined")
     with ArduPilotJSON(config, lines.append) as backend:  # bound before the peer sends its first frame
         peer = subprocess.Popen(
             [sys.executable, "-m", "tests.peers.ardupilot_peer", "--json", f"127.0.0.1:{backend.address[1]}",
@@ -294,7 +298,8 @@ def test_full_aileron_rolls_the_aircraft_that_way(tmp_path, air_script, pwm, sig
 # -- lockstep with an ArduPilot in another process -----------------------------------------------------
 
 
-def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path, air_script):
+@pytest.mark.parametrize("lockstep", LOCKSTEP_MODES)
+def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path, air_script, lockstep):
     path = tmp_path / "s.toml"
     path.write_text(scenario_text(air_script, 20.0, "[[sns.ground_speed.scheduled_failure]]\nstart_s = 5.0\nend_s = 10.0\njump_mps = 4.0\n"))
     result, report, lines = fly_with_peer(
@@ -302,13 +307,16 @@ def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path,
         "--frames", "1000", "--pwm", "3=1700", "--fault", "5", "10", "4",
         "--duplicate-at", "100", "--duplicate-at", "101", "--lose-at", "200", "--lose-at", "300",
         "--garbage-at", "400", "--pause-at", "500", "--pause-s", "1.0", "--restart-at", "700",
-        silence_report_s=0.5,
+        silence_report_s=0.5, lockstep=lockstep,
     )
     # The peer checked every reply (strict JSON, keys, timestamps, NED, rad/s) and every GPS_INPUT.
     assert report["failures"] == [], report["failures"]
     assert report["frames_sent"] == 1000 and report["replies"] == 1002 and report["gps_input"] == 201
-    assert report["checks"]["gps_fault"] == 200 and report["checks"]["timestamp"] == 1001
+    # Pipelined, two samples' states are never sent, so their GPS_INPUT is not compared: the last (t = 20 s, made
+    # after the last frame's answer) and the one at the restart (the restart's frame is answered from the initial conditions).
+    assert report["checks"]["gps_fault"] == (200 if lockstep == "strict" else 198) and report["checks"]["timestamp"] == 1002
     d = result.summary["driver"]
+    assert d["lockstep"] == lockstep
     assert (d["frames"], d["replies"], d["duplicate_frames"], d["lost_frames"], d["garbage_datagrams"]) == (1000, 1002, 2, 2, 2)
     assert d["fdm_steps"] == 8000 and d["frame_rates_hz"] == {"50": 1000} and d["stepless_frames"] == 0 and d["ended"] is None
     assert [(r["run_time_s"], r["frame_count_before"], r["frame_count"]) for r in d["restarts"]] == [(pytest.approx(14.0), 701, 0)]
@@ -342,6 +350,30 @@ def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path,
     assert stamps == sorted(stamps) and START_US <= stamps[0] and stamps[-1] == START_US + 20_000_000
     assert [s["text"] for s in result.summary["mavlink"]["statustext"]] == ["peer: ArduPilot stand-in ready", "peer: ArduPilot restarted"]
     assert result.summary["mavlink"]["garbage_bytes"] == 0
+
+
+def test_pipelined_answers_each_frame_with_the_state_strict_gives_the_frame_before(tmp_path, air_script):
+    """The two lockstep modes step the flight by the same recurrence, each frame's servos moving it
+    on by the frame's steps; they differ only in which state answers a frame. Strict answers frame n
+    with the state its own steps reached, pipelined with the state before them: so, with the same
+    servos (open loop), pipelined's replies are strict's shifted by one frame, to the byte, its first
+    the initial conditions (t = 0), and the samples are the same rows."""
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_text(air_script, 2.0))
+    replies, tables = {}, {}
+    for mode in LOCKSTEP_MODES:
+        folder = tmp_path / mode
+        folder.mkdir()
+        result, report, _ = fly_with_peer(folder, path, "--frames", "100", "--pwm", "3=1700", "--pwm", "1=1600",
+                                          "--replies", str(folder / "replies.txt"), lockstep=mode)
+        assert report["failures"] == [] and result.summary["driver"]["replies"] == 100
+        replies[mode] = (folder / "replies.txt").read_text().splitlines()
+        tables[mode] = result.samples_path.read_bytes()
+    strict, pipelined = replies["strict"], replies["pipelined"]
+    assert len(strict) == len(pipelined) == 100
+    assert pipelined[1:] == strict[:-1]
+    assert json.loads(pipelined[0])["timestamp"] == 0 and json.loads(strict[0])["timestamp"] == pytest.approx(1 / 50)
+    assert tables["strict"] == tables["pipelined"]
 
 
 def test_arduPilot_silent_past_the_timeout_ends_the_run_with_its_rows(tmp_path, air_script):

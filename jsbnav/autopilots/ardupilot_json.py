@@ -96,6 +96,7 @@ __all__ = [
     "state_json",
     "FrameClock",
     "JsonBackendConfig",
+    "LOCKSTEP_MODES",
     "ArduPilotJSON",
     "home_argument",
 ]
@@ -253,6 +254,12 @@ class FrameClock:
         return steps
 
 
+# How a frame's reply is made (module docstring, "Lockstep policy"): "strict" steps the flight with the
+# frame's servos, then answers with the state they led to; "pipelined" answers at once with the state
+# the flight has reached, then steps it with the frame's servos while ArduPilot computes its next frame.
+LOCKSTEP_MODES = ("strict", "pipelined")
+
+
 @dataclass(frozen=True)
 class JsonBackendConfig:
     """Where to listen, how long to wait, which control mapping to use."""
@@ -263,8 +270,11 @@ class JsonBackendConfig:
     timeout_s: float | None = None  # after its first frame: end the flight when ArduPilot has been silent this long
     connect_timeout_s: float | None = None  # before its first frame: give up after this long (None: wait)
     controls: Path | None = None  # None: the aircraft's controls.toml
+    lockstep: str = "strict"  # or "pipelined": the flight a frame ahead of ArduPilot (LOCKSTEP_MODES)
 
     def __post_init__(self):
+        if self.lockstep not in LOCKSTEP_MODES:
+            raise ConfigError("lockstep", f"must be one of {', '.join(LOCKSTEP_MODES)}, got {self.lockstep!r}")
         if not 0 <= self.port <= 65535:
             raise ConfigError("port", f"must be in 0..65535, got {self.port!r}")
         if not (self.silence_report_s > 0 and math.isfinite(self.silence_report_s)):
@@ -324,6 +334,8 @@ class ArduPilotJSON:
         self._last_count: int | None = None
         self._owed = False  # the last frame's steps are made and its reply not yet sent
         self._remaining = 0  # steps of the current frame still to make
+        self._pipelined = config.lockstep == "pipelined"
+        self._sent = b""  # the last reply: a resent frame gets it again
         self._said: set[str] = set()
         self._said_silent = False
         self._replied_at = time.monotonic()  # the wait for the first frame runs from the start
@@ -333,6 +345,7 @@ class ArduPilotJSON:
         self._encoder: StateEncoder | None = None
         self._servos: tuple = ()  # BoundControls.linear("servo")
         self._peer_s = 0.0  # wall time from each reply to the next frame, after the first: ArduPilot's turns
+        self._idle_s = 0.0  # wall time jsbnav found no frame to read and waited for one
         self._turn_s = 0.0  # their running mean (TURN_WEIGHT): whether a poll for the next frame pays (_wait)
         self._fdm_rate_hz = 0.0
         self._announce: str | None = None  # said when the wait for the first frame begins
@@ -402,6 +415,7 @@ class ArduPilotJSON:
         dt = self._clock.fdm_dt_s if self._clock is not None else None
         return {
             "kind": "ardupilot_json",
+            "lockstep": self.config.lockstep,
             "listen": self.listen,
             "controls": str(self._controls_path) if self._controls_path else None,
             "peer": f"{self._peer[0]}:{self._peer[1]}" if self._peer else None,
@@ -426,6 +440,9 @@ class ArduPilotJSON:
             # of lockstep_wall_s, the time from each reply to the next frame: ArduPilot's turns (its work
             # and the wake-ups both ways); the rest is jsbnav's turns, from a frame to its reply
             "lockstep_peer_s": None if self._first_frame_at is None else self._peer_s,
+            # of lockstep_wall_s, the time jsbnav had nothing to do but wait for ArduPilot's next frame
+            # (pipelined, ArduPilot's turns overlap jsbnav's work: this is what is left of them)
+            "lockstep_idle_s": None if self._first_frame_at is None else self._idle_s,
         }
 
     def close(self) -> None:
@@ -444,6 +461,8 @@ class ArduPilotJSON:
             self._remaining -= 1
             self.steps += 1
             return None
+        if self._pipelined:
+            return self._frame_ahead()
         while True:
             if self._owed:
                 self._reply()
@@ -459,6 +478,37 @@ class ArduPilotJSON:
                 self._remaining = steps - 1
                 self.steps += 1
                 return None
+
+    def _frame_ahead(self) -> bool | None:
+        """The pipelined lockstep: the flight has made the steps of the frame before; the state they
+        reached answers the next frame the moment it comes, and that frame's servos then move the
+        flight on while ArduPilot computes the frame after it. ArduPilot's outputs act one frame
+        later than in the strict lockstep (an actuator delay of one frame period), and the two
+        processes work at the same time instead of in turn."""
+        ready = self._encoder.encode()  # the answer to the next frame, made before it comes
+        while True:
+            if self._announce is not None:  # the t = 0 sample is recorded by now
+                self._report(self._announce)
+                self._announce = None
+            frame = self._receive()
+            if frame is None:
+                return False
+            last = self._last_count
+            if last is not None and frame.frame_count == last:  # a resend: the same answer again
+                self._take(frame)
+                self._send(self._sent)
+                continue
+            if last is not None and frame.frame_count < last:  # restarted: answered from the initial conditions
+                steps = self._take(frame)
+                self._send(self._encoder.encode())
+            else:
+                self._send(ready)
+                steps = self._take(frame)
+            if steps:
+                self._remaining = steps - 1
+                self.steps += 1
+                return None
+            ready = self._encoder.encode()  # a frame without a step: the next is answered with the same state
 
     def _take(self, frame: ServoFrame) -> int:
         """Account for one frame and set the controls; the FDM steps it gets (0: answer at once)."""
@@ -522,6 +572,7 @@ class ArduPilotJSON:
             except BlockingIOError:
                 if waiting_since is None:  # ArduPilot's silence runs from our last reply
                     waiting_since = self._replied_at
+                    idle_since = time.monotonic()
                 if not self._wait(waiting_since):
                     return None
                 continue
@@ -537,6 +588,8 @@ class ArduPilotJSON:
             if waiting_since is not None:
                 self._waited(now - waiting_since)
             if self._first_frame_at is not None:
+                if waiting_since is not None:
+                    self._idle_s += now - idle_since
                 turn_s = now - self._replied_at
                 self._peer_s += turn_s
                 self._turn_s += (turn_s - self._turn_s) * self.TURN_WEIGHT
@@ -597,7 +650,10 @@ class ArduPilotJSON:
 
     def _reply(self) -> None:
         self._owed = False
-        data = self._encoder.encode()
+        self._send(self._encoder.encode())
+
+    def _send(self, data: bytes) -> None:
+        self._sent = data
         self._replied_at = time.monotonic()
         try:
             self._sock.sendto(data, self._peer)

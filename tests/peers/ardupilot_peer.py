@@ -13,7 +13,8 @@ own JSON checks), so that a mistake shared with jsbnav's code cannot hide:
   JSON object between two newlines, strict (``json.loads`` with a ``parse_constant`` that rejects
   NaN and Infinity), compact (SIM_JSON reads a value right after ``"key":``), every key ArduPilot
   needs with its shape, timestamps advancing by exactly one frame period (the same for a repeated
-  frame; one period after a restart), position advancing with the velocity (NED), the Euler angles
+  frame; one period after the start and after a restart: 0 with ``--pipelined``, whose reply to a
+  frame is the state the frames before it reached), position advancing with the velocity (NED), the Euler angles
   changing with the body rates (rad/s), the specific force pointing up through the floor in flight
   (about -g on z).
 - Events on the way: ``--duplicate-at K`` sends frame K twice; ``--lose-at K`` skips frame_count K;
@@ -28,6 +29,8 @@ own JSON checks), so that a mistake shared with jsbnav's code cannot hide:
   sends telemetry as ArduPilot would (HEARTBEAT, GPS_RAW_INT, GLOBAL_POSITION_INT,
   EKF_STATUS_REPORT; STATUSTEXT at the start and at a restart) from system 1, component 1, with
   its time of boot in ms = the flight's timestamp.
+
+``--replies FILE`` keeps every reply's JSON, one a line, in the order received.
 
 Prints "ready" once both sockets are open. Writes REPORT.json and exits 0 when every check held,
 1 with one "FAIL: ..." line per failed check on stderr otherwise.
@@ -86,7 +89,7 @@ def parse_reply(data: bytes, checks: Checks) -> dict | None:
     imu = state["imu"]
     shapes = ([imu.get("gyro"), imu.get("accel_body"), state["position"], state["velocity"], state["attitude"]]
               if isinstance(imu, dict) and set(imu) == {"gyro", "accel_body"} else None)
-    if not checks.expect(shapes is not None and all(isinstance(v, list) and len(v) == 3 and all(isinstance(x, float) for x in v) for v in shapes),
+    if not checks.expect(shapes is not None and all(isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) for v in shapes),
                          "shapes", f"imu.gyro, imu.accel_body, position, velocity, attitude must be 3 numbers each: {body[:200]}"):
         return None
     return state
@@ -157,6 +160,8 @@ def main() -> int:
     ap.add_argument("--gps-rate", type=float, default=10.0)
     ap.add_argument("--fault", type=float, nargs=3, metavar=("START", "END", "JUMP"))
     ap.add_argument("--speed-tolerance", type=float, default=0.5)
+    ap.add_argument("--pipelined", action="store_true", help="jsbnav answers a frame with the state before its steps")
+    ap.add_argument("--replies", help="write every reply's JSON here, one a line")
     a = ap.parse_args()
 
     host, port = a.json.rsplit(":", 1)
@@ -173,7 +178,10 @@ def main() -> int:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     print("ready", flush=True)
 
-    replies: list[dict] = []  # one per reply: run time (frames that stepped x period), the state
+    replies: list[dict] = []  # one per reply: the run time of its state, the state
+    raw: list[str] = []
+    lag = 1 if a.pipelined else 0  # frames the flight is ahead of the state a reply carries
+    first_t = 0.0 if a.pipelined else period  # the timestamp of the first reply, and of the first after a restart
     previous: dict | None = None
     count = 0  # the frame_count ArduPilot would send next
     stepped = 0  # frames that moved the flight on
@@ -193,15 +201,18 @@ def main() -> int:
             return None
         data, sender = sock.recvfrom(65536)
         checks.expect(sender == target, "sender", f"the reply came from {sender}, not {target}")
+        raw.append(data.decode("ascii", errors="replace").strip("\n"))
         state = parse_reply(data, checks)
         if state is None:
             return None
         t = state["timestamp"]
-        if previous is not None:
+        if previous is None:
+            checks.expect(abs(t - first_t) < 1e-9, "timestamp", f"first reply at t = {t!r}, not {first_t!r}")
+        else:
             dt = t - previous["timestamp"]
             want = {"same": 0.0, "next": period}.get(expect)
             if expect == "restart":
-                checks.expect(abs(t - period) < 1e-9, "timestamp", f"first reply after a restart at t = {t!r}, not one period {period!r}")
+                checks.expect(abs(t - first_t) < 1e-9, "timestamp", f"first reply after a restart at t = {t!r}, not {first_t!r}")
             else:
                 checks.expect(abs(dt - want) < 1e-9, "timestamp", f"frame {frame_count} ({expect}): timestamp advanced {dt!r} s, not {want!r}")
             if expect == "next":
@@ -244,12 +255,15 @@ def main() -> int:
         if state is None:
             break
         stepped += 1
-        replies.append({"run_time_s": stepped * period, "frame_count": count, **state})
+        # pipelined, the reply to a restart's first frame is the initial state: the flight's state at that
+        # run time (what a sample then saw) was made before the restart and never sent
+        unsent = a.pipelined and expect == "restart"
+        replies.append({"run_time_s": (stepped - lag) * period, "frame_count": count, "unsent_time": unsent, **state})
         if index in a.duplicate_at:
             again = exchange(count, "same")
             if again is None:
                 break
-            replies.append({"run_time_s": stepped * period, "frame_count": count, "repeated": True, **again})
+            replies.append({"run_time_s": (stepped - lag) * period, "frame_count": count, "repeated": True, "unsent_time": False, **again})
         count += 1
         link.poll()
         if index % 10 == 0:
@@ -277,18 +291,24 @@ def main() -> int:
         checks.expect(accel_z < -5.0, "accel", f"mean specific force on z {accel_z:.2f} m/s^2: in flight it is about -g")
 
     if flown:
-        run_time_s = flown[-1]["run_time_s"]
+        run_time_s = stepped * period  # the flight's: pipelined, the last frame's steps are made after its reply
         samples = math.floor(run_time_s * a.gps_rate + 1e-9) + 1
         checks.expect(len(gps) == samples, "gps_count", f"{len(gps)} GPS_INPUT for {run_time_s:g} s at {a.gps_rate:g} Hz, not {samples}")
         gps_ms = [m.time_week * MS_PER_WEEK + m.time_week_ms for m in gps]
         step_ms = round(1000 / a.gps_rate)
         checks.expect(all(b - a_ == step_ms for a_, b in zip(gps_ms, gps_ms[1:])), "gps_time",
                       f"GPS time must advance by {step_ms} ms per GPS_INPUT, saw steps {sorted(set(b - a_ for a_, b in zip(gps_ms, gps_ms[1:])))}")
-        by_time = {round(r["run_time_s"] * 1e6): r for r in flown}
+        by_time = {round(r["run_time_s"] * 1e6): r for r in flown if not r["unsent_time"]}
+        unsent = {round(r["run_time_s"] * 1e6) for r in flown if r["unsent_time"]}
         offsets = set()
-        restart_s = (a.restart_at + 1) * period if a.restart_at >= 0 else math.inf
+        restart_s = (a.restart_at + 1 - lag) * period if a.restart_at >= 0 else math.inf
         for k, message in enumerate(gps[1:], start=1):
             t = k / a.gps_rate
+            if t > flown[-1]["run_time_s"] + 1e-9:  # pipelined: a state after the last reply, never sent
+                checks.expect(a.pipelined and t <= run_time_s + 1e-9, "gps_match", f"GPS_INPUT {k} at {t:g} s, after the flight's end")
+                continue
+            if round(t * 1e6) in unsent:
+                continue
             reply = by_time.get(round(t * 1e6))
             if not checks.expect(reply is not None, "gps_match", f"no JSON reply at run time {t:g} s for GPS_INPUT {k}"):
                 continue
@@ -305,7 +325,7 @@ def main() -> int:
         "replies": len(replies),
         "first": replies[0] if replies else None,
         "last": replies[-1] if replies else None,
-        "run_time_s": flown[-1]["run_time_s"] if flown else 0.0,
+        "run_time_s": stepped * period,
         "gps_input": len(gps),
         "gps_input_first": gps[0].to_dict() if gps else None,
         "received": sorted({m.get_type() for m in link.received}),
@@ -315,6 +335,9 @@ def main() -> int:
     }
     with open(a.out, "w") as fh:
         json.dump(report, fh, indent=1)
+    if a.replies:
+        with open(a.replies, "w") as fh:
+            fh.write("".join(line + "\n" for line in raw))
     for failure in checks.failures:
         print(f"FAIL: {failure}", file=sys.stderr)
     return 1 if checks.failures else 0
