@@ -54,7 +54,7 @@ pwm = [1500] * 16
 pwm[2] = 1000
 pack = struct.Struct("<HHI16H").pack
 answered, start, last = 0, time.perf_counter(), None
-sock.settimeout(30.0)  # the first reply waits for jsbnav to load the flight
+sock.settimeout(120.0)  # the first reply waits for jsbnav to load the flight (under valgrind too)
 while True:
     sock.sendto(pack(18458, rate, answered, *pwm), ("127.0.0.1", port))
     try:

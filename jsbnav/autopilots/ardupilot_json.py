@@ -47,6 +47,15 @@ of ``c172x_gnss``: 400 for its 400 Hz script). ArduPilot echoes the rate of our 
 frame_rate (SIM_JSON: ``adjust_frame_time(1 / deltat)``, then 1 Hz towards SIM_RATE_HZ per frame),
 so frame_rate may change by 1 Hz from frame to frame; the carried remainder absorbs that.
 
+Which state answers a frame (``lockstep``, :data:`LOCKSTEP_MODES`). In both modes frame n's servos
+move the flight on by frame n's steps: the states flown follow one recurrence. ``strict`` makes the
+steps, then answers frame n with the state they reached; ArduPilot and jsbnav work in turn.
+``pipelined`` answers frame n at once with the state the steps of frames 0 .. n-1 reached (made and
+formatted before the frame came), then makes frame n's steps while ArduPilot computes frame n + 1:
+the two work at the same time. Its answers are strict's one frame later (the first is the initial
+state, timestamp 0, and so is the first after a restart), so in closed loop ArduPilot's servos act
+one frame period after the state they were computed from: an actuator delay of one frame.
+
 Frames out of order:
 
 - the same frame_count again (ArduPilot resends a frame whose reply is late or lost): answered
