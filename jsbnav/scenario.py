@@ -373,6 +373,7 @@ def _hil(t: Table, base_dir: Path) -> HilConfig:
     config = HilConfig(
         url=t.string("url", d.url),
         lockstep=t.boolean("lockstep", d.lockstep),
+        pipelined=t.boolean("pipelined", d.pipelined),
         timeout_s=t.number("timeout_s", d.timeout_s, positive=True),
         connect_timeout_s=t.number("connect_timeout_s", d.connect_timeout_s, positive=True),
         sensor_rate_hz=t.number("sensor_rate_hz", None, positive=True),

@@ -112,6 +112,24 @@ def test_the_reference_controller_flies_in_lockstep_within_bounds(flown):
     assert report["altitude_err_max_m"] < 10.0
 
 
+def test_pipelined_lockstep_flies_the_reference_controller_with_every_frame_answered(tmp_path, write_scenario):
+    """hil.pipelined: each frame's sensors go out and the flight steps at once; the answer to them is
+    taken before the next frame. The controller then flies with one frame of actuator delay, within
+    the same bounds, and every answer is to the frame it was waited for."""
+    port = free_port(socket.SOCK_STREAM)
+    scenario = hil_scenario(write_scenario, port, 60.0, "pipelined = true")
+    proc = controller(port, tmp_path)
+    result = run_scenario(scenario, tmp_path / "run", plot=False)
+    report = finish(proc, tmp_path)
+    d = result.summary["driver"]
+    assert result.summary["status"] == "completed" and d["lockstep"] and d["pipelined"]
+    frames = round(60.0 * FDM_HZ)
+    assert d["frames"] == frames and report["answered"] == frames
+    # the last frame's answer is not waited for: the flight has ended
+    assert d["received"]["HIL_ACTUATOR_CONTROLS"] in (frames - 1, frames) and d["stale_answers"] == 0
+    assert report["heading_err_max_deg"] < 5.0 and report["altitude_err_max_m"] < 10.0
+
+
 def test_the_hil_gps_the_controller_receives_carries_the_fault_and_is_what_the_table_records(flown):
     scenario, result, report, tmp_path = flown
     cols = {k: np.asarray(v) for k, v in read_samples(result.samples_path).items()}

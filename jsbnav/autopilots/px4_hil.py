@@ -78,6 +78,10 @@ BOOT_BEFORE_START_S = 1.0  # the simulated boot, before t = 0 (boot_time_us)
 class HilConfig:
     url: str = DEFAULT_HIL_URL
     lockstep: bool = True
+    # lockstep: send a frame's sensors and step the flight at once, taking the controller's answer
+    # to them before the next frame (the controller computes while the flight steps; its controls act
+    # one frame later); False: wait for the answer before the frame's steps
+    pipelined: bool = False
     timeout_s: float = 5.0  # lockstep: a controller silent (or gone) this long ends the run
     connect_timeout_s: float = 60.0  # lockstep: how long to wait for the first answer
     sensor_rate_hz: float | None = None  # None: every FDM step
@@ -142,6 +146,7 @@ class HilSimulator:
         self._pending: list[tuple[str, bytes]] = []  # HIL_GPS waiting for the next frame's write
         self._answered = False
         self._ever_answered = False
+        self._outstanding_t: float | None = None  # pipelined: the time of the frame whose answer is still to come
         self.lockstep_started_at_s: float | None = None  # simulated time of the first answer (lockstep)
         self.startup_frames = 0  # frames released at the wall clock's pace before the first answer
         self.startup_wall_s: float | None = None  # wall time from the first frame to the first answer
@@ -165,7 +170,11 @@ class HilSimulator:
 
     # -- per frame and per sample --------------------------------------------------------------
     def frame(self) -> None:
-        """Send this frame's sensors and, in lockstep, wait until the controller has answered them."""
+        """Send this frame's sensors and, in lockstep, wait until the controller has answered them
+        (pipelined: answered the frame before, which it computed while the flight made its steps)."""
+        if self._outstanding_t is not None:
+            self._await_answer(self._outstanding_t)
+            self._outstanding_t = None
         state = self.flight.body_state()
         t = state.time_s
         enc = self.encoder
@@ -187,7 +196,10 @@ class HilSimulator:
         if not self.config.lockstep:
             self.streamer.poll(t)
         elif self._ever_answered:
-            self._await_answer(t)
+            if self.config.pipelined:
+                self._outstanding_t = t  # its answer is taken before the next frame
+            else:
+                self._await_answer(t)
         else:
             self._start_up(t)
 
@@ -346,6 +358,7 @@ class HilSimulator:
             "kind": "px4_hil",
             "url": self.config.url,
             "lockstep": self.config.lockstep,
+            "pipelined": self.config.lockstep and self.config.pipelined,
             "timeout_s": self.config.timeout_s,
             "connect_timeout_s": self.config.connect_timeout_s,
             "sensor_rate_hz": self.flight.info.fdm_rate_hz / self.steps_per_frame,
