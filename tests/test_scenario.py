@@ -156,3 +156,10 @@ def test_missing_pieces_and_unreadable_files(write_scenario, tmp_path):
     binary.write_bytes(b"\xff\xfe\x00garbage")
     with pytest.raises(ScenarioError, match="not valid TOML"):
         load_scenario(binary)
+
+
+def test_the_lockstep_modes_are_named_and_a_wrong_one_is_refused(write_scenario):
+    assert load_scenario(write_scenario(MINIMAL)).ardupilot.lockstep == "pipelined"
+    assert load_scenario(write_scenario(MINIMAL + '\n[ardupilot]\nlockstep = "strict"\n')).ardupilot.lockstep == "strict"
+    expect(write_scenario, MINIMAL + '\n[ardupilot]\nlockstep = "fast"\n', "ardupilot.lockstep must be one of strict, pipelined, got 'fast'")
+    expect(write_scenario, MINIMAL + "\n[ardupilot]\nlockstep = true\n", "ardupilot.lockstep must be a string, got True")
