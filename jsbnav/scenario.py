@@ -333,6 +333,8 @@ def _px4(t: Table, base_dir: Path) -> Px4Config:
         ready_timeout_s=t.number("ready_timeout_s", d.ready_timeout_s, positive=True),
         waypoints_ne_m=tuple(waypoints),
         mission_altitude_m=t.number("mission_altitude_m", d.mission_altitude_m, positive=True),
+        ulog=t.boolean("ulog", d.ulog),
+        gcs_link_only=t.boolean("gcs_link_only", d.gcs_link_only),
     )
     if config.params_file is not None and not Path(config.params_file).is_file():
         raise t.error(f"{t.name('params')}: no PX4 parameter file {config.params_file!r}")

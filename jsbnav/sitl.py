@@ -141,7 +141,8 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, p
     config = dataclasses.replace(base, gcs_url=f"udpout:127.0.0.1:{ports['gcs_udp']}", params=values,
                                  params_file=str(params) if params is not None else None, takeoff=takeoff and base.takeoff)
     run_dir = Path(run_dir if run_dir is not None else default_run_dir(scenario)).resolve()
-    px4 = Px4Sitl(found, run_dir, instance=instance, romfs=romfs) if found is not None else None
+    px4 = (Px4Sitl(found, run_dir, instance=instance, romfs=romfs, ulog=config.ulog, gcs_link_only=config.gcs_link_only)
+           if found is not None else None)
     try:
         if px4 is None:
             warn(f"start PX4 SITL now as instance {instance}: PX4_SYS_AUTOSTART={DEFAULT_AIRFRAME} px4 -d -i {instance} ROMFS "

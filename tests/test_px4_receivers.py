@@ -22,7 +22,7 @@ from jsbnav.scenario import load_scenario
 from jsbnav.sitl import fly_px4
 
 from .conftest import SCENARIOS
-from .test_px4_sitl import tlog
+from .test_px4_sitl import px4_links_and_logger, tlog
 
 GLITCH_M, GLITCH_START_S, GLITCH_END_S = 60.0, 60.0, 75.0  # GPS 1 only, on the mission's first leg
 OUTAGE_START_S, OUTAGE_END_S, TIME_TO_FIX_S = 85.0, 95.0, 2.0  # GPS 1 only
@@ -62,6 +62,9 @@ def flight(px4_binary, tmp_path_factory):
     text = re.sub(r"\[\[sns\.ground_speed\.scheduled_failure\]\][^\[]*", "", text)  # no speed jump: the receivers' events only
     text = re.sub(r"waypoints_ne_m = .*", "waypoints_ne_m = [[1200.0, 0.0], [1200.0, 700.0], [400.0, 700.0]]", text)
     text = text.replace("[mavlink]", RECEIVERS, 1)
+    # PX4 as it starts by itself: its four MAVLink links and its ULog logger (jsbnav leaves them out
+    # by default, tests/test_px4_sitl.py); this flight shows that they come back and it flies with them
+    text = re.sub(r"^\[px4\].*$", lambda m: m.group(0) + "\nulog = true\ngcs_link_only = false", text, count=1, flags=re.M)
     (tmp / "px4_receivers.toml").write_text(text)
     started = time.monotonic()
     result = fly_px4(load_scenario(tmp / "px4_receivers.toml"), tmp / "run", binary=px4_binary, plot=False)
@@ -91,6 +94,17 @@ def test_the_two_receivers_are_px4s_gps_1_and_gps_2(flight):
     assert all(_from(sent[1], m._t, m.lat) for m in gps2)
     glitched = [m for m in gps1 if GLITCH_START_S + 0.5 <= m._t < GLITCH_END_S]
     assert glitched and not any(_from(sent[1], m._t, m.lat) for m in glitched)
+
+
+def test_px4_as_it_starts_by_itself_has_its_four_links_and_its_ulog(flight):
+    result, _, _, _ = flight
+    proc = result.summary["px4_process"]
+    assert proc["ulog"] is True and proc["gcs_link_only"] is False
+    links, ulog = px4_links_and_logger(result.run_dir)
+    ports = proc["ports"]
+    assert links == [("Normal", ports["gcs_udp"]), ("Onboard", ports["udp_14580"]), ("Onboard", ports["udp_14280"]),
+                     ("Gimbal", ports["udp_13030"])]
+    assert ulog and any((result.run_dir / "px4" / "rootfs" / "log").rglob("*.ulg"))
 
 
 def test_px4s_ekf2_rejects_the_glitch_and_flags_it(flight):

@@ -124,6 +124,25 @@ def test_px4_held_its_bank_limit(flight):
     assert np.percentile(roll_deg, 95) < FW_R_LIM_DEG + 5.0
 
 
+def px4_links_and_logger(run_dir: Path) -> tuple[list[tuple[str, int]], bool]:
+    """The MAVLink links PX4 started (mode, its UDP port) and whether it wrote a ULog, from its own
+    output ("[mavlink] mode: Normal, data rate: ... on udp port 18570 ...") and its rootfs."""
+    log = (run_dir / "px4" / "px4.log").read_text()
+    links = [(mode, int(port)) for mode, port in re.findall(r"\[mavlink\] mode: (\w+), data rate: \d+ B/s on udp port (\d+)", log)]
+    ulog = "[logger]" in log or any((run_dir / "px4" / "rootfs").rglob("*.ulg"))
+    return links, ulog
+
+
+def test_px4_ran_its_ground_station_link_only_and_no_logger(flight):
+    """The defaults (px4.ulog = false, gcs_link_only = true): PX4's onboard, payload and gimbal
+    MAVLink links and its ULog logger cost it CPU every lockstep frame and serve no one here; PX4
+    started neither, and the flight above had all it needs from the one link."""
+    result, _, _, _ = flight
+    proc = result.summary["px4_process"]
+    assert proc["ulog"] is False and proc["gcs_link_only"] is True
+    assert px4_links_and_logger(result.run_dir) == ([("Normal", proc["ports"]["gcs_udp"])], False)
+
+
 def test_px4s_gps_speed_is_the_tables_measured_speed(flight):
     _, own, cols, _ = flight
     t = np.asarray(cols["time_s"])
@@ -238,6 +257,8 @@ def test_px4_parameter_files_are_checked(tmp_path):
     ('params = "nowhere.params"', r"px4.params: no PX4 parameter file"),
     ("takeoff = false\nwaypoints_ne_m = [[100.0, 0.0]]", r"px4.waypoints_ne_m needs px4.takeoff = true"),
     ("ready_timeout_s = 0", r"px4.ready_timeout_s must be > 0"),
+    ("ulog = 1", r"px4.ulog must be true or false, got 1"),
+    ('gcs_link_only = "yes"', r"px4.gcs_link_only must be true or false, got 'yes'"),
     ("mission_alt_m = 40", r"unknown key px4.mission_alt_m \(did you mean px4.mission_altitude_m\?\)"),
 ])
 def test_a_bad_px4_table_is_a_clear_error(tmp_path, table, message):

@@ -135,6 +135,7 @@ class HilSimulator:
         self.stale_answers = 0
         self.resent_frames = 0
         self.wait_s = array("d")  # lockstep: wall time each frame waited for its answer (8 bytes a frame)
+        self.locked_wait_s = 0.0  # lockstep: their sum over the frames after the start-up (the controller's share of the wall)
         self.events: list[dict[str, Any]] = []
         self._frame_usec = 0
         self._frame_packets: list[tuple[str, bytes]] = []
@@ -270,7 +271,9 @@ class HilSimulator:
                 raise FlightError(self._timeout_message(t, limit))
             self.streamer.wait_hil(min(_WAIT_SLICE_S, limit - waited))
             self.streamer.poll(t)
-        self.wait_s.append(self.clock() - started)
+        waited = self.clock() - started
+        self.wait_s.append(waited)
+        self.locked_wait_s += waited
 
     def _peer_key(self) -> int:
         """Changes whenever a controller connects: accepted clients (TCP server), else peers."""
@@ -366,6 +369,8 @@ class HilSimulator:
             "answer_wait_p50_s": pick(0.5),
             "answer_wait_p99_s": pick(0.99),
             "answer_wait_max_s": float(waits.max()) if waits is not None else None,
+            # lockstep: all the wall time the frames after the start-up waited for their answers
+            "answer_wait_total_s": self.locked_wait_s,
             "events": self.events,
         }
 

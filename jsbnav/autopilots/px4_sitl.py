@@ -8,7 +8,14 @@ Two parts, used by ``jsbnav px4`` (:func:`jsbnav.sitl.fly_px4`) with the HIL sim
   (PX4 ROMFS ``init.d-posix/px4-rc.mavlinksim``: simulator TCP ``4560 + N``; ``px4-rc.mavlink``:
   ground-station UDP ``18570 + N``, onboard ``14580 + N``, payload ``14280 + N``, gimbal
   ``13030 + N``) and its system id (``rcS``: ``MAV_SYS_ID = N + 1``), so :func:`free_instance`
-  picks one whose ports are free.
+  picks one whose ports are free. Two things PX4 SITL runs beside a flight cost it CPU every
+  lockstep frame and serve no one in a jsbnav flight, so by default they are left out, each
+  through PX4's own start-up hooks: its ULog logger (``PX4_PARAM_SDLOG_MODE=-1`` in its
+  environment: ``rcS`` sets ``PX4_PARAM_<NAME>`` before the airframe, and ``rc.logging`` starts no
+  logger at -1) and its onboard, payload and gimbal MAVLink links (``rcS`` sources the first
+  ``px4-rc.mavlink`` on its PATH, "user defined mavlink streams for instances can be in PATH":
+  jsbnav's, in the run folder, starts only the ground-station link, as PX4's own does).
+  ``Px4Config.ulog`` and ``gcs_link_only`` bring them back.
 - :class:`Px4GroundStation`, an output of the run: jsbnav as the ground station on PX4's GCS
   port. It sends the HEARTBEAT without which PX4 refuses to arm ("Preflight Fail: No connection
   to the GCS"), asks PX4 for its telemetry at useful rates (MAV_CMD_SET_MESSAGE_INTERVAL), sets
@@ -23,6 +30,7 @@ All times here are simulated seconds: PX4 in lockstep lives on the simulator's c
 from __future__ import annotations
 
 import math
+import os
 import re
 import socket
 import time
@@ -89,6 +97,16 @@ def px4_ports(instance: int) -> dict[str, int]:
 
 
 INSTANCES = 250  # MAV_SYS_ID = N + 1 <= 250
+NO_ULOG_ENV = {"PX4_PARAM_SDLOG_MODE": "-1"}  # rcS: param set SDLOG_MODE -1; rc.logging then starts no logger
+# What PX4's rcS sources as px4-rc.mavlink with gcs_link_only: the ground-station line of PX4's own
+# ROMFS init.d-posix/px4-rc.mavlink (same port, data rate, forwarding), and nothing else.
+GCS_LINK_ONLY_RC = """#!/bin/sh
+# jsbnav px4 (px4.gcs_link_only = true): PX4's ground-station MAVLink link only, started as
+# PX4's own ROMFS init.d-posix/px4-rc.mavlink starts it; rcS sources the first px4-rc.mavlink on
+# its PATH, and jsbnav puts this folder first. Its streams are set by jsbnav over the link.
+udp_gcs_port_local=$((18570+px4_instance))
+mavlink start -x -u $udp_gcs_port_local -r 4000000 -f
+"""
 _WHAT = "PX4 SITL (-i N: 4560 + N, 18570 + N, ...)"
 
 
@@ -145,6 +163,10 @@ class Px4Config:
     # mission_altitude_m above home
     waypoints_ne_m: tuple[tuple[float, float], ...] = ()
     mission_altitude_m: float = 40.0
+    # A PX4 jsbnav starts (Px4Sitl): its ULog logger (a lockstep component: every frame's answer
+    # waits for it) and PX4's MAVLink links beside the ground station's; both off by default
+    ulog: bool = False
+    gcs_link_only: bool = True
 
 
 def _encode_param(value: float, param_type: int) -> float:
@@ -436,18 +458,26 @@ class Px4Sitl:
     block stops it (SIGTERM, SIGKILL after the grace period: a hung PX4 ignores SIGTERM)."""
 
     def __init__(self, binary: Path, run_dir: Path, *, instance: int, romfs: Path | None = None,
-                 airframe: int = DEFAULT_AIRFRAME):
+                 airframe: int = DEFAULT_AIRFRAME, ulog: bool = False, gcs_link_only: bool = True):
         romfs = Path(romfs) if romfs is not None else Path(binary).resolve().parent.parent / "etc"
         if not (romfs / "init.d-posix" / "rcS").is_file():
             raise AutopilotError(f"{romfs}: no PX4 ROMFS there (init.d-posix/rcS); give it with ${PX4_ROMFS_ENV} or --px4-romfs")
         self.binary, self.romfs, self.instance, self.airframe = Path(binary), romfs, instance, airframe
+        self.ulog, self.gcs_link_only = ulog, gcs_link_only
         self.ports = px4_ports(instance)
         folder = Path(run_dir).resolve() / "px4"
         self.log_path = folder / "px4.log"
+        env = {"PX4_SYS_AUTOSTART": str(airframe)}
+        if not ulog:
+            env.update(NO_ULOG_ENV)
+        if gcs_link_only:
+            rc_dir = folder / "rc"
+            rc_dir.mkdir(parents=True, exist_ok=True)
+            (rc_dir / "px4-rc.mavlink").write_text(GCS_LINK_ONLY_RC, encoding="utf-8")
+            env["PATH"] = os.pathsep.join([str(rc_dir), os.environ.get("PATH", os.defpath)])
         # px4 [-d] [-i instance] ROOTFS: -d without its interactive shell (PX4 platforms/posix/src/px4/common/main.cpp)
         self.process = AutopilotProcess("PX4 SITL", [self.binary, "-d", "-i", str(instance), romfs],
-                                        cwd=folder / "rootfs", log_path=self.log_path,
-                                        env={"PX4_SYS_AUTOSTART": str(airframe)})
+                                        cwd=folder / "rootfs", log_path=self.log_path, env=env)
 
     @staticmethod
     def find(given: str | Path | None) -> Path | None:
@@ -468,7 +498,7 @@ class Px4Sitl:
     def summary(self) -> dict[str, Any]:
         return {"px4_process": {
             "binary": str(self.binary), "romfs": str(self.romfs), "instance": self.instance, "airframe": self.airframe,
-            "ports": self.ports, "log": str(self.log_path), "pid": self.process.pid,
+            "ulog": self.ulog, "gcs_link_only": self.gcs_link_only, "ports": self.ports, "log": str(self.log_path), "pid": self.process.pid,
             "cpu_s": self.process.cpu_s(),  # PX4's CPU time up to the end of the flight
             "exit_code": self.process.process.poll()}}
 

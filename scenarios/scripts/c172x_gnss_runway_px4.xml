@@ -4,12 +4,12 @@
   JSBSim's reset00 (29.7595260 N geodetic, 95.1638390 W, 1.31 m MSL, heading north), engine
   started, brakes set. PX4 boots disarmed and sends zeros (idle) while its estimator aligns, so the
   brakes hold the aircraft still until PX4's runway takeoff opens the throttle; then they are
-  released, as a pilot does. 250 Hz: PX4's simulator rate (IMU_INTEG_RATE 250 in PX4's
-  ROMFS init.d-posix/px4-rc.simulator), one HIL_SENSOR per FDM step.
+  released, as a pilot does. 100 Hz, one HIL_SENSOR per FDM step: the rate jsbnav flies PX4 at
+  (README "Flying PX4 SITL" says why; PX4's own simulators send 250 Hz).
 -->
 <runscript name="jsbnav c172x_gnss runway, for PX4">
   <use aircraft="c172x_gnss" initialize="reset00"/>
-  <run start="0.0" end="7200" dt="0.004">
+  <run start="0.0" end="7200" dt="0.01">
 
     <event name="Engine start, brakes set">
       <condition> simulation/sim-time-sec ge 0.0 </condition>
