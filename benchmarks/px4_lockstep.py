@@ -1,36 +1,83 @@
-"""Lockstep with the real PX4 SITL: simulated seconds per wall second, and who uses the CPU.
+"""Lockstep with the real PX4 SITL: simulated seconds per wall second, who uses the CPU, what limits it.
 
-Flies scenarios/px4_runway.toml (c172x_gnss from the runway, HIL_SENSOR at 250 Hz, PX4 airframe
-1030 with the c172x parameters, armed and taking off) for --seconds of simulated time with PX4
-started by jsbnav (the binary from --px4 or $JSBNAV_PX4), then the same flight free-running
-with no controller: jsbnav's own cost per frame, the ceiling a lockstep cannot pass.
+Flies scenarios/px4_runway.toml (c172x_gnss from the runway, PX4 airframe 1030 with the c172x
+parameters, armed and taking off) for --seconds of simulated time, with PX4 started by jsbnav
+(the binary from --px4 or $JSBNAV_PX4), in three configurations, one after the other and again
+(--rounds), so that the machine's load falls on each alike:
 
-Figures: the lockstep's speed after PX4's start-up (frames / wall time from the first answer on),
-the whole run's, the wall time each frame waited for PX4's answer (PX4's own work plus the
-loopback round trip), and the CPU of jsbnav's main process, its table helper and PX4, each as a
-share of one core over the flight.
+* ``250 Hz, PX4 as it starts``: the FDM at 250 Hz and a HIL_SENSOR every step, PX4 with all it
+  starts by itself (its ULog logger, its four MAVLink links): the lockstep before issue 10's work;
+* ``100 Hz, PX4 as it starts``: the bundled scenario's rate (the FDM at 100 Hz, a HIL_SENSOR
+  every step), PX4 as above: what the rate alone gives;
+* ``100 Hz, as shipped``: the bundled scenario as it is (px4.ulog = false, px4.gcs_link_only =
+  true): what ``jsbnav px4`` runs.
 
-    JSBNAV_PX4=.../px4-sitl/bin/px4 python benchmarks/px4_lockstep.py [--seconds 120]
+Then the same flights free-running with no controller: jsbnav's own work a frame (FDM step,
+sensors, encoding, the table), the ceiling a lockstep cannot pass. Figures per configuration (the
+median of the rounds): the lockstep's speed after PX4's start-up (frames / wall time from the
+first answer on) and its wall time a frame, split into PX4's answer (what jsbnav waited: PX4's
+work up to its HIL_ACTUATOR_CONTROLS plus the loopback round trip) and jsbnav's turn (the rest);
+PX4's CPU (a share of one core over the flight, a frame, a simulated second: its work after the
+answer included) and jsbnav's (its main process: its 0.5 ms poll for the answer included) and its
+own work a frame from the free run. The limit is whichever of PX4's CPU a frame and jsbnav's own
+work a frame is larger; what a frame's wall time holds beyond both is time waiting for a core.
+
+    JSBNAV_PX4=.../px4-sitl/bin/px4 python benchmarks/px4_lockstep.py [--seconds 60] [--rounds 2]
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
+import re
 import resource
 import socket
+import statistics
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from jsbnav.runner import run_scenario  # noqa: E402
-from jsbnav.sitl import fly_px4  # noqa: E402
 from jsbnav.scenario import load_scenario  # noqa: E402
+from jsbnav.sitl import fly_px4  # noqa: E402
+
+SCENARIO = REPO / "scenarios" / "px4_runway.toml"
+SCRIPT = REPO / "scenarios" / "scripts" / "c172x_gnss_runway_px4.xml"
+
+
+@dataclass(frozen=True)
+class Config:
+    name: str
+    fdm_dt_s: float | None  # None: the bundled script's (a HIL_SENSOR every FDM step either way)
+    stock_px4: bool  # PX4's ULog and all its MAVLink links (px4.ulog = true, gcs_link_only = false)
+
+
+CONFIGS = (
+    Config("250 Hz, PX4 as it starts", 0.004, True),
+    Config("100 Hz, PX4 as it starts", None, True),
+    Config("100 Hz, as shipped", None, False),
+)
+
+
+def scenario_file(config: Config, seconds: float, folder: Path) -> Path:
+    """The bundled scenario in ``config``'s form, written to ``folder``."""
+    text = SCENARIO.read_text()
+    script = SCRIPT
+    if config.fdm_dt_s is not None:
+        script = folder / "script.xml"
+        script.write_text(re.sub(r'dt="[0-9.]+"', f'dt="{config.fdm_dt_s}"', SCRIPT.read_text()))
+    text = re.sub(r'script = "[^"]+"', f'script = "{script}"', text)
+    text = re.sub(r"duration_s = [0-9.]+", f"duration_s = {seconds}", text)
+    if config.stock_px4:
+        text = re.sub(r"^\[px4\].*$", lambda m: m.group(0) + "\nulog = true\ngcs_link_only = false", text, count=1, flags=re.MULTILINE)
+    path = folder / "scenario.toml"
+    path.write_text(text)
+    return path
 
 
 def cpu_self_s() -> float:
@@ -38,53 +85,86 @@ def cpu_self_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def cpu_children_s() -> float:
-    r = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
+def fly(config: Config, seconds: float, binary: str | None, tmp: Path) -> dict:
+    folder = Path(tempfile.mkdtemp(dir=tmp))
+    scenario = load_scenario(scenario_file(config, seconds, folder))
+    self0 = cpu_self_s()
+    result = fly_px4(scenario, folder / "run", binary=binary, plot=False)
+    jsbnav_cpu_s = cpu_self_s() - self0
+    s = result.summary
+    if s["status"] != "completed":
+        raise SystemExit(f"{config.name}: the flight {s['status']}: {s['error']}")
+    d = s["driver"]
+    frames = d["frames"]
+    locked = frames - d["startup_frames"]
+    flight_wall_s = s["timing"]["flight_wall_s"]
+    locked_wall_s = flight_wall_s - (d["startup_wall_s"] or 0.0)
+    px4_cpu_s = s["px4_process"]["cpu_s"]
+    return {
+        "frame_hz": d["sensor_rate_hz"], "frames": frames,
+        "speed": locked / d["sensor_rate_hz"] / locked_wall_s,
+        "px4_core": px4_cpu_s / flight_wall_s, "px4_us_frame": 1e6 * px4_cpu_s / frames,
+        "px4_ms_sim_s": 1e3 * px4_cpu_s / seconds,
+        "jsbnav_core": jsbnav_cpu_s / flight_wall_s, "jsbnav_us_frame": 1e6 * jsbnav_cpu_s / frames,
+        "answer_us": 1e6 * d["answer_wait_total_s"] / locked,
+        "turn_us": 1e6 * (locked_wall_s - d["answer_wait_total_s"]) / locked,
+    }
+
+
+def alone(config: Config, seconds: float, tmp: Path) -> dict:
+    folder = Path(tempfile.mkdtemp(dir=tmp))
+    scenario = load_scenario(scenario_file(config, seconds, folder))
+    with socket.socket() as sock:  # a port nobody connects to: free-running, no controller
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    free = scenario.with_hil(f"tcpin:127.0.0.1:{port}", lockstep=False)
+    t0 = time.perf_counter()
+    result = run_scenario(free, folder / "run", plot=False, warn=lambda line: None)
+    wall_s = time.perf_counter() - t0
+    frames = result.summary["driver"]["frames"]
+    return {"speed": seconds / wall_s, "us_frame": 1e6 * wall_s / frames}
+
+
+def median(runs: list[dict], key: str) -> float:
+    return statistics.median(r[key] for r in runs)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--seconds", type=float, default=120.0, help="simulated seconds to fly (default 120)")
+    ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds a flight (default 60)")
+    ap.add_argument("--rounds", type=int, default=2, help="flights of each configuration, interleaved (default 2)")
     ap.add_argument("--px4", help="PX4 SITL binary (default $JSBNAV_PX4)")
     a = ap.parse_args()
     if not (a.px4 or os.environ.get("JSBNAV_PX4")):
         print("give the PX4 SITL binary with --px4 or $JSBNAV_PX4", file=sys.stderr)
         return 2
-    scenario = load_scenario(REPO / "scenarios" / "px4_runway.toml")
-    scenario = dataclasses.replace(scenario, flight=dataclasses.replace(scenario.flight, duration_s=a.seconds))
-    with tempfile.TemporaryDirectory() as tmp:
-        self0, child0, wall0 = cpu_self_s(), cpu_children_s(), time.perf_counter()
-        result = fly_px4(scenario, Path(tmp) / "px4", binary=a.px4, plot=False)
-        wall = time.perf_counter() - wall0
-        s = result.summary
-        d, proc = s["driver"], s["px4_process"]
-        jsbnav_cpu = cpu_self_s() - self0
-        children_cpu = cpu_children_s() - child0  # PX4 (reaped after its stop) and the table helper
-        px4_cpu = proc["cpu_s"]
-        locked_frames = d["frames"] - d["startup_frames"]
-        locked_wall = s["timing"]["flight_wall_s"] - (d["startup_wall_s"] or 0.0)
-        frame_s = 1.0 / d["sensor_rate_hz"]
-        print(f"PX4 lockstep, {a.seconds:g} s simulated at {d['sensor_rate_hz']:g} Hz frames ({d['frames']} frames), "
-              f"status {s['status']}, PX4 armed at t = {s['px4']['armed_at_s']} s")
-        print(f"  start-up (connect + PX4's boot, real time): {d['startup_wall_s']:.2f} s wall, "
-              f"lockstep from t = {d['lockstep_started_at_s']:.3f} s")
-        print(f"  lockstep after the start-up: {locked_frames / locked_wall:.0f} frames/s = "
-              f"{locked_frames * frame_s / locked_wall:.1f}x real time; the whole run {a.seconds / wall:.1f}x")
-        print(f"  PX4's answer: p50 {1e3 * d['answer_wait_p50_s']:.2f} ms, p99 {1e3 * d['answer_wait_p99_s']:.2f} ms a frame")
-        print(f"  CPU over {wall:.1f} s wall: jsbnav {100 * jsbnav_cpu / wall:.0f}% of a core, PX4 {100 * px4_cpu / wall:.0f}%, "
-              f"table helper {100 * max(children_cpu - px4_cpu, 0.0) / wall:.0f}%")
-        with socket.socket() as sock:
-            sock.bind(("127.0.0.1", 0))
-            port = sock.getsockname()[1]
-        free = dataclasses.replace(scenario, hil=dataclasses.replace(scenario.hil, lockstep=False, url=f"tcpin:127.0.0.1:{port}"))
-        t0 = time.perf_counter()
-        alone = run_scenario(free, Path(tmp) / "free", plot=False, warn=lambda line: None)
-        alone_wall = time.perf_counter() - t0
-        frames = alone.summary["driver"]["frames"]
-        print(f"  jsbnav alone (free-running, no controller): {frames / alone_wall:.0f} frames/s = "
-              f"{a.seconds / alone_wall:.1f}x real time ({1e6 * alone_wall / frames:.0f} us a frame)")
-        print(f"  machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
+    load0 = os.getloadavg()[0]
+    flights: dict[str, list[dict]] = {c.name: [] for c in CONFIGS}
+    free: dict[str, list[dict]] = {c.name: [] for c in CONFIGS}
+    with tempfile.TemporaryDirectory(prefix="jsbnav-px4-bench-") as tmp:
+        for _ in range(a.rounds):
+            for c in CONFIGS:
+                flights[c.name].append(fly(c, a.seconds, a.px4, Path(tmp)))
+        for _ in range(a.rounds):
+            for c in CONFIGS:
+                free[c.name].append(alone(c, a.seconds, Path(tmp)))
+    print(f"PX4 lockstep, scenarios/px4_runway.toml, {a.seconds:g} s simulated a flight, median of {a.rounds} interleaved rounds; "
+          f"machine: {os.cpu_count()} cores, load average {load0:.1f} before, {os.getloadavg()[0]:.1f} after")
+    print(f"{'':26} {'speed':>6} {'frame wall':>10} {'PX4 answer':>10} {'jsbnav turn':>11} {'PX4 CPU':>15} "
+          f"{'PX4 CPU':>8} {'jsbnav CPU':>15} {'jsbnav own':>10} {'jsbnav alone':>12}  limit")
+    print(f"{'':26} {'x real':>6} {'us':>10} {'us':>10} {'us':>11} {'core, us/frame':>15} {'ms/sim s':>8} "
+          f"{'core, us/frame':>15} {'us/frame':>10} {'x real':>12}")
+    for c in CONFIGS:
+        runs, solo = flights[c.name], free[c.name]
+        answer, turn = median(runs, "answer_us"), median(runs, "turn_us")
+        px4_us, own_us = median(runs, "px4_us_frame"), median(solo, "us_frame")
+        print(f"{c.name:26} {median(runs, 'speed'):5.1f}x {answer + turn:10.0f} {answer:10.0f} {turn:11.0f} "
+              f"{100 * median(runs, 'px4_core'):4.0f}% {px4_us:7.0f} us {median(runs, 'px4_ms_sim_s'):8.0f} "
+              f"{100 * median(runs, 'jsbnav_core'):4.0f}% {median(runs, 'jsbnav_us_frame'):7.0f} us {own_us:10.0f} "
+              f"{median(solo, 'speed'):11.1f}x  {'PX4' if px4_us > own_us else 'jsbnav'} ({runs[0]['frame_hz']:g} Hz frames)")
+    base, shipped = flights[CONFIGS[0].name], flights[CONFIGS[-1].name]
+    print(f"as shipped / 250 Hz as PX4 starts: {median(shipped, 'speed') / median(base, 'speed'):.2f}x the speed, "
+          f"{median(shipped, 'px4_ms_sim_s') / median(base, 'px4_ms_sim_s'):.2f}x PX4's CPU a simulated second")
     return 0
 
 
