@@ -74,7 +74,8 @@ def scenario_file(config: Config, seconds: float, folder: Path) -> Path:
     text = re.sub(r'script = "[^"]+"', f'script = "{script}"', text)
     text = re.sub(r"duration_s = [0-9.]+", f"duration_s = {seconds}", text)
     if config.stock_px4:
-        text = re.sub(r"^\[px4\].*$", lambda m: m.group(0) + "\nulog = true\ngcs_link_only = false", text, count=1, flags=re.MULTILINE)
+        text = re.sub(r"^\[px4\].*$", lambda m: m.group(0) + "\nulog = true\ngcs_link_only = false", text, count=1,
+                      flags=re.MULTILINE)
     path = folder / "scenario.toml"
     path.write_text(text)
     return path
@@ -148,7 +149,7 @@ def main() -> int:
         for _ in range(a.rounds):
             for c in CONFIGS:
                 free[c.name].append(alone(c, a.seconds, Path(tmp)))
-    print(f"PX4 lockstep, scenarios/px4_runway.toml, {a.seconds:g} s simulated a flight, median of {a.rounds} interleaved rounds; "
+    print(f"PX4 lockstep, scenarios/px4_runway.toml, {a.seconds:g} s simulated a flight, median of {a.rounds} rounds; "
           f"machine: {os.cpu_count()} cores, load average {load0:.1f} before, {os.getloadavg()[0]:.1f} after")
     print(f"{'':26} {'speed':>6} {'frame wall':>10} {'PX4 answer':>10} {'jsbnav turn':>11} {'PX4 CPU':>15} "
           f"{'PX4 CPU':>8} {'jsbnav CPU':>15} {'jsbnav own':>10} {'jsbnav alone':>12}  limit")

@@ -148,7 +148,10 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, p
             warn(f"start PX4 SITL now as instance {instance}: PX4_SYS_AUTOSTART={DEFAULT_AIRFRAME} px4 -d -i {instance} ROMFS "
                  f"(it connects to TCP {ports['simulator_tcp']}; jsbnav is its ground station on UDP {ports['gcs_udp']})")
         else:
-            warn(f"started PX4 SITL {found} as instance {instance} (pid {px4.process.pid}); its output goes to {px4.log_path}")
+            left_out = [what for what, out in (("its ULog logger (px4.ulog)", not config.ulog),
+                                               ("its onboard, payload and gimbal MAVLink links (px4.gcs_link_only)", config.gcs_link_only)) if out]
+            warn(f"started PX4 SITL {found} as instance {instance} (pid {px4.process.pid}); its output goes to {px4.log_path}"
+                 + (f"; without {' and '.join(left_out)}" if left_out else ""))
         check = px4.check if px4 is not None else (lambda: None)
         companions = [lambda streamer: Px4GroundStation(config, streamer, warn, check)]
         if px4 is not None:

@@ -64,7 +64,8 @@ def flight(px4_binary, tmp_path_factory):
     text = text.replace("[mavlink]", RECEIVERS, 1)
     # PX4 as it starts by itself: its four MAVLink links and its ULog logger (jsbnav leaves them out
     # by default, tests/test_px4_sitl.py); this flight shows that they come back and it flies with them
-    text = re.sub(r"^\[px4\].*$", lambda m: m.group(0) + "\nulog = true\ngcs_link_only = false", text, count=1, flags=re.M)
+    text = re.sub(r"^\[px4\].*$", lambda m: m.group(0) + "\nulog = true\ngcs_link_only = false", text, count=1,
+                  flags=re.MULTILINE)
     (tmp / "px4_receivers.toml").write_text(text)
     started = time.monotonic()
     result = fly_px4(load_scenario(tmp / "px4_receivers.toml"), tmp / "run", binary=px4_binary, plot=False)

@@ -128,7 +128,8 @@ def px4_links_and_logger(run_dir: Path) -> tuple[list[tuple[str, int]], bool]:
     """The MAVLink links PX4 started (mode, its UDP port) and whether it wrote a ULog, from its own
     output ("[mavlink] mode: Normal, data rate: ... on udp port 18570 ...") and its rootfs."""
     log = (run_dir / "px4" / "px4.log").read_text()
-    links = [(mode, int(port)) for mode, port in re.findall(r"\[mavlink\] mode: (\w+), data rate: \d+ B/s on udp port (\d+)", log)]
+    started = re.findall(r"\[mavlink\] mode: (\w+), data rate: \d+ B/s on udp port (\d+)", log)
+    links = [(mode, int(port)) for mode, port in started]
     ulog = "[logger]" in log or any((run_dir / "px4" / "rootfs").rglob("*.ulg"))
     return links, ulog
 

@@ -498,7 +498,8 @@ class Px4Sitl:
     def summary(self) -> dict[str, Any]:
         return {"px4_process": {
             "binary": str(self.binary), "romfs": str(self.romfs), "instance": self.instance, "airframe": self.airframe,
-            "ulog": self.ulog, "gcs_link_only": self.gcs_link_only, "ports": self.ports, "log": str(self.log_path), "pid": self.process.pid,
+            "ulog": self.ulog, "gcs_link_only": self.gcs_link_only, "ports": self.ports, "log": str(self.log_path),
+            "pid": self.process.pid,
             "cpu_s": self.process.cpu_s(),  # PX4's CPU time up to the end of the flight
             "exit_code": self.process.process.poll()}}
 
