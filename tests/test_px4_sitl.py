@@ -95,6 +95,8 @@ def test_px4_armed_took_off_and_climbed_to_the_takeoff_altitude(flight):
     t, alt = np.asarray(cols["time_s"]), np.asarray(cols["true_altitude_msl_m"])
     assert alt[t >= 45.0].min() > alt[0] + 25.0  # the truth climbed too: JSBSim's c172x is in the air
     assert s["driver"]["lockstep_started_at_s"] is not None
+    # at the bundled scenarios' rate (README "Flying PX4 SITL"): a HIL_SENSOR every 100 Hz FDM step
+    assert (s["driver"]["sensor_rate_hz"], s["driver"]["fdm_steps_per_frame"]) == (100.0, 1)
 
 
 def test_px4_passed_its_waypoints(flight):
