@@ -10,7 +10,9 @@ parameters, armed and taking off) for --seconds of simulated time, with PX4 star
 * ``100 Hz, PX4 as it starts``: the bundled scenario's rate (the FDM at 100 Hz, a HIL_SENSOR
   every step), PX4 as above: what the rate alone gives;
 * ``100 Hz, as shipped``: the bundled scenario as it is (px4.ulog = false, px4.gcs_link_only =
-  true): what ``jsbnav px4`` runs.
+  true): what ``jsbnav px4`` runs;
+* ``100 Hz, shipped, pipelined``: the same with hil.pipelined = true (PX4 computes its answer
+  while the flight steps).
 
 Then the same flights free-running with no controller: jsbnav's own work a frame (FDM step,
 sensors, encoding, the table), the ceiling a lockstep cannot pass. Figures per configuration (the
@@ -55,12 +57,14 @@ class Config:
     name: str
     fdm_dt_s: float | None  # None: the bundled script's (a HIL_SENSOR every FDM step either way)
     stock_px4: bool  # PX4's ULog and all its MAVLink links (px4.ulog = true, gcs_link_only = false)
+    pipelined: bool = False  # hil.pipelined: PX4 computes its answer while the flight steps
 
 
 CONFIGS = (
     Config("250 Hz, PX4 as it starts", 0.004, True),
     Config("100 Hz, PX4 as it starts", None, True),
     Config("100 Hz, as shipped", None, False),
+    Config("100 Hz, shipped, pipelined", None, False, pipelined=True),
 )
 
 
@@ -73,6 +77,8 @@ def scenario_file(config: Config, seconds: float, folder: Path) -> Path:
         script.write_text(re.sub(r'dt="[0-9.]+"', f'dt="{config.fdm_dt_s}"', SCRIPT.read_text()))
     text = re.sub(r'script = "[^"]+"', f'script = "{script}"', text)
     text = re.sub(r"duration_s = [0-9.]+", f"duration_s = {seconds}", text)
+    if config.pipelined:
+        text = re.sub(r"^\[hil\].*$", lambda m: m.group(0) + "\npipelined = true", text, count=1, flags=re.MULTILINE)
     if config.stock_px4:
         text = re.sub(r"^\[px4\].*$", lambda m: m.group(0) + "\nulog = true\ngcs_link_only = false", text, count=1,
                       flags=re.MULTILINE)
@@ -163,9 +169,11 @@ def main() -> int:
               f"{100 * median(runs, 'px4_core'):4.0f}% {px4_us:7.0f} us {median(runs, 'px4_ms_sim_s'):8.0f} "
               f"{100 * median(runs, 'jsbnav_core'):4.0f}% {median(runs, 'jsbnav_us_frame'):7.0f} us {own_us:10.0f} "
               f"{median(solo, 'speed'):11.1f}x  {'PX4' if px4_us > own_us else 'jsbnav'} ({runs[0]['frame_hz']:g} Hz frames)")
-    base, shipped = flights[CONFIGS[0].name], flights[CONFIGS[-1].name]
+    base, shipped = flights[CONFIGS[0].name], flights[CONFIGS[-2].name]
     print(f"as shipped / 250 Hz as PX4 starts: {median(shipped, 'speed') / median(base, 'speed'):.2f}x the speed, "
           f"{median(shipped, 'px4_ms_sim_s') / median(base, 'px4_ms_sim_s'):.2f}x PX4's CPU a simulated second")
+    pipelined = flights[CONFIGS[-1].name]
+    print(f"pipelined / strict lockstep (100 Hz as shipped): {median(pipelined, 'speed') / median(shipped, 'speed'):.2f}x the speed")
     return 0
 
 
