@@ -162,12 +162,20 @@ class Progress:
         wall = now - self.start
         speed = f"{sim_s / wall:6.0f}x real time" if wall > 0 else ""
         pct = 100.0 * sim_s / self.total_s if self.total_s > 0 else 100.0
-        self.stream.write(f"\r  t = {sim_s:8.1f} / {self.total_s:.1f} s  {pct:5.1f}%  {speed}")
-        self.stream.flush()
+        self._write(f"\r  t = {sim_s:8.1f} / {self.total_s:.1f} s  {pct:5.1f}%  {speed}")
 
     def close(self) -> None:
-        self.stream.write("\r" + " " * 60 + "\r")
-        self.stream.flush()
+        self._write("\r" + " " * 60 + "\r")
+
+    def _write(self, text: str) -> None:
+        """A terminal that has closed ends the progress line, not the flight."""
+        if self.stream is None:
+            return
+        try:
+            self.stream.write(text)
+            self.stream.flush()
+        except (OSError, ValueError):
+            self.stream = None
 
     def summary(self) -> dict[str, Any]:
         return {}

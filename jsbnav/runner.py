@@ -140,8 +140,27 @@ def _hil_controls(scenario: Scenario, flight: Flight) -> BoundControls:
 
 
 def warn_stderr(line: str) -> None:
-    """The command line's reporter: one line on stderr, as jsbnav says everything."""
-    print(f"jsbnav: {line}", file=sys.stderr, flush=True)
+    """The command line's reporter: one line on stderr, as jsbnav says everything. A reader that
+    has gone (``jsbnav px4 2>&1 | head``) does not end the flight: what follows is said to nobody,
+    and the run folder still gets all of it."""
+    try:
+        print(f"jsbnav: {line}", file=sys.stderr, flush=True)
+    except OSError:  # BrokenPipeError, or a terminal that has closed
+        silence_stderr()
+
+
+def silence_stderr() -> None:
+    """Point stderr at /dev/null: its reader has gone, and a write (the interpreter's last flush
+    included) must not raise in the middle of a run."""
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stderr.fileno())
+    except (OSError, ValueError):  # no file descriptor behind sys.stderr: nothing is written anyway
+        pass
+    finally:
+        os.close(devnull)
 
 
 

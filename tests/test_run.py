@@ -198,3 +198,28 @@ def test_the_summary_counts_what_the_table_holds_for_a_stochastic_flight(tmp_pat
     states = np.bincount(cols["variance_state"], minlength=3)
     assert [o["samples"] for o in gt["variance_state_occupancy"]] == states.tolist()
     assert scenario.seed == result.summary["seed"]
+
+
+def test_a_reader_of_stderr_that_has_gone_does_not_end_the_run(tmp_path, monkeypatch):
+    """`jsbnav px4 2>&1 | head -2`: once head has its lines, every later line on stderr meets a
+    closed pipe. The flight goes on and its summary is written. Here stderr is a pipe whose reader
+    has closed, and a MAVLink output to a port nobody listens on makes jsbnav say things."""
+    import socket
+
+    from jsbnav.runner import warn_stderr
+
+    from .conftest import free_port
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    broken = os.fdopen(write_end, "w")
+    monkeypatch.setattr(sys, "stderr", broken)
+    path = tmp_path / "s.toml"
+    path.write_text(MINIMAL)
+    scenario = load_scenario(path).with_mavlink([f"tcp:127.0.0.1:{free_port(socket.SOCK_STREAM)}"])
+    result = run_scenario(scenario, tmp_path / "run", plot=False, warn=warn_stderr)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert result.summary["status"] == summary["status"] == "completed" and summary["ground_truth"]["samples"] == 201
+    assert summary["mavlink"]["links"][0]["problems"]  # it did have something to say
+    print("said to nobody", file=sys.stderr, flush=True)  # stderr now goes nowhere, quietly
+    broken.close()
