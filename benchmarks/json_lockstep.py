@@ -6,11 +6,13 @@ bundled runway scenario's 400 Hz c172x_gnss with everything a real run does: the
 samples table, GPS_INPUT at 10 Hz to a UDP listener, the telemetry log. Reported for ArduPlane's
 50 Hz frames (8 FDM steps each), 400 Hz frames (SIM_RATE_HZ = 400: one step each), and 400 Hz
 frames on a 120 Hz copy of the script (the policy for a rate above the FDM rate: 3 frames in 10
-get a step, the others are answered at once), next to the bare FDM loop of the same script.
+get a step, the others are answered at once), next to the bare FDM loop of the same script. The
+50 and 400 Hz locksteps run in both modes (``lockstep``: strict, then pipelined, where jsbnav
+answers a frame at once and steps the flight while the peer computes the next one).
 
 With the real ArduPlane SITL (``--arduplane PATH`` or ``$JSBNAV_ARDUPLANE``; ArduPilot's own
 defaults from ``$JSBNAV_ARDUPILOT_DEFAULTS`` if set), the same flight is flown in lockstep with it,
-started by jsbnav as ``jsbnav ardupilot`` does, at SIM_RATE_HZ 50 and 400 (on the runway, disarmed:
+started by jsbnav as ``jsbnav ardupilot`` does, in both modes at SIM_RATE_HZ 50 and 400 (on the runway, disarmed:
 ArduPlane's per-frame work is the same in the air): real-time factor, the CPU of jsbnav and of
 ArduPlane as shares of one core and per frame (ArduPlane's from its first frame on), and each
 frame's wall time split into jsbnav's turn (frame in to reply out) and ArduPlane's (reply out to
