@@ -10,6 +10,7 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -231,3 +232,22 @@ def test_ctrl_c_stops_arduplane_and_keeps_the_rows(tmp_path, arduplane_binary):
     assert summary["status"] == "interrupted" and summary["driver"]["arduplane"]["exit_code"] is not None
     assert pid is not None and not Path(f"/proc/{pid}").exists()  # stopped, and reaped
     assert len(read_samples(run / "samples.csv")["time_s"]) == summary["ground_truth"]["samples"] > 1
+
+
+def test_a_ground_station_stopped_before_arduPilot_took_its_connection_ends_quietly():
+    """A campaign's Ctrl-C can stop a flight while its ground station still tries SERIAL0: the
+    thread ends with no error and no traceback (it raised AttributeError on the socket it never had)."""
+    from jsbnav.autopilots.arduplane import GroundStation
+
+    from .conftest import free_port
+
+    failures = []
+    previous, threading.excepthook = threading.excepthook, failures.append
+    try:
+        station = GroundStation(free_port(socket.SOCK_STREAM), [], lambda line: None, timeout_s=30.0)
+        station.start()
+        time.sleep(0.5)  # a few refused connections
+        station.stop()
+    finally:
+        threading.excepthook = previous
+    assert not station.is_alive() and station.error is None and failures == []

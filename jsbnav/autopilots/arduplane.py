@@ -291,6 +291,8 @@ class GroundStation(threading.Thread):
             except OSError:
                 self._check_deadline("connect to ArduPilot's SERIAL0")
                 time.sleep(0.2)
+        if self._sock is None:  # stopped (the run ended, Ctrl-C) before ArduPilot took the connection
+            raise _Stopped
         self._sock.settimeout(0.2)
 
         class _Writer:
