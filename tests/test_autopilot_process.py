@@ -93,3 +93,36 @@ def test_free_instance_skips_an_instance_with_a_port_taken():
         assert free_instance(ports_of, 4, "test", start=2) != 2
         with pytest.raises(AutopilotError, match="no test instance among 0..0 has its ports free"):
             free_instance(ports_of, 1, "test")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_the_autopilot_dies_with_a_jsbnav_that_is_killed(tmp_path):
+    """kill -9 of jsbnav leaves nothing to stop its autopilot: Linux kills it with its parent."""
+    import signal
+    import subprocess
+
+    binary = _script(tmp_path, "stubborn", "import signal, time\nsignal.signal(signal.SIGTERM, signal.SIG_IGN)\ntime.sleep(600)")
+    parent = subprocess.Popen([sys.executable, "-c", f"""
+import sys, time
+from pathlib import Path
+from jsbnav.autopilots.process import AutopilotProcess
+ap = AutopilotProcess("autopilot", [{str(binary)!r}], cwd=Path({str(tmp_path / "scratch")!r}), log_path=Path({str(tmp_path / "ap.log")!r}))
+print(ap.pid, flush=True)
+time.sleep(600)
+"""], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    assert os.path.exists(f"/proc/{child}")
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        try:
+            state = open(f"/proc/{child}/stat").read().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            break  # gone (reaped by init)
+        if state == "Z":
+            break  # killed, waiting for init to reap it
+        time.sleep(0.05)
+    else:
+        os.kill(child, signal.SIGKILL)
+        pytest.fail("the autopilot outlived the jsbnav that started it")

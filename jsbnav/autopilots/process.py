@@ -146,10 +146,37 @@ def _exit_text(code: int) -> str:
     return f"exit status {code}"
 
 
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _die_with_parent() -> Callable[[], None] | None:
+    """A ``preexec_fn`` that has Linux kill the child when the process that started it dies, even
+    by SIGKILL (prctl PR_SET_PDEATHSIG), when nothing of jsbnav is left to stop it; None elsewhere.
+    libc's prctl is looked up here, before the fork: the child only calls it."""
+    if not os.uname().sysname == "Linux":
+        return None
+    import ctypes
+
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def preexec() -> None:
+        prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent:  # the parent died before the signal was asked for
+            os._exit(1)
+
+    return preexec
+
+
 class AutopilotProcess:
     """One autopilot binary running in ``cwd`` with its output in ``log_path``.
 
-    Use it as a context manager: leaving the block stops the process, however the block ends.
+    Use it as a context manager: leaving the block stops the process, however the block ends; and
+    on Linux it is killed with the jsbnav process that started it, however that one ends (SIGKILL
+    included), so that no autopilot is left behind.
     """
 
     def __init__(self, name: str, argv: Sequence[str | Path], *, cwd: Path, log_path: Path,
@@ -164,7 +191,7 @@ class AutopilotProcess:
         try:
             self.process = subprocess.Popen(
                 self.argv, cwd=cwd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
-                env={**os.environ, **(env or {})}, start_new_session=True,
+                env={**os.environ, **(env or {})}, start_new_session=True, preexec_fn=_die_with_parent(),
             )
         except OSError as exc:
             self._log.close()
