@@ -475,17 +475,13 @@ class ArduPilotJSON:
         while True:
             if self._owed:
                 self._reply()
-            if self._announce is not None:  # the t = 0 sample is recorded by now
-                self._report(self._announce)
-                self._announce = None
-            frame = self._receive()
+            frame = self._next_frame()
             if frame is None:
                 return False
             steps = self._take(frame)
             self._owed = True
             if steps:
-                self._remaining = steps - 1
-                self.steps += 1
+                self._begin_steps(steps)
                 return None
 
     def _frame_ahead(self) -> bool | None:
@@ -496,10 +492,7 @@ class ArduPilotJSON:
         processes work at the same time instead of in turn."""
         ready = self._encoder.encode()  # the answer to the next frame, made before it comes
         while True:
-            if self._announce is not None:  # the t = 0 sample is recorded by now
-                self._report(self._announce)
-                self._announce = None
-            frame = self._receive()
+            frame = self._next_frame()
             if frame is None:
                 return False
             last = self._last_count
@@ -514,10 +507,21 @@ class ArduPilotJSON:
                 self._send(ready)
                 steps = self._take(frame)
             if steps:
-                self._remaining = steps - 1
-                self.steps += 1
+                self._begin_steps(steps)
                 return None
             ready = self._encoder.encode()  # a frame without a step: the next is answered with the same state
+
+    def _next_frame(self) -> ServoFrame | None:
+        """The next servo frame (:meth:`_receive`), once the wait for the first has been announced."""
+        if self._announce is not None:  # the t = 0 sample is recorded by now
+            self._report(self._announce)
+            self._announce = None
+        return self._receive()
+
+    def _begin_steps(self, steps: int) -> None:
+        """The first of a frame's ``steps`` FDM steps is about to be made; :meth:`_frame` counts the rest."""
+        self._remaining = steps - 1
+        self.steps += 1
 
     def _take(self, frame: ServoFrame) -> int:
         """Account for one frame and set the controls; the FDM steps it gets (0: answer at once)."""
