@@ -130,7 +130,10 @@ class _Datagrams(Link):
     _drops_counted = sys.platform.startswith("linux")
 
     def _update_drops(self) -> None:
-        """Read the kernel's drop count; said once when it first grows, counted in the summary."""
+        """Read the kernel's drop count; said once when it first grows, counted in the summary.
+        Called after a read that got datagrams and at close, not on every poll (a lockstep polls
+        many times a frame): a datagram is dropped only when the buffer is full, so a drop is always
+        followed by datagrams waiting, whose read counts it."""
         if not self._drops_counted:
             return
         try:
@@ -182,8 +185,7 @@ class _UdpOut(_Datagrams):
         except OSError as exc:
             self.problem("error", f"receive failed: {exc.strerror}")
             return b""
-        finally:
-            self._update_drops()  # what could not wait while jsbnav was not reading
+        self._update_drops()  # what could not wait while jsbnav was not reading
         self.bytes_received += len(data)
         return data
 
@@ -233,7 +235,8 @@ class _UdpIn(_Datagrams):
                 self._peers.append(peer)
             self.bytes_received += len(data)
             chunks.append((peer, data))
-        self._update_drops()  # what could not wait while jsbnav was not reading
+        if chunks:
+            self._update_drops()  # what could not wait while jsbnav was not reading
         return chunks
 
     def selectables(self) -> list:
