@@ -153,7 +153,7 @@ def _die_with_parent() -> Callable[[], None] | None:
     """A ``preexec_fn`` that has Linux kill the child when the process that started it dies, even
     by SIGKILL (prctl PR_SET_PDEATHSIG), when nothing of jsbnav is left to stop it; None elsewhere.
     libc's prctl is looked up here, before the fork: the child only calls it."""
-    if not os.uname().sysname == "Linux":
+    if os.uname().sysname != "Linux":
         return None
     import ctypes
 
