@@ -1,8 +1,10 @@
 """What one JSBSim step costs where jsbnav runs it: a bare loop, a plain run, the ArduPilot lockstep.
 
 The same 400 Hz runway script (scenarios/scripts/c172x_gnss_runway.xml) is stepped
-  * in a bare ``fdm.run()`` loop,
-  * in a plain ``jsbnav run`` (the error model, the table, the telemetry log between samples),
+  * in a bare ``fdm.run()`` loop, of the whole aircraft and of the aircraft an outside autopilot
+    flies (c172x's own autopilot left out: ``[outside_autopilot]`` of its variant.toml),
+  * in a plain ``jsbnav run`` (the error model, the table, the telemetry log between samples; the
+    whole aircraft),
   * in the JSON lockstep with the stand-in ArduPilot of ``json_lockstep.py`` (400 Hz frames, one
     step a frame), strict and pipelined,
 and each step is timed with ``time.thread_time`` around ``fdm.run()``: the CPU of the step itself,
@@ -63,12 +65,19 @@ def main() -> None:
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        with Flight(jl.RUNWAY, 10.0, output_dir=folder / "bare") as f:
-            run, steps = f.fdm.run, round(a.seconds * f.info.fdm_rate_hz)
-            c0 = time.thread_time()
-            for _ in range(steps):
-                run()
-            print(f"{'bare fdm.run() loop':34s} {(time.thread_time() - c0) / steps * 1e6:6.1f} us of CPU a step ({steps} steps)")
+        # The two bare loops in turns of 200 steps, so that both see the same moments of a busy machine.
+        labels = {False: "bare fdm.run() loop", True: "the same, own autopilot left out"}
+        with Flight(jl.RUNWAY, 10.0, output_dir=folder / "whole") as whole, \
+                Flight(jl.RUNWAY, 10.0, output_dir=folder / "outside", outside_autopilot=True) as outside:
+            cpu_s, steps = {False: 0.0, True: 0.0}, round(a.seconds * whole.info.fdm_rate_hz) // 200 * 200
+            for _ in range(steps // 200):
+                for left_out, f in ((False, whole), (True, outside)):
+                    run, c0 = f.fdm.run, time.thread_time()
+                    for _ in range(200):
+                        run()
+                    cpu_s[left_out] += time.thread_time() - c0
+        for left_out, label in labels.items():
+            print(f"{label:34s} {cpu_s[left_out] / steps * 1e6:6.1f} us of CPU a step ({steps} steps)")
         for label, how in (("plain jsbnav run", None), ("JSON lockstep, strict", "strict"), ("JSON lockstep, pipelined", "pipelined")):
             totals = {"cpu_s": 0.0, "steps": 0}
             plain, samples = timed_samples(totals)

@@ -192,7 +192,8 @@ def check_scenario(scenario: Scenario, run_dir: Path | None = None) -> None:
     with tempfile.TemporaryDirectory(prefix="jsbnav-validate-") as scratch:
         try:
             with Flight(scenario.flight.script, scenario.flight.receiver_rate_hz, output_dir=Path(scratch),
-                        duration_s=scenario.flight.duration_s, properties=scenario.flight.properties) as flight:
+                        duration_s=scenario.flight.duration_s, properties=scenario.flight.properties,
+                        outside_autopilot=scenario.hil is not None) as flight:
                 if scenario.hil is not None:
                     _hil_controls(scenario, flight)
         except JsbnavError as exc:
@@ -376,6 +377,7 @@ def run_scenario(
             duration_s=scenario.flight.duration_s,
             jsbsim_output=scenario.flight.jsbsim_output,
             properties=scenario.flight.properties,
+            outside_autopilot=driver is not None or scenario.hil is not None,
         )
     except JsbnavError as exc:
         _write_setup_failure(run_dir, scenario, exc)
@@ -450,6 +452,9 @@ def run_scenario(
             "receiver_period_s": flight.info.receiver_period_s,  # the dt of the error model, f = exp(-dt / tau) (8)
             "fdm_steps_per_sample": flight.info.steps_per_sample,
             "samples_expected": flight.expected_samples,
+            # an outside autopilot flies: the aircraft's own, left out ([outside_autopilot] of its variant.toml)
+            "left_out": list(flight.info.left_out),
+            "kept_own_autopilot": flight.info.kept_own_autopilot,
         },
         "ground_truth": None,  # the outputs' sections (ground truth, mavlink, driver, realtime) fill these in
         "ground_truth_other_channels": None,

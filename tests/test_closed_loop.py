@@ -81,8 +81,60 @@ def test_the_variant_reuses_its_base_by_reference(tmp_path):
     assert not list(VARIANT.glob("c172x*.xml"))  # nothing of the base is copied into the project
 
 
+RUNWAY = REPO / "scenarios" / "scripts" / "c172x_gnss_runway.xml"
+
+
+@pytest.mark.parametrize(("script", "seconds"), [(RUNWAY, 15.0), (SCENARIOS / "scripts" / "c172x_hil_cruise.xml", 30.0)],
+                         ids=["runway", "cruise"])
+def test_an_outside_autopilot_flies_the_same_aircraft_without_its_own(tmp_path, script, seconds):
+    """[outside_autopilot] of c172x_gnss: c172x's own autopilot left out, the same flight to the bit.
+    ArduPilot's servos (the aircraft's controls.toml) move every surface, the throttle and the nose
+    wheel, on the runway (where c172x's autopilot would steer) and in cruise (where it would hold
+    attitude); every step's state is compared with the whole aircraft's."""
+    def pwm(t_s: float, channel: int) -> float:
+        return {1: 1500 + 250 * math.sin(t_s / 2.0), 2: 1500 + 100 * math.sin(t_s / 5.0), 3: 1300 + 700 * (t_s > 2.0),
+                4: 1500 + 120 * math.sin(t_s / 3.0), 5: 1500 + 300 * math.sin(t_s)}[channel]
+
+    states = {}
+    for outside in (False, True):
+        with Flight(script, 10.0, output_dir=tmp_path / str(outside), duration_s=seconds, outside_autopilot=outside) as f:
+            controls, _ = f.load_controls(None, "ArduPilot's servos", "servo", "")
+            seen = []
+
+            def frame(f=f, seen=seen, controls=controls):  # before every step, as the JSON backend sets a frame's servos
+                seen.append(f.body_state())
+                controls.apply("servo", lambda channel: pwm(f.time_s, channel))
+
+            for _ in f.samples(frame):
+                pass
+            states[outside] = (seen, f.info.left_out, f.info.kept_own_autopilot)
+            xml = (tmp_path / str(outside) / "aircraft" / "c172x_gnss" / "c172x_gnss.xml").read_text()
+            assert ('<autopilot file="c172ap"/>' in xml) is not outside
+    (whole, none, _), (without, dropped, kept) = states[False], states[True]
+    assert none == () and dropped == ("GNCUtilities", "Autopilot", "c172ap") and kept is None
+    assert len(without) == len(whole) == round(seconds * f.info.fdm_rate_hz)
+    assert max(abs(s.yaw_rad - whole[0].yaw_rad) for s in whole) > 0.1  # it turned (steered on the runway)
+    assert without == whole  # every field of every step, to the bit
+
+
+def test_a_flight_that_uses_the_aircrafts_own_autopilot_keeps_it(tmp_path):
+    with Flight(SCENARIOS / "scripts" / "c172x_gnss_speed_hold.xml", 10.0, output_dir=tmp_path, duration_s=1.0,
+                outside_autopilot=True) as f:
+        assert f.info.left_out == ()
+        assert "the flight names 'ap/altitude_hold'" in f.info.kept_own_autopilot
+        assert f.property("ap/heading_hold") == 1.0 or f.fdm.get_property_manager().hasNode("fcs/heading-pi-controller")
+    with Flight(RUNWAY, 10.0, output_dir=tmp_path / "p", duration_s=1.0, outside_autopilot=True,
+                properties=[("ap/altitude_setpoint", 100.0)]) as f:  # a scenario's [flight.properties] count too
+        assert f.info.left_out == () and "'ap/altitude_setpoint'" in f.info.kept_own_autopilot
+
+
 @pytest.mark.parametrize(("variant", "message"), [
     ('base = "c172x"\nsystems = ["missing.xml"]', r"systems: 'missing.xml' is not a file in"),
+    ('base = "c172x"\n[outside_autopilot]\nleave_out = ["c172ap", "NoSuch"]',
+     r'outside_autopilot.leave_out: .*c172x.xml has 0 <system file="NoSuch"> or <autopilot file="NoSuch"> elements, not one'),
+    ('base = "c172x"\n[outside_autopilot]\nleave_out = "c172ap"', r"outside_autopilot.leave_out must be a list of names, got 'c172ap'"),
+    ('base = "c172x"\n[outside_autopilot]\nleave_out = []', r"outside_autopilot.leave_out is empty"),
+    ('base = "c172x"\n[outside_autopilot]\nleave_out = ["c172ap"]\nhold = []', r"unknown key outside_autopilot.hold"),
     ('base = "no_such_aircraft"', r"aircraft 'no_such_aircraft' not found"),
     ('base = "c172x"\nsytems = []', r"unknown key sytems \(did you mean systems\?\)"),
     ('systems = []', r"missing key base"),
@@ -92,7 +144,7 @@ def test_a_broken_variant_is_a_clear_error(tmp_path, monkeypatch, variant, messa
     (tmp_path / "broken" / "variant.toml").write_text(variant)
     monkeypatch.setattr(flight_mod, "PROJECT_AIRCRAFT_DIR", tmp_path)
     with pytest.raises(FlightError, match=message):
-        materialize_aircraft("broken", tmp_path, tmp_path / "out")
+        materialize_aircraft("broken", tmp_path, tmp_path / "out", leave_out=True)
 
 
 def test_scenario_properties_are_set_and_unknown_ones_refused(tmp_path, write_scenario):

@@ -38,6 +38,9 @@ __all__ = [
     "AircraftVariant",
     "read_variant",
     "materialize_aircraft",
+    "OutsideAutopilot",
+    "left_out",
+    "flight_property_names",
     "GNSS_PROPERTIES",
     "FixPublisher",
     "BoundControls",
@@ -257,6 +260,42 @@ class AircraftVariant:
     base_dir: Path  # the folder holding BASE/BASE.xml
     systems: tuple[str, ...]
     description: str
+    outside_autopilot: OutsideAutopilot | None = None
+
+
+@dataclass(frozen=True)
+class OutsideAutopilot:
+    """``[outside_autopilot]`` of a variant: what the aircraft leaves out when an outside autopilot
+    flies it (ArduPilot's JSON backend, PX4's HIL or SITL: a run with a lockstep driver or [hil]).
+
+    ``leave_out`` names elements of the base's XML by their file (``<system file="NAME">`` or
+    ``<autopilot file="NAME">``): the aircraft's own autopilot, which an outside autopilot never
+    engages but JSBSim would still run every step. ``hold_zero`` are the properties the base's
+    flight controls read from them: a system put in their place declares them at 0, what the
+    disengaged autopilot gives. The flight is then the same to the bit (tests/test_flight.py flies
+    both), at a third less CPU a step for c172x (benchmarks/fdm_step_in_lockstep.py).
+    Nothing is left out when the script or the scenario's [flight.properties] name a property the
+    left-out files define (a script that engages the aircraft's own autopilot keeps it).
+    """
+
+    leave_out: tuple[str, ...]
+    hold_zero: tuple[str, ...]
+
+
+def _read_outside_autopilot(top: Table) -> OutsideAutopilot | None:
+    t = top.table("outside_autopilot")
+    if t is None:
+        return None
+    lists = {}
+    for key in ("leave_out", "hold_zero"):
+        raw = t.raw(key, [])
+        if not isinstance(raw, list) or not all(isinstance(x, str) and x.strip() == x and x for x in raw):
+            raise t.error(f"{t.name(key)} must be a list of names, got {raw!r}")
+        lists[key] = tuple(raw)
+    t.done()
+    if not lists["leave_out"]:
+        raise t.error(f"{t.name('leave_out')} is empty: name the base's systems an outside autopilot does not need")
+    return OutsideAutopilot(lists["leave_out"], lists["hold_zero"])
 
 
 def read_variant(folder: Path) -> AircraftVariant:
@@ -267,6 +306,7 @@ def read_variant(folder: Path) -> AircraftVariant:
     raw = top.raw("systems", [])
     if not isinstance(raw, list) or not all(isinstance(x, str) and x for x in raw):
         raise top.error(f"systems must be a list of file names in {folder}, got {raw!r}")
+    outside = _read_outside_autopilot(top)
     top.done()
     if base == folder.name:
         raise top.error(f"base must be another aircraft, got its own name {base!r}")
@@ -276,7 +316,7 @@ def read_variant(folder: Path) -> AircraftVariant:
     for name in raw:
         if Path(name).name != name or not (folder / name).is_file():
             raise top.error(f"systems: {name!r} is not a file in {folder}")
-    return AircraftVariant(folder.name, folder, base, base_dir, tuple(raw), description)
+    return AircraftVariant(folder.name, folder, base, base_dir, tuple(raw), description, outside)
 
 
 def _has_aircraft(d: Path, name: str) -> bool:
@@ -313,11 +353,71 @@ def _link_or_copy(target: Path, link: Path) -> None:
             shutil.copy2(target, link)
 
 
-def materialize_aircraft(name: str, aircraft_dir: Path, into: Path) -> Path:
+_PROPERTY_TOKEN = re.compile(r"[A-Za-z_][\w\-.\[\]]*(?:/[\w\-.\[\]]+)+")  # a JSBSim property name: has a slash
+
+
+def _element_pattern(file: str) -> re.Pattern:
+    """``<system file="FILE" .../>``, ``<system file="FILE">...</system>`` or the same of ``<autopilot>``."""
+    return re.compile(rf'<(system|autopilot)\b[^>]*\bfile="{re.escape(file)}"[^>]*?(/>|>.*?</\1\s*>)', re.DOTALL)
+
+
+def _defined_names(text: str) -> set[str]:
+    """The properties a JSBSim system file defines: its components' names, outputs and declared properties."""
+    names = set(re.findall(r'\bname="([^"]+)"', text))
+    names.update(re.findall(r"<output>\s*([^<\s]+)\s*</output>", text))
+    names.update(re.findall(r"<property\b[^>]*>\s*([^<\s]+)\s*</property>", text))
+    return {n for n in names if "/" in n}
+
+
+def _system_file(base_folder: Path, file: str) -> Path | None:
+    """Where JSBSim finds a system or autopilot file an aircraft names: its folder, its Systems/, JSBSim's systems/."""
+    for d in (base_folder, base_folder / "Systems", jsbsim_root() / "systems"):
+        if (d / f"{file}.xml").is_file():
+            return d / f"{file}.xml"
+    return None
+
+
+def _left_out_elements(variant: AircraftVariant, base_xml: str) -> tuple[list[tuple[int, int, str, str]], set[str]]:
+    """Where the base's XML has each ``[outside_autopilot] leave_out`` element (start, end, its tag,
+    its file), in the order they come, and the
+    property names those elements and their files define, ``hold_zero`` included."""
+    outside = variant.outside_autopilot
+    base_path = variant.base_dir / variant.base / f"{variant.base}.xml"
+    spans, defined = [], set(outside.hold_zero)
+    for file in outside.leave_out:
+        found = list(_element_pattern(file).finditer(base_xml))
+        if len(found) != 1:
+            raise FlightError(f"{variant.folder / VARIANT_FILE}: outside_autopilot.leave_out: {base_path} has "
+                              f"{len(found)} <system file=\"{file}\"> or <autopilot file=\"{file}\"> elements, not one")
+        path = _system_file(variant.base_dir / variant.base, file)
+        if path is None:
+            raise FlightError(f"{variant.folder / VARIANT_FILE}: outside_autopilot.leave_out: {file}.xml, which "
+                              f"{base_path.name} names, is not found")
+        defined |= _defined_names(path.read_text(encoding="utf-8")) | _defined_names(found[0].group(0))
+        spans.append((*found[0].span(), found[0].group(1), file))
+    return sorted(spans), defined
+
+
+def _without_own_autopilot(variant: AircraftVariant, xml: str) -> str:
+    """The aircraft's XML with its ``[outside_autopilot] leave_out`` elements taken out: the first
+    replaced by a system declaring the ``hold_zero`` properties at 0, the others by a comment."""
+    outside = variant.outside_autopilot
+    hold = "".join(f'\n      <property value="0">{p}</property>' for p in outside.hold_zero)
+    put = (f'<system name="jsbnav: left out for an outside autopilot: {", ".join(outside.leave_out)}">'
+           f"<!-- {variant.folder / VARIANT_FILE} [outside_autopilot]; what they fed the flight controls, at 0 -->{hold}\n    </system>")
+    parts, at = [], 0
+    for i, (a, b, tag, file) in enumerate(_left_out_elements(variant, xml)[0]):
+        parts += [xml[at:a], put if i == 0 else f"<!-- jsbnav: the {tag} of {file}.xml, left out -->"]
+        at = b
+    return "".join(parts + [xml[at:]])
+
+
+def materialize_aircraft(name: str, aircraft_dir: Path, into: Path, leave_out: bool = False) -> Path:
     """The folder to give JSBSim for aircraft ``name`` found in ``aircraft_dir``.
 
     A plain aircraft is used where it is. A variant is written to ``into/NAME/`` (see
-    :class:`AircraftVariant`), so the run folder shows exactly what JSBSim flew.
+    :class:`AircraftVariant`), so the run folder shows exactly what JSBSim flew; with
+    ``leave_out`` (:func:`left_out` says whether) without its ``[outside_autopilot]`` systems.
     """
     folder = aircraft_dir / name
     if (folder / f"{name}.xml").is_file():
@@ -333,6 +433,9 @@ def materialize_aircraft(name: str, aircraft_dir: Path, into: Path) -> Path:
     )
     header = f"<!-- jsbnav: aircraft variant {name}, written from {folder / VARIANT_FILE}; base {base_folder}. -->\n"
     text = base_xml[:close] + added + base_xml[close:]
+    if leave_out and variant.outside_autopilot is not None:
+        text = _without_own_autopilot(variant, text)
+        header += f"<!-- jsbnav: flown by an outside autopilot: {', '.join(variant.outside_autopilot.leave_out)} left out. -->\n"
     text = re.sub(r"^(<\?xml[^>]*\?>\s*)?", lambda m: (m.group(0) or "") + header, text, count=1)
     out = into / name
     if out.exists():
@@ -346,6 +449,30 @@ def materialize_aircraft(name: str, aircraft_dir: Path, into: Path) -> Path:
         _link_or_copy(folder / entry, out / entry)
     (out / f"{name}.xml").write_text(text, encoding="utf-8")
     return into
+
+
+def left_out(name: str, aircraft_dir: Path, uses: Iterable[str]) -> tuple[tuple[str, ...], str | None]:
+    """What aircraft ``name`` leaves out when an outside autopilot flies it (its variant's
+    ``[outside_autopilot] leave_out``), given the property names the flight uses
+    (:func:`flight_property_names`); and, when it keeps them because the flight names a property
+    they define, why (otherwise None)."""
+    folder = aircraft_dir / name
+    if (folder / f"{name}.xml").is_file():
+        return (), None
+    variant = read_variant(folder)
+    if variant.outside_autopilot is None:
+        return (), None
+    base_xml = (variant.base_dir / variant.base / f"{variant.base}.xml").read_text(encoding="utf-8")
+    named = sorted(set(uses) & _left_out_elements(variant, base_xml)[1])
+    if named:
+        return (), (f"kept {', '.join(variant.outside_autopilot.leave_out)}: the flight names {named[0]!r}, "
+                    "which the aircraft's own autopilot defines")
+    return variant.outside_autopilot.leave_out, None
+
+
+def flight_property_names(script: Path, properties: Iterable[tuple[str, float]] = ()) -> set[str]:
+    """Every property name a script's text and a scenario's [flight.properties] mention."""
+    return set(_PROPERTY_TOKEN.findall(Path(script).read_text(encoding="utf-8"))) | {name for name, _ in properties}
 
 
 def expected_samples(script_end_s: float, duration_s: float | None, receiver_rate_hz: float) -> int:
@@ -404,6 +531,8 @@ class FlightInfo:
     steps_per_sample: int
     script_end_s: float
     requested_rate_hz: float | None = None  # as asked for, when it differs from the flown rate
+    left_out: tuple[str, ...] = ()  # the aircraft's own autopilot, left out for an outside one (OutsideAutopilot)
+    kept_own_autopilot: str | None = None  # why it was not, when the flight uses it
 
     @property
     def receiver_period_s(self) -> float:
@@ -419,10 +548,12 @@ class Flight:
     read or write JSBSim properties through :attr:`fdm` (the closed loop does).
     JSBSim's own output files (the aircraft's and script's <output> directives) are off unless
     ``jsbsim_output``; when on they go to ``output_dir``, as does anything else JSBSim writes.
+    With ``outside_autopilot`` (an outside autopilot flies: ArduPilot, PX4) an aircraft variant
+    leaves out its own autopilot (:class:`OutsideAutopilot`); :attr:`info` says what was left out.
     """
 
     def __init__(self, script: Path, receiver_rate_hz: float, *, output_dir: Path, duration_s: float | None = None,
-                 jsbsim_output: bool = False, properties: Iterable[tuple[str, float]] = ()):
+                 jsbsim_output: bool = False, properties: Iterable[tuple[str, float]] = (), outside_autopilot: bool = False):
         script = Path(script).resolve()  # JSBSim reads relative paths against its own root
         if not script.is_file():
             raise FlightError(f"JSBSim script {script} not found")
@@ -433,7 +564,10 @@ class Flight:
         steps = info.steps_per_sample(receiver_rate_hz)
         flown_rate_hz = info.flown_rate_hz(receiver_rate_hz)
         aircraft_dir = find_aircraft(info.aircraft, script)
-        load_dir = materialize_aircraft(info.aircraft, aircraft_dir, output_dir / "aircraft")
+        properties = tuple(properties)
+        # An outside autopilot flies: the aircraft's own is left out, unless the flight uses it (left_out).
+        dropped, kept = left_out(info.aircraft, aircraft_dir, flight_property_names(script, properties)) if outside_autopilot else ((), None)
+        load_dir = materialize_aircraft(info.aircraft, aircraft_dir, output_dir / "aircraft", leave_out=bool(dropped))
         self.log = _Log()
         self._scratch: Path | None = None
         self._made_output_dir = False
@@ -470,7 +604,7 @@ class Flight:
             if not fdm.run_ic():
                 raise FlightError(f"{script}: JSBSim could not apply the initial conditions: {self.log.last_error() or 'no reason given'}")
             pm = fdm.get_property_manager()
-            self._properties = tuple(properties)
+            self._properties = properties
             for name, value in self._properties:  # the scenario's [flight.properties], after the ICs
                 if not pm.hasNode(name):
                     raise FlightError(f"flight.properties: aircraft {info.aircraft!r} has no JSBSim property {name!r}")
@@ -487,6 +621,8 @@ class Flight:
                 steps_per_sample=steps,
                 script_end_s=info.end_s,
                 requested_rate_hz=None if flown_rate_hz == receiver_rate_hz else float(receiver_rate_hz),
+                left_out=dropped,
+                kept_own_autopilot=kept,
             )
             # A duration past the script's end means the script's end.
             self.duration_s = None if duration_s is None or duration_s >= info.end_s else duration_s
