@@ -112,10 +112,45 @@ def pack_v2(payload: bytes, msg_id: int, crc_extra: bytes, mav: mavlink2.MAVLink
     every lockstep frame or every sample. Unsigned: an outgoing signature needs pymavlink's own packing."""
     if mav.signing.sign_outgoing:
         raise ValueError("pack_v2 does not sign; use pymavlink's pack for a signing link")
+    return _frame(payload, msg_id, crc_extra, mav)
+
+
+def _frame(payload: bytes, msg_id: int, crc_extra: bytes, mav: mavlink2.MAVLink) -> bytes:
+    """:func:`pack_v2` once the link is known not to sign."""
     payload = payload.rstrip(b"\x00") or payload[:1]
     packet = _V2_HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16) + payload
     mav.seq = (mav.seq + 1) % 256
     return packet + _CRC.pack(_x25(packet[1:] + crc_extra))
+
+
+class DirectPacker:
+    """One message type packed as :func:`pack_message` packs it, byte for byte, without a message
+    object: its fields go straight into the pymavlink class's ``unpacker`` in the class's
+    ``ordered_fieldnames`` order (wire order: by size, the MAVLink 2 extensions last), then into
+    :func:`pack_v2` with the class's ``crc_extra``. Building and packing a pymavlink object costs
+    several times more, and a run packs several such messages a sample (issue 13).
+
+    A link that signs falls back to pymavlink's own packing, which signs (not jsbnav's)."""
+
+    __slots__ = ("_crc_extra", "_msg_id", "_pack_payload", "fields", "message_class")
+
+    def __init__(self, message_class: type):
+        for name, length in zip(message_class.ordered_fieldnames, message_class.array_lengths):
+            if length and message_class.fieldtypes[message_class.fieldnames.index(name)] != "char":
+                # the unpacker takes each element as a field of its own, the constructor the array
+                raise ValueError(f"{message_class.msgname}.{name}: array fields are not supported")
+        self.message_class = message_class
+        self.fields = tuple(message_class.ordered_fieldnames)
+        self._pack_payload = message_class.unpacker.pack
+        self._msg_id = message_class.id
+        self._crc_extra = bytes([message_class.crc_extra])
+
+    def pack(self, mav: mavlink2.MAVLink, *values) -> bytes:
+        """The packet of the message whose fields are ``values``, in :attr:`fields` order; ``mav``'s
+        ids and sequence number, which advances."""
+        if mav.signing.sign_outgoing:
+            return pack_message(self.message_class(**dict(zip(self.fields, values))), mav)
+        return _frame(self._pack_payload(*values), self._msg_id, self._crc_extra, mav)
 
 
 _NAMED_VALUE_FLOAT = mavlink2.MAVLink_named_value_float_message
@@ -128,8 +163,21 @@ def pack_named_value_float(mav: mavlink2.MAVLink, time_boot_ms: int, name: bytes
     sample), and pymavlink's general path costs several times more. Unsigned MAVLink 2, as jsbnav sends."""
     if mav.signing.sign_outgoing:  # not jsbnav's: pymavlink signs
         return pack_message(_NAMED_VALUE_FLOAT(time_boot_ms, name, value), mav)
-    return pack_v2(_NAMED_VALUE_FLOAT.unpacker.pack(time_boot_ms, value, name), _NAMED_VALUE_FLOAT.id,
-                   _NAMED_VALUE_FLOAT_CRC_EXTRA, mav)
+    return _frame(_NAMED_VALUE_FLOAT.unpacker.pack(time_boot_ms, value, name), _NAMED_VALUE_FLOAT.id,
+                  _NAMED_VALUE_FLOAT_CRC_EXTRA, mav)
+
+
+# The messages sent every sample (and HEARTBEAT, SYSTEM_TIME), packed directly; each call site
+# passes the fields in the packer's (the class's ordered_fieldnames) order, tests/test_encode_direct.py
+# holds every one byte-identical to pymavlink's pack.
+_HEARTBEAT = DirectPacker(mavlink2.MAVLink_heartbeat_message)
+_SYSTEM_TIME = DirectPacker(mavlink2.MAVLink_system_time_message)
+_GPS_RAW_INT = DirectPacker(mavlink2.MAVLink_gps_raw_int_message)
+_GPS2_RAW = DirectPacker(mavlink2.MAVLink_gps2_raw_message)
+_GPS_INPUT = DirectPacker(mavlink2.MAVLink_gps_input_message)
+_HIL_GPS = DirectPacker(mavlink2.MAVLink_hil_gps_message)
+_GLOBAL_POSITION_INT = DirectPacker(mavlink2.MAVLink_global_position_int_message)
+_REFERENCE_NAME_BYTES = REFERENCE_NAME.encode("ascii")
 
 
 HIL_SENSOR_ALL_FIELDS = 0x1FFF  # fields_updated: accel, gyro, mag (3 bits each), 2 pressures, altitude, temperature
@@ -217,132 +265,138 @@ class Encoder:
             kind, autopilot = mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_GENERIC
         else:
             kind, autopilot = mavlink2.MAV_TYPE_GPS, mavlink2.MAV_AUTOPILOT_INVALID
-        return pack_message(mavlink2.MAVLink_heartbeat_message(kind, autopilot, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3), self._mav)
+        # custom_mode, type, autopilot, base_mode, system_status, mavlink_version
+        return _HEARTBEAT.pack(self._mav, 0, kind, autopilot, 0, mavlink2.MAV_STATE_ACTIVE, 3)
 
     def truth_heartbeat(self, second: bool = False) -> bytes:
-        return pack_message(mavlink2.MAVLink_heartbeat_message(
-            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
-        ), self._truth2 if second else self._truth)
+        return _HEARTBEAT.pack(self._truth2 if second else self._truth, 0, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+                               mavlink2.MAV_AUTOPILOT_INVALID, 0, mavlink2.MAV_STATE_ACTIVE, 3)
 
     def system_time(self, t_s: float) -> bytes:
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "SYSTEM_TIME.time_boot_ms")
-        return pack_message(mavlink2.MAVLink_system_time_message(self.unix_us(t_s), boot_ms), self._mav)
+        return _SYSTEM_TIME.pack(self._mav, self.unix_us(t_s), boot_ms)
 
     def _quality(self, fix: Fix):
         """What the receiver reports of this fix: its own quality, else the nominal one."""
         return self.quality if fix.quality is None else fix.quality
 
     def gps_raw_int(self, fix: Fix) -> bytes:
-        return pack_message(mavlink2.MAVLink_gps_raw_int_message(**self._raw_fields(fix, "GPS_RAW_INT")), self._mav)
+        t, fix_type, lat, lon, alt, eph, epv, vel, cog, sats, alt_ell, h_acc, v_acc, vel_acc, hdg_acc = self._raw_fields(fix, "GPS_RAW_INT")
+        return _GPS_RAW_INT.pack(self._mav, t, lat, lon, alt, eph, epv, vel, cog, fix_type, sats, alt_ell, h_acc, v_acc, vel_acc,
+                                 hdg_acc, 0)  # yaw 0: the receiver has no yaw (GPS_RAW_INT: 0 means not available)
 
     def gps2_raw(self, fix: Fix) -> bytes:
         """GPS2_RAW: a second receiver's fix, field for field as GPS_RAW_INT (no DGPS)."""
-        return pack_message(mavlink2.MAVLink_gps2_raw_message(**self._raw_fields(fix, "GPS2_RAW"), dgps_numch=0, dgps_age=0),
-                            self._mav)
+        t, fix_type, lat, lon, alt, eph, epv, vel, cog, sats, alt_ell, h_acc, v_acc, vel_acc, hdg_acc = self._raw_fields(fix, "GPS2_RAW")
+        # ... dgps_age, ..., dgps_numch, yaw, ...: no DGPS, no yaw
+        return _GPS2_RAW.pack(self._mav, t, lat, lon, alt, 0, eph, epv, vel, cog, fix_type, sats, 0, 0, alt_ell, h_acc, v_acc, vel_acc,
+                              hdg_acc)
 
-    def _raw_fields(self, fix: Fix, m: str) -> dict:
-        """The fields GPS_RAW_INT and GPS2_RAW share."""
+    def _raw_fields(self, fix: Fix, m: str) -> tuple:
+        """The fields GPS_RAW_INT and GPS2_RAW share: (time_usec, fix_type, lat, lon, alt, eph, epv,
+        vel, cog, satellites_visible, alt_ellipsoid, h_acc, v_acc, vel_acc, hdg_acc), each message
+        puts them in its own wire order."""
         q = self._quality(fix)
         if fix.state == RECEIVER_NO_FIX:  # no position, velocity or DOPs: zero or UINT16_MAX ("unknown") as the fields say
-            return dict(time_usec=self.unix_us(fix.time_s), fix_type=q.fix_type, lat=0, lon=0, alt=0, eph=_U16_UNKNOWN,
-                        epv=_U16_UNKNOWN, vel=_U16_UNKNOWN, cog=_U16_UNKNOWN, satellites_visible=q.satellites, alt_ellipsoid=0,
-                        h_acc=0, v_acc=0, vel_acc=0, hdg_acc=0, yaw=0)
+            return (self.unix_us(fix.time_s), q.fix_type, 0, 0, 0, _U16_UNKNOWN, _U16_UNKNOWN, _U16_UNKNOWN, _U16_UNKNOWN,
+                    q.satellites, 0, 0, 0, 0, 0)
         lat, lon = self._lat_lon(fix, m)
-        return dict(
-            time_usec=self.unix_us(fix.time_s),
-            fix_type=q.fix_type,
-            lat=lat,
-            lon=lon,
-            alt=self._mm(fix.altitude_msl_m, f"{m}.alt"),
-            eph=self._int(q.hdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
-            epv=self._int(q.vdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
-            vel=self._int(fix.ground_speed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
-            cog=self._cdeg(fix.course_deg),
-            satellites_visible=q.satellites,
-            alt_ellipsoid=self._mm(fix.altitude_m, f"{m}.alt_ellipsoid"),
-            h_acc=self._int(q.horizontal_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.h_acc"),
-            v_acc=self._int(q.vertical_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.v_acc"),
-            vel_acc=self._int(fix.speed_accuracy_mps * 1e3, 0, 2**32 - 1, f"{m}.vel_acc"),
+        to_int = self._int
+        speed = fix.ground_speed_mps
+        return (
+            self.unix_us(fix.time_s),
+            q.fix_type,
+            lat,
+            lon,
+            self._mm(fix.altitude_msl_m, f"{m}.alt"),
+            to_int(q.hdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
+            to_int(q.vdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
+            to_int(speed * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
+            self._cdeg(fix.course_deg),
+            q.satellites,
+            self._mm(fix.altitude_m, f"{m}.alt_ellipsoid"),
+            to_int(q.horizontal_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.h_acc"),
+            to_int(q.vertical_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.v_acc"),
+            to_int(fix.speed_accuracy_mps * 1e3, 0, 2**32 - 1, f"{m}.vel_acc"),
             # Track uncertainty from the speed's: atan(vel_acc / W); unknown (180 deg) at standstill.
-            hdg_acc=self._int(math.degrees(math.atan2(fix.speed_accuracy_mps, fix.ground_speed_mps)) * 1e5 if fix.ground_speed_mps > 0 else 180e5,
-                              0, 2**32 - 1, f"{m}.hdg_acc"),
-            yaw=0,  # 0: the receiver has no yaw (GPS_RAW_INT: 0 means not available)
+            to_int(math.degrees(math.atan2(fix.speed_accuracy_mps, speed)) * 1e5 if speed > 0 else 180e5, 0, 2**32 - 1, f"{m}.hdg_acc"),
         )
 
     def gps_input(self, fix: Fix, gps_id: int = 0) -> bytes:
         q = self._quality(fix)
         week, week_ms = gps_week_and_ms(self.start_unix_s + fix.time_s)
         if fix.state == RECEIVER_NO_FIX:  # every field but the fix type and the time ignored
-            return pack_message(mavlink2.MAVLink_gps_input_message(
-                time_usec=self.unix_us(fix.time_s), gps_id=gps_id, ignore_flags=_GPS_INPUT_IGNORE_ALL, time_week_ms=week_ms,
-                time_week=week, fix_type=q.fix_type, lat=0, lon=0, alt=0.0, hdop=float(_U16_UNKNOWN), vdop=float(_U16_UNKNOWN),
-                vn=0.0, ve=0.0, vd=0.0, speed_accuracy=0.0, horiz_accuracy=0.0, vert_accuracy=0.0,
-                satellites_visible=q.satellites, yaw=0), self._mav)
+            return _GPS_INPUT.pack(self._mav, self.unix_us(fix.time_s), week_ms, 0, 0, 0.0, float(_U16_UNKNOWN), float(_U16_UNKNOWN),
+                                   0.0, 0.0, 0.0, 0.0, 0.0, 0.0, _GPS_INPUT_IGNORE_ALL, week, gps_id, q.fix_type, q.satellites, 0)
         lat, lon = self._lat_lon(fix, "GPS_INPUT")
-        return pack_message(mavlink2.MAVLink_gps_input_message(
-            time_usec=self.unix_us(fix.time_s),
-            gps_id=gps_id,
-            ignore_flags=_GPS_INPUT_IGNORE_2D if q.fix_type == GPS_FIX_TYPE_2D else 0,
-            time_week_ms=week_ms,
-            time_week=week,
-            fix_type=q.fix_type,
-            lat=lat,
-            lon=lon,
-            alt=self._f32(fix.altitude_msl_m, "GPS_INPUT.alt"),
-            hdop=self._f32(q.hdop, "GPS_INPUT.hdop"),
-            vdop=self._f32(q.vdop, "GPS_INPUT.vdop"),
-            vn=self._f32(fix.v_north_mps, "GPS_INPUT.vn"),
-            ve=self._f32(fix.v_east_mps, "GPS_INPUT.ve"),
-            vd=self._f32(fix.v_down_mps, "GPS_INPUT.vd"),
-            speed_accuracy=self._f32(fix.speed_accuracy_mps, "GPS_INPUT.speed_accuracy"),
-            horiz_accuracy=self._f32(q.horizontal_accuracy_m, "GPS_INPUT.horiz_accuracy"),
-            vert_accuracy=self._f32(q.vertical_accuracy_m, "GPS_INPUT.vert_accuracy"),
-            satellites_visible=q.satellites,
-            yaw=0,
-        ), self._mav)
+        f32 = self._f32
+        return _GPS_INPUT.pack(
+            self._mav,
+            self.unix_us(fix.time_s),  # time_usec
+            week_ms,  # time_week_ms
+            lat,
+            lon,
+            f32(fix.altitude_msl_m, "GPS_INPUT.alt"),
+            f32(q.hdop, "GPS_INPUT.hdop"),
+            f32(q.vdop, "GPS_INPUT.vdop"),
+            f32(fix.v_north_mps, "GPS_INPUT.vn"),
+            f32(fix.v_east_mps, "GPS_INPUT.ve"),
+            f32(fix.v_down_mps, "GPS_INPUT.vd"),
+            f32(fix.speed_accuracy_mps, "GPS_INPUT.speed_accuracy"),
+            f32(q.horizontal_accuracy_m, "GPS_INPUT.horiz_accuracy"),
+            f32(q.vertical_accuracy_m, "GPS_INPUT.vert_accuracy"),
+            _GPS_INPUT_IGNORE_2D if q.fix_type == GPS_FIX_TYPE_2D else 0,  # ignore_flags
+            week,  # time_week
+            gps_id,
+            q.fix_type,
+            q.satellites,  # satellites_visible
+            0,  # yaw: not available
+        )
 
     def hil_gps(self, fix: Fix, gps_id: int = 0) -> bytes:
         """HIL_GPS as PX4's simulator_mavlink reads it: eph/epv are accuracies in cm."""
         q = self._quality(fix)
         m = "HIL_GPS"
         if fix.state == RECEIVER_NO_FIX:
-            return pack_message(mavlink2.MAVLink_hil_gps_message(
-                time_usec=self.unix_us(fix.time_s), fix_type=q.fix_type, lat=0, lon=0, alt=0, eph=_U16_UNKNOWN,
-                epv=_U16_UNKNOWN, vel=_U16_UNKNOWN, vn=0, ve=0, vd=0, cog=_U16_UNKNOWN, satellites_visible=q.satellites,
-                id=gps_id, yaw=0), self._mav)
+            return _HIL_GPS.pack(self._mav, self.unix_us(fix.time_s), 0, 0, 0, _U16_UNKNOWN, _U16_UNKNOWN, _U16_UNKNOWN, 0, 0, 0,
+                                 _U16_UNKNOWN, q.fix_type, q.satellites, gps_id, 0)
         lat, lon = self._lat_lon(fix, m)
-        return pack_message(mavlink2.MAVLink_hil_gps_message(
-            time_usec=self.unix_us(fix.time_s),
-            fix_type=q.fix_type,
-            lat=lat,
-            lon=lon,
-            alt=self._mm(fix.altitude_msl_m, f"{m}.alt"),
-            eph=self._int(q.horizontal_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
-            epv=self._int(q.vertical_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
-            vel=self._int(fix.ground_speed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
-            vn=self._cm_s(fix.v_north_mps, f"{m}.vn"),
-            ve=self._cm_s(fix.v_east_mps, f"{m}.ve"),
-            vd=self._cm_s(fix.v_down_mps, f"{m}.vd"),
-            cog=self._cdeg(fix.course_deg),
-            satellites_visible=q.satellites,
-            id=gps_id,
-            yaw=0,
-        ), self._mav)
+        to_int, cm_s = self._int, self._cm_s
+        return _HIL_GPS.pack(
+            self._mav,
+            self.unix_us(fix.time_s),  # time_usec
+            lat,
+            lon,
+            self._mm(fix.altitude_msl_m, f"{m}.alt"),
+            to_int(q.horizontal_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
+            to_int(q.vertical_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
+            to_int(fix.ground_speed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
+            cm_s(fix.v_north_mps, f"{m}.vn"),
+            cm_s(fix.v_east_mps, f"{m}.ve"),
+            cm_s(fix.v_down_mps, f"{m}.vd"),
+            self._cdeg(fix.course_deg),
+            q.fix_type,
+            q.satellites,  # satellites_visible
+            gps_id,  # id
+            0,  # yaw: not available
+        )
 
     def global_position_int(self, fix: Fix, home_altitude_msl_m: float) -> bytes:
         m = "GLOBAL_POSITION_INT"
         lat, lon = self._lat_lon(fix, m)
-        return pack_message(mavlink2.MAVLink_global_position_int_message(
-            time_boot_ms=self._int(fix.time_s * 1e3, 0, 2**32 - 1, f"{m}.time_boot_ms"),
-            lat=lat,
-            lon=lon,
-            alt=self._mm(fix.altitude_msl_m, f"{m}.alt"),
-            relative_alt=self._mm(fix.altitude_msl_m - home_altitude_msl_m, f"{m}.relative_alt"),
-            vx=self._cm_s(fix.v_north_mps, f"{m}.vx"),
-            vy=self._cm_s(fix.v_east_mps, f"{m}.vy"),
-            vz=self._cm_s(fix.v_down_mps, f"{m}.vz"),
-            hdg=_U16_UNKNOWN,  # the receiver has no heading
-        ), self._mav)
+        mm, cm_s = self._mm, self._cm_s
+        return _GLOBAL_POSITION_INT.pack(
+            self._mav,
+            self._int(fix.time_s * 1e3, 0, 2**32 - 1, f"{m}.time_boot_ms"),
+            lat,
+            lon,
+            mm(fix.altitude_msl_m, f"{m}.alt"),
+            mm(fix.altitude_msl_m - home_altitude_msl_m, f"{m}.relative_alt"),
+            cm_s(fix.v_north_mps, f"{m}.vx"),
+            cm_s(fix.v_east_mps, f"{m}.vy"),
+            cm_s(fix.v_down_mps, f"{m}.vz"),
+            _U16_UNKNOWN,  # hdg: the receiver has no heading
+        )
 
     def ground_truth(self, t_s: float, errors: Mapping[str, ErrorSample], second: bool = False) -> list[bytes]:
         """Four NAMED_VALUE_FLOAT per channel, named PREFIX_lambda, _mean, _vstate, _error; from
@@ -398,7 +452,7 @@ class Encoder:
         """The reference meter's measured ground speed: NAMED_VALUE_FLOAT ref_speed (m/s), from component 26."""
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         value = self._f32(speed_mps, f"NAMED_VALUE_FLOAT.{REFERENCE_NAME}")
-        return pack_message(mavlink2.MAVLink_named_value_float_message(boot_ms, REFERENCE_NAME.encode("ascii"), value), self._reference)
+        return pack_named_value_float(self._reference, boot_ms, _REFERENCE_NAME_BYTES, value)
 
     def _cdeg(self, course_deg: float) -> int:
         q = round(course_deg * 100.0) % 36000  # 359.996 deg rounds to 36000, which is 0

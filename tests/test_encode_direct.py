@@ -1,0 +1,217 @@
+"""The direct packers (jsbnav.mavlink.encode.DirectPacker): every message a run sends per sample,
+byte for byte what pymavlink's own pack gives for the same message object, on any values."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from jsbnav.mavlink.encode import DirectPacker, Encoder, pack_message
+from jsbnav.samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX, ErrorSample, Fix, ReceiverQuality
+from jsbnav.sns.receiver import ReceiverConfig
+
+START = 1767225600.0  # 2026-01-01T00:00:00Z
+MESSAGES = (mavlink2.MAVLink_heartbeat_message, mavlink2.MAVLink_system_time_message, mavlink2.MAVLink_gps_raw_int_message,
+            mavlink2.MAVLink_gps2_raw_message, mavlink2.MAVLink_gps_input_message, mavlink2.MAVLink_hil_gps_message,
+            mavlink2.MAVLink_global_position_int_message, mavlink2.MAVLink_named_value_float_message)
+_INT_RANGES = {"int8_t": (-(2**7), 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": (-(2**15), 2**15 - 1), "uint16_t": (0, 2**16 - 1),
+               "int32_t": (-(2**31), 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
+_F32_MAX = 3.4028234663852886e38
+
+
+def edge_value(rng: random.Random, field_type: str, length: int):
+    """A value of a MAVLink field type, often at an edge: its limits, zero (the payload's zero tail), NaN."""
+    if field_type == "char":
+        return rng.choice([b"", b"x", b"gt_lambda", b"0123456789", bytes([0, 65])])[:length]
+    if field_type in ("float", "double"):
+        return rng.choice([0.0, -0.0, math.nan, math.inf, -math.inf, _F32_MAX, -_F32_MAX, 1e-45, rng.gauss(0.0, 1e3)])
+    lo, hi = _INT_RANGES[field_type]
+    return rng.choice([0, 0, lo, hi, -1 if lo < 0 else 1, rng.randint(lo, hi)])
+
+
+def pymavlink_pack(message_class, mav, fields: tuple[str, ...], values: tuple) -> bytes:
+    return pack_message(message_class(**dict(zip(fields, values))), mav)
+
+
+@pytest.mark.parametrize("message_class", MESSAGES, ids=lambda c: c.msgname)
+def test_a_direct_packer_gives_pymavlinks_bytes_for_any_values(message_class):
+    """Limits, negative values, NaN and infinities in float fields, zero tails (MAVLink 2 cuts the
+    payload's trailing zero bytes, one kept), zero and non-zero extension fields, and the 8-bit
+    sequence number's wrap at 255: the same bytes, the same sequence number after."""
+    packer = DirectPacker(message_class)
+    assert packer.fields == tuple(message_class.ordered_fieldnames)
+    types = {name: t for name, t in zip(message_class.fieldnames, message_class.fieldtypes)}
+    lengths = dict(zip(message_class.ordered_fieldnames, message_class.array_lengths))
+    rng = random.Random(message_class.id)
+    ours, theirs = mavlink2.MAVLink(None, srcSystem=255, srcComponent=220), mavlink2.MAVLink(None, srcSystem=255, srcComponent=220)
+    ours.seq = theirs.seq = 200
+    zero_tails = 0
+    for k in range(700):  # over two wraps of the sequence number
+        if k % 5 == 0:  # all zero: the payload cut to one byte
+            values = tuple(b"" if types[n] == "char" else 0.0 if types[n] in ("float", "double") else 0 for n in packer.fields)
+        else:
+            values = tuple(edge_value(rng, types[name], lengths[name]) for name in packer.fields)
+        got = packer.pack(ours, *values)
+        assert got == pymavlink_pack(message_class, theirs, packer.fields, values), (k, values)
+        assert ours.seq == theirs.seq
+        zero_tails += got[1] < message_class.unpacker.size
+    assert zero_tails > 100 and ours.seq == (200 + 700) % 256
+
+
+def test_a_signing_link_falls_back_to_pymavlinks_packing_and_is_signed():
+    """pack_v2 cannot sign: a MAVLink object that signs gets pymavlink's signed packet instead, the
+    same bytes (signature and its timestamp included) as pymavlink's own pack on a twin link."""
+    key = bytes(range(32))
+    ours, theirs = (mavlink2.MAVLink(None, srcSystem=1, srcComponent=220) for _ in range(2))
+    for mav in (ours, theirs):
+        mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp, mav.signing.link_id = key, True, 123456, 3
+    packer = DirectPacker(mavlink2.MAVLink_gps_raw_int_message)
+    values = (1767225612300000, 291234568, -959876543, 1219205, 80, 120, 5555, 20000, 3, 12, 1219200, 1500, 2500, 100, 10311, 0)
+    for _ in range(3):
+        got = packer.pack(ours, *values)
+        assert got == pymavlink_pack(mavlink2.MAVLink_gps_raw_int_message, theirs, packer.fields, values)
+        assert got[2] & mavlink2.MAVLINK_IFLAG_SIGNED and len(got) == 12 + got[1] + 13
+    assert ours.signing.timestamp == theirs.signing.timestamp == 123459
+    parser = mavlink2.MAVLink(None)
+    parser.signing.secret_key = key
+    assert parser.parse_char(got).lat == 291234568  # a valid signature
+
+
+def test_array_fields_are_refused_rather_than_packed_wrong():
+    with pytest.raises(ValueError, match="attitude_quaternion"):
+        DirectPacker(mavlink2.MAVLink_hil_state_quaternion_message)
+
+
+FIX = Fix(time_s=12.3, latitude_deg=29.123456789, longitude_deg=-95.987654321, altitude_msl_m=1219.2047, altitude_m=1219.1999,
+          ground_speed_mps=55.554, course_deg=200.004, v_north_mps=-52.2, v_east_mps=-19.0, v_down_mps=0.5551,
+          speed_accuracy_mps=0.1, speed_clamped=False)
+EDGE_FIXES = (
+    FIX,
+    FIX._replace(state=RECEIVER_NO_FIX, quality=ReceiverQuality(1, 0, 99.0, 99.0, 999.0, 999.0)),  # no fix: zeros and "unknown"
+    FIX._replace(state=RECEIVER_DEGRADED, quality=ReceiverQuality(2, 5, 4.5, 6.0, 12.0, 30.0)),  # 2D: GPS_INPUT ignores vertical
+    FIX._replace(ground_speed_mps=0.0, v_north_mps=-0.0, v_east_mps=0.0, course_deg=0.0, altitude_msl_m=0.0, altitude_m=0.0,
+                 time_s=0.0, latitude_deg=0.0, longitude_deg=0.0, speed_accuracy_mps=0.0),  # zeros everywhere: zero tails
+    FIX._replace(latitude_deg=-91.0, longitude_deg=math.nan, altitude_msl_m=-1e12, v_north_mps=-1e3, v_down_mps=math.nan,
+                 ground_speed_mps=1e9, course_deg=359.996, speed_accuracy_mps=math.inf, altitude_m=math.inf),  # clamped
+    FIX._replace(v_north_mps=1e39, v_east_mps=-math.inf, v_down_mps=math.nan),  # float32 fields: clamped, NaN passed on
+)
+
+
+def test_every_message_an_encoder_sends_per_sample_is_what_pymavlink_packs():
+    """Each Encoder method's packet, for fixes at the edges (no fix, 2D, zeros, out of range, NaN),
+    re-packed by pymavlink from the fields it decodes to, on a twin link at the same sequence
+    number (which wraps): the same bytes. The fields' values are tests/test_mavlink.py's."""
+    enc = Encoder(1, 220, START, ReceiverConfig())
+    links = {}
+    errors = {"ground_speed": ErrorSample(1, -3.5, 2, 0.09, math.nan, 1e39, True, False),
+              "north_position": ErrorSample(0, 0.0, 0, 2.25, 0.0, -0.0, False, False)}
+
+    def check(packet: bytes, mav_of_component) -> None:
+        msg = mavlink2.MAVLink(None).parse_char(packet)
+        assert msg is not None and msg.get_type() != "BAD_DATA", packet
+        component = msg.get_srcComponent()
+        twin = links.setdefault(component, mavlink2.MAVLink(None, srcSystem=1, srcComponent=component))
+        assert msg.get_seq() == twin.seq
+        fields = {name: getattr(msg, f"_{name}_raw", getattr(msg, name)) for name in msg.fieldnames}  # char[]: the bytes
+        assert packet == pack_message(type(msg)(**fields), twin), msg.get_type()
+
+    for _ in range(60):  # past the wrap of every component's sequence number
+        for fix in EDGE_FIXES:
+            for packet in (enc.heartbeat(), enc.truth_heartbeat(), enc.truth_heartbeat(second=True), enc.system_time(fix.time_s),
+                           enc.gps_raw_int(fix), enc.gps2_raw(fix), enc.gps_input(fix), enc.gps_input(fix, gps_id=1),
+                           enc.hil_gps(fix), enc.hil_gps(fix, gps_id=1), enc.global_position_int(fix, 19.2),
+                           enc.reference_speed(fix.time_s, -0.0), enc.receiver_truth(fix.time_s, fix.state),
+                           *enc.ground_truth(fix.time_s, errors), *enc.ground_truth(fix.time_s, errors, second=True)):
+                check(packet, links)
+    assert all(mav.seq != 0 for mav in links.values()) and len(links) == 4  # GPS, truth, reference, second truth
+
+
+def test_a_degraded_or_lost_fix_says_so_in_every_field_as_documented():
+    """The field order of each direct call, read back by name: a lost fix and a 2D fix."""
+    enc = Encoder(1, 220, START, ReceiverConfig())
+    lost, degraded = EDGE_FIXES[1], EDGE_FIXES[2]
+    parse = mavlink2.MAVLink(None).parse_char
+    raw = parse(enc.gps_raw_int(lost))
+    assert (raw.fix_type, raw.lat, raw.lon, raw.alt, raw.eph, raw.epv, raw.vel, raw.cog, raw.satellites_visible) == (
+        1, 0, 0, 0, 65535, 65535, 65535, 65535, 0)
+    raw2 = parse(enc.gps2_raw(degraded))
+    assert (raw2.fix_type, raw2.satellites_visible, raw2.eph, raw2.epv, raw2.h_acc, raw2.v_acc, raw2.dgps_numch, raw2.dgps_age,
+            raw2.yaw, raw2.vel, raw2.cog) == (2, 5, 450, 600, 12000, 30000, 0, 0, 0, 5555, 20000)
+    gi = parse(enc.gps_input(degraded, gps_id=1))
+    assert (gi.gps_id, gi.fix_type, gi.satellites_visible, gi.ignore_flags, gi.hdop, gi.vdop, gi.horiz_accuracy, gi.vert_accuracy) == (
+        1, 2, 5, mavlink2.GPS_INPUT_IGNORE_FLAG_ALT | mavlink2.GPS_INPUT_IGNORE_FLAG_VDOP | mavlink2.GPS_INPUT_IGNORE_FLAG_VEL_VERT
+        | mavlink2.GPS_INPUT_IGNORE_FLAG_VERTICAL_ACCURACY, 4.5, 6.0, 12.0, 30.0)
+    gi = parse(enc.gps_input(lost))
+    assert (gi.fix_type, gi.lat, gi.hdop, gi.ignore_flags) == (1, 0, 65535.0, 0xFF)  # all 8 flags: only the time and fix type count
+    hil = parse(enc.hil_gps(degraded, gps_id=1))
+    assert (hil.id, hil.fix_type, hil.satellites_visible, hil.eph, hil.epv, hil.vn, hil.ve, hil.vd) == (1, 2, 5, 1200, 3000, -5220, -1900, 56)
+    gp = parse(enc.global_position_int(FIX, 19.2047))
+    assert (gp.time_boot_ms, gp.lat, gp.lon, gp.alt, gp.relative_alt, gp.vx, gp.vy, gp.vz, gp.hdg) == (
+        12300, 291234568, -959876543, 1219205, 1200000, -5220, -1900, 56, 65535)
+    hb = parse(enc.heartbeat())
+    assert (hb.type, hb.autopilot, hb.base_mode, hb.custom_mode, hb.system_status, hb.mavlink_version) == (
+        mavlink2.MAV_TYPE_GPS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3)
+    st = parse(enc.system_time(12.3))
+    assert (st.time_unix_usec, st.time_boot_ms) == (1767225612300000, 12300)
+
+
+def _tlog_packets(path) -> list[bytes]:
+    """The packets of a telemetry log of unsigned MAVLink 2 (an 8-byte stamp, then each packet)."""
+    data, packets, at = path.read_bytes(), [], 0
+    while at < len(data):
+        assert data[at + 8] == 0xFD and data[at + 10] == 0  # MAVLink 2, unsigned
+        end = at + 8 + 12 + data[at + 9]
+        packets.append(data[at + 8:end])
+        at = end
+    return packets
+
+
+def test_a_live_udp_stream_sends_pymavlinks_bytes(tmp_path, write_scenario):
+    """A real run in its own process streams to a UDP socket here: two receivers, an outage, a
+    reference speed, the ground truth. Every datagram is one packet, byte for byte what pymavlink
+    packs from the fields it decodes to at that source's sequence number, and the datagrams are the
+    telemetry log's packets in order (UDP may drop some: the log is what was sent)."""
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    from .conftest import MINIMAL, REPO
+    from .test_two_receivers import SECOND
+
+    reference = "\n[sns.reference_speed]\ntau_s = 50.0\n[sns.reference_speed.variance]\nstd_mps = [0.05]\n"
+    path = write_scenario(MINIMAL + reference + SECOND)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as listener:
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        listener.bind(("127.0.0.1", 0))
+        listener.settimeout(0.5)
+        proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "run", str(path), "--out", str(tmp_path / "run"), "--quiet", "--no-plot",
+                                 "--mavlink", f"udpout:127.0.0.1:{listener.getsockname()[1]}", "--realtime", "10"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=dict(os.environ, PYTHONPATH=str(REPO)))
+        datagrams = []
+        while True:
+            try:
+                datagrams.append(listener.recv(65536))
+            except TimeoutError:  # quiet for half a second: done once the run has ended (its datagrams are all here by then)
+                if proc.poll() is not None:
+                    break
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err.decode()
+    sent = _tlog_packets(tmp_path / "run" / "telemetry.tlog")
+    at = 0
+    for datagram in datagrams:  # in the log's order, none made up
+        at = sent.index(datagram, at) + 1
+    twins, kinds = {}, set()
+    for packet in sent:
+        msg = mavlink2.MAVLink(None).parse_char(packet)
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        twin = twins.setdefault(source, mavlink2.MAVLink(None, srcSystem=source[0], srcComponent=source[1]))
+        assert msg.get_seq() == twin.seq  # each source counts its own, wrapping at 255
+        fields = {name: getattr(msg, f"_{name}_raw", getattr(msg, name)) for name in msg.fieldnames}
+        assert packet == pack_message(type(msg)(**fields), twin), msg.get_type()
+        kinds.add(msg.get_type())
+    assert kinds == {"HEARTBEAT", "SYSTEM_TIME", "GPS_RAW_INT", "GPS2_RAW", "GLOBAL_POSITION_INT", "NAMED_VALUE_FLOAT"}
+    assert len(datagrams) > len(sent) // 2 and {(1, 1), (1, 25), (1, 26), (1, 27)} == set(twins)
