@@ -65,9 +65,6 @@ TRUTH_FIELDS = {
 TRUTH_NAMES = {f"{GROUND_SPEED.truth_prefix}_{k}": v for k, v in TRUTH_FIELDS.items()}  # ground speed: gt_lambda ...
 RECEIVER_TRUTH_NAME = "rx_state"  # NAMED_VALUE_FLOAT: the receiver's state (events), with the channels' truth
 _RECEIVER_TRUTH_NAME_BYTES = RECEIVER_TRUTH_NAME.encode("ascii")
-# Per channel, (NAMED_VALUE_FLOAT name, the field as Encoder.clamped counts it) of each of TRUTH_FIELDS, in order
-_TRUTH_NAMES_BYTES = {c.name: tuple((f"{c.truth_prefix}_{k}".encode("ascii"), f"NAMED_VALUE_FLOAT.{c.truth_prefix}_{k}")
-                                    for k in TRUTH_FIELDS) for c in CHANNELS.values()}
 GPS_EPOCH_UNIX_S = 315964800  # 1980-01-06T00:00:00Z
 GPS_LEAP_SECONDS = 18  # GPS - UTC since 2017-01-01
 SECONDS_PER_WEEK = 604800
@@ -96,12 +93,20 @@ _V2_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: STX 0xFD, len, incompat, 
 _CRC = struct.Struct("<H")
 
 
-def _x25_slow(data: bytes) -> int:
+def _crc16_slow(data: bytes, initial: int) -> int:
+    if initial != _X25_INITIAL:
+        raise ValueError("pymavlink's x25crc starts from 0xFFFF only")
     return mavlink2.x25crc(data).crc
 
 
-# MAVLink's CRC-16/MCRF4XX from 0xFFFF: fastcrc's, as pymavlink uses when it is installed (it is a dependency)
-_x25 = (lambda data: mavlink2.mcrf4xx(data, 0xFFFF)) if mavlink2.mcrf4xx is not None else _x25_slow
+# MAVLink's CRC-16/MCRF4XX, called as _crc16(data, _X25_INITIAL): fastcrc's, as pymavlink uses when it
+# is installed (it is a dependency), called directly (no wrapper: every packet pays for one call)
+_X25_INITIAL = 0xFFFF
+_crc16 = mavlink2.mcrf4xx if mavlink2.mcrf4xx is not None else _crc16_slow
+
+
+def _x25(data: bytes) -> int:
+    return _crc16(data, _X25_INITIAL)
 
 
 def pack_v2(payload: bytes, msg_id: int, crc_extra: bytes, mav: mavlink2.MAVLink) -> bytes:
@@ -120,7 +125,7 @@ def _frame(payload: bytes, msg_id: int, crc_extra: bytes, mav: mavlink2.MAVLink)
     payload = payload.rstrip(b"\x00") or payload[:1]
     packet = _V2_HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16) + payload
     mav.seq = (mav.seq + 1) % 256
-    return packet + _CRC.pack(_x25(packet[1:] + crc_extra))
+    return packet + _CRC.pack(_crc16(packet[1:] + crc_extra, _X25_INITIAL))
 
 
 class DirectPacker:
@@ -165,6 +170,27 @@ def pack_named_value_float(mav: mavlink2.MAVLink, time_boot_ms: int, name: bytes
         return pack_message(_NAMED_VALUE_FLOAT(time_boot_ms, name, value), mav)
     return _frame(_NAMED_VALUE_FLOAT.unpacker.pack(time_boot_ms, value, name), _NAMED_VALUE_FLOAT.id,
                   _NAMED_VALUE_FLOAT_CRC_EXTRA, mav)
+
+
+_NAMED_VALUE_FLOAT_ID = _NAMED_VALUE_FLOAT.id
+
+
+def _named_value_float_frame(name: bytes) -> struct.Struct:
+    """The whole unsigned MAVLink 2 frame after STX and before the CRC of a NAMED_VALUE_FLOAT of a
+    fixed ``name``, as one struct: header (len, incompat, compat, seq, sysid, compid, msgid), then
+    time_boot_ms, value, name. The name is the payload's last field and ends in a non-zero byte, so
+    MAVLink 2's cut of trailing zeros takes exactly its NUL padding: the frame's length is fixed
+    (the ground truth is most of what a run sends: four frames a channel a sample)."""
+    if not 0 < len(name) <= 10 or name[-1] == 0:
+        raise ValueError(f"NAMED_VALUE_FLOAT name {name!r}: 1 to 10 bytes, the last not NUL")
+    return struct.Struct(f"<BBBBBBHBIf{len(name)}s")
+
+
+# Per channel, (NAMED_VALUE_FLOAT name, the field as Encoder.clamped counts it, its frame, the payload's
+# length) of each of TRUTH_FIELDS, in order
+_TRUTH_NAMES_BYTES = {c.name: tuple((name, f"NAMED_VALUE_FLOAT.{c.truth_prefix}_{k}", _named_value_float_frame(name), 8 + len(name))
+                                    for k in TRUTH_FIELDS for name in [f"{c.truth_prefix}_{k}".encode("ascii")])
+                      for c in CHANNELS.values()}
 
 
 # The messages sent every sample (and HEARTBEAT, SYSTEM_TIME), packed directly; each call site
@@ -405,10 +431,24 @@ class Encoder:
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         packets = []
         f32 = self._f32
+        if source.signing.sign_outgoing:  # not jsbnav's: pymavlink signs
+            for channel, error in errors.items():
+                values = (float(error.failure_indicator), error.mean_jump, float(error.variance_state), error.error)
+                for (name, field, _, _), value in zip(_TRUTH_NAMES_BYTES[channel], values):
+                    packets.append(pack_named_value_float(source, boot_ms, name, f32(value, field)))
+            return packets
+        # pack_named_value_float's bytes, each frame in one struct call (_named_value_float_frame)
+        system, component, seq, crc_extra, crc, crc16 = source.srcSystem, source.srcComponent, source.seq, _NAMED_VALUE_FLOAT_CRC_EXTRA, _CRC.pack, _crc16
+        append = packets.append
         for channel, error in errors.items():
             values = (float(error.failure_indicator), error.mean_jump, float(error.variance_state), error.error)
-            for (name, field), value in zip(_TRUTH_NAMES_BYTES[channel], values):
-                packets.append(pack_named_value_float(source, boot_ms, name, f32(value, field)))
+            for (name, field, frame, length), value in zip(_TRUTH_NAMES_BYTES[channel], values):
+                if not -_F32_MAX <= value <= _F32_MAX:  # out of float32's range, or NaN (which _f32 passes on)
+                    value = f32(value, field)
+                body = frame.pack(length, 0, 0, seq, system, component, _NAMED_VALUE_FLOAT_ID, 0, boot_ms, value, name)
+                append(b"\xfd" + body + crc(crc16(body + crc_extra, 0xFFFF)))
+                seq = (seq + 1) % 256
+        source.seq = seq
         return packets
 
     def receiver_truth(self, t_s: float, state: int, second: bool = False) -> bytes:

@@ -246,6 +246,7 @@ class Streamer:
         self._stepped = [-1] * len(self._pending)
         self._unread_bytes = [0] * len(self._pending)
         self._home_alt_msl_m: float | None = None
+        self._logged: list[bytes] = []
         self._receiver_truth = receiver.has_events  # the receiver's events are ground truth too
         self._second_truth = second_receiver is not None and second_receiver.has_events
 
@@ -259,12 +260,12 @@ class Streamer:
         self._report_line(f"{url}: {message}")
 
     def _send(self, name: str, packet: bytes, stamp: int, on_links: bool = True) -> None:
-        """On every link (unless not ``on_links``: the log only), and into the log."""
+        """On every link (unless not ``on_links``: the log only), and into the log (at the end of
+        :meth:`emit`, with the sample's other packets, in the order sent)."""
         if on_links:
             for link in self.links:
                 link.send(packet)
-        if self.tlog is not None:
-            self.tlog.write(stamp, packet)
+        self._logged.append(packet)
         self.stats.sent[name] += 1
 
     def _send_many(self, name: str, packets: list[bytes], stamp: int, on_links: bool = True) -> None:
@@ -273,8 +274,7 @@ class Streamer:
             for link in self.links:
                 for packet in packets:
                     link.send(packet)
-        if self.tlog is not None:
-            self.tlog.write_many(stamp, packets)
+        self._logged += packets
         self.stats.sent[name] += len(packets)
 
     def _due(self, name: str, t_s: float) -> bool:
@@ -309,6 +309,7 @@ class Streamer:
         self.stats.speed_clamped_samples += fix.speed_clamped
         enc = self.encoder
         truth_on_links = self.config.truth_on_links
+        self._logged = logged = []  # what _send sends, for the log: one write a sample (they share the stamp)
         # The profile's messages go out on the outputs. A HIL run with none encodes none: its log keeps
         # what was sent (the HIL link's) and the truth. Without any link (the offline log of a run
         # that streams nothing) they are encoded as if streamed.
@@ -350,6 +351,8 @@ class Streamer:
                 self._send_many("NAMED_VALUE_FLOAT", enc.ground_truth(t, errors2, second=True), stamp, truth_on_links)
                 if self._second_truth:
                     self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix2.state, second=True), stamp, truth_on_links)
+        if self.tlog is not None and logged:
+            self.tlog.write_many(stamp, logged)
 
     READ_BUDGET = 1 << 16  # bytes read per link per sample: a consumer that floods cannot stall the run
     READ_PIECE = 1 << 10  # bytes parsed at once (about 1 ms here): the step in which a time budget is kept
