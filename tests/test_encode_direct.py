@@ -11,6 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from jsbnav.mavlink.encode import DirectPacker, Encoder, pack_message
 from jsbnav.samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX, ErrorSample, Fix, ReceiverQuality
+from jsbnav.sns.channels import CHANNELS
 from jsbnav.sns.receiver import ReceiverConfig
 
 START = 1767225600.0  # 2026-01-01T00:00:00Z
@@ -80,6 +81,23 @@ def test_a_signing_link_falls_back_to_pymavlinks_packing_and_is_signed():
     assert parser.parse_char(got).lat == 291234568  # a valid signature
 
 
+def test_the_ground_truth_of_a_signing_link_is_pymavlinks_signed_packets():
+    """The ground truth's own frames (one struct a frame) give way to pymavlink's packing, which
+    signs, when its component's MAVLink object signs; the values clamped and counted the same."""
+    key = bytes(range(32))
+    enc = Encoder(1, 220, START, ReceiverConfig())
+    twin = mavlink2.MAVLink(None, srcSystem=1, srcComponent=25)
+    for mav in (enc._truth, twin):
+        mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, 99
+    error = ErrorSample(1, 1e39, 2, 0.09, 0.0, math.nan, True, False)
+    got = enc.ground_truth(4.2, {"ground_speed": error})
+    names = (b"gt_lambda", b"gt_mean", b"gt_vstate", b"gt_error")
+    expected = [pack_message(mavlink2.MAVLink_named_value_float_message(4200, name, value), twin)
+                for name, value in zip(names, (1.0, _F32_MAX, 2.0, math.nan))]
+    assert got == expected and all(p[2] & mavlink2.MAVLINK_IFLAG_SIGNED for p in got)
+    assert enc.clamped == {"NAMED_VALUE_FLOAT.gt_mean": 1}
+
+
 def test_array_fields_are_refused_rather_than_packed_wrong():
     with pytest.raises(ValueError, match="attitude_quaternion"):
         DirectPacker(mavlink2.MAVLink_hil_state_quaternion_message)
@@ -106,8 +124,8 @@ def test_every_message_an_encoder_sends_per_sample_is_what_pymavlink_packs():
     number (which wraps): the same bytes. The fields' values are tests/test_mavlink.py's."""
     enc = Encoder(1, 220, START, ReceiverConfig())
     links = {}
-    errors = {"ground_speed": ErrorSample(1, -3.5, 2, 0.09, math.nan, 1e39, True, False),
-              "north_position": ErrorSample(0, 0.0, 0, 2.25, 0.0, -0.0, False, False)}
+    odd = [0.0, -0.0, 1e39, -math.inf, math.nan, -3.5, 1e-40]
+    errors = {name: ErrorSample(i % 2, odd[i % 7], i % 3, 0.09, 0.0, odd[(i + 3) % 7], True, False) for i, name in enumerate(CHANNELS)}
 
     def check(packet: bytes, mav_of_component) -> None:
         msg = mavlink2.MAVLink(None).parse_char(packet)

@@ -33,6 +33,7 @@ import sys
 from operator import attrgetter
 from pathlib import Path
 
+from ..samples import TruthSample
 from ..sns.channels import CHANNELS, Channel
 
 # (name, struct code, text format), in the table's order. "d": a double written with repr (the
@@ -89,6 +90,7 @@ def channel_columns(c: Channel) -> tuple[tuple[str, str, str], ...]:
     )
 
 
+_TRUTH_INDEX = {name: i for i, name in enumerate(TruthSample._fields)}  # a TruthSample field's index, for Layout.pack
 _TRUTH_AFTER_ERROR = ("v_north_mps", "v_east_mps", "v_down_mps", "course_deg", "latitude_deg", "longitude_deg",
                       "altitude_m", "altitude_msl_m")  # TruthSample fields in the columns after the error's
 
@@ -155,12 +157,20 @@ class Layout:
         args = ["c[0]", "c[1]", "measured_mps", *error_fields("g"), *(f"c[{i}]" for i in range(2, 10))]
         env = {"_NO_QUALITY": _NO_QUALITY, "row_pack": self.row.pack}
 
-        def receiver(prefix, errors_name, fix_name, channels, measures, nominal, drift):
-            for i, (name, measure) in enumerate(zip(channels, measures)):
+        def measured(channel: Channel, e: str) -> str:
+            """Channel.measure(truth, eps) written out, the same operations in the same order (no
+            call, no getattr: six a sample with every channel on)."""
+            value = f"c[{_TRUTH_INDEX[channel.corrupts]}]"
+            if channel.per_unit is None:
+                return f"{value} + {e}[5]"
+            env[f"per_unit_{e}"] = channel.per_unit
+            return f"{value} + {e}[5] * per_unit_{e}(c[{_TRUTH_INDEX['latitude_deg']}])"
+
+        def receiver(prefix, errors_name, fix_name, channels, nominal, drift):
+            for i, name in enumerate(channels):
                 e = f"{prefix}{i}"
                 lines.append(f"{e} = {errors_name}[{name!r}]")
-                env[f"m_{e}"] = measure
-                args.extend([f"m_{e}(c, {e}[5])", *error_fields(e)])
+                args.extend([measured(CHANNELS[name], e), *error_fields(e)])
             if nominal is not None:
                 env[f"nominal_{prefix}"] = nominal
                 lines.append(f"q_{prefix} = nominal_{prefix} if {fix_name}[12] is None else {fix_name}[12][:2]")
@@ -168,12 +178,12 @@ class Layout:
             if drift:
                 args.extend([f"{fix_name}[14]", f"{fix_name}[15]"])
 
-        receiver("a", "errors", "fix", self.extra_channels, self._measures, self._receiver_nominal, self._drift)
+        receiver("a", "errors", "fix", self.extra_channels, self._receiver_nominal, self._drift)
         if self._second is not None:
-            channels, measures, nominal, drift = self._second
+            channels, _, nominal, drift = self._second
             lines.append("g2 = errors2['ground_speed']")
             args.extend(["c[1] + g2[5]", *error_fields("g2")])  # W_m(k) = W(k) + eps(k) (5)
-            receiver("b", "errors2", "fix2", channels, measures, nominal, drift)
+            receiver("b", "errors2", "fix2", channels, nominal, drift)
         for i, f in enumerate(("fix", "fix2")[: self.fix_count]):  # FIX_FIELDS: 12 values, has quality, quality, state
             lines.append(f"q{i} = {f}[12]")
             args.extend([*(f"{f}[{j}]" for j in range(12)), f"q{i} is not None", f"*(_NO_QUALITY if q{i} is None else q{i})",
