@@ -10,14 +10,15 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from jsbnav.mavlink.encode import DirectPacker, Encoder, pack_message
-from jsbnav.samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX, ErrorSample, Fix, ReceiverQuality
+from jsbnav.samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX, BodyState, ErrorSample, Fix, ReceiverQuality
 from jsbnav.sns.channels import CHANNELS
 from jsbnav.sns.receiver import ReceiverConfig
 
 START = 1767225600.0  # 2026-01-01T00:00:00Z
 MESSAGES = (mavlink2.MAVLink_heartbeat_message, mavlink2.MAVLink_system_time_message, mavlink2.MAVLink_gps_raw_int_message,
             mavlink2.MAVLink_gps2_raw_message, mavlink2.MAVLink_gps_input_message, mavlink2.MAVLink_hil_gps_message,
-            mavlink2.MAVLink_global_position_int_message, mavlink2.MAVLink_named_value_float_message)
+            mavlink2.MAVLink_global_position_int_message, mavlink2.MAVLink_named_value_float_message,
+            mavlink2.MAVLink_hil_state_quaternion_message)  # the last: an array field, given element by element
 _INT_RANGES = {"int8_t": (-(2**7), 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": (-(2**15), 2**15 - 1), "uint16_t": (0, 2**16 - 1),
                "int32_t": (-(2**31), 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
 _F32_MAX = 3.4028234663852886e38
@@ -33,8 +34,18 @@ def edge_value(rng: random.Random, field_type: str, length: int):
     return rng.choice([0, 0, lo, hi, -1 if lo < 0 else 1, rng.randint(lo, hi)])
 
 
-def pymavlink_pack(message_class, mav, fields: tuple[str, ...], values: tuple) -> bytes:
-    return pack_message(message_class(**dict(zip(fields, values))), mav)
+def pymavlink_pack(message_class, mav, values: tuple) -> bytes:
+    """pymavlink's own packet of the message whose fields, in wire order, are ``values`` (an array's
+    elements one by one)."""
+    types = dict(zip(message_class.fieldnames, message_class.fieldtypes))
+    fields, at = {}, 0
+    for name, length in zip(message_class.ordered_fieldnames, message_class.array_lengths):
+        if length and types[name] != "char":
+            fields[name], at = list(values[at:at + length]), at + length
+        else:
+            fields[name], at = values[at], at + 1
+    assert at == len(values)
+    return pack_message(message_class(**fields), mav)
 
 
 @pytest.mark.parametrize("message_class", MESSAGES, ids=lambda c: c.msgname)
@@ -43,9 +54,12 @@ def test_a_direct_packer_gives_pymavlinks_bytes_for_any_values(message_class):
     payload's trailing zero bytes, one kept), zero and non-zero extension fields, and the 8-bit
     sequence number's wrap at 255: the same bytes, the same sequence number after."""
     packer = DirectPacker(message_class)
-    assert packer.fields == tuple(message_class.ordered_fieldnames)
+    assert [name.split("[")[0] for name in dict.fromkeys(packer.fields)] == [name.split("[")[0] for name in packer.fields]
+    assert list(dict.fromkeys(name.split("[")[0] for name in packer.fields)) == message_class.ordered_fieldnames
     types = {name: t for name, t in zip(message_class.fieldnames, message_class.fieldtypes)}
+    types.update({name: types[name.split("[")[0]] for name in packer.fields})
     lengths = dict(zip(message_class.ordered_fieldnames, message_class.array_lengths))
+    lengths.update({name: 0 for name in packer.fields if "[" in name})
     rng = random.Random(message_class.id)
     ours, theirs = mavlink2.MAVLink(None, srcSystem=255, srcComponent=220), mavlink2.MAVLink(None, srcSystem=255, srcComponent=220)
     ours.seq = theirs.seq = 200
@@ -56,7 +70,7 @@ def test_a_direct_packer_gives_pymavlinks_bytes_for_any_values(message_class):
         else:
             values = tuple(edge_value(rng, types[name], lengths[name]) for name in packer.fields)
         got = packer.pack(ours, *values)
-        assert got == pymavlink_pack(message_class, theirs, packer.fields, values), (k, values)
+        assert got == pymavlink_pack(message_class, theirs, values), (k, values)
         assert ours.seq == theirs.seq
         zero_tails += got[1] < message_class.unpacker.size
     assert zero_tails > 100 and ours.seq == (200 + 700) % 256
@@ -73,7 +87,7 @@ def test_a_signing_link_falls_back_to_pymavlinks_packing_and_is_signed():
     values = (1767225612300000, 291234568, -959876543, 1219205, 80, 120, 5555, 20000, 3, 12, 1219200, 1500, 2500, 100, 10311, 0)
     for _ in range(3):
         got = packer.pack(ours, *values)
-        assert got == pymavlink_pack(mavlink2.MAVLink_gps_raw_int_message, theirs, packer.fields, values)
+        assert got == pymavlink_pack(mavlink2.MAVLink_gps_raw_int_message, theirs, values)
         assert got[2] & mavlink2.MAVLINK_IFLAG_SIGNED and len(got) == 12 + got[1] + 13
     assert ours.signing.timestamp == theirs.signing.timestamp == 123459
     parser = mavlink2.MAVLink(None)
@@ -98,9 +112,19 @@ def test_the_ground_truth_of_a_signing_link_is_pymavlinks_signed_packets():
     assert enc.clamped == {"NAMED_VALUE_FLOAT.gt_mean": 1}
 
 
-def test_array_fields_are_refused_rather_than_packed_wrong():
-    with pytest.raises(ValueError, match="attitude_quaternion"):
-        DirectPacker(mavlink2.MAVLink_hil_state_quaternion_message)
+def test_an_array_field_is_given_element_by_element_and_regrouped_for_a_signing_link():
+    packer = DirectPacker(mavlink2.MAVLink_hil_state_quaternion_message)
+    assert packer.fields[:6] == ("time_usec", "attitude_quaternion[0]", "attitude_quaternion[1]", "attitude_quaternion[2]",
+                                 "attitude_quaternion[3]", "rollspeed")
+    values = (7, 1.0, -0.5, 0.25, 0.0, 0.1, 0.2, 0.3, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11)
+    signed, twin = (mavlink2.MAVLink(None, srcSystem=1, srcComponent=1) for _ in range(2))
+    for mav in (signed, twin):
+        mav.signing.secret_key, mav.signing.sign_outgoing = bytes(32), True
+    got = packer.pack(signed, *values)
+    assert got == pymavlink_pack(mavlink2.MAVLink_hil_state_quaternion_message, twin, values)
+    parser = mavlink2.MAVLink(None)
+    parser.signing.secret_key = bytes(32)
+    assert list(parser.parse_char(got).attitude_quaternion) == [1.0, -0.5, 0.25, 0.0]
 
 
 FIX = Fix(time_s=12.3, latitude_deg=29.123456789, longitude_deg=-95.987654321, altitude_msl_m=1219.2047, altitude_m=1219.1999,
@@ -116,6 +140,17 @@ EDGE_FIXES = (
                  ground_speed_mps=1e9, course_deg=359.996, speed_accuracy_mps=math.inf, altitude_m=math.inf),  # clamped
     FIX._replace(v_north_mps=1e39, v_east_mps=-math.inf, v_down_mps=math.nan),  # float32 fields: clamped, NaN passed on
 )
+
+
+def body_state(fix: Fix) -> BodyState:
+    """A body state for HIL_STATE_QUATERNION at a fix's edges: the integer fields take the fix's
+    values (clamped where out of range, NaN included); the float fields finite, as struct needs."""
+    return BodyState(time_s=fix.time_s, roll_rad=0.1, pitch_rad=-0.2, yaw_rad=math.radians(fix.course_deg), p_rad_s=-0.0,
+                     q_rad_s=0.02, r_rad_s=-3.0, accel_x_mps2=fix.v_north_mps, accel_y_mps2=fix.v_east_mps, accel_z_mps2=fix.v_down_mps,
+                     latitude_deg=fix.latitude_deg, longitude_deg=fix.longitude_deg, altitude_m=fix.altitude_m,
+                     altitude_msl_m=fix.altitude_msl_m, v_north_mps=fix.v_north_mps, v_east_mps=fix.v_east_mps,
+                     v_down_mps=fix.v_down_mps, true_airspeed_mps=fix.ground_speed_mps, calibrated_airspeed_mps=-fix.ground_speed_mps,
+                     static_pressure_pa=101325.0, dynamic_pressure_pa=0.0, temperature_k=288.15, pressure_altitude_m=0.0)
 
 
 def test_every_message_an_encoder_sends_per_sample_is_what_pymavlink_packs():
@@ -142,7 +177,8 @@ def test_every_message_an_encoder_sends_per_sample_is_what_pymavlink_packs():
                            enc.gps_raw_int(fix), enc.gps2_raw(fix), enc.gps_input(fix), enc.gps_input(fix, gps_id=1),
                            enc.hil_gps(fix), enc.hil_gps(fix, gps_id=1), enc.global_position_int(fix, 19.2),
                            enc.reference_speed(fix.time_s, -0.0), enc.receiver_truth(fix.time_s, fix.state),
-                           *enc.ground_truth(fix.time_s, errors), *enc.ground_truth(fix.time_s, errors, second=True)):
+                           *enc.ground_truth(fix.time_s, errors), *enc.ground_truth(fix.time_s, errors, second=True),
+                           enc.hil_state_quaternion(round(fix.time_s * 1e6), body_state(fix))):
                 check(packet, links)
     assert all(mav.seq != 0 for mav in links.values()) and len(links) == 4  # GPS, truth, reference, second truth
 

@@ -135,17 +135,21 @@ class DirectPacker:
     :func:`pack_v2` with the class's ``crc_extra``. Building and packing a pymavlink object costs
     several times more, and a run packs several such messages a sample (issue 13).
 
+    An array field (other than char[], which is one bytes value) is given element by element, as
+    the unpacker takes it: :attr:`fields` names each element (``attitude_quaternion[0]`` ...).
     A link that signs falls back to pymavlink's own packing, which signs (not jsbnav's)."""
 
-    __slots__ = ("_crc_extra", "_msg_id", "_pack_payload", "fields", "message_class")
+    __slots__ = ("_arrays", "_crc_extra", "_msg_id", "_pack_payload", "fields", "message_class")
 
     def __init__(self, message_class: type):
-        for name, length in zip(message_class.ordered_fieldnames, message_class.array_lengths):
-            if length and message_class.fieldtypes[message_class.fieldnames.index(name)] != "char":
-                # the unpacker takes each element as a field of its own, the constructor the array
-                raise ValueError(f"{message_class.msgname}.{name}: array fields are not supported")
         self.message_class = message_class
-        self.fields = tuple(message_class.ordered_fieldnames)
+        # (field, number of elements the caller gives: 1, or the array's length), in wire order
+        shape = []
+        for name, length in zip(message_class.ordered_fieldnames, message_class.array_lengths):
+            is_array = length and message_class.fieldtypes[message_class.fieldnames.index(name)] != "char"
+            shape.append((name, length if is_array else 0))
+        self._arrays = tuple(shape) if any(n for _, n in shape) else None
+        self.fields = tuple(name if not n else f"{name}[{i}]" for name, n in shape for i in range(max(n, 1)))
         self._pack_payload = message_class.unpacker.pack
         self._msg_id = message_class.id
         self._crc_extra = bytes([message_class.crc_extra])
@@ -154,8 +158,18 @@ class DirectPacker:
         """The packet of the message whose fields are ``values``, in :attr:`fields` order; ``mav``'s
         ids and sequence number, which advances."""
         if mav.signing.sign_outgoing:
-            return pack_message(self.message_class(**dict(zip(self.fields, values))), mav)
+            return pack_message(self.message_class(**self._by_name(values)), mav)
         return _frame(self._pack_payload(*values), self._msg_id, self._crc_extra, mav)
+
+    def _by_name(self, values: tuple) -> dict:
+        """The constructor's keyword arguments: arrays as lists."""
+        if self._arrays is None:
+            return dict(zip(self.fields, values))
+        fields, at = {}, 0
+        for name, n in self._arrays:
+            fields[name] = list(values[at:at + n]) if n else values[at]
+            at += max(n, 1)
+        return fields
 
 
 _NAMED_VALUE_FLOAT = mavlink2.MAVLink_named_value_float_message
@@ -203,6 +217,7 @@ _GPS2_RAW = DirectPacker(mavlink2.MAVLink_gps2_raw_message)
 _GPS_INPUT = DirectPacker(mavlink2.MAVLink_gps_input_message)
 _HIL_GPS = DirectPacker(mavlink2.MAVLink_hil_gps_message)
 _GLOBAL_POSITION_INT = DirectPacker(mavlink2.MAVLink_global_position_int_message)
+_HIL_STATE_QUATERNION = DirectPacker(mavlink2.MAVLink_hil_state_quaternion_message)  # every lockstep frame of PX4's HIL
 _REFERENCE_NAME_BYTES = REFERENCE_NAME.encode("ascii")
 
 
@@ -472,21 +487,23 @@ class Encoder:
         m = "HIL_STATE_QUATERNION"
         g = 1000.0 / STANDARD_GRAVITY_MPS2  # m/s^2 -> milli-g
         lat, lon = self._lat_lon(s, m)
-        return pack_message(mavlink2.MAVLink_hil_state_quaternion_message(
-            time_usec=time_usec,
-            attitude_quaternion=quaternion_from_euler(s.roll_rad, s.pitch_rad, s.yaw_rad),
-            rollspeed=s.p_rad_s, pitchspeed=s.q_rad_s, yawspeed=s.r_rad_s,
-            lat=lat, lon=lon,
-            alt=self._mm(s.altitude_msl_m, f"{m}.alt"),
-            vx=self._cm_s(s.v_north_mps, f"{m}.vx"),
-            vy=self._cm_s(s.v_east_mps, f"{m}.vy"),
-            vz=self._cm_s(s.v_down_mps, f"{m}.vz"),
-            ind_airspeed=self._int(s.calibrated_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.ind_airspeed"),
-            true_airspeed=self._int(s.true_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.true_airspeed"),
-            xacc=self._int(s.accel_x_mps2 * g, -32767, 32767, f"{m}.xacc"),
-            yacc=self._int(s.accel_y_mps2 * g, -32767, 32767, f"{m}.yacc"),
-            zacc=self._int(s.accel_z_mps2 * g, -32767, 32767, f"{m}.zacc"),
-        ), self._mav)
+        to_int, cm_s = self._int, self._cm_s
+        return _HIL_STATE_QUATERNION.pack(
+            self._mav,
+            time_usec,
+            *quaternion_from_euler(s.roll_rad, s.pitch_rad, s.yaw_rad),  # attitude_quaternion, element by element
+            s.p_rad_s, s.q_rad_s, s.r_rad_s,  # rollspeed, pitchspeed, yawspeed
+            lat, lon,
+            self._mm(s.altitude_msl_m, f"{m}.alt"),
+            cm_s(s.v_north_mps, f"{m}.vx"),
+            cm_s(s.v_east_mps, f"{m}.vy"),
+            cm_s(s.v_down_mps, f"{m}.vz"),
+            to_int(s.calibrated_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.ind_airspeed"),
+            to_int(s.true_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.true_airspeed"),
+            to_int(s.accel_x_mps2 * g, -32767, 32767, f"{m}.xacc"),
+            to_int(s.accel_y_mps2 * g, -32767, 32767, f"{m}.yacc"),
+            to_int(s.accel_z_mps2 * g, -32767, 32767, f"{m}.zacc"),
+        )
 
     def reference_speed(self, t_s: float, speed_mps: float) -> bytes:
         """The reference meter's measured ground speed: NAMED_VALUE_FLOAT ref_speed (m/s), from component 26."""
