@@ -10,14 +10,17 @@ and the table's helper (:mod:`jsbnav.records.rowformat`: samples.csv, and teleme
 nothing streams live), which runs on the other core.
 
     python benchmarks/callgrind_per_sample.py [--scenario benchmarks/receiver_everything.toml]
-                                              [--durations 120 360] [-- EXTRA jsbnav run ARGS]
+                                              [--durations 60 180] [-- EXTRA jsbnav run ARGS]
 
-Slow: callgrind runs Python some 50 times slower (about 5 minutes for the defaults).
+Slow: callgrind runs Python some 50 times slower (about 10 minutes for the defaults on a quiet core).
+The figures of one tree against another: copy this script into the other tree's benchmarks/ and run
+it there (it flies the jsbnav of the tree it sits in).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import subprocess
 import sys
@@ -46,8 +49,9 @@ def callgrind(command: list[str], out_dir: Path) -> dict[str, int]:
     """Instructions executed by each process of ``command``: {"main": n, "helper": n, ...}."""
     for old in out_dir.glob("cg.*"):
         old.unlink()
+    env = {**os.environ, "PYTHONHASHSEED": "0"}  # the same dictionaries' layouts, run to run
     subprocess.run(["valgrind", "--tool=callgrind", "--trace-children=yes", f"--callgrind-out-file={out_dir}/cg.%p",
-                    "--log-file=/dev/null", *command], check=True, cwd=REPO, stdout=subprocess.DEVNULL)
+                    "--log-file=/dev/null", *command], check=True, cwd=REPO, stdout=subprocess.DEVNULL, env=env)
     counts: dict[str, int] = {}
     for path in sorted(out_dir.glob("cg.*"), key=lambda p: int(p.suffix[1:])):
         text = path.read_text(errors="replace")
@@ -74,7 +78,7 @@ def scenario_copy(source: Path, duration_s: float, into: Path) -> Path:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", type=Path, default=REPO / "benchmarks" / "receiver_everything.toml")
-    ap.add_argument("--durations", type=float, nargs=2, default=(120.0, 360.0), metavar=("SHORT_S", "LONG_S"))
+    ap.add_argument("--durations", type=float, nargs=2, default=(60.0, 180.0), metavar=("SHORT_S", "LONG_S"))
     ap.add_argument("extra", nargs="*", help="more arguments for jsbnav run (after --)")
     a = ap.parse_args()
     scenario = tomllib.loads(a.scenario.read_text())

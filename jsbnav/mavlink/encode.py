@@ -205,6 +205,9 @@ def _named_value_float_frame(name: bytes) -> struct.Struct:
 _TRUTH_NAMES_BYTES = {c.name: tuple((name, f"NAMED_VALUE_FLOAT.{c.truth_prefix}_{k}", _named_value_float_frame(name), 8 + len(name))
                                     for k in TRUTH_FIELDS for name in [f"{c.truth_prefix}_{k}".encode("ascii")])
                       for c in CHANNELS.values()}
+# The same, grouped for Encoder.ground_truth's four frames a channel: (frames' pack, names, payload lengths, fields)
+_TRUTH_FRAMES = {channel: (tuple(f.pack for _, _, f, _ in t), tuple(n for n, _, _, _ in t), tuple(n for _, _, _, n in t),
+                           tuple(f for _, f, _, _ in t)) for channel, t in _TRUTH_NAMES_BYTES.items()}
 
 
 # The messages sent every sample (and HEARTBEAT, SYSTEM_TIME), packed directly; each call site
@@ -219,6 +222,27 @@ _HIL_GPS = DirectPacker(mavlink2.MAVLink_hil_gps_message)
 _GLOBAL_POSITION_INT = DirectPacker(mavlink2.MAVLink_global_position_int_message)
 _HIL_STATE_QUATERNION = DirectPacker(mavlink2.MAVLink_hil_state_quaternion_message)  # every lockstep frame of PX4's HIL
 _REFERENCE_NAME_BYTES = REFERENCE_NAME.encode("ascii")
+
+# Integer fields' ranges (lo, hi), for Encoder._int
+_LAT_RANGE, _LON_RANGE = (-900000000, 900000000), (-1800000000, 1800000000)
+_I32_RANGE, _U32_RANGE, _U16_RANGE, _CM_S_RANGE = (-(2**31), 2**31 - 1), (0, 2**32 - 1), (0, _U16_UNKNOWN - 1), (-32767, 32767)
+
+
+def _quantisation(message: str, *fields: tuple[str, tuple[int, int]]) -> tuple[tuple[float, float, int, int, str], ...]:
+    """(lo - 0.5, hi + 0.5, lo, hi, "MESSAGE.field") of each (field, (lo, hi)): :meth:`Encoder._ints`'s table."""
+    return tuple((lo - 0.5, hi + 0.5, lo, hi, f"{message}.{name}") for name, (lo, hi) in fields)
+
+
+# In the order the fields are quantised, which is the order Encoder.clamped first counts them in
+_RAW_INTS = {m: _quantisation(m, ("lat", _LAT_RANGE), ("lon", _LON_RANGE), ("alt", _I32_RANGE), ("eph", _U16_RANGE), ("epv", _U16_RANGE),
+                              ("vel", _U16_RANGE), ("alt_ellipsoid", _I32_RANGE), ("h_acc", _U32_RANGE), ("v_acc", _U32_RANGE),
+                              ("vel_acc", _U32_RANGE), ("hdg_acc", _U32_RANGE))
+             for m in ("GPS_RAW_INT", "GPS2_RAW")}
+_HIL_GPS_INTS = _quantisation("HIL_GPS", ("lat", _LAT_RANGE), ("lon", _LON_RANGE), ("alt", _I32_RANGE), ("eph", _U16_RANGE),
+                              ("epv", _U16_RANGE), ("vel", _U16_RANGE), ("vn", _CM_S_RANGE), ("ve", _CM_S_RANGE), ("vd", _CM_S_RANGE))
+_GLOBAL_POSITION_INTS = _quantisation("GLOBAL_POSITION_INT", ("lat", _LAT_RANGE), ("lon", _LON_RANGE), ("time_boot_ms", _U32_RANGE),
+                                      ("alt", _I32_RANGE), ("relative_alt", _I32_RANGE), ("vx", _CM_S_RANGE), ("vy", _CM_S_RANGE),
+                                      ("vz", _CM_S_RANGE))
 
 
 HIL_SENSOR_ALL_FIELDS = 0x1FFF  # fields_updated: accel, gyro, mag (3 bits each), 2 pressures, altitude, temperature
@@ -270,6 +294,15 @@ class Encoder:
             return lo
         q = round(value)
         return hi if q > hi else lo if q < lo else q
+
+    def _ints(self, values: tuple[float, ...], quantisation: tuple[tuple[float, float, int, int, str], ...]) -> list[int]:
+        """:meth:`_int` of each value with its field's (lo - 0.5, hi + 0.5, lo, hi, name), in order
+        (so the clamped counts come in the same order): rounded right here where the value is inside
+        the field's range, as it nearly always is (the same integer :meth:`_int` gives there: round
+        of a value in (lo - 0.5, hi + 0.5) is in [lo, hi]); out of range or NaN, through :meth:`_int`.
+        A fix's dozen fields in one call: the calls, not the rounding, were the cost."""
+        slow = self._int
+        return [round(v) if a < v < b else slow(v, lo, hi, f) for v, (a, b, lo, hi, f) in zip(values, quantisation)]
 
     def _f32(self, value: float, field: str) -> float:
         """A float32 field: values beyond its range are clamped and counted (struct would refuse them)."""
@@ -341,27 +374,15 @@ class Encoder:
         if fix.state == RECEIVER_NO_FIX:  # no position, velocity or DOPs: zero or UINT16_MAX ("unknown") as the fields say
             return (self.unix_us(fix.time_s), q.fix_type, 0, 0, 0, _U16_UNKNOWN, _U16_UNKNOWN, _U16_UNKNOWN, _U16_UNKNOWN,
                     q.satellites, 0, 0, 0, 0, 0)
-        lat, lon = self._lat_lon(fix, m)
-        to_int = self._int
         speed = fix.ground_speed_mps
-        return (
-            self.unix_us(fix.time_s),
-            q.fix_type,
-            lat,
-            lon,
-            self._mm(fix.altitude_msl_m, f"{m}.alt"),
-            to_int(q.hdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
-            to_int(q.vdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
-            to_int(speed * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
-            self._cdeg(fix.course_deg),
-            q.satellites,
-            self._mm(fix.altitude_m, f"{m}.alt_ellipsoid"),
-            to_int(q.horizontal_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.h_acc"),
-            to_int(q.vertical_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.v_acc"),
-            to_int(fix.speed_accuracy_mps * 1e3, 0, 2**32 - 1, f"{m}.vel_acc"),
-            # Track uncertainty from the speed's: atan(vel_acc / W); unknown (180 deg) at standstill.
-            to_int(math.degrees(math.atan2(fix.speed_accuracy_mps, speed)) * 1e5 if speed > 0 else 180e5, 0, 2**32 - 1, f"{m}.hdg_acc"),
-        )
+        # Track uncertainty from the speed's: atan(vel_acc / W); unknown (180 deg) at standstill.
+        hdg_acc = math.degrees(math.atan2(fix.speed_accuracy_mps, speed)) * 1e5 if speed > 0 else 180e5
+        lat, lon, alt, eph, epv, vel, alt_ellipsoid, h_acc, v_acc, vel_acc, hdg_acc = self._ints((
+            fix.latitude_deg * 1e7, fix.longitude_deg * 1e7, fix.altitude_msl_m * 1e3, q.hdop * 100.0, q.vdop * 100.0, speed * 100.0,
+            fix.altitude_m * 1e3, q.horizontal_accuracy_m * 1e3, q.vertical_accuracy_m * 1e3, fix.speed_accuracy_mps * 1e3, hdg_acc,
+        ), _RAW_INTS[m])
+        return (self.unix_us(fix.time_s), q.fix_type, lat, lon, alt, eph, epv, vel, self._cdeg(fix.course_deg), q.satellites,
+                alt_ellipsoid, h_acc, v_acc, vel_acc, hdg_acc)
 
     def gps_input(self, fix: Fix, gps_id: int = 0) -> bytes:
         q = self._quality(fix)
@@ -397,47 +418,24 @@ class Encoder:
     def hil_gps(self, fix: Fix, gps_id: int = 0) -> bytes:
         """HIL_GPS as PX4's simulator_mavlink reads it: eph/epv are accuracies in cm."""
         q = self._quality(fix)
-        m = "HIL_GPS"
         if fix.state == RECEIVER_NO_FIX:
             return _HIL_GPS.pack(self._mav, self.unix_us(fix.time_s), 0, 0, 0, _U16_UNKNOWN, _U16_UNKNOWN, _U16_UNKNOWN, 0, 0, 0,
                                  _U16_UNKNOWN, q.fix_type, q.satellites, gps_id, 0)
-        lat, lon = self._lat_lon(fix, m)
-        to_int, cm_s = self._int, self._cm_s
-        return _HIL_GPS.pack(
-            self._mav,
-            self.unix_us(fix.time_s),  # time_usec
-            lat,
-            lon,
-            self._mm(fix.altitude_msl_m, f"{m}.alt"),
-            to_int(q.horizontal_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
-            to_int(q.vertical_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
-            to_int(fix.ground_speed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
-            cm_s(fix.v_north_mps, f"{m}.vn"),
-            cm_s(fix.v_east_mps, f"{m}.ve"),
-            cm_s(fix.v_down_mps, f"{m}.vd"),
-            self._cdeg(fix.course_deg),
-            q.fix_type,
-            q.satellites,  # satellites_visible
-            gps_id,  # id
-            0,  # yaw: not available
-        )
+        lat, lon, alt, eph, epv, vel, vn, ve, vd = self._ints((
+            fix.latitude_deg * 1e7, fix.longitude_deg * 1e7, fix.altitude_msl_m * 1e3, q.horizontal_accuracy_m * 100.0,
+            q.vertical_accuracy_m * 100.0, fix.ground_speed_mps * 100.0, fix.v_north_mps * 100.0, fix.v_east_mps * 100.0,
+            fix.v_down_mps * 100.0), _HIL_GPS_INTS)
+        # time_usec, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, fix_type, satellites_visible, id, yaw (0: not available)
+        return _HIL_GPS.pack(self._mav, self.unix_us(fix.time_s), lat, lon, alt, eph, epv, vel, vn, ve, vd, self._cdeg(fix.course_deg),
+                             q.fix_type, q.satellites, gps_id, 0)
 
     def global_position_int(self, fix: Fix, home_altitude_msl_m: float) -> bytes:
-        m = "GLOBAL_POSITION_INT"
-        lat, lon = self._lat_lon(fix, m)
-        mm, cm_s = self._mm, self._cm_s
-        return _GLOBAL_POSITION_INT.pack(
-            self._mav,
-            self._int(fix.time_s * 1e3, 0, 2**32 - 1, f"{m}.time_boot_ms"),
-            lat,
-            lon,
-            mm(fix.altitude_msl_m, f"{m}.alt"),
-            mm(fix.altitude_msl_m - home_altitude_msl_m, f"{m}.relative_alt"),
-            cm_s(fix.v_north_mps, f"{m}.vx"),
-            cm_s(fix.v_east_mps, f"{m}.vy"),
-            cm_s(fix.v_down_mps, f"{m}.vz"),
-            _U16_UNKNOWN,  # hdg: the receiver has no heading
-        )
+        lat, lon, time_boot_ms, alt, relative_alt, vx, vy, vz = self._ints((
+            fix.latitude_deg * 1e7, fix.longitude_deg * 1e7, fix.time_s * 1e3, fix.altitude_msl_m * 1e3,
+            (fix.altitude_msl_m - home_altitude_msl_m) * 1e3, fix.v_north_mps * 100.0, fix.v_east_mps * 100.0, fix.v_down_mps * 100.0,
+        ), _GLOBAL_POSITION_INTS)
+        # hdg unknown: the receiver has no heading
+        return _GLOBAL_POSITION_INT.pack(self._mav, time_boot_ms, lat, lon, alt, relative_alt, vx, vy, vz, _U16_UNKNOWN)
 
     def ground_truth(self, t_s: float, errors: Mapping[str, ErrorSample], second: bool = False) -> list[bytes]:
         """Four NAMED_VALUE_FLOAT per channel, named PREFIX_lambda, _mean, _vstate, _error; from
@@ -452,17 +450,24 @@ class Encoder:
                 for (name, field, _, _), value in zip(_TRUTH_NAMES_BYTES[channel], values):
                     packets.append(pack_named_value_float(source, boot_ms, name, f32(value, field)))
             return packets
-        # pack_named_value_float's bytes, each frame in one struct call (_named_value_float_frame)
-        system, component, seq, crc_extra, crc, crc16 = source.srcSystem, source.srcComponent, source.seq, _NAMED_VALUE_FLOAT_CRC_EXTRA, _CRC.pack, _crc16
-        append = packets.append
+        # pack_named_value_float's bytes, each frame in one struct call (_named_value_float_frame), the
+        # four of a channel written out (they are most of what a run sends)
+        system, component, seq, extra, crc, crc16 = source.srcSystem, source.srcComponent, source.seq, _NAMED_VALUE_FLOAT_CRC_EXTRA, _CRC.pack, _crc16
+        msg_id = _NAMED_VALUE_FLOAT_ID
         for channel, error in errors.items():
-            values = (float(error.failure_indicator), error.mean_jump, float(error.variance_state), error.error)
-            for (name, field, frame, length), value in zip(_TRUTH_NAMES_BYTES[channel], values):
-                if not -_F32_MAX <= value <= _F32_MAX:  # out of float32's range, or NaN (which _f32 passes on)
-                    value = f32(value, field)
-                body = frame.pack(length, 0, 0, seq, system, component, _NAMED_VALUE_FLOAT_ID, 0, boot_ms, value, name)
-                append(b"\xfd" + body + crc(crc16(body + crc_extra, 0xFFFF)))
-                seq = (seq + 1) % 256
+            (p0, p1, p2, p3), (n0, n1, n2, n3), (l0, l1, l2, l3), fields = _TRUTH_FRAMES[channel]
+            mean, eps = error.mean_jump, error.error  # lambda and the state index: small integers, always float32
+            if not -_F32_MAX <= mean <= _F32_MAX:  # out of float32's range, or NaN (which _f32 passes on)
+                mean = f32(mean, fields[1])
+            if not -_F32_MAX <= eps <= _F32_MAX:
+                eps = f32(eps, fields[3])
+            b0 = p0(l0, 0, 0, seq, system, component, msg_id, 0, boot_ms, float(error.failure_indicator), n0)
+            b1 = p1(l1, 0, 0, (seq + 1) & 255, system, component, msg_id, 0, boot_ms, mean, n1)
+            b2 = p2(l2, 0, 0, (seq + 2) & 255, system, component, msg_id, 0, boot_ms, float(error.variance_state), n2)
+            b3 = p3(l3, 0, 0, (seq + 3) & 255, system, component, msg_id, 0, boot_ms, eps, n3)
+            seq = (seq + 4) & 255
+            packets += (b"\xfd" + b0 + crc(crc16(b0 + extra, 0xFFFF)), b"\xfd" + b1 + crc(crc16(b1 + extra, 0xFFFF)),
+                        b"\xfd" + b2 + crc(crc16(b2 + extra, 0xFFFF)), b"\xfd" + b3 + crc(crc16(b3 + extra, 0xFFFF)))
         source.seq = seq
         return packets
 
