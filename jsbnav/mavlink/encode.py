@@ -65,9 +65,6 @@ TRUTH_FIELDS = {
 TRUTH_NAMES = {f"{GROUND_SPEED.truth_prefix}_{k}": v for k, v in TRUTH_FIELDS.items()}  # ground speed: gt_lambda ...
 RECEIVER_TRUTH_NAME = "rx_state"  # NAMED_VALUE_FLOAT: the receiver's state (events), with the channels' truth
 _RECEIVER_TRUTH_NAME_BYTES = RECEIVER_TRUTH_NAME.encode("ascii")
-# Per channel, (NAMED_VALUE_FLOAT name, the field as Encoder.clamped counts it) of each of TRUTH_FIELDS, in order
-_TRUTH_NAMES_BYTES = {c.name: tuple((f"{c.truth_prefix}_{k}".encode("ascii"), f"NAMED_VALUE_FLOAT.{c.truth_prefix}_{k}")
-                                    for k in TRUTH_FIELDS) for c in CHANNELS.values()}
 GPS_EPOCH_UNIX_S = 315964800  # 1980-01-06T00:00:00Z
 GPS_LEAP_SECONDS = 18  # GPS - UTC since 2017-01-01
 SECONDS_PER_WEEK = 604800
@@ -96,12 +93,20 @@ _V2_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: STX 0xFD, len, incompat, 
 _CRC = struct.Struct("<H")
 
 
-def _x25_slow(data: bytes) -> int:
+def _crc16_slow(data: bytes, initial: int) -> int:
+    if initial != _X25_INITIAL:
+        raise ValueError("pymavlink's x25crc starts from 0xFFFF only")
     return mavlink2.x25crc(data).crc
 
 
-# MAVLink's CRC-16/MCRF4XX from 0xFFFF: fastcrc's, as pymavlink uses when it is installed (it is a dependency)
-_x25 = (lambda data: mavlink2.mcrf4xx(data, 0xFFFF)) if mavlink2.mcrf4xx is not None else _x25_slow
+# MAVLink's CRC-16/MCRF4XX, called as _crc16(data, _X25_INITIAL): fastcrc's, as pymavlink uses when it
+# is installed (it is a dependency), called directly (no wrapper: every packet pays for one call)
+_X25_INITIAL = 0xFFFF
+_crc16 = mavlink2.mcrf4xx if mavlink2.mcrf4xx is not None else _crc16_slow
+
+
+def _x25(data: bytes) -> int:
+    return _crc16(data, _X25_INITIAL)
 
 
 def pack_v2(payload: bytes, msg_id: int, crc_extra: bytes, mav: mavlink2.MAVLink) -> bytes:
@@ -112,10 +117,59 @@ def pack_v2(payload: bytes, msg_id: int, crc_extra: bytes, mav: mavlink2.MAVLink
     every lockstep frame or every sample. Unsigned: an outgoing signature needs pymavlink's own packing."""
     if mav.signing.sign_outgoing:
         raise ValueError("pack_v2 does not sign; use pymavlink's pack for a signing link")
+    return _frame(payload, msg_id, crc_extra, mav)
+
+
+def _frame(payload: bytes, msg_id: int, crc_extra: bytes, mav: mavlink2.MAVLink) -> bytes:
+    """:func:`pack_v2` once the link is known not to sign."""
     payload = payload.rstrip(b"\x00") or payload[:1]
     packet = _V2_HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16) + payload
     mav.seq = (mav.seq + 1) % 256
-    return packet + _CRC.pack(_x25(packet[1:] + crc_extra))
+    return packet + _CRC.pack(_crc16(packet[1:] + crc_extra, _X25_INITIAL))
+
+
+class DirectPacker:
+    """One message type packed as :func:`pack_message` packs it, byte for byte, without a message
+    object: its fields go straight into the pymavlink class's ``unpacker`` in the class's
+    ``ordered_fieldnames`` order (wire order: by size, the MAVLink 2 extensions last), then into
+    :func:`pack_v2` with the class's ``crc_extra``. Building and packing a pymavlink object costs
+    several times more, and a run packs several such messages a sample (issue 13).
+
+    An array field (other than char[], which is one bytes value) is given element by element, as
+    the unpacker takes it: :attr:`fields` names each element (``attitude_quaternion[0]`` ...).
+    A link that signs falls back to pymavlink's own packing, which signs (not jsbnav's)."""
+
+    __slots__ = ("_arrays", "_crc_extra", "_msg_id", "_pack_payload", "fields", "message_class")
+
+    def __init__(self, message_class: type):
+        self.message_class = message_class
+        # (field, number of elements the caller gives: 1, or the array's length), in wire order
+        shape = []
+        for name, length in zip(message_class.ordered_fieldnames, message_class.array_lengths):
+            is_array = length and message_class.fieldtypes[message_class.fieldnames.index(name)] != "char"
+            shape.append((name, length if is_array else 0))
+        self._arrays = tuple(shape) if any(n for _, n in shape) else None
+        self.fields = tuple(name if not n else f"{name}[{i}]" for name, n in shape for i in range(max(n, 1)))
+        self._pack_payload = message_class.unpacker.pack
+        self._msg_id = message_class.id
+        self._crc_extra = bytes([message_class.crc_extra])
+
+    def pack(self, mav: mavlink2.MAVLink, *values) -> bytes:
+        """The packet of the message whose fields are ``values``, in :attr:`fields` order; ``mav``'s
+        ids and sequence number, which advances."""
+        if mav.signing.sign_outgoing:
+            return pack_message(self.message_class(**self._by_name(values)), mav)
+        return _frame(self._pack_payload(*values), self._msg_id, self._crc_extra, mav)
+
+    def _by_name(self, values: tuple) -> dict:
+        """The constructor's keyword arguments: arrays as lists."""
+        if self._arrays is None:
+            return dict(zip(self.fields, values))
+        fields, at = {}, 0
+        for name, n in self._arrays:
+            fields[name] = list(values[at:at + n]) if n else values[at]
+            at += max(n, 1)
+        return fields
 
 
 _NAMED_VALUE_FLOAT = mavlink2.MAVLink_named_value_float_message
@@ -128,8 +182,67 @@ def pack_named_value_float(mav: mavlink2.MAVLink, time_boot_ms: int, name: bytes
     sample), and pymavlink's general path costs several times more. Unsigned MAVLink 2, as jsbnav sends."""
     if mav.signing.sign_outgoing:  # not jsbnav's: pymavlink signs
         return pack_message(_NAMED_VALUE_FLOAT(time_boot_ms, name, value), mav)
-    return pack_v2(_NAMED_VALUE_FLOAT.unpacker.pack(time_boot_ms, value, name), _NAMED_VALUE_FLOAT.id,
-                   _NAMED_VALUE_FLOAT_CRC_EXTRA, mav)
+    return _frame(_NAMED_VALUE_FLOAT.unpacker.pack(time_boot_ms, value, name), _NAMED_VALUE_FLOAT.id,
+                  _NAMED_VALUE_FLOAT_CRC_EXTRA, mav)
+
+
+_NAMED_VALUE_FLOAT_ID = _NAMED_VALUE_FLOAT.id
+
+
+def _named_value_float_frame(name: bytes) -> struct.Struct:
+    """The whole unsigned MAVLink 2 frame after STX and before the CRC of a NAMED_VALUE_FLOAT of a
+    fixed ``name``, as one struct: header (len, incompat, compat, seq, sysid, compid, msgid), then
+    time_boot_ms, value, name. The name is the payload's last field and ends in a non-zero byte, so
+    MAVLink 2's cut of trailing zeros takes exactly its NUL padding: the frame's length is fixed
+    (the ground truth is most of what a run sends: four frames a channel a sample)."""
+    if not 0 < len(name) <= 10 or name[-1] == 0:
+        raise ValueError(f"NAMED_VALUE_FLOAT name {name!r}: 1 to 10 bytes, the last not NUL")
+    return struct.Struct(f"<BBBBBBHBIf{len(name)}s")
+
+
+# Per channel, (NAMED_VALUE_FLOAT name, the field as Encoder.clamped counts it, its frame, the payload's
+# length) of each of TRUTH_FIELDS, in order
+_TRUTH_NAMES_BYTES = {c.name: tuple((name, f"NAMED_VALUE_FLOAT.{c.truth_prefix}_{k}", _named_value_float_frame(name), 8 + len(name))
+                                    for k in TRUTH_FIELDS for name in [f"{c.truth_prefix}_{k}".encode("ascii")])
+                      for c in CHANNELS.values()}
+# The same, grouped for Encoder.ground_truth's four frames a channel: (frames' pack, names, payload lengths, fields)
+_TRUTH_FRAMES = {channel: (tuple(f.pack for _, _, f, _ in t), tuple(n for n, _, _, _ in t), tuple(n for _, _, _, n in t),
+                           tuple(f for _, f, _, _ in t)) for channel, t in _TRUTH_NAMES_BYTES.items()}
+
+
+# The messages sent every sample (and HEARTBEAT, SYSTEM_TIME), packed directly; each call site
+# passes the fields in the packer's (the class's ordered_fieldnames) order, tests/test_encode_direct.py
+# holds every one byte-identical to pymavlink's pack.
+_HEARTBEAT = DirectPacker(mavlink2.MAVLink_heartbeat_message)
+_SYSTEM_TIME = DirectPacker(mavlink2.MAVLink_system_time_message)
+_GPS_RAW_INT = DirectPacker(mavlink2.MAVLink_gps_raw_int_message)
+_GPS2_RAW = DirectPacker(mavlink2.MAVLink_gps2_raw_message)
+_GPS_INPUT = DirectPacker(mavlink2.MAVLink_gps_input_message)
+_HIL_GPS = DirectPacker(mavlink2.MAVLink_hil_gps_message)
+_GLOBAL_POSITION_INT = DirectPacker(mavlink2.MAVLink_global_position_int_message)
+_HIL_STATE_QUATERNION = DirectPacker(mavlink2.MAVLink_hil_state_quaternion_message)  # every lockstep frame of PX4's HIL
+_REFERENCE_NAME_BYTES = REFERENCE_NAME.encode("ascii")
+
+# Integer fields' ranges (lo, hi), for Encoder._int
+_LAT_RANGE, _LON_RANGE = (-900000000, 900000000), (-1800000000, 1800000000)
+_I32_RANGE, _U32_RANGE, _U16_RANGE, _CM_S_RANGE = (-(2**31), 2**31 - 1), (0, 2**32 - 1), (0, _U16_UNKNOWN - 1), (-32767, 32767)
+
+
+def _quantisation(message: str, *fields: tuple[str, tuple[int, int]]) -> tuple[tuple[float, float, int, int, str], ...]:
+    """(lo - 0.5, hi + 0.5, lo, hi, "MESSAGE.field") of each (field, (lo, hi)): :meth:`Encoder._ints`'s table."""
+    return tuple((lo - 0.5, hi + 0.5, lo, hi, f"{message}.{name}") for name, (lo, hi) in fields)
+
+
+# In the order the fields are quantised, which is the order Encoder.clamped first counts them in
+_RAW_INTS = {m: _quantisation(m, ("lat", _LAT_RANGE), ("lon", _LON_RANGE), ("alt", _I32_RANGE), ("eph", _U16_RANGE), ("epv", _U16_RANGE),
+                              ("vel", _U16_RANGE), ("alt_ellipsoid", _I32_RANGE), ("h_acc", _U32_RANGE), ("v_acc", _U32_RANGE),
+                              ("vel_acc", _U32_RANGE), ("hdg_acc", _U32_RANGE))
+             for m in ("GPS_RAW_INT", "GPS2_RAW")}
+_HIL_GPS_INTS = _quantisation("HIL_GPS", ("lat", _LAT_RANGE), ("lon", _LON_RANGE), ("alt", _I32_RANGE), ("eph", _U16_RANGE),
+                              ("epv", _U16_RANGE), ("vel", _U16_RANGE), ("vn", _CM_S_RANGE), ("ve", _CM_S_RANGE), ("vd", _CM_S_RANGE))
+_GLOBAL_POSITION_INTS = _quantisation("GLOBAL_POSITION_INT", ("lat", _LAT_RANGE), ("lon", _LON_RANGE), ("time_boot_ms", _U32_RANGE),
+                                      ("alt", _I32_RANGE), ("relative_alt", _I32_RANGE), ("vx", _CM_S_RANGE), ("vy", _CM_S_RANGE),
+                                      ("vz", _CM_S_RANGE))
 
 
 HIL_SENSOR_ALL_FIELDS = 0x1FFF  # fields_updated: accel, gyro, mag (3 bits each), 2 pressures, altitude, temperature
@@ -182,6 +295,15 @@ class Encoder:
         q = round(value)
         return hi if q > hi else lo if q < lo else q
 
+    def _ints(self, values: tuple[float, ...], quantisation: tuple[tuple[float, float, int, int, str], ...]) -> list[int]:
+        """:meth:`_int` of each value with its field's (lo - 0.5, hi + 0.5, lo, hi, name), in order
+        (so the clamped counts come in the same order): rounded right here where the value is inside
+        the field's range, as it nearly always is (the same integer :meth:`_int` gives there: round
+        of a value in (lo - 0.5, hi + 0.5) is in [lo, hi]); out of range or NaN, through :meth:`_int`.
+        A fix's dozen fields in one call: the calls, not the rounding, were the cost."""
+        slow = self._int
+        return [round(v) if a < v < b else slow(v, lo, hi, f) for v, (a, b, lo, hi, f) in zip(values, quantisation)]
+
     def _f32(self, value: float, field: str) -> float:
         """A float32 field: values beyond its range are clamped and counted (struct would refuse them)."""
         if value > _F32_MAX:
@@ -217,132 +339,103 @@ class Encoder:
             kind, autopilot = mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_GENERIC
         else:
             kind, autopilot = mavlink2.MAV_TYPE_GPS, mavlink2.MAV_AUTOPILOT_INVALID
-        return pack_message(mavlink2.MAVLink_heartbeat_message(kind, autopilot, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3), self._mav)
+        # custom_mode, type, autopilot, base_mode, system_status, mavlink_version
+        return _HEARTBEAT.pack(self._mav, 0, kind, autopilot, 0, mavlink2.MAV_STATE_ACTIVE, 3)
 
     def truth_heartbeat(self, second: bool = False) -> bytes:
-        return pack_message(mavlink2.MAVLink_heartbeat_message(
-            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3
-        ), self._truth2 if second else self._truth)
+        return _HEARTBEAT.pack(self._truth2 if second else self._truth, 0, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+                               mavlink2.MAV_AUTOPILOT_INVALID, 0, mavlink2.MAV_STATE_ACTIVE, 3)
 
     def system_time(self, t_s: float) -> bytes:
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "SYSTEM_TIME.time_boot_ms")
-        return pack_message(mavlink2.MAVLink_system_time_message(self.unix_us(t_s), boot_ms), self._mav)
+        return _SYSTEM_TIME.pack(self._mav, self.unix_us(t_s), boot_ms)
 
     def _quality(self, fix: Fix):
         """What the receiver reports of this fix: its own quality, else the nominal one."""
         return self.quality if fix.quality is None else fix.quality
 
     def gps_raw_int(self, fix: Fix) -> bytes:
-        return pack_message(mavlink2.MAVLink_gps_raw_int_message(**self._raw_fields(fix, "GPS_RAW_INT")), self._mav)
+        t, fix_type, lat, lon, alt, eph, epv, vel, cog, sats, alt_ell, h_acc, v_acc, vel_acc, hdg_acc = self._raw_fields(fix, "GPS_RAW_INT")
+        return _GPS_RAW_INT.pack(self._mav, t, lat, lon, alt, eph, epv, vel, cog, fix_type, sats, alt_ell, h_acc, v_acc, vel_acc,
+                                 hdg_acc, 0)  # yaw 0: the receiver has no yaw (GPS_RAW_INT: 0 means not available)
 
     def gps2_raw(self, fix: Fix) -> bytes:
         """GPS2_RAW: a second receiver's fix, field for field as GPS_RAW_INT (no DGPS)."""
-        return pack_message(mavlink2.MAVLink_gps2_raw_message(**self._raw_fields(fix, "GPS2_RAW"), dgps_numch=0, dgps_age=0),
-                            self._mav)
+        t, fix_type, lat, lon, alt, eph, epv, vel, cog, sats, alt_ell, h_acc, v_acc, vel_acc, hdg_acc = self._raw_fields(fix, "GPS2_RAW")
+        # ... dgps_age, ..., dgps_numch, yaw, ...: no DGPS, no yaw
+        return _GPS2_RAW.pack(self._mav, t, lat, lon, alt, 0, eph, epv, vel, cog, fix_type, sats, 0, 0, alt_ell, h_acc, v_acc, vel_acc,
+                              hdg_acc)
 
-    def _raw_fields(self, fix: Fix, m: str) -> dict:
-        """The fields GPS_RAW_INT and GPS2_RAW share."""
+    def _raw_fields(self, fix: Fix, m: str) -> tuple:
+        """The fields GPS_RAW_INT and GPS2_RAW share: (time_usec, fix_type, lat, lon, alt, eph, epv,
+        vel, cog, satellites_visible, alt_ellipsoid, h_acc, v_acc, vel_acc, hdg_acc), each message
+        puts them in its own wire order."""
         q = self._quality(fix)
         if fix.state == RECEIVER_NO_FIX:  # no position, velocity or DOPs: zero or UINT16_MAX ("unknown") as the fields say
-            return dict(time_usec=self.unix_us(fix.time_s), fix_type=q.fix_type, lat=0, lon=0, alt=0, eph=_U16_UNKNOWN,
-                        epv=_U16_UNKNOWN, vel=_U16_UNKNOWN, cog=_U16_UNKNOWN, satellites_visible=q.satellites, alt_ellipsoid=0,
-                        h_acc=0, v_acc=0, vel_acc=0, hdg_acc=0, yaw=0)
-        lat, lon = self._lat_lon(fix, m)
-        return dict(
-            time_usec=self.unix_us(fix.time_s),
-            fix_type=q.fix_type,
-            lat=lat,
-            lon=lon,
-            alt=self._mm(fix.altitude_msl_m, f"{m}.alt"),
-            eph=self._int(q.hdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
-            epv=self._int(q.vdop * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
-            vel=self._int(fix.ground_speed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
-            cog=self._cdeg(fix.course_deg),
-            satellites_visible=q.satellites,
-            alt_ellipsoid=self._mm(fix.altitude_m, f"{m}.alt_ellipsoid"),
-            h_acc=self._int(q.horizontal_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.h_acc"),
-            v_acc=self._int(q.vertical_accuracy_m * 1e3, 0, 2**32 - 1, f"{m}.v_acc"),
-            vel_acc=self._int(fix.speed_accuracy_mps * 1e3, 0, 2**32 - 1, f"{m}.vel_acc"),
-            # Track uncertainty from the speed's: atan(vel_acc / W); unknown (180 deg) at standstill.
-            hdg_acc=self._int(math.degrees(math.atan2(fix.speed_accuracy_mps, fix.ground_speed_mps)) * 1e5 if fix.ground_speed_mps > 0 else 180e5,
-                              0, 2**32 - 1, f"{m}.hdg_acc"),
-            yaw=0,  # 0: the receiver has no yaw (GPS_RAW_INT: 0 means not available)
-        )
+            return (self.unix_us(fix.time_s), q.fix_type, 0, 0, 0, _U16_UNKNOWN, _U16_UNKNOWN, _U16_UNKNOWN, _U16_UNKNOWN,
+                    q.satellites, 0, 0, 0, 0, 0)
+        speed = fix.ground_speed_mps
+        # Track uncertainty from the speed's: atan(vel_acc / W); unknown (180 deg) at standstill.
+        hdg_acc = math.degrees(math.atan2(fix.speed_accuracy_mps, speed)) * 1e5 if speed > 0 else 180e5
+        lat, lon, alt, eph, epv, vel, alt_ellipsoid, h_acc, v_acc, vel_acc, hdg_acc = self._ints((
+            fix.latitude_deg * 1e7, fix.longitude_deg * 1e7, fix.altitude_msl_m * 1e3, q.hdop * 100.0, q.vdop * 100.0, speed * 100.0,
+            fix.altitude_m * 1e3, q.horizontal_accuracy_m * 1e3, q.vertical_accuracy_m * 1e3, fix.speed_accuracy_mps * 1e3, hdg_acc,
+        ), _RAW_INTS[m])
+        return (self.unix_us(fix.time_s), q.fix_type, lat, lon, alt, eph, epv, vel, self._cdeg(fix.course_deg), q.satellites,
+                alt_ellipsoid, h_acc, v_acc, vel_acc, hdg_acc)
 
     def gps_input(self, fix: Fix, gps_id: int = 0) -> bytes:
         q = self._quality(fix)
         week, week_ms = gps_week_and_ms(self.start_unix_s + fix.time_s)
         if fix.state == RECEIVER_NO_FIX:  # every field but the fix type and the time ignored
-            return pack_message(mavlink2.MAVLink_gps_input_message(
-                time_usec=self.unix_us(fix.time_s), gps_id=gps_id, ignore_flags=_GPS_INPUT_IGNORE_ALL, time_week_ms=week_ms,
-                time_week=week, fix_type=q.fix_type, lat=0, lon=0, alt=0.0, hdop=float(_U16_UNKNOWN), vdop=float(_U16_UNKNOWN),
-                vn=0.0, ve=0.0, vd=0.0, speed_accuracy=0.0, horiz_accuracy=0.0, vert_accuracy=0.0,
-                satellites_visible=q.satellites, yaw=0), self._mav)
+            return _GPS_INPUT.pack(self._mav, self.unix_us(fix.time_s), week_ms, 0, 0, 0.0, float(_U16_UNKNOWN), float(_U16_UNKNOWN),
+                                   0.0, 0.0, 0.0, 0.0, 0.0, 0.0, _GPS_INPUT_IGNORE_ALL, week, gps_id, q.fix_type, q.satellites, 0)
         lat, lon = self._lat_lon(fix, "GPS_INPUT")
-        return pack_message(mavlink2.MAVLink_gps_input_message(
-            time_usec=self.unix_us(fix.time_s),
-            gps_id=gps_id,
-            ignore_flags=_GPS_INPUT_IGNORE_2D if q.fix_type == GPS_FIX_TYPE_2D else 0,
-            time_week_ms=week_ms,
-            time_week=week,
-            fix_type=q.fix_type,
-            lat=lat,
-            lon=lon,
-            alt=self._f32(fix.altitude_msl_m, "GPS_INPUT.alt"),
-            hdop=self._f32(q.hdop, "GPS_INPUT.hdop"),
-            vdop=self._f32(q.vdop, "GPS_INPUT.vdop"),
-            vn=self._f32(fix.v_north_mps, "GPS_INPUT.vn"),
-            ve=self._f32(fix.v_east_mps, "GPS_INPUT.ve"),
-            vd=self._f32(fix.v_down_mps, "GPS_INPUT.vd"),
-            speed_accuracy=self._f32(fix.speed_accuracy_mps, "GPS_INPUT.speed_accuracy"),
-            horiz_accuracy=self._f32(q.horizontal_accuracy_m, "GPS_INPUT.horiz_accuracy"),
-            vert_accuracy=self._f32(q.vertical_accuracy_m, "GPS_INPUT.vert_accuracy"),
-            satellites_visible=q.satellites,
-            yaw=0,
-        ), self._mav)
+        f32 = self._f32
+        return _GPS_INPUT.pack(
+            self._mav,
+            self.unix_us(fix.time_s),  # time_usec
+            week_ms,  # time_week_ms
+            lat,
+            lon,
+            f32(fix.altitude_msl_m, "GPS_INPUT.alt"),
+            f32(q.hdop, "GPS_INPUT.hdop"),
+            f32(q.vdop, "GPS_INPUT.vdop"),
+            f32(fix.v_north_mps, "GPS_INPUT.vn"),
+            f32(fix.v_east_mps, "GPS_INPUT.ve"),
+            f32(fix.v_down_mps, "GPS_INPUT.vd"),
+            f32(fix.speed_accuracy_mps, "GPS_INPUT.speed_accuracy"),
+            f32(q.horizontal_accuracy_m, "GPS_INPUT.horiz_accuracy"),
+            f32(q.vertical_accuracy_m, "GPS_INPUT.vert_accuracy"),
+            _GPS_INPUT_IGNORE_2D if q.fix_type == GPS_FIX_TYPE_2D else 0,  # ignore_flags
+            week,  # time_week
+            gps_id,
+            q.fix_type,
+            q.satellites,  # satellites_visible
+            0,  # yaw: not available
+        )
 
     def hil_gps(self, fix: Fix, gps_id: int = 0) -> bytes:
         """HIL_GPS as PX4's simulator_mavlink reads it: eph/epv are accuracies in cm."""
         q = self._quality(fix)
-        m = "HIL_GPS"
         if fix.state == RECEIVER_NO_FIX:
-            return pack_message(mavlink2.MAVLink_hil_gps_message(
-                time_usec=self.unix_us(fix.time_s), fix_type=q.fix_type, lat=0, lon=0, alt=0, eph=_U16_UNKNOWN,
-                epv=_U16_UNKNOWN, vel=_U16_UNKNOWN, vn=0, ve=0, vd=0, cog=_U16_UNKNOWN, satellites_visible=q.satellites,
-                id=gps_id, yaw=0), self._mav)
-        lat, lon = self._lat_lon(fix, m)
-        return pack_message(mavlink2.MAVLink_hil_gps_message(
-            time_usec=self.unix_us(fix.time_s),
-            fix_type=q.fix_type,
-            lat=lat,
-            lon=lon,
-            alt=self._mm(fix.altitude_msl_m, f"{m}.alt"),
-            eph=self._int(q.horizontal_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.eph"),
-            epv=self._int(q.vertical_accuracy_m * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.epv"),
-            vel=self._int(fix.ground_speed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.vel"),
-            vn=self._cm_s(fix.v_north_mps, f"{m}.vn"),
-            ve=self._cm_s(fix.v_east_mps, f"{m}.ve"),
-            vd=self._cm_s(fix.v_down_mps, f"{m}.vd"),
-            cog=self._cdeg(fix.course_deg),
-            satellites_visible=q.satellites,
-            id=gps_id,
-            yaw=0,
-        ), self._mav)
+            return _HIL_GPS.pack(self._mav, self.unix_us(fix.time_s), 0, 0, 0, _U16_UNKNOWN, _U16_UNKNOWN, _U16_UNKNOWN, 0, 0, 0,
+                                 _U16_UNKNOWN, q.fix_type, q.satellites, gps_id, 0)
+        lat, lon, alt, eph, epv, vel, vn, ve, vd = self._ints((
+            fix.latitude_deg * 1e7, fix.longitude_deg * 1e7, fix.altitude_msl_m * 1e3, q.horizontal_accuracy_m * 100.0,
+            q.vertical_accuracy_m * 100.0, fix.ground_speed_mps * 100.0, fix.v_north_mps * 100.0, fix.v_east_mps * 100.0,
+            fix.v_down_mps * 100.0), _HIL_GPS_INTS)
+        # time_usec, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, fix_type, satellites_visible, id, yaw (0: not available)
+        return _HIL_GPS.pack(self._mav, self.unix_us(fix.time_s), lat, lon, alt, eph, epv, vel, vn, ve, vd, self._cdeg(fix.course_deg),
+                             q.fix_type, q.satellites, gps_id, 0)
 
     def global_position_int(self, fix: Fix, home_altitude_msl_m: float) -> bytes:
-        m = "GLOBAL_POSITION_INT"
-        lat, lon = self._lat_lon(fix, m)
-        return pack_message(mavlink2.MAVLink_global_position_int_message(
-            time_boot_ms=self._int(fix.time_s * 1e3, 0, 2**32 - 1, f"{m}.time_boot_ms"),
-            lat=lat,
-            lon=lon,
-            alt=self._mm(fix.altitude_msl_m, f"{m}.alt"),
-            relative_alt=self._mm(fix.altitude_msl_m - home_altitude_msl_m, f"{m}.relative_alt"),
-            vx=self._cm_s(fix.v_north_mps, f"{m}.vx"),
-            vy=self._cm_s(fix.v_east_mps, f"{m}.vy"),
-            vz=self._cm_s(fix.v_down_mps, f"{m}.vz"),
-            hdg=_U16_UNKNOWN,  # the receiver has no heading
-        ), self._mav)
+        lat, lon, time_boot_ms, alt, relative_alt, vx, vy, vz = self._ints((
+            fix.latitude_deg * 1e7, fix.longitude_deg * 1e7, fix.time_s * 1e3, fix.altitude_msl_m * 1e3,
+            (fix.altitude_msl_m - home_altitude_msl_m) * 1e3, fix.v_north_mps * 100.0, fix.v_east_mps * 100.0, fix.v_down_mps * 100.0,
+        ), _GLOBAL_POSITION_INTS)
+        # hdg unknown: the receiver has no heading
+        return _GLOBAL_POSITION_INT.pack(self._mav, time_boot_ms, lat, lon, alt, relative_alt, vx, vy, vz, _U16_UNKNOWN)
 
     def ground_truth(self, t_s: float, errors: Mapping[str, ErrorSample], second: bool = False) -> list[bytes]:
         """Four NAMED_VALUE_FLOAT per channel, named PREFIX_lambda, _mean, _vstate, _error; from
@@ -351,10 +444,31 @@ class Encoder:
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         packets = []
         f32 = self._f32
+        if source.signing.sign_outgoing:  # not jsbnav's: pymavlink signs
+            for channel, error in errors.items():
+                values = (float(error.failure_indicator), error.mean_jump, float(error.variance_state), error.error)
+                for (name, field, _, _), value in zip(_TRUTH_NAMES_BYTES[channel], values):
+                    packets.append(pack_named_value_float(source, boot_ms, name, f32(value, field)))
+            return packets
+        # pack_named_value_float's bytes, each frame in one struct call (_named_value_float_frame), the
+        # four of a channel written out (they are most of what a run sends)
+        system, component, seq, extra, crc, crc16 = source.srcSystem, source.srcComponent, source.seq, _NAMED_VALUE_FLOAT_CRC_EXTRA, _CRC.pack, _crc16
+        msg_id = _NAMED_VALUE_FLOAT_ID
         for channel, error in errors.items():
-            values = (float(error.failure_indicator), error.mean_jump, float(error.variance_state), error.error)
-            for (name, field), value in zip(_TRUTH_NAMES_BYTES[channel], values):
-                packets.append(pack_named_value_float(source, boot_ms, name, f32(value, field)))
+            (p0, p1, p2, p3), (n0, n1, n2, n3), (l0, l1, l2, l3), fields = _TRUTH_FRAMES[channel]
+            mean, eps = error.mean_jump, error.error  # lambda and the state index: small integers, always float32
+            if not -_F32_MAX <= mean <= _F32_MAX:  # out of float32's range, or NaN (which _f32 passes on)
+                mean = f32(mean, fields[1])
+            if not -_F32_MAX <= eps <= _F32_MAX:
+                eps = f32(eps, fields[3])
+            b0 = p0(l0, 0, 0, seq, system, component, msg_id, 0, boot_ms, float(error.failure_indicator), n0)
+            b1 = p1(l1, 0, 0, (seq + 1) & 255, system, component, msg_id, 0, boot_ms, mean, n1)
+            b2 = p2(l2, 0, 0, (seq + 2) & 255, system, component, msg_id, 0, boot_ms, float(error.variance_state), n2)
+            b3 = p3(l3, 0, 0, (seq + 3) & 255, system, component, msg_id, 0, boot_ms, eps, n3)
+            seq = (seq + 4) & 255
+            packets += (b"\xfd" + b0 + crc(crc16(b0 + extra, 0xFFFF)), b"\xfd" + b1 + crc(crc16(b1 + extra, 0xFFFF)),
+                        b"\xfd" + b2 + crc(crc16(b2 + extra, 0xFFFF)), b"\xfd" + b3 + crc(crc16(b3 + extra, 0xFFFF)))
+        source.seq = seq
         return packets
 
     def receiver_truth(self, t_s: float, state: int, second: bool = False) -> bytes:
@@ -378,27 +492,29 @@ class Encoder:
         m = "HIL_STATE_QUATERNION"
         g = 1000.0 / STANDARD_GRAVITY_MPS2  # m/s^2 -> milli-g
         lat, lon = self._lat_lon(s, m)
-        return pack_message(mavlink2.MAVLink_hil_state_quaternion_message(
-            time_usec=time_usec,
-            attitude_quaternion=quaternion_from_euler(s.roll_rad, s.pitch_rad, s.yaw_rad),
-            rollspeed=s.p_rad_s, pitchspeed=s.q_rad_s, yawspeed=s.r_rad_s,
-            lat=lat, lon=lon,
-            alt=self._mm(s.altitude_msl_m, f"{m}.alt"),
-            vx=self._cm_s(s.v_north_mps, f"{m}.vx"),
-            vy=self._cm_s(s.v_east_mps, f"{m}.vy"),
-            vz=self._cm_s(s.v_down_mps, f"{m}.vz"),
-            ind_airspeed=self._int(s.calibrated_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.ind_airspeed"),
-            true_airspeed=self._int(s.true_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.true_airspeed"),
-            xacc=self._int(s.accel_x_mps2 * g, -32767, 32767, f"{m}.xacc"),
-            yacc=self._int(s.accel_y_mps2 * g, -32767, 32767, f"{m}.yacc"),
-            zacc=self._int(s.accel_z_mps2 * g, -32767, 32767, f"{m}.zacc"),
-        ), self._mav)
+        to_int, cm_s = self._int, self._cm_s
+        return _HIL_STATE_QUATERNION.pack(
+            self._mav,
+            time_usec,
+            *quaternion_from_euler(s.roll_rad, s.pitch_rad, s.yaw_rad),  # attitude_quaternion, element by element
+            s.p_rad_s, s.q_rad_s, s.r_rad_s,  # rollspeed, pitchspeed, yawspeed
+            lat, lon,
+            self._mm(s.altitude_msl_m, f"{m}.alt"),
+            cm_s(s.v_north_mps, f"{m}.vx"),
+            cm_s(s.v_east_mps, f"{m}.vy"),
+            cm_s(s.v_down_mps, f"{m}.vz"),
+            to_int(s.calibrated_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.ind_airspeed"),
+            to_int(s.true_airspeed_mps * 100.0, 0, _U16_UNKNOWN - 1, f"{m}.true_airspeed"),
+            to_int(s.accel_x_mps2 * g, -32767, 32767, f"{m}.xacc"),
+            to_int(s.accel_y_mps2 * g, -32767, 32767, f"{m}.yacc"),
+            to_int(s.accel_z_mps2 * g, -32767, 32767, f"{m}.zacc"),
+        )
 
     def reference_speed(self, t_s: float, speed_mps: float) -> bytes:
         """The reference meter's measured ground speed: NAMED_VALUE_FLOAT ref_speed (m/s), from component 26."""
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         value = self._f32(speed_mps, f"NAMED_VALUE_FLOAT.{REFERENCE_NAME}")
-        return pack_message(mavlink2.MAVLink_named_value_float_message(boot_ms, REFERENCE_NAME.encode("ascii"), value), self._reference)
+        return pack_named_value_float(self._reference, boot_ms, _REFERENCE_NAME_BYTES, value)
 
     def _cdeg(self, course_deg: float) -> int:
         q = round(course_deg * 100.0) % 36000  # 359.996 deg rounds to 36000, which is 0
