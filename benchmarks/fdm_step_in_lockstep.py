@@ -9,7 +9,8 @@ The same 400 Hz runway script (scenarios/scripts/c172x_gnss_runway.xml) is stepp
     step a frame), strict and pipelined,
 and each step is timed with ``time.thread_time`` around ``fdm.run()``: the CPU of the step itself,
 not of what runs between steps. In the lockstep the step was measured at about twice its cost in
-the other two (README, the JSON lockstep's figures): this script reproduces that.
+the other two (README, the JSON lockstep's figures): this script reproduces that. Last, the frame
+path's pieces alone in a hot loop and in turn once a frame (:func:`frame_pieces`).
 
     python benchmarks/fdm_step_in_lockstep.py [--seconds 20]
 """
@@ -17,12 +18,16 @@ the other two (README, the JSON lockstep's figures): this script reproduces that
 from __future__ import annotations
 
 import argparse
+import socket
+import struct
 import tempfile
 import time
+import timeit
 from pathlib import Path
 
 import json_lockstep as jl
 
+from jsbnav.autopilots.ardupilot_json import Origin, StateEncoder, decode_servo_packet
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 from jsbnav.sim import flight as flight_module
@@ -59,6 +64,35 @@ def timed_samples(totals: dict):
     return plain, samples
 
 
+def frame_pieces(folder: Path, frames: int) -> None:
+    """The frame path's pieces (a step, the reply's encoding, a datagram out and in, a servo frame's
+    decoding) timed twice in one process, no peer: each alone in a hot loop, and all of them in turn
+    once a frame, as the lockstep runs them. The ratio is what the caches cost a piece when every
+    frame runs all of them once."""
+    with Flight(jl.RUNWAY, 10.0, output_dir=folder / "pieces", outside_autopilot=True) as f:
+        body = f.body_state()
+        encoder = StateEncoder(f, Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m))
+        out, into = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        with out, into:
+            into.bind(("127.0.0.1", 0))
+            into.setblocking(False)
+            to, servo = into.getsockname(), struct.pack("<HHI16H", 18458, 400, 1, *([1500] * 16))
+            reply = encoder.encode()
+            pieces = {"FDM step": f.fdm.run, "reply encoded": encoder.encode,
+                      "reply sent and read": lambda: (out.sendto(reply, to), into.recvfrom(2048)),
+                      "servo frame decoded": lambda: decode_servo_packet(servo)}
+            hot = {name: min(timeit.repeat(piece, number=frames // 4, repeat=3)) / (frames // 4) for name, piece in pieces.items()}
+            cold = dict.fromkeys(pieces, 0.0)
+            for _ in range(frames):
+                for name, piece in pieces.items():
+                    c0 = time.thread_time()
+                    piece()
+                    cold[name] += time.thread_time() - c0
+    print("a frame's pieces, one process: alone in a hot loop / in turn once a frame (us of CPU; the latter includes a clock read)")
+    for name in pieces:
+        print(f"  {name:32s} {hot[name] * 1e6:6.1f} / {cold[name] / frames * 1e6:6.1f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per measurement")
@@ -91,6 +125,7 @@ def main() -> None:
             finally:
                 flight_module.Flight.samples = plain
             print(f"{label:34s} {totals['cpu_s'] / totals['steps'] * 1e6:6.1f} us of CPU a step ({totals['steps']} steps)")
+        frame_pieces(folder, round(a.seconds * 400))
 
 
 if __name__ == "__main__":
