@@ -272,8 +272,8 @@ class OutsideAutopilot:
     ``<autopilot file="NAME">``): the aircraft's own autopilot, which an outside autopilot never
     engages but JSBSim would still run every step. ``hold_zero`` are the properties the base's
     flight controls read from them: a system put in their place declares them at 0, what the
-    disengaged autopilot gives. The flight is then the same to the bit (tests/test_flight.py flies
-    both), at a third less CPU a step for c172x (benchmarks/fdm_step_in_lockstep.py).
+    disengaged autopilot gives. The flight is then the same to the bit (tests/test_closed_loop.py
+    flies both), at a third less CPU a step for c172x (benchmarks/fdm_step_in_lockstep.py).
     Nothing is left out when the script or the scenario's [flight.properties] name a property the
     left-out files define (a script that engages the aircraft's own autopilot keeps it).
     """
@@ -379,8 +379,8 @@ def _system_file(base_folder: Path, file: str) -> Path | None:
 
 def _left_out_elements(variant: AircraftVariant, base_xml: str) -> tuple[list[tuple[int, int, str, str]], set[str]]:
     """Where the base's XML has each ``[outside_autopilot] leave_out`` element (start, end, its tag,
-    its file), in the order they come, and the
-    property names those elements and their files define, ``hold_zero`` included."""
+    its file), in the order they come, and the property names those elements and their files
+    define, ``hold_zero`` included."""
     outside = variant.outside_autopilot
     base_path = variant.base_dir / variant.base / f"{variant.base}.xml"
     spans, defined = [], set(outside.hold_zero)
