@@ -140,6 +140,7 @@ def test_stopping_a_campaign_stops_the_autopilots_its_workers_started(arduplane_
         while len(processes_working_in(out)) < 2 and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.2)
         assert len(processes_working_in(out)) == 2, "both workers' ArduPlanes running"
+        time.sleep(1.0)  # usually into their locksteps by now; what is asserted below holds either way
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60.0)
     finally:
@@ -149,4 +150,8 @@ def test_stopping_a_campaign_stops_the_autopilots_its_workers_started(arduplane_
     assert processes_working_in(out) == {}  # no ArduPlane left behind
     for seed in (1, 2):  # and each flight kept what it had recorded, saying how it ended
         summary = json.loads((out / "runs" / f"seed{seed}" / "summary.json").read_text())
-        assert summary["status"] == "interrupted" and len(read_samples(out / "runs" / f"seed{seed}" / "samples.csv")["time_s"]) > 0
+        # A stop may come before a flight's first sample (its ArduPlane is started just before it):
+        # what is guaranteed is that every sample the run counted is in its table.
+        recorded = summary["ground_truth"]["samples"] if summary["ground_truth"] else 0
+        assert summary["status"] == "interrupted"
+        assert len(read_samples(out / "runs" / f"seed{seed}" / "samples.csv")["time_s"]) == recorded
