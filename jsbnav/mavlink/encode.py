@@ -105,10 +105,6 @@ _X25_INITIAL = 0xFFFF
 _crc16 = mavlink2.mcrf4xx if mavlink2.mcrf4xx is not None else _crc16_slow
 
 
-def _x25(data: bytes) -> int:
-    return _crc16(data, _X25_INITIAL)
-
-
 def pack_v2(payload: bytes, msg_id: int, crc_extra: bytes, mav: mavlink2.MAVLink) -> bytes:
     """A MAVLink 2 packet of ``payload`` (the message's fields packed in wire order) with ``mav``'s ids
     and sequence number, advancing it: the bytes pymavlink's ``MAVLink_message._pack`` gives (the
@@ -466,8 +462,8 @@ class Encoder:
             b2 = p2(l2, 0, 0, (seq + 2) & 255, system, component, msg_id, 0, boot_ms, float(error.variance_state), n2)
             b3 = p3(l3, 0, 0, (seq + 3) & 255, system, component, msg_id, 0, boot_ms, eps, n3)
             seq = (seq + 4) & 255
-            packets += (b"\xfd" + b0 + crc(crc16(b0 + extra, 0xFFFF)), b"\xfd" + b1 + crc(crc16(b1 + extra, 0xFFFF)),
-                        b"\xfd" + b2 + crc(crc16(b2 + extra, 0xFFFF)), b"\xfd" + b3 + crc(crc16(b3 + extra, 0xFFFF)))
+            packets += (b"\xfd" + b0 + crc(crc16(b0 + extra, _X25_INITIAL)), b"\xfd" + b1 + crc(crc16(b1 + extra, _X25_INITIAL)),
+                        b"\xfd" + b2 + crc(crc16(b2 + extra, _X25_INITIAL)), b"\xfd" + b3 + crc(crc16(b3 + extra, _X25_INITIAL)))
         source.seq = seq
         return packets
 

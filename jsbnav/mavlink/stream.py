@@ -259,7 +259,7 @@ class Streamer:
         self.stats.events.append({"time_s": self._sim_t, "link": url, "event": message})
         self._report_line(f"{url}: {message}")
 
-    def _send(self, name: str, packet: bytes, stamp: int, on_links: bool = True) -> None:
+    def _send(self, name: str, packet: bytes, on_links: bool = True) -> None:
         """On every link (unless not ``on_links``: the log only), and into the log (at the end of
         :meth:`emit`, with the sample's other packets, in the order sent)."""
         if on_links:
@@ -268,7 +268,7 @@ class Streamer:
         self._logged.append(packet)
         self.stats.sent[name] += 1
 
-    def _send_many(self, name: str, packets: list[bytes], stamp: int, on_links: bool = True) -> None:
+    def _send_many(self, name: str, packets: list[bytes], on_links: bool = True) -> None:
         """As many :meth:`_send` calls, in order (the ground truth: four messages a channel a sample)."""
         if on_links:
             for link in self.links:
@@ -317,40 +317,40 @@ class Streamer:
             if not self._due(name, t):
                 continue
             if name == "HEARTBEAT":
-                self._send(name, enc.heartbeat(), stamp)
+                self._send(name, enc.heartbeat())
                 if self.config.ground_truth:
-                    self._send(name, enc.truth_heartbeat(), stamp, truth_on_links)
+                    self._send(name, enc.truth_heartbeat(), truth_on_links)
                     if fix2 is not None:
-                        self._send(name, enc.truth_heartbeat(second=True), stamp, truth_on_links)
+                        self._send(name, enc.truth_heartbeat(second=True), truth_on_links)
             elif name == "SYSTEM_TIME":
-                self._send(name, enc.system_time(t), stamp, truth_on_links)
+                self._send(name, enc.system_time(t), truth_on_links)
             elif name == "GPS_RAW_INT":
-                self._send(name, enc.gps_raw_int(fix), stamp)
+                self._send(name, enc.gps_raw_int(fix))
                 if fix2 is not None:
-                    self._send("GPS2_RAW", enc.gps2_raw(fix2), stamp)
+                    self._send("GPS2_RAW", enc.gps2_raw(fix2))
             elif name == "GPS_INPUT":
-                self._send(name, enc.gps_input(fix), stamp)
+                self._send(name, enc.gps_input(fix))
                 if fix2 is not None:
-                    self._send(name, enc.gps_input(fix2, gps_id=1), stamp)
+                    self._send(name, enc.gps_input(fix2, gps_id=1))
             elif name == "HIL_GPS":
-                self._send(name, enc.hil_gps(fix), stamp)
+                self._send(name, enc.hil_gps(fix))
                 if fix2 is not None:
-                    self._send(name, enc.hil_gps(fix2, gps_id=1), stamp)
+                    self._send(name, enc.hil_gps(fix2, gps_id=1))
             elif name == "GLOBAL_POSITION_INT":
                 if fix.state != RECEIVER_NO_FIX:  # no fix, no position to give
-                    self._send(name, enc.global_position_int(fix, self._home_alt_msl_m), stamp)
+                    self._send(name, enc.global_position_int(fix, self._home_alt_msl_m))
         reference = errors.get(REFERENCE_SPEED.name)
         if reference is not None:  # a measurement, not truth: sent whether or not the truth is
-            self._send("NAMED_VALUE_FLOAT", enc.reference_speed(t, getattr(truth, REFERENCE_SPEED.corrupts) + reference.error), stamp,
+            self._send("NAMED_VALUE_FLOAT", enc.reference_speed(t, getattr(truth, REFERENCE_SPEED.corrupts) + reference.error),
                        truth_on_links)
         if self.config.ground_truth:
-            self._send_many("NAMED_VALUE_FLOAT", enc.ground_truth(t, errors), stamp, truth_on_links)
+            self._send_many("NAMED_VALUE_FLOAT", enc.ground_truth(t, errors), truth_on_links)
             if self._receiver_truth:
-                self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix.state), stamp, truth_on_links)
+                self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix.state), truth_on_links)
             if errors2 is not None:
-                self._send_many("NAMED_VALUE_FLOAT", enc.ground_truth(t, errors2, second=True), stamp, truth_on_links)
+                self._send_many("NAMED_VALUE_FLOAT", enc.ground_truth(t, errors2, second=True), truth_on_links)
                 if self._second_truth:
-                    self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix2.state, second=True), stamp, truth_on_links)
+                    self._send("NAMED_VALUE_FLOAT", enc.receiver_truth(t, fix2.state, second=True), truth_on_links)
         if self.tlog is not None and logged:
             self.tlog.write_many(stamp, logged)
 
