@@ -20,8 +20,9 @@ import socket
 import subprocess
 import sys
 import tempfile
-import textwrap
 from pathlib import Path
+
+import json_lockstep as jl
 
 from jsbnav.mavlink.stream import Streamer
 from jsbnav.runner import run_scenario
@@ -39,24 +40,14 @@ def free_port(kind: int) -> int:
 
 def flooded_run(folder: Path, seconds: float) -> dict:
     tcp_port, udp_port = free_port(socket.SOCK_STREAM), free_port(socket.SOCK_DGRAM)
-    path = folder / "scenario.toml"
-    path.write_text(textwrap.dedent(f"""
-        [flight]
-        script = "{CRUISE}"
-        duration_s = {seconds}
-        receiver_rate_hz = 10.0
-        [sns.ground_speed]
-        tau_s = 20.0
-        [sns.ground_speed.variance]
-        std_mps = [0.1]
-        [mavlink]
-        outputs = ["tcpin:127.0.0.1:{tcp_port}", "udpin:127.0.0.1:{udp_port}"]
-        """))
+    # the lockstep benchmarks' scenario, on the cruise script, streaming to the two links the consumer floods
+    scenario = load_scenario(jl.scenario(folder, CRUISE, seconds, "scenario")).with_mavlink(
+        [f"tcpin:127.0.0.1:{tcp_port}", f"udpin:127.0.0.1:{udp_port}"])
     peer = subprocess.Popen([sys.executable, "-m", "tests.peers.inbound_peer", "flood", str(tcp_port), str(udp_port)],
                             cwd=REPO, stdout=subprocess.PIPE, text=True)
     assert peer.stdout.readline().strip() == "ready"
     try:
-        result = run_scenario(load_scenario(path), folder / "run", plot=False, realtime=1.0, warn=lambda line: None)
+        result = run_scenario(scenario, folder / "run", plot=False, realtime=1.0, warn=lambda line: None)
     finally:
         peer.terminate()
     peer.communicate(timeout=30)
