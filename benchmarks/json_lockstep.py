@@ -8,7 +8,9 @@ samples table, GPS_INPUT at 10 Hz to a UDP listener, the telemetry log. Reported
 frames on a 120 Hz copy of the script (the policy for a rate above the FDM rate: 3 frames in 10
 get a step, the others are answered at once), next to the bare FDM loop of the same script. The
 50 and 400 Hz locksteps run in both modes (``lockstep``: strict, then pipelined, where jsbnav
-answers a frame at once and steps the flight while the peer computes the next one).
+answers a frame at once and steps the flight while the peer computes the next one). The 400 Hz
+rows, whose frames get one FDM step each, are measured twice, side by side: through the compiled
+ordinary frames (jsbnav/autopilots/_lockstep.c) and with every frame in Python ("(python)").
 
 With the real ArduPlane SITL (``--arduplane PATH`` or ``$JSBNAV_ARDUPLANE``; ArduPilot's own
 defaults from ``$JSBNAV_ARDUPILOT_DEFAULTS`` if set), the same flight is flown in lockstep with it,
@@ -88,11 +90,12 @@ def scenario(folder: Path, script: Path, seconds: float, name: str) -> Path:
     return path
 
 
-def lockstep(folder: Path, script: Path, frame_rate_hz: int, seconds: float, label: str, mode: str = "strict") -> None:
+def lockstep(folder: Path, script: Path, frame_rate_hz: int, seconds: float, label: str, mode: str = "strict",
+             compiled: bool = True) -> None:
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # GPS_INPUT's listener: it need not read
     sink.bind(("127.0.0.1", 0))
-    label = f"{label}, {mode}"
-    with ArduPilotJSON(JsonBackendConfig(port=0, lockstep=mode), lambda line: None) as backend:
+    label = f"{label}, {mode}{path_label(compiled)}"
+    with ArduPilotJSON(JsonBackendConfig(port=0, lockstep=mode, compiled=compiled), lambda line: None) as backend:
         sender = subprocess.Popen([sys.executable, "-c", SENDER, str(backend.address[1]), str(frame_rate_hz)],
                                   stdout=subprocess.PIPE, text=True)
         path = scenario(folder, script, seconds, label.replace(" ", "_").replace(",", ""))
@@ -105,6 +108,11 @@ def lockstep(folder: Path, script: Path, frame_rate_hz: int, seconds: float, lab
     print(f"{label:44s} {timing['frames'] / timing['wall_s']:8.0f} frames/s  {asked_s / timing['wall_s']:6.1f}x real time  "
           f"({turns(d, 'the sender')}; {d['frames']} frames, {d['fdm_steps']} FDM steps, {d['stepless_frames']} without a step, "
           f"{d['fdm_steps'] * d['fdm_dt_s']:g} s flown)")
+
+
+def path_label(compiled: bool) -> str:
+    """The frame path, as the rows say it: the compiled one (jsbnav/autopilots/_lockstep.c) unless "python"."""
+    return "" if compiled else " (python)"
 
 
 def turns(d: dict, peer: str) -> str:
@@ -192,15 +200,17 @@ def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: flo
           f"{frames} frames: what ArduPlane allows)")
 
 
-def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int, seconds: float, mode: str) -> None:
+def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int, seconds: float, mode: str,
+                   compiled: bool = True) -> None:
     config = arduplane_config(folder, binary, frame_rate_hz)
     instance = free_instance()
-    label = f"real ArduPlane, SIM_RATE_HZ {frame_rate_hz}, {mode}"
-    run_dir = folder / f"arduplane{frame_rate_hz}{mode}"
+    label = f"real ArduPlane, SIM_RATE_HZ {frame_rate_hz}, {mode}{path_label(compiled)}"
+    run_dir = folder / f"arduplane{frame_rate_hz}{mode}{compiled}"
     launcher = _TimedLauncher(config, run_dir, instance, lambda line: None)
     sc = load_scenario(scenario(folder, script, seconds, f"ap{frame_rate_hz}{mode}")).with_mavlink(
         [f"tcp:127.0.0.1:{ports(instance).serial1_tcp}"], "ardupilot")
-    backend_config = JsonBackendConfig(port=ports(instance).servo_udp, timeout_s=10.0, connect_timeout_s=60.0, lockstep=mode)
+    backend_config = JsonBackendConfig(port=ports(instance).servo_udp, timeout_s=10.0, connect_timeout_s=60.0, lockstep=mode,
+                                       compiled=compiled)
     with ArduPilotJSON(backend_config, launcher.mark, launcher) as backend:
         try:
             result = run_scenario(sc, run_dir, plot=False, warn=lambda line: None, driver=backend)
@@ -239,12 +249,14 @@ def main() -> None:
         print(f"ArduPilot JSON lockstep, {seconds:g} s of flight each (c172x_gnss on the runway, 10 Hz receiver, GPS_INPUT over UDP)")
         for mode in LOCKSTEP_MODES:
             lockstep(folder, RUNWAY, 50, seconds, "50 Hz frames, 400 Hz FDM", mode)
-            lockstep(folder, RUNWAY, 400, seconds, "400 Hz frames, 400 Hz FDM", mode)
+            for compiled in (True, False):  # one FDM step a frame: the compiled path's frames, and the Python path's
+                lockstep(folder, RUNWAY, 400, seconds, "400 Hz frames, 400 Hz FDM", mode, compiled)
         lockstep(folder, script_120, 400, seconds, "400 Hz frames, 120 Hz FDM (policy)")
         if binary is not None:
             for mode in LOCKSTEP_MODES:
                 real_arduplane(folder, binary, RUNWAY, 50, seconds, mode)
-                real_arduplane(folder, binary, RUNWAY, 400, seconds, mode)
+                for compiled in (True, False):
+                    real_arduplane(folder, binary, RUNWAY, 400, seconds, mode, compiled)
             arduplane_alone(folder, binary, 50, seconds)
             arduplane_alone(folder, binary, 400, seconds)
         bare(RUNWAY, seconds)

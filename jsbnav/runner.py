@@ -74,7 +74,8 @@ class FrameDriver(Protocol):
     :class:`~jsbnav.errors.RunInterrupted` when ``stop_reason()`` says so while it waits.
     ``consume(sample)`` takes every receiver sample before it is streamed (None: nothing per
     sample); ``finish()`` is called when the flight has ended normally (answer what is owed);
-    ``summary()`` gives the run's summary its ``driver`` section.
+    ``summary()`` gives the run's summary its ``driver`` section. A driver may also have
+    ``batch_frames(n)``, its own loop over ordinary frames (:meth:`Flight.samples`' ``batch``).
     The HIL simulator (:class:`~jsbnav.autopilots.px4_hil.HilSimulator`) is one, made here from a
     scenario's [hil]; a driver passed to :func:`run_scenario` is the caller's to close.
     """
@@ -399,15 +400,18 @@ def run_scenario(
         status, error_text, failure = "completed", None, None
         try:
             frame, steps_per_frame = driver.start(flight, stop_reason) if driver is not None else (None, 1)
+            # A driver's own loop over ordinary frames (ArduPilotJSON.batch_frames), unless every frame is paced.
+            batch = getattr(driver, "batch_frames", None)
             if pacing is not None and frame is not None:  # a free-running driver: the wall clock paces every frame
                 frame = pacing.paced(frame, lambda: flight.time_s)
+                batch = None
             consumers = pipeline.consumers()
             make_fix = Receiver(scenario.receiver, math.sqrt(params.variance_states[0]), flight.info.receiver_rate_hz,
                                 scenario.seed).fix
             make_fix2 = None if second is None else Receiver(
                 second.receiver, math.sqrt(second.ground_speed.variance_states[0]), flight.info.receiver_rate_hz, scenario.seed,
                 name=SECOND_RECEIVER, explicit_quality=True).fix
-            for k, truth in enumerate(flight.samples(frame, steps_per_frame)):
+            for k, truth in enumerate(flight.samples(frame, steps_per_frame, batch)):
                 if stop.reason is not None:
                     raise RunInterrupted(stop.reason)
                 errors = {name: step() for name, step in steps}

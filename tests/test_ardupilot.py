@@ -91,12 +91,14 @@ def air_script(tmp_path) -> Path:
 
 
 def fly_with_peer(tmp_path, scenario_path: Path, *peer_args: str, silence_report_s: float = 5.0, timeout_s: float = 5.0,
-                  lockstep: str = "strict"):
+                  lockstep: str = "strict", compiled: bool = True):
     """jsbnav in this process, the ArduPilot stand-in in its own; (run result, peer report, jsbnav's lines).
-    The timeout ends the run when the peer has given up (a failed check) instead of waiting for ever."""
+    The timeout ends the run when the peer has given up (a failed check) instead of waiting for ever.
+    ``compiled=False``: every frame through the backend's Python path (JsonBackendConfig.compiled)."""
     mavlink_port = free_port(socket.SOCK_STREAM)
     lines: list[str] = []
-    config = JsonBackendConfig(port=0, silence_report_s=silence_report_s, timeout_s=timeout_s, lockstep=lockstep)
+    config = JsonBackendConfig(port=0, silence_report_s=silence_report_s, timeout_s=timeout_s, lockstep=lockstep,
+                               compiled=compiled)
     if lockstep == "pipelined":
         peer_args = (*peer_args, "--pipelined")
     with ArduPilotJSON(config, lines.append) as backend:  # bound before the peer sends its first frame

@@ -76,7 +76,9 @@ flight: the run completes with everything it recorded.
 
 from __future__ import annotations
 
+import errno
 import math
+import os
 import select
 import socket
 import struct
@@ -91,6 +93,11 @@ from ..errors import ConfigError, FlightError, JsbnavError, RunInterrupted
 from ..mavlink.link import LinkError
 from ..samples import BodyState
 from ..sim.flight import BoundControls, Flight, whole_steps
+
+try:  # the compiled ordinary frames (setup.py); without them the Python path does the same, slower
+    from . import _lockstep
+except ImportError:  # pragma: no cover - a build without a C compiler
+    _lockstep = None
 
 __all__ = [
     "DEFAULT_PORT",
@@ -223,11 +230,11 @@ class StateEncoder:
     itself: 32 us against 64 us, measured on a loaded machine)."""
 
     def __init__(self, flight: Flight, origin: Origin):
-        self._readers = flight.body_readers(_JSON_FIELDS)
+        self.readers = flight.body_readers(_JSON_FIELDS)  # (read, factor) pairs; _lockstep.c reads them too
         self.origin = origin  # the restart of a flight moves it
 
     def encode(self) -> bytes:
-        t, p, q, r, ax, ay, az, vn, ve, vd, roll, pitch, yaw, qbar, lat, lon, alt = [read() * factor for read, factor in self._readers]
+        t, p, q, r, ax, ay, az, vn, ve, vd, roll, pitch, yaw, qbar, lat, lon, alt = [read() * factor for read, factor in self.readers]
         north, east, down = ned_from_origin(lat, lon, alt, self.origin)
         values = (t, p, q, r, ax, ay, az, north, east, down, vn, ve, vd, roll, pitch, yaw,
                   equivalent_airspeed_mps(qbar), lat, lon, alt)
@@ -280,6 +287,7 @@ class JsonBackendConfig:
     connect_timeout_s: float | None = None  # before its first frame: give up after this long (None: wait)
     controls: Path | None = None  # None: the aircraft's controls.toml
     lockstep: str = "strict"  # or "pipelined": the flight a frame ahead of ArduPilot (LOCKSTEP_MODES)
+    compiled: bool = True  # the ordinary frames through _lockstep.c when it is built (False: all in Python)
 
     def __post_init__(self):
         if self.lockstep not in LOCKSTEP_MODES:
@@ -358,6 +366,10 @@ class ArduPilotJSON:
         self._turn_s = 0.0  # their running mean (TURN_WEIGHT): whether a poll for the next frame pays (_wait)
         self._fdm_rate_hz = 0.0
         self._announce: str | None = None  # said when the wait for the first frame begins
+        self._fast = None  # _lockstep.FramePath: the ordinary frames, compiled (batch_frames)
+        self._pending: tuple[bytes, tuple[str, int]] | None = None  # a datagram it read and left to _receive
+        self._last_rate = 0  # frame_rate of the last frame taken
+        self.compiled_frames = 0  # frames made by the compiled path
         self.steps = 0  # FDM steps made under this backend, over restarts: the run's time base
         self.frames = 0  # frames that moved the flight on (not duplicates)
         self.replies = 0
@@ -388,6 +400,12 @@ class ArduPilotJSON:
         self._encoder = StateEncoder(flight, self._origin)
         self._servos = self._controls.linear("servo")
         self._replied_at = time.monotonic()
+        if _lockstep is not None and self.config.compiled:
+            self._fast = _lockstep.FramePath(self._sock.fileno(), self._pipelined, self._encoder.readers, self._servos,
+                                             flight.fdm.run, self.SPIN_S, self.QUICK_WAIT_S, self.TURN_WEIGHT)
+        elif self.config.compiled:
+            self._once("python_path", "jsbnav was installed without its compiled lockstep (no C compiler at install): "
+                                      "every frame goes through Python, the same flight at about half the speed")
         host, port = self.address
         if self._launcher is not None:
             self._launcher.start(home_argument(body))
@@ -425,6 +443,8 @@ class ArduPilotJSON:
         return {
             "kind": "ardupilot_json",
             "lockstep": self.config.lockstep,
+            "frame_path": "compiled" if self._fast is not None else "python",
+            "compiled_frames": self.compiled_frames,
             "listen": self.listen,
             "controls": str(self._controls_path) if self._controls_path else None,
             "peer": f"{self._peer[0]}:{self._peer[1]}" if self._peer else None,
@@ -511,6 +531,45 @@ class ArduPilotJSON:
                 return None
             ready = self._encoder.encode()  # a frame without a step: the next is answered with the same state
 
+    def batch_frames(self, n: int) -> tuple[int, bool]:
+        """Up to ``n`` whole frames (each answered, taken and given its one FDM step), as ``n`` calls
+        of the frame callable and steps would make them, through the compiled path: (frames made,
+        whether the flight goes on). It makes only ordinary frames (the next frame_count, from the
+        same ArduPilot, at the rate of one step a frame, within a short wait: ``_lockstep.c``) and
+        stops before anything else, which the frame callable then takes as always; (0, True) when
+        there is no compiled path or the lockstep is not at such a frame."""
+        fast, clock = self._fast, self._clock
+        if (fast is None or self._remaining or self._last_count is None or self._announce is not None
+                or self._pending is not None or clock._per_rate.get(self._last_rate) != 1.0):
+            return 0, True
+        fast.origin_lat, fast.origin_lon, fast.origin_alt = self._origin
+        fast.last_count, fast.rate, fast.owed, fast.sent, fast.peer = self._last_count, self._last_rate, self._owed, self._sent, self._peer
+        fast.due, fast.made = clock._due, clock.steps
+        fast.turn_s, fast.replied_at, fast.peer_s, fast.idle_s = self._turn_s, self._replied_at, self._peer_s, self._idle_s
+        fast.longest_silence_s = self.longest_silence_s
+        frames, replies = fast.frames, fast.replies
+        why = _lockstep.DONE
+        try:
+            made, why = fast.advance(n)
+        finally:  # a step that raised (JSBSim failed) keeps what was made before it
+            made = fast.frames - frames
+            self._last_count, self._owed, self._sent = fast.last_count, bool(fast.owed), fast.sent
+            clock._due, clock.steps = fast.due, fast.made
+            self._turn_s, self._replied_at, self._peer_s, self._idle_s = fast.turn_s, fast.replied_at, fast.peer_s, fast.idle_s
+            self.longest_silence_s = fast.longest_silence_s
+            self._pending, fast.pending = fast.pending, None
+            self.frames += made
+            self.steps += made
+            self.compiled_frames += made
+            self.frame_rates[self._last_rate] += made
+            self.replies += fast.replies - replies
+        if fast.send_errno:
+            self._send_failed(fast.send_errno, os.strerror(fast.send_errno))
+            fast.send_errno = 0
+        if why == _lockstep.RECV_ERROR:
+            raise LinkError(f"{self.listen}: cannot receive ArduPilot's servo frames: {os.strerror(fast.recv_errno)}")
+        return made, why != _lockstep.ENDED
+
     def _next_frame(self) -> ServoFrame | None:
         """The next servo frame (:meth:`_receive`), once the wait for the first has been announced."""
         if self._announce is not None:  # the t = 0 sample is recorded by now
@@ -550,6 +609,7 @@ class ArduPilotJSON:
             self._once("lost", f"frames lost on the way from ArduPilot (frame_count {last} -> {count}); "
                                "each frame received gets its own period, and any more are counted")
         self._last_count = count
+        self._last_rate = frame.frame_rate_hz
         self.frames += 1
         self.frame_rates[frame.frame_rate_hz] += 1
         pwm = frame.pwm_us
@@ -581,7 +641,10 @@ class ArduPilotJSON:
         waiting_since = None
         while True:
             try:
-                data, sender = recvfrom(size)
+                if self._pending is not None:  # read by the compiled path, which left it to this one
+                    (data, sender), self._pending = self._pending, None
+                else:
+                    data, sender = recvfrom(size)
             except BlockingIOError:
                 if waiting_since is None:  # ArduPilot's silence runs from our last reply
                     waiting_since = self._replied_at
@@ -670,13 +733,16 @@ class ArduPilotJSON:
         self._replied_at = time.monotonic()
         try:
             self._sock.sendto(data, self._peer)
-        except BlockingIOError:  # the socket buffer is full: ArduPilot resends the frame, and it is answered again
-            self._once("send_full", f"{self.listen}: the reply to ArduPilot could not be sent at once (socket buffer full)")
-            return
         except OSError as exc:
-            self._once("send", f"{self.listen}: cannot answer ArduPilot at {self._peer[0]}:{self._peer[1]}: {exc.strerror}")
+            self._send_failed(exc.errno, exc.strerror)
             return
         self.replies += 1
+
+    def _send_failed(self, errno_: int | None, strerror: str | None) -> None:
+        if errno_ in (errno.EAGAIN, errno.EWOULDBLOCK):  # the socket buffer is full: ArduPilot resends the frame, and it is answered again
+            self._once("send_full", f"{self.listen}: the reply to ArduPilot could not be sent at once (socket buffer full)")
+        else:
+            self._once("send", f"{self.listen}: cannot answer ArduPilot at {self._peer[0]}:{self._peer[1]}: {strerror}")
 
     def _once(self, kind: str, message: str) -> None:
         if kind not in self._said:

@@ -746,13 +746,17 @@ class Flight:
         for name, value in self._properties:
             self.fdm.set_property_value(name, value)
 
-    def samples(self, frame: Callable[[], bool | None] | None = None, steps_per_frame: int = 1) -> Iterator[TruthSample]:
+    def samples(self, frame: Callable[[], bool | None] | None = None, steps_per_frame: int = 1,
+                batch: Callable[[int], tuple[int, bool]] | None = None) -> Iterator[TruthSample]:
         """The truth at t = 0 and then every receiver period.
 
         With ``frame``, the FDM advances in frames of ``steps_per_frame`` steps and ``frame()`` is
         called before each one (a lockstep controller answers there); a receiver period must then
         be a whole number of frames. ``frame()`` returning False ends the flight there, as the
-        script's end does (the controller has gone).
+        script's end does (the controller has gone). ``batch(n)``, where the controller has one
+        (:meth:`~jsbnav.autopilots.ardupilot_json.ArduPilotJSON.batch_frames`), makes up to n of
+        the period's frames with their steps itself and says how many, and whether the flight goes
+        on; ``frame()`` and the steps make the next one, and ``batch`` is asked again.
         """
         run = self.fdm.run
         steps = self.info.steps_per_sample
@@ -772,12 +776,21 @@ class Flight:
                         if not run():
                             return
                 else:
-                    for _ in range(frames):
+                    left = frames
+                    while left:
+                        if batch is not None:
+                            made, more = batch(left)
+                            if not more:
+                                return
+                            left -= made
+                            if not left:
+                                break
                         if frame() is False:
                             return
                         for _ in range(steps_per_frame):
                             if not run():
                                 return
+                        left -= 1
                 k += 1
                 yield self._truth(k)
         except jsbsim.BaseError as exc:
