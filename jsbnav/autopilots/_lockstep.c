@@ -249,8 +249,12 @@ static ssize_t receive(FramePath *self, unsigned char *data, size_t size, struct
             continue;
         if (silent < self->quick_wait_s) {
             struct pollfd p = {self->fd, POLLIN, 0};
-            int ms = (int)ceil((self->quick_wait_s - silent) * 1e3);
-            if (poll(&p, 1, ms) < 0 && errno == EINTR) { /* a signal: Python takes it, and the wait on */
+            int ms = (int)ceil((self->quick_wait_s - silent) * 1e3); /* select.poll's rounding */
+            int ready;
+            Py_BEGIN_ALLOW_THREADS /* as Python's poll: the launcher's output readers go on meanwhile */
+            ready = poll(&p, 1, ms);
+            Py_END_ALLOW_THREADS
+            if (ready < 0 && errno == EINTR) { /* a signal: Python takes it, and the wait on */
                 self->idle_s += monotonic_s() - idle_since;
                 *why = WAIT;
                 return -1;
