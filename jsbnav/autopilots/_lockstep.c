@@ -203,11 +203,16 @@ static void send_reply(FramePath *self, PyObject *data)
     Py_INCREF(data);
     Py_SETREF(self->sent, data);
     self->replied_at = monotonic_s();
-    ssize_t n = sendto(self->fd, PyBytes_AS_STRING(data), (size_t)PyBytes_GET_SIZE(data), 0,
-                       (struct sockaddr *)&self->peer_addr, sizeof self->peer_addr);
+    ssize_t n;
+    int error;
+    Py_BEGIN_ALLOW_THREADS /* as Python's sendto: a thread waiting for the GIL gets it here */
+    n = sendto(self->fd, PyBytes_AS_STRING(data), (size_t)PyBytes_GET_SIZE(data), 0,
+               (struct sockaddr *)&self->peer_addr, sizeof self->peer_addr);
+    error = errno;
+    Py_END_ALLOW_THREADS
     if (n < 0) {
         if (!self->send_errno)
-            self->send_errno = errno;
+            self->send_errno = error;
         return;
     }
     self->replies++;
@@ -220,7 +225,12 @@ static ssize_t receive(FramePath *self, unsigned char *data, size_t size, struct
     double waiting_since = -1.0, idle_since = 0.0;
     for (;;) {
         socklen_t len = sizeof *sender;
-        ssize_t n = recvfrom(self->fd, data, size, MSG_DONTWAIT, (struct sockaddr *)sender, &len);
+        ssize_t n;
+        int error;
+        Py_BEGIN_ALLOW_THREADS /* as Python's recvfrom */
+        n = recvfrom(self->fd, data, size, MSG_DONTWAIT, (struct sockaddr *)sender, &len);
+        error = errno;
+        Py_END_ALLOW_THREADS
         if (n >= 0) {
             double now = monotonic_s();
             if (waiting_since >= 0.0) {
@@ -234,8 +244,8 @@ static ssize_t receive(FramePath *self, unsigned char *data, size_t size, struct
             self->turn_s += (turn - self->turn_s) * self->turn_weight;
             return n;
         }
-        if (errno != EAGAIN && errno != EWOULDBLOCK) {
-            self->recv_errno = errno;
+        if (error != EAGAIN && error != EWOULDBLOCK) {
+            self->recv_errno = error;
             *why = RECV_ERROR;
             return -1;
         }
@@ -251,10 +261,11 @@ static ssize_t receive(FramePath *self, unsigned char *data, size_t size, struct
             struct pollfd p = {self->fd, POLLIN, 0};
             int ms = (int)ceil((self->quick_wait_s - silent) * 1e3); /* select.poll's rounding */
             int ready;
-            Py_BEGIN_ALLOW_THREADS /* as Python's poll: the launcher's output readers go on meanwhile */
+            Py_BEGIN_ALLOW_THREADS /* as Python's poll */
             ready = poll(&p, 1, ms);
+            error = errno;
             Py_END_ALLOW_THREADS
-            if (ready < 0 && errno == EINTR) { /* a signal: Python takes it, and the wait on */
+            if (ready < 0 && error == EINTR) { /* a signal: Python takes it, and the wait on */
                 self->idle_s += monotonic_s() - idle_since;
                 *why = WAIT;
                 return -1;
