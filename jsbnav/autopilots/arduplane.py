@@ -250,8 +250,12 @@ class ArduPlaneLauncher:
 class GroundStation(threading.Thread):
     """jsbnav's ground station on SERIAL0: mission upload, AUTO, arming; then it lets go.
 
-    It runs beside the lockstep (ArduPilot's time moves only while jsbnav answers frames), so all
-    its waits are on the wall clock with ``timeout_s`` overall. Failing is :attr:`error`, one line.
+    It runs beside the lockstep (ArduPilot's time moves only while jsbnav answers frames), so its
+    waits are on the wall clock with ``timeout_s`` overall; but AUTO and the arming are asked for
+    again with each of ArduPilot's HEARTBEATs (1 Hz of its clock), so that ArduPilot arms as soon
+    after its pre-arm checks pass in its own time however fast the lockstep runs (asked once a
+    wall second, the arming came 15-30 s of flight later at 15-30x real time). Failing is
+    :attr:`error`, one line.
     """
 
     RETRY_S = 1.0
@@ -353,7 +357,8 @@ class GroundStation(threading.Thread):
             self._check_deadline(f"upload the mission (ArduPilot answers {name})")
             time.sleep(self.RETRY_S)
         self._say(f"uploaded the mission ({len(self.mission)} items)")
-        # AUTO, then arm, retried until ArduPilot accepts (its pre-arm checks pass once EKF3 uses the GPS).
+        # AUTO, then arm, retried until ArduPilot accepts (its pre-arm checks pass once EKF3 uses the GPS):
+        # at once, then at each HEARTBEAT of ArduPilot's (its clock), or after RETRY_S of wall time without one.
         armed_mode = False
         next_try = 0.0
         for msg in msgs:
@@ -367,6 +372,7 @@ class GroundStation(threading.Thread):
                     self._say("armed in AUTO: ArduPilot flies the mission")
                     return
                 armed_mode = msg.custom_mode == PLANE_MODE_AUTO
+                next_try = now  # a second of ArduPilot's: ask again
             if now >= next_try:
                 next_try = now + self.RETRY_S
                 if not armed_mode:
