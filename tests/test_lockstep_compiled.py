@@ -133,3 +133,39 @@ def test_a_broken_setup_is_refused_by_the_compiled_path_in_one_line():
         _lockstep.FramePath(-1, True, readers[:5], (), lambda: True, 0.0005, 0.01, 0.01)
     with pytest.raises(ValueError, match="channels count from 1"):
         _lockstep.FramePath(-1, True, readers, ((0, 1.0, 0.0, -1.0, 1.0, lambda v: None),), lambda: True, 0.0005, 0.01, 0.01)
+
+
+def test_the_fast_float_text_is_pythons_to_the_character():
+    """The reply's floats are written by _lockstep.c's own exact formatter where it can (it hands
+    the rest to Python's): random values over its whole range and precisions, powers of ten and
+    the doubles beside them, values halfway between two p-digit decimals (rounded half to even)
+    and just below a carry (9.99..95), integers and halves; each must be '%.*g' % (p, x)."""
+    rng = random.Random(20261215)
+    fast = 0
+    for _ in range(60_000):
+        p = rng.choice([9, 12, 1, 5, 15, 17])
+        kind = rng.random()
+        if kind < 0.4:
+            x = rng.uniform(-1, 1) * 10.0 ** rng.uniform(-5.5, 15.5)
+        elif kind < 0.6:
+            x = 10.0 ** rng.randint(-5, 14)
+            for _ in range(rng.randint(0, 5)):
+                x = math.nextafter(x, rng.choice([0.0, math.inf]))
+            x *= rng.choice([1, -1])
+        elif kind < 0.8:
+            e, q = rng.randint(-5, 14), rng.randint(10 ** (p - 1), 10 ** p - 1)
+            x = (q + 0.5) * 10.0 ** (e - p + 1)
+            x = rng.choice([x, math.nextafter(x, 0.0), math.nextafter(x, math.inf)])
+        elif kind < 0.9:
+            x = (10 ** p - 0.5) * 10.0 ** (rng.randint(-5, 14) - p + 1)
+            x = rng.choice([x, math.nextafter(x, 0.0), math.nextafter(x, math.inf)])
+        else:
+            x = rng.randint(-10 ** 12, 10 ** 12) / rng.choice([1, 2, 4, 8])
+        text = _lockstep.format_g(x, p)
+        if text is not None:
+            fast += 1
+            assert text == "%.*g" % (p, x), (x, p)
+    assert fast > 50_000  # the fast path wrote most of them; the rest are Python's own text
+    assert (_lockstep.format_g(0.0, 9), _lockstep.format_g(-0.0, 12)) == ("%.9g" % 0.0, "%.12g" % -0.0) == ("0", "-0")
+    for x in (1e-6, 1e15, 5e-324, math.inf, math.nan):  # outside its range: Python writes them
+        assert _lockstep.format_g(x, 9) is None
