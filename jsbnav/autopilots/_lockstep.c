@@ -497,7 +497,7 @@ static PyObject *FramePath_advance(FramePath *self, PyObject *arg)
             break;
         }
     }
-    return Py_BuildValue("(li)", done, why);
+    return PyLong_FromLong(why);
 }
 
 static int FramePath_init(FramePath *self, PyObject *args, PyObject *kwds)
@@ -635,7 +635,7 @@ static PyMethodDef module_methods[] = {
 
 static PyMethodDef FramePath_methods[] = {
     {"advance", (PyCFunction)FramePath_advance, METH_O,
-     "advance(n) -> (made, why): up to n ordinary frames, each answered and stepped; why: "
+     "advance(n) -> why: up to n ordinary frames, each answered and stepped (the member frames counts them); why: "
      "0 all made, 1 the flight ended (run() False), 2 a datagram is pending, 3 a longer wait, "
      "4 receiving failed (recv_errno), 5 the state is not finite"},
     {"encode", (PyCFunction)FramePath_encode, METH_NOARGS, "StateEncoder.encode's bytes, or None when the state is not finite"},

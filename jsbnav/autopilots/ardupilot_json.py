@@ -548,9 +548,8 @@ class ArduPilotJSON:
         fast.turn_s, fast.replied_at, fast.peer_s, fast.idle_s = self._turn_s, self._replied_at, self._peer_s, self._idle_s
         fast.longest_silence_s = self.longest_silence_s
         frames, replies = fast.frames, fast.replies
-        why = _lockstep.DONE
         try:
-            made, why = fast.advance(n)
+            why = fast.advance(n)
         finally:  # a step that raised (JSBSim failed) keeps what was made before it
             made = fast.frames - frames
             self._last_count, self._owed, self._sent = fast.last_count, bool(fast.owed), fast.sent
