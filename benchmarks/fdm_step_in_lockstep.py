@@ -6,7 +6,8 @@ The same 400 Hz runway script (scenarios/scripts/c172x_gnss_runway.xml) is stepp
   * in a plain ``jsbnav run`` (the error model, the table, the telemetry log between samples; the
     whole aircraft),
   * in the JSON lockstep with the stand-in ArduPilot of ``json_lockstep.py`` (400 Hz frames, one
-    step a frame), strict and pipelined,
+    step a frame), strict and pipelined, through the Python frame path (the compiled one,
+    jsbnav/autopilots/_lockstep.c, calls each step itself, where no wrapper can time it),
 and each step is timed with ``time.thread_time`` around ``fdm.run()``: the CPU of the step itself,
 not of what runs between steps. In the lockstep the step was measured at about twice its cost in
 the other two (README, the JSON lockstep's figures): this script reproduces that. Last, the frame
@@ -54,10 +55,10 @@ class _TimedFdm:
 def timed_samples(totals: dict):
     plain = Flight.samples
 
-    def samples(self, frame=None, steps_per_frame=1):
+    def samples(self, frame=None, steps_per_frame=1, batch=None):
         fdm, self.fdm = self.fdm, _TimedFdm(self.fdm, totals)
         try:
-            yield from plain(self, frame, steps_per_frame)
+            yield from plain(self, frame, steps_per_frame, batch)
         finally:
             self.fdm = fdm
 
@@ -121,7 +122,8 @@ def main() -> None:
                     path = jl.scenario(folder, jl.RUNWAY, a.seconds, "plain")
                     run_scenario(load_scenario(path), folder / "plain", plot=False, warn=lambda line: None)
                 else:
-                    jl.lockstep(folder, jl.RUNWAY, 400, a.seconds, "400 Hz frames", how)
+                    # the Python frame path: the compiled one calls each step itself, untimed
+                    jl.lockstep(folder, jl.RUNWAY, 400, a.seconds, "400 Hz frames", how, compiled=False)
             finally:
                 flight_module.Flight.samples = plain
             print(f"{label:34s} {totals['cpu_s'] / totals['steps'] * 1e6:6.1f} us of CPU a step ({totals['steps']} steps)")
