@@ -8,12 +8,17 @@ reported separately. Target (issue 2): run / bare <= 1.10.
                                       [--also benchmarks/receiver_everything.toml]...
 
 ``--also`` flies more scenarios of the same script in the same rounds, each against the same bare
-loops (issue 13: every receiver feature on, against the same target).
+loops (issue 13: every receiver feature on, against the same target). Each run's CPU is given
+beside its wall time: this process's (JSBSim, the flight's truth, and the receivers when they run
+here) and the table's helper's (the table, the telemetry log, and the receivers when nothing in
+the run needs their fixes: ``timing.receivers_in`` of the summary). On two cores the run takes
+about the longer of the two.
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
 import tempfile
 import time
@@ -43,6 +48,15 @@ def bare_loop(script: Path, scratch: str) -> tuple[float, int]:
     return time.perf_counter() - start, steps
 
 
+def timed_run(scenario, run_dir: Path, plot: bool):
+    """``jsbnav run`` of ``scenario``, with the CPU of this process and of its helper processes
+    (the table's: it writes the table and the log, and runs the receivers when nothing here needs them)."""
+    own0, kids0 = time.process_time(), resource.getrusage(resource.RUSAGE_CHILDREN)
+    result = run_scenario(scenario, run_dir, plot=plot)
+    own, kids = time.process_time() - own0, resource.getrusage(resource.RUSAGE_CHILDREN)
+    return result, own, (kids.ru_utime + kids.ru_stime) - (kids0.ru_utime + kids0.ru_stime)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -51,29 +65,36 @@ def main() -> None:
     a = ap.parse_args()
     scenario = load_scenario(a.scenario)
     others = [load_scenario(path) for path in a.also]
-    bare, runs, plots = [], [], []
+    bare, runs, plots, cpu = [], [], [], []
     also = {path: [] for path in a.also}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(a.repeats):
             t, steps = bare_loop(scenario.flight.script, tmp)
             bare.append(t)
-            result = run_scenario(scenario, Path(tmp) / f"run{i}", plot=(i == 0))
+            result, own, helper = timed_run(scenario, Path(tmp) / f"run{i}", plot=(i == 0))
             runs.append(result.summary["timing"]["flight_wall_s"])
+            cpu.append((own - (result.summary["timing"]["plot_s"] or 0.0), helper))
             if result.summary["timing"]["plot_s"] is not None:
                 plots.append(result.summary["timing"]["plot_s"])
             for path, other in zip(a.also, others):
-                also[path].append(run_scenario(other, Path(tmp) / f"{path.stem}{i}", plot=False).summary["timing"]["flight_wall_s"])
+                other_result, own, helper = timed_run(other, Path(tmp) / f"{path.stem}{i}", plot=False)
+                also[path].append((other_result.summary["timing"]["flight_wall_s"], own, helper,
+                                   other_result.summary["timing"]["receivers_in"]))
     b, r = statistics.median(bare), statistics.median(runs)
     sim_s = result.summary["ground_truth"]["simulated_s"]
     print(f"{a.scenario.name}: {sim_s:.0f} s simulated, {steps} FDM steps at {result.summary['flight']['fdm_rate_hz']:.0f} Hz, "
           f"{result.summary['ground_truth']['samples']} receiver samples; median of {a.repeats}")
     print(f"bare fdm.run() loop: {b:6.2f} s  ({sim_s / b:5.0f}x real time, {b / steps * 1e6:.1f} us/step)")
-    print(f"jsbnav run         : {r:6.2f} s  ({sim_s / r:5.0f}x real time), plot excluded")
+    print(f"jsbnav run         : {r:6.2f} s  ({sim_s / r:5.0f}x real time), plot excluded; CPU: this process "
+          f"{statistics.median(c[0] for c in cpu):5.2f} s, the table's helper {statistics.median(c[1] for c in cpu):5.2f} s; "
+          f"receivers in the {result.summary['timing']['receivers_in']} process")
     print(f"PNG plot           : {plots[0]:6.2f} s  (separately)")
     print(f"run / bare = {r / b:.3f}  (target <= 1.10: {'met' if r / b <= 1.10 else 'NOT met'})")
     for path, times in also.items():
-        o = statistics.median(times)
-        print(f"{path.name}: {o:6.2f} s, / bare = {o / b:.3f}, / {a.scenario.name} = {o / r:.3f}")
+        o = statistics.median(t[0] for t in times)
+        print(f"{path.name}: {o:6.2f} s, / bare = {o / b:.3f} (target <= 1.10: {'met' if o / b <= 1.10 else 'NOT met'}), "
+              f"/ {a.scenario.name} = {o / r:.3f}; CPU: this process {statistics.median(t[1] for t in times):5.2f} s, "
+              f"the table's helper {statistics.median(t[2] for t in times):5.2f} s; receivers in the {times[0][3]} process")
 
 
 if __name__ == "__main__":

@@ -10,6 +10,12 @@ object with
   what it holds; it may raise :class:`~jsbnav.errors.JsbnavError`;
 - ``summary()``: its part of ``summary.json``, as ``{section: value}``, read after ``close()``.
 
+When the run's receivers are in the table's helper (:class:`jsbnav.records.table.HelperReceivers`:
+nothing in the run's process needs a fix), this process's samples carry only the truth, with
+``errors`` and ``fix`` None, and its pipeline holds only outputs that need no more: the helper's
+feed, the pacing, the progress line, the callback. The helper runs the table, the log and the
+counts on full samples, with the same protocol.
+
 The outputs are the table (:mod:`jsbnav.records.table`), the ground truth's counts
 (:mod:`jsbnav.records.summary`), the live MAVLink stream (:mod:`jsbnav.mavlink.stream`), the
 property-tree publish of the embedded closed loop (:mod:`jsbnav.sim.flight`) and a lockstep

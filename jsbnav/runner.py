@@ -1,11 +1,13 @@
 """``jsbnav run``: fly a scenario, corrupt its truth with the error model, write the run folder.
 
 One run is a short pipeline (:mod:`jsbnav.pipeline`): the flight (:mod:`jsbnav.sim.flight`) gives
-the truth at every receiver sample, each channel's error model (:mod:`jsbnav.sns.model`) its
-error, the receiver (:mod:`jsbnav.sns.receiver`) the fix, and the run hands the sample to each of
-its outputs in turn: the property-tree publish, the wall-clock pacing, a lockstep controller, the
-live MAVLink stream, the table, the ground truth's counts, the progress line. :func:`outputs` is
-the one place that decides, from the scenario, which of them a run has.
+the truth at every receiver sample, the receivers' stage (:mod:`jsbnav.sns.stage`: each channel's
+error model and each receiver's fix) makes the sample, and the run hands it to each of its outputs
+in turn: the property-tree publish, the wall-clock pacing, a lockstep controller, the live MAVLink
+stream, the table, the ground truth's counts, the progress line. :func:`outputs` is the one place
+that decides, from the scenario, which of them a run has, and where the receivers run: in this
+process when something here needs the fixes, else with the records in the table's helper process
+on the other core (:class:`~jsbnav.records.table.HelperReceivers`), this process sending it the truth.
 
 The run folder holds ``samples.csv`` (one row per receiver sample, :mod:`jsbnav.records.table`),
 ``summary.json``, ``ground_speed.png``, ``jsbsim/`` (JSBSim's own log and output files) and
@@ -36,13 +38,13 @@ from .autopilots.px4_hil import HilSimulator
 from .errors import JsbnavError, RunInterrupted
 from .mavlink.stream import Streamer
 from .pipeline import Consumer, Pacing, Pipeline, Progress, SampleCallback
-from .records.summary import GroundTruthCounts, ReceiverStateCounts, package_versions, write_json
-from .records.table import OfflineTelemetryLog, SamplesWriter, read_samples
-from .samples import Sample
-from .scenario import SECOND_RECEIVER, Scenario
+from .records.rowformat import scenario_layout
+from .records.summary import GroundTruthCounts, ground_truth_counts, package_versions, write_json
+from .records.table import HelperReceivers, OfflineTelemetryLog, SamplesWriter, read_samples
+from .samples import Sample, TruthSample
+from .scenario import Scenario
 from .sim.flight import BoundControls, FixPublisher, Flight
-from .sns.model import SNSErrorModel
-from .sns.receiver import Receiver
+from .sns.stage import ReceiverStage
 
 __all__ = ["RunResult", "FrameDriver", "run_scenario", "check_scenario", "check_run_folder", "outputs", "default_run_dir",
            "warn_stderr"]
@@ -201,11 +203,6 @@ def check_scenario(scenario: Scenario, run_dir: Path | None = None) -> None:
             raise JsbnavError(f"{scenario.path}: {exc}") from None
 
 
-def _receiver_nominal(receiver) -> tuple[int, int] | None:
-    """(fix type, satellites) of a receiver with events, whose state the table records; None otherwise."""
-    return (receiver.fix_type, receiver.satellites) if receiver.has_events else None
-
-
 def outputs(
     scenario: Scenario,
     flight: Flight,
@@ -219,17 +216,35 @@ def outputs(
     on_sample: Callable[[int], None] | None = None,
     companions: Sequence[Callable[[Streamer], Consumer]] = (),
     autopilot_check: Callable[[], None] | None = None,
-) -> tuple[Pipeline, FrameDriver | None, GroundTruthCounts, Pacing | None]:
+    receivers_in_helper: bool = True,
+) -> tuple[Pipeline, FrameDriver | None, GroundTruthCounts | HelperReceivers, Pacing | None, ReceiverStage | None]:
     """The run's outputs for this scenario, in the order every sample reaches them.
 
     Returns the pipeline, the run's frame driver (``driver``, or the HIL simulator of a scenario
-    with [hil]), the ground truth's counts and the pacing (with ``realtime``). What fails while
+    with [hil]), the ground truth's counts (what counts the samples), the pacing (with
+    ``realtime``) and the receivers' stage, which makes each sample's errors and fixes in this
+    process; None when nothing here needs them (nothing streams live, no autopilot flies in
+    lockstep, the flight does not read ``jsbnav/gnss/*``) and ``receivers_in_helper``: the
+    receivers then run, with the records, in the table's helper process on the other core
+    (:class:`HelperReceivers`), and the samples here carry only the truth. What fails while
     they are made closes what was made before it. ``companions`` make more outputs on the live
     stream's links and log (PX4's ground station, :mod:`jsbnav.autopilots.px4_sitl`), after it;
     ``autopilot_check`` raises when an autopilot process the caller started has ended (the HIL
     simulator calls it while it waits for answers).
     """
     pipeline = Pipeline()
+    rate_hz = flight.info.receiver_rate_hz
+    live = bool(scenario.mavlink.outputs) or scenario.hil is not None or driver is not None
+    if receivers_in_helper and not live and not flight.info.reads_fix:
+        try:
+            pacing = pipeline.add(Pacing(realtime, stop_reason)) if realtime is not None else None
+            counts = pipeline.add(HelperReceivers(run_dir / SAMPLES_FILE, scenario, rate_hz,
+                                                  run_dir / TLOG_FILE if scenario.mavlink.tlog else None, run_dir / JSBSIM_DIR))
+            _add_watchers(pipeline, flight, progress, on_sample)
+        except BaseException:
+            pipeline.close()
+            raise
+        return pipeline, None, counts, pacing, None
     try:
         pipeline.add(FixPublisher(flight, scenario.receiver.fix_type))  # the embedded closed loop: the aircraft's systems read jsbnav/gnss/*
         pacing = pipeline.add(Pacing(realtime, stop_reason)) if realtime is not None else None
@@ -275,30 +290,29 @@ def outputs(
         # A fix that depends on more than its own sample (events, outages, latency), or a second
         # receiver's, cannot be made again from the row: the rows carry the fixes to the helper.
         ship_fixes = offline_log is not None and (scenario.receiver.has_state or second is not None)
-        pipeline.add(SamplesWriter(run_dir / SAMPLES_FILE, tuple(name for name in scenario.sns if name != "ground_speed"),
-                                   telemetry=offline_log.helper_files if offline_log is not None else None,
-                                   receiver_nominal=_receiver_nominal(scenario.receiver),
-                                   second=None if second is None else (
-                                       tuple(name for name in second.sns if name != "ground_speed"),
-                                       _receiver_nominal(second.receiver), second.receiver.position_follows_velocity),
-                                   fixes=ship_fixes, drift=scenario.receiver.position_follows_velocity))
+        pipeline.add(SamplesWriter(run_dir / SAMPLES_FILE, **scenario_layout(scenario),
+                                   telemetry=offline_log.helper_files if offline_log is not None else None, fixes=ship_fixes))
         if offline_log is not None:
             pipeline.add(offline_log)  # after the table: the helper has finished the log when the table is closed
-        counts = pipeline.add(GroundTruthCounts(scenario.sns))
-        if scenario.receiver.has_events:
-            pipeline.add(ReceiverStateCounts(1.0 / flight.info.receiver_rate_hz))
-        if second is not None:
-            pipeline.add(GroundTruthCounts(second.sns, second=True))
-            if second.receiver.has_events:
-                pipeline.add(ReceiverStateCounts(1.0 / flight.info.receiver_rate_hz, second=True))
-        if progress is not None and progress.isatty():
-            pipeline.add(Progress(progress, (flight.expected_samples - 1) / flight.info.receiver_rate_hz))
-        if on_sample is not None:
-            pipeline.add(SampleCallback(on_sample))
+        all_counts = [pipeline.add(c) for c in ground_truth_counts(scenario, rate_hz)]
+        _add_watchers(pipeline, flight, progress, on_sample)
     except BaseException:
         pipeline.close()
         raise
-    return pipeline, driver, counts, pacing
+    return pipeline, driver, all_counts[0], pacing, ReceiverStage(scenario, rate_hz)
+
+
+def _add_watchers(pipeline: Pipeline, flight: Flight, progress: TextIO | None, on_sample: Callable[[int], None] | None) -> None:
+    """The last of the outputs, which need only the sample's index and time: the progress line, the callback."""
+    if progress is not None and progress.isatty():
+        pipeline.add(Progress(progress, (flight.expected_samples - 1) / flight.info.receiver_rate_hz))
+    if on_sample is not None:
+        pipeline.add(SampleCallback(on_sample))
+
+
+def _truth_only(k: int, truth: TruthSample) -> Sample:
+    """Sample k as the run's own process has it when its receivers are in the table's helper."""
+    return Sample(k, truth, None, None)
 
 
 OWNED_GLOBS = (SAMPLES_FILE, SUMMARY_FILE, PLOT_FILE, TLOG_FILE, "alarms-*.csv")
@@ -342,6 +356,7 @@ def run_scenario(
     driver: FrameDriver | None = None,
     companions: Sequence[Callable[[Streamer], Consumer]] = (),
     autopilot_check: Callable[[], None] | None = None,
+    receivers_in_helper: bool = True,
 ) -> RunResult:
     """Fly ``scenario`` and write its run folder; returns the folder and the summary.
 
@@ -350,7 +365,9 @@ def run_scenario(
     ``realtime`` locks simulated time to the wall clock at that factor (2.0: twice as fast);
     None runs as fast as possible. ``warn`` receives one line per link problem (default: stderr).
     ``driver`` flies the run in lockstep with an outside controller (:class:`FrameDriver`); the
-    caller owns it (opens and closes it). ``companions`` and ``autopilot_check``: see :func:`outputs`.
+    caller owns it (opens and closes it). ``companions``, ``autopilot_check`` and
+    ``receivers_in_helper`` (False: the receivers in this process whatever the outputs; the
+    samples are the same): see :func:`outputs`.
     """
     if realtime is not None and not (realtime > 0 and math.isfinite(realtime)):
         raise JsbnavError(f"the real-time factor must be > 0, got {realtime!r}")
@@ -384,16 +401,12 @@ def run_scenario(
         _write_setup_failure(run_dir, scenario, exc)
         raise
     with flight, _StopRequests() as stop:  # from here on, JSBSim's logger and scratch folder are given back whatever happens
-        # One model per channel, each with its own random streams (the channel name is in their seed).
-        steps = tuple((name, SNSErrorModel(p, scenario.seed, channel=name).step) for name, p in scenario.sns.items())
-        second = scenario.second_receiver  # its own models: its channels' streams are keyed "receiver2.NAME"
-        steps2 = () if second is None else tuple(
-            (name, SNSErrorModel(p, scenario.seed, channel=f"{SECOND_RECEIVER}.{name}").step) for name, p in second.sns.items())
         stop_reason = lambda: stop.reason  # noqa: E731
         try:
-            pipeline, driver, counts, pacing = outputs(scenario, flight, run_dir, stop_reason=stop_reason, warn=warn,
-                                                       realtime=realtime, driver=driver, progress=progress, on_sample=on_sample,
-                                                       companions=companions, autopilot_check=autopilot_check)
+            pipeline, driver, counts, pacing, stage = outputs(
+                scenario, flight, run_dir, stop_reason=stop_reason, warn=warn, realtime=realtime, driver=driver, progress=progress,
+                on_sample=on_sample, companions=companions, autopilot_check=autopilot_check,
+                receivers_in_helper=receivers_in_helper)
         except JsbnavError as exc:  # a link that cannot be opened, a controls file that does not fit
             _write_setup_failure(run_dir, scenario, exc, flight)
             raise
@@ -406,20 +419,12 @@ def run_scenario(
                 frame = pacing.paced(frame, lambda: flight.time_s)
                 batch = None
             consumers = pipeline.consumers()
-            make_fix = Receiver(scenario.receiver, math.sqrt(params.variance_states[0]), flight.info.receiver_rate_hz,
-                                scenario.seed).fix
-            make_fix2 = None if second is None else Receiver(
-                second.receiver, math.sqrt(second.ground_speed.variance_states[0]), flight.info.receiver_rate_hz, scenario.seed,
-                name=SECOND_RECEIVER, explicit_quality=True).fix
+            # The sample: the truth, each channel's error, the fix (the receivers in the helper: the truth alone)
+            make_sample = stage.sample if stage is not None else _truth_only
             for k, truth in enumerate(flight.samples(frame, steps_per_frame, batch)):
                 if stop.reason is not None:
                     raise RunInterrupted(stop.reason)
-                errors = {name: step() for name, step in steps}
-                if make_fix2 is None:
-                    sample = Sample(k, truth, errors, make_fix(truth, errors))
-                else:
-                    errors2 = {name: step() for name, step in steps2}
-                    sample = Sample(k, truth, errors, make_fix(truth, errors), errors2, make_fix2(truth, errors2))
+                sample = make_sample(k, truth)
                 for consume in consumers:
                     consume(sample)
             if driver is not None:
@@ -459,11 +464,13 @@ def run_scenario(
             # an outside autopilot flies: the aircraft's own, left out ([outside_autopilot] of its variant.toml)
             "left_out": list(flight.info.left_out),
             "kept_own_autopilot": flight.info.kept_own_autopilot,
+            "fix_read_by": list(flight.info.fix_read_by),  # the files naming jsbnav/gnss/*: the aircraft may fly on the fix
         },
         "ground_truth": None,  # the outputs' sections (ground truth, mavlink, driver, realtime) fill these in
         "ground_truth_other_channels": None,
         "timing": {
             "flight_wall_s": flight_wall_s,
+            "receivers_in": "run" if stage is not None else "table helper",  # which process made the errors and fixes
             "speedup_vs_real_time": simulated_s / flight_wall_s if flight_wall_s > 0 else None,
             "plot_s": None,
             "realtime": None,

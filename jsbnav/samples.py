@@ -127,7 +127,9 @@ class Fix(NamedTuple):
 
 class Sample(NamedTuple):
     """Receiver sample ``index`` (k, from 0) as every output of the run sees it; with a second
-    receiver, its errors and fix too (None without one)."""
+    receiver, its errors and fix too (None without one). In the run's own process of a run whose
+    receivers are in the table's helper (:class:`jsbnav.records.table.HelperReceivers`), ``errors``
+    and ``fix`` are None: only the truth is made there."""
 
     index: int
     truth: TruthSample

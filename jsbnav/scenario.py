@@ -28,6 +28,7 @@ from .sns import markov
 from .sns.channels import CHANNELS, GROUND_SPEED, REFERENCE_SPEED, Channel
 from .sns.model import FIXED_VARIANCE, NO_FAILURES, MarkovChainParams, ScheduledFailure, ScheduledVariance, SNSErrorParams
 from .sns.receiver import OutageChain, ReceiverConfig, ReceiverEvent
+from .sns.stage import SECOND_RECEIVER  # its table here, and the key of its random streams there
 from .tomltable import Table, load_toml
 
 __all__ = ["Scenario", "SecondReceiver", "SECOND_RECEIVER", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]
@@ -69,7 +70,6 @@ class SecondReceiver:
         return self.sns[GROUND_SPEED.name]
 
 
-SECOND_RECEIVER = "receiver2"  # its table, and the key of its random streams ("receiver2.ground_speed", ...)
 
 
 @dataclass(frozen=True)

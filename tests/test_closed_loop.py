@@ -60,7 +60,8 @@ jump_mps = 4.0
         seen.append((fix.time_s, self.property("jsbnav/gnss/ground-speed-mps"), self.property("velocities/vg-fps") * FT_TO_M))
 
     monkeypatch.setattr(Flight, "publish", spy)
-    result = run_scenario(scenario, tmp_path / "run", plot=False)
+    # c172x names no jsbnav/gnss/* (its run's receivers would be in the table's helper): kept here
+    result = run_scenario(scenario, tmp_path / "run", plot=False, receivers_in_helper=False)
     cols = read_samples(result.samples_path)
     assert [t for t, _, _ in seen] == cols["time_s"]
     assert [m for _, m, _ in seen] == pytest.approx([max(w, 0.0) for w in cols["measured_ground_speed_mps"]], abs=1e-12)

@@ -287,9 +287,11 @@ class Streamer:
 
     # -- the run's output (jsbnav.pipeline) ------------------------------------------------------
     def consume(self, sample: Sample) -> None:
-        """One receiver sample: send the messages due, then read what the consumers sent."""
+        """One receiver sample: send the messages due, then read what the consumers sent (a stream
+        without links, the log of the table's helper, has nothing to read)."""
         self.emit(sample.truth, sample.errors, sample.fix, sample.errors2, sample.fix2)
-        self.poll(sample.truth.time_s)
+        if self._pending:
+            self.poll(sample.truth.time_s)
 
     def summary(self) -> dict[str, Any]:
         return {"mavlink": self.mavlink_summary()}

@@ -9,6 +9,8 @@ microsecond) and a helper process, on the other core, formats and writes them:
                                              [--second CH,... [--second-receiver FIX,SATS] [--second-drift]]
                                              [--tlog TLOG CONFIG.json SUMMARY.json [--fixes]]   < rows
 
+    python -m jsbnav.records.rowformat PATH --receivers STAGE.pickle --summary SUMMARY.json   < truths
+
 ``--channels`` names the extra channels whose columns follow the ground-speed ones. With
 ``--tlog`` it also writes the run's telemetry log from the same rows (a run that streams live
 writes its log itself, with what it really sent and received). A receiver whose fix depends on
@@ -16,6 +18,12 @@ more than its own sample (events, random outages, latency), or a second receiver
 row's columns cannot give back: with ``--fixes`` every row ends with the fixes themselves
 (:data:`FIX_FIELDS`, the first receiver's then the second's), which the log is encoded from and
 the table does not show.
+
+With ``--receivers`` the helper is the run's receivers and all their records: its input is the
+flight's truth, one :data:`TRUTH` record a sample, and it runs the receivers
+(:class:`jsbnav.sns.stage.ReceiverStage`, from the scenario pickled in STAGE), the table, the
+telemetry log and the ground truth's counts, whose sections of the summary it writes to SUMMARY
+at the end (:class:`jsbnav.records.table.HelperReceivers`, the run's side).
 
 The helper runs in a session of its own, so a Ctrl-C on the terminal (which signals the whole
 foreground process group) does not reach it, not even in the milliseconds before it can ignore
@@ -72,6 +80,28 @@ DRIFT_COLUMNS: tuple[tuple[str, str, str], ...] = (("north_drift_m", "d", "%r"),
 # it has none: the receiver's nominal one), and the receiver's state. Doubles pack to the bit, inf included.
 FIX_FIELDS = "ddddddddddd?" + "?" + "BBdddd" + "B"
 _NO_QUALITY = (0, 0, 0.0, 0.0, 0.0, 0.0)
+
+
+# The flight's truth at one sample, as a run whose receivers are in the helper sends it (--receivers):
+# the TruthSample's fields in order, to the bit.
+TRUTH = struct.Struct("<" + "d" * len(TruthSample._fields))
+
+
+def scenario_layout(scenario) -> dict:
+    """:class:`Layout`'s arguments (and :class:`~jsbnav.records.table.SamplesWriter`'s) for a run
+    of ``scenario``: its channels beyond ground speed, the state columns of a receiver with events,
+    a second receiver's, and the drift of a receiver whose position integrates its velocity."""
+    def nominal(receiver) -> tuple[int, int] | None:  # (fix type, satellites) of a receiver with events
+        return (receiver.fix_type, receiver.satellites) if receiver.has_events else None
+
+    second = scenario.second_receiver
+    return {
+        "extra_channels": tuple(name for name in scenario.sns if name != "ground_speed"),
+        "receiver_nominal": nominal(scenario.receiver),
+        "second": None if second is None else (tuple(name for name in second.sns if name != "ground_speed"),
+                                               nominal(second.receiver), second.receiver.position_follows_velocity),
+        "drift": scenario.receiver.position_follows_velocity,
+    }
 
 
 def channel_columns(c: Channel) -> tuple[tuple[str, str, str], ...]:
@@ -192,6 +222,12 @@ class Layout:
                   + "".join(f"    {line}\n" for line in lines) + f"    return row_pack({', '.join(args)})\n")
         exec(compile(source, f"<jsbnav.records.rowformat.Layout.pack {self.header[:40]}...>", "exec"), env)
         return env["pack"]
+
+    def pack_sample(self, sample) -> bytes:
+        """The row of one :class:`~jsbnav.samples.Sample`, with W_m(k) = W(k) + eps(k) (5) as the model gives it."""
+        truth, errors = sample.truth, sample.errors
+        return self.pack(truth, errors, truth.ground_speed_mps + errors["ground_speed"].error, sample.fix, sample.errors2,
+                         sample.fix2)
 
     def reference_pack(self, truth, errors, measured_mps: float, fix=None, errors2=None, fix2=None) -> bytes:
         """One packed row: ``truth`` a TruthSample, ``errors`` channel -> ErrorSample, ``fix`` the
@@ -328,6 +364,86 @@ class _TelemetryLog:
             json.dump(self._streamer.mavlink_summary(), fh)
 
 
+class _TableFile:
+    """The samples table written by the helper itself (``--receivers``): each sample's row packed as
+    the run's :class:`~jsbnav.records.table.SamplesWriter` packs it, the rows formatted a block at a time."""
+
+    def __init__(self, out, layout: Layout):
+        self._out, self._layout = out, layout
+        self._pending: list[bytes] = []
+        self.consume = lambda sample: self._pending.append(layout.pack_sample(sample))
+
+    def flush(self) -> None:
+        """Write the rows so far: a reader (or a crash) sees every sample the run has handed over."""
+        if self._pending:
+            self._out.write(self._layout.format_rows(b"".join(self._pending)))
+            self._out.flush()
+            self._pending.clear()
+
+    def close(self) -> None:
+        self.flush()
+
+    def summary(self) -> dict:
+        return {}
+
+
+def _receivers(path: str, job_path: str, summary_path: str, source) -> int:
+    """``--receivers``: the flight's truth in; the receivers, the table, the telemetry log and the
+    ground truth's counts of the run here, in the order the run's own process would run them
+    (:func:`jsbnav.runner.outputs`); their summary sections to ``summary_path`` at the end."""
+    import math
+    import pickle
+
+    from ..sns.stage import ReceiverStage
+    from .summary import ground_truth_counts, write_json
+
+    with open(job_path, "rb") as fh:
+        job = pickle.load(fh)
+    scenario, rate_hz = job["scenario"], job["receiver_rate_hz"]
+    layout = Layout(**scenario_layout(scenario))
+    stage = ReceiverStage(scenario, rate_hz)
+    with open(path, "w", encoding="ascii", newline="\n") as out:
+        out.write(layout.header)
+        out.flush()
+        table = _TableFile(out, layout)
+        outputs: list = [table]  # in the order of the run's pipeline (jsbnav.pipeline), whose protocol they follow
+        if job["tlog"] is not None:
+            from ..mavlink.stream import Streamer
+
+            second = scenario.second_receiver
+            outputs.append(Streamer(scenario.mavlink, scenario.receiver, math.sqrt(scenario.ground_speed.variance_states[0]),
+                                    rate_hz, Path(job["tlog"]), report=lambda line: None,
+                                    second_receiver=None if second is None else second.receiver))
+        outputs += ground_truth_counts(scenario, rate_hz)
+        consumers, make, truth_sample = tuple(o.consume for o in outputs), stage.sample, TruthSample._make
+        size, pending, k = TRUTH.size, b"", 0
+        try:
+            while True:
+                chunk = source.read1(size * ROWS_PER_READ)
+                if not chunk:
+                    break
+                pending += chunk
+                whole = len(pending) - len(pending) % size
+                for values in TRUTH.iter_unpack(pending[:whole]):
+                    sample = make(k, truth_sample(values))
+                    k += 1
+                    for consume in consumers:
+                        consume(sample)
+                table.flush()
+                pending = pending[whole:]
+        finally:
+            for output in outputs:  # the table first: whatever else fails, it has every row
+                output.close()
+    summary: dict = {}
+    for output in outputs:  # their sections are their own: none shares one
+        summary.update(output.summary())
+    write_json(Path(summary_path), summary)
+    if pending:
+        print(f"jsbnav.records.rowformat: input ended inside a sample ({len(pending)} of {size} bytes)", file=sys.stderr)
+        return 1
+    return 0
+
+
 def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -343,7 +459,11 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--fixes", action="store_true", help="the rows end with the receivers' fixes, for the telemetry log")
     ap.add_argument("--drift", action="store_true", help="the receiver's drift columns follow (position_follows_velocity)")
     ap.add_argument("--second-drift", action="store_true", help="the same for the second receiver")
+    ap.add_argument("--receivers", metavar="STAGE", help="the run's receivers, pickled: the input is the flight's truth")
+    ap.add_argument("--summary", metavar="SUMMARY", help="with --receivers: where the summary's sections go")
     a = ap.parse_args(argv)
+    if a.receivers:
+        return _receivers(a.path, a.receivers, a.summary, sys.stdin.buffer)
     receiver = tuple(int(v) for v in a.receiver.split(",")) if a.receiver else None
     second = None
     if a.second is not None:

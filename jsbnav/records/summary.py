@@ -25,7 +25,7 @@ from ..samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX, ErrorSample, Sample
 from ..sns.channels import CHANNELS, GROUND_SPEED
 from ..sns.model import SNSErrorParams
 
-__all__ = ["RunStats", "GroundTruthCounts", "ReceiverStateCounts", "write_json", "nearest_rank", "package_versions"]
+__all__ = ["RunStats", "GroundTruthCounts", "ReceiverStateCounts", "ground_truth_counts", "write_json", "nearest_rank", "package_versions"]
 
 
 @dataclass
@@ -159,6 +159,22 @@ class ReceiverStateCounts:
             "fraction_no_fix": self.samples[RECEIVER_NO_FIX] / n,
             "fraction_degraded": self.samples[RECEIVER_DEGRADED] / n,
         }}
+
+
+def ground_truth_counts(scenario, receiver_rate_hz: float) -> list[GroundTruthCounts | ReceiverStateCounts]:
+    """The ground truth's counts a run of ``scenario`` (a :class:`jsbnav.scenario.Scenario`) keeps, in the order the samples reach them:
+    every channel of the receiver, its events (if it has any), then the same of a second receiver.
+    The first is the first receiver's :class:`GroundTruthCounts`, whose ``samples`` the run reports."""
+    period_s = 1.0 / receiver_rate_hz
+    counts: list[GroundTruthCounts | ReceiverStateCounts] = [GroundTruthCounts(scenario.sns)]
+    if scenario.receiver.has_events:
+        counts.append(ReceiverStateCounts(period_s))
+    second = scenario.second_receiver
+    if second is not None:
+        counts.append(GroundTruthCounts(second.sns, second=True))
+        if second.receiver.has_events:
+            counts.append(ReceiverStateCounts(period_s, second=True))
+    return counts
 
 
 def nearest_rank(values, q: float) -> float:

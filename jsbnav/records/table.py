@@ -7,7 +7,9 @@ same bytes. Rows are handed to a formatting helper process as they come (see
 :mod:`jsbnav.records.rowformat` for why): an interrupted or failed run keeps every row it had.
 When nothing streams live, the same helper encodes the run's telemetry log from the rows
 (:class:`OfflineTelemetryLog`), on the other core; where a fix cannot be made again from its row
-(a receiver with events or latency, a second receiver), the rows carry the fixes too.
+(a receiver with events or latency, a second receiver), the rows carry the fixes too. When nothing
+in the run's own process needs a fix at all, the helper runs the receivers themselves, from the
+flight's truth (:class:`HelperReceivers`), and with them the log and the ground truth's counts.
 """
 
 from __future__ import annotations
@@ -19,20 +21,19 @@ import math
 import signal
 import subprocess
 import sys
-from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import JsbnavError
-from ..samples import ErrorSample, Fix, Sample, TruthSample
-from .rowformat import COLUMNS, INTEGER_SUFFIXES, Layout
+from ..samples import Sample
+from .rowformat import COLUMNS, INTEGER_SUFFIXES, TRUTH, Layout
 from .summary import write_json
 
 if TYPE_CHECKING:
     from ..mavlink.stream import MavlinkConfig
     from ..sns.receiver import ReceiverConfig
 
-__all__ = ["SAMPLE_COLUMNS", "SamplesWriter", "OfflineTelemetryLog", "read_samples"]
+__all__ = ["SAMPLE_COLUMNS", "SamplesWriter", "HelperReceivers", "OfflineTelemetryLog", "read_samples"]
 
 _PACKAGE_PARENT = str(Path(__file__).resolve().parents[2])
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
@@ -44,49 +45,22 @@ SAMPLE_COLUMNS: tuple[tuple[str, bool], ...] = tuple((name, fmt == "%d") for nam
 ROWS_PER_SEND = 256  # rows packed before they go to the helper: 25.6 s of data at 10 Hz
 
 
-class SamplesWriter:
-    """Appends rows to samples.csv through the formatting helper (:mod:`jsbnav.records.rowformat`).
+class _TableHelper:
+    """The formatting helper process (:mod:`jsbnav.records.rowformat`) of a run's table, fed through
+    a pipe a block of packed records at a time.
 
-    ``close()`` hands over the last rows and waits until the helper has written them all; it is
+    ``close()`` hands over the last records and waits until the helper has written them all; it is
     safe to call twice. A helper that fails is a :class:`~jsbnav.errors.JsbnavError`.
     """
 
-    def __init__(self, path: Path, extra_channels: tuple[str, ...] = (), telemetry: tuple[Path, Path, Path] | None = None,
-                 receiver_nominal: tuple[int, int] | None = None,
-                 second: tuple | None = None,
-                 fixes: bool = False, drift: bool = False):
-        """``extra_channels``: channels beyond ground speed whose columns follow;
-        ``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too;
-        ``fixes``: with ``telemetry``, every row carries the receivers' fixes for the log (a receiver
-        whose fix the row's columns cannot give back: events, latency, or a second receiver);
-        ``receiver_nominal``: (fix type, satellites) of a receiver with events, whose columns follow;
-        ``second``: (extra channels, receiver_nominal[, drift]) of a second receiver, whose columns follow;
-        ``drift``: the receiver's position integrates its velocity: its drift's columns follow."""
+    def __init__(self, path: Path, options: list[str]):
         self.path = path
         self.rows = 0
         try:
             path.open("w").close()  # fail here, clearly, rather than in the helper
         except OSError as exc:
             raise JsbnavError(f"{path}: cannot write the samples table: {exc.strerror}") from None
-        fixes = fixes and telemetry is not None
-        self._pack = Layout(extra_channels, receiver_nominal, second, fixes=fixes, drift=drift).pack
-        self._with_fix = receiver_nominal is not None or second is not None or fixes or drift
         self._pending: list[bytes] = []
-        options = ["--channels", ",".join(extra_channels)] if extra_channels else []
-        if receiver_nominal is not None:
-            options += ["--receiver", "%d,%d" % receiver_nominal]
-        if drift:
-            options += ["--drift"]
-        if second is not None:
-            options += [f"--second={','.join(second[0])}"]
-            if second[1] is not None:
-                options += ["--second-receiver", "%d,%d" % second[1]]
-            if len(second) > 2 and second[2]:
-                options += ["--second-drift"]
-        if telemetry:
-            options += ["--tlog", *(str(Path(p).resolve()) for p in telemetry)]
-            if fixes:
-                options += ["--fixes"]
         try:
             self._helper: subprocess.Popen | None = subprocess.Popen(
                 [sys.executable, "-m", "jsbnav.records.rowformat", str(path.resolve()), *options],
@@ -102,20 +76,8 @@ class SamplesWriter:
         except OSError:
             pass  # a smaller pipe only means the loop may wait for the helper at the start
 
-    def consume(self, sample: Sample) -> None:
-        """The run's output: one row per sample, with W_m(k) = W(k) + eps(k) (5) as the model gives it."""
-        truth, errors = sample.truth, sample.errors
-        if self._with_fix:
-            self.write(truth, errors, truth.ground_speed_mps + errors["ground_speed"].error, sample.fix, sample.errors2, sample.fix2)
-        else:
-            self.write(truth, errors, truth.ground_speed_mps + errors["ground_speed"].error)
-
-    def summary(self) -> dict[str, Any]:
-        return {}
-
-    def write(self, truth: TruthSample, errors: Mapping[str, ErrorSample], measured_mps: float, fix: Fix | None = None,
-              errors2: Mapping[str, ErrorSample] | None = None, fix2: Fix | None = None) -> None:
-        self._pending.append(self._pack(truth, errors, measured_mps, fix, errors2, fix2))
+    def _add(self, record: bytes) -> None:
+        self._pending.append(record)
         self.rows += 1
         if len(self._pending) >= ROWS_PER_SEND:
             self._send()
@@ -155,6 +117,99 @@ class SamplesWriter:
         if helper.returncode != 0:
             detail = err.decode("utf-8", "replace").strip().splitlines()
             raise JsbnavError(f"{self.path}: the table writer failed (exit {helper.returncode}){': ' + detail[-1] if detail else ''}")
+
+
+class SamplesWriter(_TableHelper):
+    """Appends rows to samples.csv through the formatting helper (:mod:`jsbnav.records.rowformat`)."""
+
+    def __init__(self, path: Path, extra_channels: tuple[str, ...] = (), telemetry: tuple[Path, Path, Path] | None = None,
+                 receiver_nominal: tuple[int, int] | None = None,
+                 second: tuple | None = None,
+                 fixes: bool = False, drift: bool = False):
+        """``extra_channels``: channels beyond ground speed whose columns follow;
+        ``telemetry``: (log, config JSON, summary JSON) to have the helper write the telemetry log too;
+        ``fixes``: with ``telemetry``, every row carries the receivers' fixes for the log (a receiver
+        whose fix the row's columns cannot give back: events, latency, or a second receiver);
+        ``receiver_nominal``: (fix type, satellites) of a receiver with events, whose columns follow;
+        ``second``: (extra channels, receiver_nominal[, drift]) of a second receiver, whose columns follow;
+        ``drift``: the receiver's position integrates its velocity: its drift's columns follow.
+        (:func:`~jsbnav.records.rowformat.scenario_layout` gives all but the telemetry of a scenario's.)"""
+        fixes = fixes and telemetry is not None
+        self._pack = Layout(extra_channels, receiver_nominal, second, fixes=fixes, drift=drift).pack_sample
+        options = ["--channels", ",".join(extra_channels)] if extra_channels else []
+        if receiver_nominal is not None:
+            options += ["--receiver", "%d,%d" % receiver_nominal]
+        if drift:
+            options += ["--drift"]
+        if second is not None:
+            options += [f"--second={','.join(second[0])}"]
+            if second[1] is not None:
+                options += ["--second-receiver", "%d,%d" % second[1]]
+            if len(second) > 2 and second[2]:
+                options += ["--second-drift"]
+        if telemetry:
+            options += ["--tlog", *(str(Path(p).resolve()) for p in telemetry)]
+            if fixes:
+                options += ["--fixes"]
+        super().__init__(path, options)
+
+    def consume(self, sample: Sample) -> None:
+        """The run's output: one row per sample, with W_m(k) = W(k) + eps(k) (5) as the model gives it."""
+        self._add(self._pack(sample))
+
+    def summary(self) -> dict[str, Any]:
+        return {}
+
+
+class HelperReceivers(_TableHelper):
+    """The run's receivers and every record of their samples, in the table's helper process.
+
+    When nothing in the run's own process needs a fix (nothing streams live, no autopilot flies in
+    lockstep, the aircraft does not fly on ``jsbnav/gnss/*``), the run hands the helper only the
+    flight's truth (:data:`~jsbnav.records.rowformat.TRUTH`, 80 bytes a sample), and the helper runs,
+    on the other core, what the run would otherwise run between JSBSim's steps: the receivers
+    (:class:`~jsbnav.sns.stage.ReceiverStage`), the table, the telemetry log and the ground truth's
+    counts (:func:`~jsbnav.records.summary.ground_truth_counts`), with the same bits. Their sections
+    of the summary come back when it is closed (:meth:`summary`); :attr:`samples` counts the samples
+    handed over, each of which the helper records before it exits, however the run ends.
+    """
+
+    def __init__(self, path: Path, scenario, receiver_rate_hz: float, tlog_path: Path | None, scratch_dir: Path):
+        """``scenario``: the run's :class:`jsbnav.scenario.Scenario`; ``receiver_rate_hz``: the rate flown;
+        ``tlog_path``: the telemetry log, if the run has one; ``scratch_dir``: for the helper's two scratch files."""
+        import pickle
+
+        scratch_dir.mkdir(exist_ok=True)
+        self._job, self._summary_path = scratch_dir / ".receivers.pickle", scratch_dir / ".receivers-summary.json"
+        self._summary_path.unlink(missing_ok=True)
+        with self._job.open("wb") as fh:  # this jsbnav's own objects, read by this jsbnav's helper
+            pickle.dump({"scenario": scenario, "receiver_rate_hz": receiver_rate_hz,
+                         "tlog": None if tlog_path is None else str(Path(tlog_path).resolve())}, fh)
+        self._truth = TRUTH.pack
+        self._summary: dict[str, Any] = {}
+        super().__init__(path, ["--receivers", str(self._job.resolve()), "--summary", str(self._summary_path.resolve())])
+
+    def consume(self, sample: Sample) -> None:
+        """The flight's truth of the sample (the sample has no errors and no fix in this process)."""
+        self._add(self._truth(*sample.truth))
+
+    @property
+    def samples(self) -> int:
+        return self.rows
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            try:
+                self._summary = json.loads(self._summary_path.read_text(encoding="utf-8"))
+            except (OSError, ValueError):  # the helper failed before it finished: close() says why
+                pass
+            for scratch in (self._job, self._summary_path):
+                scratch.unlink(missing_ok=True)
+
+    def summary(self) -> dict[str, Any]:
+        return self._summary
 
 
 class OfflineTelemetryLog:

@@ -42,6 +42,7 @@ __all__ = [
     "left_out",
     "flight_property_names",
     "GNSS_PROPERTIES",
+    "fix_readers",
     "FixPublisher",
     "BoundControls",
     "expected_samples",
@@ -475,6 +476,29 @@ def flight_property_names(script: Path, properties: Iterable[tuple[str, float]] 
     return set(_PROPERTY_TOKEN.findall(Path(script).read_text(encoding="utf-8"))) | {name for name, _ in properties}
 
 
+GNSS_PREFIX = "jsbnav/gnss/"  # the receiver's fix in the property tree (GNSS_PROPERTIES)
+
+
+def fix_readers(script: Path, aircraft_folder: Path) -> tuple[str, ...]:
+    """The files of a flight that name a property of the receiver's fix (:data:`GNSS_PROPERTIES`):
+    the script, and every XML file of the aircraft's folder as JSBSim loads it (a variant's own
+    systems and its base's files, which it links to). A flight none of them names does not fly on
+    the fix, and its run needs no fix in its own process (:class:`jsbnav.records.table.HelperReceivers`)."""
+    import os
+
+    readers = []
+    files = [Path(script)]
+    for folder, _, names in os.walk(aircraft_folder, followlinks=True):
+        files += sorted(Path(folder) / name for name in names if name.lower().endswith(".xml"))
+    for path in files:
+        try:
+            if GNSS_PREFIX in path.read_text(encoding="utf-8", errors="replace"):
+                readers.append(str(path))
+        except OSError:
+            continue  # JSBSim says it if it needed the file
+    return tuple(readers)
+
+
 def expected_samples(script_end_s: float, duration_s: float | None, receiver_rate_hz: float) -> int:
     """Samples a flight gives when JSBSim flies it to the script's end or to ``duration_s``:
     t = 0 and every receiver period up to the end, inclusive."""
@@ -533,6 +557,12 @@ class FlightInfo:
     requested_rate_hz: float | None = None  # as asked for, when it differs from the flown rate
     left_out: tuple[str, ...] = ()  # the aircraft's own autopilot, left out for an outside one (OutsideAutopilot)
     kept_own_autopilot: str | None = None  # why it was not, when the flight uses it
+    fix_read_by: tuple[str, ...] = ()  # the files that name jsbnav/gnss/* (fix_readers): the aircraft may fly on the fix
+
+    @property
+    def reads_fix(self) -> bool:
+        """Whether the flight may read the receiver's fix from the property tree (the embedded closed loop)."""
+        return bool(self.fix_read_by)
 
     @property
     def receiver_period_s(self) -> float:
@@ -623,6 +653,7 @@ class Flight:
                 requested_rate_hz=None if flown_rate_hz == receiver_rate_hz else float(receiver_rate_hz),
                 left_out=dropped,
                 kept_own_autopilot=kept,
+                fix_read_by=fix_readers(script, Path(load_dir) / info.aircraft),
             )
             # A duration past the script's end means the script's end.
             self.duration_s = None if duration_s is None or duration_s >= info.end_s else duration_s
