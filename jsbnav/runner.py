@@ -299,7 +299,7 @@ def outputs(
     except BaseException:
         pipeline.close()
         raise
-    return pipeline, driver, all_counts[0], pacing, ReceiverStage(scenario, rate_hz)
+    return pipeline, driver, all_counts[0], pacing, ReceiverStage(scenario.receivers, rate_hz)
 
 
 def _add_watchers(pipeline: Pipeline, flight: Flight, progress: TextIO | None, on_sample: Callable[[int], None] | None) -> None:

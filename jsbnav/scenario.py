@@ -28,7 +28,7 @@ from .sns import markov
 from .sns.channels import CHANNELS, GROUND_SPEED, REFERENCE_SPEED, Channel
 from .sns.model import FIXED_VARIANCE, NO_FAILURES, MarkovChainParams, ScheduledFailure, ScheduledVariance, SNSErrorParams
 from .sns.receiver import OutageChain, ReceiverConfig, ReceiverEvent
-from .sns.stage import SECOND_RECEIVER  # its table here, and the key of its random streams there
+from .sns.stage import SECOND_RECEIVER, Receivers, SecondReceiver  # [receiver2]: its table here, its random streams there
 from .tomltable import Table, load_toml
 
 __all__ = ["Scenario", "SecondReceiver", "SECOND_RECEIVER", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]
@@ -52,24 +52,6 @@ class FlightConfig:
 class OutputConfig:
     dir: str | None  # None: runs/<name>-seed<seed>
     plot: bool
-
-
-@dataclass(frozen=True)
-class SecondReceiver:
-    """A second, independent GNSS receiver (``[receiver2]``): GPS 2 of the autopilot.
-
-    Its own channels (``[receiver2.sns.*]``, ground speed required, the reference speed not: it
-    is no part of a receiver), with their own random streams, and its own ``[receiver]`` keys,
-    events included. It sees the same truth as the first."""
-
-    sns: dict[str, SNSErrorParams]
-    receiver: ReceiverConfig = ReceiverConfig()
-
-    @property
-    def ground_speed(self) -> SNSErrorParams:
-        return self.sns[GROUND_SPEED.name]
-
-
 
 
 @dataclass(frozen=True)
@@ -99,6 +81,11 @@ class Scenario:
     @property
     def ground_speed(self) -> SNSErrorParams:
         return self.sns[GROUND_SPEED.name]
+
+    @property
+    def receivers(self) -> Receivers:
+        """What the run's receivers take of the scenario (:class:`jsbnav.sns.stage.ReceiverStage`)."""
+        return Receivers(self.seed, self.sns, self.receiver, self.second_receiver)
 
     def with_seed(self, seed: int) -> "Scenario":
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:

@@ -21,7 +21,7 @@ the table does not show.
 
 With ``--receivers`` the helper is the run's receivers and all their records: its input is the
 flight's truth, one :data:`TRUTH` record a sample, and it runs the receivers
-(:class:`jsbnav.sns.stage.ReceiverStage`, from the scenario pickled in STAGE), the table, the
+(:class:`jsbnav.sns.stage.ReceiverStage`, from the receivers pickled in STAGE), the table, the
 telemetry log and the ground truth's counts, whose sections of the summary it writes to SUMMARY
 at the end (:class:`jsbnav.records.table.HelperReceivers`, the run's side).
 
@@ -89,8 +89,9 @@ TRUTH = struct.Struct("<" + "d" * len(TruthSample._fields))
 
 def scenario_layout(scenario) -> dict:
     """:class:`Layout`'s arguments (and :class:`~jsbnav.records.table.SamplesWriter`'s) for a run
-    of ``scenario``: its channels beyond ground speed, the state columns of a receiver with events,
-    a second receiver's, and the drift of a receiver whose position integrates its velocity."""
+    of ``scenario`` (a :class:`jsbnav.scenario.Scenario`, or its :class:`jsbnav.sns.stage.Receivers`):
+    its channels beyond ground speed, the state columns of a receiver with events, a second
+    receiver's, and the drift of a receiver whose position integrates its velocity."""
     def nominal(receiver) -> tuple[int, int] | None:  # (fix type, satellites) of a receiver with events
         return (receiver.fix_type, receiver.satellites) if receiver.has_events else None
 
@@ -399,9 +400,9 @@ def _receivers(path: str, job_path: str, summary_path: str, source) -> int:
 
     with open(job_path, "rb") as fh:
         job = pickle.load(fh)
-    scenario, rate_hz = job["scenario"], job["receiver_rate_hz"]
-    layout = Layout(**scenario_layout(scenario))
-    stage = ReceiverStage(scenario, rate_hz)
+    receivers, rate_hz = job["receivers"], job["receiver_rate_hz"]  # jsbnav.sns.stage.Receivers: none of jsbnav.scenario
+    layout = Layout(**scenario_layout(receivers))
+    stage = ReceiverStage(receivers, rate_hz)
     with open(path, "w", encoding="ascii", newline="\n") as out:
         out.write(layout.header)
         out.flush()
@@ -410,11 +411,11 @@ def _receivers(path: str, job_path: str, summary_path: str, source) -> int:
         if job["tlog"] is not None:
             from ..mavlink.stream import Streamer
 
-            second = scenario.second_receiver
-            outputs.append(Streamer(scenario.mavlink, scenario.receiver, math.sqrt(scenario.ground_speed.variance_states[0]),
+            second = receivers.second_receiver
+            outputs.append(Streamer(job["mavlink"], receivers.receiver, math.sqrt(receivers.ground_speed.variance_states[0]),
                                     rate_hz, Path(job["tlog"]), report=lambda line: None,
                                     second_receiver=None if second is None else second.receiver))
-        outputs += ground_truth_counts(scenario, rate_hz)
+        outputs += ground_truth_counts(receivers, rate_hz)
         consumers, make, truth_sample = tuple(o.consume for o in outputs), stage.sample, TruthSample._make
         size, pending, k = TRUTH.size, b"", 0
         try:

@@ -8,7 +8,6 @@ sample, and gives them to the summary as ``ground_truth`` (ground speed) and
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import math
 import os
@@ -162,7 +161,8 @@ class ReceiverStateCounts:
 
 
 def ground_truth_counts(scenario, receiver_rate_hz: float) -> list[GroundTruthCounts | ReceiverStateCounts]:
-    """The ground truth's counts a run of ``scenario`` (a :class:`jsbnav.scenario.Scenario`) keeps, in the order the samples reach them:
+    """The ground truth's counts a run of ``scenario`` (a :class:`jsbnav.scenario.Scenario`, or its
+    :class:`jsbnav.sns.stage.Receivers`) keeps, in the order the samples reach them:
     every channel of the receiver, its events (if it has any), then the same of a second receiver.
     The first is the first receiver's :class:`GroundTruthCounts`, whose ``samples`` the run reports."""
     period_s = 1.0 / receiver_rate_hz
@@ -185,6 +185,8 @@ def nearest_rank(values, q: float) -> float:
 
 
 def package_versions() -> dict[str, str]:
+    import importlib.metadata  # here: 30 ms of import that the table's helper, which imports this module, never needs
+
     versions = {"python": platform.python_version(), "jsbnav": __version__}
     for name in ("jsbsim", "numpy", "pymavlink", "matplotlib"):
         try:

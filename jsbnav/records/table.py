@@ -183,7 +183,7 @@ class HelperReceivers(_TableHelper):
         self._job, self._summary_path = scratch_dir / ".receivers.pickle", scratch_dir / ".receivers-summary.json"
         self._summary_path.unlink(missing_ok=True)
         with self._job.open("wb") as fh:  # this jsbnav's own objects, read by this jsbnav's helper
-            pickle.dump({"scenario": scenario, "receiver_rate_hz": receiver_rate_hz,
+            pickle.dump({"receivers": scenario.receivers, "mavlink": scenario.mavlink, "receiver_rate_hz": receiver_rate_hz,
                          "tlog": None if tlog_path is None else str(Path(tlog_path).resolve())}, fh)
         self._truth = TRUTH.pack
         self._summary: dict[str, Any] = {}

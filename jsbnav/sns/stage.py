@@ -12,22 +12,56 @@ give the same samples to the bit: the streams are keyed by seed and channel, nev
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from ..samples import Sample, TruthSample
-from .model import SNSErrorModel
-from .receiver import Receiver
+from .channels import GROUND_SPEED
+from .model import SNSErrorModel, SNSErrorParams
+from .receiver import Receiver, ReceiverConfig
 
-__all__ = ["ReceiverStage", "SECOND_RECEIVER"]
+__all__ = ["ReceiverStage", "Receivers", "SecondReceiver", "SECOND_RECEIVER"]
 
 SECOND_RECEIVER = "receiver2"  # a second receiver's scenario table, and the key of its random streams ("receiver2.ground_speed", ...)
 
 
-class ReceiverStage:
-    """The error models and receivers of a scenario; :attr:`sample` ``(k, truth)`` makes sample k."""
+@dataclass(frozen=True)
+class SecondReceiver:
+    """A second, independent GNSS receiver (``[receiver2]``): GPS 2 of the autopilot.
 
-    def __init__(self, scenario, receiver_rate_hz: float):
-        """``scenario``: a :class:`jsbnav.scenario.Scenario` (its seed, channels, receiver and second
-        receiver); ``receiver_rate_hz``: the rate flown (:attr:`jsbnav.sim.flight.FlightInfo.receiver_rate_hz`)."""
+    Its own channels (``[receiver2.sns.*]``, ground speed required, the reference speed not: it
+    is no part of a receiver), with their own random streams, and its own ``[receiver]`` keys,
+    events included. It sees the same truth as the first."""
+
+    sns: dict[str, SNSErrorParams]
+    receiver: ReceiverConfig = ReceiverConfig()
+
+    @property
+    def ground_speed(self) -> SNSErrorParams:
+        return self.sns[GROUND_SPEED.name]
+
+
+@dataclass(frozen=True)
+class Receivers:
+    """What a run's receivers take of its scenario (:attr:`jsbnav.scenario.Scenario.receivers`):
+    the seed, the first receiver's channels and configuration, and a second receiver. All of it
+    from this subpackage, so that the table's helper, which is sent it, needs nothing else of jsbnav's."""
+
+    seed: int
+    sns: dict[str, SNSErrorParams]  # channel name -> its error model; ground_speed always, first
+    receiver: ReceiverConfig = ReceiverConfig()
+    second_receiver: SecondReceiver | None = None
+
+    @property
+    def ground_speed(self) -> SNSErrorParams:
+        return self.sns[GROUND_SPEED.name]
+
+
+class ReceiverStage:
+    """The error models and receivers of a run; :attr:`sample` ``(k, truth)`` makes sample k."""
+
+    def __init__(self, scenario: Receivers, receiver_rate_hz: float):
+        """``scenario``: its :class:`Receivers` (a :class:`jsbnav.scenario.Scenario` has the same
+        fields); ``receiver_rate_hz``: the rate flown (:attr:`jsbnav.sim.flight.FlightInfo.receiver_rate_hz`)."""
         # One model per channel, each with its own random streams (the channel name is in their seed).
         self._steps = tuple((name, SNSErrorModel(p, scenario.seed, channel=name).step) for name, p in scenario.sns.items())
         self._fix = Receiver(scenario.receiver, math.sqrt(scenario.ground_speed.variance_states[0]), receiver_rate_hz,
