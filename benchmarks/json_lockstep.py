@@ -15,7 +15,9 @@ ordinary frames (jsbnav/autopilots/_lockstep.c) and with every frame in Python (
 With the real ArduPlane SITL (``--arduplane PATH`` or ``$JSBNAV_ARDUPLANE``; ArduPilot's own
 defaults from ``$JSBNAV_ARDUPILOT_DEFAULTS`` if set), the same flight is flown in lockstep with it,
 started by jsbnav as ``jsbnav ardupilot`` does, in both modes at SIM_RATE_HZ 50 and 400 (on the runway, disarmed:
-ArduPlane's per-frame work is the same in the air): real-time factor, the CPU of jsbnav and of
+ArduPlane's per-frame work is the same in the air), and once more pipelined at 400 Hz in flight
+(the same script from JSBSim's c172x reset01, 4000 ft and 100 kt, gliding: a JSBSim step costs a
+quarter less without the gear's ground contacts, where a mission spends most of its frames): real-time factor, the CPU of jsbnav and of
 ArduPlane as shares of one core and per frame (ArduPlane's from its first frame on), and each
 frame's wall time split into jsbnav's turn (frame in to reply out) and ArduPlane's (reply out to
 next frame in). Then "ArduPlane alone": the same ArduPlane answered by a peer with no physics and
@@ -201,11 +203,11 @@ def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: flo
 
 
 def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int, seconds: float, mode: str,
-                   compiled: bool = True) -> None:
+                   compiled: bool = True, where: str = "") -> None:
     config = arduplane_config(folder, binary, frame_rate_hz)
     instance = free_instance()
-    label = f"real ArduPlane, SIM_RATE_HZ {frame_rate_hz}, {mode}{path_label(compiled)}"
-    run_dir = folder / f"arduplane{frame_rate_hz}{mode}{compiled}"
+    label = f"real ArduPlane{' ' + where if where else ''}, SIM_RATE_HZ {frame_rate_hz}, {mode}{path_label(compiled)}"
+    run_dir = folder / f"arduplane{frame_rate_hz}{mode}{compiled}{where.replace(' ', '_')}"
     launcher = _TimedLauncher(config, run_dir, instance, lambda line: None)
     sc = load_scenario(scenario(folder, script, seconds, f"ap{frame_rate_hz}{mode}")).with_mavlink(
         [f"tcp:127.0.0.1:{ports(instance).serial1_tcp}"], "ardupilot")
@@ -246,6 +248,8 @@ def main() -> None:
         folder = Path(tmp)
         script_120 = folder / "runway_120hz.xml"
         script_120.write_text(RUNWAY.read_text().replace('dt="0.0025"', 'dt="0.00833333333333333333"'))
+        airborne = folder / "airborne.xml"  # c172x's reset01: 4000 ft, 100 kt; disarmed, ArduPlane lets it glide
+        airborne.write_text(RUNWAY.read_text().replace('initialize="reset00"', 'initialize="reset01"'))
         print(f"ArduPilot JSON lockstep, {seconds:g} s of flight each (c172x_gnss on the runway, 10 Hz receiver, GPS_INPUT over UDP)")
         for mode in LOCKSTEP_MODES:
             lockstep(folder, RUNWAY, 50, seconds, "50 Hz frames, 400 Hz FDM", mode)
@@ -257,6 +261,7 @@ def main() -> None:
                 real_arduplane(folder, binary, RUNWAY, 50, seconds, mode)
                 for compiled in (True, False):
                     real_arduplane(folder, binary, RUNWAY, 400, seconds, mode, compiled)
+            real_arduplane(folder, binary, airborne, 400, seconds, "pipelined", where="in flight")
             arduplane_alone(folder, binary, 50, seconds)
             arduplane_alone(folder, binary, 400, seconds)
         bare(RUNWAY, seconds)
