@@ -29,8 +29,8 @@ The helper runs in a session of its own, so a Ctrl-C on the terminal (which sign
 foreground process group) does not reach it, not even in the milliseconds before it can ignore
 signals; it also ignores SIGINT and SIGTERM sent to it. It writes every row it was sent and exits
 when its input closes, so an interrupted run keeps its table whole.
-This module imports nothing heavy unless asked for the telemetry log, so the helper starts in a
-few tens of milliseconds.
+This module imports nothing heavy unless asked for the telemetry log or the receivers, so the
+helper starts in a few tens of milliseconds (a few hundred with them: numpy, pymavlink).
 """
 
 from __future__ import annotations
@@ -370,9 +370,11 @@ class _TableFile:
     the run's :class:`~jsbnav.records.table.SamplesWriter` packs it, the rows formatted a block at a time."""
 
     def __init__(self, out, layout: Layout):
-        self._out, self._layout = out, layout
+        self._out, self._layout, self._pack = out, layout, layout.pack_sample
         self._pending: list[bytes] = []
-        self.consume = lambda sample: self._pending.append(layout.pack_sample(sample))
+
+    def consume(self, sample) -> None:
+        self._pending.append(self._pack(sample))
 
     def flush(self) -> None:
         """Write the rows so far: a reader (or a crash) sees every sample the run has handed over."""
@@ -417,21 +419,15 @@ def _receivers(path: str, job_path: str, summary_path: str, source) -> int:
                                     second_receiver=None if second is None else second.receiver))
         outputs += ground_truth_counts(receivers, rate_hz)
         consumers, make, truth_sample = tuple(o.consume for o in outputs), stage.sample, TruthSample._make
-        size, pending, k = TRUTH.size, b"", 0
+        records, k = _Records(source, TRUTH.size), 0
         try:
-            while True:
-                chunk = source.read1(size * ROWS_PER_READ)
-                if not chunk:
-                    break
-                pending += chunk
-                whole = len(pending) - len(pending) % size
-                for values in TRUTH.iter_unpack(pending[:whole]):
+            for block in records:
+                for values in TRUTH.iter_unpack(block):
                     sample = make(k, truth_sample(values))
                     k += 1
                     for consume in consumers:
                         consume(sample)
                 table.flush()
-                pending = pending[whole:]
         finally:
             for output in outputs:  # the table first: whatever else fails, it has every row
                 output.close()
@@ -439,10 +435,28 @@ def _receivers(path: str, job_path: str, summary_path: str, source) -> int:
     for output in outputs:  # their sections are their own: none shares one
         summary.update(output.summary())
     write_json(Path(summary_path), summary)
-    if pending:
-        print(f"jsbnav.records.rowformat: input ended inside a sample ({len(pending)} of {size} bytes)", file=sys.stderr)
+    if records.left:
+        print(f"jsbnav.records.rowformat: input ended inside a sample ({records.left} of {TRUTH.size} bytes)", file=sys.stderr)
         return 1
     return 0
+
+
+class _Records:
+    """The whole records of ``size`` bytes on ``source``, a block at a time, until it ends; then
+    :attr:`left` is the length of a record cut short (0: none)."""
+
+    def __init__(self, source, size: int):
+        self._source, self._size, self.left = source, size, 0
+
+    def __iter__(self):
+        pending = b""
+        while chunk := self._source.read1(self._size * ROWS_PER_READ):
+            pending += chunk
+            whole = len(pending) - len(pending) % self._size
+            if whole:
+                yield pending[:whole]
+                pending = pending[whole:]
+        self.left = len(pending)
 
 
 def main(argv: list[str]) -> int:
@@ -471,31 +485,22 @@ def main(argv: list[str]) -> int:
         second = (tuple(c for c in a.second.split(",") if c),
                   tuple(int(v) for v in a.second_receiver.split(",")) if a.second_receiver else None, a.second_drift)
     layout = Layout(tuple(c for c in a.channels.split(",") if c), receiver, second, fixes=a.fixes, drift=a.drift)
-    source = sys.stdin.buffer
-    pending = b""
     telemetry = None
-    size = layout.row.size
+    records = _Records(sys.stdin.buffer, layout.row.size)
     with open(a.path, "w", encoding="ascii", newline="\n") as out:
         out.write(layout.header)
         out.flush()
         if a.tlog:
             telemetry = _TelemetryLog(layout, *a.tlog)
-        while True:
-            chunk = source.read1(size * ROWS_PER_READ)
-            if not chunk:
-                break
-            pending += chunk
-            whole = len(pending) - len(pending) % size
-            if whole:
-                out.write(layout.format_rows(pending[:whole]))
-                out.flush()  # a reader (or a crash) sees every row the run has handed over
-                if telemetry is not None:
-                    telemetry.add(pending[:whole])
-                pending = pending[whole:]
+        for block in records:
+            out.write(layout.format_rows(block))
+            out.flush()  # a reader (or a crash) sees every row the run has handed over
+            if telemetry is not None:
+                telemetry.add(block)
     if telemetry is not None:
         telemetry.close()
-    if pending:
-        print(f"jsbnav.records.rowformat: input ended inside a row ({len(pending)} of {size} bytes)", file=sys.stderr)
+    if records.left:
+        print(f"jsbnav.records.rowformat: input ended inside a row ({records.left} of {layout.row.size} bytes)", file=sys.stderr)
         return 1
     return 0
 

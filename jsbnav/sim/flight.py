@@ -8,6 +8,7 @@ rad -> deg), so nothing downstream sees a foot.
 from __future__ import annotations
 
 import math
+import os
 import re
 import shutil
 import xml.etree.ElementTree as ET
@@ -484,8 +485,6 @@ def fix_readers(script: Path, aircraft_folder: Path) -> tuple[str, ...]:
     the script, and every XML file of the aircraft's folder as JSBSim loads it (a variant's own
     systems and its base's files, which it links to). A flight none of them names does not fly on
     the fix, and its run needs no fix in its own process (:class:`jsbnav.records.table.HelperReceivers`)."""
-    import os
-
     readers = []
     files = [Path(script)]
     for folder, _, names in os.walk(aircraft_folder, followlinks=True):
