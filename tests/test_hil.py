@@ -172,7 +172,11 @@ def test_the_telemetry_log_holds_the_sensors_and_the_answers(flown):
     norm = math.sqrt(n * n + e * e + d * d)
     assert math.sqrt(level[-1].xmag ** 2 + level[-1].ymag ** 2 + level[-1].zmag ** 2) == pytest.approx(norm, rel=0.05)
     assert len(msgs["HIL_STATE_QUATERNION"]) == len(sensors)
-    assert len(msgs["HIL_GPS"]) == len(cols["time_s"]) + 1  # and the first fix twice
+    # One fix a sample, and one again for each controller that connected at the time of a fix that
+    # had gone out (the first, unless the controller was slower to start than the first frames)
+    gps_times = [m.time_usec for m in msgs["HIL_GPS"]]
+    assert len(set(gps_times)) == len(cols["time_s"])
+    assert 0 <= len(gps_times) - len(cols["time_s"]) <= hil["frames_resent_to_new_controllers"]
 
 
 def test_a_controller_that_stops_answering_ends_the_run_with_the_data_kept(tmp_path, write_scenario):
