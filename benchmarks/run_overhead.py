@@ -12,7 +12,8 @@ loops (issue 13: every receiver feature on, against the same target). Each run's
 beside its wall time: this process's (JSBSim, the flight's truth, and the receivers when they run
 here) and the table's helper's (the table, the telemetry log, and the receivers when nothing in
 the run needs their fixes: ``timing.receivers_in`` of the summary). On two cores the run takes
-about the longer of the two.
+about the longer of the two. Besides the medians it prints the fastest run over the fastest bare
+loop (the least disturbed of each) and each round's ratio.
 """
 
 from __future__ import annotations
@@ -89,12 +90,20 @@ def main() -> None:
           f"{statistics.median(c[0] for c in cpu):5.2f} s, the table's helper {statistics.median(c[1] for c in cpu):5.2f} s; "
           f"receivers in the {result.summary['timing']['receivers_in']} process")
     print(f"PNG plot           : {plots[0]:6.2f} s  (separately)")
-    print(f"run / bare = {r / b:.3f}  (target <= 1.10: {'met' if r / b <= 1.10 else 'NOT met'})")
+    print(f"run / bare = {r / b:.3f}  (target <= 1.10: {'met' if r / b <= 1.10 else 'NOT met'}); "
+          f"fastest / fastest = {min(runs) / min(bare):.3f}; each round {_rounds(runs, bare)}")
     for path, times in also.items():
         o = statistics.median(t[0] for t in times)
         print(f"{path.name}: {o:6.2f} s, / bare = {o / b:.3f} (target <= 1.10: {'met' if o / b <= 1.10 else 'NOT met'}), "
               f"/ {a.scenario.name} = {o / r:.3f}; CPU: this process {statistics.median(t[1] for t in times):5.2f} s, "
               f"the table's helper {statistics.median(t[2] for t in times):5.2f} s; receivers in the {times[0][3]} process")
+        print(f"    fastest / fastest bare = {min(t[0] for t in times) / min(bare):.3f}; each round {_rounds([t[0] for t in times], bare)}")
+
+
+def _rounds(runs: list[float], bare: list[float]) -> str:
+    """Each round's run over the same round's bare loop: a machine whose speed moves between
+    minutes (this one's does, by more than the target's 10%) shows it here first."""
+    return " ".join(f"{run / b:.3f}" for run, b in zip(runs, bare))
 
 
 if __name__ == "__main__":
