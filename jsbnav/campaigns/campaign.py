@@ -843,7 +843,8 @@ def plot_detection(path: Path, summaries: Sequence[dict[str, Any]]) -> None:
         top.set_ylabel("detection probability (failures)")
         top.set_ylim(-0.03, 1.03)
         top.grid(alpha=0.3)
-        top.legend(fontsize=8, loc="lower right")
+        if top.get_legend_handles_labels()[0]:  # no curve has a detection point (matplotlib warns of an empty legend)
+            top.legend(fontsize=8, loc="lower right")
         names = ", ".join(sorted({Path(s["scenario"]).name for s in summaries}))
         runs = summaries[0]["runs_per_point"]
         top.set_title(f"Who notices the GNSS fault ({names}; {runs} seed(s) a point)\n"
