@@ -179,12 +179,15 @@ class HelperReceivers(_TableHelper):
         ``tlog_path``: the telemetry log, if the run has one; ``scratch_dir``: for the helper's two scratch files."""
         import pickle
 
-        scratch_dir.mkdir(exist_ok=True)
         self._job, self._summary_path = scratch_dir / ".receivers.pickle", scratch_dir / ".receivers-summary.json"
-        self._summary_path.unlink(missing_ok=True)
-        with self._job.open("wb") as fh:  # this jsbnav's own objects, read by this jsbnav's helper
-            pickle.dump({"receivers": scenario.receivers, "mavlink": scenario.mavlink, "receiver_rate_hz": receiver_rate_hz,
-                         "tlog": None if tlog_path is None else str(Path(tlog_path).resolve())}, fh)
+        try:
+            scratch_dir.mkdir(exist_ok=True)
+            self._summary_path.unlink(missing_ok=True)
+            with self._job.open("wb") as fh:  # this jsbnav's own objects, read by this jsbnav's helper
+                pickle.dump({"receivers": scenario.receivers, "mavlink": scenario.mavlink, "receiver_rate_hz": receiver_rate_hz,
+                             "tlog": None if tlog_path is None else str(Path(tlog_path).resolve())}, fh)
+        except OSError as exc:
+            raise JsbnavError(f"{self._job}: cannot write the receivers for the table's helper: {exc.strerror or exc}") from None
         self._truth = TRUTH.pack
         self._summary: dict[str, Any] = {}
         super().__init__(path, ["--receivers", str(self._job.resolve()), "--summary", str(self._summary_path.resolve())])
