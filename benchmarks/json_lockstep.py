@@ -8,7 +8,8 @@ samples table, GPS_INPUT at 10 Hz to a UDP listener, the telemetry log. Reported
 frames on a 120 Hz copy of the script (the policy for a rate above the FDM rate: 3 frames in 10
 get a step, the others are answered at once), next to the bare FDM loop of the same script. The
 50 and 400 Hz locksteps run in both modes (``lockstep``: strict, then pipelined, where jsbnav
-answers a frame at once and steps the flight while the peer computes the next one). The 400 Hz
+sends a frame's answer as soon as the steps before it are made, before it comes, and steps the
+flight while the peer computes the next one). The 400 Hz
 rows, whose frames get one FDM step each, are measured twice, side by side: through the compiled
 ordinary frames (jsbnav/autopilots/_lockstep.c) and with every frame in Python ("(python)").
 
@@ -22,7 +23,9 @@ ArduPlane as shares of one core and per frame (ArduPlane's from its first frame 
 frame's wall time split into jsbnav's turn (frame in to reply out) and ArduPlane's (reply out to
 next frame in). Then "ArduPlane alone": the same ArduPlane answered by a peer with no physics and
 no recording, the ceiling ArduPlane itself sets; a lockstep whose figure nears it is
-ArduPlane-limited. Measure on a quiet machine: with its cores busy, the wake-ups dominate.
+ArduPlane-limited. Twice at 400 Hz: each answer sent as its frame comes (ArduPlane sleeps in its
+read until it does: strict's ceiling) and each sent ahead of its frame (the pipelined lockstep's:
+ArduPlane finds it waiting). Measure on a quiet machine: with its cores busy, the wake-ups dominate.
 
     python benchmarks/json_lockstep.py [--seconds 60] [--arduplane PATH]
 """
@@ -119,8 +122,8 @@ def path_label(compiled: bool) -> str:
 
 def turns(d: dict, peer: str) -> str:
     """A frame's wall time split into jsbnav's turn (frame in -> reply out: the controls, the FDM steps,
-    the state's reply) and the peer's (reply out -> next frame in: its work and the wake-ups both
-    ways), per frame; and jsbnav's CPU, a share of the wall time and per frame. jsbnav's CPU
+    the state's reply; pipelined, the reply is the next frame's answer, sent ahead of it) and the
+    peer's (reply out -> next frame in: its work and the wake-ups both ways), per frame; and jsbnav's CPU, a share of the wall time and per frame. jsbnav's CPU
     includes its poll for the next frame (ArduPilotJSON.SPIN_S), which overlaps the peer's turn.
     The split is by wall clock: when the reply's send wakes the peer on jsbnav's own core, the
     peer may run inside that send (its turn then counts as jsbnav's); the CPU figures do not move."""
@@ -172,9 +175,12 @@ _AT_REST = ('\n{"timestamp":%.12g,"imu":{"gyro":[0,0,0],"accel_body":[0,0,-9.806
             '"velocity":[0,0,0],"attitude":[0,0,0],"airspeed":0}\n')
 
 
-def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: float) -> None:
+def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: float, ahead: bool = False) -> None:
     """ArduPlane's own ceiling: its frames answered at once by a peer with no physics and no
-    recording (a formatted timestamp, a blocking socket), timed after its first 2 s of frames."""
+    recording (a formatted timestamp, a blocking socket), timed after its first 2 s of frames.
+    ``ahead``: one answer more is sent at the start of the timing, so that every frame's answer is
+    waiting when ArduPlane asks for it, as jsbnav's pipelined lockstep sends it ahead; otherwise
+    each is sent when its frame comes, and ArduPlane sleeps until it does (strict's ceiling)."""
     instance = free_instance()
     run_dir = folder / f"alone{frame_rate_hz}"
     (run_dir / "arduplane").mkdir(parents=True)
@@ -192,11 +198,14 @@ def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: flo
             _, sender = sock.recvfrom(2048)
             t_s += dt_s
             sock.sendto((_AT_REST % t_s).encode("ascii"), sender)
+            if ahead and n == warmup - 1:  # from here on, the answer to the next frame is already there
+                t_s += dt_s
+                sock.sendto((_AT_REST % t_s).encode("ascii"), sender)
         wall_s, own_s, its_s = time.perf_counter() - wall0, time.process_time() - own0, cpu_of(launcher.process.pid) - its0
     finally:
         sock.close()
         launcher.stop()
-    label = f"ArduPlane alone, SIM_RATE_HZ {frame_rate_hz}"
+    label = f"ArduPlane alone, SIM_RATE_HZ {frame_rate_hz}{', answered ahead' if ahead else ''}"
     print(f"{label:44s} {frames / wall_s:8.0f} frames/s  {frames * dt_s / wall_s:6.1f}x real time  "
           f"(ArduPlane CPU {its_s / wall_s:4.0%}, {its_s / frames * 1e6:4.0f} us a frame; the peer {own_s / wall_s:4.0%}; "
           f"{frames} frames: what ArduPlane allows)")
@@ -264,6 +273,7 @@ def main() -> None:
             real_arduplane(folder, binary, airborne, 400, seconds, "pipelined", where="in flight")
             arduplane_alone(folder, binary, 50, seconds)
             arduplane_alone(folder, binary, 400, seconds)
+            arduplane_alone(folder, binary, 400, seconds, ahead=True)
         bare(RUNWAY, seconds)
 
 

@@ -313,13 +313,18 @@ def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path,
     )
     # The peer checked every reply (strict JSON, keys, timestamps, NED, rad/s) and every GPS_INPUT.
     assert report["failures"] == [], report["failures"]
-    assert report["frames_sent"] == 1000 and report["replies"] == 1002 and report["gps_input"] == 201
+    # Frames 100 and 101 were resent across their answers: one answer each, nothing more in the queue.
+    assert report["frames_sent"] == 1000 and report["replies"] == 1000 and report["gps_input"] == 201
     # Pipelined, two samples' states are never sent, so their GPS_INPUT is not compared: the last (t = 20 s, made
     # after the last frame's answer) and the one at the restart (the restart's frame is answered from the initial conditions).
-    assert report["checks"]["gps_fault"] == (200 if lockstep == "strict" else 198) and report["checks"]["timestamp"] == 1002
+    assert report["checks"]["gps_fault"] == (200 if lockstep == "strict" else 198) and report["checks"]["timestamp"] == 1000
     d = result.summary["driver"]
     assert d["lockstep"] == lockstep
-    assert (d["frames"], d["replies"], d["duplicate_frames"], d["lost_frames"], d["garbage_datagrams"]) == (1000, 1002, 2, 2, 2)
+    # Strict, one reply a frame. Pipelined, one after each frame's steps, ahead of the next frame (the last one's
+    # for a frame that never comes, the one before the restart to the ArduPilot that had gone), and the first
+    # frame and the restart's answered as they come.
+    replies = 1000 if lockstep == "strict" else 1002
+    assert (d["frames"], d["replies"], d["duplicate_frames"], d["lost_frames"], d["garbage_datagrams"]) == (1000, replies, 2, 2, 2)
     assert d["fdm_steps"] == 8000 and d["frame_rates_hz"] == {"50": 1000} and d["stepless_frames"] == 0 and d["ended"] is None
     assert [(r["run_time_s"], r["frame_count_before"], r["frame_count"]) for r in d["restarts"]] == [(pytest.approx(14.0), 701, 0)]
     # A silence is recorded once it has lasted silence_report_s (0.5 s): that much is guaranteed. The peer's 1.0 s pause is
@@ -354,6 +359,28 @@ def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path,
     assert result.summary["mavlink"]["garbage_bytes"] == 0
 
 
+@pytest.mark.parametrize("lockstep", LOCKSTEP_MODES)
+def test_a_lost_answer_is_made_good_without_a_frame_of_delay_left_behind(tmp_path, air_script, lockstep):
+    """The answer to frame 152 lost on the way (the peer drops it) and the frame resent every 0.3 s,
+    as SIM_JSON does. Strict: the first resend is left unanswered (an answer had gone out after the
+    frame came: usually it is only late), the second gets that answer again. Pipelined: the answer
+    the frame's steps send ahead reaches the waiting peer first (two periods on), and from then on
+    each frame is answered after its own steps. Either way every later answer is the next state:
+    the peer's checks find no stale answer left in its queue, and the flight ends whole."""
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_text(air_script, 6.0))
+    result, report, lines = fly_with_peer(tmp_path, path, "--frames", "300", "--drop-reply-at", "152", "--resend-s", "0.3",
+                                          lockstep=lockstep)
+    assert report["failures"] == [], report["failures"]
+    d = result.summary["driver"]
+    assert d["frames"] == report["frames_sent"] == 300 and result.summary["status"] == "completed"
+    if lockstep == "strict":
+        assert d["duplicate_frames"] == 2 and d["replies"] == 301
+        assert sum("again (it resends" in line for line in lines) == 1
+    else:
+        assert d["duplicate_frames"] == 0 and d["replies"] == 301 and report["checks"]["timestamp"] == 300
+
+
 def test_pipelined_answers_each_frame_with_the_state_strict_gives_the_frame_before(tmp_path, air_script):
     """The two lockstep modes step the flight by the same recurrence, each frame's servos moving it
     on by the frame's steps; they differ only in which state answers a frame. Strict answers frame n
@@ -368,7 +395,8 @@ def test_pipelined_answers_each_frame_with_the_state_strict_gives_the_frame_befo
         folder.mkdir()
         result, report, _ = fly_with_peer(folder, path, "--frames", "100", "--pwm", "3=1700", "--pwm", "1=1600",
                                           "--replies", str(folder / "replies.txt"), lockstep=mode)
-        assert report["failures"] == [] and result.summary["driver"]["replies"] == 100
+        # pipelined: the first frame answered as it came, and each frame's steps answer the next one ahead of it
+        assert report["failures"] == [] and result.summary["driver"]["replies"] == (100 if mode == "strict" else 101)
         replies[mode] = (folder / "replies.txt").read_text().splitlines()
         tables[mode] = result.samples_path.read_bytes()
     strict, pipelined = replies["strict"], replies["pipelined"]

@@ -64,8 +64,8 @@ def test_the_compiled_frames_are_the_python_frames_to_the_byte(tmp_path, air_scr
     assert [(r["frame_count_before"], r["frame_count"]) for r in d["restarts"]] == [(1500, 0)] == [
         (r["frame_count_before"], r["frame_count"]) for r in e["restarts"]]
     assert len(d["silences"]) == len(e["silences"]) == 1
-    # The same replies to the byte, so the same flight: every servo frame moved it alike.
-    assert fast_replies == slow_replies and fast_replies.count(b"\n") == d["replies"]
+    # The same replies to the byte, so the same flight: every servo frame moved it alike, and got one answer.
+    assert fast_replies == slow_replies and fast_replies.count(b"\n") == d["frames"]
     assert fast.samples_path.read_bytes() == slow.samples_path.read_bytes()
     # What it said, said alike (the ports are each run's own, a silence's length the wall clock's).
     def said(lines):

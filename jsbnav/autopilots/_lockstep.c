@@ -6,8 +6,9 @@
    does what the Python path does, in the same order and with the same arithmetic, so that the
    flight, the replies and the counts are the same to the bit (tests/test_lockstep_compiled.py):
 
-     pipelined: the state reached (StateEncoder.encode) -> the next frame (_receive) -> that state
-                sent (_send) -> the frame taken (_take: its servos, FrameClock.advance) -> one step
+     pipelined: the state reached (StateEncoder.encode) sent at once, the answer to the next frame
+                (_send_ahead) -> the next frame (_receive) -> taken (_take: its servos,
+                FrameClock.advance) -> one step -> the state it reached sent ahead again
      strict:    the reply owed (_reply) -> the next frame -> taken -> one step
 
    Anything else (a datagram that is not that frame, a wait longer than QUICK_WAIT_S, a send or
@@ -60,6 +61,7 @@ typedef struct {
     long long last_count;
     int rate;
     int owed;
+    int ahead;                       /* pipelined: the answer to the next frame has gone to peer */
     double due;                      /* FrameClock._due */
     long long made;                  /* FrameClock.steps */
     double turn_s, replied_at, peer_s, idle_s, longest_silence_s;
@@ -309,8 +311,8 @@ static int parse_peer(FramePath *self)
     return 0;
 }
 
-/* ArduPilotJSON._send: the reply is the last sent whether or not it goes out */
-static void send_reply(FramePath *self, PyObject *data)
+/* ArduPilotJSON._send: the reply is the last sent whether or not it goes out; 0 sent, -1 not */
+static int send_reply(FramePath *self, PyObject *data)
 {
     Py_INCREF(data);
     Py_SETREF(self->sent, data);
@@ -325,9 +327,22 @@ static void send_reply(FramePath *self, PyObject *data)
     if (n < 0) {
         if (!self->send_errno)
             self->send_errno = error;
-        return;
+        return -1;
     }
     self->replies++;
+    return 0;
+}
+
+/* ArduPilotJSON._send_ahead: the state reached, sent now as the answer to the next frame. 0 done
+   (ahead says whether it went), -1 with an exception, 1 the state is not finite (nothing sent). */
+static int send_ahead(FramePath *self)
+{
+    PyObject *ready = encode(self);
+    if (ready == NULL)
+        return PyErr_Occurred() ? -1 : 1;
+    self->ahead = send_reply(self, ready) == 0;
+    Py_DECREF(ready);
+    return 0;
 }
 
 /* The next datagram, as _receive and the quick part of _wait take it. Returns its length, or -1
@@ -414,27 +429,30 @@ static PyObject *FramePath_advance(FramePath *self, PyObject *arg)
     int why = DONE;
     unsigned char data[2048]; /* ArduPilotJSON.RECEIVE_BYTES */
     while (done < n) {
-        PyObject *ready = NULL;
-        if (self->pipelined || self->owed) {
-            ready = encode(self);
+        if (self->pipelined && !self->ahead) { /* the answer to the next frame first (_frame_ahead) */
+            int r = send_ahead(self);
+            if (r < 0)
+                return NULL;
+            if (r > 0) {
+                why = NOT_FINITE;
+                break;
+            }
+        } else if (!self->pipelined && self->owed) { /* strict: the reply owed goes first (_reply) */
+            PyObject *ready = encode(self);
             if (ready == NULL) {
                 if (PyErr_Occurred())
                     return NULL;
                 why = NOT_FINITE;
                 break;
             }
-        }
-        if (!self->pipelined && self->owed) { /* strict: the reply owed goes first (_reply) */
             self->owed = 0;
             send_reply(self, ready);
-            Py_CLEAR(ready);
+            Py_DECREF(ready);
         }
         struct sockaddr_in sender;
         ssize_t len = receive(self, data, sizeof data, &sender, &why);
-        if (len < 0) {
-            Py_XDECREF(ready);
+        if (len < 0)
             break;
-        }
         int ordinary = 0;
         int channels = 0;
         if (len == 40 && read_u16(data) == MAGIC_16)
@@ -450,9 +468,16 @@ static PyObject *FramePath_advance(FramePath *self, PyObject *arg)
             long long steps = (long long)floor(due + 0.5) - self->made;
             if (rate == self->rate && count == self->last_count + 1 && steps == 1) {
                 ordinary = 1;
-                if (self->pipelined) /* the state reached answers the frame at once (_frame_ahead) */
-                    send_reply(self, ready);
-                Py_CLEAR(ready);
+                if (self->pipelined && !self->ahead) { /* its answer could not go ahead of it: now (_frame_ahead) */
+                    PyObject *ready = encode(self);
+                    if (ready == NULL && PyErr_Occurred())
+                        return NULL;
+                    if (ready != NULL) { /* unchanged since it was sent ahead, and finite then */
+                        send_reply(self, ready);
+                        Py_DECREF(ready);
+                    }
+                }
+                self->ahead = 0;
                 self->last_count = count; /* _take */
                 self->frames++;
                 for (Py_ssize_t i = 0; i < self->n_servos; i++) {
@@ -487,10 +512,18 @@ static PyObject *FramePath_advance(FramePath *self, PyObject *arg)
                     why = ENDED;
                     break;
                 }
+                if (self->pipelined) { /* the state reached goes ahead as the answer to the next frame */
+                    int r = send_ahead(self);
+                    if (r < 0)
+                        return NULL;
+                    if (r > 0) {
+                        why = NOT_FINITE;
+                        break;
+                    }
+                }
             }
         }
         if (!ordinary) {
-            Py_XDECREF(ready);
             if (set_pending(self, data, len, &sender) < 0)
                 return NULL;
             why = PENDING;
@@ -599,7 +632,7 @@ static void FramePath_dealloc(FramePath *self)
 #define MEMBER(name, type) {#name, type, offsetof(FramePath, name), 0, NULL}
 static PyMemberDef FramePath_members[] = {
     MEMBER(origin_lat, T_DOUBLE), MEMBER(origin_lon, T_DOUBLE), MEMBER(origin_alt, T_DOUBLE),
-    MEMBER(last_count, T_LONGLONG), MEMBER(rate, T_INT), MEMBER(owed, T_INT),
+    MEMBER(last_count, T_LONGLONG), MEMBER(rate, T_INT), MEMBER(owed, T_INT), MEMBER(ahead, T_INT),
     MEMBER(due, T_DOUBLE), MEMBER(made, T_LONGLONG),
     MEMBER(turn_s, T_DOUBLE), MEMBER(replied_at, T_DOUBLE), MEMBER(peer_s, T_DOUBLE), MEMBER(idle_s, T_DOUBLE),
     MEMBER(longest_silence_s, T_DOUBLE), MEMBER(frames, T_LONGLONG), MEMBER(replies, T_LONGLONG),

@@ -50,16 +50,25 @@ so frame_rate may change by 1 Hz from frame to frame; the carried remainder abso
 Which state answers a frame (``lockstep``, :data:`LOCKSTEP_MODES`). In both modes frame n's servos
 move the flight on by frame n's steps: the states flown follow one recurrence. ``strict`` makes the
 steps, then answers frame n with the state they reached; ArduPilot and jsbnav work in turn.
-``pipelined`` answers frame n at once with the state the steps of frames 0 .. n-1 reached (made and
-formatted before the frame came), then makes frame n's steps while ArduPilot computes frame n + 1:
-the two work at the same time. Its answers are strict's one frame later (the first is the initial
-state, timestamp 0, and so is the first after a restart), so in closed loop ArduPilot's servos act
-one frame period after the state they were computed from: an actuator delay of one frame.
+``pipelined`` answers frame n with the state the steps of frames 0 .. n-1 reached, and sends it the
+moment those steps are made, before frame n comes; frame n's steps are then made while ArduPilot
+computes frame n + 1: the two work at the same time. SIM_JSON sends a frame and then reads one
+datagram, so it finds its answer waiting instead of sleeping until it comes (the wake-up of a
+sleeping process is about 20 us on a 2-core VM: at 400 Hz the frame's longest part but ArduPlane's
+own work; benchmarks/json_lockstep.py). Its answers are strict's one frame later (the first is the
+initial state, timestamp 0, and so is the first after a restart: both are answered as they come, as
+is a frame from a new sender), so in closed loop ArduPilot's servos act one frame period after the
+state they were computed from: an actuator delay of one frame. Should an answer sent ahead be lost
+(a network), ArduPilot takes the next one, two periods on, and from then on each frame's answer
+follows its own steps, as strict's do: the same recurrence, without the overlap.
 
 Frames out of order:
 
-- the same frame_count again (ArduPilot resends a frame whose reply is late or lost): answered
-  again, without a step, and counted;
+- the same frame_count again (SIM_JSON resends a frame after about 1 s without an answer): no step,
+  counted. An answer that went out after the frame came is on its way (the resend crossed it), and
+  SIM_JSON keeps any datagram it did not need for its next frame, which would then get a state one
+  frame old: so the frame's first resend is not answered, and a second one (that answer was lost)
+  gets the last reply again;
 - frame_count jumping ahead (frames lost on the way): counted; the frame received gets its own
   period only, as every frame does (ArduPilot's clock follows our timestamps: catching up would
   only make it jump);
@@ -350,6 +359,9 @@ class ArduPilotJSON:
         self._peer: tuple[str, int] | None = None
         self._last_count: int | None = None
         self._owed = False  # the last frame's steps are made and its reply not yet sent
+        self._ahead: tuple[str, int] | None = None  # pipelined: who the answer to the next frame has gone to
+        self._answer_out = False  # a reply has gone out since the last new frame came (_answer_resend)
+        self._resend_skipped: int | None = None  # the frame_count whose first resend was left unanswered
         self._remaining = 0  # steps of the current frame still to make
         self._pipelined = config.lockstep == "pipelined"
         self._sent = b""  # the last reply: a resent frame gets it again
@@ -418,12 +430,17 @@ class ArduPilotJSON:
 
     def consume(self, sample: Any) -> None:
         """A receiver sample is about to go through the run's outputs (the table, GPS_INPUT, reading
-        ArduPilot's telemetry): when it ends a frame, answer that frame first, so that ArduPilot
-        computes its next frame while jsbnav records, instead of waiting for it (the pipeline puts
-        the driver before the stream and the table). ArduPilot's GPS comes as GPS_INPUT through the
-        run's MAVLink outputs, right after."""
-        if self._owed and not self._remaining:
+        ArduPilot's telemetry): when it ends a frame, send the answer it leads to first (strict:
+        that frame's; pipelined: the next frame's, if not sent yet), so that ArduPilot computes its
+        next frame while jsbnav records, instead of waiting for it (the pipeline puts the driver
+        before the stream and the table). ArduPilot's GPS comes as GPS_INPUT through the run's
+        MAVLink outputs, right after."""
+        if self._remaining:
+            return
+        if self._owed:
             self._reply()
+        elif self._pipelined and self._ahead is None and self._peer is not None:
+            self._send_ahead()
 
     def finish(self) -> None:
         """The flight has ended: answer the last frame, so that ArduPilot is not left waiting on it."""
@@ -498,38 +515,65 @@ class ArduPilotJSON:
             frame = self._next_frame()
             if frame is None:
                 return False
+            resent = frame.frame_count == self._last_count
             steps = self._take(frame)
-            self._owed = True
+            self._owed = not resent or self._answer_resend()
             if steps:
                 self._begin_steps(steps)
                 return None
 
     def _frame_ahead(self) -> bool | None:
         """The pipelined lockstep: the flight has made the steps of the frame before; the state they
-        reached answers the next frame the moment it comes, and that frame's servos then move the
-        flight on while ArduPilot computes the frame after it. ArduPilot's outputs act one frame
-        later than in the strict lockstep (an actuator delay of one frame period), and the two
-        processes work at the same time instead of in turn."""
-        ready = self._encoder.encode()  # the answer to the next frame, made before it comes
+        reached answers the next frame, and goes to ArduPilot at once, before that frame comes
+        (:meth:`_send_ahead`), so that ArduPilot finds it waiting when it asks (SIM_JSON sends a
+        frame and then reads one datagram: a reply already there spares it the sleep and the
+        wake-up, about 20 us a frame on a 2-core VM). That frame's servos then move the flight on
+        while ArduPilot computes the frame after it. ArduPilot's outputs act one frame later than
+        in the strict lockstep (an actuator delay of one frame period), and the two processes work
+        at the same time instead of in turn. A frame is answered when it comes only where no
+        answer went ahead of it to its sender: the first, the first after a restart (the initial
+        state), one from a new sender, one whose answer could not be sent."""
+        if self._ahead is None and self._peer is not None:
+            self._send_ahead()
         while True:
             frame = self._next_frame()
             if frame is None:
                 return False
             last = self._last_count
-            if last is not None and frame.frame_count == last:  # a resend: the same answer again
+            if last is not None and frame.frame_count == last:  # a resend
                 self._take(frame)
-                self._send(self._sent)
+                if self._answer_resend():
+                    self._send(self._sent)
                 continue
             if last is not None and frame.frame_count < last:  # restarted: answered from the initial conditions
                 steps = self._take(frame)
                 self._send(self._encoder.encode())
             else:
-                self._send(ready)
+                if self._ahead != self._peer:  # no answer went ahead of this frame to where it came from
+                    self._send(self._encoder.encode())
                 steps = self._take(frame)
+            self._ahead = None
             if steps:
                 self._begin_steps(steps)
                 return None
-            ready = self._encoder.encode()  # a frame without a step: the next is answered with the same state
+            self._send_ahead()  # a frame without a step: the next is answered with the same state
+
+    def _answer_resend(self) -> bool:
+        """Whether a resent frame is answered (with the last reply, again). SIM_JSON resends a frame
+        after about 1 s without an answer, and reads one datagram a frame, so an answer it did
+        not need stays in its queue and every later frame gets the state one frame older. A reply
+        that went out after the frame came is on its way (the resend crossed it: jsbnav was late,
+        a full disk, a slow start): the frame's first resend is left unanswered. A second resend
+        of it means that answer was lost (a network): it is answered."""
+        if self._answer_out and self._resend_skipped != self._last_count:
+            self._resend_skipped = self._last_count
+            return False
+        return True
+
+    def _send_ahead(self) -> None:
+        """Pipelined: the state the flight has reached, sent now as the answer to the next frame."""
+        if self._send(self._encoder.encode()):
+            self._ahead = self._peer
 
     def batch_frames(self, n: int) -> tuple[int, bool]:
         """Up to ``n`` whole frames (each answered, taken and given its one FDM step), as ``n`` calls
@@ -544,6 +588,7 @@ class ArduPilotJSON:
             return 0, True
         fast.origin_lat, fast.origin_lon, fast.origin_alt = self._origin
         fast.last_count, fast.rate, fast.owed, fast.sent, fast.peer = self._last_count, self._last_rate, self._owed, self._sent, self._peer
+        fast.ahead = self._ahead is not None and self._ahead == self._peer
         fast.due, fast.made = clock._due, clock.steps
         fast.turn_s, fast.replied_at, fast.peer_s, fast.idle_s = self._turn_s, self._replied_at, self._peer_s, self._idle_s
         fast.longest_silence_s = self.longest_silence_s
@@ -552,7 +597,12 @@ class ArduPilotJSON:
             why = fast.advance(n)
         finally:  # a step that raised (JSBSim failed) keeps what was made before it
             made = fast.frames - frames
+            if made:  # its last frame's answer: pipelined sent ahead after its step, strict owed or sent
+                self._answer_out = bool(fast.ahead) if self._pipelined else not fast.owed
+            else:
+                self._answer_out = self._answer_out or fast.replies > replies
             self._last_count, self._owed, self._sent = fast.last_count, bool(fast.owed), fast.sent
+            self._ahead = self._peer if fast.ahead else None
             clock._due, clock.steps = fast.due, fast.made
             self._turn_s, self._replied_at, self._peer_s, self._idle_s = fast.turn_s, fast.replied_at, fast.peer_s, fast.idle_s
             self.longest_silence_s = fast.longest_silence_s
@@ -592,7 +642,7 @@ class ArduPilotJSON:
         elif count == last:
             self.duplicates += 1
             self._once("duplicate", f"ArduPilot sent frame {count} again (it resends a frame whose reply is late); "
-                                    "answering it again without a step, and counting any more")
+                                    "no step for it, answered only if the answer it crossed was lost, and counting any more")
             return 0
         elif count < last:
             self._flight.reset()
@@ -609,6 +659,7 @@ class ArduPilotJSON:
                                "each frame received gets its own period, and any more are counted")
         self._last_count = count
         self._last_rate = frame.frame_rate_hz
+        self._answer_out = False
         self.frames += 1
         self.frame_rates[frame.frame_rate_hz] += 1
         pwm = frame.pwm_us
@@ -727,15 +778,18 @@ class ArduPilotJSON:
         self._owed = False
         self._send(self._encoder.encode())
 
-    def _send(self, data: bytes) -> None:
+    def _send(self, data: bytes) -> bool:
+        """``data`` to the sender of the last frame; False when it could not go (said once)."""
         self._sent = data
         self._replied_at = time.monotonic()
         try:
             self._sock.sendto(data, self._peer)
         except OSError as exc:
             self._send_failed(exc.errno, exc.strerror)
-            return
+            return False
         self.replies += 1
+        self._answer_out = True
+        return True
 
     def _send_failed(self, errno_: int | None, strerror: str | None) -> None:
         if errno_ in (errno.EAGAIN, errno.EWOULDBLOCK):  # the socket buffer is full: ArduPilot resends the frame, and it is answered again

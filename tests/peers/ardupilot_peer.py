@@ -12,12 +12,17 @@ own JSON checks), so that a mistake shared with jsbnav's code cannot hide:
   asked for again with the same frame_count, as SIM_JSON does. Every reply is checked: exactly one
   JSON object between two newlines, strict (``json.loads`` with a ``parse_constant`` that rejects
   NaN and Infinity), compact (SIM_JSON reads a value right after ``"key":``), every key ArduPilot
-  needs with its shape, timestamps advancing by exactly one frame period (the same for a repeated
-  frame; one period after the start and after a restart: 0 with ``--pipelined``, whose reply to a
-  frame is the state the frames before it reached), position advancing with the velocity (NED), the Euler angles
+  needs with its shape, timestamps advancing by exactly one frame period (one period after the
+  start and after a restart: 0 with ``--pipelined``, whose reply to a frame is the state the frames
+  before it reached), position advancing with the velocity (NED), the Euler angles
   changing with the body rates (rad/s), the specific force pointing up through the floor in flight
   (about -g on z).
-- Events on the way: ``--duplicate-at K`` sends frame K twice; ``--lose-at K`` skips frame_count K;
+- Events on the way: ``--duplicate-at K`` sends frame K twice before it reads (a resend that
+  crossed the answer: SIM_JSON resends after a wait, and the late answer then comes) and expects
+  one answer; ``--drop-reply-at K`` reads frame K's answer and drops it, as if lost, and asks again
+  every ``--resend-s`` until one comes: strict, that answer again (a second resend is answered);
+  pipelined, the answer to the next frame, sent ahead (its timestamp two periods on), after which
+  the answers are the state of the frame's own steps; ``--lose-at K`` skips frame_count K;
   ``--garbage-at K`` sends two datagrams that are not servo packets before frame K; ``--pause-at K``
   stays silent ``--pause-s`` before frame K; ``--restart-at K`` restarts (a new socket, frame_count
   from 0) at frame K.
@@ -151,6 +156,7 @@ def main() -> int:
     ap.add_argument("--channels", type=int, choices=(16, 32), default=16)
     ap.add_argument("--pwm", action="append", default=[], metavar="CH=US")
     ap.add_argument("--duplicate-at", type=int, action="append", default=[])
+    ap.add_argument("--drop-reply-at", type=int, action="append", default=[])
     ap.add_argument("--lose-at", type=int, action="append", default=[])
     ap.add_argument("--garbage-at", type=int, action="append", default=[])
     ap.add_argument("--pause-at", type=int, default=-1)
@@ -188,19 +194,27 @@ def main() -> int:
     telemetry = 0
     link.poll(2.0)  # jsbnav connects to the MAVLink port as it starts
 
-    def exchange(frame_count: int, expect: str) -> dict | None:
+    def answer(packet: bytes) -> bytes | None:
+        """The next datagram, the frame resent every resend_s while none comes (SIM_JSON's recv_fdm)."""
+        for attempt in range(4):
+            if select.select([sock], [], [], a.resend_s)[0]:
+                data, sender = sock.recvfrom(65536)
+                checks.expect(sender == target, "sender", f"the reply came from {sender}, not {target}")
+                return data
+            sock.sendto(packet, target)
+        return None
+
+    def exchange(frame_count: int, expect: str, twice: bool = False, drop: bool = False) -> dict | None:
         nonlocal previous
         packet = struct.pack(f"<HHI{a.channels}H", MAGIC[a.channels], a.rate, frame_count, *pwm)
-        for _ in range(4):
+        for _ in range(2 if twice else 1):
             sock.sendto(packet, target)
-            ready = select.select([sock], [], [], a.resend_s)[0]
-            if ready:
-                break
-        else:
+        data = answer(packet)
+        if data is not None and drop:
+            data = answer(packet)  # that one was lost: ask again
+        if data is None:
             checks.expect(False, "reply", f"no reply to frame {frame_count} after {4 * a.resend_s:g} s")
             return None
-        data, sender = sock.recvfrom(65536)
-        checks.expect(sender == target, "sender", f"the reply came from {sender}, not {target}")
         raw.append(data.decode("ascii", errors="replace").strip("\n"))
         state = parse_reply(data, checks)
         if state is None:
@@ -210,22 +224,22 @@ def main() -> int:
             checks.expect(abs(t - first_t) < 1e-9, "timestamp", f"first reply at t = {t!r}, not {first_t!r}")
         else:
             dt = t - previous["timestamp"]
-            want = {"same": 0.0, "next": period}.get(expect)
+            want = {"same": 0.0, "next": period, "skip": 2 * period}.get(expect)
             if expect == "restart":
                 checks.expect(abs(t - first_t) < 1e-9, "timestamp", f"first reply after a restart at t = {t!r}, not {first_t!r}")
             else:
                 checks.expect(abs(dt - want) < 1e-9, "timestamp", f"frame {frame_count} ({expect}): timestamp advanced {dt!r} s, not {want!r}")
-            if expect == "next":
+            if expect in ("next", "skip"):
                 for axis, name in enumerate("NED"):
                     moved = state["position"][axis] - previous["position"][axis]
-                    flown = (state["velocity"][axis] + previous["velocity"][axis]) / 2 * period
+                    flown = (state["velocity"][axis] + previous["velocity"][axis]) / 2 * want
                     checks.expect(abs(moved - flown) <= 0.01 * abs(flown) + 0.005, "position",
                                   f"frame {frame_count}: position.{name} moved {moved:.4f} m, the velocity says {flown:.4f} m")
                 roll, pitch = state["attitude"][0], state["attitude"][1]
                 rates = [(x + y) / 2 for x, y in zip(euler_rates(roll, pitch, *state["imu"]["gyro"]),
                                                       euler_rates(previous["attitude"][0], previous["attitude"][1], *previous["imu"]["gyro"]))]
                 for index, name in enumerate(("roll", "pitch")):
-                    seen = wrap(state["attitude"][index] - previous["attitude"][index]) / period
+                    seen = wrap(state["attitude"][index] - previous["attitude"][index]) / want
                     checks.expect(abs(seen - rates[index]) <= 0.05 + 0.2 * abs(rates[index]), "gyro",
                                   f"frame {frame_count}: {name} changed at {seen:.3f} rad/s, the body rates say {rates[index]:.3f}")
             elif expect == "same":
@@ -251,19 +265,19 @@ def main() -> int:
         if index in a.lose_at:
             count += 1  # this frame_count never arrives
         expect = "restart" if index == a.restart_at else "next" if previous is not None else "first"
-        state = exchange(count, expect)
+        dropped = index in a.drop_reply_at
+        if dropped and a.pipelined and expect == "next":
+            expect = "skip"
+        state = exchange(count, expect, twice=index in a.duplicate_at, drop=dropped)
         if state is None:
             break
+        if expect == "skip":
+            lag = 0  # from here on each frame is answered after its own steps
         stepped += 1
         # pipelined, the reply to a restart's first frame is the initial state: the flight's state at that
         # run time (what a sample then saw) was made before the restart and never sent
         unsent = a.pipelined and expect == "restart"
         replies.append({"run_time_s": (stepped - lag) * period, "frame_count": count, "unsent_time": unsent, **state})
-        if index in a.duplicate_at:
-            again = exchange(count, "same")
-            if again is None:
-                break
-            replies.append({"run_time_s": (stepped - lag) * period, "frame_count": count, "repeated": True, "unsent_time": False, **again})
         count += 1
         link.poll()
         if index % 10 == 0:
@@ -285,7 +299,7 @@ def main() -> int:
         link.poll(0.2)
     gps = [m for m in link.received if m.get_type() == "GPS_INPUT"]
 
-    flown = [r for r in replies if not r.get("repeated")]
+    flown = replies
     if flown:
         accel_z = sum(r["imu"]["accel_body"][2] for r in flown) / len(flown)
         checks.expect(accel_z < -5.0, "accel", f"mean specific force on z {accel_z:.2f} m/s^2: in flight it is about -g")
