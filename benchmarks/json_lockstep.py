@@ -62,14 +62,15 @@ sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 pwm = [1500] * 16
 pwm[2] = 1000
 pack = struct.Struct("<HHI16H").pack
-answered, start, last = 0, time.perf_counter(), None
+answered, count, start, last = 0, 0, time.perf_counter(), None
 sock.settimeout(120.0)  # the first reply waits for jsbnav to load the flight (under valgrind too)
 while True:
-    sock.sendto(pack(18458, rate, answered, *pwm), ("127.0.0.1", port))
+    sock.sendto(pack(18458, rate, count, *pwm), ("127.0.0.1", port))
     try:
         sock.recv(65536)
     except socket.timeout:
         break
+    count += 1  # the next frame: a frame_count sent twice is a resend (SIM_JSON's, after 1 s without an answer)
     if last is None:
         start = time.perf_counter()  # from the first reply on: jsbnav's loading is not lockstep
         sock.settimeout(1.0)
@@ -182,7 +183,7 @@ def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: flo
     waiting when ArduPlane asks for it, as jsbnav's pipelined lockstep sends it ahead; otherwise
     each is sent when its frame comes, and ArduPlane sleeps until it does (strict's ceiling)."""
     instance = free_instance()
-    run_dir = folder / f"alone{frame_rate_hz}"
+    run_dir = folder / f"alone{frame_rate_hz}{'ahead' if ahead else ''}"
     (run_dir / "arduplane").mkdir(parents=True)
     launcher = ArduPlaneLauncher(arduplane_config(folder, binary, frame_rate_hz), run_dir, instance, lambda line: None)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

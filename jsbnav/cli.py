@@ -84,8 +84,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="a QGC WPL 110 .waypoints mission: uploaded, then AUTO and armed (needs --arduplane; "
                          "default: the scenario's ardupilot.mission)")
     ap.add_argument("--lockstep", choices=LOCKSTEP_MODES,
-                    help="pipelined: answer each frame at once and step the flight while ArduPilot computes the next "
-                         "(its servos act one frame later); strict: step, then answer (default: the scenario's "
+                    help="pipelined: send each frame's answer ahead of it, as soon as the steps before it are made, and step "
+                         "the flight while ArduPilot computes the next (its servos act one frame later); strict: step, "
+                         "then answer (default: the scenario's "
                          "ardupilot.lockstep, pipelined)")
     ap.add_argument("--speedup", type=_factor, metavar="X",
                     help="with --arduplane: SIM_SPEEDUP, how much faster than real time ArduPilot may run (default 100)")

@@ -359,6 +359,39 @@ def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path,
     assert result.summary["mavlink"]["garbage_bytes"] == 0
 
 
+# ArduPilot's side at its barest: each frame sent, its answer read, and then, before the next frame
+# is sent, a wait of up to WAIT_S for the next answer to be there without being asked for.
+AHEAD_PEER = r"""
+import json, select, socket, struct, sys
+port, frames, wait_s = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+sock.settimeout(60.0)
+waiting = []
+for count in range(frames):
+    sock.sendto(struct.pack("<HHI16H", 18458, 400, count, *([1500] * 16)), ("127.0.0.1", port))
+    sock.recv(65536)
+    waiting.append(bool(select.select([sock], [], [], wait_s)[0]))
+    if not waiting[-1] and wait_s > 1.0:
+        break  # not there after that long: it was not sent ahead
+print(json.dumps(waiting))
+"""
+
+
+@pytest.mark.parametrize("lockstep, wait_s", [("pipelined", 10.0), ("strict", 0.1)])
+def test_pipelined_sends_each_answer_before_its_frame_is_asked_for(tmp_path, air_script, lockstep, wait_s):
+    """Pipelined, the answer to frame n + 1 goes out when frame n's step is made, before frame n + 1
+    comes: a peer that waits before sending it finds it there every time (SIM_JSON then reads it at
+    once instead of sleeping). Strict answers a frame only after it came and its steps were made."""
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_text(air_script, 0.1))
+    with ArduPilotJSON(JsonBackendConfig(port=0, lockstep=lockstep, timeout_s=5.0), lambda line: None) as backend:
+        peer = subprocess.Popen([sys.executable, "-c", AHEAD_PEER, str(backend.address[1]), "40", str(wait_s)],
+                                stdout=subprocess.PIPE, text=True)
+        result = run_scenario(load_scenario(path), tmp_path / "run", plot=False, warn=lambda line: None, driver=backend)
+        waiting = json.loads(peer.communicate(timeout=120)[0])
+    assert waiting == [lockstep == "pipelined"] * 40 and result.summary["driver"]["frames"] == 40
+
+
 @pytest.mark.parametrize("lockstep", LOCKSTEP_MODES)
 def test_a_lost_answer_is_made_good_without_a_frame_of_delay_left_behind(tmp_path, air_script, lockstep):
     """The answer to frame 152 lost on the way (the peer drops it) and the frame resent every 0.3 s,
