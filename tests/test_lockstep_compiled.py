@@ -137,7 +137,7 @@ def test_a_broken_setup_is_refused_by_the_compiled_path_in_one_line():
 
 def test_the_fast_float_text_is_pythons_to_the_character():
     """The reply's floats are written by _lockstep.c's own exact formatter where it can (it hands
-    the rest to Python's): random values over its whole range and precisions, powers of ten and
+    the rest to Python's): random values over its whole range (1e-30 .. 1e15) and precisions, powers of ten and
     the doubles beside them, values halfway between two p-digit decimals (rounded half to even)
     and just below a carry (9.99..95), integers and halves; each must be '%.*g' % (p, x)."""
     rng = random.Random(20261215)
@@ -146,18 +146,18 @@ def test_the_fast_float_text_is_pythons_to_the_character():
         p = rng.choice([9, 12, 1, 5, 15, 17])
         kind = rng.random()
         if kind < 0.4:
-            x = rng.uniform(-1, 1) * 10.0 ** rng.uniform(-5.5, 15.5)
+            x = rng.uniform(-1, 1) * 10.0 ** rng.uniform(-30.5, 15.5)
         elif kind < 0.6:
-            x = 10.0 ** rng.randint(-5, 14)
+            x = 10.0 ** rng.randint(-30, 14)
             for _ in range(rng.randint(0, 5)):
                 x = math.nextafter(x, rng.choice([0.0, math.inf]))
             x *= rng.choice([1, -1])
         elif kind < 0.8:
-            e, q = rng.randint(-5, 14), rng.randint(10 ** (p - 1), 10 ** p - 1)
+            e, q = rng.randint(-30, 14), rng.randint(10 ** (p - 1), 10 ** p - 1)
             x = (q + 0.5) * 10.0 ** (e - p + 1)
             x = rng.choice([x, math.nextafter(x, 0.0), math.nextafter(x, math.inf)])
         elif kind < 0.9:
-            x = (10 ** p - 0.5) * 10.0 ** (rng.randint(-5, 14) - p + 1)
+            x = (10 ** p - 0.5) * 10.0 ** (rng.randint(-30, 14) - p + 1)
             x = rng.choice([x, math.nextafter(x, 0.0), math.nextafter(x, math.inf)])
         else:
             x = rng.randint(-10 ** 12, 10 ** 12) / rng.choice([1, 2, 4, 8])
@@ -165,7 +165,10 @@ def test_the_fast_float_text_is_pythons_to_the_character():
         if text is not None:
             fast += 1
             assert text == "%.*g" % (p, x), (x, p)
-    assert fast > 50_000  # the fast path wrote most of them; the rest are Python's own text
+    assert fast > 45_000  # the fast path wrote most of them; the rest are Python's own text
     assert (_lockstep.format_g(0.0, 9), _lockstep.format_g(-0.0, 12)) == ("%.9g" % 0.0, "%.12g" % -0.0) == ("0", "-0")
-    for x in (1e-6, 1e15, 5e-324, math.inf, math.nan):  # outside its range: Python writes them
-        assert _lockstep.format_g(x, 9) is None
+    # A body rate at rest (1e-6 .. 1e-16) is written here too, down to 10^(p - 33) of p digits
+    for x, p in ((1.5e-7, 9), (-3.33333333333e-16, 9), (2e-24, 9), (2.5e-21, 12), (7e-16, 17)):
+        assert _lockstep.format_g(x, p) == "%.*g" % (p, x)
+    for x, p in ((1e-25, 9), (1e-22, 12), (1e-17, 17), (1e-31, 1), (1e15, 9), (5e-324, 9), (math.inf, 9), (math.nan, 9)):
+        assert _lockstep.format_g(x, p) is None  # outside its range: Python writes them

@@ -95,9 +95,11 @@ static double py_mod(double vx, double wx)
     return mod;
 }
 
-/* Python's '%.<precision>g' % x, exactly, for 1e-5 <= |x| < 1e15 and precision 1..17: x's exact
-   binary value rounded to `precision` significant digits, half to even, by integer arithmetic
-   (x = M 2^E, so x 10^k = M 10^k / 2^-E with both sides in 128 bits over that range), then laid
+/* Python's '%.<precision>g' % x, exactly, for 1e-30 <= |x| < 1e15 and precision 1..17 (below
+   1e-5, down to 10^(precision - 33): a JSBSim state at rest has body rates of 1e-6 to 1e-16): x's
+   exact binary value rounded to `precision` significant digits, half to even, by integer
+   arithmetic (x = M 2^-s, so x 10^k = M 5^k / 2^(s - k) with both sides in 128 bits for k <= 32,
+   and M / (2^s 10^-k) for k < 0), then laid
    out as PyOS_double_to_string lays out 'g': fixed from 1e-4 up to 10^precision, else d.ddde+XX,
    trailing zeros dropped; +-0 as "0" and "-0". Returns the text's length, or 0 for x outside
    the range: the caller then asks Python. PyOS_double_to_string costs
@@ -107,6 +109,8 @@ static const unsigned long long POW10[18] = {1ULL, 10ULL, 100ULL, 1000ULL, 10000
                                              100000000ULL, 1000000000ULL, 10000000000ULL, 100000000000ULL,
                                              1000000000000ULL, 10000000000000ULL, 100000000000000ULL,
                                              1000000000000000ULL, 10000000000000000ULL, 100000000000000000ULL};
+
+static unsigned __int128 POW5[33]; /* 5^0 .. 5^32 (5^32 < 2^75): PyInit__lockstep fills it */
 
 static int format_g(char *out, double x, int precision)
 {
@@ -118,24 +122,28 @@ static int format_g(char *out, double x, int precision)
         *p++ = '0';
         return (int)(p - out);
     }
-    if (!(a >= 1e-5 && a < 1e15) || precision < 1 || precision > 17)
+    if (!(a >= 1e-30 && a < 1e15) || precision < 1 || precision > 17)
         return 0;
     uint64_t bits;
     memcpy(&bits, &a, sizeof bits);
-    unsigned __int128 mantissa = (bits & ((1ULL << 52) - 1)) | (1ULL << 52); /* normal: a >= 1e-5 */
+    unsigned __int128 mantissa = (bits & ((1ULL << 52) - 1)) | (1ULL << 52); /* normal: a >= 1e-30 */
     int shift = 1075 - (int)(bits >> 52);                                   /* a = mantissa / 2^shift, shift > 0 */
     int e10 = (int)floor(log10(a));                                          /* a's decimal exponent, maybe one off */
     unsigned long long q = 0;
     int tries;
     for (tries = 0; tries < 3; tries++) {
         int k = precision - 1 - e10;                                         /* q = round(a 10^k) has `precision` digits */
-        if (k > 17 || k < -17)
-            return 0;
-        unsigned __int128 num = mantissa, den = (unsigned __int128)1 << shift;
-        if (k >= 0)
-            num *= POW10[k];
-        else
-            den *= POW10[-k];
+        if (k > 32 || k < -17)
+            return 0; /* M 5^k would pass 128 bits; M 10^-k is not needed below 1e15 */
+        unsigned __int128 num = mantissa, den;
+        if (k >= 0) { /* a 10^k = M 5^k 2^k / 2^shift */
+            if (shift - k < 0 || shift - k > 127)
+                return 0;
+            num *= POW5[k];
+            den = (unsigned __int128)1 << (shift - k);
+        } else {
+            den = ((unsigned __int128)1 << shift) * POW10[-k];
+        }
         unsigned __int128 whole = num / den, rest = num % den;
         if (whole >= POW10[precision]) { /* the digits are counted before the rounding, which may carry */
             e10 += 1;
@@ -694,6 +702,9 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_lockstep",
 
 PyMODINIT_FUNC PyInit__lockstep(void)
 {
+    POW5[0] = 1;
+    for (int i = 1; i < 33; i++)
+        POW5[i] = POW5[i - 1] * 5;
     if (PyType_Ready(&FramePathType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&module);
