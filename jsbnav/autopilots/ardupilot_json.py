@@ -484,7 +484,8 @@ class ArduPilotJSON:
             "lockstep_cpu_s": None if self._first_frame_at is None or self._last_frame_cpu_s is None
             else self._last_frame_cpu_s - self._first_frame_cpu_s,
             # of lockstep_wall_s, the time from each reply to the next frame: ArduPilot's turns (its work
-            # and the wake-ups both ways); the rest is jsbnav's turns, from a frame to its reply
+            # and the wake-ups both ways); the rest is jsbnav's turns, from a frame to its reply (pipelined: to the
+            # answer to the next frame, sent ahead of it once the frame's steps are made)
             "lockstep_peer_s": None if self._first_frame_at is None else self._peer_s,
             # of lockstep_wall_s, the time jsbnav had nothing to do but wait for ArduPilot's next frame
             # (pipelined, ArduPilot's turns overlap jsbnav's work: this is what is left of them)
