@@ -307,13 +307,14 @@ def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path,
     result, report, lines = fly_with_peer(
         tmp_path, path,
         "--frames", "1000", "--pwm", "3=1700", "--fault", "5", "10", "4",
-        "--duplicate-at", "100", "--duplicate-at", "101", "--lose-at", "200", "--lose-at", "300",
+        "--duplicate-at", "0", "--duplicate-at", "100", "--duplicate-at", "101", "--lose-at", "200", "--lose-at", "300",
         "--garbage-at", "400", "--pause-at", "500", "--pause-s", "1.0", "--restart-at", "700",
         silence_report_s=0.5, lockstep=lockstep,
     )
     # The peer checked every reply (strict JSON, keys, timestamps, NED, rad/s) and every GPS_INPUT.
     assert report["failures"] == [], report["failures"]
-    # Frames 100 and 101 were resent across their answers: one answer each, nothing more in the queue.
+    # Frames 0 (queued twice while jsbnav loaded the flight), 100 and 101 were resent across their answers: one
+    # answer each, nothing more in the queue.
     assert report["frames_sent"] == 1000 and report["replies"] == 1000 and report["gps_input"] == 201
     # Pipelined, two samples' states are never sent, so their GPS_INPUT is not compared: the last (t = 20 s, made
     # after the last frame's answer) and the one at the restart (the restart's frame is answered from the initial conditions).
@@ -324,7 +325,7 @@ def test_lockstep_with_an_arduPilot_peer_through_every_kind_of_trouble(tmp_path,
     # for a frame that never comes, the one before the restart to the ArduPilot that had gone), and the first
     # frame and the restart's answered as they come.
     replies = 1000 if lockstep == "strict" else 1002
-    assert (d["frames"], d["replies"], d["duplicate_frames"], d["lost_frames"], d["garbage_datagrams"]) == (1000, replies, 2, 2, 2)
+    assert (d["frames"], d["replies"], d["duplicate_frames"], d["lost_frames"], d["garbage_datagrams"]) == (1000, replies, 3, 2, 2)
     assert d["fdm_steps"] == 8000 and d["frame_rates_hz"] == {"50": 1000} and d["stepless_frames"] == 0 and d["ended"] is None
     assert [(r["run_time_s"], r["frame_count_before"], r["frame_count"]) for r in d["restarts"]] == [(pytest.approx(14.0), 701, 0)]
     # A silence is recorded once it has lasted silence_report_s (0.5 s): that much is guaranteed. The peer's 1.0 s pause is
@@ -394,21 +395,20 @@ def test_pipelined_sends_each_answer_before_its_frame_is_asked_for(tmp_path, air
 
 @pytest.mark.parametrize("lockstep", LOCKSTEP_MODES)
 def test_a_lost_answer_is_made_good_without_a_frame_of_delay_left_behind(tmp_path, air_script, lockstep):
-    """The answer to frame 152 lost on the way (the peer drops it) and the frame resent every 0.3 s,
-    as SIM_JSON does. Strict: the first resend is left unanswered (an answer had gone out after the
-    frame came: usually it is only late), the second gets that answer again. Pipelined: the answer
-    the frame's steps send ahead reaches the waiting peer first (two periods on), and from then on
-    each frame is answered after its own steps. Either way every later answer is the next state:
-    the peer's checks find no stale answer left in its queue, and the flight ends whole."""
+    """The answer to frame 152 lost on the way (the peer drops it) and the frame resent after 1 s, as
+    SIM_JSON does. Strict: the resend, 1 s after the last reply, gets that answer again. Pipelined:
+    the answer the frame's steps send ahead reaches the waiting peer first (two periods on), and
+    from then on each frame is answered after its own steps. Either way every later answer is the
+    next state: the peer's checks find no stale answer left in its queue, and the flight ends whole."""
     path = tmp_path / "s.toml"
     path.write_text(scenario_text(air_script, 6.0))
-    result, report, lines = fly_with_peer(tmp_path, path, "--frames", "300", "--drop-reply-at", "152", "--resend-s", "0.3",
+    result, report, lines = fly_with_peer(tmp_path, path, "--frames", "300", "--drop-reply-at", "152", "--resend-s", "1.0",
                                           lockstep=lockstep)
     assert report["failures"] == [], report["failures"]
     d = result.summary["driver"]
     assert d["frames"] == report["frames_sent"] == 300 and result.summary["status"] == "completed"
     if lockstep == "strict":
-        assert d["duplicate_frames"] == 2 and d["replies"] == 301
+        assert d["duplicate_frames"] == 1 and d["replies"] == 301
         assert sum("again (it resends" in line for line in lines) == 1
     else:
         assert d["duplicate_frames"] == 0 and d["replies"] == 301 and report["checks"]["timestamp"] == 300

@@ -65,10 +65,10 @@ follows its own steps, as strict's do: the same recurrence, without the overlap.
 Frames out of order:
 
 - the same frame_count again (SIM_JSON resends a frame after about 1 s without an answer): no step,
-  counted. An answer that went out after the frame came is on its way (the resend crossed it), and
-  SIM_JSON keeps any datagram it did not need for its next frame, which would then get a state one
-  frame old: so the frame's first resend is not answered, and a second one (that answer was lost)
-  gets the last reply again;
+  counted. SIM_JSON keeps any datagram it did not need for its next frame, which would then get a
+  state one frame old: so a resend read within :attr:`ArduPilotJSON.RESEND_GAP_S` of the last reply
+  (it crossed that reply on the way) is not answered, and one read later (the reply was lost) gets
+  the last reply again;
 - frame_count jumping ahead (frames lost on the way): counted; the frame received gets its own
   period only, as every frame does (ArduPilot's clock follows our timestamps: catching up would
   only make it jump);
@@ -333,6 +333,8 @@ class ArduPilotJSON:
     TURN_WEIGHT = 0.01  # of each new turn in the running mean of ArduPilot's turns: about the last 100 frames
     QUICK_WAIT_S = 0.01  # a wait this short only blocks: the stop requests, the process and the timeouts come after it
     RECEIVE_BYTES = 2048  # a servo packet is 72 bytes at most: anything longer is garbage anyway
+    # SIM_JSON resends a frame after about 1 s without an answer: one read sooner after the last reply crossed it
+    RESEND_GAP_S = 0.5
 
     def __init__(self, config: JsonBackendConfig, report: Callable[[str], None], launcher: "Launcher | None" = None):
         self.config = config
@@ -360,8 +362,6 @@ class ArduPilotJSON:
         self._last_count: int | None = None
         self._owed = False  # the last frame's steps are made and its reply not yet sent
         self._ahead: tuple[str, int] | None = None  # pipelined: who the answer to the next frame has gone to
-        self._answer_out = False  # a reply has gone out since the last new frame came (_answer_resend)
-        self._resend_skipped: int | None = None  # the frame_count whose first resend was left unanswered
         self._remaining = 0  # steps of the current frame still to make
         self._pipelined = config.lockstep == "pipelined"
         self._sent = b""  # the last reply: a resent frame gets it again
@@ -562,14 +562,11 @@ class ArduPilotJSON:
     def _answer_resend(self) -> bool:
         """Whether a resent frame is answered (with the last reply, again). SIM_JSON resends a frame
         after about 1 s without an answer, and reads one datagram a frame, so an answer it did
-        not need stays in its queue and every later frame gets the state one frame older. A reply
-        that went out after the frame came is on its way (the resend crossed it: jsbnav was late,
-        a full disk, a slow start): the frame's first resend is left unanswered. A second resend
-        of it means that answer was lost (a network): it is answered."""
-        if self._answer_out and self._resend_skipped != self._last_count:
-            self._resend_skipped = self._last_count
-            return False
-        return True
+        not need stays in its queue and every later frame gets the state one frame older. A resend
+        read less than :attr:`RESEND_GAP_S` after the last reply crossed it on the way (jsbnav was
+        late: a slow start with resends queued, a stall) and that reply answers it; one read later
+        means the reply was lost (a network, a full socket buffer), and it is sent again."""
+        return time.monotonic() - self._replied_at >= self.RESEND_GAP_S
 
     def _send_ahead(self) -> None:
         """Pipelined: the state the flight has reached, sent now as the answer to the next frame."""
@@ -598,10 +595,6 @@ class ArduPilotJSON:
             why = fast.advance(n)
         finally:  # a step that raised (JSBSim failed) keeps what was made before it
             made = fast.frames - frames
-            if made:  # its last frame's answer: pipelined sent ahead after its step, strict owed or sent
-                self._answer_out = bool(fast.ahead) if self._pipelined else not fast.owed
-            else:
-                self._answer_out = self._answer_out or fast.replies > replies
             self._last_count, self._owed, self._sent = fast.last_count, bool(fast.owed), fast.sent
             self._ahead = self._peer if fast.ahead else None
             clock._due, clock.steps = fast.due, fast.made
@@ -643,7 +636,8 @@ class ArduPilotJSON:
         elif count == last:
             self.duplicates += 1
             self._once("duplicate", f"ArduPilot sent frame {count} again (it resends a frame whose reply is late); "
-                                    "no step for it, answered only if the answer it crossed was lost, and counting any more")
+                                    f"no step for it, answered again only when it comes {self.RESEND_GAP_S:g} s or more "
+                                    "after the last reply (sooner, it crossed that reply), and counting any more")
             return 0
         elif count < last:
             self._flight.reset()
@@ -660,7 +654,6 @@ class ArduPilotJSON:
                                "each frame received gets its own period, and any more are counted")
         self._last_count = count
         self._last_rate = frame.frame_rate_hz
-        self._answer_out = False
         self.frames += 1
         self.frame_rates[frame.frame_rate_hz] += 1
         pwm = frame.pwm_us
@@ -789,7 +782,6 @@ class ArduPilotJSON:
             self._send_failed(exc.errno, exc.strerror)
             return False
         self.replies += 1
-        self._answer_out = True
         return True
 
     def _send_failed(self, errno_: int | None, strerror: str | None) -> None:

@@ -20,7 +20,8 @@ own JSON checks), so that a mistake shared with jsbnav's code cannot hide:
 - Events on the way: ``--duplicate-at K`` sends frame K twice before it reads (a resend that
   crossed the answer: SIM_JSON resends after a wait, and the late answer then comes) and expects
   one answer; ``--drop-reply-at K`` reads frame K's answer and drops it, as if lost, and asks again
-  every ``--resend-s`` until one comes: strict, that answer again (a second resend is answered);
+  every ``--resend-s`` until one comes: strict, that answer again (a resend 0.5 s or more after
+  the last reply is answered);
   pipelined, the answer to the next frame, sent ahead (its timestamp two periods on), after which
   the answers are the state of the frame's own steps; ``--lose-at K`` skips frame_count K;
   ``--garbage-at K`` sends two datagrams that are not servo packets before frame K; ``--pause-at K``
