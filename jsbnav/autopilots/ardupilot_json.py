@@ -54,8 +54,8 @@ steps, then answers frame n with the state they reached; ArduPilot and jsbnav wo
 moment those steps are made, before frame n comes; frame n's steps are then made while ArduPilot
 computes frame n + 1: the two work at the same time. SIM_JSON sends a frame and then reads one
 datagram, so it finds its answer waiting instead of sleeping until it comes (the wake-up of a
-sleeping process is about 20 us on a 2-core VM: at 400 Hz the frame's longest part but ArduPlane's
-own work; benchmarks/json_lockstep.py). Its answers are strict's one frame later (the first is the
+sleeping process is about 20 us on a 2-core VM, as long as ArduPlane's own work on most of its
+400 Hz frames; benchmarks/json_lockstep.py). Its answers are strict's one frame later (the first is the
 initial state, timestamp 0, and so is the first after a restart: both are answered as they come, as
 is a frame from a new sender), so in closed loop ArduPilot's servos act one frame period after the
 state they were computed from: an actuator delay of one frame. Should an answer sent ahead be lost
