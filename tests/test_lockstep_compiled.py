@@ -16,6 +16,7 @@ import math
 import os
 import random
 import re
+import socket
 import struct
 
 import pytest
@@ -125,6 +126,35 @@ def test_a_state_that_is_not_finite_is_left_to_the_python_path_to_refuse():
         assert _frame_path(readers, Origin(28.0, -80.0, 0.0)).encode() is None
         with pytest.raises(FlightError, match="not finite"):
             _python_encoder(readers, Origin(28.0, -80.0, 0.0)).encode()
+
+
+def test_a_state_that_turns_not_finite_in_a_step_is_not_sent_ahead():
+    """Pipelined, the compiled path sends the state a step reached right after the step: a state
+    that is not finite then stops it before anything is sent (the Python path raises the flight's
+    error from there), with that frame counted as made."""
+    jsbnav_side, peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        jsbnav_side.bind(("127.0.0.1", 0))
+        peer.bind(("127.0.0.1", 0))
+        state = [1.0]
+        readers = tuple((lambda: state[0], 1.0) for _ in range(17))
+
+        def step() -> bool:
+            state[0] = math.nan
+            return True
+
+        fast = _lockstep.FramePath(jsbnav_side.fileno(), True, readers, (), step, 0.0005, 0.01, 0.01)
+        fast.origin_lat, fast.origin_lon, fast.origin_alt = 28.0, -80.0, 0.0
+        fast.last_count, fast.rate, fast.ahead, fast.due, fast.made, fast.peer = 7, 400, 1, 0.0, 0, peer.getsockname()
+        peer.sendto(struct.pack("<HHI16H", 18458, 400, 8, *([1500] * 16)), jsbnav_side.getsockname())
+        assert fast.advance(5) == _lockstep.NOT_FINITE
+        assert (fast.frames, fast.replies, fast.last_count, fast.ahead) == (1, 0, 8, 0)
+        peer.setblocking(False)
+        with pytest.raises(BlockingIOError):
+            peer.recv(2048)  # nothing was sent
+    finally:
+        jsbnav_side.close()
+        peer.close()
 
 
 def test_a_broken_setup_is_refused_by_the_compiled_path_in_one_line():

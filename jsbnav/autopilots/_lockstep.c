@@ -342,12 +342,17 @@ static int send_reply(FramePath *self, PyObject *data)
 }
 
 /* ArduPilotJSON._send_ahead: the state reached, sent now as the answer to the next frame. 0 done
-   (ahead says whether it went), -1 with an exception, 1 the state is not finite (nothing sent). */
-static int send_ahead(FramePath *self)
+   (ahead says whether it went), -1 with an exception, 1 the state is not finite (nothing sent,
+   *why NOT_FINITE: the Python path refuses it). */
+static int send_ahead(FramePath *self, int *why)
 {
     PyObject *ready = encode(self);
-    if (ready == NULL)
-        return PyErr_Occurred() ? -1 : 1;
+    if (ready == NULL) {
+        if (PyErr_Occurred())
+            return -1;
+        *why = NOT_FINITE;
+        return 1;
+    }
     self->ahead = send_reply(self, ready) == 0;
     Py_DECREF(ready);
     return 0;
@@ -437,15 +442,12 @@ static PyObject *FramePath_advance(FramePath *self, PyObject *arg)
     int why = DONE;
     unsigned char data[2048]; /* ArduPilotJSON.RECEIVE_BYTES */
     while (done < n) {
-        if (self->pipelined && !self->ahead) { /* the answer to the next frame first (_frame_ahead) */
-            int r = send_ahead(self);
-            if (r < 0)
-                return NULL;
-            if (r > 0) {
-                why = NOT_FINITE;
-                break;
-            }
-        } else if (!self->pipelined && self->owed) { /* strict: the reply owed goes first (_reply) */
+        int ahead = self->pipelined && !self->ahead ? send_ahead(self, &why) : 0; /* the answer to the next frame first */
+        if (ahead < 0)
+            return NULL;
+        if (ahead > 0)
+            break;
+        if (!self->pipelined && self->owed) { /* strict: the reply owed goes first (_reply) */
             PyObject *ready = encode(self);
             if (ready == NULL) {
                 if (PyErr_Occurred())
@@ -520,15 +522,11 @@ static PyObject *FramePath_advance(FramePath *self, PyObject *arg)
                     why = ENDED;
                     break;
                 }
-                if (self->pipelined) { /* the state reached goes ahead as the answer to the next frame */
-                    int r = send_ahead(self);
-                    if (r < 0)
-                        return NULL;
-                    if (r > 0) {
-                        why = NOT_FINITE;
-                        break;
-                    }
-                }
+                ahead = self->pipelined ? send_ahead(self, &why) : 0; /* the state reached, ahead of the next frame */
+                if (ahead < 0)
+                    return NULL;
+                if (ahead > 0)
+                    break;
             }
         }
         if (!ordinary) {
