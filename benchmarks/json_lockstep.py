@@ -124,8 +124,8 @@ def path_label(compiled: bool) -> str:
 def turns(d: dict, peer: str) -> str:
     """A frame's wall time split into jsbnav's turn (frame in -> reply out: the controls, the FDM steps,
     the state's reply; pipelined, the reply is the next frame's answer, sent ahead of it) and the
-    peer's (reply out -> next frame in: its work and the wake-ups both ways), per frame; and jsbnav's CPU, a share of the wall time and per frame. jsbnav's CPU
-    includes its poll for the next frame (ArduPilotJSON.SPIN_S), which overlaps the peer's turn.
+    peer's (reply out -> next frame in: its work and the wake-ups both ways), per frame; and
+    jsbnav's CPU, a share of the wall time and per frame. jsbnav's CPU includes its poll for the next frame (ArduPilotJSON.SPIN_S), which overlaps the peer's turn.
     The split is by wall clock: when the reply's send wakes the peer on jsbnav's own core, the
     peer may run inside that send (its turn then counts as jsbnav's); the CPU figures do not move."""
     wall_s, peer_s, cpu_s, frames = d["lockstep_wall_s"], d["lockstep_peer_s"], d["lockstep_cpu_s"], d["frames"]

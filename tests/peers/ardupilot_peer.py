@@ -20,10 +20,10 @@ own JSON checks), so that a mistake shared with jsbnav's code cannot hide:
 - Events on the way: ``--duplicate-at K`` sends frame K twice before it reads (a resend that
   crossed the answer: SIM_JSON resends after a wait, and the late answer then comes) and expects
   one answer; ``--drop-reply-at K`` reads frame K's answer and drops it, as if lost, and asks again
-  every ``--resend-s`` until one comes: strict, that answer again (a resend 0.5 s or more after
-  the last reply is answered);
-  pipelined, the answer to the next frame, sent ahead (its timestamp two periods on), after which
-  the answers are the state of the frame's own steps; ``--lose-at K`` skips frame_count K;
+  every ``--resend-s`` until one comes: strict, that answer again (a resend 0.5 s or more after the
+  last reply is answered); pipelined, the answer to the next frame, sent ahead (its timestamp two
+  periods on), after which the answers are the state of the frame's own steps; ``--lose-at K``
+  skips frame_count K;
   ``--garbage-at K`` sends two datagrams that are not servo packets before frame K; ``--pause-at K``
   stays silent ``--pause-s`` before frame K; ``--restart-at K`` restarts (a new socket, frame_count
   from 0) at frame K.
@@ -197,7 +197,7 @@ def main() -> int:
 
     def answer(packet: bytes) -> bytes | None:
         """The next datagram, the frame resent every resend_s while none comes (SIM_JSON's recv_fdm)."""
-        for attempt in range(4):
+        for _ in range(4):
             if select.select([sock], [], [], a.resend_s)[0]:
                 data, sender = sock.recvfrom(65536)
                 checks.expect(sender == target, "sender", f"the reply came from {sender}, not {target}")
@@ -225,7 +225,7 @@ def main() -> int:
             checks.expect(abs(t - first_t) < 1e-9, "timestamp", f"first reply at t = {t!r}, not {first_t!r}")
         else:
             dt = t - previous["timestamp"]
-            want = {"same": 0.0, "next": period, "skip": 2 * period}.get(expect)
+            want = {"next": period, "skip": 2 * period}.get(expect)
             if expect == "restart":
                 checks.expect(abs(t - first_t) < 1e-9, "timestamp", f"first reply after a restart at t = {t!r}, not {first_t!r}")
             else:
@@ -243,8 +243,6 @@ def main() -> int:
                     seen = wrap(state["attitude"][index] - previous["attitude"][index]) / want
                     checks.expect(abs(seen - rates[index]) <= 0.05 + 0.2 * abs(rates[index]), "gyro",
                                   f"frame {frame_count}: {name} changed at {seen:.3f} rad/s, the body rates say {rates[index]:.3f}")
-            elif expect == "same":
-                checks.expect(state == previous, "repeat", f"frame {frame_count} again: the state changed")
         roll, pitch, yaw = state["attitude"]
         checks.expect(-math.pi <= roll <= math.pi and -math.pi / 2 <= pitch <= math.pi / 2 and -math.pi <= yaw <= 2 * math.pi,
                       "attitude", f"attitude {state['attitude']} is not radians of roll, pitch, yaw")
@@ -300,12 +298,11 @@ def main() -> int:
         link.poll(0.2)
     gps = [m for m in link.received if m.get_type() == "GPS_INPUT"]
 
-    flown = replies
-    if flown:
-        accel_z = sum(r["imu"]["accel_body"][2] for r in flown) / len(flown)
+    if replies:
+        accel_z = sum(r["imu"]["accel_body"][2] for r in replies) / len(replies)
         checks.expect(accel_z < -5.0, "accel", f"mean specific force on z {accel_z:.2f} m/s^2: in flight it is about -g")
 
-    if flown:
+    if replies:
         run_time_s = stepped * period  # the flight's: pipelined, the last frame's steps are made after its reply
         samples = math.floor(run_time_s * a.gps_rate + 1e-9) + 1
         checks.expect(len(gps) == samples, "gps_count", f"{len(gps)} GPS_INPUT for {run_time_s:g} s at {a.gps_rate:g} Hz, not {samples}")
@@ -313,13 +310,13 @@ def main() -> int:
         step_ms = round(1000 / a.gps_rate)
         checks.expect(all(b - a_ == step_ms for a_, b in zip(gps_ms, gps_ms[1:])), "gps_time",
                       f"GPS time must advance by {step_ms} ms per GPS_INPUT, saw steps {sorted(set(b - a_ for a_, b in zip(gps_ms, gps_ms[1:])))}")
-        by_time = {round(r["run_time_s"] * 1e6): r for r in flown if not r["unsent_time"]}
-        unsent = {round(r["run_time_s"] * 1e6) for r in flown if r["unsent_time"]}
+        by_time = {round(r["run_time_s"] * 1e6): r for r in replies if not r["unsent_time"]}
+        unsent = {round(r["run_time_s"] * 1e6) for r in replies if r["unsent_time"]}
         offsets = set()
         restart_s = (a.restart_at + 1 - lag) * period if a.restart_at >= 0 else math.inf
         for k, message in enumerate(gps[1:], start=1):
             t = k / a.gps_rate
-            if t > flown[-1]["run_time_s"] + 1e-9:  # pipelined: a state after the last reply, never sent
+            if t > replies[-1]["run_time_s"] + 1e-9:  # pipelined: a state after the last reply read (sent ahead, never read)
                 checks.expect(a.pipelined and t <= run_time_s + 1e-9, "gps_match", f"GPS_INPUT {k} at {t:g} s, after the flight's end")
                 continue
             if round(t * 1e6) in unsent:
