@@ -21,7 +21,8 @@ ArduPlane's per-frame work is the same in the air), and once more pipelined at 4
 quarter less without the gear's ground contacts, where a mission spends most of its frames): real-time factor, the CPU of jsbnav and of
 ArduPlane as shares of one core and per frame (ArduPlane's from its first frame on), and each
 frame's wall time split into jsbnav's turn (frame in to reply out) and ArduPlane's (reply out to
-next frame in). Then "ArduPlane alone": the same ArduPlane answered by a peer with no physics and
+next frame in); the compiled 400 Hz rows after a bare loop of their own script, and as a share of
+it. Then "ArduPlane alone": the same ArduPlane answered by a peer with no physics and
 no recording, the ceiling ArduPlane itself sets; a lockstep whose figure nears it is
 ArduPlane-limited. Twice at 400 Hz: each answer sent as its frame comes (ArduPlane sleeps in its
 read until it does: strict's ceiling) and each sent ahead of its frame (the pipelined lockstep's:
@@ -213,7 +214,11 @@ def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: flo
 
 
 def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int, seconds: float, mode: str,
-                   compiled: bool = True, where: str = "") -> None:
+                   compiled: bool = True, where: str = "", bare_x: float | None = None) -> None:
+    """One lockstep with the real ArduPlane; ``bare_x``: the bare loop's real-time factor on the same
+    script just before, which the row is also given as a share of: how fast the machine was then
+    (its speed moves by a third between minutes, and within one too: the shares of 2026-12-15
+    ranged 0.31-0.66)."""
     config = arduplane_config(folder, binary, frame_rate_hz)
     instance = free_instance()
     label = f"real ArduPlane{' ' + where if where else ''}, SIM_RATE_HZ {frame_rate_hz}, {mode}{path_label(compiled)}"
@@ -233,10 +238,11 @@ def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int,
     flown_s = d["fdm_steps"] * d["fdm_dt_s"]
     print(f"{label:44s} {d['frames'] / wall_s:8.0f} frames/s  {flown_s / wall_s:6.1f}x real time  "
           f"({turns(d, 'ArduPlane')}; ArduPlane CPU {launcher.cpu_s / wall_s:4.0%}, {launcher.cpu_s / d['frames'] * 1e6:4.0f} us a frame; "
-          f"{d['frames']} frames, {flown_s:g} s flown)")
+          f"{d['frames']} frames, {flown_s:g} s flown{'' if bare_x is None else f'; {flown_s / wall_s / bare_x:.2f} of the bare loop'})")
 
 
-def bare(script: Path, seconds: float) -> None:
+def bare(script: Path, seconds: float, label: str = "bare fdm.run() loop, same script") -> float:
+    """The script's FDM steps in a plain loop: its real-time factor, printed and returned."""
     with tempfile.TemporaryDirectory() as tmp, Flight(script, 10.0, output_dir=Path(tmp)) as flight:
         steps = round(seconds * flight.info.fdm_rate_hz)
         run = flight.fdm.run
@@ -244,7 +250,8 @@ def bare(script: Path, seconds: float) -> None:
         for _ in range(steps):
             run()
         wall = time.perf_counter() - start
-    print(f"{'bare fdm.run() loop, same script':34s} {steps / wall:8.0f} steps/s   {seconds / wall:6.1f}x real time  ({steps} FDM steps)")
+    print(f"{label:44s} {steps / wall:8.0f} steps/s   {seconds / wall:6.1f}x real time  ({steps} FDM steps)")
+    return seconds / wall
 
 
 def main() -> None:
@@ -270,8 +277,10 @@ def main() -> None:
             for mode in LOCKSTEP_MODES:
                 real_arduplane(folder, binary, RUNWAY, 50, seconds, mode)
                 for compiled in (True, False):
-                    real_arduplane(folder, binary, RUNWAY, 400, seconds, mode, compiled)
-            real_arduplane(folder, binary, airborne, 400, seconds, "pipelined", where="in flight")
+                    runway_x = bare(RUNWAY, seconds, "  bare loop, the runway script") if compiled else None
+                    real_arduplane(folder, binary, RUNWAY, 400, seconds, mode, compiled, bare_x=runway_x)
+            air_x = bare(airborne, seconds, "  bare loop, the in-flight script")
+            real_arduplane(folder, binary, airborne, 400, seconds, "pipelined", where="in flight", bare_x=air_x)
             arduplane_alone(folder, binary, 50, seconds)
             arduplane_alone(folder, binary, 400, seconds)
             arduplane_alone(folder, binary, 400, seconds, ahead=True)
