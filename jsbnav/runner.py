@@ -248,7 +248,7 @@ def outputs(
     try:
         pipeline.add(FixPublisher(flight, scenario.receiver.fix_type))  # the embedded closed loop: the aircraft's systems read jsbnav/gnss/*
         pacing = pipeline.add(Pacing(realtime, stop_reason)) if realtime is not None else None
-        nominal_std_mps = math.sqrt(scenario.ground_speed.variance_states[0])
+        nominal_std_mps = scenario.ground_speed.nominal_std
         streamer = None
         # Live: this process encodes, sends, and logs what it sent and received.
         second = scenario.second_receiver

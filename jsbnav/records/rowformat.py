@@ -394,7 +394,6 @@ def _receivers(path: str, job_path: str, summary_path: str, source) -> int:
     """``--receivers``: the flight's truth in; the receivers, the table, the telemetry log and the
     ground truth's counts of the run here, in the order the run's own process would run them
     (:func:`jsbnav.runner.outputs`); their summary sections to ``summary_path`` at the end."""
-    import math
     import pickle
 
     from ..sns.stage import ReceiverStage
@@ -414,7 +413,7 @@ def _receivers(path: str, job_path: str, summary_path: str, source) -> int:
             from ..mavlink.stream import Streamer
 
             second = receivers.second_receiver
-            outputs.append(Streamer(job["mavlink"], receivers.receiver, math.sqrt(receivers.ground_speed.variance_states[0]),
+            outputs.append(Streamer(job["mavlink"], receivers.receiver, receivers.ground_speed.nominal_std,
                                     rate_hz, Path(job["tlog"]), report=lambda line: None,
                                     second_receiver=None if second is None else second.receiver))
         outputs += ground_truth_counts(receivers, rate_hz)

@@ -218,6 +218,12 @@ class SNSErrorParams:
         _validate_schedule(self.schedule, n, self.sample_period_s)
 
     @property
+    def nominal_std(self) -> float:
+        """sqrt(theta_1): the standard deviation of the first variance state (U), the accuracy a
+        receiver reports while nothing is wrong."""
+        return math.sqrt(self.variance_states[0])
+
+    @property
     def f(self) -> float:
         """f = exp(-alpha * dt), alpha = 1 / tau_s (4), (6), (8)."""
         return math.exp(-self.sample_period_s / self.tau_s)

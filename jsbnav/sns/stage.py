@@ -11,7 +11,6 @@ give the same samples to the bit: the streams are keyed by seed and channel, nev
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from ..samples import Sample, TruthSample
@@ -64,14 +63,14 @@ class ReceiverStage:
         fields); ``receiver_rate_hz``: the rate flown (:attr:`jsbnav.sim.flight.FlightInfo.receiver_rate_hz`)."""
         # One model per channel, each with its own random streams (the channel name is in their seed).
         self._steps = tuple((name, SNSErrorModel(p, scenario.seed, channel=name).step) for name, p in scenario.sns.items())
-        self._fix = Receiver(scenario.receiver, math.sqrt(scenario.ground_speed.variance_states[0]), receiver_rate_hz,
+        self._fix = Receiver(scenario.receiver, scenario.ground_speed.nominal_std, receiver_rate_hz,
                              scenario.seed).fix
         second = scenario.second_receiver
         self.sample = self._one
         if second is not None:  # its own models: its channels' streams are keyed "receiver2.NAME"
             self._steps2 = tuple((name, SNSErrorModel(p, scenario.seed, channel=f"{SECOND_RECEIVER}.{name}").step)
                                  for name, p in second.sns.items())
-            self._fix2 = Receiver(second.receiver, math.sqrt(second.ground_speed.variance_states[0]), receiver_rate_hz,
+            self._fix2 = Receiver(second.receiver, second.ground_speed.nominal_std, receiver_rate_hz,
                                   scenario.seed, name=SECOND_RECEIVER, explicit_quality=True).fix
             self.sample = self._two
 
