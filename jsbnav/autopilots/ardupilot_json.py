@@ -586,7 +586,7 @@ class ArduPilotJSON:
             return 0, True
         fast.origin_lat, fast.origin_lon, fast.origin_alt = self._origin
         fast.last_count, fast.rate, fast.owed, fast.sent, fast.peer = self._last_count, self._last_rate, self._owed, self._sent, self._peer
-        fast.ahead = self._ahead is not None and self._ahead == self._peer
+        fast.ahead = self._ahead == self._peer  # the peer is known here: the first frame went through Python
         fast.due, fast.made = clock._due, clock.steps
         fast.turn_s, fast.replied_at, fast.peer_s, fast.idle_s = self._turn_s, self._replied_at, self._peer_s, self._idle_s
         fast.longest_silence_s = self.longest_silence_s
