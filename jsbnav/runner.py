@@ -266,6 +266,7 @@ def outputs(
                 run_dir / TLOG_FILE if scenario.mavlink.tlog else None, warn,
                 hil_url=scenario.hil.url if scenario.hil is not None else None,
                 second_receiver=second.receiver if second is not None else None, realtime=realtime,
+                in_flight_time=driver is not None or (scenario.hil is not None and scenario.hil.lockstep),
             )
             if scenario.hil is not None:  # jsbnav as a HIL autopilot's simulator: the run's frame driver
                 try:

@@ -248,14 +248,16 @@ class _UdpIn(_Datagrams):
 
 
 class _TcpClient(Link):
-    """Connects without blocking; while not connected, data is dropped and a retry made each second."""
+    """Connects without blocking; while not connected, data is dropped and a retry made each second
+    of ``clock`` (the wall clock's, or the flight's for a peer in lockstep with it: ``unit`` says which)."""
 
     RETRY_S = 1.0
 
-    def __init__(self, url: str, report: Report, family: int, address: tuple, clock: Callable[[], float]):
+    def __init__(self, url: str, report: Report, family: int, address: tuple, clock: Callable[[], float], unit: str):
         super().__init__(url, report)
         self._family, self._address = family, address
         self._clock = clock
+        self._retrying = f"retrying every {self.RETRY_S:g} {unit}"
         self._sock: socket.socket | None = None
         self._connected = False
         self._next_try = 0.0
@@ -271,7 +273,7 @@ class _TcpClient(Link):
         code = sock.connect_ex(self._address)
         if code not in (0, errno.EINPROGRESS):
             sock.close()
-            self.problem("down", f"cannot connect ({errno.errorcode.get(code, code)}); retrying every {self.RETRY_S:g} s")
+            self.problem("down", f"cannot connect ({errno.errorcode.get(code, code)}); {self._retrying}")
             return
         self._sock, self._connected = sock, code == 0
 
@@ -285,7 +287,7 @@ class _TcpClient(Link):
             if code == errno.EINPROGRESS or code == 0 and not _writable(self._sock):
                 return False
             if code != 0:
-                self._drop("down", f"cannot connect ({errno.errorcode.get(code, code)}); retrying every {self.RETRY_S:g} s")
+                self._drop("down", f"cannot connect ({errno.errorcode.get(code, code)}); {self._retrying}")
                 return False
             self._connected = True
             if (self.problem_counts.get("down") or self.problem_counts.get("lost")) and not self._announced:
@@ -566,15 +568,16 @@ def check_url(url: str) -> None:
     open_link(url, lambda u, m: None, lambda: 0.0)  # raises: not a connection string
 
 
-def open_link(url: str, report: Report, clock: Callable[[], float]) -> Link:
-    """Open one link from a pymavlink-style connection string (see the module docstring)."""
+def open_link(url: str, report: Report, clock: Callable[[], float], clock_unit: str = "s") -> Link:
+    """Open one link from a pymavlink-style connection string (see the module docstring).
+    ``clock`` times a TCP client's retries, in ``clock_unit`` (said in its report)."""
     scheme, sep, rest = url.partition(":")
     if sep and scheme == "udpout":
         return _UdpOut(url, report, *_host_port(url, rest))
     if sep and scheme in ("udpin", "udp"):  # pymavlink reads a bare udp: as listening
         return _UdpIn(url, report, *_host_port(url, rest))
     if sep and scheme == "tcp":
-        return _TcpClient(url, report, *_host_port(url, rest), clock=clock)
+        return _TcpClient(url, report, *_host_port(url, rest), clock=clock, unit=clock_unit)
     if sep and scheme == "tcpin":
         return _TcpServer(url, report, *_host_port(url, rest))
     if url.startswith("/dev/") or url.upper().startswith("COM"):

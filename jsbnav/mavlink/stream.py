@@ -196,11 +196,16 @@ class Streamer:
     def __init__(self, config: MavlinkConfig, receiver: ReceiverConfig, nominal_speed_std_mps: float,
                  receiver_rate_hz: float, tlog_path: Path | None, report: Callable[[str], None],
                  clock: Callable[[], float] = time.monotonic, hil_url: str | None = None,
-                 second_receiver: ReceiverConfig | None = None, realtime: float | None = None):
+                 second_receiver: ReceiverConfig | None = None, realtime: float | None = None,
+                 in_flight_time: bool = False):
         """``second_receiver``: the configuration of a second receiver, whose fixes go out as GPS 2
         (GPS2_RAW, GPS_INPUT gps_id 1, HIL_GPS id 1) with its ground truth from component 27.
         ``realtime``: the run is paced to the wall clock at this factor, and reading what consumers
-        send gets ``READ_SHARE`` of each sample's wall-clock period (see the module docstring)."""
+        send gets ``READ_SHARE`` of each sample's wall-clock period (see the module docstring).
+        ``in_flight_time``: the outputs' peer is an autopilot in lockstep with the flight, whose time
+        is the flight's: a TCP client among them retries its connection every second of that, not of
+        ``clock`` (at 60x real time a wall second is a minute of the autopilot's, which flew that long
+        without jsbnav's GPS). The HIL link keeps ``clock``: the flight waits for it."""
         self.config = config
         self.receiver = receiver
         self.nominal_std = nominal_speed_std_mps
@@ -233,8 +238,10 @@ class Streamer:
         self._unread_bytes: list[int] = []
         self._closed = False
         try:  # the links first: a bad connection string leaves no half-made log behind
+            # The HIL link carries the lockstep itself: the flight's time stands still until it is up
+            outputs_clock, unit = ((lambda: self._sim_t), "s of flight time") if in_flight_time else (clock, "s")
             for url in config.outputs:
-                self.links.append(open_link(url, self._report, clock))
+                self.links.append(open_link(url, self._report, outputs_clock, unit))
             if hil_url is not None:
                 self.hil_link = open_link(hil_url, self._report, clock)
             self.tlog = TlogWriter(tlog_path) if tlog_path is not None else None
