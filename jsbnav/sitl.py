@@ -94,7 +94,9 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
                                    controls=controls, lockstep=lockstep or scenario.ardupilot.lockstep)
         with ArduPilotJSON(config, warn, launcher) as backend:
             try:
-                return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn, driver=backend)
+                station = launcher.station if launcher is not None else None
+                return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn, driver=backend,
+                                    companions=[lambda streamer: station] if station is not None else ())
             finally:
                 if launcher is not None:
                     launcher.stop()

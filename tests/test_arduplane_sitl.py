@@ -10,7 +10,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -234,20 +233,27 @@ def test_ctrl_c_stops_arduplane_and_keeps_the_rows(tmp_path, arduplane_binary):
     assert len(read_samples(run / "samples.csv")["time_s"]) == summary["ground_truth"]["samples"] > 1
 
 
-def test_a_ground_station_stopped_before_arduPilot_took_its_connection_ends_quietly():
-    """A campaign's Ctrl-C can stop a flight while its ground station still tries SERIAL0: the
-    thread ends with no error and no traceback (it raised AttributeError on the socket it never had)."""
-    from jsbnav.autopilots.arduplane import GroundStation
+def test_the_gps_link_and_the_ground_station_keep_to_arduPilots_time_at_any_speed(flight, arduplane_binary, tmp_path):
+    """ArduPlane held to 5x real time (--speedup 5) gets jsbnav's GPS, takes the mission and arms at
+    the same points of its flight as the flight above, which ran as fast as this machine allows:
+    the GPS link's retries and the ground station's are counted in the flight's time. (Counted on
+    the wall clock, a second of retry was 5 s of this flight and 30-70 s of the other.)"""
+    _, fast, _, _ = flight
+    (tmp_path / "box.waypoints").write_text(MISSION)
+    (tmp_path / "box.toml").write_text(SCENARIO.replace(f"duration_s = {DURATION_S}", "duration_s = 28.0"))
+    code = main(["ardupilot", str(tmp_path / "box.toml"), "--arduplane", str(arduplane_binary), "--mission",
+                 str(tmp_path / "box.waypoints"), "--speedup", "5", "--out", str(tmp_path / "run"), "--no-plot", "--quiet"])
+    slow = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert code == 0, slow["error"]
+    print(f"ArduPlane at {fast['timing']['speedup_vs_real_time']:.1f}x and {slow['timing']['speedup_vs_real_time']:.1f}x real time")
+    assert slow["timing"]["speedup_vs_real_time"] < 5.5  # ArduPilot held itself to SIM_SPEEDUP
 
-    from .conftest import free_port
+    def connected(summary):
+        return next(e["time_s"] for e in summary["mavlink"]["link_events"] if e["event"] == "connected")
 
-    failures = []
-    previous, threading.excepthook = threading.excepthook, failures.append
-    try:
-        station = GroundStation(free_port(socket.SOCK_STREAM), [], lambda line: None, timeout_s=30.0)
-        station.start()
-        time.sleep(0.5)  # a few refused connections
-        station.stop()
-    finally:
-        threading.excepthook = previous
-    assert not station.is_alive() and station.error is None and failures == []
+    assert connected(slow) == pytest.approx(connected(fast), abs=1.0) and connected(slow) <= 2.0  # within a retry: 1 s of flight
+    fast_station, slow_station = (s["driver"]["arduplane"]["ground_station"] for s in (fast, slow))
+    assert [e["event"] for e in slow_station] == [e["event"] for e in fast_station]
+    uploaded, armed = (e["time_s"] for e in slow_station)
+    assert uploaded == pytest.approx(fast_station[0]["time_s"], abs=1.0)
+    assert armed == pytest.approx(fast_station[1]["time_s"], abs=2.0)  # at ArduPilot's HEARTBEATs, a second apart

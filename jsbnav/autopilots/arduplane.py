@@ -17,7 +17,7 @@ Its command line (ArduPilot's ``libraries/AP_HAL_SITL/SITL_cmdline.cpp``)::
 - ``-w`` wipes the stored parameters, so the defaults files are what it flies with; ``--defaults``
   takes paths as given, each made absolute here (a missing file is an ArduPilot PANIC).
 
-The ground station (:class:`GroundStation`, a thread on SERIAL0) turns SERIAL0's own streams off,
+The ground station (:class:`GroundStation`, an output of the run on SERIAL0, in ArduPilot's time) turns SERIAL0's own streams off,
 uploads the mission (QGC WPL 110 ``.waypoints``, :func:`read_waypoints`) with the MAVLink mission
 protocol, sets AUTO and arms once ArduPilot accepts it, says what it did in one line each, and
 then lets ArduPilot fly. jsbnav's GPS_INPUT and ArduPilot's telemetry go over SERIAL1, the run's
@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import os
 import socket
-import threading
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -165,7 +163,7 @@ class ArduPlaneConfig:
     defaults: tuple[Path, ...]  # ArduPilot's own defaults first (optional), the aircraft's ardupilot.parm last
     mission: tuple[MissionItem, ...] = ()  # empty: no upload, no arming (fly it from a ground station)
     speedup: float = 100.0  # SIM_SPEEDUP: how much faster than real time ArduPilot may run
-    boot_timeout_s: float = 120.0  # wall seconds for ArduPilot to accept the mission and arm
+    boot_timeout_s: float = 120.0  # simulated seconds for ArduPilot to take the mission and arm in AUTO
 
     @staticmethod
     def resolve(given_binary: str | Path | None, given_defaults: str | None, aircraft_parm: Path | None,
@@ -203,7 +201,9 @@ class ArduPlaneLauncher:
         self.ports = ports(instance)
         self._report = report
         self.process: AutopilotProcess | None = None
-        self.station: GroundStation | None = None
+        # With a mission, jsbnav's ground station: an output of the run (fly_ardupilot adds it), opened at its first sample
+        self.station = GroundStation(self.ports.serial0_tcp, config.mission, report, config.boot_timeout_s) \
+            if config.mission else None
 
     def start(self, home: str) -> None:
         argv = arduplane_argv(self.config.binary, home, self.instance, self.config.defaults, self.config.speedup)
@@ -211,26 +211,17 @@ class ArduPlaneLauncher:
         self._report(f"started {self.config.binary.name} (pid {self.process.pid}, -I {self.instance}: servo frames to udp "
                      f"127.0.0.1:{self.ports.servo_udp}, SERIAL0 tcp:{self.ports.serial0_tcp}, SERIAL1 tcp:{self.ports.serial1_tcp}) "
                      f"in {self.run_dir / SCRATCH_DIR}, its output in {self.run_dir / LOG_FILE}")
-        if self.config.mission:
-            self.station = GroundStation(self.ports.serial0_tcp, self.config.mission, self._report, self.config.boot_timeout_s)
-            self.station.start()
 
     def check(self) -> None:
-        """An :class:`AutopilotError` when ArduPlane has ended by itself, or the ground station failed."""
+        """An :class:`AutopilotError` when ArduPlane has ended by itself."""
         if self.process is not None:
             self.process.check()
-        if self.station is not None and self.station.error is not None:
-            raise AutopilotError(self.station.error)
 
     STOP_GRACE_S = 1.0  # ArduPlane ignores SIGTERM while it waits for a frame: do not wait long for it
 
     def stop(self) -> None:
-        try:
-            if self.station is not None:
-                self.station.stop()
-        finally:  # whatever the ground station does, ArduPlane does not outlive the run
-            if self.process is not None and not self.process.stopping:
-                self.process.stop(self.STOP_GRACE_S)
+        if self.process is not None and not self.process.stopping:
+            self.process.stop(self.STOP_GRACE_S)
 
     def summary(self) -> dict[str, Any]:
         logs = sorted(str(p.relative_to(self.run_dir)) for p in (self.run_dir / SCRATCH_DIR / "logs").glob("*.BIN")) \
@@ -247,165 +238,167 @@ class ArduPlaneLauncher:
         }
 
 
-class GroundStation(threading.Thread):
+class GroundStation:
     """jsbnav's ground station on SERIAL0: mission upload, AUTO, arming; then it lets go.
 
-    It runs beside the lockstep (ArduPilot's time moves only while jsbnav answers frames), so its
-    waits are on the wall clock with ``timeout_s`` overall; but AUTO and the arming are asked for
-    again with each of ArduPilot's HEARTBEATs (1 Hz of its clock), so that ArduPilot arms as soon
-    after its pre-arm checks pass in its own time however fast the lockstep runs (asked once a
-    wall second, the arming came 15-30 s of flight later at 15-30x real time). Failing is
-    :attr:`error`, one line.
+    An output of the run (:mod:`jsbnav.pipeline`), stepped at every receiver sample, so everything
+    it does is in ArduPilot's time, which is the flight's (the lockstep): it connects (retried
+    every second of flight time), is answered, retries and times out in simulated seconds, and
+    ArduPilot arms at the same point of its flight however fast the machine runs the lockstep. (As
+    a thread on the wall clock, its retries of a wall second came 30-70 s of flight apart at
+    30-70x real time, and the arming with them.)
+
+    The sequence: the first HEARTBEAT of ArduPilot's autopilot gives its system; SERIAL0's own
+    streams are turned off (the run's link, SERIAL1, has them); the mission goes up with the MAVLink
+    mission protocol, its MISSION_COUNT sent again after ``COUNT_RETRY_S`` without a request, the
+    whole sent again at the next HEARTBEAT when ArduPilot refuses it (right after boot it answers
+    "no space" until its storage is up); then AUTO and the arming are asked for at once and again
+    with each HEARTBEAT (1 Hz of ArduPilot's clock) until a HEARTBEAT says armed in AUTO. What it
+    cannot do by ``timeout_s`` of simulated time is an :class:`AutopilotError`, one line, with what
+    ArduPilot last said against arming.
     """
 
-    RETRY_S = 1.0
+    COUNT_RETRY_S = 2.0  # simulated: MISSION_COUNT again when ArduPilot has not asked for an item
 
     def __init__(self, port: int, mission: Sequence[MissionItem], report: Callable[[str], None], timeout_s: float):
-        super().__init__(name="jsbnav-ground-station", daemon=True)
         from pymavlink.dialects.v20 import ardupilotmega as dialect
 
         self._dialect = dialect
         self.port = port
+        self.url = f"tcp:127.0.0.1:{port}"
         self.mission = list(mission)
         self._report = report
         self.timeout_s = timeout_s
-        self.error: str | None = None
         self.events: list[dict[str, Any]] = []
-        self._stopping = threading.Event()
-        self._sock: socket.socket | None = None
-        self._mav = None
-        self._deadline = 0.0
-        self._refusal: str | None = None
-        self._t0 = time.monotonic()
+        self.link = None  # opened at the first sample: ArduPlane has been started by then
+        self._out: list[bytes] = []
 
-    def stop(self) -> None:
-        self._stopping.set()
-        self.join(timeout=5.0)
+        class _Collect:  # pymavlink's MAVLink writes each packet here; the link sends them
+            write = self._out.append
+
+        self._mav = dialect.MAVLink(_Collect(), srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
+        self._parser = dialect.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._t = 0.0
+        self._target: tuple[int, int] | None = None  # ArduPilot's autopilot (system, component)
+        self._beat = False  # a HEARTBEAT of ArduPilot's since the last sample
+        self._mode = -1  # its custom_mode and armed state, from its last HEARTBEAT
+        self._armed = False
+        self._uploaded = False
+        self._count_sent_s: float | None = None  # when MISSION_COUNT last went out (None: the upload is not under way)
+        self._refused: str | None = None  # ArduPilot's last MISSION_ACK that was not ACCEPTED
+        self._count_again = False  # it was refused: MISSION_COUNT again at the next HEARTBEAT
+        self._refusal: str | None = None  # its last PreArm / Arm text
+        self._asked = False  # AUTO or the arming asked for at least once
+        self.done = False
+
+    # -- the run's output ---------------------------------------------------------------------------
+    def consume(self, sample) -> None:
+        if self.done:
+            return
+        t = self._t = sample.truth.time_s
+        if self.link is None:  # the first sample
+            from ..mavlink.link import open_link
+
+            self.link = open_link(self.url, lambda url, message: None, lambda: self._t, "s of flight time")
+        self._beat = False
+        self._read()
+        if self.done:
+            return
+        if t > self.timeout_s:
+            raise AutopilotError(self._late())
+        if self._target is None:
+            return
+        if not self._uploaded:
+            if self._count_sent_s is None or (self._count_again and self._beat) \
+                    or t >= self._count_sent_s + self.COUNT_RETRY_S:
+                self._count_again = False
+                self._count_sent_s = t
+                self._mav.mission_count_send(*self._target, len(self.mission), self._dialect.MAV_MISSION_TYPE_MISSION)
+        elif not self._asked or self._beat:
+            self._asked = True
+            d = self._dialect
+            if self._mode != PLANE_MODE_AUTO:
+                self._mav.command_long_send(*self._target, d.MAV_CMD_DO_SET_MODE, 0, d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                            PLANE_MODE_AUTO, 0, 0, 0, 0, 0)
+            else:
+                self._mav.command_long_send(*self._target, d.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        self._flush()
+
+    def close(self) -> None:
+        link, self.link = self.link, None
+        if link is not None:
+            link.close()
+
+    def summary(self) -> dict[str, Any]:
+        return {}  # its events are in the launcher's part of the summary (driver.arduplane.ground_station)
+
+    # -- what ArduPilot says --------------------------------------------------------------------------
+    def _read(self) -> None:
+        budget = 1 << 18  # bytes a sample: SERIAL0 carries little once its streams are off
+        while budget > 0 and (data := self.link.receive()):
+            budget -= len(data)
+            for msg in self._parser.parse_buffer(data) or []:
+                self._on_message(msg)
+                if self.done:
+                    return
+
+    def _on_message(self, msg) -> None:
+        d = self._dialect
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.autopilot == d.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            if self._target is None:
+                self._target = (msg.get_srcSystem(), msg.get_srcComponent())
+                # this port's streams off: the run's link has them
+                self._mav.request_data_stream_send(*self._target, d.MAV_DATA_STREAM_ALL, 0, 0)
+            if (msg.get_srcSystem(), msg.get_srcComponent()) != self._target:
+                return
+            self._beat = True
+            self._mode, self._armed = msg.custom_mode, bool(msg.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED)
+            if self._armed and self._mode == PLANE_MODE_AUTO and self._uploaded:
+                self._say("armed in AUTO: ArduPilot flies the mission")
+                self.done = True  # it lets go: SERIAL0 is free for another ground station
+                self.close()
+        elif kind == "STATUSTEXT" and msg.text.startswith(("PreArm", "Arm")):
+            self._refusal = msg.text  # why it does not arm yet: said if it never does
+        elif self._target is None or self._uploaded or self._count_sent_s is None:
+            return
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and msg.mission_type == d.MAV_MISSION_TYPE_MISSION:
+            if not 0 <= msg.seq < len(self.mission):
+                raise AutopilotError(f"{self._where()}: ArduPilot asked for mission item {msg.seq} of {len(self.mission)}")
+            item = self.mission[msg.seq]
+            self._count_sent_s = self._t  # ArduPilot is asking: no MISSION_COUNT again while it does
+            self._mav.mission_item_int_send(*self._target, msg.seq, item.frame, item.command, 0, item.autocontinue,
+                                            *item.params, round(item.latitude_deg * 1e7), round(item.longitude_deg * 1e7),
+                                            item.altitude_m, d.MAV_MISSION_TYPE_MISSION)
+        elif kind == "MISSION_ACK" and msg.mission_type == d.MAV_MISSION_TYPE_MISSION:
+            if msg.type == d.MAV_MISSION_ACCEPTED:
+                self._uploaded = True
+                self._say(f"uploaded the mission ({len(self.mission)} items)")
+            else:
+                result = d.enums["MAV_MISSION_RESULT"]
+                self._refused = result[msg.type].name if msg.type in result else str(msg.type)
+                self._count_again = True
+
+    # -- helpers --------------------------------------------------------------------------------------
+    def _flush(self) -> None:
+        if self._out:
+            self.link.send(b"".join(self._out))
+            self._out.clear()
 
     def _say(self, text: str) -> None:
-        self.events.append({"wall_s": time.monotonic() - self._t0, "event": text})  # since the station started
+        self.events.append({"time_s": self._t, "event": text})  # simulated, as the run's
         self._report(f"ground station: {text}")
 
-    # -- transport ------------------------------------------------------------------------------
-    def _connect(self) -> None:
-        while not self._stopping.is_set():
-            try:
-                self._sock = socket.create_connection(("127.0.0.1", self.port), timeout=1.0)
-                break
-            except OSError:
-                self._check_deadline("connect to ArduPilot's SERIAL0")
-                time.sleep(0.2)
-        if self._sock is None:  # stopped (the run ended, Ctrl-C) before ArduPilot took the connection
-            raise _Stopped
-        self._sock.settimeout(0.2)
+    def _where(self) -> str:
+        return f"jsbnav's ground station on {self.url}"
 
-        class _Writer:
-            def __init__(self, sock):
-                self.write = sock.sendall
-
-        self._mav = self._dialect.MAVLink(_Writer(self._sock), srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
-        self._mav.robust_parsing = True
-
-    def _messages(self):
-        """Messages received until the stop or the deadline, as they come."""
-        while not self._stopping.is_set():
-            self._check_deadline("finish")
-            try:
-                data = self._sock.recv(65536)
-            except TimeoutError:
-                yield None
-                continue
-            if not data:
-                raise AutopilotError("ArduPilot closed its SERIAL0 connection")
-            for msg in self._mav.parse_buffer(data) or []:
-                yield msg
-        raise _Stopped
-
-    def _check_deadline(self, what: str) -> None:
-        if time.monotonic() > self._deadline:
-            why = f" (ArduPilot's last word: {self._refusal!r})" if self._refusal else ""
-            raise AutopilotError(f"could not {what} within {self.timeout_s:g} s of wall time{why}")
-
-    # -- the sequence -----------------------------------------------------------------------------
-    def run(self) -> None:
-        self._t0 = time.monotonic()
-        self._deadline = self._t0 + self.timeout_s
-        try:
-            self._connect()
-            self._sequence()
-        except _Stopped:
-            pass
-        except (AutopilotError, OSError) as exc:
-            self.error = f"jsbnav's ground station on tcp:127.0.0.1:{self.port}: {getattr(exc, 'strerror', None) or exc}"
-        finally:
-            if self._sock is not None:
-                self._sock.close()
-
-    def _sequence(self) -> None:
-        d = self._dialect
-        msgs = self._messages()
-        for msg in msgs:  # a HEARTBEAT from the autopilot
-            if msg is not None and msg.get_type() == "HEARTBEAT" and msg.autopilot == d.MAV_AUTOPILOT_ARDUPILOTMEGA:
-                target = (msg.get_srcSystem(), msg.get_srcComponent())
-                break
-        self._mav.request_data_stream_send(*target, d.MAV_DATA_STREAM_ALL, 0, 0)  # this port's streams off: the run's link has them
-        while True:  # right after boot ArduPilot may answer "no space" until its storage is up: try again
-            result = self._upload(target, msgs)
-            if result == d.MAV_MISSION_ACCEPTED:
-                break
-            name = d.enums["MAV_MISSION_RESULT"][result].name if result in d.enums["MAV_MISSION_RESULT"] else str(result)
-            self._check_deadline(f"upload the mission (ArduPilot answers {name})")
-            time.sleep(self.RETRY_S)
-        self._say(f"uploaded the mission ({len(self.mission)} items)")
-        # AUTO, then arm, retried until ArduPilot accepts (its pre-arm checks pass once EKF3 uses the GPS):
-        # at once, then at each HEARTBEAT of ArduPilot's (its clock), or after RETRY_S of wall time without one.
-        armed_mode = False
-        next_try = 0.0
-        for msg in msgs:
-            self._check_deadline("arm in AUTO")
-            now = time.monotonic()
-            if msg is not None and msg.get_type() == "STATUSTEXT" and msg.text.startswith(("PreArm", "Arm")):
-                self._refusal = msg.text  # why it does not arm yet: said if it never does
-            if msg is not None and msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == target[1]:
-                armed = bool(msg.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED)
-                if armed and msg.custom_mode == PLANE_MODE_AUTO:
-                    self._say("armed in AUTO: ArduPilot flies the mission")
-                    return
-                armed_mode = msg.custom_mode == PLANE_MODE_AUTO
-                next_try = now  # a second of ArduPilot's: ask again
-            if now >= next_try:
-                next_try = now + self.RETRY_S
-                if not armed_mode:
-                    self._mav.command_long_send(*target, d.MAV_CMD_DO_SET_MODE, 0, d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                                PLANE_MODE_AUTO, 0, 0, 0, 0, 0)
-                else:
-                    self._mav.command_long_send(*target, d.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-
-    def _upload(self, target: tuple[int, int], msgs) -> int:
-        """The MAVLink mission protocol: MISSION_COUNT, each MISSION_REQUEST(_INT) answered with a
-        MISSION_ITEM_INT, MISSION_ACK at the end; returns its MAV_MISSION_RESULT."""
-        d = self._dialect
-        count = len(self.mission)
-        self._mav.mission_count_send(*target, count, d.MAV_MISSION_TYPE_MISSION)
-        last_send = time.monotonic()
-        for msg in msgs:
-            if msg is None:
-                if time.monotonic() - last_send > 2.0:  # ArduPilot did not ask: say it again
-                    self._mav.mission_count_send(*target, count, d.MAV_MISSION_TYPE_MISSION)
-                    last_send = time.monotonic()
-                continue
-            kind = msg.get_type()
-            if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and msg.mission_type == d.MAV_MISSION_TYPE_MISSION:
-                if not 0 <= msg.seq < count:
-                    raise AutopilotError(f"ArduPilot asked for mission item {msg.seq} of {count}")
-                item = self.mission[msg.seq]
-                self._mav.mission_item_int_send(*target, msg.seq, item.frame, item.command, 0, item.autocontinue, *item.params,
-                                                round(item.latitude_deg * 1e7), round(item.longitude_deg * 1e7),
-                                                item.altitude_m, d.MAV_MISSION_TYPE_MISSION)
-                last_send = time.monotonic()
-            elif kind == "MISSION_ACK" and msg.mission_type == d.MAV_MISSION_TYPE_MISSION:
-                return msg.type
-
-
-class _Stopped(Exception):
-    """The run has ended: the ground station stops where it is."""
+    def _late(self) -> str:
+        if self._target is None:
+            what = "hear ArduPilot (no HEARTBEAT on SERIAL0)"
+        elif not self._uploaded:
+            what = "upload the mission" + (f" (ArduPilot answers {self._refused})" if self._refused else "")
+        else:
+            what = "arm in AUTO"
+        why = f" (ArduPilot's last word: {self._refusal!r})" if self._refusal and self._uploaded else ""
+        return f"{self._where()}: could not {what} by t = {self.timeout_s:g} s of flight time{why}"
