@@ -105,6 +105,18 @@ def step(station: GroundStation, t: float, peer: StandIn | None = None) -> None:
     station.consume(sample(t))
 
 
+def heard(peer: StandIn, mission: list, timeout_s: float = 60.0) -> GroundStation:
+    """A station that has connected, heard ArduPilot's first HEARTBEAT and asked to upload: the
+    stand-in has read its REQUEST_DATA_STREAM and MISSION_COUNT (at t = 0.1 s)."""
+    station = GroundStation(peer.port, mission, lambda line: None, timeout_s=timeout_s)
+    step(station, 0.0, peer)
+    peer.accept()
+    peer.heartbeat()
+    step(station, 0.1, peer)
+    assert [m.get_type() for m in peer.received(2)] == ["REQUEST_DATA_STREAM", "MISSION_COUNT"]
+    return station
+
+
 def test_the_mission_goes_up_and_arming_is_asked_at_each_heartbeat_in_the_flights_time(peer):
     said = []
     station = GroundStation(peer.port, MISSION, said.append, timeout_s=60.0)
@@ -157,12 +169,7 @@ def test_the_mission_goes_up_and_arming_is_asked_at_each_heartbeat_in_the_flight
 
 
 def test_the_count_is_said_again_when_arduPilot_does_not_ask_for_an_item(peer):
-    station = GroundStation(peer.port, MISSION, lambda line: None, timeout_s=60.0)
-    step(station, 0.0, peer)
-    peer.accept()
-    peer.heartbeat()
-    step(station, 0.1, peer)
-    assert [m.get_type() for m in peer.received(2)] == ["REQUEST_DATA_STREAM", "MISSION_COUNT"]
+    station = heard(peer, MISSION)
     step(station, 0.1 + GroundStation.COUNT_RETRY_S - 0.1, peer)
     assert peer.nothing_more()
     step(station, 0.1 + GroundStation.COUNT_RETRY_S, peer)
@@ -180,12 +187,7 @@ def test_what_it_cannot_do_by_its_timeout_of_flight_time_is_one_line(peer):
         step(quiet, 5.1)
     quiet.close()
     # ArduPilot answers, takes the mission, then refuses to arm: its reason is in the line
-    station = GroundStation(peer.port, MISSION[:1], lambda line: None, timeout_s=5.0)
-    step(station, 0.0, peer)
-    peer.accept()
-    peer.heartbeat()
-    step(station, 0.1, peer)
-    peer.received(2)
+    station = heard(peer, MISSION[:1], timeout_s=5.0)
     peer.send(mav.MAVLink_mission_request_int_message(255, 190, 0, mav.MAV_MISSION_TYPE_MISSION))
     step(station, 0.2, peer)
     peer.received(1)
@@ -199,12 +201,7 @@ def test_what_it_cannot_do_by_its_timeout_of_flight_time_is_one_line(peer):
 
 
 def test_a_request_for_an_item_the_mission_does_not_have_is_one_line(peer):
-    station = GroundStation(peer.port, MISSION, lambda line: None, timeout_s=60.0)
-    step(station, 0.0, peer)
-    peer.accept()
-    peer.heartbeat()
-    step(station, 0.1, peer)
-    peer.received(2)
+    station = heard(peer, MISSION)
     peer.send(mav.MAVLink_mission_request_int_message(255, 190, 7, mav.MAV_MISSION_TYPE_MISSION))
     with pytest.raises(AutopilotError, match=r"ArduPilot asked for mission item 7 of 2$"):
         step(station, 0.2, peer)
