@@ -17,11 +17,11 @@ Its command line (ArduPilot's ``libraries/AP_HAL_SITL/SITL_cmdline.cpp``)::
 - ``-w`` wipes the stored parameters, so the defaults files are what it flies with; ``--defaults``
   takes paths as given, each made absolute here (a missing file is an ArduPilot PANIC).
 
-The ground station (:class:`GroundStation`, an output of the run on SERIAL0, in ArduPilot's time) turns SERIAL0's own streams off,
-uploads the mission (QGC WPL 110 ``.waypoints``, :func:`read_waypoints`) with the MAVLink mission
-protocol, sets AUTO and arms once ArduPilot accepts it, says what it did in one line each, and
-then lets ArduPilot fly. jsbnav's GPS_INPUT and ArduPilot's telemetry go over SERIAL1, the run's
-MAVLink output.
+The ground station (:class:`GroundStation`, an output of the run on SERIAL0, working in
+ArduPilot's time) turns SERIAL0's own streams off, uploads the mission (QGC WPL 110
+``.waypoints``, :func:`read_waypoints`) with the MAVLink mission protocol, sets AUTO and arms once
+ArduPilot accepts it, says what it did in one line each, and then lets ArduPilot fly. jsbnav's
+GPS_INPUT and ArduPilot's telemetry go over SERIAL1, the run's MAVLink output.
 """
 
 from __future__ import annotations
