@@ -162,7 +162,8 @@ def test_the_mission_goes_up_and_arming_is_asked_at_each_heartbeat_in_the_flight
     peer.heartbeat(mode=PLANE_MODE_AUTO, armed=True)
     step(station, 4.1, peer)
     assert station.done and station.events[-1] == {"time_s": 4.1, "event": "armed in AUTO: ArduPilot flies the mission"}
-    assert said == ["ground station: uploaded the mission (2 items)", "ground station: armed in AUTO: ArduPilot flies the mission"]
+    assert said == ["t = 1.4 s: ground station: uploaded the mission (2 items)",
+                    "t = 4.1 s: ground station: armed in AUTO: ArduPilot flies the mission"]
     assert peer.conn.recv(65536) == b""  # it let go of SERIAL0
     step(station, 4.2, peer)  # and stays out of the way
     station.close()

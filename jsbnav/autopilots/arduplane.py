@@ -388,7 +388,7 @@ class GroundStation:
 
     def _say(self, text: str) -> None:
         self.events.append({"time_s": self._t, "event": text})  # simulated, as the run's
-        self._report(f"ground station: {text}")
+        self._report(f"t = {self._t:.1f} s: ground station: {text}")  # as PX4's ground station says it
 
     def _where(self) -> str:
         return f"jsbnav's ground station on {self.url}"
