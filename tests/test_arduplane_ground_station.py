@@ -220,3 +220,21 @@ def test_a_station_closed_before_any_sample_or_connection_is_quiet():
     assert time.monotonic() - started < 5.0
     station.close()
     station.close()
+
+
+def test_a_mission_arduPilot_keeps_refusing_is_one_line_with_its_answer(peer):
+    station = heard(peer, MISSION, timeout_s=3.0)
+    peer.send(mav.MAVLink_mission_ack_message(255, 190, mav.MAV_MISSION_NO_SPACE, mav.MAV_MISSION_TYPE_MISSION))
+    for k in range(2, 31):
+        if k % 10 == 0:
+            peer.heartbeat()  # each HEARTBEAT brings the count again, and gets the same refusal
+        step(station, k * 0.1, peer)
+        if k % 10 == 0:
+            assert [m.get_type() for m in peer.received(1)] == ["MISSION_COUNT"]
+            peer.send(mav.MAVLink_mission_ack_message(255, 190, mav.MAV_MISSION_NO_SPACE, mav.MAV_MISSION_TYPE_MISSION))
+        elif k % 10 == 9:
+            assert peer.nothing_more()
+    with pytest.raises(AutopilotError, match=r"could not upload the mission \(ArduPilot answers MAV_MISSION_NO_SPACE\) "
+                                             r"by t = 3 s of flight time$"):
+        step(station, 3.1, peer)
+    station.close()

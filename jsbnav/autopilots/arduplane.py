@@ -286,9 +286,9 @@ class GroundStation:
         self._armed = False
         self._uploaded = False
         self._count_sent_s: float | None = None  # when MISSION_COUNT last went out (None: the upload is not under way)
-        self._refused: str | None = None  # ArduPilot's last MISSION_ACK that was not ACCEPTED
+        self._upload_refused: str | None = None  # ArduPilot's last MISSION_ACK that was not ACCEPTED
         self._count_again = False  # it was refused: MISSION_COUNT again at the next HEARTBEAT
-        self._refusal: str | None = None  # its last PreArm / Arm text
+        self._arm_refusal: str | None = None  # its last PreArm / Arm text
         self._asked = False  # AUTO or the arming asked for at least once
         self.done = False
 
@@ -360,7 +360,7 @@ class GroundStation:
                 self.done = True  # it lets go: SERIAL0 is free for another ground station
                 self.close()
         elif kind == "STATUSTEXT" and msg.text.startswith(("PreArm", "Arm")):
-            self._refusal = msg.text  # why it does not arm yet: said if it never does
+            self._arm_refusal = msg.text  # why it does not arm yet: said if it never does
         elif self._target is None or self._uploaded or self._count_sent_s is None:
             return
         elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and msg.mission_type == d.MAV_MISSION_TYPE_MISSION:
@@ -377,7 +377,7 @@ class GroundStation:
                 self._say(f"uploaded the mission ({len(self.mission)} items)")
             else:
                 result = d.enums["MAV_MISSION_RESULT"]
-                self._refused = result[msg.type].name if msg.type in result else str(msg.type)
+                self._upload_refused = result[msg.type].name if msg.type in result else str(msg.type)
                 self._count_again = True
 
     # -- helpers --------------------------------------------------------------------------------------
@@ -397,8 +397,8 @@ class GroundStation:
         if self._target is None:
             what = "hear ArduPilot (no HEARTBEAT on SERIAL0)"
         elif not self._uploaded:
-            what = "upload the mission" + (f" (ArduPilot answers {self._refused})" if self._refused else "")
+            what = "upload the mission" + (f" (ArduPilot answers {self._upload_refused})" if self._upload_refused else "")
         else:
             what = "arm in AUTO"
-        why = f" (ArduPilot's last word: {self._refusal!r})" if self._refusal and self._uploaded else ""
+        why = f" (ArduPilot's last word: {self._arm_refusal!r})" if self._arm_refusal and self._uploaded else ""
         return f"{self._where()}: could not {what} by t = {self.timeout_s:g} s of flight time{why}"
