@@ -248,8 +248,8 @@ def test_the_gps_link_and_the_ground_station_keep_to_arduPilots_time_at_any_spee
     print(f"ArduPlane at {fast['timing']['speedup_vs_real_time']:.1f}x and {slow['timing']['speedup_vs_real_time']:.1f}x real time")
     assert slow["timing"]["speedup_vs_real_time"] < 5.5  # ArduPilot held itself to SIM_SPEEDUP
 
-    def connected(summary):
-        return next(e["time_s"] for e in summary["mavlink"]["link_events"] if e["event"] == "connected")
+    def connected(summary):  # when jsbnav's GPS link to SERIAL1 was up ("connected" follows a refusal)
+        return next((e["time_s"] for e in summary["mavlink"]["link_events"] if e["event"] == "connected"), 0.0)
 
     assert connected(slow) == pytest.approx(connected(fast), abs=1.0) and connected(slow) <= 2.0  # within a retry: 1 s of flight
     fast_station, slow_station = (s["driver"]["arduplane"]["ground_station"] for s in (fast, slow))

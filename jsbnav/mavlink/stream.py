@@ -238,11 +238,10 @@ class Streamer:
         self._unread_bytes: list[int] = []
         self._closed = False
         try:  # the links first: a bad connection string leaves no half-made log behind
-            # The HIL link carries the lockstep itself: the flight's time stands still until it is up
             outputs_clock, unit = ((lambda: self._sim_t), "s of flight time") if in_flight_time else (clock, "s")
             for url in config.outputs:
                 self.links.append(open_link(url, self._report, outputs_clock, unit))
-            if hil_url is not None:
+            if hil_url is not None:  # it carries the lockstep itself: the flight's time stands still until it is up
                 self.hil_link = open_link(hil_url, self._report, clock)
             self.tlog = TlogWriter(tlog_path) if tlog_path is not None else None
         except BaseException:
