@@ -574,3 +574,36 @@ def test_a_paced_run_reads_a_flood_within_its_time_budget_and_telemetry_in_full(
     # The autopilot's telemetry beside the flood: every message read and logged, none dropped.
     assert normal["dropped_datagrams"] == 0 and telemetry_sent["ATTITUDE"] >= 50
     assert {kind: mav["received"].get(kind) for kind in telemetry_sent} == telemetry_sent == telemetry_logged
+
+
+def test_a_tcp_output_to_an_autopilot_in_lockstep_retries_in_the_flights_time():
+    """An autopilot in lockstep with the flight lives in the flight's time (jsbnav ardupilot: at 60x
+    real time a wall second is a minute of its flight): a TCP output to it retries every second of
+    that, whatever the wall clock says; any other TCP output retries every second of the wall clock."""
+    import select
+
+    from jsbnav.mavlink.stream import MavlinkConfig, Streamer
+    from jsbnav.sns.receiver import ReceiverConfig
+
+    wall = [0.0]  # the wall clock, as the Streamer reads it
+    for in_flight_time in (True, False):
+        port = free_port(socket.SOCK_STREAM)
+        lines = []
+        wall[0] = 0.0
+        streamer = Streamer(MavlinkConfig(outputs=(f"tcp:127.0.0.1:{port}",)), ReceiverConfig(), 0.1, 10.0, None, lines.append,
+                            clock=lambda: wall[0], in_flight_time=in_flight_time)
+        streamer.poll(0.0)  # the first sample: refused, nobody listens yet
+        assert len(lines) == 1
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as server:
+            server.bind(("127.0.0.1", port))
+            server.listen(1)
+            wall[0], t = (100.0, 0.9) if in_flight_time else (0.9, 100.0)
+            streamer.poll(t)  # under a second of the clock that counts: no new try
+            assert not select.select([server], [], [], 0.2)[0]
+            wall[0], t = (100.0, 1.0) if in_flight_time else (1.0, 100.0)
+            streamer.poll(t)
+            assert select.select([server], [], [], 5.0)[0], "no retry after a second of the clock that counts"
+            server.accept()[0].close()
+        streamer.close()
+        unit = "s of flight time" if in_flight_time else "s"
+        assert lines == [f"tcp:127.0.0.1:{port}: cannot connect (ECONNREFUSED); retrying every 1 {unit}"]
