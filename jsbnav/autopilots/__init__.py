@@ -6,5 +6,6 @@
 - :mod:`.ardupilot_json`: ArduPilot's JSON SITL physics backend (servo frames in, state out).
 - :mod:`.process`: an autopilot's SITL binary as a child of the run: found, started, watched, always stopped.
 - :mod:`.arduplane`: ArduPlane SITL for ``jsbnav ardupilot``: its command line and ports, a mission
-  uploaded, AUTO and arming from a ground station on SERIAL0.
+  uploaded, AUTO and arming from a ground station on SERIAL0 (an output of the run, like PX4's:
+  both work in the flight's time, which is the autopilot's).
 """
