@@ -1,5 +1,5 @@
 """jsbnav's ground station for ArduPlane (``GroundStation``) against a stand-in SERIAL0: a real TCP
-socket this test listens on and speaks ArduPilot's side of, one message at a time, while it steps
+socket this test listens on and speaks ArduPilot's side of, one exchange at a time, while it steps
 the station sample by sample as the run does. The station works in the flight's time only: what it
 sends, retries and gives up on follows the samples' times, never the wall clock (the real ArduPlane
 flights in test_arduplane_sitl.py check the same at two speeds)."""
