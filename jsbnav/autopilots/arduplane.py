@@ -263,8 +263,9 @@ class GroundStation:
     def __init__(self, port: int, mission: Sequence[MissionItem], report: Callable[[str], None], timeout_s: float):
         from pymavlink.dialects.v20 import ardupilotmega as dialect
 
+        from ..mavlink.stream import MessageReader
+
         self._dialect = dialect
-        self.port = port
         self.url = f"tcp:127.0.0.1:{port}"
         self.mission = list(mission)
         self._report = report
@@ -277,13 +278,11 @@ class GroundStation:
             write = self._out.append
 
         self._mav = dialect.MAVLink(_Collect(), srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
-        self._parser = dialect.MAVLink(None)
-        self._parser.robust_parsing = True
+        self._reader = MessageReader()  # robust: what is not MAVLink is skipped
         self._t = 0.0
         self._target: tuple[int, int] | None = None  # ArduPilot's autopilot (system, component)
         self._beat = False  # a HEARTBEAT of ArduPilot's since the last sample
-        self._mode = -1  # its custom_mode and armed state, from its last HEARTBEAT
-        self._armed = False
+        self._mode = -1  # its custom_mode, from its last HEARTBEAT
         self._uploaded = False
         self._count_sent_s: float | None = None  # when MISSION_COUNT last went out (None: the upload is not under way)
         self._upload_refused: str | None = None  # ArduPilot's last MISSION_ACK that was not ACCEPTED
@@ -338,7 +337,7 @@ class GroundStation:
         budget = 1 << 18  # bytes a sample: SERIAL0 carries little once its streams are off
         while budget > 0 and (data := self.link.receive()):
             budget -= len(data)
-            for msg in self._parser.parse_buffer(data) or []:
+            for msg in self._reader.decode(None, data)[0]:
                 self._on_message(msg)
                 if self.done:
                     return
@@ -354,8 +353,8 @@ class GroundStation:
             if (msg.get_srcSystem(), msg.get_srcComponent()) != self._target:
                 return
             self._beat = True
-            self._mode, self._armed = msg.custom_mode, bool(msg.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED)
-            if self._armed and self._mode == PLANE_MODE_AUTO and self._uploaded:
+            self._mode = msg.custom_mode
+            if msg.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED and self._mode == PLANE_MODE_AUTO and self._uploaded:
                 self._say("armed in AUTO: ArduPilot flies the mission")
                 self.done = True  # it lets go: SERIAL0 is free for another ground station
                 self.close()
