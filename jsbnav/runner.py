@@ -203,6 +203,12 @@ def check_scenario(scenario: Scenario, run_dir: Path | None = None) -> None:
             raise JsbnavError(f"{scenario.path}: {exc}") from None
 
 
+def in_lockstep(scenario: Scenario, driver: FrameDriver | None) -> bool:
+    """Whether an outside controller sets the run's pace (a lockstep driver, or a lockstep [hil]):
+    the flight's time is then the controller's."""
+    return driver is not None or (scenario.hil is not None and scenario.hil.lockstep)
+
+
 def outputs(
     scenario: Scenario,
     flight: Flight,
@@ -266,7 +272,7 @@ def outputs(
                 run_dir / TLOG_FILE if scenario.mavlink.tlog else None, warn,
                 hil_url=scenario.hil.url if scenario.hil is not None else None,
                 second_receiver=second.receiver if second is not None else None, realtime=realtime,
-                in_flight_time=driver is not None or (scenario.hil is not None and scenario.hil.lockstep),
+                in_flight_time=in_lockstep(scenario, driver),
             )
             if scenario.hil is not None:  # jsbnav as a HIL autopilot's simulator: the run's frame driver
                 try:
@@ -372,8 +378,7 @@ def run_scenario(
     """
     if realtime is not None and not (realtime > 0 and math.isfinite(realtime)):
         raise JsbnavError(f"the real-time factor must be > 0, got {realtime!r}")
-    lockstep = driver is not None or (scenario.hil is not None and scenario.hil.lockstep)
-    if realtime is not None and lockstep:
+    if realtime is not None and in_lockstep(scenario, driver):
         raise JsbnavError("a lockstep controller sets the pace of the run: it cannot also be locked to the wall clock")
     if driver is not None and scenario.hil is not None:
         raise JsbnavError("one outside controller per run: the scenario's [hil] and another lockstep driver were both given")
