@@ -451,12 +451,8 @@ class _Mavutil(Link):
 
     def __init__(self, url: str, report: Report):
         super().__init__(url, report)
-        from pymavlink import mavutil
+        from pymavlink import mavutil  # it opens serial devices with pyserial, a dependency of jsbnav
 
-        try:
-            import serial  # noqa: F401  (pyserial: what mavutil opens serial devices with)
-        except ImportError:
-            raise LinkError(f"{url}: serial links need pyserial (pip install pyserial)") from None
         device, _, baud = url.partition(",")
         try:
             self._conn = mavutil.mavlink_connection(device, baud=int(baud) if baud else 115200, autoreconnect=True)
