@@ -31,7 +31,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+__version__ = "0.1.0"  # the one place the version is written: pyproject reads it ([tool.setuptools.dynamic])
 
 # public name -> the module that defines it
 _EXPORTS = {
