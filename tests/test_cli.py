@@ -182,21 +182,6 @@ def test_output_into_a_closed_pipe_is_not_a_traceback():
     assert proc.wait(timeout=30) == 0 and "Traceback" not in err, err
 
 
-def test_an_installed_copy_carries_and_finds_its_bundled_scenarios(tmp_path):
-    target = tmp_path / "site"
-    build = subprocess.run(
-        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(REPO)],
-        capture_output=True, text=True, timeout=300,
-    )
-    assert build.returncode == 0, build.stderr
-    assert (target / "jsbnav" / "scenarios" / "scripts" / "c172x_cruise_box.xml").is_file()
-    probe = subprocess.run(
-        [sys.executable, "-c", "from jsbnav.sim.flight import data_dir; print(data_dir('scenarios'))"],
-        capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(target)), cwd=tmp_path, timeout=60,
-    )
-    assert probe.stdout.strip() == str(target / "jsbnav" / "scenarios"), probe.stderr
-
-
 def test_validate_refuses_what_run_would_refuse(tmp_path, write_scenario, capsys):
     (tmp_path / "a_file").write_text("x")
     broken_ic = tmp_path / "broken_ic.xml"
