@@ -2,6 +2,12 @@
 
 ``main(argv) -> int`` never lets a traceback out for a known error: every
 :class:`~jsbnav.errors.JsbnavError` becomes one line on stderr and a non-zero exit code.
+
+Exit codes: 0 done; 1 bad input (a scenario, suite or other file that is missing or wrong, a run
+that failed); 2 a usage error: a bad option value or combination, said in one line that names the
+option and the value (``jsbnav campaign: --runs must be an integer in 1..1000000 ..., got 1000001``);
+130 interrupted. Every SCENARIO argument is a file or a bundled scenario's name
+(:func:`jsbnav.scenario.find_scenario`: a file of that name in the current folder wins).
 """
 
 from __future__ import annotations
@@ -15,29 +21,46 @@ from pathlib import Path
 from . import __version__
 from .autopilots.ardupilot_json import LOCKSTEP_MODES
 from .autopilots.px4_hil import DEFAULT_HIL_URL
-from .errors import JsbnavError, RunInterrupted
+from .errors import JsbnavError, RunInterrupted, UsageError
+from .mavlink.link import LinkError, check_url
 from .mavlink.stream import MESSAGES, PROFILES
 from .runner import warn_stderr
-from .scenario import DEFAULT_RECEIVER_RATE_HZ, load_scenario
-from .sim.flight import PROJECT_AIRCRAFT_DIR, available_aircraft, data_dir
+from .scenario import BUNDLED_SCENARIOS_DIR, DEFAULT_RECEIVER_RATE_HZ, find_scenario, load_scenario
+from .sim.flight import PROJECT_AIRCRAFT_DIR, available_aircraft
 
-__all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
+__all__ = ["main", "DEFAULT_SCENARIO", "EXIT_ERROR", "EXIT_USAGE", "EXIT_INTERRUPTED"]
 
-SCENARIOS_DIR = data_dir("scenarios")
-DEFAULT_SCENARIO = SCENARIOS_DIR / "cruise_mean_jump.toml"
-ARDUPILOT_SCENARIO = SCENARIOS_DIR / "ardupilot_runway.toml"
-PX4_SCENARIO = SCENARIOS_DIR / "px4_runway.toml"
+DEFAULT_SCENARIO = BUNDLED_SCENARIOS_DIR / "cruise_mean_jump.toml"
+ARDUPILOT_SCENARIO = BUNDLED_SCENARIOS_DIR / "ardupilot_runway.toml"
+PX4_SCENARIO = BUNDLED_SCENARIOS_DIR / "px4_runway.toml"
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, with its usage errors as one line (the option, the value, where help is)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{_usage_line(self.prog, message)}\n")
+
+
+def _usage_line(prog: str, message: str) -> str:
+    return f"{prog}: {message} (see {prog} --help)".replace("\n", "\\n")  # one line, whatever a value holds
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="jsbnav", description="Fault-aware satellite-navigation errors for JSBSim flights.")
+    p = _Parser(prog="jsbnav", description="Fault-aware satellite-navigation errors for JSBSim flights.")
     p.add_argument("--version", action="version", version=f"jsbnav {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for add in (_run_parser, _ardupilot_parser, _px4_parser, _validate_parser, _list_parser, _score_parser,
+                _monitor_parser, _campaign_parser, _compare_parser, _regress_parser):
+        add(sub)
+    return p
 
+
+def _run_parser(sub) -> None:
     run = sub.add_parser("run", help="fly a scenario and write its run folder")
     run.add_argument("scenario", nargs="?", type=_scenario_file, default=DEFAULT_SCENARIO,
                      help="scenario file, or a bundled scenario's name (see jsbnav list; default: cruise_mean_jump.toml)")
@@ -45,7 +68,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
     run.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     run.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
-    run.add_argument("--mavlink", action="append", metavar="URL",
+    run.add_argument("--mavlink", action="append", type=_connection, metavar="URL",
                      help="stream MAVLink to this connection string (repeatable; replaces the scenario's outputs): "
                           "udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, a serial device")
     run.add_argument("--profile", choices=tuple(PROFILES), help="the MAVLink message set (overrides the scenario's)")
@@ -53,19 +76,21 @@ def _parser() -> argparse.ArgumentParser:
                      help="override one message's rate, e.g. GPS_RAW_INT=5 or HEARTBEAT=0 (off); repeatable")
     run.add_argument("--realtime", nargs="?", const=1.0, type=_factor, metavar="FACTOR",
                      help="lock simulated time to the wall clock (default factor 1; 2 is twice as fast)")
-    run.add_argument("--hil", nargs="?", const=DEFAULT_HIL_URL, metavar="URL",
+    run.add_argument("--hil", nargs="?", const=DEFAULT_HIL_URL, type=_connection, metavar="URL",
                      help=f"be the simulator of a HIL autopilot (PX4) on URL (default {DEFAULT_HIL_URL}); "
                           "also on when the scenario has a [hil] table")
     run.add_argument("--free-run", action="store_true", help="HIL without lockstep: do not wait for the controller's answers")
     run.add_argument("--hil-timeout", type=_factor, metavar="S",
                      help="HIL lockstep: end the run when the controller has not answered for S seconds (default 5)")
 
+
+def _ardupilot_parser(sub) -> None:
     ap = sub.add_parser("ardupilot", help="be the world of an ArduPilot SITL: its JSON physics backend, with GPS over GPS_INPUT")
     ap.add_argument("scenario", nargs="?", type=_scenario_file, default=ARDUPILOT_SCENARIO,
-                    help="scenario file (default: the bundled scenarios/ardupilot_runway.toml)")
+                    help="scenario file, or a bundled scenario's name (default: ardupilot_runway.toml)")
     ap.add_argument("--listen", type=_host_port, default=("127.0.0.1", 9002), metavar="HOST:PORT",
                     help="where ArduPilot's servo frames arrive (UDP; default 127.0.0.1:9002, ArduPilot's --model JSON:127.0.0.1)")
-    ap.add_argument("--mavlink", action="append", metavar="URL",
+    ap.add_argument("--mavlink", action="append", type=_connection, metavar="URL",
                     help="ArduPilot's MAVLink port, for GPS_INPUT out and its telemetry in (repeatable; replaces the "
                          "scenario's outputs), e.g. tcp:127.0.0.1:5762 (SITL's SERIAL1)")
     ap.add_argument("--controls", type=Path, metavar="FILE",
@@ -97,9 +122,11 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     ap.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
+
+def _px4_parser(sub) -> None:
     px4 = sub.add_parser("px4", help="fly PX4 SITL: its HIL simulator in lockstep and its ground station (parameters, arm, takeoff)")
-    px4.add_argument("scenario", nargs="?", type=Path, default=PX4_SCENARIO,
-                     help="scenario file with a [hil] table (default: the bundled scenarios/px4_runway.toml)")
+    px4.add_argument("scenario", nargs="?", type=_scenario_file, default=PX4_SCENARIO,
+                     help="scenario file with a [hil] table, or a bundled scenario's name (default: px4_runway.toml)")
     px4.add_argument("--px4", metavar="PATH", help="the PX4 SITL binary (bin/px4 of a px4_sitl_default build) to start and stop; "
                                                   "default $JSBNAV_PX4; without either, wait for a PX4 started by hand")
     px4.add_argument("--px4-romfs", type=Path, metavar="DIR",
@@ -115,38 +142,47 @@ def _parser() -> argparse.ArgumentParser:
     px4.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     px4.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
+
+def _validate_parser(sub) -> None:
     val = sub.add_parser("validate", help="check scenario files without flying them")
     val.add_argument("scenarios", nargs="+", type=_scenario_file, metavar="SCENARIO",
-                     help="scenario files (TOML); each is reported, and the exit code is 1 if any is invalid")
+                     help="scenario files (TOML) or bundled scenarios' names; each is reported, and the exit code is 1 "
+                          "if any is invalid")
 
+
+def _list_parser(sub) -> None:
     sub.add_parser("list", help="show the bundled scenarios and the aircraft that can be used")
 
+
+def _score_parser(sub) -> None:
     sc = sub.add_parser("score", help="score a monitor's alarms against a run's ground truth")
     sc.add_argument("run", type=Path, help="a run folder (samples.csv, summary.json, telemetry.tlog)")
     sc.add_argument("--alarms", type=Path, help="a CSV of alarm times (column time_s); default: the alarms in the run's telemetry log")
-    sc.add_argument("--grace", type=float, default=0.0, metavar="S", help="an alarm up to S seconds after a failure ended still detects it")
-    sc.add_argument("--settle", type=float, default=0.0, metavar="S",
+    sc.add_argument("--grace", type=_nonnegative, default=0.0, metavar="S",
+                    help="an alarm up to S seconds after a failure ended still detects it")
+    sc.add_argument("--settle", type=_nonnegative, default=0.0, metavar="S",
                     help="an alarm up to S seconds after a failure ended (the recovery) is no false alarm, nor a detection")
     sc.add_argument("--autopilot", action="store_true",
                     help="score the autopilot's own estimator (ArduPilot EKF3, PX4 EKF2) from its telemetry in the run's log: "
                          "every rule of jsbnav.monitors.autopilot, the time to accept again and the leak")
-    _monitor_parsers(sub)
-    return p
 
 
 # -- issue 6: monitors, campaigns, regression suites (kept apart from the commands above) ---------
 
-def _monitor_parsers(sub) -> None:
-    from .monitors.detectors import MONITORS
+def _design_options(p: argparse.ArgumentParser) -> None:
+    """A monitor's design, for jsbnav monitor and jsbnav campaign."""
+    p.add_argument("--window-s", type=_factor, default=1.0, metavar="S", help="chi2: the window (default 1 s)")
+    p.add_argument("--drift", type=_nonnegative, default=0.5, metavar="K", help="cusum: the drift kappa (default 0.5)")
+    p.add_argument("--mtbf", type=_factor, metavar="S", help="imm design: mean time between failures (default: the scenario's)")
+    p.add_argument("--mttr", type=_factor, metavar="S", help="imm design: mean time to recover (with --mtbf)")
+    p.add_argument("--jump-std", type=_nonnegative, metavar="MPS",
+                   help="imm design: std of the jump of the mean (default: the scenario's)")
+    p.add_argument("--grace", type=_nonnegative, default=0.0, metavar="S", help="as for jsbnav score")
+    p.add_argument("--settle", type=_nonnegative, default=0.0, metavar="S", help="as for jsbnav score")
 
-    def design(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--window-s", type=float, default=1.0, metavar="S", help="chi2: the window (default 1 s)")
-        p.add_argument("--drift", type=float, default=0.5, metavar="K", help="cusum: the drift kappa (default 0.5)")
-        p.add_argument("--mtbf", type=float, metavar="S", help="imm design: mean time between failures (default: the scenario's)")
-        p.add_argument("--mttr", type=float, metavar="S", help="imm design: mean time to recover (with --mtbf)")
-        p.add_argument("--jump-std", type=float, metavar="MPS", help="imm design: std of the jump of the mean (default: the scenario's)")
-        p.add_argument("--grace", type=float, default=0.0, metavar="S", help="as for jsbnav score")
-        p.add_argument("--settle", type=float, default=0.0, metavar="S", help="as for jsbnav score")
+
+def _monitor_parser(sub) -> None:
+    from .monitors.detectors import MONITORS
 
     mon = sub.add_parser("monitor", help="run an integrity monitor on a run folder, or live on a MAVLink link")
     mon.add_argument("run", nargs="?", type=Path, help="a run folder (offline); or give --mavlink")
@@ -154,11 +190,16 @@ def _monitor_parsers(sub) -> None:
                      help="chi2 (a window of squared innovations), cusum (Page's two-sided CUSUM) or imm (the model-matched GPB2 detector)")
     mon.add_argument("--threshold", type=float, metavar="X",
                      help="chi2: on the window sum of z^2; cusum: h; imm: the posterior probability of an anomaly (default: each monitor's)")
-    design(mon)
+    _design_options(mon)
     mon.add_argument("--alarms-out", type=Path, metavar="CSV", help="where the alarms go (default RUN/alarms-MONITOR.csv)")
-    mon.add_argument("--mavlink", metavar="URL", help="online: consume this link (e.g. tcpin:127.0.0.1:14550) and report alarms on it")
+    mon.add_argument("--mavlink", type=_connection, metavar="URL",
+                     help="online: consume this link (e.g. tcpin:127.0.0.1:14550) and report alarms on it")
     mon.add_argument("--scenario", type=_scenario_file, help="online: the scenario being flown (the monitor's design model; a file or a bundled name)")
     mon.add_argument("--idle-s", type=_factor, default=5.0, metavar="S", help="online: stop after S seconds without data (> 0; default 5)")
+
+
+def _campaign_parser(sub) -> None:
+    from .monitors.detectors import MONITORS
 
     camp = sub.add_parser("campaign", help="many flights (seeds, or a grid over scenario keys) with every monitor scored")
     camp.add_argument("scenario", type=_scenario_file, help="scenario file, or a bundled scenario's name (see jsbnav list)")
@@ -174,8 +215,8 @@ def _monitor_parsers(sub) -> None:
     camp.add_argument("--monitors", default=",".join(MONITORS), metavar="LIST",
                       help="jsbnav monitors to score (default chi2,cusum,imm; 'none' with --autopilot: the autopilot only)")
     camp.add_argument("--threshold", action="append", default=[], metavar="MONITOR=X", help="a monitor's threshold (repeatable)")
-    design(camp)
-    camp.add_argument("--far", type=float, default=1.0, metavar="PER_H",
+    _design_options(camp)
+    camp.add_argument("--far", type=_nonnegative, default=1.0, metavar="PER_H",
                       help="compare the monitors at this false-alarm rate per flight hour (default 1)")
     camp.add_argument("--autopilot", choices=("ardupilot", "px4"),
                       help="fly every flight with this SITL autopilot (started and stopped by jsbnav, one instance per worker) "
@@ -188,12 +229,16 @@ def _monitor_parsers(sub) -> None:
     camp.add_argument("--keep-runs", action="store_true", help="keep each flight's run folder under OUT/runs/")
     camp.add_argument("--quiet", action="store_true", help="no progress bar, no closing lines")
 
+
+def _compare_parser(sub) -> None:
     cmp = sub.add_parser("compare", help="several campaigns over the same faults on one detection figure (e.g. ArduPilot against PX4)")
     cmp.add_argument("campaigns", type=Path, nargs="+", metavar="FOLDER", help="campaign results folders (their aggregate.json)")
     cmp.add_argument("--out", type=Path, required=True, metavar="PNG", help="the figure")
 
+
+def _regress_parser(sub) -> None:
     reg = sub.add_parser("regress", help="fly a regression suite and check its expectations; JUnit XML report")
-    reg.add_argument("suite", type=Path, help="a suite file (TOML)")
+    reg.add_argument("suite", type=Path, help="a suite file (TOML); its cases' scenario keys are files beside it or bundled names")
     reg.add_argument("--junit", type=Path, metavar="XML", help="the report (default OUT/junit.xml)")
     reg.add_argument("--out", type=_folder, help="where the flights' run folders go (default runs/regress-NAME)")
     reg.add_argument("--workers", type=_positive_int, metavar="W", help="local worker processes (default: one per core)")
@@ -211,6 +256,9 @@ def _positive_int(text: str) -> int:
 
 
 def _design(args) -> dict:
+    if (args.mtbf is None) != (args.mttr is None):
+        given = "--mtbf" if args.mttr is None else "--mttr"
+        raise UsageError(f"--mtbf and --mttr go together (the failure chain's two dwell times), got only {given}")
     return {"mtbf_s": args.mtbf, "mttr_s": args.mttr, "jump_std_mps": args.jump_std}
 
 
@@ -221,7 +269,7 @@ def _spec(kind: str, threshold: float | None, args):
     try:
         return MonitorSpec(kind, threshold, window_s=args.window_s, drift=args.drift)
     except ConfigError as exc:
-        raise JsbnavError(f"--{exc.field.replace('_', '-')} {exc.detail}") from None
+        raise UsageError(f"--{exc.field.replace('_', '-')} {exc.detail}") from None
 
 
 def _score_line(result, prefix: str = "", suffix: str = "") -> None:
@@ -237,8 +285,7 @@ def _cmd_monitor(args) -> int:
     import json
 
     if (args.run is None) == (args.mavlink is None):
-        print("jsbnav monitor: give a run folder or --mavlink URL (one of them)", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError("give a run folder or --mavlink URL (one of them)")
     spec = _spec(args.monitor, args.threshold, args)
     if args.mavlink is not None:
         return _monitor_online(args, spec)
@@ -262,7 +309,7 @@ def _monitor_online(args, spec) -> int:
     from .monitors.monitoring import online_model, serve
 
     if args.scenario is None:
-        raise JsbnavError("jsbnav monitor --mavlink needs --scenario FILE: the scenario being flown is the monitor's design model")
+        raise UsageError("--mavlink needs --scenario FILE: the scenario being flown is the monitor's design model")
     scenario = load_scenario(args.scenario)
     model = online_model(scenario, spec, f"{args.scenario}: ", **_design(args))
     stats = serve(args.mavlink, spec, model, start_unix_s=parse_utc(scenario.mavlink.start_time_utc), idle_s=args.idle_s,
@@ -287,10 +334,10 @@ def _campaign_config(args):
         autopilot = AutopilotFlight.resolve(args.autopilot, args.arduplane if args.autopilot == "ardupilot" else args.px4,
                                             args.defaults)
     elif args.arduplane or args.px4 or args.defaults:
-        raise JsbnavError("--arduplane, --px4 and --defaults go with --autopilot ardupilot or --autopilot px4")
+        raise UsageError("--arduplane, --px4 and --defaults go with --autopilot ardupilot or --autopilot px4")
     kinds = [] if args.monitors.strip() == "none" and autopilot is not None else [k.strip() for k in args.monitors.split(",") if k.strip()]
     if (not kinds and autopilot is None) or any(k not in MONITORS for k in kinds) or len(set(kinds)) != len(kinds):
-        raise JsbnavError(f"--monitors must list some of {', '.join(MONITORS)} once each, got {args.monitors!r}")
+        raise UsageError(f"--monitors must list some of {', '.join(MONITORS)} once each, got {args.monitors!r}")
     thresholds = {}
     for item in args.threshold:
         kind, sep, value = item.partition("=")
@@ -299,11 +346,11 @@ def _campaign_config(args):
         except ValueError:
             sep = ""
         if not sep or kind not in kinds:
-            raise JsbnavError(f"--threshold must be MONITOR=X with MONITOR one of {', '.join(kinds)}, got {item!r}")
+            raise UsageError(f"--threshold must be MONITOR=X with MONITOR one of {', '.join(kinds)}, got {item!r}")
     speed, recorded = DEFAULT_TRUE_SPEED_MPS, None
     if args.true_speed is not None:
         if not args.model_only:
-            raise JsbnavError("--true-speed goes with --model-only (a flight has JSBSim's true speed)")
+            raise UsageError("--true-speed goes with --model-only (a flight has JSBSim's true speed)")
         try:
             speed = float(args.true_speed)
         except ValueError:
@@ -318,7 +365,7 @@ def _campaign_config(args):
         )
     except ConfigError as exc:
         flag = _CAMPAIGN_FLAGS.get(exc.field, exc.field.replace("_", "-"))
-        raise JsbnavError(f"--{flag} {exc.detail}") from None
+        raise UsageError(f"--{flag} {exc.detail}") from None
     return (dataclasses.replace(config, keep_runs_dir=out / "runs") if args.keep_runs else config), out
 
 
@@ -391,19 +438,17 @@ def _cmd_regress(args) -> int:
 
 
 def _scenario_file(text: str) -> Path:
-    """A scenario file as given, else a bundled scenario by its name (``cruise_mean_jump`` or
-    ``cruise_mean_jump.toml``, as ``jsbnav list`` shows them); a path that is neither stays as
-    given, for the loader to say it is not found."""
-    path = Path(text)
+    """Every SCENARIO of every command: :func:`jsbnav.scenario.find_scenario` from the current folder."""
+    return find_scenario(text)
+
+
+def _connection(text: str) -> str:
+    """A MAVLink connection string jsbnav can open (:func:`jsbnav.mavlink.link.check_url`)."""
     try:
-        if path.exists() or path.name != text:
-            return path
-        for name in (text, f"{text}.toml"):
-            if (SCENARIOS_DIR / name).is_file():
-                return SCENARIOS_DIR / name
-    except (OSError, ValueError):  # a name the file system cannot hold
-        pass
-    return path
+        check_url(text)
+    except LinkError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def _seed(text: str) -> int:
@@ -450,6 +495,16 @@ def _instance(text: str) -> int:
     return value
 
 
+def _nonnegative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}")
+    return value
+
+
 def _factor(text: str) -> float:
     try:
         value = float(text)
@@ -469,8 +524,7 @@ def _cmd_run(args) -> int:
     if args.mavlink or args.profile or args.rate:
         scenario = scenario.with_mavlink(args.mavlink, args.profile, args.rate)
     if (args.free_run or args.hil_timeout is not None) and args.hil is None and scenario.hil is None:
-        print("jsbnav run: --free-run and --hil-timeout need --hil or a scenario with a [hil] table", file=sys.stderr)
-        return EXIT_USAGE
+        raise UsageError("--free-run and --hil-timeout need --hil or a scenario with a [hil] table")
     if args.hil is not None or args.free_run or args.hil_timeout is not None:
         scenario = scenario.with_hil(args.hil, False if args.free_run else None, args.hil_timeout)
     if scenario.px4 is not None:
@@ -578,13 +632,13 @@ def _cmd_score(args) -> int:
     from .monitors.monitoring import load_run
     from .monitors.score import read_alarm_csv, read_alarm_tlog, score
 
+    if args.autopilot and args.alarms:
+        raise UsageError("--autopilot scores the autopilot's own telemetry; --alarms scores a file of alarms: choose one")
     run = load_run(args.run)
     cols = run.columns
     if args.autopilot:
         from .monitors.autopilot import read_autopilot_telemetry, score_autopilot
 
-        if args.alarms:
-            raise JsbnavError("--autopilot scores the autopilot's own telemetry; --alarms scores a file of alarms: choose one")
         telemetry = read_autopilot_telemetry(args.run / "telemetry.tlog", run.start_unix_s)
         result = score_autopilot(telemetry, cols, run.sample_period_s, args.grace, args.settle)
         print(json.dumps(result, indent=2))
@@ -612,7 +666,7 @@ def _failure_probability(params) -> str:
 
 def _cmd_list(args) -> int:
     print("Scenarios (scenarios/):")
-    for path in sorted(SCENARIOS_DIR.glob("*.toml")):
+    for path in sorted(BUNDLED_SCENARIOS_DIR.glob("*.toml")):
         try:
             s = load_scenario(path)
             print(f"  {path.name:34s} {s.description.splitlines()[0] if s.description else s.name}")
@@ -647,6 +701,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("jsbnav: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except UsageError as exc:  # a bad option value or combination, found after parsing: as argparse says its own
+        print(_usage_line(f"jsbnav {args.command}", str(exc)), file=sys.stderr)
+        return EXIT_USAGE
     except JsbnavError as exc:
         print(f"jsbnav: {exc}", file=sys.stderr)
         return EXIT_ERROR

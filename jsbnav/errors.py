@@ -6,7 +6,7 @@ to the CLI is a bug and is reported as one.
 
 from __future__ import annotations
 
-__all__ = ["JsbnavError", "ConfigError", "ScenarioError", "SuiteError", "FlightError", "RunInterrupted"]
+__all__ = ["JsbnavError", "ConfigError", "UsageError", "ScenarioError", "SuiteError", "FlightError", "RunInterrupted"]
 
 
 class JsbnavError(Exception):
@@ -25,6 +25,12 @@ class ConfigError(JsbnavError, ValueError):
         self.field = field
         self.detail = detail
         super().__init__(f"{field} {detail}")
+
+
+class UsageError(JsbnavError, ValueError):
+    """An argument its caller gave (on the command line: an option) is out of its domain or goes
+    against another; the message names the option and the value. The CLI exits 2 for it, as for
+    argparse's own usage errors; a bad file is a :class:`ScenarioError` or another error (exit 1)."""
 
 
 class ScenarioError(JsbnavError):

@@ -19,10 +19,10 @@ import numpy as np
 from .autopilots.ardupilot_json import LOCKSTEP_MODES
 from .autopilots.px4_hil import HilConfig, steps_per_frame
 from .autopilots.px4_sitl import Px4Config
-from .errors import ConfigError, FlightError, ScenarioError
+from .errors import ConfigError, FlightError, ScenarioError, UsageError
 from .mavlink.stream import MESSAGES, MavlinkConfig
 from .samples import ReceiverQuality
-from .sim.flight import find_aircraft, read_script, resolve_script
+from .sim.flight import data_dir, find_aircraft, read_script, resolve_script
 from .sim.sensors import SensorNoise, field_from_angles
 from .sns import markov
 from .sns.channels import CHANNELS, GROUND_SPEED, REFERENCE_SPEED, Channel
@@ -31,10 +31,34 @@ from .sns.receiver import OutageChain, ReceiverConfig, ReceiverEvent
 from .sns.stage import SECOND_RECEIVER, Receivers, SecondReceiver  # [receiver2]: its table here, its random streams there
 from .tomltable import Table, load_toml
 
-__all__ = ["Scenario", "SecondReceiver", "SECOND_RECEIVER", "FlightConfig", "OutputConfig", "load_scenario", "override", "DEFAULT_RECEIVER_RATE_HZ"]
+__all__ = ["Scenario", "SecondReceiver", "SECOND_RECEIVER", "FlightConfig", "OutputConfig", "load_scenario", "find_scenario",
+           "override", "DEFAULT_RECEIVER_RATE_HZ", "BUNDLED_SCENARIOS_DIR"]
 
 DEFAULT_RECEIVER_RATE_HZ = 10.0
 MAX_DESCRIPTION = 10_000  # characters
+
+BUNDLED_SCENARIOS_DIR = data_dir("scenarios")
+"""The scenarios that ship with jsbnav (``jsbnav list`` shows them)."""
+
+
+def find_scenario(given: str | Path, base_dir: Path | None = None) -> Path:
+    """The scenario file a user names, by the one rule of every place that takes one (each
+    command's SCENARIO, ``jsbnav monitor --scenario``, a suite's ``scenario =``): a file at that
+    path, relative to ``base_dir`` (default: the current folder), when there is one; else, for a
+    bare name, the bundled scenario of that name (``cruise_mean_jump`` or ``cruise_mean_jump.toml``,
+    as ``jsbnav list`` shows them); else the path, for the loader to say it is not found."""
+    text = str(given)
+    path = Path(text)
+    there = path if base_dir is None or path.is_absolute() else base_dir / path
+    try:
+        if there.exists() or path.name != text:  # a file of that name here wins; a path is a path
+            return there
+        for name in (text, f"{text}.toml"):
+            if (BUNDLED_SCENARIOS_DIR / name).is_file():
+                return BUNDLED_SCENARIOS_DIR / name
+    except (OSError, ValueError):  # a name the file system cannot hold
+        pass
+    return there
 
 
 @dataclass(frozen=True)
@@ -89,13 +113,14 @@ class Scenario:
 
     def with_seed(self, seed: int) -> "Scenario":
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ScenarioError(f"seed must be a non-negative integer, got {seed!r}")
+            raise UsageError(f"--seed must be a non-negative integer, got {seed!r}")
         return dataclasses.replace(self, seed=seed)
 
     def with_mavlink(self, outputs: list[str] | None = None, profile: str | None = None,
                      rates: list[tuple[str, float]] | None = None) -> "Scenario":
         """The command line's --mavlink (replacing the scenario's outputs), --profile and --rate
-        (added to the scenario's rate overrides, the command line's winning)."""
+        (added to the scenario's rate overrides, the command line's winning); a bad one is a
+        :class:`~jsbnav.errors.UsageError` that names its option."""
         changes: dict[str, Any] = {}
         if outputs:
             changes["outputs"] = tuple(outputs)
@@ -109,7 +134,8 @@ class Scenario:
             mavlink = dataclasses.replace(self.mavlink, **changes)
             mavlink.rates(self.flight.receiver_rate_hz)
         except ConfigError as exc:
-            raise ScenarioError(f"mavlink.{exc.field} {exc.detail}") from None
+            option = {"outputs": "--mavlink", "profile": "--profile"}.get(exc.field.partition(".")[0], "--rate")
+            raise UsageError(f"{option}: mavlink.{exc.field} {exc.detail}") from None
         return dataclasses.replace(self, mavlink=mavlink)
 
     def with_hil(self, url: str | None = None, lockstep: bool | None = None, timeout_s: float | None = None) -> "Scenario":
@@ -122,7 +148,7 @@ class Scenario:
             changes["lockstep"] = lockstep
         if timeout_s is not None:
             if not (math.isfinite(timeout_s) and timeout_s > 0):
-                raise ScenarioError(f"the HIL timeout must be > 0 s, got {timeout_s!r}")
+                raise UsageError(f"--hil-timeout must be > 0 s, got {timeout_s!r}")
             changes["timeout_s"] = timeout_s
         return dataclasses.replace(self, hil=dataclasses.replace(hil, **changes))
 

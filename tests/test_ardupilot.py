@@ -502,4 +502,5 @@ def test_command_line_errors_are_one_line(tmp_path, air_script, write_scenario, 
         held.close()
     for bad in (["--listen", "9002"], ["--listen", "127.0.0.1:70000"], ["--timeout", "0"], ["--timeout", "soon"]):
         assert main(["ardupilot", *bad]) == 2
-        assert "usage:" in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"argument {bad[0]}: " in err and repr(bad[1]) in err, err

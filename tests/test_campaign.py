@@ -107,18 +107,18 @@ def test_jsbnav_campaign_writes_the_table_the_aggregate_and_a_roc_per_monitor(sc
             == summary["points"][0]["monitors"][kind]["episodes"]
 
 
-@pytest.mark.parametrize("extra, fragment", [
-    (["--grid", "sns.ground_speed.tau_s=0"], "--grid sns.ground_speed.tau_s=0: "),
-    (["--grid", "sns.ground_speed.tua_s=1"], "did you mean sns.ground_speed.tau_s?"),
-    (["--grid", "nothing"], "expected KEY=V1,V2"),
-    (["--true-speed", "40"], "--true-speed goes with --model-only"),
-    (["--monitors", "chi2,glrt"], "--monitors must list some of chi2, cusum, imm"),
-    (["--threshold", "imm=2"], "posterior probability in (0, 1)"),
-    (["--mtbf", "10"], "go together"),
-    (["--scheduler", "tcp://127.0.0.1:9"], "cannot reach a Dask scheduler"),
+@pytest.mark.parametrize("extra, fragment, code", [  # a bad option value is a usage error (2); what running finds, 1
+    (["--grid", "sns.ground_speed.tau_s=0"], "--grid sns.ground_speed.tau_s=0: ", 2),
+    (["--grid", "sns.ground_speed.tua_s=1"], "did you mean sns.ground_speed.tau_s?", 2),
+    (["--grid", "nothing"], "expected KEY=V1,V2", 2),
+    (["--true-speed", "40"], "--true-speed goes with --model-only", 2),
+    (["--monitors", "chi2,glrt"], "--monitors must list some of chi2, cusum, imm", 2),
+    (["--threshold", "imm=2"], "posterior probability in (0, 1)", 2),
+    (["--mtbf", "10"], "go together", 2),
+    (["--scheduler", "tcp://127.0.0.1:9"], "cannot reach a Dask scheduler", 1),
 ])
-def test_bad_campaign_inputs_are_one_line_and_exit_1(scenario, tmp_path, capsys, extra, fragment):
-    assert main(["campaign", str(scenario), "--runs", "1", "--out", str(tmp_path / "o"), *extra]) == 1
+def test_bad_campaign_inputs_are_one_line_and_exit_1_or_2(scenario, tmp_path, capsys, extra, fragment, code):
+    assert main(["campaign", str(scenario), "--runs", "1", "--out", str(tmp_path / "o"), *extra]) == code
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and fragment in err and "Traceback" not in err, err
 

@@ -8,8 +8,11 @@ import sys
 
 import pytest
 
+from jsbnav import cli
+from jsbnav.campaigns.regress import load_suite
 from jsbnav.cli import main
 from jsbnav.records.table import read_samples
+from jsbnav.scenario import BUNDLED_SCENARIOS_DIR
 
 from .conftest import MINIMAL, REPO, SCENARIOS
 
@@ -62,12 +65,66 @@ def test_a_bad_scenario_fails_validate_naming_the_key(write_scenario, capsys):
     assert capsys.readouterr().err == f"jsbnav: {path}: sns.ground_speed.tau_s must be > 0, got 0.0\n"
 
 
-def test_usage_errors_exit_2(capsys):
-    assert main(["run", "--seed", "-3"]) == 2
-    assert main(["fly"]) == 2
-    assert main(["run", "--rate", "GPS_RAW=5"]) == 2
-    assert main(["run", "--rate", "GPS_RAW_INT=-1"]) == 2
-    assert "usage:" in capsys.readouterr().err
+# A bad command-line value or combination: exit 2, one line naming the option and the value. The
+# first ones are checked after argparse has parsed (the values alone are well formed), the others by it.
+USAGE_ERRORS = {
+    "too many runs": (["campaign", "cruise_mean_jump", "--runs", "1000001", "--model-only"], "--runs", "1000001"),
+    "a grid item without values": (["campaign", "cruise_mean_jump", "--runs", "2", "--model-only", "--grid", "nokey"], "--grid", "nokey"),
+    "a grid key no scenario has": (["campaign", "cruise_mean_jump", "--runs", "2", "--model-only", "--grid", "sns.nope=1"],
+                                   "--grid", "sns.nope=1"),
+    "a grid value out of bounds": (["campaign", "cruise_mean_jump", "--runs", "2", "--model-only", "--grid", "sns.ground_speed.tau_s=-1"],
+                                   "--grid", "tau_s=-1"),
+    "a negative true speed": (["campaign", "cruise_mean_jump", "--runs", "2", "--model-only", "--true-speed", "-5"], "--true-speed", "-5"),
+    "a true speed without --model-only": (["campaign", "cruise_mean_jump", "--runs", "2", "--true-speed", "5"], "--true-speed", "--model-only"),
+    "an unknown monitor": (["campaign", "cruise_mean_jump", "--runs", "2", "--model-only", "--monitors", "foo"], "--monitors", "foo"),
+    "a threshold without a monitor": (["campaign", "cruise_mean_jump", "--runs", "2", "--model-only", "--threshold", "imm"], "--threshold", "imm"),
+    "a binary without --autopilot": (["campaign", "cruise_mean_jump", "--runs", "2", "--arduplane", "x"], "--arduplane", "--autopilot"),
+    "--mttr without --mtbf": (["campaign", "monitor_comparison", "--runs", "2", "--model-only", "--mttr", "5"], "--mttr", "--mtbf"),
+    "--autopilot with --model-only": (["campaign", "ardupilot_runway", "--runs", "2", "--model-only", "--autopilot", "ardupilot",
+                                       "--arduplane", "/bin/true"], "--autopilot", "--model-only"),
+    "a threshold out of its monitor's range": (["monitor", "--monitor", "imm", "--mavlink", "udpin:127.0.0.1:1", "--scenario",
+                                                "monitor_comparison", "--threshold", "2"], "--threshold", "2"),
+    "a monitor with neither input": (["monitor", "--monitor", "imm"], "run folder", "--mavlink"),
+    "a live monitor without its scenario": (["monitor", "--monitor", "imm", "--mavlink", "udpin:127.0.0.1:1"], "--mavlink", "--scenario"),
+    "--alarms with --autopilot": (["score", "runs/x", "--autopilot", "--alarms", "a.csv"], "--autopilot", "--alarms"),
+    "--free-run without HIL": (["run", "--free-run"], "--free-run", "--hil"),
+    "a rate above the receiver's": (["run", "--rate", "GPS_RAW_INT=1000"], "--rate", "1000"),
+    "--mission without the binary": (["ardupilot", "--mission", "box.waypoints"], "--mission", "--arduplane"),
+    "runs 0": (["campaign", "cruise_mean_jump", "--runs", "0"], "--runs", "'0'"),
+    "a negative seed": (["run", "--seed", "-3"], "--seed", "'-3'"),
+    "an unknown command": (["fly"], "COMMAND", "'fly'"),
+    "an unknown message": (["run", "--rate", "GPS_RAW=5"], "--rate", "'GPS_RAW=5'"),
+    "a negative rate": (["run", "--rate", "GPS_RAW_INT=-1"], "--rate", "'GPS_RAW_INT=-1'"),
+    "not a connection string": (["run", "--mavlink", "bogus:1"], "--mavlink", "bogus:1"),
+    "a HIL link that is no connection string": (["run", "--hil", "bogus:1"], "--hil", "bogus:1"),
+    "udpout without a host": (["ardupilot", "--mavlink", "udpout::14550"], "--mavlink", "udpout::14550"),
+    "a factor of 0": (["run", "--realtime", "0"], "--realtime", "'0'"),
+    "an empty run folder": (["run", "--out", ""], "--out", "''"),
+    "an unknown profile": (["run", "--profile", "nope"], "--profile", "'nope'"),
+    "a port out of range": (["ardupilot", "--listen", "127.0.0.1:70000"], "--listen", "70000"),
+    "an instance out of range": (["px4", "--instance", "300"], "--instance", "'300'"),
+    "a negative grace": (["score", "runs/x", "--grace", "-1"], "--grace", "'-1'"),
+    "a settle of nan": (["monitor", "runs/x", "--monitor", "chi2", "--settle", "nan"], "--settle", "'nan'"),
+    "a window of 0": (["campaign", "cruise_mean_jump", "--runs", "2", "--window-s", "0"], "--window-s", "'0'"),
+    "an infinite drift": (["campaign", "cruise_mean_jump", "--runs", "2", "--drift", "inf"], "--drift", "'inf'"),
+    "a negative mtbf": (["monitor", "runs/x", "--monitor", "imm", "--mtbf", "-1"], "--mtbf", "'-1'"),
+    "a negative jump": (["monitor", "runs/x", "--monitor", "imm", "--jump-std", "-1"], "--jump-std", "'-1'"),
+    "a negative false-alarm rate": (["campaign", "cruise_mean_jump", "--runs", "2", "--far", "-1"], "--far", "'-1'"),
+    "no workers": (["regress", "suite.toml", "--workers", "0"], "--workers", "'0'"),
+    "a missing required option": (["compare", "runs/x"], "--out", "required"),
+    "a value with a newline": (["run", "--seed", "1\n2"], "--seed", "'1\\n2'"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(USAGE_ERRORS))
+def test_a_bad_option_value_is_a_usage_error_in_one_line(name, tmp_path, monkeypatch, capsys):
+    argv, option, value = USAGE_ERRORS[name]
+    monkeypatch.chdir(tmp_path)  # nothing of the checkout's, and nothing written into it if a check were missed
+    monkeypatch.delenv("JSBNAV_ARDUPLANE", raising=False)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("jsbnav") and "Traceback" not in err, err
+    assert option in err and value in err, err
 
 
 def test_python_dash_m_runs_the_default_scenario_in_a_real_process(tmp_path):
@@ -235,7 +292,7 @@ def test_what_is_physically_meaningless_is_refused_with_its_bound(write_scenario
         assert main(["validate", str(write_scenario(text, f"{name.replace(' ', '_')}.toml"))]) == 1, name
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and fragment in err, (name, err)
-    assert main(["campaign", str(write_scenario(MINIMAL)), "--runs", "1000000000", "--model-only"]) == 1
+    assert main(["campaign", str(write_scenario(MINIMAL)), "--runs", "1000000000", "--model-only"]) == 2
     assert "--runs must be an integer in 1..1000000" in capsys.readouterr().err
 
 
@@ -254,3 +311,53 @@ def test_nonsense_that_was_accepted_without_a_word_is_refused(write_scenario, ca
         assert main(["validate", str(write_scenario(text, f"{name.replace(' ', '_')}.toml"))]) == 1, name
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and fragment in err, (name, err)
+
+
+# Every command that takes a SCENARIO -> its argv for one, and where the parsed arguments hold it
+SCENARIO_COMMANDS = {
+    "run": (lambda name: ["run", name], lambda args: args.scenario),
+    "ardupilot": (lambda name: ["ardupilot", name], lambda args: args.scenario),
+    "px4": (lambda name: ["px4", name], lambda args: args.scenario),
+    "validate": (lambda name: ["validate", name], lambda args: args.scenarios[0]),
+    "monitor --scenario": (lambda name: ["monitor", "--monitor", "imm", "--mavlink", "udpin:127.0.0.1:1", "--scenario", name],
+                           lambda args: args.scenario),
+    "campaign": (lambda name: ["campaign", name, "--runs", "1"], lambda args: args.scenario),
+}
+SUITE = """[suite]\nname = "s"\n[[case]]\nname = "c"\nscenario = "{}"\n[[case.expect]]\nkind = "true_speed"
+value_mps = 50.0\ntolerance_mps = 100.0\n"""
+
+
+@pytest.mark.parametrize("command", [*SCENARIO_COMMANDS, "regress (a suite's scenario key)"])
+def test_every_command_finds_a_bundled_scenario_by_name_and_a_file_of_that_name_here_wins(command, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # outside the checkout
+
+    def resolved(name: str):
+        if command.startswith("regress"):
+            suite = tmp_path / "suite.toml"
+            suite.write_text(SUITE.format(name))
+            return load_suite(suite).cases[0].config.scenario_path
+        argv, scenario_of = SCENARIO_COMMANDS[command]
+        return scenario_of(cli._parser().parse_args(argv(name)))
+
+    for name in ("px4_runway", "px4_runway.toml"):
+        assert resolved(name) == BUNDLED_SCENARIOS_DIR / "px4_runway.toml", name
+    (tmp_path / "px4_runway.toml").write_text((BUNDLED_SCENARIOS_DIR / "px4_runway.toml").read_text()
+                                              .replace('"scripts/', f'"{BUNDLED_SCENARIOS_DIR}/scripts/'))
+    assert (tmp_path / resolved("px4_runway.toml")).resolve() == tmp_path / "px4_runway.toml"
+
+
+def test_a_missing_mission_or_parameter_file_is_named_by_list_and_validate(tmp_path, monkeypatch, capsys):
+    (tmp_path / "scripts").symlink_to(BUNDLED_SCENARIOS_DIR / "scripts")
+    (tmp_path / "no_mission.toml").write_text((BUNDLED_SCENARIOS_DIR / "ardupilot_runway.toml").read_text()
+                                              .replace('"ardupilot_box.waypoints"', '"gone.waypoints"'))
+    (tmp_path / "no_params.toml").write_text((BUNDLED_SCENARIOS_DIR / "px4_runway.toml").read_text()
+                                             .replace("\n[px4]", '\n[px4]\nparams = "gone.params"\n', 1))
+    assert main(["validate", str(tmp_path / "no_mission.toml"), str(tmp_path / "no_params.toml")]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert "ardupilot.mission: no mission file" in err[0] and err[0].endswith(f"{tmp_path / 'gone.waypoints'}"), err
+    assert "px4.params: no PX4 parameter file" in err[1] and "gone.params" in err[1], err
+    monkeypatch.setattr(cli, "BUNDLED_SCENARIOS_DIR", tmp_path)  # as if the package shipped these two
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "no_mission.toml" in out and f"INVALID: {tmp_path / 'no_mission.toml'}: ardupilot.mission: no mission file" in out
+    assert "gone.waypoints" in out and "gone.params" in out

@@ -162,15 +162,15 @@ def test_jsbnav_monitor_on_a_run_folder_and_its_bad_inputs(tmp_path, write_scena
         assert json.loads(capsys.readouterr().out) == result
     plain = tmp_path / "plain"
     run_scenario(load_scenario(write_scenario(MINIMAL, "plain.toml")), plain, plot=False)
-    cases = [
-        (["monitor", str(plain), "--monitor", "chi2"], "has no reference speed"),
-        (["monitor", str(tmp_path), "--monitor", "chi2"], "not a run folder"),
-        (["monitor", str(tmp_path / "run"), "--monitor", "imm", "--threshold", "3"], "posterior probability in (0, 1)"),
-        (["monitor", str(tmp_path / "run"), "--monitor", "imm", "--mtbf", "100"], "go together"),
-        (["monitor", "--mavlink", "tcpin:127.0.0.1:1", "--monitor", "imm"], "needs --scenario"),
+    cases = [  # bad input: exit 1; bad options: a usage error, exit 2
+        (["monitor", str(plain), "--monitor", "chi2"], "has no reference speed", 1),
+        (["monitor", str(tmp_path), "--monitor", "chi2"], "not a run folder", 1),
+        (["monitor", str(tmp_path / "run"), "--monitor", "imm", "--threshold", "3"], "posterior probability in (0, 1)", 2),
+        (["monitor", str(tmp_path / "run"), "--monitor", "imm", "--mtbf", "100"], "go together", 2),
+        (["monitor", "--mavlink", "tcpin:127.0.0.1:1", "--monitor", "imm"], "needs --scenario", 2),
     ]
-    for argv, fragment in cases:
-        assert main(argv) == 1, argv
+    for argv, fragment, code in cases:
+        assert main(argv) == code, argv
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and fragment in err and "Traceback" not in err, err
     no_failures = write_scenario(WITH_REFERENCE.split("[sns.ground_speed.failure]")[0] + "[sns.reference_speed]\ntau_s = 5.0\n"

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from ..errors import JsbnavError
+from ..errors import JsbnavError, UsageError
 from .process import AutopilotError, AutopilotProcess, InstanceClaim, find_binary
 from .process import claim_instance as process_claim_instance
 from .process import free_instance as process_free_instance
@@ -172,7 +172,7 @@ class ArduPlaneConfig:
         binary = find_binary(given_binary, ARDUPLANE_ENV, "ArduPlane SITL binary")
         if binary is None:
             if mission is not None:
-                raise AutopilotError(f"--mission needs the ArduPlane binary jsbnav starts: give --arduplane PATH or set ${ARDUPLANE_ENV}")
+                raise UsageError(f"--mission needs the ArduPlane binary jsbnav starts: give --arduplane PATH or set ${ARDUPLANE_ENV}")
             return None
         source = "--defaults" if given_defaults else f"${DEFAULTS_ENV}"
         listed = given_defaults if given_defaults else os.environ.get(DEFAULTS_ENV, "")
@@ -185,7 +185,7 @@ class ArduPlaneConfig:
         if not defaults:
             raise AutopilotError("no ArduPilot parameters to start with: the aircraft has no ardupilot.parm; give --defaults FILE")
         if speedup is not None and not speedup > 0:
-            raise AutopilotError(f"--speedup must be > 0, got {speedup!r}")
+            raise UsageError(f"--speedup must be > 0, got {speedup!r}")
         return ArduPlaneConfig(binary, tuple(p.resolve() for p in defaults),
                                tuple(read_waypoints(mission)) if mission is not None else (),
                                100.0 if speedup is None else speedup)

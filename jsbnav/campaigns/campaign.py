@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, JsbnavError, ScenarioError
+from ..errors import ConfigError, JsbnavError, ScenarioError, UsageError
 from ..monitors.detectors import MonitorSpec, ResidualModel, statistic_alarms
 from ..monitors.score import GroundTruth, score_truth
 from ..records.summary import nearest_rank
@@ -122,7 +122,7 @@ class AutopilotFlight:
         from ..autopilots.px4_sitl import PX4_ENV
 
         if kind not in cls.KINDS:
-            raise JsbnavError(f"--autopilot must be one of {', '.join(cls.KINDS)}, got {kind!r}")
+            raise UsageError(f"--autopilot must be one of {', '.join(cls.KINDS)}, got {kind!r}")
         env, what, option = ((ARDUPLANE_ENV, "ArduPlane SITL binary", "--arduplane") if kind == "ardupilot"
                              else (PX4_ENV, "PX4 SITL binary", "--px4"))
         found = find_binary(binary, env, what)
@@ -207,12 +207,12 @@ def parse_grid(items: Iterable[str]) -> tuple[tuple[str, tuple[Any, ...]], ...]:
         key, sep, values = item.partition("=")
         key = key.strip()
         if not sep or not key or not values.strip():
-            raise JsbnavError(f"--grid {item!r}: expected KEY=V1,V2,... e.g. sns.ground_speed.failure.jump_std_mps=0.5,1,2")
+            raise UsageError(f"--grid {item!r}: expected KEY=V1,V2,... e.g. sns.ground_speed.failure.jump_std_mps=0.5,1,2")
         if any(k == key for k, _ in grid):
-            raise JsbnavError(f"--grid {key}: given twice")
+            raise UsageError(f"--grid {key}: given twice")
         parsed = tuple(_value(v) for v in _split_values(values))
         if any(v == "" for v in parsed):
-            raise JsbnavError(f"--grid {item!r}: an empty value")
+            raise UsageError(f"--grid {item!r}: an empty value")
         grid.append((key, parsed))
     return tuple(grid)
 
@@ -251,7 +251,7 @@ def plan(config: CampaignConfig) -> list[Task]:
     """Every task of the campaign, validated here (a bad grid value fails before anything runs)."""
     base = load_scenario(config.scenario_path)
     if config.autopilot is not None and config.model_only:
-        raise JsbnavError("--autopilot flies every flight with a SITL autopilot; --model-only flies none: choose one")
+        raise UsageError("--autopilot flies every flight with a SITL autopilot; --model-only flies none: choose one")
     first = base.seed if config.first_seed is None else config.first_seed
     seeds = list(range(first, first + config.runs))
     recorded = _recorded_speed(config.true_speed_from) if config.true_speed_from is not None else None
@@ -264,7 +264,7 @@ def plan(config: CampaignConfig) -> list[Task]:
             scenario = load_scenario(config.scenario_path, dict(point)) if point else base
         except ScenarioError as exc:
             given = " ".join(f"{k}={v!r}" for k, v in point)
-            raise JsbnavError(f"--grid {given}: {exc}") from None
+            raise UsageError(f"--grid {given}: {exc}") from None
         ap = config.autopilot
         if ap is None and scenario.hil is not None:
             raise JsbnavError(f"{label}a campaign flies without outside controllers, but the scenario has a [hil] table "

@@ -1,7 +1,8 @@
 """Regression suites: scripted flights with fixed seeds and expectations, reported as JUnit XML.
 
 A suite is a TOML file (README.md, "Regression suites"), validated whole when loaded, like a
-scenario. Each ``[[case]]`` flies a scenario (with optional overrides of its keys) for one or more
+scenario. Each ``[[case]]`` flies a scenario (``scenario``: a file, relative to the suite's folder,
+or a bundled scenario's name, as on the command line; with optional overrides of its keys) for one or more
 seeds, runs at most one monitor on each flight, and checks its ``[[case.expect]]`` entries:
 
 - ``alarm_within``: every failure is alarmed within ``within_s`` of its onset;
@@ -32,7 +33,7 @@ from typing import Any
 from ..errors import ConfigError, JsbnavError, ScenarioError, SuiteError
 from ..monitors.detectors import MONITORS, MonitorSpec
 from ..records.summary import nearest_rank
-from ..scenario import load_scenario
+from ..scenario import find_scenario, load_scenario
 from ..tomltable import Table, load_toml
 from .campaign import CampaignConfig, RunOutcome, execute, plan, safe_name
 
@@ -104,9 +105,7 @@ def load_suite(path: str | Path) -> Suite:
 def _case(t: Table, suite_path: Path) -> Case:
     name = t.string("name", required=True)
     scenario_text = t.string("scenario", required=True)
-    scenario_path = Path(scenario_text)
-    if not scenario_path.is_absolute():
-        scenario_path = suite_path.resolve().parent / scenario_path
+    scenario_path = find_scenario(scenario_text, suite_path.resolve().parent)  # a file beside the suite, else a bundled name
     set_t = t.table("set")
     overrides: dict[str, Any] = {}
     if set_t is not None:
