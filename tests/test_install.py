@@ -36,8 +36,9 @@ pytestmark = pytest.mark.slow
 
 # The checkout's folders that travel in the wheel -> where they are in it
 DATA_TREES = {"scenarios": "jsbnav/scenarios", "aircraft_configs": "jsbnav/aircraft_configs"}
-NOT_SOURCES = shutil.ignore_patterns(".git", ".venv", "build", "runs", "*.egg-info", "__pycache__", ".pytest_cache",
-                                     "*.so", "*.pyc", "*.whl", "JSBout*.csv")
+# What is not the project's source (.gitignore's patterns, and virtual environments of any name)
+NOT_SOURCES = shutil.ignore_patterns(".git", ".venv*", "venv", ".tox", "build", "runs", "*.egg-info", "__pycache__",
+                                     ".pytest_cache", "*.so", "*.pyc", "*.whl", "JSBout*.csv")
 
 
 def _run(argv: list, cwd: Path, timeout_s: float = 120.0) -> subprocess.CompletedProcess:
