@@ -40,7 +40,7 @@ from .mavlink.stream import Streamer
 from .pipeline import Consumer, Pacing, Pipeline, Progress, SampleCallback
 from .records.rowformat import scenario_layout
 from .records.summary import GroundTruthCounts, ground_truth_counts, package_versions, write_json
-from .records.table import HelperReceivers, OfflineTelemetryLog, SamplesWriter, read_samples
+from .records.table import HelperReceivers, SamplesWriter, read_samples, telemetry_job
 from .samples import Sample, TruthSample
 from .scenario import Scenario
 from .sim.flight import BoundControls, FixPublisher, Flight
@@ -245,7 +245,7 @@ def outputs(
         try:
             pacing = pipeline.add(Pacing(realtime, stop_reason)) if realtime is not None else None
             counts = pipeline.add(HelperReceivers(run_dir / SAMPLES_FILE, scenario, rate_hz,
-                                                  run_dir / TLOG_FILE if scenario.mavlink.tlog else None, run_dir / JSBSIM_DIR))
+                                                  run_dir / TLOG_FILE if scenario.mavlink.tlog else None))
             _add_watchers(pipeline, flight, progress, on_sample)
         except BaseException:
             pipeline.close()
@@ -289,18 +289,13 @@ def outputs(
                 pipeline.add(make(streamer))
         elif driver is not None:
             pipeline.add(driver, close=False)
-        offline_log = None
-        if streamer is None and scenario.mavlink.tlog:  # nothing live: the table's helper encodes the log, on the other core
-            offline_log = OfflineTelemetryLog(run_dir / TLOG_FILE, run_dir / JSBSIM_DIR, scenario.mavlink, scenario.receiver,
-                                              nominal_std_mps, flight.info.receiver_rate_hz,
-                                              second_receiver=second.receiver if second is not None else None)
+        # Nothing live: the table's helper encodes the log from the rows, on the other core.
+        offline_log = (telemetry_job(run_dir / TLOG_FILE, scenario.mavlink, scenario, flight.info.receiver_rate_hz)
+                       if streamer is None and scenario.mavlink.tlog else None)
         # A fix that depends on more than its own sample (events, outages, latency), or a second
         # receiver's, cannot be made again from the row: the rows carry the fixes to the helper.
         ship_fixes = offline_log is not None and (scenario.receiver.has_state or second is not None)
-        pipeline.add(SamplesWriter(run_dir / SAMPLES_FILE, **scenario_layout(scenario),
-                                   telemetry=offline_log.helper_files if offline_log is not None else None, fixes=ship_fixes))
-        if offline_log is not None:
-            pipeline.add(offline_log)  # after the table: the helper has finished the log when the table is closed
+        pipeline.add(SamplesWriter(run_dir / SAMPLES_FILE, **scenario_layout(scenario), telemetry=offline_log, fixes=ship_fixes))
         all_counts = [pipeline.add(c) for c in ground_truth_counts(scenario, rate_hz)]
         _add_watchers(pipeline, flight, progress, on_sample)
     except BaseException:

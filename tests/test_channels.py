@@ -176,7 +176,7 @@ def test_a_row_packs_and_splits_back_to_the_same_sample():
     assert row[19] == 1219.2 + 4.2  # measured_altitude_msl_m
 
 
-def test_the_generated_pack_is_the_reference_pack_for_every_layout():
+def test_every_layout_packs_and_splits_back_to_the_same_sample_and_fixes():
     import itertools
     import random
 
@@ -201,5 +201,19 @@ def test_the_generated_pack_is_the_reference_pack_for_every_layout():
             [None, (("altitude", "east_position"), (3, 10), True), ((), None, False)], [False, True], [False, True]):
         layout = Layout(channels, nominal, second, fixes=fixes, drift=drift)
         for q1, q2 in ((None, None), (quality, quality)):
-            args = (truth, errors, 53.0, fix(q1), errors2 if second else None, fix(q2) if second else None)
-            assert layout.pack(*args) == layout.reference_pack(*args), (channels, nominal, second, fixes, drift)
+            fix1, fix2 = fix(q1), fix(q2) if second else None
+            row = layout.row.unpack(layout.pack(truth, errors, 53.0, fix1, errors2 if second else None, fix2))
+            case = (channels, nominal, second, fixes, drift)
+            back_truth, back_errors = layout.split(row)
+            assert TruthSample(*back_truth) == truth, case
+            assert {n: ErrorSample(*e) for n, e in back_errors.items()} == {n: errors[n] for n in ("ground_speed", *channels)}, case
+            back_errors2, back_fix1, back_fix2 = layout.split_receivers(row)
+            if second:
+                assert {n: ErrorSample(*e) for n, e in back_errors2.items()} == {n: errors2[n] for n in ("ground_speed", *second[0])}
+            else:
+                assert back_errors2 is None, case
+            for made, back in ((fix1, back_fix1), (fix2, back_fix2)):
+                if fixes and made is not None:
+                    assert back == (*made[:12], None if made.quality is None else tuple(made.quality), made.state), case
+                else:
+                    assert back is None, case

@@ -3,46 +3,56 @@
 Formatting a row of 19 doubles with ``repr`` costs several microseconds of Python, as much as
 everything else the simulation loop does per sample together, and JSBSim holds the interpreter
 while it runs. So the loop only packs each row into 8-byte binary fields (a fraction of a
-microsecond) and a helper process, on the other core, formats and writes them:
+microsecond) and a helper process, on the other core, formats and writes them.
 
-    python -m jsbnav.records.rowformat PATH [--channels CH,...] [--receiver FIX,SATS] [--drift]
-                                             [--second CH,... [--second-receiver FIX,SATS] [--second-drift]]
-                                             [--tlog TLOG CONFIG.json SUMMARY.json [--fixes]]   < rows
+The helper has one protocol, ``python -m jsbnav.records.rowformat`` with no arguments:
 
-    python -m jsbnav.records.rowformat PATH --receivers STAGE.pickle --summary SUMMARY.json   < truths
+- on its standard input, first its :class:`HelperJob`, pickled and preceded by the pickle's length
+  (8 bytes, little-endian; this jsbnav's own objects, read by this jsbnav's helper), then the
+  records to the end of the input: packed rows (:class:`Layout`), or with ``HelperJob.receivers``
+  the flight's truth, one :data:`TRUTH` record a sample;
+- on its standard output, when its input has ended and everything is written, the sections of the
+  run's summary it made, as one JSON object (``{}`` when it made none);
+- on its standard error, what went wrong, its last line the cause.
 
-``--channels`` names the extra channels whose columns follow the ground-speed ones. With
-``--tlog`` it also writes the run's telemetry log from the same rows (a run that streams live
-writes its log itself, with what it really sent and received). A receiver whose fix depends on
-more than its own sample (events, random outages, latency), or a second receiver, makes a fix the
-row's columns cannot give back: with ``--fixes`` every row ends with the fixes themselves
-(:data:`FIX_FIELDS`, the first receiver's then the second's), which the log is encoded from and
-the table does not show.
+A job with ``telemetry`` also has the helper write the run's telemetry log from the same rows (a
+run that streams live writes its log itself, with what it really sent and received). A receiver
+whose fix depends on more than its own sample (events, random outages, latency), or a second
+receiver, makes a fix the row's columns cannot give back: with ``Layout(fixes=True)`` every row
+ends with the fixes themselves (:data:`FIX_FIELDS`, the first receiver's then the second's), which
+the log is encoded from and the table does not show.
 
-With ``--receivers`` the helper is the run's receivers and all their records: its input is the
-flight's truth, one :data:`TRUTH` record a sample, and it runs the receivers
-(:class:`jsbnav.sns.stage.ReceiverStage`, from the receivers pickled in STAGE), the table, the
-telemetry log and the ground truth's counts, whose sections of the summary it writes to SUMMARY
-at the end (:class:`jsbnav.records.table.HelperReceivers`, the run's side).
+A job with ``receivers`` makes the helper the run's receivers and all their records: it runs the
+receivers (:class:`jsbnav.sns.stage.ReceiverStage`), the table, the telemetry log and the ground
+truth's counts from the flight's truth (:class:`jsbnav.records.table.HelperReceivers`, the run's side).
 
 The helper runs in a session of its own, so a Ctrl-C on the terminal (which signals the whole
 foreground process group) does not reach it, not even in the milliseconds before it can ignore
 signals; it also ignores SIGINT and SIGTERM sent to it. It writes every row it was sent and exits
 when its input closes, so an interrupted run keeps its table whole.
-This module imports nothing heavy unless asked for the telemetry log or the receivers, so the
+This module imports nothing heavy unless its job needs the telemetry log or the receivers, so the
 helper starts in a few tens of milliseconds (a few hundred with them: numpy, pymavlink).
 """
 
 from __future__ import annotations
 
+import json
+import pickle
 import signal
 import struct
 import sys
-from operator import attrgetter
+from dataclasses import dataclass
+from operator import itemgetter
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from ..samples import TruthSample
 from ..sns.channels import CHANNELS, Channel
+
+if TYPE_CHECKING:
+    from ..mavlink.stream import MavlinkConfig
+    from ..sns.receiver import ReceiverConfig
+    from ..sns.stage import Receivers
 
 # (name, struct code, text format), in the table's order. "d": a double written with repr (the
 # shortest text that reads back to the same double); "B"/"?": small integers and flags.
@@ -121,10 +131,6 @@ def channel_columns(c: Channel) -> tuple[tuple[str, str, str], ...]:
     )
 
 
-_TRUTH_INDEX = {name: i for i, name in enumerate(TruthSample._fields)}  # a TruthSample field's index, for Layout.pack
-_TRUTH_AFTER_ERROR = ("v_north_mps", "v_east_mps", "v_down_mps", "course_deg", "latitude_deg", "longitude_deg",
-                      "altitude_m", "altitude_msl_m")  # TruthSample fields in the columns after the error's
-
 
 SECOND_PREFIX = "gps2_"  # the second receiver's columns: its ground speed, its channels, its state
 
@@ -165,64 +171,12 @@ class Layout:
         self.row = struct.Struct("<" + "".join(code for _, code, _ in self.columns) + FIX_FIELDS * self.fix_count)
         self.header = ",".join(name for name, _, _ in self.columns) + "\n"
         self.row_format = ",".join(fmt for _, _, fmt in self.columns) + "\n"
-        # attrgetter reads many fields in one C call: the main loop packs a row every sample
-        self._error_fields = attrgetter("error", "failure_indicator", "mean_jump", "variance_state", "variance",
-                                        "fluctuation", "failure_scheduled", "variance_scheduled")
-        self._truth_after = attrgetter(*_TRUTH_AFTER_ERROR)
+        self._first_has_more = bool(self.extra_channels) or receiver_nominal is not None or drift
         # Where each receiver's columns start in an unpacked row, for split()
         base = (len(COLUMNS) + 9 * len(self.extra_channels) + (len(RECEIVER_COLUMNS) if receiver_nominal is not None else 0)
                 + (len(DRIFT_COLUMNS) if drift else 0))
         self._second_at = base if second is not None else None
         self._fixes_at = len(self.columns)
-        self.pack = self._compile_pack()
-
-    def _compile_pack(self):
-        """:meth:`reference_pack` as one generated function of this layout: every field read by its
-        index, no loops, no intermediate tuples (the main loop packs a row every sample; with every
-        receiver feature on this is a third of the cost). tests/test_channels.py holds the two equal."""
-        g = "errors['ground_speed']"
-        lines = [f"g = {g}", "c = truth"]
-        # ErrorSample (lambda, m, state, theta, xi, eps, f_sched, v_sched) -> the table's order, eps first
-        def error_fields(e):
-            return [f"{e}[5]", *(f"{e}[{i}]" for i in (0, 1, 2, 3, 4, 6, 7))]
-        args = ["c[0]", "c[1]", "measured_mps", *error_fields("g"), *(f"c[{i}]" for i in range(2, 10))]
-        env = {"_NO_QUALITY": _NO_QUALITY, "row_pack": self.row.pack}
-
-        def measured(channel: Channel, e: str) -> str:
-            """Channel.measure(truth, eps) written out, the same operations in the same order (no
-            call, no getattr: six a sample with every channel on)."""
-            value = f"c[{_TRUTH_INDEX[channel.corrupts]}]"
-            if channel.per_unit is None:
-                return f"{value} + {e}[5]"
-            env[f"per_unit_{e}"] = channel.per_unit
-            return f"{value} + {e}[5] * per_unit_{e}(c[{_TRUTH_INDEX['latitude_deg']}])"
-
-        def receiver(prefix, errors_name, fix_name, channels, nominal, drift):
-            for i, name in enumerate(channels):
-                e = f"{prefix}{i}"
-                lines.append(f"{e} = {errors_name}[{name!r}]")
-                args.extend([measured(CHANNELS[name], e), *error_fields(e)])
-            if nominal is not None:
-                env[f"nominal_{prefix}"] = nominal
-                lines.append(f"q_{prefix} = nominal_{prefix} if {fix_name}[12] is None else {fix_name}[12][:2]")
-                args.extend([f"{fix_name}[13]", f"q_{prefix}[0]", f"q_{prefix}[1]"])
-            if drift:
-                args.extend([f"{fix_name}[14]", f"{fix_name}[15]"])
-
-        receiver("a", "errors", "fix", self.extra_channels, self._receiver_nominal, self._drift)
-        if self._second is not None:
-            channels, _, nominal, drift = self._second
-            lines.append("g2 = errors2['ground_speed']")
-            args.extend(["c[1] + g2[5]", *error_fields("g2")])  # W_m(k) = W(k) + eps(k) (5)
-            receiver("b", "errors2", "fix2", channels, nominal, drift)
-        for i, f in enumerate(("fix", "fix2")[: self.fix_count]):  # FIX_FIELDS: 12 values, has quality, quality, state
-            lines.append(f"q{i} = {f}[12]")
-            args.extend([*(f"{f}[{j}]" for j in range(12)), f"q{i} is not None", f"*(_NO_QUALITY if q{i} is None else q{i})",
-                         f"{f}[13]"])
-        source = ("def pack(truth, errors, measured_mps, fix=None, errors2=None, fix2=None):\n"
-                  + "".join(f"    {line}\n" for line in lines) + f"    return row_pack({', '.join(args)})\n")
-        exec(compile(source, f"<jsbnav.records.rowformat.Layout.pack {self.header[:40]}...>", "exec"), env)
-        return env["pack"]
 
     def pack_sample(self, sample) -> bytes:
         """The row of one :class:`~jsbnav.samples.Sample`, with W_m(k) = W(k) + eps(k) (5) as the model gives it."""
@@ -230,37 +184,25 @@ class Layout:
         return self.pack(truth, errors, truth.ground_speed_mps + errors["ground_speed"].error, sample.fix, sample.errors2,
                          sample.fix2)
 
-    def reference_pack(self, truth, errors, measured_mps: float, fix=None, errors2=None, fix2=None) -> bytes:
+    def pack(self, truth, errors, measured_mps: float, fix=None, errors2=None, fix2=None) -> bytes:
         """One packed row: ``truth`` a TruthSample, ``errors`` channel -> ErrorSample, ``fix`` the
         receiver's Fix where the row has the receiver's columns, ``errors2`` and ``fix2`` the second
-        receiver's (duck-typed: this module stays free of jsbsim and numpy). The readable definition
-        of a row; :attr:`pack` is the same, generated for speed."""
-        extra = self._receiver_part(truth, errors, fix, self.extra_channels, self._measures, self._receiver_nominal, self._drift)
+        receiver's (duck-typed: this module stays free of jsbsim and numpy). The main loop packs a
+        row every sample: fields are read by index, in one C call a group (itemgetter, slices)."""
+        # the truth's time and ground speed, W_m(k) = W(k) + eps(k) (5), the error's fields, the rest of the truth
+        row = [truth[0], truth[1], measured_mps, *_ERROR_COLUMNS(errors["ground_speed"]), *truth[2:]]
+        if self._first_has_more:
+            _receiver_part(row, truth, errors, fix, self.extra_channels, self._measures, self._receiver_nominal, self._drift)
         if self._second is not None:
             channels, measures, nominal, drift = self._second
             speed = errors2["ground_speed"]
-            extra += (truth.ground_speed_mps + speed.error, *self._error_fields(speed),  # W_m(k) = W(k) + eps(k) (5)
-                      *self._receiver_part(truth, errors2, fix2, channels, measures, nominal, drift))
+            row += (truth[1] + speed[5], *_ERROR_COLUMNS(speed))  # W_m(k) = W(k) + eps(k) (5)
+            _receiver_part(row, truth, errors2, fix2, channels, measures, nominal, drift)
         if self.fix_count:
-            extra += _fix_fields(fix)
+            row += _fix_fields(fix)
             if self.fix_count == 2:
-                extra += _fix_fields(fix2)
-        return self.row.pack(truth.time_s, truth.ground_speed_mps, measured_mps, *self._error_fields(errors["ground_speed"]),
-                             *self._truth_after(truth), *extra)
-
-    def _receiver_part(self, truth, errors, fix, channels, measures, nominal, drift) -> list:
-        """One receiver's extra channels, then its state and report if it has events, then its drift."""
-        fields = self._error_fields
-        extra = []
-        for name, measure in zip(channels, measures):
-            c = errors[name]
-            extra += (measure(truth, c.error), *fields(c))
-        if nominal is not None:
-            q = fix.quality
-            extra += (fix.state, *(nominal if q is None else (q.fix_type, q.satellites)))
-        if drift:
-            extra += (fix.north_drift_m, fix.east_drift_m)
-        return extra
+                row += _fix_fields(fix2)
+        return self.row.pack(*row)
 
     def split(self, row: tuple) -> tuple[tuple, dict[str, tuple]]:
         """The inverse of :meth:`pack` for an unpacked row: (TruthSample fields, {channel: ErrorSample fields})."""
@@ -292,6 +234,19 @@ class Layout:
 
 
 _FIX_SIZE = len(FIX_FIELDS)
+_ERROR_COLUMNS = itemgetter(5, 0, 1, 2, 3, 4, 6, 7)  # an ErrorSample's fields in the table's order: the error eps first
+
+
+def _receiver_part(row: list, truth, errors, fix, channels, measures, nominal, drift) -> None:
+    """Append one receiver's extra channels to ``row``, then its state and report if it has events, then its drift."""
+    for name, measure in zip(channels, measures):
+        c = errors[name]
+        row += (measure(truth, c[5]), *_ERROR_COLUMNS(c))
+    if nominal is not None:
+        q = fix.quality
+        row += (fix.state, *(nominal if q is None else (q.fix_type, q.satellites)))
+    if drift:
+        row += (fix.north_drift_m, fix.east_drift_m)
 
 
 def _fix_fields(fix) -> tuple:
@@ -312,6 +267,57 @@ def _split_errors(row: tuple, ground_speed_at: int, channels_at: int, channels: 
 
 
 ROWS_PER_READ = 512
+JOB_LENGTH = struct.Struct("<Q")  # the pickled job's length, ahead of it on the helper's input
+
+
+@dataclass(frozen=True)
+class TelemetryJob:
+    """The run's telemetry log, to be encoded in the helper exactly as a streaming run would send it."""
+
+    tlog_path: str
+    mavlink: MavlinkConfig
+    receiver: ReceiverConfig
+    second_receiver: ReceiverConfig | None
+    nominal_speed_std_mps: float
+    receiver_rate_hz: float
+
+    def streamer(self):
+        """The :class:`jsbnav.mavlink.stream.Streamer` that writes the log (and sends nothing)."""
+        from ..mavlink.stream import Streamer
+
+        return Streamer(self.mavlink, self.receiver, self.nominal_speed_std_mps, self.receiver_rate_hz, Path(self.tlog_path),
+                        report=lambda line: None, second_receiver=self.second_receiver)
+
+
+@dataclass(frozen=True)
+class HelperJob:
+    """What the table's helper process is to do: write the table at ``path`` from packed rows of
+    this ``layout`` (:class:`Layout`'s arguments), or, with ``receivers`` (a
+    :class:`jsbnav.sns.stage.Receivers`, flown at ``receiver_rate_hz``), from the flight's truth
+    through those receivers; with ``telemetry``, the telemetry log too."""
+
+    path: str
+    layout: dict[str, Any] | None = None
+    telemetry: TelemetryJob | None = None
+    receivers: Receivers | None = None
+    receiver_rate_hz: float = 0.0
+
+    def encode(self) -> bytes:
+        """The job as the helper's input starts with it."""
+        job = pickle.dumps(self, protocol=pickle.HIGHEST_PROTOCOL)
+        return JOB_LENGTH.pack(len(job)) + job
+
+
+def read_job(source) -> HelperJob:
+    """The :class:`HelperJob` at the start of ``source`` (a binary stream)."""
+    head = source.read(JOB_LENGTH.size)
+    if len(head) != JOB_LENGTH.size:
+        raise ValueError("the input ended before the job")
+    (length,) = JOB_LENGTH.unpack(head)
+    job = pickle.loads(source.read(length))
+    if not isinstance(job, HelperJob):
+        raise ValueError(f"the input starts with a {type(job).__name__}, not a HelperJob")
+    return job
 
 
 class _TelemetryLog:
@@ -319,24 +325,12 @@ class _TelemetryLog:
     exactly as a streaming run would send them (jsbnav.mavlink.stream, loaded only for this): from
     the fixes the rows end with (``layout.fixes``), else from fixes made again from the row."""
 
-    def __init__(self, layout: Layout, tlog_path: str, config_path: str, summary_path: str):
-        import json
-
-        from ..mavlink.stream import MavlinkConfig, Streamer
+    def __init__(self, layout: Layout, job: TelemetryJob):
         from ..samples import ErrorSample, Fix, ReceiverQuality, TruthSample
-        from ..sns.receiver import receiver_config_from_dict
 
-        with open(config_path, encoding="utf-8") as fh:
-            c = json.load(fh)
-        m = c["mavlink"]
-        mavlink = MavlinkConfig(**{**m, "outputs": tuple(m["outputs"]), "rates_hz": tuple(tuple(r) for r in m["rates_hz"])})
-        second = c.get("second_receiver")
-        self._streamer = Streamer(mavlink, receiver_config_from_dict(c["receiver"]), c["nominal_speed_std_mps"],
-                                  c["receiver_rate_hz"], Path(tlog_path), report=lambda line: None,
-                                  second_receiver=None if second is None else receiver_config_from_dict(second))
+        self._streamer = job.streamer()
         self._truth, self._error, self._fix, self._quality = TruthSample, ErrorSample, Fix, ReceiverQuality
         self._layout = layout
-        self._summary_path = summary_path
 
     def add(self, packed: bytes) -> None:
         truth_sample, error_sample, emit, split = self._truth, self._error, self._streamer.emit, self._layout.split
@@ -358,16 +352,16 @@ class _TelemetryLog:
         return self._fix(*values, None if quality is None else self._quality(*quality), state)
 
     def close(self) -> None:
-        import json
-
         self._streamer.close()
-        with open(self._summary_path, "w", encoding="utf-8") as fh:
-            json.dump(self._streamer.mavlink_summary(), fh)
+
+    def summary(self) -> dict:
+        return {"mavlink": self._streamer.mavlink_summary()}
 
 
 class _TableFile:
-    """The samples table written by the helper itself (``--receivers``): each sample's row packed as
-    the run's :class:`~jsbnav.records.table.SamplesWriter` packs it, the rows formatted a block at a time."""
+    """The samples table written by the helper itself (a job with ``receivers``): each sample's row
+    packed as the run's :class:`~jsbnav.records.table.SamplesWriter` packs it, the rows formatted a
+    block at a time."""
 
     def __init__(self, out, layout: Layout):
         self._out, self._layout, self._pack = out, layout, layout.pack_sample
@@ -390,32 +384,24 @@ class _TableFile:
         return {}
 
 
-def _receivers(path: str, job_path: str, summary_path: str, source) -> int:
-    """``--receivers``: the flight's truth in; the receivers, the table, the telemetry log and the
-    ground truth's counts of the run here, in the order the run's own process would run them
-    (:func:`jsbnav.runner.outputs`); their summary sections to ``summary_path`` at the end."""
-    import pickle
-
+def _receivers(job: HelperJob, source) -> tuple[dict, int]:
+    """A job with ``receivers``: the flight's truth in; the receivers, the table, the telemetry log
+    and the ground truth's counts of the run here, in the order the run's own process would run
+    them (:func:`jsbnav.runner.outputs`). Returns their summary sections and the length of a record
+    the input cut short (0: none)."""
     from ..sns.stage import ReceiverStage
-    from .summary import ground_truth_counts, write_json
+    from .summary import ground_truth_counts
 
-    with open(job_path, "rb") as fh:
-        job = pickle.load(fh)
-    receivers, rate_hz = job["receivers"], job["receiver_rate_hz"]  # jsbnav.sns.stage.Receivers: none of jsbnav.scenario
+    receivers, rate_hz = job.receivers, job.receiver_rate_hz  # jsbnav.sns.stage.Receivers: none of jsbnav.scenario
     layout = Layout(**scenario_layout(receivers))
     stage = ReceiverStage(receivers, rate_hz)
-    with open(path, "w", encoding="ascii", newline="\n") as out:
+    with open(job.path, "w", encoding="ascii", newline="\n") as out:
         out.write(layout.header)
         out.flush()
         table = _TableFile(out, layout)
         outputs: list = [table]  # in the order of the run's pipeline (jsbnav.pipeline), whose protocol they follow
-        if job["tlog"] is not None:
-            from ..mavlink.stream import Streamer
-
-            second = receivers.second_receiver
-            outputs.append(Streamer(job["mavlink"], receivers.receiver, receivers.ground_speed.nominal_std,
-                                    rate_hz, Path(job["tlog"]), report=lambda line: None,
-                                    second_receiver=None if second is None else second.receiver))
+        if job.telemetry is not None:
+            outputs.append(job.telemetry.streamer())
         outputs += ground_truth_counts(receivers, rate_hz)
         consumers, make, truth_sample = tuple(o.consume for o in outputs), stage.sample, TruthSample._make
         records, k = _Records(source, TRUTH.size), 0
@@ -433,11 +419,29 @@ def _receivers(path: str, job_path: str, summary_path: str, source) -> int:
     summary: dict = {}
     for output in outputs:  # their sections are their own: none shares one
         summary.update(output.summary())
-    write_json(Path(summary_path), summary)
-    if records.left:
-        print(f"jsbnav.records.rowformat: input ended inside a sample ({records.left} of {TRUTH.size} bytes)", file=sys.stderr)
-        return 1
-    return 0
+    return summary, records.left
+
+
+def _rows(job: HelperJob, source) -> tuple[dict, int]:
+    """A job of packed rows: the table, and the telemetry log from the same rows with ``telemetry``.
+    Returns the log's summary section and the length of a row the input cut short (0: none)."""
+    layout = Layout(**job.layout)
+    telemetry = None
+    records = _Records(source, layout.row.size)
+    with open(job.path, "w", encoding="ascii", newline="\n") as out:
+        out.write(layout.header)
+        out.flush()
+        if job.telemetry is not None:
+            telemetry = _TelemetryLog(layout, job.telemetry)
+        for block in records:
+            out.write(layout.format_rows(block))
+            out.flush()  # a reader (or a crash) sees every row the run has handed over
+            if telemetry is not None:
+                telemetry.add(block)
+    if telemetry is None:
+        return {}, records.left
+    telemetry.close()
+    return telemetry.summary(), records.left
 
 
 class _Records:
@@ -461,48 +465,27 @@ class _Records:
 def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    import argparse
-
-    ap = argparse.ArgumentParser(prog="python -m jsbnav.records.rowformat", description="packed rows on stdin -> CSV (and a .tlog)")
-    ap.add_argument("path")
-    ap.add_argument("--channels", default="", help="extra channels, comma-separated, in the table's order")
-    ap.add_argument("--tlog", nargs=3, metavar=("TLOG", "CONFIG", "SUMMARY"))
-    ap.add_argument("--receiver", help="FIX_TYPE,SATELLITES of the nominal fix: the rows end with the receiver's columns")
-    ap.add_argument("--second", metavar="CH,...", help="a second receiver's extra channels ('' for none): its columns follow")
-    ap.add_argument("--second-receiver", help="FIX_TYPE,SATELLITES of the second receiver's nominal fix, if it has events")
-    ap.add_argument("--fixes", action="store_true", help="the rows end with the receivers' fixes, for the telemetry log")
-    ap.add_argument("--drift", action="store_true", help="the receiver's drift columns follow (position_follows_velocity)")
-    ap.add_argument("--second-drift", action="store_true", help="the same for the second receiver")
-    ap.add_argument("--receivers", metavar="STAGE", help="the run's receivers, pickled: the input is the flight's truth")
-    ap.add_argument("--summary", metavar="SUMMARY", help="with --receivers: where the summary's sections go")
-    a = ap.parse_args(argv)
-    if a.receivers:
-        return _receivers(a.path, a.receivers, a.summary, sys.stdin.buffer)
-    receiver = tuple(int(v) for v in a.receiver.split(",")) if a.receiver else None
-    second = None
-    if a.second is not None:
-        second = (tuple(c for c in a.second.split(",") if c),
-                  tuple(int(v) for v in a.second_receiver.split(",")) if a.second_receiver else None, a.second_drift)
-    layout = Layout(tuple(c for c in a.channels.split(",") if c), receiver, second, fixes=a.fixes, drift=a.drift)
-    telemetry = None
-    records = _Records(sys.stdin.buffer, layout.row.size)
-    with open(a.path, "w", encoding="ascii", newline="\n") as out:
-        out.write(layout.header)
-        out.flush()
-        if a.tlog:
-            telemetry = _TelemetryLog(layout, *a.tlog)
-        for block in records:
-            out.write(layout.format_rows(block))
-            out.flush()  # a reader (or a crash) sees every row the run has handed over
-            if telemetry is not None:
-                telemetry.add(block)
-    if telemetry is not None:
-        telemetry.close()
-    if records.left:
-        print(f"jsbnav.records.rowformat: input ended inside a row ({records.left} of {layout.row.size} bytes)", file=sys.stderr)
+    if argv:
+        print("python -m jsbnav.records.rowformat takes no arguments: its job comes on its input", file=sys.stderr)
+        return 2
+    source = sys.stdin.buffer
+    try:
+        job = read_job(source)
+    except (ValueError, EOFError, pickle.UnpicklingError) as exc:
+        print(f"jsbnav.records.rowformat: {exc}", file=sys.stderr)
+        return 1
+    summary, left = (_receivers if job.receivers is not None else _rows)(job, source)
+    sys.stdout.write(json.dumps(summary, allow_nan=False, default=str))  # as the run's write_json has it
+    sys.stdout.flush()
+    if left:
+        what = "sample" if job.receivers is not None else "row"
+        print(f"jsbnav.records.rowformat: input ended inside a {what} ({left} bytes of a record)", file=sys.stderr)
         return 1
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    # Run as the package's module, not as __main__: the job's classes are jsbnav.records.rowformat's.
+    from jsbnav.records.rowformat import main as _main
+
+    sys.exit(_main(sys.argv[1:]))

@@ -44,8 +44,7 @@ from ..units import DEG_TO_RAD
 from . import markov
 from .channels import EAST_POSITION, NORTH_POSITION
 
-__all__ = ["ReceiverEvent", "OutageChain", "ReceiverConfig", "Receiver", "make_fix", "NO_FIX_QUALITY",
-           "receiver_config_from_dict"]
+__all__ = ["ReceiverEvent", "OutageChain", "ReceiverConfig", "Receiver", "make_fix", "NO_FIX_QUALITY"]
 
 GPS_FIX_TYPE_NO_FIX = 1
 
@@ -108,15 +107,6 @@ class ReceiverConfig:
         """True when a fix depends on more than its own sample (events, outages, latency, a position
         that integrates the velocity): then the fix cannot be rebuilt from the table's row's columns."""
         return self.has_events or self.latency_s > 0.0 or self.position_follows_velocity
-
-
-def receiver_config_from_dict(d: Mapping) -> ReceiverConfig:
-    """The inverse of ``dataclasses.asdict`` on a ReceiverConfig, once through JSON (the table's
-    helper process gets the run's receivers so, :mod:`jsbnav.records.rowformat`): equal to the original."""
-    events = tuple(ReceiverEvent(e["kind"], e["start_s"], e["end_s"], e["time_to_fix_s"],
-                                 None if e["quality"] is None else ReceiverQuality(*e["quality"])) for e in d["events"])
-    outages = None if d["outages"] is None else OutageChain(**d["outages"])
-    return ReceiverConfig(**{**d, "events": events, "outages": outages})
 
 
 _DRAWS = 1024  # uniforms fetched at a time for the outage chain; any size gives the same numbers
