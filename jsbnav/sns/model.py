@@ -474,140 +474,74 @@ def iter_simulate(
     if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
         raise ConfigError("n_steps", f"must be an integer >= 0, got {n_steps!r}")
     if seeds is not None:
-        per_seed = [noise_generators(s, channel) for s in seeds]
-        if not per_seed:
+        streams = [noise_generators(s, channel) for s in seeds]
+        if not streams:
             raise ConfigError("seeds", "must list at least one seed")
-        n_realizations = len(per_seed)
+        n_realizations = len(streams)
     if isinstance(n_realizations, bool) or not isinstance(n_realizations, (int, np.integer)) or n_realizations < 1:
         raise ConfigError("n_realizations", f"must be an integer >= 1, got {n_realizations!r}")
-    t = _Tables(params)
-    g = noise_generators(seed, channel) if seeds is None else None
     r = int(n_realizations)
     chunk = int(chunk_steps) if chunk_steps else _chunk_steps(r)
     if chunk < 1:
         raise ConfigError("chunk_steps", f"must be >= 1, got {chunk_steps!r}")
-    n_states = t.n_states
-
-    # Scratch reused across chunks: fresh multi-MB temporaries would cost a page fault per 4 KiB.
-    uf = np.empty((chunk, r))
-    uv = np.empty((chunk, r))
-    nc = np.empty((chunk, r))
-    nm = np.empty((chunk, r))
-    to_failed = np.empty((chunk, r), dtype=bool)  # from lambda = 0: fail when u >= P00
-    stay_failed = np.empty((chunk, r), dtype=bool)  # from lambda = 1: stay when u >= P10
-    next_state = np.empty((chunk, n_states, r), dtype=np.int8)  # next theta index from each origin
-    reached = np.empty((chunk, r), dtype=bool)
-    enters = np.empty((chunk, r), dtype=bool)
-    normal = np.empty((chunk, r), dtype=bool)
-    state_index = np.empty((chunk, r), dtype=np.intp)
-    gathered = np.empty((chunk, r))
-    flat_index = np.empty(r, dtype=np.intp)
-    column = np.arange(r, dtype=np.intp)
-
-    lam_prev = np.zeros(r, dtype=bool)  # the schedule-overridden values of the last step
-    state_prev = np.zeros(r, dtype=np.int8)
-    latent_f = np.zeros(r, dtype=bool)  # the chains alone
-    latent_s = np.zeros(r, dtype=np.int8)
-    m_prev = np.zeros(r)
-    xi_prev = np.zeros(r)
-
+    batch = _Batch(_Tables(params), r, chunk, noise_generators(seed, channel) if seeds is None else None,
+                   streams if seeds is not None else None)
     k0 = 0
     while k0 < n_steps:
         n = min(chunk, n_steps - k0)
-        if g is not None:
-            g[NoiseSource.FAILURE].random(out=uf[:n])
-            g[NoiseSource.VARIANCE].random(out=uv[:n])
-            g[NoiseSource.FLUCTUATION].standard_normal(out=nc[:n])
-            g[NoiseSource.JUMP].standard_normal(out=nm[:n])
-        else:  # each column from its own seed's streams, n draws at a time as a batch of one takes them
-            for j, gj in enumerate(per_seed):
-                uf[:n, j] = gj[NoiseSource.FAILURE].random(n)
-                uv[:n, j] = gj[NoiseSource.VARIANCE].random(n)
-                nc[:n, j] = gj[NoiseSource.FLUCTUATION].standard_normal(n)
-                nm[:n, j] = gj[NoiseSource.JUMP].standard_normal(n)
-        forced, forced_jump, forced_state = t.schedule_rows(k0, n)
+        yield batch.chunk(k0, n)
+        k0 += n
 
-        # Transition outcomes for every step and origin at once; stepping then only selects (7), (10).
-        np.greater_equal(uf[:n], t.failure_thresholds[0], out=to_failed[:n])
-        np.greater_equal(uf[:n], t.failure_thresholds[1], out=stay_failed[:n])
-        if n_states > 1:
-            for j in range(n_states):
-                next_state[:n, j] = 0
-                for c in t.variance_thresholds[j]:
-                    np.greater_equal(uv[:n], c, out=reached[:n])
-                    next_state[:n, j] += reached[:n]
 
-        lam = np.empty((n, r), dtype=bool)
-        state = np.zeros((n, r), dtype=np.int8)
-        start = 0
-        if k0 == 0:
-            # Initial states from the initial distributions (7), (10).
-            np.greater_equal(uf[0], t.failure_initial_threshold, out=latent_f)
-            latent_s[:] = 0
-            for c in t.variance_initial_thresholds:
-                latent_s += uv[0] >= c
-            lam[0] = latent_f
-            state[0] = latent_s
-            start = 1
-        for i in range(start, n):
-            np.copyto(lam[i], to_failed[i])
-            np.copyto(lam[i], stay_failed[i], where=latent_f)
-            latent_f = lam[i]
-            if n_states > 1:
-                np.multiply(latent_s, r, out=flat_index, dtype=np.intp)  # in intp: int8 * R would overflow
-                flat_index += column
-                np.take(next_state[i].reshape(-1), flat_index, out=state[i], mode="clip")
-                latent_s = state[i]
-        latent_f, latent_s = latent_f.copy(), latent_s.copy()
+class _Batch:
+    """The state of :func:`iter_simulate` between chunks, and its scratch arrays: each chunk draws
+    its noise, steps the chains (7), (10), holds the jumps (9) and filters the fluctuation (8)."""
+
+    def __init__(self, t: _Tables, r: int, chunk: int, generators, per_seed):
+        self._t, self._r = t, r
+        self._generators, self._per_seed = generators, per_seed
+        n_states = t.n_states
+        # Scratch reused across chunks: fresh multi-MB temporaries would cost a page fault per 4 KiB.
+        self._uf = np.empty((chunk, r))
+        self._uv = np.empty((chunk, r))
+        self._nc = np.empty((chunk, r))
+        self._nm = np.empty((chunk, r))
+        self._to_failed = np.empty((chunk, r), dtype=bool)  # from lambda = 0: fail when u >= P00
+        self._stay_failed = np.empty((chunk, r), dtype=bool)  # from lambda = 1: stay when u >= P10
+        self._next_state = np.empty((chunk, n_states, r), dtype=np.int8)  # next theta index from each origin
+        self._reached = np.empty((chunk, r), dtype=bool)
+        self._enters = np.empty((chunk, r), dtype=bool)
+        self._normal = np.empty((chunk, r), dtype=bool)
+        self._state_index = np.empty((chunk, r), dtype=np.intp)
+        self._gathered = np.empty((chunk, r))
+        self._flat_index = np.empty(r, dtype=np.intp)
+        self._column = np.arange(r, dtype=np.intp)
+        self._lam_prev = np.zeros(r, dtype=bool)  # the schedule-overridden values of the last step
+        self._state_prev = np.zeros(r, dtype=np.int8)
+        self._latent_f = np.zeros(r, dtype=bool)  # the chains alone
+        self._latent_s = np.zeros(r, dtype=np.int8)
+        self._m_prev = np.zeros(r)
+        self._xi_prev = np.zeros(r)
+
+    def chunk(self, k0: int, n: int) -> ErrorTrace:
+        """Steps k0 .. k0 + n - 1 of every realization."""
+        self._draw(n)
+        forced, forced_jump, forced_state = self._t.schedule_rows(k0, n)
+        lam, state = self._chains(k0, n)
         # The schedule on top of the chains; the chains themselves ran untouched.
         lam[forced] = True
         overridden = forced_state >= 0
         state[overridden] = forced_state[overridden][:, None]
-
-        # m(k) by (9): a value enters at an onset (r n_m, or a scheduled jump) and is held while
-        # lambda = 1; m = 0 whenever lambda = 0.
-        given = ~np.isnan(forced_jump)
-        candidate = nm[:n]
-        candidate *= t.jump_intensity
-        candidate += 0.0  # as the streaming form: no -0.0 when r = 0
-        candidate[given] = forced_jump[given][:, None]
-        np.greater(lam[0], lam_prev, out=enters[0])
-        np.greater(lam[1:], lam[:-1], out=enters[1:n])
-        enters[:n][given] = True
-        m = np.empty((n, r))
-        np.copyto(m[0], m_prev)
-        np.copyto(m[0], candidate[0], where=enters[0])
-        for i in range(1, n):
-            np.copyto(m[i], m[i - 1])
-            np.copyto(m[i], candidate[i], where=enters[i])
-        np.logical_not(lam, out=normal[:n])
-        np.copyto(m, 0.0, where=normal[:n])
-
-        # xi(k) = f xi(k-1) + gamma(k-1) n_c(k-1) (8), with gamma(k-1) from theta(k-1).
-        index = state_index[:n]
+        m = self._jumps(n, lam, forced_jump)
+        index = self._state_index[:n]
         np.copyto(index, state)
-        drive = nc[:n]
-        if n > 1:
-            drive[1:] *= np.take(t.gamma, index[:-1], out=gathered[: n - 1], mode="clip")
-        xi = np.empty((n, r))
-        if k0 == 0:
-            if t.initial_fluctuation is not None:
-                xi[0] = t.initial_fluctuation
-            else:
-                xi[0] = np.take(t.std, index[0]) * drive[0]  # xi(0) ~ N(0, theta(0)) (6)
-        else:
-            drive[0] *= np.take(t.gamma, state_prev.astype(np.intp))
-            xi[0] = t.f * xi_prev + drive[0]
-        for i in range(1, n):
-            np.multiply(xi[i - 1], t.f, out=xi[i])
-            xi[i] += drive[i]
-
-        variance = np.empty((n, r))
-        np.take(t.theta, index, out=variance, mode="clip")
-        error = np.empty((n, r))
+        xi = self._fluctuation(k0, n, index)
+        variance = np.empty((n, self._r))
+        np.take(self._t.theta, index, out=variance, mode="clip")
+        error = np.empty((n, self._r))
         np.add(m, xi, out=error)  # eps = lambda m + xi (7); m = 0 whenever lambda = 0 (9)
-        lam_prev, state_prev, m_prev, xi_prev = lam[-1].copy(), state[-1].copy(), m[-1].copy(), xi[-1].copy()
-        yield ErrorTrace(
+        self._lam_prev, self._state_prev, self._m_prev, self._xi_prev = lam[-1].copy(), state[-1].copy(), m[-1].copy(), xi[-1].copy()
+        return ErrorTrace(
             start_step=k0,
             failure_indicator=lam.view(np.int8),
             mean_jump=m,
@@ -618,7 +552,104 @@ def iter_simulate(
             failure_scheduled=forced,
             variance_scheduled=overridden,
         )
-        k0 += n
+
+    def _draw(self, n: int) -> None:
+        """The chunk's uniforms and normals, one stream per noise source."""
+        uf, uv, nc, nm = self._uf, self._uv, self._nc, self._nm
+        if self._generators is not None:
+            g = self._generators
+            g[NoiseSource.FAILURE].random(out=uf[:n])
+            g[NoiseSource.VARIANCE].random(out=uv[:n])
+            g[NoiseSource.FLUCTUATION].standard_normal(out=nc[:n])
+            g[NoiseSource.JUMP].standard_normal(out=nm[:n])
+            return
+        for j, gj in enumerate(self._per_seed):  # each column from its own seed's streams, n draws at a time as a batch of one takes them
+            uf[:n, j] = gj[NoiseSource.FAILURE].random(n)
+            uv[:n, j] = gj[NoiseSource.VARIANCE].random(n)
+            nc[:n, j] = gj[NoiseSource.FLUCTUATION].standard_normal(n)
+            nm[:n, j] = gj[NoiseSource.JUMP].standard_normal(n)
+
+    def _chains(self, k0: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """lambda(k) and theta's index of the chains alone (7), (10), before the schedule."""
+        t, r, uf, uv = self._t, self._r, self._uf, self._uv
+        n_states = t.n_states
+        to_failed, stay_failed, next_state, reached = self._to_failed, self._stay_failed, self._next_state, self._reached
+        # Transition outcomes for every step and origin at once; stepping then only selects (7), (10).
+        np.greater_equal(uf[:n], t.failure_thresholds[0], out=to_failed[:n])
+        np.greater_equal(uf[:n], t.failure_thresholds[1], out=stay_failed[:n])
+        if n_states > 1:
+            for j in range(n_states):
+                next_state[:n, j] = 0
+                for c in t.variance_thresholds[j]:
+                    np.greater_equal(uv[:n], c, out=reached[:n])
+                    next_state[:n, j] += reached[:n]
+        lam = np.empty((n, r), dtype=bool)
+        state = np.zeros((n, r), dtype=np.int8)
+        latent_f, latent_s = self._latent_f, self._latent_s
+        start = 0
+        if k0 == 0:
+            # Initial states from the initial distributions (7), (10).
+            np.greater_equal(uf[0], t.failure_initial_threshold, out=latent_f)
+            latent_s[:] = 0
+            for c in t.variance_initial_thresholds:
+                latent_s += uv[0] >= c
+            lam[0] = latent_f
+            state[0] = latent_s
+            start = 1
+        flat_index, column = self._flat_index, self._column
+        for i in range(start, n):
+            np.copyto(lam[i], to_failed[i])
+            np.copyto(lam[i], stay_failed[i], where=latent_f)
+            latent_f = lam[i]
+            if n_states > 1:
+                np.multiply(latent_s, r, out=flat_index, dtype=np.intp)  # in intp: int8 * R would overflow
+                flat_index += column
+                np.take(next_state[i].reshape(-1), flat_index, out=state[i], mode="clip")
+                latent_s = state[i]
+        self._latent_f, self._latent_s = latent_f.copy(), latent_s.copy()
+        return lam, state
+
+    def _jumps(self, n: int, lam: np.ndarray, forced_jump: np.ndarray) -> np.ndarray:
+        """m(k) by (9): a value enters at an onset (r n_m, or a scheduled jump) and is held while
+        lambda = 1; m = 0 whenever lambda = 0."""
+        enters = self._enters
+        given = ~np.isnan(forced_jump)
+        candidate = self._nm[:n]
+        candidate *= self._t.jump_intensity
+        candidate += 0.0  # as the streaming form: no -0.0 when r = 0
+        candidate[given] = forced_jump[given][:, None]
+        np.greater(lam[0], self._lam_prev, out=enters[0])
+        np.greater(lam[1:], lam[:-1], out=enters[1:n])
+        enters[:n][given] = True
+        m = np.empty((n, self._r))
+        np.copyto(m[0], self._m_prev)
+        np.copyto(m[0], candidate[0], where=enters[0])
+        for i in range(1, n):
+            np.copyto(m[i], m[i - 1])
+            np.copyto(m[i], candidate[i], where=enters[i])
+        np.logical_not(lam, out=self._normal[:n])
+        np.copyto(m, 0.0, where=self._normal[:n])
+        return m
+
+    def _fluctuation(self, k0: int, n: int, index: np.ndarray) -> np.ndarray:
+        """xi(k) = f xi(k-1) + gamma(k-1) n_c(k-1) (8), with gamma(k-1) from theta(k-1); ``index``: theta's index."""
+        t = self._t
+        drive = self._nc[:n]
+        if n > 1:
+            drive[1:] *= np.take(t.gamma, index[:-1], out=self._gathered[: n - 1], mode="clip")
+        xi = np.empty((n, self._r))
+        if k0 == 0:
+            if t.initial_fluctuation is not None:
+                xi[0] = t.initial_fluctuation
+            else:
+                xi[0] = np.take(t.std, index[0]) * drive[0]  # xi(0) ~ N(0, theta(0)) (6)
+        else:
+            drive[0] *= np.take(t.gamma, self._state_prev.astype(np.intp))
+            xi[0] = t.f * self._xi_prev + drive[0]
+        for i in range(1, n):
+            np.multiply(xi[i - 1], t.f, out=xi[i])
+            xi[i] += drive[i]
+        return xi
 
 
 def simulate(
