@@ -22,7 +22,7 @@ from .autopilots.px4_sitl import Px4Config
 from .errors import ConfigError, FlightError, ScenarioError
 from .mavlink.stream import MESSAGES, MavlinkConfig
 from .samples import ReceiverQuality
-from .sim.flight import find_aircraft, read_script, resolve_script
+from .sim.flight import ScriptInfo, find_aircraft, read_script, resolve_script
 from .sim.sensors import SensorNoise, field_from_angles
 from .sns import markov
 from .sns.channels import CHANNELS, GROUND_SPEED, REFERENCE_SPEED, Channel
@@ -209,10 +209,34 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     data = load_toml(path)
     for key, value in (overrides or {}).items():
         data = override(data, key, value, label)
+    base_dir = path.resolve().parent
 
+    # The tables in the order they are checked: the first error a file has is the one reported.
     top = Table(data, "", label)
-    meta = top.table("scenario") or Table({}, "scenario", label)
-    name = meta.string("name", default=path.stem)
+    name, description, seed = _meta(top.table("scenario") or Table({}, "scenario", label), path.stem)
+    flight, info = _flight(top.table("flight", required=True), base_dir, label)
+    sns = _channels(top.table("sns", required=True), flight.receiver_rate_hz, label)
+    output = _output(top.table("output") or Table({}, "output", label))
+    receiver = _receiver(top.table("receiver") or Table({}, "receiver", label))
+    second_t = top.table(SECOND_RECEIVER)
+    second = None
+    if second_t is not None:
+        second = SecondReceiver(_channels(second_t.table("sns", required=True), flight.receiver_rate_hz, label, second=True),
+                                _receiver(second_t))
+    mavlink = _mavlink(top.table("mavlink") or Table({}, "mavlink", label), flight.receiver_rate_hz)
+    hil_t = top.table("hil")
+    hil = _hil_flown(hil_t, base_dir, info, flight.receiver_rate_hz) if hil_t is not None else None
+    px4_t = top.table("px4")
+    px4 = _px4(px4_t, base_dir) if px4_t is not None else None
+    ardupilot = _ardupilot(top.table("ardupilot") or Table({}, "ardupilot", label), base_dir)
+    top.done()
+    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, second_receiver=second, px4=px4,
+                    ardupilot=ardupilot)
+
+
+def _meta(meta: Table, default_name: str) -> tuple[str, str, int]:
+    """[scenario]: the name (it names the run folder), the description, the seed."""
+    name = meta.string("name", default=default_name)
     if (not name or "/" in name or "\\" in name or name in (".", "..") or len(name) > 100
             or not name.isprintable() or name != name.strip()):
         raise meta.error(f"{meta.name('name')} must be a plain name of at most 100 printable characters, no / or \\ "
@@ -223,27 +247,22 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
                          f"summary.json), got {len(description)}")
     seed = meta.integer("seed", default=0, minimum=0)
     meta.done()
+    return name, description, seed
 
-    flight_t = top.table("flight", required=True)
+
+def _flight(flight_t: Table, base_dir: Path, label: str) -> tuple[FlightConfig, ScriptInfo]:
+    """[flight], with its script read: the aircraft found, the receiver rate as flown (a whole
+    number of FDM steps a period; the default the nearest to 10 Hz), the duration within the script."""
     script_text = flight_t.string("script", required=True)
     requested_rate = flight_t.number("receiver_rate_hz", positive=True, maximum=10000.0)
     duration = flight_t.number("duration_s", positive=True)
     jsbsim_output = flight_t.boolean("jsbsim_output", False)
-    properties_t = flight_t.table("properties")
-    properties = ()
-    if properties_t is not None:
-        for prop in list(properties_t.data):
-            if not prop or any(c.isspace() for c in prop):
-                raise properties_t.error(f"{properties_t.name(prop)}: not a JSBSim property name")
-            properties_t.number(prop, required=True)
-        properties = tuple((prop, float(properties_t.data[prop])) for prop in properties_t.data)
-        properties_t.done()
+    properties = _properties(flight_t.table("properties"))
     flight_t.done()
     try:
-        script = resolve_script(script_text, base_dir=path.resolve().parent)
+        script = resolve_script(script_text, base_dir=base_dir)
         info = read_script(script)
         find_aircraft(info.aircraft, script)
-        # The rate flown: a whole number of FDM steps a period (the default: the nearest to 10 Hz).
         rate = info.nearest_flown_rate_hz(DEFAULT_RECEIVER_RATE_HZ) if requested_rate is None else info.flown_rate_hz(requested_rate)
     except FlightError as exc:
         raise ScenarioError(f"{label}: flight.script: {exc}") from None
@@ -254,46 +273,54 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     if 1.0 / rate > flown_s:
         raise flight_t.error(f"{flight_t.name('receiver_rate_hz')} = {rate:g} Hz: a receiver period of {1.0 / rate:g} s is longer "
                              f"than the flight ({flown_s:g} s), which would give a single sample")
-    flight = FlightConfig(script, script_text, rate, duration, jsbsim_output, properties, requested_rate)
+    return FlightConfig(script, script_text, rate, duration, jsbsim_output, properties, requested_rate), info
 
-    sns = _channels(top.table("sns", required=True), rate, label)
 
-    out_t = top.table("output") or Table({}, "output", label)
+def _properties(properties_t: Table | None) -> tuple[tuple[str, float], ...]:
+    """[flight.properties]: JSBSim properties set before the flight, in the file's order."""
+    if properties_t is None:
+        return ()
+    for prop in list(properties_t.data):
+        if not prop or any(c.isspace() for c in prop):
+            raise properties_t.error(f"{properties_t.name(prop)}: not a JSBSim property name")
+        properties_t.number(prop, required=True)
+    properties = tuple((prop, float(properties_t.data[prop])) for prop in properties_t.data)
+    properties_t.done()
+    return properties
+
+
+def _output(out_t: Table) -> OutputConfig:
+    """[output]: the run folder and the plot."""
     output = OutputConfig(dir=out_t.string("dir"), plot=out_t.boolean("plot", True))
     if output.dir == "":
         raise out_t.error(f"{out_t.name('dir')} must not be empty (leave it out for runs/NAME-seedSEED)")
     out_t.done()
-    receiver = _receiver(top.table("receiver") or Table({}, "receiver", label))
-    second_t = top.table(SECOND_RECEIVER)
-    second = None
-    if second_t is not None:
-        second_sns = _channels(second_t.table("sns", required=True), rate, label, second=True)
-        second = SecondReceiver(second_sns, _receiver(second_t))
-    mavlink = _mavlink(top.table("mavlink") or Table({}, "mavlink", label), rate)
-    hil_t = top.table("hil")
-    hil = None
-    if hil_t is not None:
-        hil = _hil(hil_t, path.resolve().parent)
-        try:
-            steps_per_frame(info.fdm_rate_hz, info.steps_per_sample(rate), hil.sensor_rate_hz)
-        except FlightError as exc:
-            raise hil_t.error(str(exc)) from None
-    px4_t = top.table("px4")
-    px4 = _px4(px4_t, path.resolve().parent) if px4_t is not None else None
-    ap_t = top.table("ardupilot") or Table({}, "ardupilot", label)
+    return output
+
+
+def _hil_flown(hil_t: Table, base_dir: Path, info: ScriptInfo, rate_hz: float) -> HilConfig:
+    """[hil], whose sensor rate must be a whole number of the flight's FDM steps."""
+    hil = _hil(hil_t, base_dir)
+    try:
+        steps_per_frame(info.fdm_rate_hz, info.steps_per_sample(rate_hz), hil.sensor_rate_hz)
+    except FlightError as exc:
+        raise hil_t.error(str(exc)) from None
+    return hil
+
+
+def _ardupilot(ap_t: Table, base_dir: Path) -> ArduPilotConfig:
+    """[ardupilot]: the mission file (it must exist) and the lockstep's mode."""
     mission = ap_t.string("mission")
+    mission_path = None
     if mission is not None:
-        mission_path = (path.resolve().parent / mission).resolve()
+        mission_path = (base_dir / mission).resolve()
         if not mission_path.is_file():
             raise ap_t.error(f"{ap_t.name('mission')}: no mission file {mission_path}")
     lockstep = ap_t.string("lockstep", ArduPilotConfig.lockstep)
     if lockstep not in LOCKSTEP_MODES:
         raise ap_t.error(f"{ap_t.name('lockstep')} must be one of {', '.join(LOCKSTEP_MODES)}, got {lockstep!r}")
     ap_t.done()
-    ardupilot = ArduPilotConfig(mission_path if mission is not None else None, lockstep)
-    top.done()
-    return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, second_receiver=second, px4=px4,
-                    ardupilot=ardupilot)
+    return ArduPilotConfig(mission_path, lockstep)
 
 
 def _channels(sns_t: Table, rate: float, label: str, second: bool = False) -> dict[str, SNSErrorParams]:
