@@ -241,67 +241,76 @@ def outputs(
     pipeline = Pipeline()
     rate_hz = flight.info.receiver_rate_hz
     live = bool(scenario.mavlink.outputs) or scenario.hil is not None or driver is not None
-    if receivers_in_helper and not live and not flight.info.reads_fix:
-        try:
+    try:
+        if receivers_in_helper and not live and not flight.info.reads_fix:
             pacing = pipeline.add(Pacing(realtime, stop_reason)) if realtime is not None else None
             counts = pipeline.add(HelperReceivers(run_dir / SAMPLES_FILE, scenario, rate_hz,
                                                   run_dir / TLOG_FILE if scenario.mavlink.tlog else None))
             _add_watchers(pipeline, flight, progress, on_sample)
-        except BaseException:
-            pipeline.close()
-            raise
-        return pipeline, None, counts, pacing, None
-    try:
+            return pipeline, None, counts, pacing, None
         pipeline.add(FixPublisher(flight, scenario.receiver.fix_type))  # the embedded closed loop: the aircraft's systems read jsbnav/gnss/*
         pacing = pipeline.add(Pacing(realtime, stop_reason)) if realtime is not None else None
-        nominal_std_mps = scenario.ground_speed.nominal_std
         streamer = None
-        # Live: this process encodes, sends, and logs what it sent and received.
-        second = scenario.second_receiver
-        if scenario.mavlink.outputs or scenario.hil is not None:
-            if scenario.mavlink.outputs:
-                _warn_about_ardupilot(scenario, realtime, warn, lockstep=driver is not None)
-                if realtime is None and driver is None and scenario.hil is None:
-                    for url in scenario.mavlink.outputs:
-                        if url.startswith(("udpout:", "udpin:", "udp:")):
-                            warn(f"{url}: as fast as possible, a consumer that reads slower than the run loses datagrams "
-                                 "unnoticed (UDP has no flow control): use --realtime, or a TCP link")
-            controls = _hil_controls(scenario, flight) if scenario.hil is not None else None
-            streamer = Streamer(
-                scenario.mavlink, scenario.receiver, nominal_std_mps, flight.info.receiver_rate_hz,
-                run_dir / TLOG_FILE if scenario.mavlink.tlog else None, warn,
-                hil_url=scenario.hil.url if scenario.hil is not None else None,
-                second_receiver=second.receiver if second is not None else None, realtime=realtime,
-                in_flight_time=in_lockstep(scenario, driver),
-            )
-            if scenario.hil is not None:  # jsbnav as a HIL autopilot's simulator: the run's frame driver
-                try:
-                    driver = pipeline.add(HilSimulator(scenario.hil, flight, streamer, controls, scenario.seed))
-                except BaseException:
-                    streamer.close()
-                    raise
-                if autopilot_check is not None:
-                    driver.peer_check = autopilot_check
-            elif driver is not None:
-                pipeline.add(driver, close=False)  # the caller's: it closes it
-            pipeline.add(streamer)  # after the driver: a HIL_GPS goes out with the frame that follows its sample
-            for make in companions:
-                pipeline.add(make(streamer))
+        if scenario.mavlink.outputs or scenario.hil is not None:  # live: this process encodes, sends, and logs what it sent and received
+            streamer, driver = _live(pipeline, scenario, flight, run_dir, warn, realtime, driver, companions, autopilot_check)
         elif driver is not None:
-            pipeline.add(driver, close=False)
-        # Nothing live: the table's helper encodes the log from the rows, on the other core.
-        offline_log = (telemetry_job(run_dir / TLOG_FILE, scenario.mavlink, scenario, flight.info.receiver_rate_hz)
-                       if streamer is None and scenario.mavlink.tlog else None)
-        # A fix that depends on more than its own sample (events, outages, latency), or a second
-        # receiver's, cannot be made again from the row: the rows carry the fixes to the helper.
-        ship_fixes = offline_log is not None and (scenario.receiver.has_state or second is not None)
-        pipeline.add(SamplesWriter(run_dir / SAMPLES_FILE, **scenario_layout(scenario), telemetry=offline_log, fixes=ship_fixes))
-        all_counts = [pipeline.add(c) for c in ground_truth_counts(scenario, rate_hz)]
+            pipeline.add(driver, close=False)  # the caller's: it closes it
+        counts = _records(pipeline, scenario, run_dir, rate_hz, offline_log=streamer is None and scenario.mavlink.tlog)
         _add_watchers(pipeline, flight, progress, on_sample)
     except BaseException:
         pipeline.close()
         raise
-    return pipeline, driver, all_counts[0], pacing, ReceiverStage(scenario.receivers, rate_hz)
+    return pipeline, driver, counts, pacing, ReceiverStage(scenario.receivers, rate_hz)
+
+
+def _live(pipeline: Pipeline, scenario: Scenario, flight: Flight, run_dir: Path, warn: Callable[[str], None],
+          realtime: float | None, driver: FrameDriver | None, companions: Sequence[Callable[[Streamer], Consumer]],
+          autopilot_check: Callable[[], None] | None) -> tuple[Streamer, FrameDriver | None]:
+    """The live stream's outputs: the frame driver (the caller's, or the HIL simulator of a scenario
+    with [hil]) before the stream, so a HIL_GPS goes out with the frame that follows its sample; the
+    stream; then the companions on its links and log. Returns the stream and the driver."""
+    if scenario.mavlink.outputs:
+        _warn_about_ardupilot(scenario, realtime, warn, lockstep=driver is not None)
+        if realtime is None and driver is None and scenario.hil is None:
+            for url in scenario.mavlink.outputs:
+                if url.startswith(("udpout:", "udpin:", "udp:")):
+                    warn(f"{url}: as fast as possible, a consumer that reads slower than the run loses datagrams "
+                         "unnoticed (UDP has no flow control): use --realtime, or a TCP link")
+    controls = _hil_controls(scenario, flight) if scenario.hil is not None else None
+    second = scenario.second_receiver
+    streamer = Streamer(
+        scenario.mavlink, scenario.receiver, scenario.ground_speed.nominal_std, flight.info.receiver_rate_hz,
+        run_dir / TLOG_FILE if scenario.mavlink.tlog else None, warn,
+        hil_url=scenario.hil.url if scenario.hil is not None else None,
+        second_receiver=second.receiver if second is not None else None, realtime=realtime,
+        in_flight_time=in_lockstep(scenario, driver),
+    )
+    if scenario.hil is not None:  # jsbnav as a HIL autopilot's simulator: the run's frame driver
+        try:
+            driver = pipeline.add(HilSimulator(scenario.hil, flight, streamer, controls, scenario.seed))
+        except BaseException:
+            streamer.close()
+            raise
+        if autopilot_check is not None:
+            driver.peer_check = autopilot_check
+    elif driver is not None:
+        pipeline.add(driver, close=False)  # the caller's: it closes it
+    pipeline.add(streamer)
+    for make in companions:
+        pipeline.add(make(streamer))
+    return streamer, driver
+
+
+def _records(pipeline: Pipeline, scenario: Scenario, run_dir: Path, rate_hz: float, offline_log: bool) -> GroundTruthCounts:
+    """The table (with the telemetry log when nothing streams live: ``offline_log``, encoded by the
+    table's helper from the rows, on the other core) and the ground truth's counts; returns the
+    first receiver's counts."""
+    telemetry = telemetry_job(run_dir / TLOG_FILE, scenario.mavlink, scenario, rate_hz) if offline_log else None
+    # A fix that depends on more than its own sample (events, outages, latency), or a second
+    # receiver's, cannot be made again from the row: the rows carry the fixes to the helper.
+    ship_fixes = telemetry is not None and (scenario.receiver.has_state or scenario.second_receiver is not None)
+    pipeline.add(SamplesWriter(run_dir / SAMPLES_FILE, **scenario_layout(scenario), telemetry=telemetry, fixes=ship_fixes))
+    return [pipeline.add(c) for c in ground_truth_counts(scenario, rate_hz)][0]
 
 
 def _add_watchers(pipeline: Pipeline, flight: Flight, progress: TextIO | None, on_sample: Callable[[int], None] | None) -> None:
@@ -346,6 +355,110 @@ def _write_setup_failure(run_dir: Path, scenario: Scenario, exc: Exception, flig
     })
 
 
+def _check_run(scenario: Scenario, realtime: float | None, driver: FrameDriver | None) -> None:
+    """What no run can be asked for: a bad real-time factor, a wall clock and a lockstep at once, two controllers."""
+    if realtime is not None and not (realtime > 0 and math.isfinite(realtime)):
+        raise JsbnavError(f"the real-time factor must be > 0, got {realtime!r}")
+    if realtime is not None and in_lockstep(scenario, driver):
+        raise JsbnavError("a lockstep controller sets the pace of the run: it cannot also be locked to the wall clock")
+    if driver is not None and scenario.hil is not None:
+        raise JsbnavError("one outside controller per run: the scenario's [hil] and another lockstep driver were both given")
+
+
+def _prepare_run_folder(run_dir: Path) -> Path:
+    """The run folder, made, with what an earlier run wrote there removed (:data:`OWNED_GLOBS`)."""
+    check_run_folder(run_dir)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        _clear_owned(run_dir)
+    except (OSError, ValueError) as exc:
+        raise JsbnavError(f"{str(run_dir)!r}: cannot create the run folder: {getattr(exc, 'strerror', None) or exc}") from None
+    return run_dir
+
+
+def _fly(flight: Flight, pipeline: Pipeline, driver: FrameDriver | None, pacing: Pacing | None, stage: ReceiverStage | None,
+         stop_reason: Callable[[], str | None]) -> tuple[str, str | None, Exception | None]:
+    """The per-sample loop: every sample to every output, until the flight ends or something stops
+    it; then the pipeline closed, whatever happened. Returns (status, error text, the exception to
+    raise once the run folder is written)."""
+    status, error_text, failure = "completed", None, None
+    try:
+        frame, steps_per_frame = driver.start(flight, stop_reason) if driver is not None else (None, 1)
+        # A driver's own loop over ordinary frames (ArduPilotJSON.batch_frames), unless every frame is paced.
+        batch = getattr(driver, "batch_frames", None)
+        if pacing is not None and frame is not None:  # a free-running driver: the wall clock paces every frame
+            frame = pacing.paced(frame, lambda: flight.time_s)
+            batch = None
+        consumers = pipeline.consumers()
+        # The sample: the truth, each channel's error, the fix (the receivers in the helper: the truth alone)
+        make_sample = stage.sample if stage is not None else _truth_only
+        for k, truth in enumerate(flight.samples(frame, steps_per_frame, batch)):
+            if (reason := stop_reason()) is not None:
+                raise RunInterrupted(reason)
+            sample = make_sample(k, truth)
+            for consume in consumers:
+                consume(sample)
+        if driver is not None:
+            driver.finish()
+    except KeyboardInterrupt:
+        status, error_text = "interrupted", "interrupted by Ctrl-C (SIGINT)"
+        failure = RunInterrupted(error_text)
+    except RunInterrupted as exc:
+        status, error_text, failure = "interrupted", str(exc), exc
+    except JsbnavError as exc:  # JSBSim failed, or a record could not be written (a full disk)
+        status, error_text, failure = "failed", str(exc), exc
+    finally:
+        closed = pipeline.close()  # whatever the links or the log did, the table gets its last rows
+    if closed is not None and failure is None:  # the table or a link failed at the end
+        status, error_text, failure = "failed", str(closed), closed
+    return status, error_text, failure
+
+
+def _summary(scenario: Scenario, flight: Flight, status: str, error_text: str | None, flight_wall_s: float, simulated_s: float,
+             receivers_in: str) -> dict[str, Any]:
+    """The run's summary before its outputs add their sections (ground truth, mavlink, driver, realtime)."""
+    return {
+        "status": status,
+        "error": error_text,
+        "seed": scenario.seed,
+        "scenario": scenario.resolved(),
+        "flight": {
+            "script": str(flight.info.script),
+            "aircraft": flight.info.aircraft,
+            "aircraft_dir": str(flight.info.aircraft_dir),
+            "fdm_rate_hz": flight.info.fdm_rate_hz,
+            "receiver_rate_hz": flight.info.receiver_rate_hz,  # as flown: whole FDM steps a period
+            "receiver_rate_hz_requested": scenario.flight.requested_rate_hz,  # the scenario's (None: the default)
+            "receiver_period_s": flight.info.receiver_period_s,  # the dt of the error model, f = exp(-dt / tau) (8)
+            "fdm_steps_per_sample": flight.info.steps_per_sample,
+            "samples_expected": flight.expected_samples,
+            # an outside autopilot flies: the aircraft's own, left out ([outside_autopilot] of its variant.toml)
+            "left_out": list(flight.info.left_out),
+            "kept_own_autopilot": flight.info.kept_own_autopilot,
+            "fix_read_by": list(flight.info.fix_read_by),  # the files naming jsbnav/gnss/*: the aircraft may fly on the fix
+        },
+        "ground_truth": None,  # the outputs' sections fill these in
+        "ground_truth_other_channels": None,
+        "timing": {
+            "flight_wall_s": flight_wall_s,
+            "receivers_in": receivers_in,  # which process made the errors and fixes
+            "speedup_vs_real_time": simulated_s / flight_wall_s if flight_wall_s > 0 else None,
+            "plot_s": None,
+            "realtime": None,
+        },
+        "mavlink": None,
+        "driver": None,
+        "files": {
+            "samples": SAMPLES_FILE,
+            "plot": None,
+            "jsbsim_log": f"{JSBSIM_DIR}/jsbsim.log",
+            "telemetry_log": TLOG_FILE if scenario.mavlink.tlog else None,
+        },
+        "versions": package_versions(),
+        "command": sys.argv,
+    }
+
+
 def run_scenario(
     scenario: Scenario,
     run_dir: Path | None = None,
@@ -371,20 +484,9 @@ def run_scenario(
     ``receivers_in_helper`` (False: the receivers in this process whatever the outputs; the
     samples are the same): see :func:`outputs`.
     """
-    if realtime is not None and not (realtime > 0 and math.isfinite(realtime)):
-        raise JsbnavError(f"the real-time factor must be > 0, got {realtime!r}")
-    if realtime is not None and in_lockstep(scenario, driver):
-        raise JsbnavError("a lockstep controller sets the pace of the run: it cannot also be locked to the wall clock")
-    if driver is not None and scenario.hil is not None:
-        raise JsbnavError("one outside controller per run: the scenario's [hil] and another lockstep driver were both given")
+    _check_run(scenario, realtime, driver)
     warn = warn or warn_stderr
-    run_dir = Path(run_dir) if run_dir is not None else default_run_dir(scenario)
-    check_run_folder(run_dir)
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        _clear_owned(run_dir)
-    except (OSError, ValueError) as exc:
-        raise JsbnavError(f"{str(run_dir)!r}: cannot create the run folder: {getattr(exc, 'strerror', None) or exc}") from None
+    run_dir = _prepare_run_folder(Path(run_dir) if run_dir is not None else default_run_dir(scenario))
     plot = scenario.output.plot if plot is None else plot
     params = scenario.ground_speed
     started = time.perf_counter()
@@ -411,82 +513,14 @@ def run_scenario(
         except JsbnavError as exc:  # a link that cannot be opened, a controls file that does not fit
             _write_setup_failure(run_dir, scenario, exc, flight)
             raise
-        status, error_text, failure = "completed", None, None
-        try:
-            frame, steps_per_frame = driver.start(flight, stop_reason) if driver is not None else (None, 1)
-            # A driver's own loop over ordinary frames (ArduPilotJSON.batch_frames), unless every frame is paced.
-            batch = getattr(driver, "batch_frames", None)
-            if pacing is not None and frame is not None:  # a free-running driver: the wall clock paces every frame
-                frame = pacing.paced(frame, lambda: flight.time_s)
-                batch = None
-            consumers = pipeline.consumers()
-            # The sample: the truth, each channel's error, the fix (the receivers in the helper: the truth alone)
-            make_sample = stage.sample if stage is not None else _truth_only
-            for k, truth in enumerate(flight.samples(frame, steps_per_frame, batch)):
-                if stop.reason is not None:
-                    raise RunInterrupted(stop.reason)
-                sample = make_sample(k, truth)
-                for consume in consumers:
-                    consume(sample)
-            if driver is not None:
-                driver.finish()
-        except KeyboardInterrupt:
-            status, error_text = "interrupted", "interrupted by Ctrl-C (SIGINT)"
-            failure = RunInterrupted(error_text)
-        except RunInterrupted as exc:
-            status, error_text, failure = "interrupted", str(exc), exc
-        except JsbnavError as exc:  # JSBSim failed, or a record could not be written (a full disk)
-            status, error_text, failure = "failed", str(exc), exc
-        finally:
-            closed = pipeline.close()  # whatever the links or the log did, the table gets its last rows
-        if closed is not None and failure is None:  # the table or a link failed at the end
-            status, error_text, failure = "failed", str(closed), closed
+        status, error_text, failure = _fly(flight, pipeline, driver, pacing, stage, stop_reason)
         flown = time.perf_counter()
         (run_dir / JSBSIM_DIR).mkdir(exist_ok=True)
         (run_dir / JSBSIM_DIR / "jsbsim.log").write_text(flight.log.text(), encoding="utf-8")
 
     simulated_s = max(counts.samples - 1, 0) * params.sample_period_s
-    flight_wall_s = flown - started
-    summary = {
-        "status": status,
-        "error": error_text,
-        "seed": scenario.seed,
-        "scenario": scenario.resolved(),
-        "flight": {
-            "script": str(flight.info.script),
-            "aircraft": flight.info.aircraft,
-            "aircraft_dir": str(flight.info.aircraft_dir),
-            "fdm_rate_hz": flight.info.fdm_rate_hz,
-            "receiver_rate_hz": flight.info.receiver_rate_hz,  # as flown: whole FDM steps a period
-            "receiver_rate_hz_requested": scenario.flight.requested_rate_hz,  # the scenario's (None: the default)
-            "receiver_period_s": flight.info.receiver_period_s,  # the dt of the error model, f = exp(-dt / tau) (8)
-            "fdm_steps_per_sample": flight.info.steps_per_sample,
-            "samples_expected": flight.expected_samples,
-            # an outside autopilot flies: the aircraft's own, left out ([outside_autopilot] of its variant.toml)
-            "left_out": list(flight.info.left_out),
-            "kept_own_autopilot": flight.info.kept_own_autopilot,
-            "fix_read_by": list(flight.info.fix_read_by),  # the files naming jsbnav/gnss/*: the aircraft may fly on the fix
-        },
-        "ground_truth": None,  # the outputs' sections (ground truth, mavlink, driver, realtime) fill these in
-        "ground_truth_other_channels": None,
-        "timing": {
-            "flight_wall_s": flight_wall_s,
-            "receivers_in": "run" if stage is not None else "table helper",  # which process made the errors and fixes
-            "speedup_vs_real_time": simulated_s / flight_wall_s if flight_wall_s > 0 else None,
-            "plot_s": None,
-            "realtime": None,
-        },
-        "mavlink": None,
-        "driver": None,
-        "files": {
-            "samples": SAMPLES_FILE,
-            "plot": None,
-            "jsbsim_log": f"{JSBSIM_DIR}/jsbsim.log",
-            "telemetry_log": TLOG_FILE if scenario.mavlink.tlog else None,
-        },
-        "versions": package_versions(),
-        "command": sys.argv,
-    }
+    summary = _summary(scenario, flight, status, error_text, flown - started, simulated_s,
+                       receivers_in="run" if stage is not None else "table helper")
     pipeline.summary(into=summary)
     write_json(run_dir / SUMMARY_FILE, summary)  # before the plot: nothing the plot does can lose it
 
