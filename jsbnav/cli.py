@@ -94,6 +94,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
     ap.add_argument("--rate", action="append", type=_rate, metavar="MESSAGE=HZ", default=[],
                     help="override one message's rate, e.g. GPS_INPUT=5; repeatable")
+    ap.add_argument("--gcs", action="append", default=[], metavar="URL",
+                    help="a ground station to watch the flight from (repeatable; pymavlink connection strings): the autopilot's MAVLink forwarded both ways, the true aircraft beside it as system 251, e.g. udpout:127.0.0.1:14550 (QGroundControl, MAVProxy) or tcpin:127.0.0.1:14560; needs the autopilot jsbnav starts")
     ap.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     ap.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
@@ -112,6 +114,8 @@ def _parser() -> argparse.ArgumentParser:
     px4.add_argument("--no-takeoff", action="store_true", help="set the parameters but do not arm or take off")
     px4.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
     px4.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
+    px4.add_argument("--gcs", action="append", default=[], metavar="URL",
+                     help="a ground station to watch the flight from (repeatable; pymavlink connection strings): the autopilot's MAVLink forwarded both ways, the true aircraft beside it as system 251, e.g. udpout:127.0.0.1:14550 (QGroundControl, MAVProxy) or tcpin:127.0.0.1:14560; needs the autopilot jsbnav starts")
     px4.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     px4.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
@@ -503,7 +507,7 @@ def _cmd_ardupilot(args) -> int:
         result = fly_ardupilot(scenario, args.out, binary=args.arduplane, defaults=args.defaults, mission=args.mission,
                                speedup=args.speedup, listen=args.listen, mavlink=args.mavlink, rates=args.rate,
                                timeout_s=args.timeout, connect_timeout_s=args.connect_timeout, controls=args.controls,
-                               lockstep=args.lockstep,
+                               lockstep=args.lockstep, gcs=args.gcs,
                                plot=False if args.no_plot else None, progress=None if args.quiet else sys.stderr, warn=warn_stderr)
     except RunInterrupted as exc:
         print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
@@ -530,7 +534,7 @@ def _cmd_px4(args) -> int:
     romfs = args.px4_romfs or (Path(os.environ[PX4_ROMFS_ENV]) if os.environ.get(PX4_ROMFS_ENV) else None)
     try:
         result = fly_px4(scenario, args.out, binary=args.px4, romfs=romfs, instance=args.instance, params=args.params,
-                         takeoff=not args.no_takeoff, plot=False if args.no_plot else None,
+                         takeoff=not args.no_takeoff, plot=False if args.no_plot else None, gcs=args.gcs,
                          progress=None if args.quiet else sys.stderr, warn=warn_stderr)
     except RunInterrupted as exc:
         print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)

@@ -7,7 +7,8 @@
   ground station (:mod:`jsbnav.autopilots.px4_sitl`).
 
 Both take the binary from an argument or their environment variable, and without one wait for an
-autopilot started by hand. An instance jsbnav starts is claimed for the run
+autopilot started by hand. With ``gcs`` (``--gcs URL``), the autopilot jsbnav starts is watched from
+the user's ground stations, the true aircraft beside it (:mod:`jsbnav.autopilots.gcs_forward`). An instance jsbnav starts is claimed for the run
 (:func:`jsbnav.autopilots.process.claim_instance`), so flights side by side (a campaign's workers)
 never share ports. The autopilots' modules know their binaries, ports and protocols; this one puts
 them together with a run (:func:`jsbnav.runner.run_scenario`), which is why it sits beside the
@@ -18,12 +19,13 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TextIO
 
 from .autopilots import arduplane
 from .autopilots.ardupilot_json import ArduPilotJSON, JsonBackendConfig
+from .autopilots.gcs_forward import GcsForwarder
 from .autopilots.process import InstanceClaim
 from .autopilots.px4_sitl import (
     DEFAULT_AIRFRAME,
@@ -36,6 +38,7 @@ from .autopilots.px4_sitl import (
     px4_ports,
 )
 from .errors import JsbnavError
+from .mavlink.link import LinkError, check_url
 from .runner import RunResult, default_run_dir, run_scenario
 from .scenario import Scenario
 from .sim.flight import PROJECT_AIRCRAFT_DIR, find_aircraft, read_script, script_aircraft
@@ -50,7 +53,7 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
                   mission: Path | None = None, speedup: float | None = None, listen: tuple[str, int] = ("127.0.0.1", 9002),
                   mavlink: list[str] | None = None, rates: list[tuple[str, float]] | tuple = (), timeout_s: float | None = None,
                   connect_timeout_s: float | None = None, controls: Path | None = None, lockstep: str | None = None,
-                  plot: bool | None = None,
+                  plot: bool | None = None, gcs: Sequence[str] = (),
                   progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
     """``jsbnav ardupilot``: fly ``scenario`` with ArduPlane SITL through jsbnav's JSON backend.
 
@@ -62,14 +65,21 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
     Without a binary it waits on ``listen`` for an ArduPilot started by hand (flown from its own
     ground station: the scenario's mission is not used), with no time-outs unless given.
     ``mavlink`` replaces the scenario's outputs (ArduPilot's port for GPS_INPUT), ``rates`` its
-    message rates. Returns the run as :func:`run_scenario` does.
+    message rates. ``gcs``: ground stations (connection strings, e.g. ``udpout:127.0.0.1:14550``)
+    forwarded to and from ArduPlane's SERIAL2, with the true aircraft beside it
+    (:mod:`jsbnav.autopilots.gcs_forward`); they need the ArduPlane jsbnav starts. Returns the run as
+    :func:`run_scenario` does.
     """
+    _check_gcs(gcs)
     aircraft = read_script(scenario.flight.script).aircraft
     parm = find_aircraft(aircraft, scenario.flight.script) / aircraft / "ardupilot.parm"
     given_mission = mission is not None
     mission = mission if given_mission else scenario.ardupilot.mission
     launch = arduplane.ArduPlaneConfig.resolve(binary, defaults, parm if parm.is_file() else None,
                                                mission if given_mission else None, speedup)
+    if gcs and launch is None:
+        raise JsbnavError("--gcs needs the ArduPlane jsbnav starts (--arduplane PATH or $JSBNAV_ARDUPLANE); connect a ground "
+                          "station to an ArduPlane started by hand directly, e.g. to its SERIAL2 (tcp:127.0.0.1:5763)")
     if launch is not None and not given_mission and mission is not None:
         launch = dataclasses.replace(launch, mission=tuple(arduplane.read_waypoints(mission)))
     # Absolute: JSBSim resolves an aircraft variant's folder (in the run folder) against its own root.
@@ -95,8 +105,11 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
         with ArduPilotJSON(config, warn, launcher) as backend:
             try:
                 station = launcher.station if launcher is not None else None
+                companions = [lambda streamer: station] if station is not None else []
+                if gcs:  # SERIAL2: a link of its own, opened at the first sample (ArduPlane is up by then)
+                    companions.append(lambda streamer: GcsForwarder(f"tcp:127.0.0.1:{sitl.serial2_tcp}", gcs, warn))
                 return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn, driver=backend,
-                                    companions=[lambda streamer: station] if station is not None else ())
+                                    companions=companions)
             finally:
                 if launcher is not None:
                     launcher.stop()
@@ -107,7 +120,7 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
 
 def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | None = None, romfs: Path | None = None,
             instance: int | None = None, params: Path | None = None, takeoff: bool = True, plot: bool | None = None,
-            progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
+            gcs: Sequence[str] = (), progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
     """``jsbnav px4``: fly ``scenario`` (it needs a lockstep [hil]) with PX4 SITL as its autopilot.
 
     With ``binary`` (or $JSBNAV_PX4) jsbnav starts PX4 as instance ``instance`` (default: the first
@@ -115,23 +128,38 @@ def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | No
     hand as instance ``instance`` (default 0). The ground station follows the scenario's [px4]
     (:class:`~jsbnav.autopilots.px4_sitl.Px4Config`); ``params``, the PX4 parameter file, overrides
     its ``params`` (default the aircraft's ``px4.params``); ``takeoff = False`` only sets them.
-    Returns the run as :func:`run_scenario` does.
+    ``gcs``: ground stations (connection strings, e.g. ``udpout:127.0.0.1:14550``) forwarded to and
+    from a second MAVLink link of PX4's, which jsbnav starts for them, with the true aircraft beside
+    it (:mod:`jsbnav.autopilots.gcs_forward`); they need the PX4 jsbnav starts. Returns the run as :func:`run_scenario` does.
     """
     if scenario.hil is None:
         raise JsbnavError(f"{scenario.path}: no [hil] table: PX4 SITL needs jsbnav as its simulator")
     if not scenario.hil.lockstep:
         raise JsbnavError(f"{scenario.path}: hil.lockstep = false: PX4 SITL runs in lockstep with its simulator")
+    _check_gcs(gcs)
     found = Px4Sitl.find(binary)
+    if gcs and found is None:
+        raise JsbnavError("--gcs needs the PX4 jsbnav starts (--px4 PATH or $JSBNAV_PX4); a PX4 started by hand sends to "
+                          "UDP 14550 itself until jsbnav's ground station takes its link: start another MAVLink link in it for yours")
     claim = claim_instance() if found is not None and instance is None else None
     try:
         return _fly_px4(scenario, run_dir, found, claim.number if claim is not None else instance or 0, romfs, params,
-                        takeoff, plot, progress, warn)
+                        takeoff, plot, tuple(gcs), progress, warn)
     finally:
         if claim is not None:
             claim.release()
 
 
-def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, progress, warn) -> RunResult:
+def _check_gcs(urls: Sequence[str]) -> None:
+    """Each --gcs URL one that a link can be opened with, before any autopilot starts."""
+    for url in urls:
+        try:
+            check_url(url)
+        except LinkError as exc:
+            raise JsbnavError(f"--gcs: {exc}") from None
+
+
+def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, gcs, progress, warn) -> RunResult:
     ports = px4_ports(instance)
     scenario = scenario.with_hil(f"tcpin:127.0.0.1:{ports['simulator_tcp']}")
     base = scenario.px4 or Px4Config()
@@ -144,8 +172,16 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, p
     config = dataclasses.replace(base, gcs_url=f"udpout:127.0.0.1:{ports['gcs_udp']}", params=values,
                                  params_file=str(params) if params is not None else None, takeoff=takeoff and base.takeoff)
     run_dir = Path(run_dir if run_dir is not None else default_run_dir(scenario)).resolve()
-    px4 = (Px4Sitl(found, run_dir, instance=instance, romfs=romfs, ulog=config.ulog, gcs_link_only=config.gcs_link_only)
-           if found is not None else None)
+    # The forwarder's end of PX4's link for the ground stations is bound before PX4 starts sending to it
+    forwarder = GcsForwarder(f"udpin:127.0.0.1:{ports['forward_peer_udp']}", gcs, warn, open_now=True) if gcs else None
+    try:
+        px4 = (Px4Sitl(found, run_dir, instance=instance, romfs=romfs, ulog=config.ulog, gcs_link_only=config.gcs_link_only,
+                       gcs_forward=forwarder is not None)
+               if found is not None else None)
+    except BaseException:
+        if forwarder is not None:
+            forwarder.close()
+        raise
     try:
         if px4 is None:
             warn(f"start PX4 SITL now as instance {instance}: PX4_SYS_AUTOSTART={DEFAULT_AIRFRAME} px4 -d -i {instance} ROMFS "
@@ -159,8 +195,12 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, p
         companions = [lambda streamer: Px4GroundStation(config, streamer, warn, check)]
         if px4 is not None:
             companions.append(lambda streamer: px4)
+        if forwarder is not None:
+            companions.append(lambda streamer: forwarder)
         return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn,
                             autopilot_check=check if px4 is not None else None, companions=companions)
     finally:
         if px4 is not None:
             px4.stop()
+        if forwarder is not None:
+            forwarder.close()  # the run closes its outputs; not made into one when the run failed before them

@@ -60,6 +60,10 @@ DEFAULT_AIRFRAME = 1030  # PX4's standard fixed-wing SITL plane (ROMFS init.d-po
 SIM_TCP_PORT = 4560  # + instance (px4-rc.mavlinksim)
 GCS_UDP_PORT = 18570  # + instance (px4-rc.mavlink)
 _OTHER_UDP_PORTS = (14580, 14280, 13030)  # onboard, payload, gimbal links: + instance (px4-rc.mavlink)
+# The link jsbnav starts for the user's ground stations (--gcs, jsbnav.autopilots.gcs_forward):
+# PX4's end and jsbnav's, + instance; clear of PX4's own ports for every instance (18570..18819 and
+# the others above) and of its SIH display link (19410, 19450 + instance)
+FORWARD_UDP_PORT, FORWARD_PEER_UDP_PORT = 18830, 19090
 GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, mavlink2.MAV_COMP_ID_MISSIONPLANNER  # what ground stations use
 
 # Telemetry PX4 is asked for on the GCS link, Hz of simulated time (PX4's GCS link streams some of
@@ -93,7 +97,8 @@ _EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial: waypoints a few km from the st
 def px4_ports(instance: int) -> dict[str, int]:
     """PX4's ports for instance ``-i N`` (PX4 ROMFS init.d-posix/px4-rc.mavlinksim, px4-rc.mavlink)."""
     return {"simulator_tcp": SIM_TCP_PORT + instance, "gcs_udp": GCS_UDP_PORT + instance,
-            **{f"udp_{base}": base + instance for base in _OTHER_UDP_PORTS}}
+            **{f"udp_{base}": base + instance for base in _OTHER_UDP_PORTS},
+            "forward_udp": FORWARD_UDP_PORT + instance, "forward_peer_udp": FORWARD_PEER_UDP_PORT + instance}
 
 
 INSTANCES = 250  # MAV_SYS_ID = N + 1 <= 250
@@ -103,9 +108,18 @@ NO_ULOG_ENV = {"PX4_PARAM_SDLOG_MODE": "-1"}  # rcS: param set SDLOG_MODE -1; rc
 GCS_LINK_ONLY_RC = """#!/bin/sh
 # jsbnav px4 (px4.gcs_link_only = true): PX4's ground-station MAVLink link only, started as
 # PX4's own ROMFS init.d-posix/px4-rc.mavlink starts it; rcS sources the first px4-rc.mavlink on
-# its PATH, and jsbnav puts this folder first. Its streams are set by jsbnav over the link.
+# its PATH, and jsbnav puts this folder first. Its streams are set by jsbnav over the link. -w:
+# nothing is sent before jsbnav's ground station speaks (PX4 takes the first local sender as its
+# partner: a ground station listening on 14550, where PX4 sends otherwise, would take the link).
 udp_gcs_port_local=$((18570+px4_instance))
-mavlink start -x -u $udp_gcs_port_local -r 4000000 -f
+mavlink start -x -u $udp_gcs_port_local -r 4000000 -f -w
+"""
+# With --gcs (jsbnav.autopilots.gcs_forward), appended to the links above: PX4's link for the
+# user's ground stations, in normal mode with FTP, sending to jsbnav's forwarder from the start,
+# without -f: nothing received on one of the two links is passed to the other.
+GCS_FORWARD_RC = f"""
+# jsbnav --gcs: the user's ground stations, through jsbnav's forwarder
+mavlink start -x -u $(({FORWARD_UDP_PORT}+px4_instance)) -o $(({FORWARD_PEER_UDP_PORT}+px4_instance)) -t 127.0.0.1 -r 4000000
 """
 _WHAT = "PX4 SITL (-i N: 4560 + N, 18570 + N, ...)"
 
@@ -230,6 +244,8 @@ class Px4GroundStation:
         self.waypoints_reached: dict[int, float] = {}  # MISSION_ITEM_REACHED seq -> simulated time
         self._mission_count_last_s = -math.inf
         self._mission_tries = 0
+        self._mission_refused: str | None = None  # PX4's last MISSION_ACK that was not ACCEPTED
+        self._commands_sent: set[int] = set()  # PX4 sends every COMMAND_ACK on all its links: these are ours
         self._mission_mode_last_s = -math.inf
         self._mission_mode_tries = 0
         self._climbed = False
@@ -331,8 +347,9 @@ class Px4GroundStation:
         if t >= self._mission_count_last_s + 2 * _RETRY_S:
             self._mission_tries += 1
             if self._mission_tries > _PARAM_TRIES:
+                answer = f"it last answered {self._mission_refused}" if self._mission_refused else "no MISSION_ACK"
                 raise AutopilotError(f"PX4 did not take the mission of {len(self.config.waypoints_ne_m)} waypoint(s) "
-                                     f"(no MISSION_ACK after {_PARAM_TRIES} tries)")
+                                     f"({answer} after {_PARAM_TRIES} tries)")
             self._mission_count_last_s = t
             self._send(mavlink2.MAVLink_mission_count_message(self.px4_system, 1, len(self.config.waypoints_ne_m),
                                                               mavlink2.MAV_MISSION_TYPE_MISSION), t)
@@ -343,6 +360,7 @@ class Px4GroundStation:
 
     def _command(self, command: int, t: float, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
+        self._commands_sent.add(command)
         self._send(mavlink2.MAVLink_command_long_message(self.px4_system, 1, command, 0, *p), t)
 
     def _send(self, message, t: float) -> None:
@@ -390,8 +408,12 @@ class Px4GroundStation:
         elif kind == "MISSION_ACK":
             if self.mission_uploaded_at_s is None and msg.mission_type == mavlink2.MAV_MISSION_TYPE_MISSION:
                 if msg.type != mavlink2.MAV_MISSION_ACCEPTED:
-                    raise AutopilotError(f"PX4 refused the mission (MISSION_ACK type {msg.type}); it last said: "
-                                         + ("; ".join(x["text"] for x in self.statustext[-3:]) or "nothing"))
+                    # Sent again after the retry interval: PX4 has one mission transfer at a time over all its
+                    # links, and refuses another (MAV_MISSION_ERROR) while a ground station downloads its mission
+                    result = mavlink2.enums["MAV_MISSION_RESULT"]
+                    self._mission_refused = result[msg.type].name if msg.type in result else str(msg.type)
+                    self._mission_count_last_s = t
+                    return
                 self.mission_uploaded_at_s = t
                 self._event(t, f"PX4 took the mission of {len(self.config.waypoints_ne_m)} waypoint(s)")
         elif kind == "MISSION_ITEM_REACHED":
@@ -406,7 +428,7 @@ class Px4GroundStation:
             if len(self.statustext) < 500:
                 self.statustext.append({"time_s": t, "severity": msg.severity, "text": _text(msg.text)})
         elif kind == "COMMAND_ACK":
-            if len(self.acks) < 500:
+            if msg.command in self._commands_sent and len(self.acks) < 500:
                 self.acks.append({"time_s": t, "command": msg.command, "result": msg.result})
         elif kind == "GLOBAL_POSITION_INT":
             # PX4's fixed-wing Takeoff mode stays in AUTO_TAKEOFF and circles once it has climbed: the
@@ -458,22 +480,23 @@ class Px4Sitl:
     block stops it (SIGTERM, SIGKILL after the grace period: a hung PX4 ignores SIGTERM)."""
 
     def __init__(self, binary: Path, run_dir: Path, *, instance: int, romfs: Path | None = None,
-                 airframe: int = DEFAULT_AIRFRAME, ulog: bool = False, gcs_link_only: bool = True):
+                 airframe: int = DEFAULT_AIRFRAME, ulog: bool = False, gcs_link_only: bool = True, gcs_forward: bool = False):
         romfs = Path(romfs) if romfs is not None else Path(binary).resolve().parent.parent / "etc"
         if not (romfs / "init.d-posix" / "rcS").is_file():
             raise AutopilotError(f"{romfs}: no PX4 ROMFS there (init.d-posix/rcS); give it with ${PX4_ROMFS_ENV} or --px4-romfs")
         self.binary, self.romfs, self.instance, self.airframe = Path(binary), romfs, instance, airframe
-        self.ulog, self.gcs_link_only = ulog, gcs_link_only
+        self.ulog, self.gcs_link_only, self.gcs_forward = ulog, gcs_link_only, gcs_forward
         self.ports = px4_ports(instance)
         folder = Path(run_dir).resolve() / "px4"
         self.log_path = folder / "px4.log"
         env = {"PX4_SYS_AUTOSTART": str(airframe)}
         if not ulog:
             env.update(NO_ULOG_ENV)
-        if gcs_link_only:
+        if gcs_link_only or gcs_forward:  # jsbnav's px4-rc.mavlink: PX4's links as chosen (GCS_LINK_ONLY_RC, GCS_FORWARD_RC)
+            links = GCS_LINK_ONLY_RC if gcs_link_only else (romfs / "init.d-posix" / "px4-rc.mavlink").read_text(encoding="utf-8")
             rc_dir = folder / "rc"
             rc_dir.mkdir(parents=True, exist_ok=True)
-            (rc_dir / "px4-rc.mavlink").write_text(GCS_LINK_ONLY_RC, encoding="utf-8")
+            (rc_dir / "px4-rc.mavlink").write_text(links + (GCS_FORWARD_RC if gcs_forward else ""), encoding="utf-8")
             env["PATH"] = os.pathsep.join([str(rc_dir), os.environ.get("PATH", os.defpath)])
         # px4 [-d] [-i instance] ROOTFS: -d without its interactive shell (PX4 platforms/posix/src/px4/common/main.cpp)
         self.process = AutopilotProcess("PX4 SITL", [self.binary, "-d", "-i", str(instance), romfs],
@@ -498,7 +521,7 @@ class Px4Sitl:
     def summary(self) -> dict[str, Any]:
         return {"px4_process": {
             "binary": str(self.binary), "romfs": str(self.romfs), "instance": self.instance, "airframe": self.airframe,
-            "ulog": self.ulog, "gcs_link_only": self.gcs_link_only, "ports": self.ports, "log": str(self.log_path),
+            "ulog": self.ulog, "gcs_link_only": self.gcs_link_only, "gcs_forward": self.gcs_forward, "ports": self.ports, "log": str(self.log_path),
             "pid": self.process.pid,
             "cpu_s": self.process.cpu_s(),  # PX4's CPU time up to the end of the flight
             "exit_code": self.process.process.poll()}}
