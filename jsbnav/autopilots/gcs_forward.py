@@ -263,10 +263,11 @@ class GcsForwarder:
         if self._autopilot is None:
             self._open_autopilot()
         out = self._from_autopilot()
-        if self.truth is not None and self._truth_started:
-            truth = self.truth.due(sample.truth)
-            self.truth_packets += len(truth)
-            out += truth
+        if self.truth is not None:
+            truth = self.truth.due(sample.truth)  # every sample: its home is the flight's start, as the autopilot's
+            if self._truth_started:
+                self.truth_packets += len(truth)
+                out += truth
         if out:
             for gcs in self._gcs:
                 _send_packets(gcs.link, out)
