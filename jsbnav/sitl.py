@@ -190,7 +190,8 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
             left_out = [what for what, out in (("its ULog logger (px4.ulog)", not config.ulog),
                                                ("its onboard, payload and gimbal MAVLink links (px4.gcs_link_only)", config.gcs_link_only)) if out]
             warn(f"started PX4 SITL {found} as instance {instance} (pid {px4.process.pid}); its output goes to {px4.log_path}"
-                 + (f"; without {' and '.join(left_out)}" if left_out else ""))
+                 + (f"; without {' and '.join(left_out)}" if left_out else "")
+                 + (f"; the ground stations' MAVLink link on UDP {ports['forward_udp']}" if forwarder is not None else ""))
         check = px4.check if px4 is not None else (lambda: None)
         companions = [lambda streamer: Px4GroundStation(config, streamer, warn, check)]
         if px4 is not None:

@@ -8,4 +8,6 @@
 - :mod:`.arduplane`: ArduPlane SITL for ``jsbnav ardupilot``: its command line and ports, a mission
   uploaded, AUTO and arming from a ground station on SERIAL0 (an output of the run, like PX4's:
   both work in the flight's time, which is the autopilot's).
+- :mod:`.gcs_forward`: ``--gcs``: the autopilot's own MAVLink link forwarded to the user's ground
+  stations and back, the true aircraft beside it as a vehicle of its own (an output of the run).
 """

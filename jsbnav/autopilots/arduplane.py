@@ -21,7 +21,9 @@ The ground station (:class:`GroundStation`, an output of the run on SERIAL0, wor
 ArduPilot's time) turns SERIAL0's own streams off, uploads the mission (QGC WPL 110
 ``.waypoints``, :func:`read_waypoints`) with the MAVLink mission protocol, sets AUTO and arms once
 ArduPilot accepts it, says what it did in one line each, and then lets ArduPilot fly. jsbnav's
-GPS_INPUT and ArduPilot's telemetry go over SERIAL1, the run's MAVLink output.
+GPS_INPUT and ArduPilot's telemetry go over SERIAL1, the run's MAVLink output. SERIAL2 is the
+user's ground stations' (``--gcs``, :mod:`.gcs_forward`): ArduPilot answers each link's requests on
+that link, so theirs and jsbnav's never mix.
 """
 
 from __future__ import annotations
@@ -118,7 +120,7 @@ class Ports(NamedTuple):
     servo_udp: int  # where ArduPilot sends its servo frames (the JSON backend listens there)
     serial0_tcp: int  # the ground station's port
     serial1_tcp: int  # jsbnav's GPS_INPUT and ArduPilot's telemetry
-    serial2_tcp: int
+    serial2_tcp: int  # the user's ground stations, through jsbnav's forwarder (--gcs)
 
 
 def ports(instance: int) -> Ports:

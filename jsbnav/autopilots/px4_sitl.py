@@ -14,8 +14,13 @@ Two parts, used by ``jsbnav px4`` (:func:`jsbnav.sitl.fly_px4`) with the HIL sim
   environment: ``rcS`` sets ``PX4_PARAM_<NAME>`` before the airframe, and ``rc.logging`` starts no
   logger at -1) and its onboard, payload and gimbal MAVLink links (``rcS`` sources the first
   ``px4-rc.mavlink`` on its PATH, "user defined mavlink streams for instances can be in PATH":
-  jsbnav's, in the run folder, starts only the ground-station link, as PX4's own does).
-  ``Px4Config.ulog`` and ``gcs_link_only`` bring them back.
+  jsbnav's, in the run folder, starts only the ground-station link, as PX4's own does, except
+  that PX4 sends on it only once jsbnav's ground station has spoken: PX4 takes the first local
+  sender as its partner, and a ground station listening on 14550, where it sends otherwise, could
+  take the link from jsbnav). ``Px4Config.ulog`` and ``gcs_link_only`` bring them back. With
+  ``--gcs`` (``gcs_forward``), a second MAVLink link in normal mode is started for the user's
+  ground stations, through jsbnav's forwarder (:mod:`.gcs_forward`, ports ``forward_udp`` and
+  ``forward_peer_udp`` of :func:`px4_ports`), whatever ``gcs_link_only`` says.
 - :class:`Px4GroundStation`, an output of the run: jsbnav as the ground station on PX4's GCS
   port. It sends the HEARTBEAT without which PX4 refuses to arm ("Preflight Fail: No connection
   to the GCS"), asks PX4 for its telemetry at useful rates (MAV_CMD_SET_MESSAGE_INTERVAL), sets
@@ -493,7 +498,10 @@ class Px4Sitl:
         if not ulog:
             env.update(NO_ULOG_ENV)
         if gcs_link_only or gcs_forward:  # jsbnav's px4-rc.mavlink: PX4's links as chosen (GCS_LINK_ONLY_RC, GCS_FORWARD_RC)
-            links = GCS_LINK_ONLY_RC if gcs_link_only else (romfs / "init.d-posix" / "px4-rc.mavlink").read_text(encoding="utf-8")
+            try:
+                links = GCS_LINK_ONLY_RC if gcs_link_only else (romfs / "init.d-posix" / "px4-rc.mavlink").read_text(encoding="utf-8")
+            except OSError as exc:
+                raise AutopilotError(f"{romfs}: cannot read PX4's init.d-posix/px4-rc.mavlink: {exc.strerror}") from None
             rc_dir = folder / "rc"
             rc_dir.mkdir(parents=True, exist_ok=True)
             (rc_dir / "px4-rc.mavlink").write_text(links + (GCS_FORWARD_RC if gcs_forward else ""), encoding="utf-8")
