@@ -14,6 +14,7 @@ from pathlib import Path
 
 from . import __version__
 from .autopilots.ardupilot_json import LOCKSTEP_MODES
+from .autopilots.gcs_forward import TRUTH_SYSTEM_ID
 from .autopilots.px4_hil import DEFAULT_HIL_URL
 from .errors import JsbnavError, RunInterrupted
 from .mavlink.stream import MESSAGES, PROFILES
@@ -27,6 +28,9 @@ SCENARIOS_DIR = data_dir("scenarios")
 DEFAULT_SCENARIO = SCENARIOS_DIR / "cruise_mean_jump.toml"
 ARDUPILOT_SCENARIO = SCENARIOS_DIR / "ardupilot_runway.toml"
 PX4_SCENARIO = SCENARIOS_DIR / "px4_runway.toml"
+GCS_HELP = ("a ground station to watch the flight from (repeatable; pymavlink connection strings): the autopilot's MAVLink "
+            f"forwarded both ways, the true aircraft beside it as system {TRUTH_SYSTEM_ID}, e.g. udpout:127.0.0.1:14550 "
+            "(QGroundControl, MAVProxy) or tcpin:127.0.0.1:14560; needs the autopilot jsbnav starts")
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
@@ -95,7 +99,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--rate", action="append", type=_rate, metavar="MESSAGE=HZ", default=[],
                     help="override one message's rate, e.g. GPS_INPUT=5; repeatable")
     ap.add_argument("--gcs", action="append", default=[], metavar="URL",
-                    help="a ground station to watch the flight from (repeatable; pymavlink connection strings): the autopilot's MAVLink forwarded both ways, the true aircraft beside it as system 251, e.g. udpout:127.0.0.1:14550 (QGroundControl, MAVProxy) or tcpin:127.0.0.1:14560; needs the autopilot jsbnav starts")
+                    help=GCS_HELP)
     ap.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     ap.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
@@ -115,7 +119,7 @@ def _parser() -> argparse.ArgumentParser:
     px4.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
     px4.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
     px4.add_argument("--gcs", action="append", default=[], metavar="URL",
-                     help="a ground station to watch the flight from (repeatable; pymavlink connection strings): the autopilot's MAVLink forwarded both ways, the true aircraft beside it as system 251, e.g. udpout:127.0.0.1:14550 (QGroundControl, MAVProxy) or tcpin:127.0.0.1:14560; needs the autopilot jsbnav starts")
+                     help=GCS_HELP)
     px4.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     px4.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 

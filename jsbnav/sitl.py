@@ -8,7 +8,8 @@
 
 Both take the binary from an argument or their environment variable, and without one wait for an
 autopilot started by hand. With ``gcs`` (``--gcs URL``), the autopilot jsbnav starts is watched from
-the user's ground stations, the true aircraft beside it (:mod:`jsbnav.autopilots.gcs_forward`). An instance jsbnav starts is claimed for the run
+the user's ground stations, the true aircraft beside it (:mod:`jsbnav.autopilots.gcs_forward`).
+An instance jsbnav starts is claimed for the run
 (:func:`jsbnav.autopilots.process.claim_instance`), so flights side by side (a campaign's workers)
 never share ports. The autopilots' modules know their binaries, ports and protocols; this one puts
 them together with a run (:func:`jsbnav.runner.run_scenario`), which is why it sits beside the
@@ -120,7 +121,8 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
 
 def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | None = None, romfs: Path | None = None,
             instance: int | None = None, params: Path | None = None, takeoff: bool = True, plot: bool | None = None,
-            gcs: Sequence[str] = (), progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
+            gcs: Sequence[str] = (), progress: TextIO | None = None,
+            warn: Callable[[str], None] = lambda line: None) -> RunResult:
     """``jsbnav px4``: fly ``scenario`` (it needs a lockstep [hil]) with PX4 SITL as its autopilot.
 
     With ``binary`` (or $JSBNAV_PX4) jsbnav starts PX4 as instance ``instance`` (default: the first
@@ -139,8 +141,9 @@ def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | No
     _check_gcs(gcs)
     found = Px4Sitl.find(binary)
     if gcs and found is None:
-        raise JsbnavError("--gcs needs the PX4 jsbnav starts (--px4 PATH or $JSBNAV_PX4); a PX4 started by hand sends to "
-                          "UDP 14550 itself until jsbnav's ground station takes its link: start another MAVLink link in it for yours")
+        raise JsbnavError("--gcs needs the PX4 jsbnav starts (--px4 PATH or $JSBNAV_PX4); in a PX4 started by hand, start "
+                          "a MAVLink link of its own for your ground station (in its shell: "
+                          "mavlink start -u 18600 -o 14550 -t 127.0.0.1)")
     claim = claim_instance() if found is not None and instance is None else None
     try:
         return _fly_px4(scenario, run_dir, found, claim.number if claim is not None else instance or 0, romfs, params,

@@ -254,3 +254,14 @@ def test_a_ground_station_watches_px4_and_the_true_aircraft(px4_binary, tmp_path
     _assert_the_truth_is_jsbsims(heard, tmp_path / "run")
     assert summary["px4_process"]["gcs_forward"] is True
     assert "ground-station forwarding" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command, env", [("ardupilot", "JSBNAV_ARDUPLANE"), ("px4", "JSBNAV_PX4")])
+def test_gcs_needs_the_autopilot_jsbnav_starts_and_a_connection_string(command, env, tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv(env, raising=False)
+    assert main([command, "--gcs", "udpout:127.0.0.1:14550", "--out", str(tmp_path / "r"), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("jsbnav: --gcs needs the ") and "jsbnav starts" in err[0]
+    assert main([command, "--gcs", "udpout:127.0.0.1", "--out", str(tmp_path / "r"), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("jsbnav: --gcs: udpout:127.0.0.1: expected HOST:PORT"), err

@@ -499,7 +499,8 @@ class Px4Sitl:
             env.update(NO_ULOG_ENV)
         if gcs_link_only or gcs_forward:  # jsbnav's px4-rc.mavlink: PX4's links as chosen (GCS_LINK_ONLY_RC, GCS_FORWARD_RC)
             try:
-                links = GCS_LINK_ONLY_RC if gcs_link_only else (romfs / "init.d-posix" / "px4-rc.mavlink").read_text(encoding="utf-8")
+                links = (GCS_LINK_ONLY_RC if gcs_link_only
+                         else (romfs / "init.d-posix" / "px4-rc.mavlink").read_text(encoding="utf-8"))
             except OSError as exc:
                 raise AutopilotError(f"{romfs}: cannot read PX4's init.d-posix/px4-rc.mavlink: {exc.strerror}") from None
             rc_dir = folder / "rc"
@@ -529,7 +530,8 @@ class Px4Sitl:
     def summary(self) -> dict[str, Any]:
         return {"px4_process": {
             "binary": str(self.binary), "romfs": str(self.romfs), "instance": self.instance, "airframe": self.airframe,
-            "ulog": self.ulog, "gcs_link_only": self.gcs_link_only, "gcs_forward": self.gcs_forward, "ports": self.ports, "log": str(self.log_path),
+            "ulog": self.ulog, "gcs_link_only": self.gcs_link_only, "gcs_forward": self.gcs_forward, "ports": self.ports,
+            "log": str(self.log_path),
             "pid": self.process.pid,
             "cpu_s": self.process.cpu_s(),  # PX4's CPU time up to the end of the flight
             "exit_code": self.process.process.poll()}}
