@@ -29,8 +29,10 @@ link to the autopilot jsbnav flies, and show the true aircraft beside it:
   links, never to the autopilot; first after the autopilot's first HEARTBEAT, so that a ground
   station takes the autopilot as its first vehicle. A STATUSTEXT :data:`TRUTH_LABEL` names it
   when it first appears and on each link the first time its ground station is heard from. It
-  answers what a ground station asks of a vehicle the way a sensor would: COMMAND_LONG/INT with
-  COMMAND_ACK UNSUPPORTED, a mission list with MISSION_COUNT 0; parameters it has none.
+  answers what a ground station asks of a vehicle at connection the way a sensor would, so that
+  none waits for it: COMMAND_LONG/INT with COMMAND_ACK UNSUPPORTED, a mission list with
+  MISSION_COUNT 0, and its parameters are one, read-only, that says what it is:
+  :data:`TRUTH_PARAMETER` = 1.
 
 A ground station that is absent never holds up the flight: links never block
 (:mod:`jsbnav.mavlink.link`), a UDP one with no listener and a TCP one that is down or gone are
@@ -52,11 +54,12 @@ from ..errors import JsbnavError
 from ..mavlink.link import Link, LinkError, open_link
 from ..samples import Sample, TruthSample
 
-__all__ = ["TRUTH_SYSTEM_ID", "TRUTH_COMPONENT_ID", "TRUTH_RATE_HZ", "TRUTH_LABEL", "DATAGRAM_BYTES",
+__all__ = ["TRUTH_SYSTEM_ID", "TRUTH_COMPONENT_ID", "TRUTH_PARAMETER", "TRUTH_RATE_HZ", "TRUTH_LABEL", "DATAGRAM_BYTES",
            "PacketSplitter", "TruthVehicle", "GcsForwarder"]
 
 TRUTH_SYSTEM_ID = 251
 TRUTH_COMPONENT_ID = dialect.MAV_COMP_ID_AUTOPILOT1
+TRUTH_PARAMETER = "JSBNAV_TRUTH"  # the true aircraft's one parameter (1.0): what a ground station downloads of it
 TRUTH_RATE_HZ = 4.0  # GLOBAL_POSITION_INT of the truth, per second of flight time
 TRUTH_LABEL = f"jsbnav truth: the true aircraft, system {TRUTH_SYSTEM_ID}"  # at most 50 characters (STATUSTEXT)
 DATAGRAM_BYTES = 1400  # whole packets per datagram, under an Ethernet MTU
@@ -178,7 +181,19 @@ class TruthVehicle:
             return [self._mav.command_ack_encode(msg.command, dialect.MAV_RESULT_UNSUPPORTED, 0, 0, *to).pack(self._mav)]
         if kind == "MISSION_REQUEST_LIST":
             return [self._mav.mission_count_encode(*to, 0, msg.mission_type).pack(self._mav)]
+        if kind == "PARAM_REQUEST_LIST" or kind == "PARAM_REQUEST_READ" and (
+                msg.param_index == 0 or msg.param_index < 0 and _text(msg.param_id) == TRUTH_PARAMETER) \
+                or kind == "PARAM_SET" and _text(msg.param_id) == TRUTH_PARAMETER:  # read-only: its value again
+            return [self._mav.param_value_encode(TRUTH_PARAMETER.encode(), 1.0, dialect.MAV_PARAM_TYPE_REAL32, 1, 0)
+                    .pack(self._mav)]
         return []
+
+
+def _text(value: bytes | str) -> str:
+    """A MAVLink char[] field as text (pymavlink gives bytes or str, NUL-padded)."""
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", errors="replace")
+    return value.rstrip("\x00")
 
 
 def _cm_s(speed_mps: float) -> int:
@@ -232,6 +247,7 @@ class GcsForwarder:
         self.dropped_to_autopilot = 0  # a ground station's packets before the autopilot's link was up
         self.truth_packets = 0
         self.truth_answers = 0
+        self.cpu_s = 0.0  # this process's CPU time in consume: what forwarding costs the flight
         self._closed = False
         try:
             for url in gcs_urls:
@@ -259,6 +275,13 @@ class GcsForwarder:
 
     # -- the run's output ---------------------------------------------------------------------------
     def consume(self, sample: Sample) -> None:
+        started = time.process_time()
+        try:
+            self._step(sample)
+        finally:
+            self.cpu_s += time.process_time() - started
+
+    def _step(self, sample: Sample) -> None:
         self._t = sample.truth.time_s
         if self._autopilot is None:
             self._open_autopilot()
@@ -344,6 +367,7 @@ class GcsForwarder:
             "garbage_bytes_from_autopilot": self._splitter.garbage_bytes,
             "truth_packets": self.truth_packets,
             "truth_answers": self.truth_answers,
+            "cpu_s": self.cpu_s,
             "ground_stations": [{"url": g.link.url, "heard": g.heard, "packets_in": g.packets_in, "bytes_sent": g.link.bytes_sent,
                                  "problems": dict(g.link.problem_counts)} for g in self._gcs],
             "events": self.events,

@@ -7,7 +7,7 @@ answers whoever sends to it: a HEARTBEAT of its own (system 255, component 190) 
 it has heard a vehicle's autopilot (component 1, not system TRUTH) it asks it for the parameter
 PARAM (PARAM_REQUEST_READ by name, again each second until a PARAM_VALUE of it comes back) and,
 with --data-streams, for its telemetry at 4 Hz (REQUEST_DATA_STREAM, as MAVProxy asks ArduPilot).
-It asks the true aircraft (system TRUTH) for its mission list once. On SIGTERM it writes OUT.json:
+It asks the true aircraft (system TRUTH) once for AUTOPILOT_VERSION, its mission list and its parameters. On SIGTERM it writes OUT.json:
 the messages counted by "system:component:TYPE", the PARAM_VALUEs received, the STATUSTEXTs, the
 true aircraft's GLOBAL_POSITION_INTs and what it answered.
 """
@@ -57,7 +57,7 @@ def main() -> int:
                 texts.append({"sys": src[0], "text": msg.text})
             elif kind == "GLOBAL_POSITION_INT" and src[0] == TRUTH:
                 truth_positions.append([msg.time_boot_ms, msg.lat, msg.lon, msg.relative_alt])
-            elif src[0] == TRUTH and kind in ("COMMAND_ACK", "MISSION_COUNT"):
+            if src[0] == TRUTH and kind in ("COMMAND_ACK", "MISSION_COUNT", "PARAM_VALUE"):
                 truth_answers.append(kind)
         if not conn.clients:  # nobody has sent to us yet: nobody to answer
             continue
@@ -68,6 +68,7 @@ def main() -> int:
             asked_truth = True
             conn.mav.mission_request_list_send(TRUTH, 1, mavutil.mavlink.MAV_MISSION_TYPE_MISSION)
             conn.mav.command_long_send(TRUTH, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
+            conn.mav.param_request_list_send(TRUTH, 1)
         if autopilot is not None and now >= next_ask and not any(p["id"] == a.param for p in params):
             next_ask = now + 1.0
             conn.mav.param_request_read_send(*autopilot, a.param.encode(), -1)
