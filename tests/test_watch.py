@@ -120,7 +120,8 @@ def test_ground_stations_nobody_runs_are_one_line_each(tmp_path):
         forwarder.close()
     assert [line for line in lines if tcp in line] == [
         f"ground-station forwarding: {tcp}: cannot connect (ECONNREFUSED); retrying every 1 s"]
-    assert len([line for line in lines if udp in line]) <= 1
+    assert [line for line in lines if udp in line] == [
+        f"ground-station forwarding: {udp}: no ground station was heard from on it (0 bytes sent)"]
 
 
 # -- the real autopilots -----------------------------------------------------------------------------
@@ -229,7 +230,9 @@ def test_arduplane_flies_as_before_with_nobody_listening(arduplane_binary, tmp_p
     assert [e["event"] for e in summary["driver"]["arduplane"]["ground_station"]] == ARDUPILOT_EVENTS
     forward = summary["gcs_forward"]
     assert forward["packets_to_gcs"] > 0 and not forward["ground_stations"][0]["heard"]
-    assert capsys.readouterr().err.count(nobody) <= 1  # "no listener", once
+    err = capsys.readouterr().err
+    # one line: at the end, or when a send met the kernel's "port unreachable" before a read took it
+    assert err.count(nobody) == 1 and ("no ground station was heard from on it" in err or "no listener" in err)
 
 
 @pytest.mark.sitl

@@ -35,8 +35,8 @@ link to the autopilot jsbnav flies, and show the true aircraft beside it:
   :data:`TRUTH_PARAMETER` = 1.
 
 A ground station that is absent never holds up the flight: links never block
-(:mod:`jsbnav.mavlink.link`), a UDP one with no listener and a TCP one that is down or gone are
-one line each, and the flight goes on. The forwarder is an output of the run (its consume/close/
+(:mod:`jsbnav.mavlink.link`), and the flight goes on. Each says so in one line: a TCP one that is
+down or gone when it happens, one that nobody has spoken on (UDP with no listener) at the end. The forwarder is an output of the run (its consume/close/
 summary protocol), stepped at every receiver sample: latency is at most one sample of flight time.
 """
 
@@ -351,6 +351,9 @@ class GcsForwarder:
         if self._closed:
             return
         self._closed = True
+        for gcs in self._gcs:
+            if not gcs.heard and not gcs.link.problem_counts:  # a UDP link to nobody says nothing on its own
+                self._event(f"{gcs.link.url}: no ground station was heard from on it ({gcs.link.bytes_sent} bytes sent)")
         for gcs in self._gcs:
             gcs.link.close()
         if self._autopilot is not None:
