@@ -149,7 +149,7 @@ def _assert_the_truth_is_jsbsims(heard: dict, run: Path):
     """The true aircraft's positions are the samples table's true positions at their times."""
     cols = read_samples(run / "samples.csv")
     times = [round(t * 1000) for t in cols["time_s"]]
-    assert len(heard["truth_positions"]) >= 10  # its rates: test_the_true_aircraft_is_a_vehicle_with_its_true_position_at_its_rates
+    assert len(heard["truth_positions"]) >= 10  # its rates: test_the_true_aircraft_is_a_vehicle_with_its_true_..._rates
     for time_ms, lat, lon, relative_alt_mm in heard["truth_positions"]:
         k = times.index(time_ms)
         assert (lat, lon) == (round(cols["true_latitude_deg"][k] * 1e7), round(cols["true_longitude_deg"][k] * 1e7))
@@ -276,3 +276,81 @@ def test_gcs_needs_the_autopilot_jsbnav_starts_and_a_connection_string(command, 
     assert main([command, "--gcs", "udpout:127.0.0.1", "--out", str(tmp_path / "r"), "--quiet"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("jsbnav: --gcs: udpout:127.0.0.1: expected HOST:PORT"), err
+
+
+class _Peer:
+    """A UDP socket on loopback standing in for one end (the autopilot, a ground station) in this process."""
+
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.address = None
+        self.received = b""
+
+    def read(self) -> bytes:
+        try:
+            while True:
+                data, self.address = self.sock.recvfrom(65536)
+                self.received += data
+        except BlockingIOError:
+            return self.received
+
+
+def _until(forwarder: GcsForwarder, done, t0_s: float = 0.0) -> float:
+    """Step the forwarder a sample at a time (10 Hz of flight time) until ``done()``; a bound of 2000 steps."""
+    t = t0_s
+    for k in range(2000):
+        forwarder.consume(Sample(k, _truth(t), {}, None))
+        if done():
+            return t
+        t += 0.1
+    pytest.fail("the forwarder did not get there in 2000 samples")
+
+
+def test_the_forwarder_passes_packets_as_they_are_and_the_true_aircraft_answers_for_itself():
+    autopilot, gcs = _Peer(), _Peer()
+    lines: list[str] = []
+    forwarder = GcsForwarder(f"udpin:127.0.0.1:{free_port()}", [f"udpout:127.0.0.1:{gcs.port}"], lines.append, open_now=True)
+    ap = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    ground = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    parser = mavlink2.MAVLink(None)
+    try:
+        sent = _packets(ap)
+        autopilot.sock.sendto(b"".join(sent), ("127.0.0.1", int(forwarder.autopilot_url.rsplit(":", 1)[1])))
+        _until(forwarder, lambda: b"".join(sent) in gcs.read() and TRUTH_LABEL.encode() in gcs.read())
+        assert gcs.read().startswith(b"".join(sent))  # the autopilot's bytes, whole and first
+        _until(forwarder, lambda: any(m.get_srcSystem() == TRUTH_SYSTEM_ID and m.get_type() == "GLOBAL_POSITION_INT"
+                                      for m in mavlink2.MAVLink(None).parse_buffer(gcs.read()) or ()))
+        request = ground.param_request_read_encode(1, 1, b"SERIAL1_PROTOCOL", -1).pack(ground)
+        to_truth = ground.command_long_encode(TRUTH_SYSTEM_ID, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0).pack(ground)
+        before = len(gcs.read())
+        gcs.sock.sendto(to_truth + request, gcs.address)
+        _until(forwarder, autopilot.read)  # the sample that passes the request on answers the command too
+        assert autopilot.read() == request  # as it was sent; what was addressed to the true aircraft stays here
+        answers = [m for m in mavlink2.MAVLink(None).parse_buffer(gcs.read()[before:]) if m.get_srcSystem() == TRUTH_SYSTEM_ID]
+        assert "COMMAND_ACK" in [m.get_type() for m in answers]
+    finally:
+        forwarder.close()
+    summary = forwarder.summary()["gcs_forward"]
+    assert summary["autopilot_system_id"] == 1 and summary["packets_to_autopilot"] == 1 and summary["truth_answers"] == 1
+    assert summary["ground_stations"][0]["heard"] and lines[-1].endswith("a ground station (system 255) is on the link")
+
+
+def test_an_autopilot_with_the_true_aircrafts_system_id_leaves_it_out():
+    autopilot, gcs = _Peer(), _Peer()
+    lines: list[str] = []
+    forwarder = GcsForwarder(f"udpin:127.0.0.1:{free_port()}", [f"udpout:127.0.0.1:{gcs.port}"], lines.append, open_now=True)
+    ap = mavlink2.MAVLink(None, srcSystem=TRUTH_SYSTEM_ID, srcComponent=1)
+    try:
+        beat = ap.heartbeat_encode(1, 3, 0, 0, 0).pack(ap)
+        autopilot.sock.sendto(beat, ("127.0.0.1", int(forwarder.autopilot_url.rsplit(":", 1)[1])))
+        _until(forwarder, lambda: forwarder.autopilot_system is not None)
+        for k in range(50):
+            forwarder.consume(Sample(k, _truth(k / 10.0), {}, None))
+    finally:
+        forwarder.close()
+    assert gcs.read() == beat  # the autopilot's, and nothing of a true aircraft
+    assert f"ground-station forwarding: the autopilot is system {TRUTH_SYSTEM_ID}, the true aircraft's: the true aircraft " \
+           "is left out" in lines

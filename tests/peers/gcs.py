@@ -7,8 +7,8 @@ answers whoever sends to it: a HEARTBEAT of its own (system 255, component 190) 
 it has heard a vehicle's autopilot (component 1, not system TRUTH) it asks it for the parameter
 PARAM (PARAM_REQUEST_READ by name, again each second until a PARAM_VALUE of it comes back) and,
 with --data-streams, for its telemetry at 4 Hz (REQUEST_DATA_STREAM, as MAVProxy asks ArduPilot).
-It asks the true aircraft (system TRUTH) once for AUTOPILOT_VERSION, its mission list and its parameters. On SIGTERM it writes OUT.json:
-the messages counted by "system:component:TYPE", the PARAM_VALUEs received, the STATUSTEXTs, the
+It asks the true aircraft (system TRUTH) once for AUTOPILOT_VERSION, its mission list and its
+parameters. On SIGTERM it writes OUT.json: the messages counted by "system:component:TYPE", the PARAM_VALUEs received, the STATUSTEXTs, the
 true aircraft's GLOBAL_POSITION_INTs and what it answered.
 """
 
