@@ -20,6 +20,7 @@ from pathlib import Path
 
 from . import __version__
 from .autopilots.ardupilot_json import LOCKSTEP_MODES
+from .autopilots.gcs_forward import TRUTH_SYSTEM_ID
 from .autopilots.px4_hil import DEFAULT_HIL_URL
 from .errors import JsbnavError, RunInterrupted, UsageError
 from .mavlink.link import LinkError, check_url
@@ -33,6 +34,9 @@ __all__ = ["main", "DEFAULT_SCENARIO", "EXIT_ERROR", "EXIT_USAGE", "EXIT_INTERRU
 DEFAULT_SCENARIO = BUNDLED_SCENARIOS_DIR / "cruise_mean_jump.toml"
 ARDUPILOT_SCENARIO = BUNDLED_SCENARIOS_DIR / "ardupilot_runway.toml"
 PX4_SCENARIO = BUNDLED_SCENARIOS_DIR / "px4_runway.toml"
+GCS_HELP = ("a ground station to watch the flight from (repeatable; pymavlink connection strings): the autopilot's MAVLink "
+            f"forwarded both ways, the true aircraft beside it as system {TRUTH_SYSTEM_ID}, e.g. udpout:127.0.0.1:14550 "
+            "(QGroundControl, MAVProxy) or tcpin:127.0.0.1:14560; needs the autopilot jsbnav starts")
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
@@ -119,6 +123,8 @@ def _ardupilot_parser(sub) -> None:
     ap.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
     ap.add_argument("--rate", action="append", type=_rate, metavar="MESSAGE=HZ", default=[],
                     help="override one message's rate, e.g. GPS_INPUT=5; repeatable")
+    ap.add_argument("--gcs", action="append", default=[], metavar="URL",
+                    help=GCS_HELP)
     ap.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     ap.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
@@ -139,6 +145,8 @@ def _px4_parser(sub) -> None:
     px4.add_argument("--no-takeoff", action="store_true", help="set the parameters but do not arm or take off")
     px4.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
     px4.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
+    px4.add_argument("--gcs", action="append", default=[], metavar="URL",
+                     help=GCS_HELP)
     px4.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     px4.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
@@ -557,7 +565,7 @@ def _cmd_ardupilot(args) -> int:
         result = fly_ardupilot(scenario, args.out, binary=args.arduplane, defaults=args.defaults, mission=args.mission,
                                speedup=args.speedup, listen=args.listen, mavlink=args.mavlink, rates=args.rate,
                                timeout_s=args.timeout, connect_timeout_s=args.connect_timeout, controls=args.controls,
-                               lockstep=args.lockstep,
+                               lockstep=args.lockstep, gcs=args.gcs,
                                plot=False if args.no_plot else None, progress=None if args.quiet else sys.stderr, warn=warn_stderr)
     except RunInterrupted as exc:
         print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
@@ -584,7 +592,7 @@ def _cmd_px4(args) -> int:
     romfs = args.px4_romfs or (Path(os.environ[PX4_ROMFS_ENV]) if os.environ.get(PX4_ROMFS_ENV) else None)
     try:
         result = fly_px4(scenario, args.out, binary=args.px4, romfs=romfs, instance=args.instance, params=args.params,
-                         takeoff=not args.no_takeoff, plot=False if args.no_plot else None,
+                         takeoff=not args.no_takeoff, plot=False if args.no_plot else None, gcs=args.gcs,
                          progress=None if args.quiet else sys.stderr, warn=warn_stderr)
     except RunInterrupted as exc:
         print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
