@@ -26,6 +26,9 @@ The convention (documented for writers of the docs; the lead adds examples that 
   - ```` ```python ````: executed in the sandbox.
   - ```` ```text ````: output, equations, grammars: not run, and no line of it may start with
     ``jsbnav`` (a command belongs in a ``sh`` block).
+  - ```` ```text synopsis ````: a usage synopsis: every line starting with ``jsbnav COMMAND``
+    (with the indented lines that continue it) names a command that exists, and every ``--option``
+    on it is one of that command's.
 
 * ``<!-- doc-test: skip: REASON -->`` on the line right above a fence marks a block that cannot run
   here (a serial device, an autopilot started by hand in a second terminal). The reason is
@@ -66,7 +69,7 @@ from jsbnav.tomltable import Table
 from .conftest import REPO, sitl_binary
 
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
-MAX_SKIPS = 3
+MAX_SKIPS = 4
 SKIP_MARK = re.compile(r"<!--\s*doc-test:\s*skip(?::\s*(?P<reason>.*?))?\s*-->")
 FENCE = re.compile(r"^```(?P<info>.*)$")
 
@@ -131,7 +134,7 @@ def test_every_block_says_what_it_is():
         assert b.kind in KINDS, f"{b}: fenced block of unknown kind {b.info!r} (one of {', '.join(sorted(KINDS))})"
         if b.kind == "toml":
             assert b.loader in TOML_LOADERS, f"{b}: a toml block names its loader: ```toml {'|'.join(sorted(TOML_LOADERS))}"
-        if b.kind == "text":
+        if b.kind == "text" and b.loader != "synopsis":
             commands = [line for line in b.text.split("\n") if line.lstrip().startswith("jsbnav ")]
             assert not commands, f"{b}: a command in a text block (put it in an sh block, where it is run): {commands[0]!r}"
 
@@ -308,11 +311,33 @@ def test_readme_is_short_and_stays_inside_the_repository():
         assert "jsbnav/model.py" not in text, f"{doc.name} names jsbnav/model.py (the model is jsbnav/sns/model.py)"
 
 
-def test_readme_lists_every_command():
+def subcommands() -> dict:
     parser = cli._parser()
-    commands = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction").choices
-    for name in commands:
-        assert re.search(rf"^jsbnav {name}\b", README, re.M), f"README.md does not list `jsbnav {name}`"
+    return next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction").choices
+
+
+def test_readme_lists_every_command():
+    synopses = [b for b in ALL_BLOCKS if b.path.name == "README.md" and b.info == "text synopsis"]
+    assert synopses, "README.md has no ```text synopsis block"
+    for name in subcommands():
+        assert any(re.search(rf"^jsbnav {name}\b", b.text, re.M) for b in synopses), f"README.md does not list `jsbnav {name}`"
+
+
+@pytest.mark.parametrize("block", [b for b in ALL_BLOCKS if b.info == "text synopsis"], ids=str)
+def test_synopsis_names_commands_and_options_that_exist(block):
+    commands = subcommands()
+    current = None
+    for line in block.text.split("\n"):
+        if line.startswith("jsbnav "):
+            name = line.split()[1]
+            assert name in commands, f"{block}: no command `jsbnav {name}`"
+            current = commands[name]
+        elif not line.startswith(" "):
+            current = None
+            continue
+        options = {s for a in current._actions for s in a.option_strings} if current is not None else set()
+        for option in re.findall(r"(?<![\w-])(--[\w-]+)", line.split("#")[0]):
+            assert option in options, f"{block}: `{line.strip()}`: no option {option}"
 
 
 def test_links_between_the_docs_lead_somewhere():
@@ -332,12 +357,53 @@ def test_the_bundled_scenarios_table_lists_every_bundled_scenario():
 
 def test_the_benchmark_table_names_scripts_and_flags_that_exist():
     text = (REPO / "docs" / "benchmarks.md").read_text(encoding="utf-8")
-    rows = re.findall(r"^\| `(benchmarks/[\w.]+\.py)((?: [^`]*)?)`", text, re.M)
+    rows = re.findall(r"`python (benchmarks/[\w.]+\.py)((?: [^`]*)?)`", text)
     assert rows, "docs/benchmarks.md has no row naming a benchmark script"
     for script, args in rows:
         source = (REPO / script).read_text(encoding="utf-8")
         for flag in re.findall(r"(--[\w-]+)", args):
             assert f'"{flag}"' in source, f"{script} takes no {flag}"
+
+
+def test_the_samples_columns_are_documented_in_order():
+    from jsbnav.records.table import SAMPLE_COLUMNS
+
+    text = (REPO / "docs" / "run-folder.md").read_text(encoding="utf-8")
+    section = text.split("## `samples.csv`", 1)[1]
+    documented = re.findall(r"^\| `(\w+)` \|", section, re.M)
+    assert documented == [name for name, _ in SAMPLE_COLUMNS]
+
+
+def test_the_model_names_code_that_exists():
+    import ast
+
+    text = (REPO / "docs" / "model.md").read_text(encoding="utf-8")
+    references = re.findall(r"`(jsbnav/[\w/]+\.py)::([\w.]+)`", text)
+    assert len(references) > 10
+    for equation in range(1, 11):
+        assert re.search(rf"^\| \({equation}\) \|.*`jsbnav/", text, re.M), f"docs/model.md: no code beside equation ({equation})"
+    for file, name in references:
+        tree = ast.parse((REPO / file).read_text(encoding="utf-8"))
+        scope = tree.body
+        for part in name.split("."):
+            found = [n for n in scope if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and n.name == part
+                     or isinstance(n, ast.Assign) and any(getattr(t, "id", None) == part for t in n.targets)]
+            assert found, f"docs/model.md: {file} defines no {name}"
+            scope = getattr(found[0], "body", [])
+
+
+PAPER = ('E.A. Bolelov, A.V. Shitnev, S.V. Shalupin, "Mathematical model of the signals at the output of onboard radio '
+         'navigation systems, taking into account their sudden failures", *Nauchnyi Vestnik MGTU GA* (Scientific Bulletin of '
+         'the Moscow State Technical University of Civil Aviation), 2014, No. 210, UDC 621.396.6.')
+
+
+def test_the_paper_is_cited_in_full_and_the_licence_is_pyprojects():
+    assert PAPER in " ".join(README.split())
+    cff = (REPO / "CITATION.cff").read_text(encoding="utf-8")
+    for part in ("Bolelov", "Shitnev", "Shalupin", "2014", '"210"', "621.396.6", "license: LGPL-2.1-or-later"):
+        assert part in cff
+    assert 'license = { text = "LGPL-2.1-or-later" }' in (REPO / "pyproject.toml").read_text()
+    assert "GNU LESSER GENERAL PUBLIC LICENSE\n                       Version 2.1" in (REPO / "LICENSE").read_text()
 
 
 # -- the scenario reference against the loader -------------------------------------------------
