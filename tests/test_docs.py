@@ -53,6 +53,7 @@ import re
 import shlex
 import subprocess
 import sys
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -402,7 +403,10 @@ def test_the_paper_is_cited_in_full_and_the_licence_is_pyprojects():
     cff = (REPO / "CITATION.cff").read_text(encoding="utf-8")
     for part in ("Bolelov", "Shitnev", "Shalupin", "2014", '"210"', "621.396.6", "license: LGPL-2.1-or-later"):
         assert part in cff
-    assert 'license = { text = "LGPL-2.1-or-later" }' in (REPO / "pyproject.toml").read_text()
+    import jsbnav
+
+    assert f"\nversion: {jsbnav.__version__}\n" in cff, "CITATION.cff's version is jsbnav.__version__ (bump both)"
+    assert tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))["project"]["license"] == "LGPL-2.1-or-later"
     assert "GNU LESSER GENERAL PUBLIC LICENSE\n                       Version 2.1" in (REPO / "LICENSE").read_text()
 
 
