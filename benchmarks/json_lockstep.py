@@ -259,7 +259,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per measurement")
     ap.add_argument("--arduplane", help=f"ArduPlane SITL binary (default ${ARDUPLANE_ENV}; neither: the stand-in only)")
     a = ap.parse_args()
-    binary = find_binary(a.arduplane, ARDUPLANE_ENV, "ArduPlane SITL binary")
+    binary = find_binary(a.arduplane or os.environ.get(ARDUPLANE_ENV), "ArduPlane SITL binary",
+                         "--arduplane" if a.arduplane else f"${ARDUPLANE_ENV}")
     seconds = a.seconds
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)

@@ -151,7 +151,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="jsbnav-px4-bench-") as tmp:
         for _ in range(a.rounds):
             for c in CONFIGS:
-                flights[c.name].append(fly(c, a.seconds, a.px4, Path(tmp)))
+                flights[c.name].append(fly(c, a.seconds, a.px4 or os.environ["JSBNAV_PX4"], Path(tmp)))
         for _ in range(a.rounds):
             for c in CONFIGS:
                 free[c.name].append(alone(c, a.seconds, Path(tmp)))

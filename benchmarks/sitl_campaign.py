@@ -26,10 +26,11 @@ from jsbnav.monitors.detectors import MonitorSpec
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = {"ardupilot": REPO / "scenarios" / "ardupilot_gnss_faults.toml", "px4": REPO / "scenarios" / "px4_gnss_faults.toml"}
 BINARY_OPTION = {"ardupilot": "arduplane", "px4": "px4"}
+ENV = {"ardupilot": "JSBNAV_ARDUPLANE", "px4": "JSBNAV_PX4"}  # the library takes no environment: this script reads it
 
 
 def measure(kind: str, binary: str | None, flights: int, workers: int) -> dict[str, float]:
-    flight = AutopilotFlight.resolve(kind, binary)
+    flight = AutopilotFlight.resolve(kind, binary or os.environ.get(ENV[kind]), os.environ.get("JSBNAV_ARDUPILOT_DEFAULTS"))
     config = CampaignConfig(SCENARIOS[kind], flights, (MonitorSpec("cusum"),), autopilot=flight)
     with tempfile.TemporaryDirectory(prefix="jsbnav-bench-") as out:
         started = time.perf_counter()
@@ -49,8 +50,7 @@ def main() -> int:
     ap.add_argument("--arduplane", help="default $JSBNAV_ARDUPLANE")
     ap.add_argument("--px4", help="default $JSBNAV_PX4")
     args = ap.parse_args()
-    kinds = args.autopilot or [k for k, env in (("ardupilot", "JSBNAV_ARDUPLANE"), ("px4", "JSBNAV_PX4"))
-                               if getattr(args, BINARY_OPTION[k]) or os.environ.get(env)]
+    kinds = args.autopilot or [k for k, env in ENV.items() if getattr(args, BINARY_OPTION[k]) or os.environ.get(env)]
     if not kinds:
         print("no autopilot: set $JSBNAV_ARDUPLANE and/or $JSBNAV_PX4 (or --arduplane/--px4)", file=sys.stderr)
         return 1

@@ -275,17 +275,44 @@ def _monitor_online(args, spec) -> int:
     return 0
 
 
+# The one place jsbnav reads its configuration from the environment: the library takes it as
+# arguments. A value read here is checked here, so that an error names the variable it came from.
+def _binary(given: str | None, variable: str, what: str):
+    """The autopilot binary of an option, else of ``$variable``; None when neither is set."""
+    from .autopilots.process import find_binary
+
+    return given or find_binary(os.environ.get(variable), what, f"${variable}")
+
+
+def _ardupilot_defaults(given: str | None) -> str | None:
+    """ArduPilot defaults files (comma-separated) of --defaults, else of $JSBNAV_ARDUPILOT_DEFAULTS."""
+    from .autopilots.arduplane import DEFAULTS_ENV, defaults_files
+
+    if given:
+        return given
+    listed = os.environ.get(DEFAULTS_ENV) or None
+    if listed is not None:
+        defaults_files(listed, f"${DEFAULTS_ENV}")
+    return listed
+
+
 def _campaign_config(args):
     import dataclasses
 
+    from .autopilots.arduplane import ARDUPLANE_ENV
+    from .autopilots.px4_sitl import PX4_ENV
     from .campaigns.campaign import DEFAULT_TRUE_SPEED_MPS, AutopilotFlight, CampaignConfig, parse_grid
     from .errors import ConfigError
     from .monitors.detectors import MONITORS
 
     autopilot = None
     if args.autopilot is not None:
-        autopilot = AutopilotFlight.resolve(args.autopilot, args.arduplane if args.autopilot == "ardupilot" else args.px4,
-                                            args.defaults)
+        if args.autopilot == "ardupilot":
+            binary = _binary(args.arduplane, ARDUPLANE_ENV, "ArduPlane SITL binary")
+            defaults = _ardupilot_defaults(args.defaults)
+        else:
+            binary, defaults = _binary(args.px4, PX4_ENV, "PX4 SITL binary"), args.defaults
+        autopilot = AutopilotFlight.resolve(args.autopilot, binary, defaults)
     elif args.arduplane or args.px4 or args.defaults:
         raise JsbnavError("--arduplane, --px4 and --defaults go with --autopilot ardupilot or --autopilot px4")
     kinds = [] if args.monitors.strip() == "none" and autopilot is not None else [k.strip() for k in args.monitors.split(",") if k.strip()]
@@ -494,13 +521,16 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_ardupilot(args) -> int:
+    from .autopilots.arduplane import ARDUPLANE_ENV
     from .sitl import fly_ardupilot
 
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
         scenario = scenario.with_seed(args.seed)
+    binary = _binary(args.arduplane, ARDUPLANE_ENV, "ArduPlane SITL binary")
+    defaults = _ardupilot_defaults(args.defaults) if binary else args.defaults  # without a binary none is loaded
     try:
-        result = fly_ardupilot(scenario, args.out, binary=args.arduplane, defaults=args.defaults, mission=args.mission,
+        result = fly_ardupilot(scenario, args.out, binary=binary, defaults=defaults, mission=args.mission,
                                speedup=args.speedup, listen=args.listen, mavlink=args.mavlink, rates=args.rate,
                                timeout_s=args.timeout, connect_timeout_s=args.connect_timeout, controls=args.controls,
                                lockstep=args.lockstep,
@@ -521,15 +551,16 @@ def _cmd_ardupilot(args) -> int:
 
 
 def _cmd_px4(args) -> int:
-    from .autopilots.px4_sitl import PX4_ROMFS_ENV
+    from .autopilots.px4_sitl import PX4_ENV, PX4_ROMFS_ENV
     from .sitl import fly_px4
 
     scenario = load_scenario(args.scenario)
     if args.seed is not None:
         scenario = scenario.with_seed(args.seed)
+    binary = _binary(args.px4, PX4_ENV, "PX4 SITL binary")
     romfs = args.px4_romfs or (Path(os.environ[PX4_ROMFS_ENV]) if os.environ.get(PX4_ROMFS_ENV) else None)
     try:
-        result = fly_px4(scenario, args.out, binary=args.px4, romfs=romfs, instance=args.instance, params=args.params,
+        result = fly_px4(scenario, args.out, binary=binary, romfs=romfs, instance=args.instance, params=args.params,
                          takeoff=not args.no_takeoff, plot=False if args.no_plot else None,
                          progress=None if args.quiet else sys.stderr, warn=warn_stderr)
     except RunInterrupted as exc:

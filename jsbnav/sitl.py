@@ -6,8 +6,8 @@
 - ``jsbnav px4`` (:func:`fly_px4`): PX4 SITL on jsbnav's HIL link, in lockstep, with jsbnav as its
   ground station (:mod:`jsbnav.autopilots.px4_sitl`).
 
-Both take the binary from an argument or their environment variable, and without one wait for an
-autopilot started by hand. An instance jsbnav starts is claimed for the run
+Both take the binary as an argument (the command line's option, or its environment variable as
+:mod:`jsbnav.cli` reads it), and without one wait for an autopilot started by hand. An instance jsbnav starts is claimed for the run
 (:func:`jsbnav.autopilots.process.claim_instance`), so flights side by side (a campaign's workers)
 never share ports. The autopilots' modules know their binaries, ports and protocols; this one puts
 them together with a run (:func:`jsbnav.runner.run_scenario`), which is why it sits beside the
@@ -54,8 +54,8 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
                   progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
     """``jsbnav ardupilot``: fly ``scenario`` with ArduPlane SITL through jsbnav's JSON backend.
 
-    With ``binary`` (or $JSBNAV_ARDUPLANE) jsbnav starts ArduPlane on a claimed instance, with
-    ``defaults`` (comma-separated, or $JSBNAV_ARDUPILOT_DEFAULTS) before the aircraft's
+    With ``binary`` jsbnav starts ArduPlane on a claimed instance, with ``defaults``
+    (comma-separated ArduPilot defaults files) before the aircraft's
     ``ardupilot.parm``, uploads ``mission`` (default: the scenario's ``[ardupilot] mission``), arms
     in AUTO and stops it however the run ends; silence then ends the run after ``timeout_s``
     (default 10 s) and the first frame must come within ``connect_timeout_s`` (default 60 s).
@@ -110,7 +110,7 @@ def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | No
             progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
     """``jsbnav px4``: fly ``scenario`` (it needs a lockstep [hil]) with PX4 SITL as its autopilot.
 
-    With ``binary`` (or $JSBNAV_PX4) jsbnav starts PX4 as instance ``instance`` (default: the first
+    With ``binary`` jsbnav starts PX4 as instance ``instance`` (default: the first
     with free ports) and stops it however the run ends; without, it waits for a PX4 started by
     hand as instance ``instance`` (default 0). The ground station follows the scenario's [px4]
     (:class:`~jsbnav.autopilots.px4_sitl.Px4Config`); ``params``, the PX4 parameter file, overrides

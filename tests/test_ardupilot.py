@@ -42,11 +42,12 @@ from jsbnav.units import FT_TO_M
 from .conftest import REPO, SCENARIOS, free_port
 
 
-@pytest.fixture(autouse=True)
-def _no_arduplane_binary(monkeypatch):
-    """These tests fly the JSON backend against stand-ins and an ArduPilot "started by hand": with
-    $JSBNAV_ARDUPLANE set (CI), jsbnav ardupilot would start the real binary instead
-    (tests/test_arduplane_sitl.py flies that one)."""
+@pytest.fixture
+def no_arduplane_binary(monkeypatch):
+    """For the tests of the command line, which reads $JSBNAV_ARDUPLANE (the library takes the
+    binary as an argument): they wait for an ArduPilot "started by hand", where with the variable
+    set (CI) jsbnav ardupilot would start the real binary instead (tests/test_arduplane_sitl.py
+    flies that one)."""
     monkeypatch.delenv("JSBNAV_ARDUPLANE", raising=False)
 
 C172X_GNSS = PROJECT_AIRCRAFT_DIR / "c172x_gnss"
@@ -451,6 +452,7 @@ def test_arduPilot_silent_past_the_timeout_ends_the_run_with_its_rows(tmp_path, 
     assert time.monotonic() - started < 30
 
 
+@pytest.mark.usefixtures("no_arduplane_binary")
 def test_ctrl_c_while_waiting_for_arduPilot_ends_cleanly(tmp_path, air_script):
     path = tmp_path / "s.toml"
     path.write_text(scenario_text(air_script, 60.0))
@@ -477,6 +479,7 @@ def test_ctrl_c_while_waiting_for_arduPilot_ends_cleanly(tmp_path, air_script):
 # -- the command line ---------------------------------------------------------------------------------
 
 
+@pytest.mark.usefixtures("no_arduplane_binary")
 def test_command_line_errors_are_one_line(tmp_path, air_script, write_scenario, capsys):
     plain = tmp_path / "plain.xml"
     plain.write_text(AIR_SCRIPT.replace('aircraft="c172x_gnss"', 'aircraft="c172x"'))
@@ -503,3 +506,32 @@ def test_command_line_errors_are_one_line(tmp_path, air_script, write_scenario, 
     for bad in (["--listen", "9002"], ["--listen", "127.0.0.1:70000"], ["--timeout", "0"], ["--timeout", "soon"]):
         assert main(["ardupilot", *bad]) == 2
         assert "usage:" in capsys.readouterr().err
+
+
+def test_the_library_takes_the_autopilot_from_its_arguments_and_only_the_command_line_reads_the_environment(
+        tmp_path, monkeypatch, capsys):
+    from jsbnav.autopilots.arduplane import ArduPlaneConfig
+    from jsbnav.autopilots.process import AutopilotError
+    from jsbnav.campaigns.campaign import AutopilotFlight
+
+    binary = tmp_path / "arduplane"
+    binary.write_text("#!/bin/sh\n")
+    binary.chmod(0o755)
+    parm = C172X_GNSS / "ardupilot.parm"
+    monkeypatch.setenv("JSBNAV_ARDUPLANE", str(binary))
+    monkeypatch.setenv("JSBNAV_ARDUPILOT_DEFAULTS", str(tmp_path / "nowhere.parm"))
+    # The library: what its caller gives, whatever the environment says.
+    assert ArduPlaneConfig.resolve(None, None, parm, None, None) is None
+    assert ArduPlaneConfig.resolve(binary, None, parm, None, None).defaults == (parm.resolve(),)
+    assert AutopilotFlight.resolve("ardupilot", binary).defaults is None
+    with pytest.raises(AutopilotError, match=r"nowhere.parm: no ArduPilot defaults file there \(from --defaults\)"):
+        ArduPlaneConfig.resolve(binary, str(tmp_path / "nowhere.parm"), parm, None, None)
+    # The command line: the variables, named in its errors.
+    assert main(["ardupilot", "--out", str(tmp_path / "r"), "--quiet", "--no-plot"]) == 1
+    assert capsys.readouterr().err.strip() == (f"jsbnav: {tmp_path / 'nowhere.parm'}: no ArduPilot defaults file there "
+                                               "(from $JSBNAV_ARDUPILOT_DEFAULTS)")
+    monkeypatch.setenv("JSBNAV_ARDUPLANE", str(tmp_path / "no-arduplane"))
+    assert main(["campaign", str(SCENARIOS / "ardupilot_gnss_faults.toml"), "--autopilot", "ardupilot", "--runs", "1",
+                 "--out", str(tmp_path / "c")]) == 1
+    assert capsys.readouterr().err.strip().endswith(
+        f"{tmp_path / 'no-arduplane'}: no ArduPlane SITL binary there (from $JSBNAV_ARDUPLANE)")

@@ -19,19 +19,16 @@ def _script(tmp_path, name, body):
     return path
 
 
-def test_find_binary_names_the_path_and_where_it_came_from(tmp_path, monkeypatch):
-    monkeypatch.delenv("JSBNAV_TEST_BINARY", raising=False)
-    assert find_binary(None, "JSBNAV_TEST_BINARY", "autopilot") is None
+def test_find_binary_names_the_path_and_where_it_came_from(tmp_path):
+    assert find_binary(None, "autopilot") is None and find_binary("", "autopilot", "$JSBNAV_TEST_BINARY") is None
     with pytest.raises(AutopilotError, match=r"nothere: no autopilot there \(from the command line\)"):
-        find_binary(tmp_path / "nothere", "JSBNAV_TEST_BINARY", "autopilot")
+        find_binary(tmp_path / "nothere", "autopilot")
     plain = tmp_path / "plain"
     plain.write_text("")
-    monkeypatch.setenv("JSBNAV_TEST_BINARY", str(plain))
     with pytest.raises(AutopilotError, match=r"plain: the autopilot is not executable \(from \$JSBNAV_TEST_BINARY\)"):
-        find_binary(None, "JSBNAV_TEST_BINARY", "autopilot")
+        find_binary(str(plain), "autopilot", "$JSBNAV_TEST_BINARY")
     good = _script(tmp_path, "good", "pass")
-    monkeypatch.setenv("JSBNAV_TEST_BINARY", str(good))
-    assert find_binary(None, "JSBNAV_TEST_BINARY", "autopilot") == good.resolve()
+    assert find_binary(str(good), "autopilot", "$JSBNAV_TEST_BINARY") == good.resolve()
 
 
 def test_a_binary_that_ignores_sigterm_is_killed_after_the_grace_period(tmp_path):
@@ -95,34 +92,79 @@ def test_free_instance_skips_an_instance_with_a_port_taken():
             free_instance(ports_of, 1, "test")
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
-def test_the_autopilot_dies_with_a_jsbnav_that_is_killed(tmp_path):
-    """kill -9 of jsbnav leaves nothing to stop its autopilot: Linux kills it with its parent."""
+def _gone(pid: int) -> bool:
+    """Ended: no such process, or a zombie (killed, waiting for whoever inherited it to reap it)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+# The watch has no period: it wakes on its pipe's end of file, which the kernel makes when jsbnav
+# dies. What is left is the scheduler's delay for three processes (the watch, sh's kill, the child's
+# end) on a machine whose cores are busy; a watch that does not fire leaves the child asleep for 600 s.
+WATCH_DEADLINE_S = 10.0
+
+_JSBNAV_STAND_IN = """
+import sys, threading, time
+from pathlib import Path
+from jsbnav.autopilots.process import AutopilotProcess
+binary, folder, from_thread = sys.argv[1], Path(sys.argv[2]), sys.argv[3] == "thread"
+started = []
+def start():
+    started.append(AutopilotProcess("autopilot", [binary], cwd=folder / "scratch", log_path=folder / "ap.log"))
+if from_thread:  # as a Dask worker's thread pool would; the thread has ended before jsbnav is killed
+    t = threading.Thread(target=start)
+    t.start()
+    t.join()
+else:
+    start()
+print(started[0].pid, started[0]._watch.process.pid, flush=True)
+time.sleep(600)
+"""
+
+
+@pytest.mark.parametrize("started_from", ["main", "thread"])
+def test_the_autopilot_dies_with_a_jsbnav_that_is_killed(tmp_path, started_from):
+    """kill -9 of jsbnav leaves nothing of it to stop its autopilot: the watch does, and ends too.
+    Started from a thread that has ended since, the autopilot lives on until then (a parent-death
+    signal would have killed it with the thread)."""
     import signal
     import subprocess
 
     binary = _script(tmp_path, "stubborn", "import signal, time\nsignal.signal(signal.SIGTERM, signal.SIG_IGN)\ntime.sleep(600)")
-    parent = subprocess.Popen([sys.executable, "-c", f"""
-import sys, time
-from pathlib import Path
-from jsbnav.autopilots.process import AutopilotProcess
-ap = AutopilotProcess("autopilot", [{str(binary)!r}], cwd=Path({str(tmp_path / "scratch")!r}), log_path=Path({str(tmp_path / "ap.log")!r}))
-print(ap.pid, flush=True)
-time.sleep(600)
-"""], stdout=subprocess.PIPE, text=True)
-    child = int(parent.stdout.readline())
-    assert os.path.exists(f"/proc/{child}")
-    parent.send_signal(signal.SIGKILL)
-    parent.wait()
-    deadline = time.monotonic() + 10.0
-    while time.monotonic() < deadline:
-        try:
-            state = open(f"/proc/{child}/stat").read().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            break  # gone (reaped by init)
-        if state == "Z":
-            break  # killed, waiting for init to reap it
-        time.sleep(0.05)
-    else:
-        os.kill(child, signal.SIGKILL)
-        pytest.fail("the autopilot outlived the jsbnav that started it")
+    parent = subprocess.Popen([sys.executable, "-c", _JSBNAV_STAND_IN, str(binary), str(tmp_path), started_from],
+                              stdout=subprocess.PIPE, text=True)
+    child, watch = (int(pid) for pid in parent.stdout.readline().split())
+    try:
+        time.sleep(0.5)
+        assert not _gone(child) and not _gone(watch)
+        parent.send_signal(signal.SIGKILL)
+        parent.wait()
+        deadline = time.monotonic() + WATCH_DEADLINE_S
+        while not (_gone(child) and _gone(watch)) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert _gone(child), f"the autopilot outlived the jsbnav that started it by {WATCH_DEADLINE_S:g} s"
+        assert _gone(watch), "the watch outlived its work"
+    finally:
+        for pid in (child, watch):
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+def test_a_stopped_autopilot_releases_its_watch_and_so_does_one_that_ended_by_itself(tmp_path):
+    sleeper = _script(tmp_path, "sleeper", "import time\ntime.sleep(600)")
+    with AutopilotProcess("autopilot", [sleeper], cwd=tmp_path / "a", log_path=tmp_path / "a.log") as ap:
+        watch = ap._watch.process
+        assert watch.poll() is None
+    assert watch.poll() == 0  # released: it read its line and ended without killing anything
+    quitter = _script(tmp_path, "quitter", "pass")
+    ap = AutopilotProcess("autopilot", [quitter], cwd=tmp_path / "b", log_path=tmp_path / "b.log")
+    try:
+        ap.process.wait(timeout=30)
+        with pytest.raises(AutopilotError, match="exit status 0"):
+            ap.check()
+        assert ap._watch.process.poll() == 0
+    finally:
+        ap.stop()

@@ -1,6 +1,7 @@
 """ArduPlane SITL started, flown and stopped by jsbnav: the launcher of ``jsbnav ardupilot``.
 
-The binary comes from ``--arduplane PATH`` or ``$JSBNAV_ARDUPLANE`` (:func:`find_binary`); it runs
+The binary is the path given (``jsbnav ardupilot`` takes it from ``--arduplane PATH`` or
+``$JSBNAV_ARDUPLANE``, read by :mod:`jsbnav.cli`; :func:`find_binary` checks it); it runs
 in ``arduplane/`` of the run folder (its eeprom.bin, terrain/ and dataflash logs/ stay there), its
 output in ``arduplane.log``, through :class:`~jsbnav.autopilots.process.AutopilotProcess`.
 
@@ -49,6 +50,7 @@ __all__ = [
     "free_instance",
     "claim_instance",
     "arduplane_argv",
+    "defaults_files",
     "ArduPlaneConfig",
     "ArduPlaneLauncher",
     "GroundStation",
@@ -157,6 +159,16 @@ def arduplane_argv(binary: Path, home: str, instance: int, defaults: Sequence[Pa
             "-w", "-I", str(instance)]
 
 
+def defaults_files(listed: str, source: str = "--defaults") -> list[Path]:
+    """ArduPilot defaults files, comma-separated in ``listed``; one that is not there is an
+    :class:`AutopilotError` naming it and ``source``, where the list came from."""
+    defaults = [Path(p).expanduser() for p in listed.split(",") if p.strip()]
+    for path in defaults:
+        if not path.is_file():
+            raise AutopilotError(f"{path}: no ArduPilot defaults file there (from {source})")
+    return defaults
+
+
 @dataclass(frozen=True)
 class ArduPlaneConfig:
     binary: Path
@@ -168,18 +180,14 @@ class ArduPlaneConfig:
     @staticmethod
     def resolve(given_binary: str | Path | None, given_defaults: str | None, aircraft_parm: Path | None,
                 mission: Path | None, speedup: float | None) -> "ArduPlaneConfig | None":
-        """From the command line and the environment; None when no binary is named anywhere."""
-        binary = find_binary(given_binary, ARDUPLANE_ENV, "ArduPlane SITL binary")
+        """From what the caller gives (the command line: options, or their environment variables
+        as :mod:`jsbnav.cli` reads them); None when no binary is given."""
+        binary = find_binary(given_binary, "ArduPlane SITL binary")
         if binary is None:
             if mission is not None:
                 raise AutopilotError(f"--mission needs the ArduPlane binary jsbnav starts: give --arduplane PATH or set ${ARDUPLANE_ENV}")
             return None
-        source = "--defaults" if given_defaults else f"${DEFAULTS_ENV}"
-        listed = given_defaults if given_defaults else os.environ.get(DEFAULTS_ENV, "")
-        defaults = [Path(p).expanduser() for p in listed.split(",") if p.strip()]
-        for path in defaults:
-            if not path.is_file():
-                raise AutopilotError(f"{path}: no ArduPilot defaults file there (from {source})")
+        defaults = defaults_files(given_defaults or "")
         if aircraft_parm is not None:
             defaults.append(aircraft_parm)
         if not defaults:

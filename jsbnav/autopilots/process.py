@@ -2,12 +2,15 @@
 
 Both autopilots jsbnav launches (ArduPlane SITL, PX4 SITL) share what a launcher must get right:
 
-- the binary is found from an option or an environment variable, and a missing or non-executable
-  path is a one-line :class:`AutopilotError` naming it;
+- the binary is the path the caller gives (the command line takes it from an option or its
+  environment variable: :mod:`jsbnav.cli` is the one place that reads them), and a missing or
+  non-executable path is a one-line :class:`AutopilotError` naming it and where it came from;
 - it runs in a scratch folder of the run folder (it writes its parameters, logs and eeprom there)
   with its output going to a log file in the run folder, never to the terminal;
-- it gets a process group of its own, so that a Ctrl-C on the terminal reaches jsbnav only, and
-  jsbnav decides how it ends;
+- it gets a session and process group of its own (``start_new_session``), so that a Ctrl-C on the
+  terminal reaches jsbnav only, and jsbnav decides how it ends;
+- it dies with the jsbnav process that started it, however that one ends (SIGKILL included), through
+  a watch that runs no Python between fork and exec (:class:`DeathWatch`);
 - :meth:`AutopilotProcess.stop` ends it whatever state it is in: SIGTERM, and SIGKILL after a
   grace period (ArduPlane ignores SIGTERM while it waits for frames, a hung PX4 ignores both);
 - an exit the run did not ask for is an :class:`AutopilotError` with the exit status and the last
@@ -28,7 +31,7 @@ from pathlib import Path
 
 from ..errors import JsbnavError
 
-__all__ = ["AutopilotError", "AutopilotProcess", "InstanceClaim", "claim_instance", "find_binary", "port_free", "free_instance"]
+__all__ = ["AutopilotError", "AutopilotProcess", "DeathWatch", "InstanceClaim", "claim_instance", "find_binary", "port_free", "free_instance"]
 
 STOP_GRACE_S = 3.0  # SIGTERM, then this long, then SIGKILL
 LAST_LINES = 5  # of its output, in an error
@@ -38,16 +41,13 @@ class AutopilotError(JsbnavError):
     """The autopilot binary is missing, could not start, or ended when it should not have."""
 
 
-def find_binary(given: str | Path | None, env_var: str, what: str) -> Path | None:
-    """The binary a user named with an option (``given``) or in ``env_var``; None when neither is set.
-
-    A path that is not an executable file is an :class:`AutopilotError` naming the path and where
-    it came from."""
-    source = "the command line" if given else f"${env_var}"
-    value = given or os.environ.get(env_var) or None
-    if value is None:
+def find_binary(given: str | Path | None, what: str, source: str = "the command line") -> Path | None:
+    """The binary at ``given``, resolved; None when none is given. A path that is not an executable
+    file is an :class:`AutopilotError` naming the path and ``source``, where it came from (the
+    command line, or ``$VARIABLE`` when :mod:`jsbnav.cli` read it from the environment)."""
+    if not given:
         return None
-    path = Path(value).expanduser()
+    path = Path(given).expanduser()
     if not path.is_file():
         raise AutopilotError(f"{path}: no {what} there (from {source})")
     if not os.access(path, os.X_OK):
@@ -146,41 +146,65 @@ def _exit_text(code: int) -> str:
     return f"exit status {code}"
 
 
-_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+# The watch: ``sh`` reading a pipe whose only write end is jsbnav's. A line read means jsbnav has
+# stopped the child and lets the watch go; end of file without one means jsbnav has died (the
+# kernel closes a dead process's descriptors, SIGKILL included): the child's process group is
+# killed. Blocked in read(2), it wakes on that end of file at once: no period, no polling.
+_WATCH_SCRIPT = 'read -r _ || kill -KILL -"$1"'
 
 
-def _die_with_parent() -> Callable[[], None] | None:
-    """A ``preexec_fn`` that has Linux kill the child when the process that started it dies, even
-    by SIGKILL (prctl PR_SET_PDEATHSIG), when nothing of jsbnav is left to stop it; None elsewhere.
-    libc's prctl is looked up here, before the fork: the child only calls it."""
-    if os.uname().sysname != "Linux":
-        return None
-    import ctypes
+class DeathWatch:
+    """Kills process group ``pgid`` (a child started with ``start_new_session``) when this process
+    dies, however it dies, unless :meth:`release` was called first.
 
-    try:
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-    parent = os.getpid()
+    It is a ``/bin/sh`` of its own session blocked reading a pipe (:data:`_WATCH_SCRIPT`) and not a
+    ``preexec_fn``: Python run between fork and exec can deadlock in a threaded process (a Dask
+    worker: another thread may hold a lock the child then waits for forever), and prctl's
+    PR_SET_PDEATHSIG, what such a preexec_fn asked for, fires when the *thread* that started the
+    child ends, which in a worker's thread pool is any time. A pipe's end of file follows the
+    process: all its threads, and SIGKILL too. The write end is non-inheritable and subprocess
+    closes every other descriptor in its children, so no other child keeps the watch from firing;
+    a child made by a bare ``os.fork`` (multiprocessing's fork start method) does hold it, and
+    the watch then fires when that child ends too.
 
-    def preexec() -> None:
-        prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-        if os.getppid() != parent:  # the parent died before the signal was asked for
-            os._exit(1)
+    The watch is released as soon as the child has been reaped (:meth:`AutopilotProcess.stop`, or
+    :meth:`~AutopilotProcess.check` finding it ended), so that it does not outlive the group it
+    watches; it has a session of its own, so ``stop`` killing the child's group leaves it alone."""
 
-    return preexec
+    def __init__(self, pgid: int):
+        read_fd, self._write_fd = os.pipe()
+        try:
+            self.process = subprocess.Popen(["/bin/sh", "-c", _WATCH_SCRIPT, "sh", str(pgid)], stdin=read_fd,
+                                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        except OSError:
+            os.close(self._write_fd)
+            raise
+        finally:
+            os.close(read_fd)
+
+    def release(self) -> None:
+        """The child is stopped (or ended by itself and reaped): the watch ends without killing."""
+        if self._write_fd is not None:
+            try:
+                os.write(self._write_fd, b"stopped\n")
+            except OSError:  # the watch was killed already (the child's group, by AutopilotProcess.stop)
+                pass
+            os.close(self._write_fd)
+            self._write_fd = None
+            self.process.wait()
 
 
 class AutopilotProcess:
     """One autopilot binary running in ``cwd`` with its output in ``log_path``.
 
     Use it as a context manager: leaving the block stops the process, however the block ends; and
-    on Linux it is killed with the jsbnav process that started it, however that one ends (SIGKILL
-    included), so that no autopilot is left behind.
+    it is killed with the jsbnav process that started it, however that one ends (SIGKILL included:
+    :class:`DeathWatch`), so that no autopilot is left behind. Safe to start from any thread.
     """
 
     def __init__(self, name: str, argv: Sequence[str | Path], *, cwd: Path, log_path: Path,
                  env: Mapping[str, str] | None = None):
+        self._watch: DeathWatch | None = None
         self.name = name
         self.argv = [str(a) for a in argv]
         self.log_path = log_path
@@ -191,11 +215,16 @@ class AutopilotProcess:
         try:
             self.process = subprocess.Popen(
                 self.argv, cwd=cwd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
-                env={**os.environ, **(env or {})}, start_new_session=True, preexec_fn=_die_with_parent(),
+                env={**os.environ, **(env or {})}, start_new_session=True,
             )
         except OSError as exc:
             self._log.close()
             raise AutopilotError(f"{self.argv[0]}: cannot start the {name}: {exc.strerror}") from None
+        try:
+            self._watch = DeathWatch(self.process.pid)
+        except OSError as exc:
+            self.stop(grace_s=0.0)
+            raise AutopilotError(f"/bin/sh: cannot start the watch that stops the {name} with jsbnav: {exc.strerror}") from None
 
     @property
     def pid(self) -> int:
@@ -227,8 +256,10 @@ class AutopilotProcess:
     def check(self) -> None:
         """Raise :class:`AutopilotError` when it has ended without being asked to."""
         code = self.process.poll()
-        if code is not None and not self.stopping:
-            raise AutopilotError(self.failure_text(code))
+        if code is not None:
+            self._release_watch()
+            if not self.stopping:
+                raise AutopilotError(self.failure_text(code))
 
     def failure_text(self, code: int | None = None) -> str:
         code = self.process.poll() if code is None else code
@@ -270,10 +301,16 @@ class AutopilotProcess:
                 except ProcessLookupError:
                     pass
                 self.process.wait()
+                self._release_watch()
                 self._log.close()
                 raise
+        self._release_watch()
         self._log.close()
         return self.process.poll()
+
+    def _release_watch(self) -> None:
+        if self._watch is not None:
+            self._watch.release()
 
     def __enter__(self) -> "AutopilotProcess":
         return self

@@ -481,7 +481,7 @@ class Px4Sitl:
 
     @staticmethod
     def find(given: str | Path | None) -> Path | None:
-        return find_binary(given, PX4_ENV, "PX4 SITL binary")
+        return find_binary(given, "PX4 SITL binary")
 
     def check(self) -> None:
         self.process.check()

@@ -115,9 +115,10 @@ class AutopilotFlight:
 
     @classmethod
     def resolve(cls, kind: str, binary: str | Path | None, defaults: str | None = None) -> "AutopilotFlight":
-        """From the command line and the environment ($JSBNAV_ARDUPLANE, $JSBNAV_ARDUPILOT_DEFAULTS,
-        $JSBNAV_PX4); a missing binary is a one-line error."""
-        from ..autopilots.arduplane import ARDUPLANE_ENV, DEFAULTS_ENV
+        """From what the caller gives (the command line: options, or their environment variables
+        $JSBNAV_ARDUPLANE, $JSBNAV_ARDUPILOT_DEFAULTS, $JSBNAV_PX4 as :mod:`jsbnav.cli` reads them);
+        no binary, or a missing one, is a one-line error."""
+        from ..autopilots.arduplane import ARDUPLANE_ENV
         from ..autopilots.process import find_binary
         from ..autopilots.px4_sitl import PX4_ENV
 
@@ -125,13 +126,11 @@ class AutopilotFlight:
             raise JsbnavError(f"--autopilot must be one of {', '.join(cls.KINDS)}, got {kind!r}")
         env, what, option = ((ARDUPLANE_ENV, "ArduPlane SITL binary", "--arduplane") if kind == "ardupilot"
                              else (PX4_ENV, "PX4 SITL binary", "--px4"))
-        found = find_binary(binary, env, what)
+        found = find_binary(binary, what)
         if found is None:
             raise JsbnavError(f"--autopilot {kind}: jsbnav starts the autopilot of every flight: give its binary with {option} PATH "
                               f"or ${env}")
-        if kind == "ardupilot" and defaults is None:
-            defaults = os.environ.get(DEFAULTS_ENV) or None
-        return cls(kind, found, defaults if kind == "ardupilot" else None)
+        return cls(kind, found, (defaults or None) if kind == "ardupilot" else None)
 
 
 @dataclass(frozen=True)
