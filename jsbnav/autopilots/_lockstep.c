@@ -26,7 +26,6 @@
 #include <arpa/inet.h>
 #include <errno.h>
 #include <math.h>
-#include <stdint.h>
 #include <netinet/in.h>
 #include <poll.h>
 #include <string.h>
@@ -95,128 +94,14 @@ static double py_mod(double vx, double wx)
     return mod;
 }
 
-/* Python's '%.<precision>g' % x, exactly, for 1e-30 <= |x| < 1e15 and precision 1..17 (below
-   1e-5, down to 10^(precision - 33): a JSBSim state at rest has body rates of 1e-6 to 1e-16): x's
-   exact binary value rounded to `precision` significant digits, half to even, by integer
-   arithmetic (x = M 2^-s, so x 10^k = M 5^k / 2^(s - k) with both sides in 128 bits for k <= 32,
-   and M / (2^s 10^-k) for k < 0), then laid
-   out as PyOS_double_to_string lays out 'g': fixed from 1e-4 up to 10^precision, else d.ddde+XX,
-   trailing zeros dropped; +-0 as "0" and "-0". Returns the text's length, or 0 for x outside
-   the range: the caller then asks Python. PyOS_double_to_string costs
-   about 950 instructions a value, this about a fifth (tests/test_lockstep_compiled.py compares
-   the two over random values, powers of ten and halfway cases). */
-static const unsigned long long POW10[18] = {1ULL, 10ULL, 100ULL, 1000ULL, 10000ULL, 100000ULL, 1000000ULL, 10000000ULL,
-                                             100000000ULL, 1000000000ULL, 10000000000ULL, 100000000000ULL,
-                                             1000000000000ULL, 10000000000000ULL, 100000000000000ULL,
-                                             1000000000000000ULL, 10000000000000000ULL, 100000000000000000ULL};
-
-static unsigned __int128 POW5[33]; /* 5^0 .. 5^32 (5^32 < 2^75): PyInit__lockstep fills it */
-
-static int format_g(char *out, double x, int precision)
-{
-    double a = fabs(x);
-    if (a == 0.0 && precision >= 1) { /* "0", "-0" */
-        char *p = out;
-        if (signbit(x))
-            *p++ = '-';
-        *p++ = '0';
-        return (int)(p - out);
-    }
-    if (!(a >= 1e-30 && a < 1e15) || precision < 1 || precision > 17)
-        return 0;
-    uint64_t bits;
-    memcpy(&bits, &a, sizeof bits);
-    unsigned __int128 mantissa = (bits & ((1ULL << 52) - 1)) | (1ULL << 52); /* normal: a >= 1e-30 */
-    int shift = 1075 - (int)(bits >> 52);                                   /* a = mantissa / 2^shift, shift > 0 */
-    int e10 = (int)floor(log10(a));                                          /* a's decimal exponent, maybe one off */
-    unsigned long long q = 0;
-    int tries;
-    for (tries = 0; tries < 3; tries++) {
-        int k = precision - 1 - e10;                                         /* q = round(a 10^k) has `precision` digits */
-        if (k > 32 || k < -17)
-            return 0; /* M 5^k would pass 128 bits; M 10^-k is not needed below 1e15 */
-        unsigned __int128 num = mantissa, den;
-        if (k >= 0) { /* a 10^k = M 5^k 2^k / 2^shift */
-            if (shift - k < 0 || shift - k > 127)
-                return 0;
-            num *= POW5[k];
-            den = (unsigned __int128)1 << (shift - k);
-        } else {
-            den = ((unsigned __int128)1 << shift) * POW10[-k];
-        }
-        unsigned __int128 whole = num / den, rest = num % den;
-        if (whole >= POW10[precision]) { /* the digits are counted before the rounding, which may carry */
-            e10 += 1;
-            continue;
-        }
-        if (whole < POW10[precision - 1]) {
-            e10 -= 1;
-            continue;
-        }
-        if (rest * 2 > den || (rest * 2 == den && (whole & 1)))
-            whole += 1; /* half to even, as dtoa's mode 2 */
-        if (whole == POW10[precision]) { /* 99..9.5 -> 10..0: one digit more, the exponent one up */
-            whole = POW10[precision - 1];
-            e10 += 1;
-        }
-        q = (unsigned long long)whole;
-        break;
-    }
-    if (tries == 3)
-        return 0;
-    char digits[20];
-    int n = precision;
-    for (int i = n - 1; i >= 0; i--, q /= 10)
-        digits[i] = (char)('0' + q % 10);
-    while (n > 1 && digits[n - 1] == '0') /* 'g' drops trailing zeros */
-        n--;
-    char *p = out;
-    if (signbit(x))
-        *p++ = '-';
-    if (-4 <= e10 && e10 < precision) { /* fixed */
-        if (e10 < 0) {
-            *p++ = '0';
-            *p++ = '.';
-            for (int i = 0; i < -e10 - 1; i++)
-                *p++ = '0';
-            memcpy(p, digits, (size_t)n);
-            p += n;
-        } else {
-            int whole_digits = e10 + 1;
-            for (int i = 0; i < whole_digits; i++)
-                *p++ = i < n ? digits[i] : '0';
-            if (n > whole_digits) {
-                *p++ = '.';
-                memcpy(p, digits + whole_digits, (size_t)(n - whole_digits));
-                p += n - whole_digits;
-            }
-        }
-    } else { /* d.ddde+XX, two exponent digits at least */
-        *p++ = digits[0];
-        if (n > 1) {
-            *p++ = '.';
-            memcpy(p, digits + 1, (size_t)(n - 1));
-            p += n - 1;
-        }
-        *p++ = 'e';
-        *p++ = e10 < 0 ? '-' : '+';
-        int e = e10 < 0 ? -e10 : e10;
-        *p++ = (char)('0' + e / 10);
-        *p++ = (char)('0' + e % 10);
-    }
-    return (int)(p - out);
-}
-
+/* '%.<precision>g' % value, appended: Python's own formatter (PyOS_double_to_string), so the text
+   is the Python path's by construction. The exact formatter of our own this module had until
+   2026-12-24 (format_g; git log -S format_g) wrote a reply 1.5-1.9 us sooner than this one's
+   4.5-5.8 us (measured side by side on flight states, median of 21 rounds), 1-2 % of a lockstep
+   frame with ArduPlane at 400 Hz: not worth a second float formatter to keep exact. */
 static int append_float(char **out, char *end, double value, int precision)
 {
-    if (end - *out > 40) {
-        int n = format_g(*out, value, precision);
-        if (n > 0) {
-            *out += n;
-            return 0;
-        }
-    }
-    char *text = PyOS_double_to_string(value, 'g', precision, 0, NULL); /* what '%.*g' % value gives */
+    char *text = PyOS_double_to_string(value, 'g', precision, 0, NULL);
     if (text == NULL)
         return -1;
     size_t n = strlen(text);
@@ -654,24 +539,6 @@ static PyObject *FramePath_encode(FramePath *self, PyObject *Py_UNUSED(ignored))
     return r;
 }
 
-static PyObject *lockstep_format_g(PyObject *Py_UNUSED(module), PyObject *args)
-{
-    double x;
-    int precision;
-    if (!PyArg_ParseTuple(args, "di", &x, &precision))
-        return NULL;
-    char text[48];
-    int n = format_g(text, x, precision);
-    if (n == 0)
-        Py_RETURN_NONE;
-    return PyUnicode_FromStringAndSize(text, n);
-}
-
-static PyMethodDef module_methods[] = {
-    {"format_g", lockstep_format_g, METH_VARARGS,
-     "format_g(x, precision): '%.*g' % (precision, x) as the reply's fast path writes it, or None outside its range"},
-    {NULL}};
-
 static PyMethodDef FramePath_methods[] = {
     {"advance", (PyCFunction)FramePath_advance, METH_O,
      "advance(n) -> why: up to n ordinary frames, each answered and stepped (the member frames counts them); why: "
@@ -696,13 +563,10 @@ static PyTypeObject FramePathType = {
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_lockstep",
-                                    "The JSON lockstep's ordinary frames, compiled (see _lockstep.c).", -1, module_methods, NULL, NULL, NULL, NULL};
+                                    "The JSON lockstep's ordinary frames, compiled (see _lockstep.c).", -1, NULL, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__lockstep(void)
 {
-    POW5[0] = 1;
-    for (int i = 1; i < 33; i++)
-        POW5[i] = POW5[i - 1] * 5;
     if (PyType_Ready(&FramePathType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&module);
