@@ -1,8 +1,9 @@
 """The one compiled piece, optional: the JSON lockstep's ordinary frames (jsbnav/autopilots/_lockstep.c).
 
 Everything else is in pyproject.toml. Where no C compiler is at hand the build goes on without it
-(``optional``) and the lockstep takes its Python path, the same to the bit and slower
-(README, "ArduPilot"). ``-ffp-contract=off``: no fused multiply-adds, so that the compiled
+(``optional``: the install succeeds) and the lockstep flies every frame through its Python path,
+the same to the bit at about half the speed, saying so once per flight
+(jsbnav/autopilots/ardupilot_json.py, its module docstring). ``-ffp-contract=off``: no fused multiply-adds, so that the compiled
 arithmetic rounds as Python's does.
 """
 

@@ -81,8 +81,14 @@ def _python_encoder(readers, origin) -> StateEncoder:
     return encoder
 
 
+def _bound(fd: int, readers, servos=(), run=lambda: True):
+    fast = _lockstep.FramePath()
+    fast.bind(fd, True, readers, servos, run, 0.0005, 0.01, 0.01)
+    return fast
+
+
 def _frame_path(readers, origin: Origin):
-    fast = _lockstep.FramePath(-1, True, readers, (), lambda: True, 0.0005, 0.01, 0.01)
+    fast = _bound(-1, readers)
     fast.origin_lat, fast.origin_lon, fast.origin_alt = origin
     return fast
 
@@ -143,7 +149,7 @@ def test_a_state_that_turns_not_finite_in_a_step_is_not_sent_ahead():
             state[0] = math.nan
             return True
 
-        fast = _lockstep.FramePath(jsbnav_side.fileno(), True, readers, (), step, 0.0005, 0.01, 0.01)
+        fast = _bound(jsbnav_side.fileno(), readers, run=step)
         fast.origin_lat, fast.origin_lon, fast.origin_alt = 28.0, -80.0, 0.0
         fast.last_count, fast.rate, fast.ahead, fast.due, fast.made, fast.peer = 7, 400, 1, 0.0, 0, peer.getsockname()
         peer.sendto(struct.pack("<HHI16H", 18458, 400, 8, *([1500] * 16)), jsbnav_side.getsockname())
@@ -160,6 +166,18 @@ def test_a_state_that_turns_not_finite_in_a_step_is_not_sent_ahead():
 def test_a_broken_setup_is_refused_by_the_compiled_path_in_one_line():
     readers = tuple((lambda: 1.0, 1.0) for _ in range(17))
     with pytest.raises(ValueError, match="17"):
-        _lockstep.FramePath(-1, True, readers[:5], (), lambda: True, 0.0005, 0.01, 0.01)
+        _bound(-1, readers[:5])
     with pytest.raises(ValueError, match="channels count from 1"):
-        _lockstep.FramePath(-1, True, readers, ((0, 1.0, 0.0, -1.0, 1.0, lambda v: None),), lambda: True, 0.0005, 0.01, 0.01)
+        _bound(-1, readers, ((0, 1.0, 0.0, -1.0, 1.0, lambda v: None),))
+    with pytest.raises(RuntimeError, match=r"bind\(\) first"):
+        _lockstep.FramePath().advance(1)
+
+
+def test_the_python_stand_in_of_the_lockstep_state_has_the_compiled_states_fields_and_start():
+    """One lockstep state for both frame paths: the compiled struct's members (the declaration), or,
+    without _lockstep, PythonLockstepState with the same fields and values before the first frame."""
+    compiled, python = _lockstep.FramePath(), ardupilot_json.PythonLockstepState()
+    members = sorted(name for name, value in vars(_lockstep.FramePath).items() if type(value).__name__ == "member_descriptor")
+    assert members == sorted(ardupilot_json.PythonLockstepState.__slots__)
+    assert {name: getattr(compiled, name) for name in members} == {name: getattr(python, name) for name in members}
+    assert ardupilot_json.LockstepState is _lockstep.FramePath

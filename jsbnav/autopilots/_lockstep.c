@@ -16,6 +16,12 @@
    reading the datagram, which is handed back as `pending` for the Python path to take from there.
    The FDM step and the property reads and writes are the jsbsim package's own callables.
 
+   A FramePath is also the lockstep's state, for both paths: ArduPilotJSON keeps its last frame,
+   peer, replies, FrameClock count and timings in this struct's members (FramePath(), before the
+   first frame) and binds it to the flight and the socket (bind) to make ordinary frames with
+   advance(); nothing is copied in or out. Without this module, ardupilot_json.PythonLockstepState
+   stands in, with the same members (tests/test_lockstep_compiled.py checks them).
+
    Why: at 400 Hz frames the Python path costs about 140 us a frame, three times a JSBSim step,
    and makes jsbnav, not ArduPlane, the lockstep's limit (benchmarks/json_lockstep.py). */
 
@@ -44,7 +50,7 @@ enum { DONE = 0, ENDED = 1, PENDING = 2, WAIT = 3, RECV_ERROR = 4, NOT_FINITE = 
 
 typedef struct {
     PyObject_HEAD
-    /* fixed at start */
+    /* fixed by bind() */
     int fd;
     int pipelined;
     PyObject *readers;               /* tuple of N_READS callables: property nodes' get_double_value */
@@ -55,16 +61,17 @@ typedef struct {
     double scale[MAX_SERVOS], offset[MAX_SERVOS], low[MAX_SERVOS], high[MAX_SERVOS];
     PyObject *run;                   /* fdm.run */
     double spin_s, quick_wait_s, turn_weight;
-    /* the lockstep's state: Python sets it before advance() and reads it after */
+    /* The lockstep's state between frames: the Python path keeps it here too (ArduPilotJSON.state),
+       so that there is one of it, which both paths read and write (the members below). */
     double origin_lat, origin_lon, origin_alt;
-    long long last_count;
+    long long last_count;            /* -1: no frame yet */
     int rate;
     int owed;
     int ahead;                       /* pipelined: the answer to the next frame has gone to peer */
     double due;                      /* FrameClock._due */
     long long made;                  /* FrameClock.steps */
     double turn_s, replied_at, peer_s, idle_s, longest_silence_s;
-    long long frames, replies;       /* made by this object, over every call */
+    long long frames, replies;       /* frames that moved the flight on (not resends), replies sent */
     PyObject *sent;                  /* the last reply sent */
     PyObject *peer;                  /* (host, port): who the frames come from and the replies go to */
     struct sockaddr_in peer_addr;
@@ -316,10 +323,20 @@ static int set_pending(FramePath *self, const unsigned char *data, ssize_t n, co
 
 static inline unsigned read_u16(const unsigned char *p) { return (unsigned)p[0] | ((unsigned)p[1] << 8); }
 
+static int check_bound(FramePath *self)
+{
+    if (self->readers != NULL && self->run != NULL)
+        return 0;
+    PyErr_SetString(PyExc_RuntimeError, "FramePath.bind() first: the compiled frames need the flight and the socket");
+    return -1;
+}
+
 static PyObject *FramePath_advance(FramePath *self, PyObject *arg)
 {
     long n = PyLong_AsLong(arg);
     if (n == -1 && PyErr_Occurred())
+        return NULL;
+    if (check_bound(self) < 0)
         return NULL;
     if (parse_peer(self) < 0)
         return NULL;
@@ -424,31 +441,51 @@ static PyObject *FramePath_advance(FramePath *self, PyObject *arg)
     return PyLong_FromLong(why);
 }
 
+/* FramePath(): the lockstep's state before the first frame (ArduPilotJSON's, both paths'). */
 static int FramePath_init(FramePath *self, PyObject *args, PyObject *kwds)
+{
+    static char *kwlist[] = {NULL};
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "", kwlist))
+        return -1;
+    self->last_count = -1;
+    PyObject *empty = PyBytes_FromStringAndSize(NULL, 0);
+    if (empty == NULL)
+        return -1;
+    Py_XSETREF(self->sent, empty);
+    Py_INCREF(Py_None);
+    Py_XSETREF(self->peer, Py_None);
+    Py_INCREF(Py_None);
+    Py_XSETREF(self->pending, Py_None);
+    return 0;
+}
+
+/* bind(fd, pipelined, readers, servos, run, spin_s, quick_wait_s, turn_weight): what the compiled
+   frames need of the flight and the socket, once the flight is known (ArduPilotJSON.start). */
+static PyObject *FramePath_bind(FramePath *self, PyObject *args, PyObject *kwds)
 {
     static char *kwlist[] = {"fd", "pipelined", "readers", "servos", "run", "spin_s", "quick_wait_s", "turn_weight", NULL};
     int fd, pipelined;
     PyObject *readers, *servos, *run;
     if (!PyArg_ParseTupleAndKeywords(args, kwds, "ipO!O!Oddd", kwlist, &fd, &pipelined, &PyTuple_Type, &readers,
                                      &PyTuple_Type, &servos, &run, &self->spin_s, &self->quick_wait_s, &self->turn_weight))
-        return -1;
+        return NULL;
     if (PyTuple_GET_SIZE(readers) != N_READS) {
         PyErr_Format(PyExc_ValueError, "%d (read, factor) pairs wanted", N_READS);
-        return -1;
+        return NULL;
     }
     if (PyTuple_GET_SIZE(servos) > MAX_SERVOS) {
         PyErr_Format(PyExc_ValueError, "at most %d servo inputs", MAX_SERVOS);
-        return -1;
+        return NULL;
     }
     PyObject *calls = PyTuple_New(N_READS);
     if (calls == NULL)
-        return -1;
+        return NULL;
     for (int i = 0; i < N_READS; i++) {
         PyObject *read;
         double factor;
         if (!PyArg_ParseTuple(PyTuple_GET_ITEM(readers, i), "Od", &read, &factor)) {
             Py_DECREF(calls);
-            return -1;
+            return NULL;
         }
         Py_INCREF(read);
         PyTuple_SET_ITEM(calls, i, read);
@@ -463,10 +500,10 @@ static int FramePath_init(FramePath *self, PyObject *args, PyObject *kwds)
         int channel;
         if (!PyArg_ParseTuple(PyTuple_GET_ITEM(servos, i), "iddddO", &channel, &self->scale[i], &self->offset[i],
                               &self->low[i], &self->high[i], &set))
-            return -1;
+            return NULL;
         if (channel < 1) {
             PyErr_Format(PyExc_ValueError, "servo channel %d: channels count from 1", channel);
-            return -1;
+            return NULL;
         }
         self->channel[i] = channel;
         Py_INCREF(set);
@@ -477,13 +514,7 @@ static int FramePath_init(FramePath *self, PyObject *args, PyObject *kwds)
     Py_XSETREF(self->run, run);
     self->fd = fd;
     self->pipelined = pipelined;
-    Py_INCREF(Py_None);
-    Py_XSETREF(self->sent, Py_None);
-    Py_INCREF(Py_None);
-    Py_XSETREF(self->peer, Py_None);
-    Py_INCREF(Py_None);
-    Py_XSETREF(self->pending, Py_None);
-    return 0;
+    Py_RETURN_NONE;
 }
 
 static int FramePath_traverse(FramePath *self, visitproc visit, void *arg)
@@ -533,6 +564,8 @@ static PyMemberDef FramePath_members[] = {
 
 static PyObject *FramePath_encode(FramePath *self, PyObject *Py_UNUSED(ignored))
 {
+    if (check_bound(self) < 0)
+        return NULL;
     PyObject *r = encode(self);
     if (r == NULL && !PyErr_Occurred())
         Py_RETURN_NONE;
@@ -544,13 +577,16 @@ static PyMethodDef FramePath_methods[] = {
      "advance(n) -> why: up to n ordinary frames, each answered and stepped (the member frames counts them); why: "
      "0 all made, 1 the flight ended (run() False), 2 a datagram is pending, 3 a longer wait, "
      "4 receiving failed (recv_errno), 5 the state is not finite"},
+    {"bind", (PyCFunction)(void (*)(void))FramePath_bind, METH_VARARGS | METH_KEYWORDS,
+     "bind(fd, pipelined, readers, servos, run, spin_s, quick_wait_s, turn_weight): the flight and the socket the "
+     "compiled frames use"},
     {"encode", (PyCFunction)FramePath_encode, METH_NOARGS, "StateEncoder.encode's bytes, or None when the state is not finite"},
     {NULL}};
 
 static PyTypeObject FramePathType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "jsbnav.autopilots._lockstep.FramePath",
-    .tp_doc = "The JSON lockstep's ordinary frames (module docstring).",
+    .tp_doc = "The JSON lockstep's state, and its ordinary frames once bound (module docstring).",
     .tp_basicsize = sizeof(FramePath),
     .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
     .tp_new = PyType_GenericNew,

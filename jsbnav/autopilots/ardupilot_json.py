@@ -81,6 +81,25 @@ ArduPilot silent: the backend blocks on its socket in slices of :attr:`ArduPilot
 (no busy loop; Ctrl-C and SIGTERM are taken between slices), says so in one line after
 ``silence_report_s`` and again when frames come back, and after ``timeout_s`` (if given) ends the
 flight: the run completes with everything it recorded.
+
+One lockstep, two frame paths. The Python methods of :class:`ArduPilotJSON` are the lockstep: they
+take every frame. The ordinary frames (the next frame_count, from the same ArduPilot, at the rate
+of one FDM step a frame, read within a short wait: nearly all of them) go through the compiled
+``_lockstep.c`` (:meth:`ArduPilotJSON.batch_frames`) when it is built, which does for them what the
+Python methods do, to the byte: tests/test_lockstep_compiled.py flies both through every kind of
+trouble and compares the replies, the samples and the counts. Both read and write one state,
+:data:`LockstepState` (the compiled struct, or its Python stand-in), so nothing is copied between
+them. The compiled path is the one flown: about twice as fast at 400 Hz frames
+(benchmarks/json_lockstep.py, 2026-12-24: 10,300 against 7,700 frames/s with the stand-in peer,
+strict; 7,500 against 4,200 with ArduPlane, pipelined). The Python path is the fallback too, for
+two reasons. It is not a second copy of the ordinary frames that could go: it is the lockstep, which
+the compiled path only shortcuts for the one case it handles, and every other frame (the first,
+resends, losses, restarts, garbage, waits past ``QUICK_WAIT_S``, failed sends, 50 Hz frames of 8
+steps, frames without a step) needs it anyway. And the compiled module is optional at install
+(setup.py): where no C compiler is at hand, ``pip install`` goes on without it and jsbnav flies
+every frame in Python, the same flight to the bit at about half the speed, saying so once.
+``JsonBackendConfig(compiled=False)`` flies that way with the module built: how the tests and the
+benchmark compare the two.
 """
 
 from __future__ import annotations
@@ -103,7 +122,7 @@ from ..mavlink.link import LinkError
 from ..samples import BodyState
 from ..sim.flight import BoundControls, Flight, whole_steps
 
-try:  # the compiled ordinary frames (setup.py); without them the Python path does the same, slower
+try:  # the compiled ordinary frames (setup.py); without them the Python path does the same, slower (module docstring)
     from . import _lockstep
 except ImportError:  # pragma: no cover - a build without a C compiler
     _lockstep = None
@@ -252,17 +271,48 @@ class StateEncoder:
         return (_STATE_FORMAT % values).encode("ascii")
 
 
-class FrameClock:
-    """How many whole FDM steps each servo frame gets: the remainder carried (module docstring)."""
+class PythonLockstepState:
+    """The lockstep's state where jsbnav was installed without ``_lockstep``: the fields, and their
+    values before the first frame, of the compiled ``_lockstep.FramePath``, which is the state
+    otherwise (:data:`LockstepState`; tests/test_lockstep_compiled.py checks that the two agree)."""
 
-    def __init__(self, fdm_dt_s: float):
+    __slots__ = ("origin_lat", "origin_lon", "origin_alt", "last_count", "rate", "owed", "ahead", "due", "made",
+                 "turn_s", "replied_at", "peer_s", "idle_s", "longest_silence_s", "frames", "replies", "sent", "peer",
+                 "pending", "send_errno", "recv_errno")
+
+    def __init__(self):
+        self.origin_lat = self.origin_lon = self.origin_alt = 0.0
+        self.last_count = -1  # no frame yet
+        self.rate = self.owed = self.ahead = self.made = self.frames = self.replies = self.send_errno = self.recv_errno = 0
+        self.due = self.turn_s = self.replied_at = self.peer_s = self.idle_s = self.longest_silence_s = 0.0
+        self.sent = b""
+        self.peer = self.pending = None
+
+
+# The lockstep's state between frames, one object that both frame paths read and write: the compiled
+# path's own struct where it is built (its members are the declaration), the Python stand-in otherwise.
+LockstepState = _lockstep.FramePath if _lockstep is not None else PythonLockstepState
+
+
+class FrameClock:
+    """How many whole FDM steps each servo frame gets: the remainder carried (module docstring).
+    Its count is kept in a :data:`LockstepState` (``due``, ``made``), which the compiled frames
+    advance too."""
+
+    def __init__(self, fdm_dt_s: float, state: Any = None):
         self.fdm_dt_s = fdm_dt_s
         self._per_rate: dict[float, float] = {}  # frame rate -> steps a frame asks for
+        self._state = state if state is not None else LockstepState()
         self.reset()
 
+    @property
+    def steps(self) -> int:
+        """Steps made since the (re)start."""
+        return self._state.made
+
     def reset(self) -> None:
-        self.steps = 0  # steps made since the (re)start
-        self._due = 0.0  # steps the frames asked for since then, fractional
+        self._state.made = 0
+        self._state.due = 0.0  # steps the frames asked for since then, fractional
 
     def advance(self, frame_rate_hz: float) -> int:
         """Steps for one frame of 1 / frame_rate_hz s: round(sum asked for) minus the steps made."""
@@ -273,9 +323,10 @@ class FrameClock:
             if whole is not None:
                 exact = float(whole)  # a rate that divides the FDM rate: whole steps, no drift
             self._per_rate[frame_rate_hz] = exact
-        self._due += exact
-        steps = math.floor(self._due + 0.5) - self.steps
-        self.steps += steps
+        state = self._state
+        due = state.due + exact
+        steps = math.floor(due + 0.5) - state.made
+        state.due, state.made = due, state.made + steps
         return steps
 
 
@@ -356,35 +407,30 @@ class ArduPilotJSON:
         self._controls: BoundControls | None = None
         self._controls_path: Path | None = None
         self._clock: FrameClock | None = None
-        self._origin: Origin | None = None
         self._stop_reason: Callable[[], str | None] = lambda: None
-        self._peer: tuple[str, int] | None = None
-        self._last_count: int | None = None
-        self._owed = False  # the last frame's steps are made and its reply not yet sent
-        self._ahead: tuple[str, int] | None = None  # pipelined: who the answer to the next frame has gone to
+        # The lockstep's state between frames, one object for both frame paths (LockstepState): the
+        # last frame_count (-1: none yet) and frame_rate, who the frames come from (peer), the reply
+        # owed (strict) or sent ahead (pipelined), the last reply (sent), FrameClock's count (due,
+        # made), the counts of frames and replies, ArduPilot's turns and waits (turn_s: their running
+        # mean, TURN_WEIGHT; peer_s: the time from each reply to the next frame, after the first;
+        # idle_s: the time jsbnav found no frame to read and waited), a datagram the compiled path
+        # read and left to _receive (pending).
+        self._state = LockstepState()
+        self._state.replied_at = time.monotonic()  # the wait for the first frame runs from the start
         self._remaining = 0  # steps of the current frame still to make
         self._pipelined = config.lockstep == "pipelined"
-        self._sent = b""  # the last reply: a resent frame gets it again
         self._said: set[str] = set()
         self._said_silent = False
-        self._replied_at = time.monotonic()  # the wait for the first frame runs from the start
         self._first_frame_at: float | None = None
         self._first_frame_cpu_s = 0.0
         self._last_frame_cpu_s: float | None = None
         self._encoder: StateEncoder | None = None
         self._servos: tuple = ()  # BoundControls.linear("servo")
-        self._peer_s = 0.0  # wall time from each reply to the next frame, after the first: ArduPilot's turns
-        self._idle_s = 0.0  # wall time jsbnav found no frame to read and waited for one
-        self._turn_s = 0.0  # their running mean (TURN_WEIGHT): whether a poll for the next frame pays (_wait)
         self._fdm_rate_hz = 0.0
         self._announce: str | None = None  # said when the wait for the first frame begins
-        self._fast = None  # _lockstep.FramePath: the ordinary frames, compiled (batch_frames)
-        self._pending: tuple[bytes, tuple[str, int]] | None = None  # a datagram it read and left to _receive
-        self._last_rate = 0  # frame_rate of the last frame taken
+        self._compiled = False  # the ordinary frames through _lockstep.c (batch_frames)
         self.compiled_frames = 0  # frames made by the compiled path
         self.steps = 0  # FDM steps made under this backend, over restarts: the run's time base
-        self.frames = 0  # frames that moved the flight on (not duplicates)
-        self.replies = 0
         self.duplicates = 0
         self.lost = 0
         self.stepless = 0
@@ -392,7 +438,6 @@ class ArduPilotJSON:
         self.frame_rates: Counter[int] = Counter()
         self.restarts: list[dict[str, Any]] = []
         self.silences: list[dict[str, Any]] = []
-        self.longest_silence_s = 0.0
         self.ended: str | None = None
 
     @property
@@ -404,17 +449,19 @@ class ArduPilotJSON:
         self._controls, self._controls_path = flight.load_controls(self.config.controls, "ArduPilot's servo outputs", "servo",
                                                                    "with --controls")
         self._flight = flight
-        self._clock = FrameClock(1.0 / flight.info.fdm_rate_hz)
+        self._clock = FrameClock(1.0 / flight.info.fdm_rate_hz, self._state)
         self._fdm_rate_hz = flight.info.fdm_rate_hz
         self._stop_reason = stop_reason
         body = flight.body_state()
-        self._origin = Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
-        self._encoder = StateEncoder(flight, self._origin)
+        origin = Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
+        self._encoder = StateEncoder(flight, origin)
+        self._set_origin(origin)
         self._servos = self._controls.linear("servo")
-        self._replied_at = time.monotonic()
+        self._state.replied_at = time.monotonic()
         if _lockstep is not None and self.config.compiled:
-            self._fast = _lockstep.FramePath(self._sock.fileno(), self._pipelined, self._encoder.readers, self._servos,
-                                             flight.fdm.run, self.SPIN_S, self.QUICK_WAIT_S, self.TURN_WEIGHT)
+            self._state.bind(self._sock.fileno(), self._pipelined, self._encoder.readers, self._servos,
+                             flight.fdm.run, self.SPIN_S, self.QUICK_WAIT_S, self.TURN_WEIGHT)
+            self._compiled = True
         elif self.config.compiled:
             self._once("python_path", "jsbnav was installed without its compiled lockstep (no C compiler at install): "
                                       "every frame goes through Python, the same flight at about half the speed")
@@ -437,14 +484,14 @@ class ArduPilotJSON:
         MAVLink outputs, right after."""
         if self._remaining:
             return
-        if self._owed:
+        if self._state.owed:
             self._reply()
-        elif self._pipelined and self._ahead is None and self._peer is not None:
+        elif self._pipelined and not self._state.ahead and self._state.peer is not None:
             self._send_ahead()
 
     def finish(self) -> None:
         """The flight has ended: answer the last frame, so that ArduPilot is not left waiting on it."""
-        if self._owed:
+        if self._state.owed:
             self._reply()
         self._last_frame_cpu_s = time.process_time()
 
@@ -460,13 +507,13 @@ class ArduPilotJSON:
         return {
             "kind": "ardupilot_json",
             "lockstep": self.config.lockstep,
-            "frame_path": "compiled" if self._fast is not None else "python",
+            "frame_path": "compiled" if self._compiled else "python",
             "compiled_frames": self.compiled_frames,
             "listen": self.listen,
             "controls": str(self._controls_path) if self._controls_path else None,
-            "peer": f"{self._peer[0]}:{self._peer[1]}" if self._peer else None,
-            "frames": self.frames,
-            "replies": self.replies,
+            "peer": f"{self._state.peer[0]}:{self._state.peer[1]}" if self._state.peer else None,
+            "frames": self._state.frames,
+            "replies": self._state.replies,
             "fdm_steps": self.steps,
             "frame_rates_hz": {str(rate): n for rate, n in sorted(self.frame_rates.items())},
             "duplicate_frames": self.duplicates,
@@ -475,21 +522,21 @@ class ArduPilotJSON:
             "garbage_datagrams": self.garbage,
             "restarts": self.restarts,
             "silences": self.silences,
-            "longest_silence_s": self.longest_silence_s,
+            "longest_silence_s": self._state.longest_silence_s,
             "ended": self.ended,
             "fdm_dt_s": dt,
             # wall time from ArduPilot's first frame to the last reply: the lockstep's own pace
-            "lockstep_wall_s": None if self._first_frame_at is None else self._replied_at - self._first_frame_at,
+            "lockstep_wall_s": None if self._first_frame_at is None else self._state.replied_at - self._first_frame_at,
             # this process's CPU over the same span (to the flight's normal end): jsbnav's cost of the frames
             "lockstep_cpu_s": None if self._first_frame_at is None or self._last_frame_cpu_s is None
             else self._last_frame_cpu_s - self._first_frame_cpu_s,
             # of lockstep_wall_s, the time from each reply to the next frame: ArduPilot's turns (its work
             # and the wake-ups both ways); the rest is jsbnav's turns, from a frame to its reply (pipelined: to the
             # answer to the next frame, sent ahead of it once the frame's steps are made)
-            "lockstep_peer_s": None if self._first_frame_at is None else self._peer_s,
+            "lockstep_peer_s": None if self._first_frame_at is None else self._state.peer_s,
             # of lockstep_wall_s, the time jsbnav had nothing to do but wait for ArduPilot's next frame
             # (pipelined, ArduPilot's turns overlap jsbnav's work: this is what is left of them)
-            "lockstep_idle_s": None if self._first_frame_at is None else self._idle_s,
+            "lockstep_idle_s": None if self._first_frame_at is None else self._state.idle_s,
         }
 
     def close(self) -> None:
@@ -511,14 +558,14 @@ class ArduPilotJSON:
         if self._pipelined:
             return self._frame_ahead()
         while True:
-            if self._owed:
+            if self._state.owed:
                 self._reply()
             frame = self._next_frame()
             if frame is None:
                 return False
-            resent = frame.frame_count == self._last_count
+            resent = frame.frame_count == self._state.last_count
             steps = self._take(frame)
-            self._owed = not resent or self._answer_resend()
+            self._state.owed = not resent or self._answer_resend()
             if steps:
                 self._begin_steps(steps)
                 return None
@@ -534,26 +581,26 @@ class ArduPilotJSON:
         at the same time instead of in turn. A frame is answered when it comes only where no
         answer went ahead of it to its sender: the first, the first after a restart (the initial
         state), one from a new sender, one whose answer could not be sent."""
-        if self._ahead is None and self._peer is not None:
+        if not self._state.ahead and self._state.peer is not None:
             self._send_ahead()
         while True:
             frame = self._next_frame()
             if frame is None:
                 return False
-            last = self._last_count
-            if last is not None and frame.frame_count == last:  # a resend
+            last = self._state.last_count
+            if last >= 0 and frame.frame_count == last:  # a resend
                 self._take(frame)
                 if self._answer_resend():
-                    self._send(self._sent)
+                    self._send(self._state.sent)
                 continue
-            if last is not None and frame.frame_count < last:  # restarted: answered from the initial conditions
+            if last >= 0 and frame.frame_count < last:  # restarted: answered from the initial conditions
                 steps = self._take(frame)
                 self._send(self._encoder.encode())
             else:
-                if self._ahead != self._peer:  # no answer went ahead of this frame to where it came from
+                if not self._state.ahead:  # no answer went ahead of this frame to where it came from
                     self._send(self._encoder.encode())
                 steps = self._take(frame)
-            self._ahead = None
+            self._state.ahead = False
             if steps:
                 self._begin_steps(steps)
                 return None
@@ -566,12 +613,12 @@ class ArduPilotJSON:
         read less than :attr:`RESEND_GAP_S` after the last reply crossed it on the way (jsbnav was
         late: a slow start with resends queued, a stall) and that reply answers it; one read later
         means the reply was lost (a network, a full socket buffer), and it is sent again."""
-        return time.monotonic() - self._replied_at >= self.RESEND_GAP_S
+        return time.monotonic() - self._state.replied_at >= self.RESEND_GAP_S
 
     def _send_ahead(self) -> None:
         """Pipelined: the state the flight has reached, sent now as the answer to the next frame."""
         if self._send(self._encoder.encode()):
-            self._ahead = self._peer
+            self._state.ahead = True
 
     def batch_frames(self, n: int) -> tuple[int, bool]:
         """Up to ``n`` whole frames (each answered, taken and given its one FDM step), as ``n`` calls
@@ -580,38 +627,29 @@ class ArduPilotJSON:
         same ArduPilot, at the rate of one step a frame, within a short wait: ``_lockstep.c``) and
         stops before anything else, which the frame callable then takes as always; (0, True) when
         there is no compiled path or the lockstep is not at such a frame."""
-        fast, clock = self._fast, self._clock
-        if (fast is None or self._remaining or self._last_count is None or self._announce is not None
-                or self._pending is not None or clock._per_rate.get(self._last_rate) != 1.0):
+        state = self._state
+        if (not self._compiled or self._remaining or state.last_count < 0 or self._announce is not None
+                or state.pending is not None or self._clock._per_rate.get(state.rate) != 1.0):
             return 0, True
-        fast.origin_lat, fast.origin_lon, fast.origin_alt = self._origin
-        fast.last_count, fast.rate, fast.owed, fast.sent, fast.peer = self._last_count, self._last_rate, self._owed, self._sent, self._peer
-        fast.ahead = self._ahead == self._peer  # the peer is known here: the first frame went through Python
-        fast.due, fast.made = clock._due, clock.steps
-        fast.turn_s, fast.replied_at, fast.peer_s, fast.idle_s = self._turn_s, self._replied_at, self._peer_s, self._idle_s
-        fast.longest_silence_s = self.longest_silence_s
-        frames, replies = fast.frames, fast.replies
+        frames = state.frames
         try:
-            why = fast.advance(n)
+            why = state.advance(n)
         finally:  # a step that raised (JSBSim failed) keeps what was made before it
-            made = fast.frames - frames
-            self._last_count, self._owed, self._sent = fast.last_count, bool(fast.owed), fast.sent
-            self._ahead = self._peer if fast.ahead else None
-            clock._due, clock.steps = fast.due, fast.made
-            self._turn_s, self._replied_at, self._peer_s, self._idle_s = fast.turn_s, fast.replied_at, fast.peer_s, fast.idle_s
-            self.longest_silence_s = fast.longest_silence_s
-            self._pending, fast.pending = fast.pending, None
-            self.frames += made
+            made = state.frames - frames
             self.steps += made
             self.compiled_frames += made
-            self.frame_rates[self._last_rate] += made
-            self.replies += fast.replies - replies
-        if fast.send_errno:
-            self._send_failed(fast.send_errno, os.strerror(fast.send_errno))
-            fast.send_errno = 0
+            self.frame_rates[state.rate] += made
+        if state.send_errno:
+            self._send_failed(state.send_errno, os.strerror(state.send_errno))
+            state.send_errno = 0
         if why == _lockstep.RECV_ERROR:
-            raise LinkError(f"{self.listen}: cannot receive ArduPilot's servo frames: {os.strerror(fast.recv_errno)}")
+            raise LinkError(f"{self.listen}: cannot receive ArduPilot's servo frames: {os.strerror(state.recv_errno)}")
         return made, why != _lockstep.ENDED
+
+    def _set_origin(self, origin: Origin) -> None:
+        """Where ``position`` is measured from, for both frame paths: the start, or a restart's."""
+        self._encoder.origin = origin
+        self._state.origin_lat, self._state.origin_lon, self._state.origin_alt = origin
 
     def _next_frame(self) -> ServoFrame | None:
         """The next servo frame (:meth:`_receive`), once the wait for the first has been announced."""
@@ -627,11 +665,11 @@ class ArduPilotJSON:
 
     def _take(self, frame: ServoFrame) -> int:
         """Account for one frame and set the controls; the FDM steps it gets (0: answer at once)."""
-        count, last = frame.frame_count, self._last_count
-        if last is None:
+        count, last = frame.frame_count, self._state.last_count
+        if last < 0:
             self._first_frame_at = time.monotonic()
             self._first_frame_cpu_s = time.process_time()
-            self._report(f"ArduPilot connected from {self._peer[0]}:{self._peer[1]} "
+            self._report(f"ArduPilot connected from {self._state.peer[0]}:{self._state.peer[1]} "
                          f"({frame.frame_rate_hz} Hz frames, {len(frame.pwm_us)} channels)")
         elif count == last:
             self.duplicates += 1
@@ -643,7 +681,7 @@ class ArduPilotJSON:
             self._flight.reset()
             self._clock.reset()
             body = self._flight.body_state()
-            self._origin = self._encoder.origin = Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m)
+            self._set_origin(Origin(body.latitude_deg, body.longitude_deg, body.altitude_msl_m))
             run_time_s = self.steps * self._clock.fdm_dt_s
             self.restarts.append({"run_time_s": run_time_s, "frame_count_before": last, "frame_count": count})
             self._report(f"ArduPilot restarted (frame_count {last} -> {count}) at {run_time_s:.3f} s of the run: "
@@ -652,9 +690,9 @@ class ArduPilotJSON:
             self.lost += count - last - 1
             self._once("lost", f"frames lost on the way from ArduPilot (frame_count {last} -> {count}); "
                                "each frame received gets its own period, and any more are counted")
-        self._last_count = count
-        self._last_rate = frame.frame_rate_hz
-        self.frames += 1
+        self._state.last_count = count
+        self._state.rate = frame.frame_rate_hz
+        self._state.frames += 1
         self.frame_rates[frame.frame_rate_hz] += 1
         pwm = frame.pwm_us
         channels = len(pwm)
@@ -668,7 +706,7 @@ class ArduPilotJSON:
             self.stepless += 1
         # ArduPilot's first frames come at its default rate (1200 Hz in 4.7) before SIM_RATE_HZ applies
         # (SIM_JSON.cpp: frame_rate follows our timestamps): only frames after those say anything.
-        if frame.frame_rate_hz > self._fdm_rate_hz * (1 + 1e-9) and self.frames > self.SETTLING_FRAMES:
+        if frame.frame_rate_hz > self._fdm_rate_hz * (1 + 1e-9) and self._state.frames > self.SETTLING_FRAMES:
             self._once("stepless", f"{frame.frame_rate_hz} Hz frames are shorter than the FDM step "
                                    f"({self._clock.fdm_dt_s:g} s): some are answered without a step; set SIM_RATE_HZ "
                                    "to the FDM rate or a whole divisor of it")
@@ -681,17 +719,17 @@ class ArduPilotJSON:
         The fast path is one non-blocking ``recvfrom``: ArduPilot on the same machine usually has
         its next frame ready by the time the reply is sent. Only when it has not does :meth:`_wait`
         look at the clock, the stop requests and the launched process."""
-        recvfrom, size = self._sock.recvfrom, self.RECEIVE_BYTES
+        recvfrom, size, state = self._sock.recvfrom, self.RECEIVE_BYTES, self._state
         waiting_since = None
         while True:
             try:
-                if self._pending is not None:  # read by the compiled path, which left it to this one
-                    (data, sender), self._pending = self._pending, None
+                if state.pending is not None:  # read by the compiled path, which left it to this one
+                    (data, sender), state.pending = state.pending, None
                 else:
                     data, sender = recvfrom(size)
             except BlockingIOError:
                 if waiting_since is None:  # ArduPilot's silence runs from our last reply
-                    waiting_since = self._replied_at
+                    waiting_since = self._state.replied_at
                     idle_since = time.monotonic()
                 if not self._wait(waiting_since):
                     return None
@@ -709,11 +747,12 @@ class ArduPilotJSON:
                 self._waited(now - waiting_since)
             if self._first_frame_at is not None:
                 if waiting_since is not None:
-                    self._idle_s += now - idle_since
-                turn_s = now - self._replied_at
-                self._peer_s += turn_s
-                self._turn_s += (turn_s - self._turn_s) * self.TURN_WEIGHT
-            self._peer = sender
+                    self._state.idle_s += now - idle_since
+                turn_s = now - self._state.replied_at
+                self._state.peer_s += turn_s
+                self._state.turn_s += (turn_s - self._state.turn_s) * self.TURN_WEIGHT
+            if sender != state.peer:  # an answer sent ahead went to the one before
+                state.peer, state.ahead = sender, False
             return frame
 
     def _wait(self, waiting_since: float) -> bool:
@@ -728,9 +767,9 @@ class ArduPilotJSON:
         1.1-2x the frame rate without it)."""
         now = time.monotonic()
         silent_s = now - waiting_since
-        if silent_s < self.SPIN_S and self._turn_s < self.SPIN_S / 2:
+        if silent_s < self.SPIN_S and self._state.turn_s < self.SPIN_S / 2:
             return True
-        if silent_s < self.QUICK_WAIT_S and self._last_count is not None:  # the usual wait: a frame's turn
+        if silent_s < self.QUICK_WAIT_S and self._state.last_count >= 0:  # the usual wait: a frame's turn
             self._poll((self.QUICK_WAIT_S - silent_s) * 1e3)
             return True
         reason = self._stop_reason()
@@ -738,7 +777,7 @@ class ArduPilotJSON:
             raise RunInterrupted(reason)
         if self._launcher is not None:
             self._launcher.check()
-        first = self._last_count is None
+        first = self._state.last_count < 0
         timeout_s = self.config.connect_timeout_s if first else self.config.timeout_s
         silence_s = self.config.silence_report_s
         if timeout_s is not None and silent_s >= timeout_s:
@@ -761,34 +800,34 @@ class ArduPilotJSON:
     def _waited(self, silent_s: float) -> None:
         """A frame came after a wait of ``silent_s``: a silence ends (the wait for the first frame is none)."""
         said, self._said_silent = self._said_silent, False
-        if self._last_count is None:
+        if self._state.last_count < 0:
             return
-        self.longest_silence_s = max(self.longest_silence_s, silent_s)
+        self._state.longest_silence_s = max(self._state.longest_silence_s, silent_s)
         if said:
             self.silences.append({"run_time_s": self.steps * self._clock.fdm_dt_s, "silent_s": silent_s})
             self._report(f"servo frames from ArduPilot again, after {silent_s:.1f} s of silence")
 
     def _reply(self) -> None:
-        self._owed = False
+        self._state.owed = False
         self._send(self._encoder.encode())
 
     def _send(self, data: bytes) -> bool:
         """``data`` to the sender of the last frame; False when it could not go (said once)."""
-        self._sent = data
-        self._replied_at = time.monotonic()
+        self._state.sent = data
+        self._state.replied_at = time.monotonic()
         try:
-            self._sock.sendto(data, self._peer)
+            self._sock.sendto(data, self._state.peer)
         except OSError as exc:
             self._send_failed(exc.errno, exc.strerror)
             return False
-        self.replies += 1
+        self._state.replies += 1
         return True
 
     def _send_failed(self, errno_: int | None, strerror: str | None) -> None:
         if errno_ in (errno.EAGAIN, errno.EWOULDBLOCK):  # the socket buffer is full: ArduPilot resends the frame, and it is answered again
             self._once("send_full", f"{self.listen}: the reply to ArduPilot could not be sent at once (socket buffer full)")
         else:
-            self._once("send", f"{self.listen}: cannot answer ArduPilot at {self._peer[0]}:{self._peer[1]}: {strerror}")
+            self._once("send", f"{self.listen}: cannot answer ArduPilot at {self._state.peer[0]}:{self._state.peer[1]}: {strerror}")
 
     def _once(self, kind: str, message: str) -> None:
         if kind not in self._said:
