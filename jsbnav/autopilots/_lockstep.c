@@ -104,8 +104,10 @@ static double py_mod(double vx, double wx)
 /* '%.<precision>g' % value, appended: Python's own formatter (PyOS_double_to_string), so the text
    is the Python path's by construction. The exact formatter of our own this module had until
    2026-12-24 (format_g; git log -S format_g) wrote a reply 1.5-1.9 us sooner than this one's
-   4.5-5.8 us (measured side by side on flight states, median of 21 rounds), 1-2 % of a lockstep
-   frame with ArduPlane at 400 Hz: not worth a second float formatter to keep exact. */
+   4.5-5.8 us (measured side by side on flight states, median of 21 rounds; 15,800 against 23,300
+   instructions a reply, its 17 property reads included, under callgrind): 3-4 % of jsbnav's CPU
+   a frame, 1-2 % of a lockstep frame's wall time at 400 Hz: not worth a second float formatter to
+   keep exact. */
 static int append_float(char **out, char *end, double value, int precision)
 {
     char *text = PyOS_double_to_string(value, 'g', precision, 0, NULL);
