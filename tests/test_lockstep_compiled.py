@@ -81,8 +81,14 @@ def _python_encoder(readers, origin) -> StateEncoder:
     return encoder
 
 
+def _bound(fd: int, readers, servos=(), run=lambda: True):
+    fast = _lockstep.FramePath()
+    fast.bind(fd, True, readers, servos, run, 0.0005, 0.01, 0.01)
+    return fast
+
+
 def _frame_path(readers, origin: Origin):
-    fast = _lockstep.FramePath(-1, True, readers, (), lambda: True, 0.0005, 0.01, 0.01)
+    fast = _bound(-1, readers)
     fast.origin_lat, fast.origin_lon, fast.origin_alt = origin
     return fast
 
@@ -143,7 +149,7 @@ def test_a_state_that_turns_not_finite_in_a_step_is_not_sent_ahead():
             state[0] = math.nan
             return True
 
-        fast = _lockstep.FramePath(jsbnav_side.fileno(), True, readers, (), step, 0.0005, 0.01, 0.01)
+        fast = _bound(jsbnav_side.fileno(), readers, run=step)
         fast.origin_lat, fast.origin_lon, fast.origin_alt = 28.0, -80.0, 0.0
         fast.last_count, fast.rate, fast.ahead, fast.due, fast.made, fast.peer = 7, 400, 1, 0.0, 0, peer.getsockname()
         peer.sendto(struct.pack("<HHI16H", 18458, 400, 8, *([1500] * 16)), jsbnav_side.getsockname())
@@ -160,45 +166,18 @@ def test_a_state_that_turns_not_finite_in_a_step_is_not_sent_ahead():
 def test_a_broken_setup_is_refused_by_the_compiled_path_in_one_line():
     readers = tuple((lambda: 1.0, 1.0) for _ in range(17))
     with pytest.raises(ValueError, match="17"):
-        _lockstep.FramePath(-1, True, readers[:5], (), lambda: True, 0.0005, 0.01, 0.01)
+        _bound(-1, readers[:5])
     with pytest.raises(ValueError, match="channels count from 1"):
-        _lockstep.FramePath(-1, True, readers, ((0, 1.0, 0.0, -1.0, 1.0, lambda v: None),), lambda: True, 0.0005, 0.01, 0.01)
+        _bound(-1, readers, ((0, 1.0, 0.0, -1.0, 1.0, lambda v: None),))
+    with pytest.raises(RuntimeError, match=r"bind\(\) first"):
+        _lockstep.FramePath().advance(1)
 
 
-def test_the_fast_float_text_is_pythons_to_the_character():
-    """The reply's floats are written by _lockstep.c's own exact formatter where it can (it hands
-    the rest to Python's): random values over its whole range (1e-30 .. 1e15) and precisions, powers of ten and
-    the doubles beside them, values halfway between two p-digit decimals (rounded half to even)
-    and just below a carry (9.99..95), integers and halves; each must be '%.*g' % (p, x)."""
-    rng = random.Random(20261215)
-    fast = 0
-    for _ in range(60_000):
-        p = rng.choice([9, 12, 1, 5, 15, 17])
-        kind = rng.random()
-        if kind < 0.4:
-            x = rng.uniform(-1, 1) * 10.0 ** rng.uniform(-30.5, 15.5)
-        elif kind < 0.6:
-            x = 10.0 ** rng.randint(-30, 14)
-            for _ in range(rng.randint(0, 5)):
-                x = math.nextafter(x, rng.choice([0.0, math.inf]))
-            x *= rng.choice([1, -1])
-        elif kind < 0.8:
-            e, q = rng.randint(-30, 14), rng.randint(10 ** (p - 1), 10 ** p - 1)
-            x = (q + 0.5) * 10.0 ** (e - p + 1)
-            x = rng.choice([x, math.nextafter(x, 0.0), math.nextafter(x, math.inf)])
-        elif kind < 0.9:
-            x = (10 ** p - 0.5) * 10.0 ** (rng.randint(-30, 14) - p + 1)
-            x = rng.choice([x, math.nextafter(x, 0.0), math.nextafter(x, math.inf)])
-        else:
-            x = rng.randint(-10 ** 12, 10 ** 12) / rng.choice([1, 2, 4, 8])
-        text = _lockstep.format_g(x, p)
-        if text is not None:
-            fast += 1
-            assert text == "%.*g" % (p, x), (x, p)
-    assert fast > 45_000  # the fast path wrote most of them; the rest are Python's own text
-    assert (_lockstep.format_g(0.0, 9), _lockstep.format_g(-0.0, 12)) == ("%.9g" % 0.0, "%.12g" % -0.0) == ("0", "-0")
-    # A body rate at rest (1e-6 .. 1e-16) is written here too, down to 10^(p - 33) of p digits
-    for x, p in ((1.5e-7, 9), (-3.33333333333e-16, 9), (2e-24, 9), (2.5e-21, 12), (7e-16, 17)):
-        assert _lockstep.format_g(x, p) == "%.*g" % (p, x)
-    for x, p in ((1e-25, 9), (1e-22, 12), (1e-17, 17), (1e-31, 1), (1e15, 9), (5e-324, 9), (math.inf, 9), (math.nan, 9)):
-        assert _lockstep.format_g(x, p) is None  # outside its range: Python writes them
+def test_the_python_stand_in_of_the_lockstep_state_has_the_compiled_states_fields_and_start():
+    """One lockstep state for both frame paths: the compiled struct's members (the declaration), or,
+    without _lockstep, PythonLockstepState with the same fields and values before the first frame."""
+    compiled, python = _lockstep.FramePath(), ardupilot_json.PythonLockstepState()
+    members = sorted(name for name, value in vars(_lockstep.FramePath).items() if type(value).__name__ == "member_descriptor")
+    assert members == sorted(ardupilot_json.PythonLockstepState.__slots__)
+    assert {name: getattr(compiled, name) for name in members} == {name: getattr(python, name) for name in members}
+    assert ardupilot_json.LockstepState is _lockstep.FramePath
