@@ -101,8 +101,11 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
         if not scenario.mavlink.outputs:
             raise JsbnavError(f"{scenario.path}: no MAVLink output for GPS_INPUT: give ArduPilot's MAVLink port with --mavlink, "
                               "e.g. --mavlink tcp:127.0.0.1:5762")
+        hand_start = () if launch is not None else (
+            *(arduplane.defaults_files(defaults) if defaults else ()), *((parm,) if parm.is_file() else ()))
         config = JsonBackendConfig(host=host, port=port, timeout_s=timeout_s, connect_timeout_s=connect_timeout_s,
-                                   controls=controls, lockstep=lockstep or scenario.ardupilot.lockstep)
+                                   controls=controls, lockstep=lockstep or scenario.ardupilot.lockstep,
+                                   hand_start_defaults=hand_start)
         with ArduPilotJSON(config, warn, launcher) as backend:
             try:
                 station = launcher.station if launcher is not None else None

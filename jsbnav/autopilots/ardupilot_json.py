@@ -348,6 +348,7 @@ class JsonBackendConfig:
     controls: Path | None = None  # None: the aircraft's controls.toml
     lockstep: str = "strict"  # or "pipelined": the flight a frame ahead of ArduPilot (LOCKSTEP_MODES)
     compiled: bool = True  # the ordinary frames through _lockstep.c when it is built (False: all in Python)
+    hand_start_defaults: tuple[Path, ...] = ()  # the defaults files the start command for a hand-started ArduPilot names
 
     def __post_init__(self):
         if self.lockstep not in LOCKSTEP_MODES:
@@ -470,9 +471,8 @@ class ArduPilotJSON:
             self._launcher.start(home_argument(body))
             self._announce = f"waiting for ArduPlane's servo frames on {self.listen}"
         else:
-            where = "HOST" if host == "0.0.0.0" else host
-            self._announce = (f"waiting for ArduPilot's servo frames on {self.listen} (arduplane --model JSON:{where} "
-                              f"{'' if port == DEFAULT_PORT else f'--sim-port-out {port} '}--home {home_argument(body)})")
+            self._announce = (f"waiting for ArduPilot's servo frames on {self.listen}; start it in an empty folder (it writes "
+                              f"eeprom.bin and logs/ there): {hand_start_command(host, port, body, self.config.hand_start_defaults)}")
         return self._frame, 1
 
     def consume(self, sample: Any) -> None:
@@ -833,6 +833,21 @@ class ArduPilotJSON:
         if kind not in self._said:
             self._said.add(kind)
             self._report(message)
+
+
+def hand_start_command(host: str, port: int, body: BodyState, defaults: tuple[Path, ...]) -> str:
+    """The ArduPlane SITL command line that flies with a jsbnav listening on ``host:port``, from the
+    flight's start ``body``: ``--serial0 tcp:0`` so that it runs before a ground station connects
+    (without it, it waits on TCP 5760 and sends no frame), ``-w`` and ``defaults`` (absolute: ArduPlane
+    reads them relative to its own folder, and a missing one is a PANIC), and the instance whose
+    servo port is ``port`` (``-I N``: UDP 9002 + 10 N, its MAVLink ports 5760 + 10 N on), or
+    ``--sim-port-out`` for a port that is no instance's."""
+    where = "HOST" if host == "0.0.0.0" else host
+    step = port - DEFAULT_PORT
+    target = (f" -I {step // 10}" if step > 0 else "") if step >= 0 and step % 10 == 0 else f" --sim-port-out {port}"
+    listed = ",".join(str(Path(p).absolute()) for p in defaults)
+    return (f"arduplane --model JSON:{where} --serial0 tcp:0 --home {home_argument(body)} -w{target}"
+            + (f" --defaults {listed}" if listed else ""))
 
 
 def home_argument(body: BodyState) -> str:
