@@ -190,7 +190,8 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
         raise
     try:
         if px4 is None:
-            warn(f"start PX4 SITL now as instance {instance}: PX4_SYS_AUTOSTART={DEFAULT_AIRFRAME} px4 -d -i {instance} ROMFS "
+            warn(f"start PX4 SITL now as instance {instance}, in an empty folder (it writes its parameters and logs there), "
+                 f"ROMFS its build's etc/: PX4_SYS_AUTOSTART={DEFAULT_AIRFRAME} px4 -d -i {instance} ROMFS "
                  f"(it connects to TCP {ports['simulator_tcp']}; jsbnav is its ground station on UDP {ports['gcs_udp']})")
         else:
             left_out = [what for what, out in (("its ULog logger (px4.ulog)", not config.ulog),
