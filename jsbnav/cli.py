@@ -19,7 +19,7 @@ from .errors import JsbnavError, RunInterrupted
 from .mavlink.stream import MESSAGES, PROFILES
 from .runner import warn_stderr
 from .scenario import DEFAULT_RECEIVER_RATE_HZ, load_scenario
-from .sim.flight import PROJECT_AIRCRAFT_DIR, available_aircraft, data_dir
+from .sim.aircraft import PROJECT_AIRCRAFT_DIR, available_aircraft, data_dir
 
 __all__ = ["main", "SCENARIOS_DIR", "DEFAULT_SCENARIO"]
 

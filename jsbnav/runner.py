@@ -43,7 +43,9 @@ from .records.summary import GroundTruthCounts, ground_truth_counts, package_ver
 from .records.table import HelperReceivers, OfflineTelemetryLog, SamplesWriter, read_samples
 from .samples import Sample, TruthSample
 from .scenario import Scenario
-from .sim.flight import BoundControls, FixPublisher, Flight
+from .sim.controls import BoundControls
+from .sim.flight import Flight
+from .sim.gnss_properties import FixPublisher
 from .sns.stage import ReceiverStage
 
 __all__ = ["RunResult", "FrameDriver", "run_scenario", "check_scenario", "check_run_folder", "outputs", "default_run_dir",

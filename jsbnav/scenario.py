@@ -22,7 +22,8 @@ from .autopilots.px4_sitl import Px4Config
 from .errors import ConfigError, FlightError, ScenarioError
 from .mavlink.stream import MESSAGES, MavlinkConfig
 from .samples import ReceiverQuality
-from .sim.flight import find_aircraft, read_script, resolve_script
+from .sim.aircraft import find_aircraft
+from .sim.script import read_script, resolve_script
 from .sim.sensors import SensorNoise, field_from_angles
 from .sns import markov
 from .sns.channels import CHANNELS, GROUND_SPEED, REFERENCE_SPEED, Channel

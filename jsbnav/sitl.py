@@ -38,7 +38,8 @@ from .autopilots.px4_sitl import (
 from .errors import JsbnavError
 from .runner import RunResult, default_run_dir, run_scenario
 from .scenario import Scenario
-from .sim.flight import PROJECT_AIRCRAFT_DIR, find_aircraft, read_script, script_aircraft
+from .sim.aircraft import PROJECT_AIRCRAFT_DIR, find_aircraft
+from .sim.script import read_script, script_aircraft
 
 __all__ = ["fly_ardupilot", "fly_px4", "ARDUPILOT_TIMEOUT_S", "ARDUPILOT_CONNECT_TIMEOUT_S"]
 

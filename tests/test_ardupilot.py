@@ -32,7 +32,8 @@ from jsbnav.autopilots.ardupilot_json import (
 from jsbnav.cli import main
 from jsbnav.sim.controls import load_controls
 from jsbnav.errors import FlightError
-from jsbnav.sim.flight import PROJECT_AIRCRAFT_DIR, Flight
+from jsbnav.sim.aircraft import PROJECT_AIRCRAFT_DIR
+from jsbnav.sim.flight import Flight
 from jsbnav.records.table import read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario

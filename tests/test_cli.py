@@ -191,7 +191,7 @@ def test_an_installed_copy_carries_and_finds_its_bundled_scenarios(tmp_path):
     assert build.returncode == 0, build.stderr
     assert (target / "jsbnav" / "scenarios" / "scripts" / "c172x_cruise_box.xml").is_file()
     probe = subprocess.run(
-        [sys.executable, "-c", "from jsbnav.sim.flight import data_dir; print(data_dir('scenarios'))"],
+        [sys.executable, "-c", "from jsbnav.sim.aircraft import data_dir; print(data_dir('scenarios'))"],
         capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(target)), cwd=tmp_path, timeout=60,
     )
     assert probe.stdout.strip() == str(target / "jsbnav" / "scenarios"), probe.stderr

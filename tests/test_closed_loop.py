@@ -4,15 +4,21 @@ flying on it, and the control mappings the external loops use."""
 from __future__ import annotations
 
 import math
+import shutil
 import textwrap
 
 import numpy as np
 import pytest
 
-from jsbnav.sim import flight as flight_mod
-from jsbnav.sim.controls import load_controls
 from jsbnav.errors import FlightError
-from jsbnav.sim.flight import GNSS_PROPERTIES, Flight, available_aircraft, find_aircraft, materialize_aircraft
+from jsbnav.sim import aircraft as aircraft_mod
+from jsbnav.sim.aircraft import PROJECT_AIRCRAFT_DIR, available_aircraft, find_aircraft
+from jsbnav.sim.controls import load_controls
+from jsbnav.sim.fdm import jsbsim_root
+from jsbnav.sim.flight import Flight
+from jsbnav.sim.gnss_properties import GNSS_PROPERTIES
+from jsbnav.sim.jsbsim_xml import defined_names, read_xml
+from jsbnav.sim.variant import materialize_aircraft
 from jsbnav.samples import Fix
 from jsbnav.records.table import read_samples
 from jsbnav.runner import run_scenario
@@ -70,10 +76,10 @@ jump_mps = 4.0
 
 
 def test_the_variant_reuses_its_base_by_reference(tmp_path):
-    assert find_aircraft("c172x_gnss") == flight_mod.PROJECT_AIRCRAFT_DIR
-    assert ("c172x_gnss", flight_mod.PROJECT_AIRCRAFT_DIR) in available_aircraft()
-    folder = materialize_aircraft("c172x_gnss", flight_mod.PROJECT_AIRCRAFT_DIR, tmp_path) / "c172x_gnss"
-    base = flight_mod.jsbsim_root() / "aircraft" / "c172x"
+    assert find_aircraft("c172x_gnss") == PROJECT_AIRCRAFT_DIR
+    assert ("c172x_gnss", PROJECT_AIRCRAFT_DIR) in available_aircraft()
+    folder = materialize_aircraft("c172x_gnss", PROJECT_AIRCRAFT_DIR, tmp_path) / "c172x_gnss"
+    base = jsbsim_root() / "aircraft" / "c172x"
     xml = (folder / "c172x_gnss.xml").read_text()
     assert xml.count('<system file="gnss_autothrottle"/>') == 1
     assert xml.index('<system file="gnss_autothrottle"/>') < xml.index("</fdm_config>")
@@ -129,6 +135,97 @@ def test_a_flight_that_uses_the_aircrafts_own_autopilot_keeps_it(tmp_path):
         assert f.info.left_out == () and "'ap/altitude_setpoint'" in f.info.kept_own_autopilot
 
 
+def _servo_pwm(t_s: float, channel: int) -> float:
+    """ArduPilot's servos of a flight that moves every surface, the throttle and the nose wheel."""
+    return {1: 1500 + 250 * math.sin(t_s / 2.0), 2: 1500 + 100 * math.sin(t_s / 5.0), 3: 1300 + 700 * (t_s > 2.0),
+            4: 1500 + 120 * math.sin(t_s / 3.0), 5: 1500 + 300 * math.sin(t_s)}[channel]
+
+
+def _fly_servos(script, seconds, output_dir):
+    with Flight(script, 10.0, output_dir=output_dir, duration_s=seconds, outside_autopilot=True) as f:
+        controls, _ = f.load_controls(None, "ArduPilot's servos", "servo", "")
+        seen = []
+
+        def frame():
+            seen.append(f.body_state())
+            controls.apply("servo", lambda channel: _servo_pwm(f.time_s, channel))
+
+        for _ in f.samples(frame):
+            pass
+        return seen, f.info.left_out
+
+
+# c172x's XML as another author could write it: its own autopilot's elements in single quotes,
+# one with an end tag, the names of the left-out files and </fdm_config> in comments.
+_SPELLINGS = (
+    ('<system file="GNCUtilities"/>', "<!-- <system file=\"GNCUtilities\"/> was here --><system  file='GNCUtilities' />"),
+    ('<system file="Autopilot">', "<system file='Autopilot' >"),
+    ('<autopilot file="c172ap"/>', "<autopilot\n      file = 'c172ap'></autopilot>"),
+    ("</fdm_config>", "</fdm_config>\n<!-- a variant's systems go before </fdm_config>, and <system file=\"c172ap\"/> is not one -->"),
+)
+
+
+def test_a_variant_of_an_aircraft_in_single_quotes_and_comments_is_read_by_its_elements(tmp_path, monkeypatch):
+    """The base's XML is read with a parser: attributes in either quotes, nothing in a comment taken
+    for an element. The variant's XML is the base's to the byte but for jsbnav's edits, and it flies
+    as c172x_gnss does, to the bit."""
+    base = (jsbsim_root() / "aircraft" / "c172x" / "c172x.xml").read_text(encoding="utf-8")
+    shutil.copytree(jsbsim_root() / "aircraft" / "c172x", tmp_path / "c172q", ignore=shutil.ignore_patterns("c172x.xml"))
+    spelled = base
+    for plain, other in _SPELLINGS:
+        assert spelled.count(plain) == 1
+        spelled = spelled.replace(plain, other)
+    (tmp_path / "c172q" / "c172q.xml").write_text(spelled, encoding="utf-8")
+    shutil.copytree(VARIANT, tmp_path / "c172q_gnss")
+    shutil.copytree(VARIANT, tmp_path / "c172x_gnss")  # the same variant of c172x as written, to fly against
+    variant_toml = (VARIANT / "variant.toml").read_text(encoding="utf-8")
+    (tmp_path / "c172q_gnss" / "variant.toml").write_text(variant_toml.replace('base = "c172x"', 'base = "c172q"'), encoding="utf-8")
+    monkeypatch.setattr(aircraft_mod, "PROJECT_AIRCRAFT_DIR", tmp_path)
+    script = tmp_path / "runway.xml"
+    script.write_text(RUNWAY.read_text(encoding="utf-8").replace('aircraft="c172x_gnss"', 'aircraft="c172q_gnss"'), encoding="utf-8")
+
+    seen, dropped = _fly_servos(script, 10.0, tmp_path / "q")
+    assert dropped == ("GNCUtilities", "Autopilot", "c172ap")
+    written = (tmp_path / "q" / "aircraft" / "c172q_gnss" / "c172q_gnss.xml").read_text(encoding="utf-8")
+    assert "file='" not in written and "file = '" not in written  # every single-quoted element left out
+    assert "<!-- <system file=\"GNCUtilities\"/> was here -->" in written  # comments kept, to the byte
+    added = '<system file="gnss_autothrottle"/>'
+    assert written.count(added) == 1 and written.index(added) < written.index("</fdm_config>\n<!-- a variant's")
+    # every byte the base's but for jsbnav's edits: the header, the left-out elements, the added systems
+    put = written[written.index('<system name="jsbnav: left out'):]
+    put = put[:put.index("</system>") + len("</system>")]
+    lines = written.splitlines(keepends=True)
+    header = "".join(line for line in lines if line.startswith(("<!-- jsbnav: aircraft variant", "<!-- jsbnav: flown by")))
+    systems = "".join(line for line in lines if "<!-- jsbnav variant c172q_gnss:" in line)
+    at = spelled.index("<system file='Autopilot' >")
+    autopilot = spelled[at:spelled.index("</system>", at) + len("</system>")]
+    assert written == (spelled.replace('<?xml version="1.0"?>\n', '<?xml version="1.0"?>\n' + header, 1)
+                       .replace("<system  file='GNCUtilities' />", put)
+                       .replace(autopilot, "<!-- jsbnav: the system of Autopilot.xml, left out -->")
+                       .replace("<autopilot\n      file = 'c172ap'></autopilot>", "<!-- jsbnav: the autopilot of c172ap.xml, left out -->")
+                       .replace("</fdm_config>\n<!-- a variant's", systems + "</fdm_config>\n<!-- a variant's"))
+    assert header.count("\n") == 2 and systems.count("\n") == 2
+    assert _fly_servos(RUNWAY, 10.0, tmp_path / "x") == (seen, dropped)  # the flight of c172x_gnss, every step
+
+
+def test_xml_elements_are_where_the_parser_found_them(tmp_path):
+    text = ("\ufeff<?xml version='1.0'?>\n\n<!-- <b file=\"x\"/> -->\n<a>\n  <b file='x' note=\"a > b\"/>"
+            "<b file=\"y\">y/own <c name='p/q'/>tail</b >\n</a>\n")
+    xml = read_xml(text, "t.xml")
+    data = text.encode("utf-8")
+    assert [e.tag for e in xml.elements] == ["a", "b", "b", "c"]  # nothing of the comment
+    assert data[xml.prolog_end:].startswith(b"<!--")
+    spans = [data[e.start:e.end].decode() for e in xml.elements]
+    assert spans[1:] == ["<b file='x' note=\"a > b\"/>", "<b file=\"y\">y/own <c name='p/q'/>tail</b >", "<c name='p/q'/>"]
+    assert xml.root.end_tag == data.index(b"</a>") and xml.elements[1].end_tag is None
+    assert xml.elements[2].text == "y/own tail" and xml.elements[1].attributes == {"file": "x", "note": "a > b"}
+    assert [e.tag for e in xml.within(xml.elements[2])] == ["b", "c"]
+    assert defined_names(xml.elements) == {"p/q"}
+    assert read_xml("<a/>", "t.xml").prolog_end == 0
+    with pytest.raises(FlightError, match=r"^t.xml: not well-formed XML: mismatched tag: line 1, column 8$"):
+        read_xml("<a><b></a>", "t.xml")
+
+
 @pytest.mark.parametrize(("variant", "message"), [
     ('base = "c172x"\nsystems = ["missing.xml"]', r"systems: 'missing.xml' is not a file in"),
     ('base = "c172x"\n[outside_autopilot]\nleave_out = ["c172ap", "NoSuch"]',
@@ -143,7 +240,7 @@ def test_a_flight_that_uses_the_aircrafts_own_autopilot_keeps_it(tmp_path):
 def test_a_broken_variant_is_a_clear_error(tmp_path, monkeypatch, variant, message):
     (tmp_path / "broken").mkdir()
     (tmp_path / "broken" / "variant.toml").write_text(variant)
-    monkeypatch.setattr(flight_mod, "PROJECT_AIRCRAFT_DIR", tmp_path)
+    monkeypatch.setattr(aircraft_mod, "PROJECT_AIRCRAFT_DIR", tmp_path)
     with pytest.raises(FlightError, match=message):
         materialize_aircraft("broken", tmp_path, tmp_path / "out", leave_out=True)
 

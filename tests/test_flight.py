@@ -8,9 +8,12 @@ import shutil
 import jsbsim
 import pytest
 
-from jsbnav.sim import flight as flight_mod
 from jsbnav.errors import FlightError
-from jsbnav.sim.flight import Flight, find_aircraft, resolve_script, script_aircraft
+from jsbnav.sim import aircraft as aircraft_mod
+from jsbnav.sim.aircraft import find_aircraft
+from jsbnav.sim.fdm import jsbsim_root
+from jsbnav.sim.flight import Flight
+from jsbnav.sim.script import resolve_script, script_aircraft
 from jsbnav.units import FT_TO_M
 
 from .conftest import CRUISE_SCRIPT
@@ -109,9 +112,9 @@ def test_divergence_is_an_error_that_names_the_script_and_time(tmp_path):
 
 def test_project_aircraft_are_found_before_bundled_ones(tmp_path, monkeypatch):
     bundled = find_aircraft("c172x")
-    assert bundled == flight_mod.jsbsim_root() / "aircraft"
+    assert bundled == jsbsim_root() / "aircraft"
     shutil.copytree(bundled / "c172x", tmp_path / "c172x")
-    monkeypatch.setattr(flight_mod, "PROJECT_AIRCRAFT_DIR", tmp_path)
+    monkeypatch.setattr(aircraft_mod, "PROJECT_AIRCRAFT_DIR", tmp_path)
     assert find_aircraft("c172x") == tmp_path
     assert script_aircraft(CRUISE_SCRIPT) == "c172x"
 
@@ -129,3 +132,21 @@ def test_the_logger_is_given_back(tmp_path):
     before = jsbsim.get_logger()
     fly(CRUISE_SCRIPT, 10.0, tmp_path, duration_s=1.0)
     assert type(jsbsim.get_logger()) is type(before)
+
+
+def test_the_public_names_of_jsbnav_sim_are_each_modules_own():
+    """sim/__init__.py lists every module of the package and, for each, exactly its __all__; each
+    name loads from the package as the object its module defines."""
+    import importlib
+    from pathlib import Path
+
+    import jsbnav.sim as sim
+
+    modules = sorted(p.stem for p in Path(sim.__file__).parent.glob("*.py") if p.stem != "__init__")
+    assert sorted(sim.EXPORTS) == modules
+    for module, names in sim.EXPORTS.items():
+        defined = importlib.import_module(f"jsbnav.sim.{module}")
+        assert tuple(defined.__all__) == names, module
+        assert all(getattr(sim, name) is getattr(defined, name) for name in names)
+    with pytest.raises(AttributeError, match="no attribute 'no_such_name'"):
+        sim.no_such_name

@@ -10,7 +10,8 @@ import pytest
 from jsbnav.cli import main
 from jsbnav.errors import FlightError
 from jsbnav.records.table import read_samples
-from jsbnav.sim.flight import Flight, jsbsim_root
+from jsbnav.sim.fdm import jsbsim_root
+from jsbnav.sim.flight import Flight
 
 SCRIPTS = sorted(p for p in (jsbsim_root() / "scripts").glob("*.xml") if "<runscript" in p.read_text(errors="replace"))
 

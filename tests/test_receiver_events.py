@@ -14,7 +14,8 @@ from jsbnav.records.table import read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX, RECEIVER_NOMINAL, ErrorSample, Sample, TruthSample
 from jsbnav.scenario import load_scenario
-from jsbnav.sim.flight import GNSS_PROPERTIES, FixPublisher, Flight
+from jsbnav.sim.flight import Flight
+from jsbnav.sim.gnss_properties import GNSS_PROPERTIES, FixPublisher
 from jsbnav.sns.receiver import OutageChain, Receiver, ReceiverConfig, ReceiverEvent
 
 from .conftest import CRUISE_SCRIPT, MINIMAL

@@ -101,7 +101,9 @@ from typing import Any, NamedTuple, Protocol
 from ..errors import ConfigError, FlightError, JsbnavError, RunInterrupted
 from ..mavlink.link import LinkError
 from ..samples import BodyState
-from ..sim.flight import BoundControls, Flight, whole_steps
+from ..sim.controls import BoundControls
+from ..sim.flight import Flight
+from ..sim.script import whole_steps
 
 try:  # the compiled ordinary frames (setup.py); without them the Python path does the same, slower
     from . import _lockstep

@@ -58,7 +58,9 @@ from ..mavlink.encode import Encoder
 from ..mavlink.stream import Streamer
 from ..records.summary import nearest_rank
 from ..samples import Sample
-from ..sim.flight import BoundControls, Flight, whole_steps
+from ..sim.controls import BoundControls
+from ..sim.flight import Flight
+from ..sim.script import whole_steps
 from ..sim.sensors import SensorModel, SensorNoise
 
 __all__ = ["BOOT_BEFORE_START_S", "DEFAULT_HIL_URL", "HilConfig", "HilSimulator", "boot_time_us", "steps_per_frame"]

@@ -219,8 +219,8 @@ def parse_grid(items: Iterable[str]) -> tuple[tuple[str, tuple[Any, ...]], ...]:
 
 def expected_samples(scenario: Scenario) -> int:
     """The samples a flight of the scenario gives when JSBSim flies it to its end (as Flight counts them)."""
-    from ..sim.flight import expected_samples as flight_samples
-    from ..sim.flight import read_script
+    from ..sim.script import expected_samples as flight_samples
+    from ..sim.script import read_script
 
     return flight_samples(read_script(scenario.flight.script).end_s, scenario.flight.duration_s, scenario.flight.receiver_rate_hz)
 

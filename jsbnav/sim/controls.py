@@ -23,19 +23,21 @@ The inputs, each an array of tables in the file:
     ``pwm_min``/``pwm_max``, ``min``/``max`` and ``reversed`` instead of scale and offset:
     ``pwm_min`` gives ``min`` (``max`` when reversed), ``pwm_max`` gives ``max``.
 
-Parsing is pure; binding the properties to a loaded aircraft is :meth:`jsbnav.sim.flight.Flight.bind_controls`.
+Parsing is pure; :class:`BoundControls` is a mapping bound to a loaded aircraft's property nodes
+(:meth:`jsbnav.sim.flight.Flight.bind_controls` looks them up).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import FlightError
 from ..tomltable import Table, load_toml
 
-__all__ = ["CONTROLS_FILE", "SOURCES", "ControlInput", "ControlMap", "load_controls"]
+__all__ = ["CONTROLS_FILE", "SOURCES", "ControlInput", "ControlMap", "load_controls", "BoundControls"]
 
 CONTROLS_FILE = "controls.toml"
 
@@ -130,3 +132,31 @@ def load_controls(path: Path) -> ControlMap:
             inputs.append(entry)
     top.done()
     return ControlMap(Path(path), tuple(inputs))
+
+
+class BoundControls:
+    """A :class:`ControlMap` bound to one loaded aircraft's property nodes."""
+
+    def __init__(self, mapping: ControlMap, nodes: Mapping[str, object]):
+        self.mapping = mapping
+        self._inputs = {source: tuple((i, nodes[i.property]) for i in mapping.of(source))
+                        for source in {i.source for i in mapping.inputs}}
+        self._by_source = {source: tuple((i.index, i.value, node) for i, node in inputs) for source, inputs in self._inputs.items()}
+
+    def linear(self, source: str) -> tuple[tuple[int, float, float, float, float, Callable[[float], None]], ...]:
+        """``source``'s inputs as (index, scale, offset, min, max, set_value) for a caller that applies
+        them every frame itself: ``set_value(min(max(raw * scale + offset, min), max))``, as
+        :meth:`apply` would (the same arithmetic, :meth:`ControlInput.value`), without a call per input."""
+        return tuple((i.index, i.scale, i.offset, i.minimum, i.maximum, node.set_double_value)
+                     for i, node in self._inputs.get(source, ()))
+
+    def apply(self, source: str, values: Callable[[int], float | None]) -> int:
+        """Set every property mapped from ``source``; ``values(index)`` gives the raw input or None
+        for "leave it". Returns how many properties were set."""
+        n = 0
+        for index, convert, node in self._by_source.get(source, ()):
+            raw = values(index)
+            if raw is not None:
+                node.set_double_value(convert(raw))
+                n += 1
+        return n

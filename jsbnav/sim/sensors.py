@@ -1,6 +1,6 @@
 """The inertial, magnetic and air-data sensors a HIL autopilot reads, from JSBSim's state.
 
-JSBSim gives the truth (:class:`~jsbnav.sim.flight.BodyState`); a sensor adds white Gaussian noise of a
+JSBSim gives the truth (:class:`~jsbnav.samples.BodyState`); a sensor adds white Gaussian noise of a
 stated standard deviation, each sensor from its own random stream (numpy PCG64, seeded from the
 scenario's seed and the sensor's name, so adding a sensor never changes another's draws). These
 sensors are plausible, not a model of a particular part: no bias drift, no scale factor errors,
