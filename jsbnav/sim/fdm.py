@@ -2,7 +2,7 @@
 
 Only this module and the flight's per-step loop (:mod:`.flight`) call JSBSim. Here JSBSim's
 boolean failures (``load_script``, ``run_ic`` returning False), the exceptions of its Python
-package and its log messages become one-line :class:`~jsbnav.errors.FlightError`\\ s naming the
+package and its log messages become a one-line :class:`~jsbnav.errors.FlightError` naming the
 script; its log records are collected (:class:`JSBSimLog`) instead of reaching the terminal, and
 the output files it opens while loading go to a scratch folder (:class:`JSBSimScratch`).
 """
