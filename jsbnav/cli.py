@@ -27,7 +27,7 @@ from .mavlink.link import LinkError, check_url
 from .mavlink.stream import MESSAGES, PROFILES
 from .runner import warn_stderr
 from .scenario import BUNDLED_SCENARIOS_DIR, DEFAULT_RECEIVER_RATE_HZ, find_scenario, load_scenario
-from .sim.flight import PROJECT_AIRCRAFT_DIR, available_aircraft
+from .sim.aircraft import PROJECT_AIRCRAFT_DIR, available_aircraft
 
 __all__ = ["main", "DEFAULT_SCENARIO", "EXIT_ERROR", "EXIT_USAGE", "EXIT_INTERRUPTED"]
 

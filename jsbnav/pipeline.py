@@ -18,7 +18,7 @@ counts on full samples, with the same protocol.
 
 The outputs are the table (:mod:`jsbnav.records.table`), the ground truth's counts
 (:mod:`jsbnav.records.summary`), the live MAVLink stream (:mod:`jsbnav.mavlink.stream`), the
-property-tree publish of the embedded closed loop (:mod:`jsbnav.sim.flight`) and a lockstep
+property-tree publish of the embedded closed loop (:mod:`jsbnav.sim.gnss_properties`) and a lockstep
 controller (:mod:`jsbnav.autopilots`); the pacing to the wall clock and the progress line below
 are consumers too. :func:`jsbnav.runner.run_scenario` builds the list from the scenario: adding an
 output is one class and one line there.

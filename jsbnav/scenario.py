@@ -22,7 +22,8 @@ from .autopilots.px4_sitl import Px4Config
 from .errors import ConfigError, FlightError, ScenarioError, UsageError
 from .mavlink.stream import MESSAGES, MavlinkConfig
 from .samples import ReceiverQuality
-from .sim.flight import ScriptInfo, data_dir, find_aircraft, read_script, resolve_script
+from .sim.aircraft import data_dir, find_aircraft
+from .sim.script import ScriptInfo, read_script, resolve_script
 from .sim.sensors import SensorNoise, field_from_angles
 from .sns import markov
 from .sns.channels import CHANNELS, GROUND_SPEED, REFERENCE_SPEED, Channel

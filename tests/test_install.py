@@ -28,7 +28,9 @@ from pathlib import Path
 import pytest
 
 from jsbnav.scenario import load_scenario
-from jsbnav.sim.flight import find_aircraft, jsbsim_root, read_script
+from jsbnav.sim.aircraft import find_aircraft
+from jsbnav.sim.fdm import jsbsim_root
+from jsbnav.sim.script import read_script
 
 from .conftest import REPO
 
