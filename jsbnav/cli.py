@@ -242,10 +242,10 @@ def _cmd_monitor(args) -> int:
     spec = _spec(args.monitor, args.threshold, args)
     if args.mavlink is not None:
         return _monitor_online(args, spec)
-    from .monitors.monitoring import load_run, monitor_run, write_alarms
+    from .monitors.monitoring import MONITOR_COLUMNS, load_run, monitor_run, write_alarms
     from .monitors.score import score
 
-    run = load_run(args.run)
+    run = load_run(args.run, MONITOR_COLUMNS)
     alarms, stat, model = monitor_run(run, spec, **_design(args))
     out = args.alarms_out or args.run / f"alarms-{spec.kind}.csv"
     write_alarms(out, spec.kind, alarms)
@@ -575,10 +575,11 @@ def _cmd_validate(args) -> int:
 def _cmd_score(args) -> int:
     import json
 
+    from .monitors.autopilot import AUTOPILOT_COLUMNS
     from .monitors.monitoring import load_run
-    from .monitors.score import read_alarm_csv, read_alarm_tlog, score
+    from .monitors.score import SCORE_COLUMNS, read_alarm_csv, read_alarm_tlog, score
 
-    run = load_run(args.run)
+    run = load_run(args.run, AUTOPILOT_COLUMNS if args.autopilot else SCORE_COLUMNS)
     cols = run.columns
     if args.autopilot:
         from .monitors.autopilot import read_autopilot_telemetry, score_autopilot

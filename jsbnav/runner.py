@@ -10,7 +10,7 @@ process when something here needs the fixes, else with the records in the table'
 on the other core (:class:`~jsbnav.records.table.HelperReceivers`), this process sending it the truth.
 
 The run folder holds ``samples.csv`` (one row per receiver sample, :mod:`jsbnav.records.table`),
-``summary.json``, ``ground_speed.png``, ``jsbsim/`` (JSBSim's own log and output files) and
+``summary.json``, ``ground_speed.png`` (and ``track.png`` for a run with positions: :mod:`jsbnav.records.plot`), ``jsbsim/`` (JSBSim's own log and output files) and
 ``telemetry.tlog`` (:mod:`jsbnav.mavlink.stream`): written by this process when it streams live, by the
 table's helper process otherwise (from the rows, which then carry the receivers' fixes where the
 table's columns cannot give them back: events, latency, a second receiver).
@@ -40,7 +40,7 @@ from .mavlink.stream import Streamer
 from .pipeline import Consumer, Pacing, Pipeline, Progress, SampleCallback
 from .records.rowformat import scenario_layout
 from .records.summary import GroundTruthCounts, ground_truth_counts, package_versions, write_json
-from .records.table import HelperReceivers, OfflineTelemetryLog, SamplesWriter, read_samples
+from .records.table import HelperReceivers, OfflineTelemetryLog, SamplesWriter
 from .samples import Sample, TruthSample
 from .scenario import Scenario
 from .sim.flight import BoundControls, FixPublisher, Flight
@@ -52,6 +52,7 @@ __all__ = ["RunResult", "FrameDriver", "run_scenario", "check_scenario", "check_
 SAMPLES_FILE = "samples.csv"
 SUMMARY_FILE = "summary.json"
 PLOT_FILE = "ground_speed.png"
+TRACK_FILE = "track.png"  # a run with positions (jsbnav.records.plot.plot_track)
 TLOG_FILE = "telemetry.tlog"
 JSBSIM_DIR = "jsbsim"
 
@@ -322,7 +323,7 @@ def _truth_only(k: int, truth: TruthSample) -> Sample:
     return Sample(k, truth, None, None)
 
 
-OWNED_GLOBS = (SAMPLES_FILE, SUMMARY_FILE, PLOT_FILE, TLOG_FILE, "alarms-*.csv")
+OWNED_GLOBS = (SAMPLES_FILE, SUMMARY_FILE, PLOT_FILE, TRACK_FILE, TLOG_FILE, "alarms-*.csv")
 """What a run folder holds of a run (and of ``jsbnav monitor`` on it): cleared before a run reuses
 the folder, with JSBSIM_DIR, so that nothing of an earlier run sits beside the new one. Nothing
 else in the folder is touched."""
@@ -486,6 +487,7 @@ def run_scenario(
         "files": {
             "samples": SAMPLES_FILE,
             "plot": None,
+            "track": None,
             "jsbsim_log": f"{JSBSIM_DIR}/jsbsim.log",
             "telemetry_log": TLOG_FILE if scenario.mavlink.tlog else None,
         },
@@ -496,24 +498,20 @@ def run_scenario(
     write_json(run_dir / SUMMARY_FILE, summary)  # before the plot: nothing the plot does can lose it
 
     if plot and counts.samples >= 2 and status != "interrupted":
-        from .records.plot import plot_run
+        from .records.plot import plot_run, plot_track
 
         plot_started = time.perf_counter()
-        cols = read_samples(run_dir / SAMPLES_FILE)
         try:
-            plot_run(
-                run_dir / PLOT_FILE,
-                f"{scenario.name} (seed {scenario.seed})",
-                cols["time_s"], cols["true_ground_speed_mps"], cols["measured_ground_speed_mps"],
-                cols["failure_indicator"], cols["variance_state"], params.variance_states, params.sample_period_s,
-                cols.get("receiver_state"),
-            )
+            plot_run(run_dir / PLOT_FILE, f"{scenario.name} (seed {scenario.seed})", run_dir / SAMPLES_FILE,
+                     params.variance_states, params.sample_period_s)
         except (ValueError, OverflowError, RuntimeError, MemoryError) as exc:  # matplotlib on extreme data
             summary["files"]["plot_error"] = f"{type(exc).__name__}: {exc}"
             warn(f"{run_dir / PLOT_FILE}: no plot ({type(exc).__name__}: {' '.join(str(exc).split())})")
         else:
             summary["timing"]["plot_s"] = time.perf_counter() - plot_started
             summary["files"]["plot"] = PLOT_FILE
+        summary["files"].update(plot_track(run_dir / TRACK_FILE, f"{scenario.name} (seed {scenario.seed})", run_dir / SAMPLES_FILE,
+                                           run_dir / TLOG_FILE if driver is not None else None, warn))  # None: no autopilot flew
         write_json(run_dir / SUMMARY_FILE, summary)
     if failure is not None:
         raise failure

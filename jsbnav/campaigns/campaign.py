@@ -226,18 +226,18 @@ def expected_samples(scenario: Scenario) -> int:
 
 
 def _recorded_speed(path: Path) -> tuple[float, ...]:
-    from ..records.table import read_samples
+    from ..records.reading import read_columns
 
     table = Path(path) / "samples.csv" if Path(path).is_dir() else Path(path)
     if not table.is_file():
         raise JsbnavError(f"{path}: no samples table to take the true speed from")
     try:
-        speed = read_samples(table)["true_ground_speed_mps"]
+        speed = read_columns(table, ["true_ground_speed_mps"])["true_ground_speed_mps"]
     except (KeyError, ValueError, UnicodeDecodeError):
         raise JsbnavError(f"{table}: not a jsbnav samples table (no true_ground_speed_mps column)") from None
-    if not speed:
+    if not speed.size:
         raise JsbnavError(f"{table}: has no samples")
-    return tuple(speed)
+    return tuple(speed.tolist())
 
 
 def _design_model(scenario: Scenario, config: CampaignConfig, label: str) -> ResidualModel:
@@ -322,7 +322,7 @@ def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | Non
                 cols[REFERENCE_SPEED.measured_column] = true + ref.error[:, j]
             yield seed, "completed", cols, None
         return
-    from ..records.table import read_samples
+    from ..records.reading import read_columns
 
     for seed in task.seeds:
         scenario = task.scenario.with_seed(seed)
@@ -333,16 +333,15 @@ def _flights(task: Task) -> Iterable[tuple[int, str, dict[str, np.ndarray] | Non
             run_dir = Path(scratch) / "run"
         try:
             autopilot = _fly(task, scenario, run_dir)
-            cols = read_samples(run_dir / "samples.csv")
+            cols = read_columns(run_dir / "samples.csv", ("time_s", "true_ground_speed_mps", GROUND_SPEED.measured_column,
+                                                          REFERENCE_SPEED.measured_column, "failure_indicator", "variance_state"))
         except JsbnavError as exc:
             yield seed, f"failed: {exc}", None, None
             continue
         finally:
             if scratch is not None:
                 shutil.rmtree(scratch, ignore_errors=True)
-        yield seed, "completed", {name: np.array(cols[name]) for name in (
-            "time_s", "true_ground_speed_mps", GROUND_SPEED.measured_column, REFERENCE_SPEED.measured_column,
-            "failure_indicator", "variance_state") if name in cols}, autopilot
+        yield seed, "completed", cols, autopilot
 
 
 def _fly(task: Task, scenario: Scenario, run_dir: Path) -> dict[str, Any] | None:
@@ -355,7 +354,7 @@ def _fly(task: Task, scenario: Scenario, run_dir: Path) -> dict[str, Any] | None
     if ap is None:
         run_scenario(scenario, run_dir, plot=False, warn=lambda line: None)
         return None
-    from ..monitors.autopilot import read_autopilot_telemetry, score_autopilot
+    from ..monitors.autopilot import AUTOPILOT_COLUMNS, read_autopilot_telemetry, score_autopilot
     from ..monitors.monitoring import load_run
     from ..sitl import fly_ardupilot, fly_px4
 
@@ -365,7 +364,7 @@ def _fly(task: Task, scenario: Scenario, run_dir: Path) -> dict[str, Any] | None
         result = fly_px4(scenario, run_dir, binary=ap.binary, plot=False)
     if result.summary.get("status") != "completed":
         raise JsbnavError(f"{ap.kind} flight {result.summary.get('status')}: {result.summary.get('error')}")
-    run = load_run(run_dir)
+    run = load_run(run_dir, AUTOPILOT_COLUMNS)
     telemetry = read_autopilot_telemetry(run_dir / "telemetry.tlog", run.start_unix_s, ap.kind)
     return score_autopilot(telemetry, run.columns, run.sample_period_s, task.grace_s, task.settle_s)
 

@@ -45,12 +45,14 @@ from typing import Any
 import numpy as np
 
 from ..errors import JsbnavError
-from .score import GroundTruth, score_truth
+from ..sns.channels import GROUND_SPEED
+from .score import SCORE_COLUMNS, GroundTruth, score_truth
 
-__all__ = ["AUTOPILOTS", "RULES", "MESSAGES", "GLITCH_FLAGS", "REJECT_RATIO", "AutopilotTelemetry", "read_autopilot_telemetry",
+__all__ = ["AUTOPILOTS", "AUTOPILOT_COLUMNS", "RULES", "MESSAGES", "GLITCH_FLAGS", "REJECT_RATIO", "AutopilotTelemetry", "read_autopilot_telemetry",
            "rule_states", "alarms_from_state", "recovery_times", "leaks", "score_autopilot"]
 
 AUTOPILOTS = {3: "ardupilot", 12: "px4"}  # HEARTBEAT.autopilot: MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
+AUTOPILOT_COLUMNS = (*SCORE_COLUMNS, "true_ground_speed_mps", GROUND_SPEED.measured_column)  # what score_autopilot reads of a table
 RULES = ("velocity", "position", "glitch_flag", "messages", "any")
 REJECT_RATIO = 1.0  # an innovation test ratio at or above this: the measurement is rejected
 
@@ -248,9 +250,8 @@ def leaks(telemetry: AutopilotTelemetry, truth: GroundTruth, time_s: Sequence[fl
 def score_autopilot(telemetry: AutopilotTelemetry, columns: dict[str, Sequence[float]], sample_period_s: float,
                     grace_s: float = 0.0, settle_s: float = 0.0) -> dict[str, Any]:
     """Every rule scored against the run's ground truth (:func:`jsbnav.monitors.score.score_truth`),
-    with each failure's time to accept again (``recovery_s``), and the leaks; JSON-ready."""
-    from ..sns.channels import GROUND_SPEED
-
+    with each failure's time to accept again (``recovery_s``), and the leaks; JSON-ready.
+    ``columns``: at least :data:`AUTOPILOT_COLUMNS` of the run's table."""
     t = np.asarray(columns["time_s"], dtype=float)
     truth = GroundTruth.from_samples(t, columns["failure_indicator"], columns["variance_state"], sample_period_s)
     out: dict[str, Any] = {"autopilot": telemetry.autopilot, "source": list(telemetry.source), "messages_read": telemetry.counts,

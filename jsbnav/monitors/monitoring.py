@@ -27,7 +27,7 @@ import csv
 import json
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,9 +42,9 @@ from ..mavlink.stream import MessageReader
 from ..samples import RECEIVER_NO_FIX
 from ..sns.channels import GROUND_SPEED, REFERENCE_SPEED
 from .detectors import LINK_QUANTUM_MPS, MonitorSpec, ResidualModel, make_monitor, params_from_resolved, run_monitor
-from .score import ALARM_NAME, ALARM_TEXT
+from .score import ALARM_NAME, ALARM_TEXT, SCORE_COLUMNS
 
-__all__ = ["RunFolder", "load_run", "model_for", "monitor_run", "measured_samples", "online_model", "write_alarms", "LinkMonitor",
+__all__ = ["RunFolder", "MONITOR_COLUMNS", "load_run", "model_for", "monitor_run", "measured_samples", "online_model", "write_alarms", "LinkMonitor",
            "serve", "MONITOR_COMPONENT_ID"]
 
 MONITOR_COMPONENT_ID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
@@ -54,15 +54,22 @@ MONITOR_COMPONENT_ID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 class RunFolder:
     path: Path
     summary: dict[str, Any]
-    columns: dict[str, list[float]]
+    columns: dict[str, np.ndarray]  # the columns read (:func:`load_run`), numpy arrays
     sample_period_s: float
     start_unix_s: float
 
 
-def load_run(folder: Path) -> RunFolder:
-    """A run folder's samples table and summary; a JsbnavError naming what is missing."""
+MONITOR_COLUMNS = (*SCORE_COLUMNS, GROUND_SPEED.measured_column, REFERENCE_SPEED.measured_column, "receiver_state")
+"""What a monitor on a run folder reads of its table (:func:`monitor_run`, :func:`measured_samples`) and scores it with."""
+
+
+def load_run(folder: Path, columns: Iterable[str] | None = None) -> RunFolder:
+    """A run folder's summary and the ``columns`` of its samples table that it has (None: all of
+    them), as numpy arrays; a JsbnavError naming what is missing. The table is read a block of rows
+    at a time (:func:`jsbnav.records.reading.read_columns`) and every column of every block is
+    checked (:func:`_check_block`) before the columns wanted are kept: what is held is those columns."""
     from ..mavlink.stream import parse_utc
-    from ..records.table import read_samples
+    from ..records.reading import read_columns
 
     folder = Path(folder)
     samples, summary_path = folder / "samples.csv", folder / "summary.json"
@@ -74,41 +81,53 @@ def load_run(folder: Path) -> RunFolder:
         start = parse_utc(summary["scenario"]["mavlink"]["start_time_utc"])
     except (ValueError, KeyError, TypeError) as exc:
         raise JsbnavError(f"{summary_path}: not a jsbnav summary ({type(exc).__name__}: {exc})") from None
+    check = _BlockCheck(samples)
     try:
-        columns = read_samples(samples)
+        cols = read_columns(samples, None if columns is None else ("time_s", *columns), check=check)
     except (ValueError, UnicodeDecodeError) as exc:
         raise JsbnavError(f"{samples}: not a jsbnav samples table ({type(exc).__name__}: {exc})") from None
-    if not columns.get("time_s"):
+    if "time_s" not in cols or cols["time_s"].size == 0:
         raise JsbnavError(f"{samples}: has no samples")
-    _check_columns(samples, columns)
-    return RunFolder(folder, summary, columns, period, start)
+    if columns is not None and "time_s" not in columns:
+        del cols["time_s"]
+    return RunFolder(folder, summary, cols, period, start)
 
 
-
-
-def _check_columns(path: Path, columns: dict[str, list[float]]) -> None:
+class _BlockCheck:
     """What a monitor or a score reads must be what a run writes: finite numbers, times
     increasing, labels in range; else one line naming the column and the row (a NaN would make
-    a monitor silently blind)."""
-    for name, values in columns.items():
-        a = np.asarray(values, dtype=float)
-        # a measured value may be missing (empty or NaN: no measurement, which the monitors step through)
-        bad = np.flatnonzero(np.isinf(a) if _MAY_BE_MISSING(name) else ~np.isfinite(a))
+    a monitor silently blind). Called with each block of the table's rows, every column, in order."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._last_time: np.ndarray = np.empty(0)  # the previous block's last time: times increase across blocks too
+
+    def __call__(self, first_row: int, block: dict[str, np.ndarray]) -> None:
+        path = self.path
+        for name, a in block.items():
+            # a measured value may be missing (empty or NaN: no measurement, which the monitors step through)
+            bad = np.flatnonzero(np.isinf(a) if _MAY_BE_MISSING(name) else ~np.isfinite(a))
+            if bad.size:
+                raise JsbnavError(f"{path}: {name} must be finite{' or empty' if _MAY_BE_MISSING(name) else ''}, "
+                                  f"got {a[bad[0]].item()!r} on data row {first_row + bad[0] + 1}")
+            if name.endswith("failure_indicator") or name.endswith("_scheduled"):
+                bad = np.flatnonzero((a != 0) & (a != 1))
+                if bad.size:
+                    raise JsbnavError(f"{path}: {name} must be 0 or 1, got {a[bad[0]].item()!r} on data row {first_row + bad[0] + 1}")
+            if name.endswith("variance_state"):
+                bad = np.flatnonzero((a < 0) | (a != np.round(a)))
+                if bad.size:
+                    raise JsbnavError(f"{path}: {name} must be a state index >= 0, got {a[bad[0]].item()!r} "
+                                      f"on data row {first_row + bad[0] + 1}")
+        if "time_s" not in block:
+            return
+        t = np.concatenate((self._last_time, block["time_s"]))
+        offset = first_row - self._last_time.size  # t[i] is data row offset + i + 1
+        bad = np.flatnonzero(np.diff(t) <= 0)
         if bad.size:
-            raise JsbnavError(f"{path}: {name} must be finite{' or empty' if _MAY_BE_MISSING(name) else ''}, "
-                              f"got {values[bad[0]]!r} on data row {bad[0] + 1}")
-        if name.endswith("failure_indicator") or name.endswith("_scheduled"):
-            bad = np.flatnonzero((a != 0) & (a != 1))
-            if bad.size:
-                raise JsbnavError(f"{path}: {name} must be 0 or 1, got {values[bad[0]]!r} on data row {bad[0] + 1}")
-        if name.endswith("variance_state"):
-            bad = np.flatnonzero((a < 0) | (a != np.round(a)))
-            if bad.size:
-                raise JsbnavError(f"{path}: {name} must be a state index >= 0, got {values[bad[0]]!r} on data row {bad[0] + 1}")
-    t = np.asarray(columns["time_s"], dtype=float)
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        raise JsbnavError(f"{path}: time_s must increase, got {t[bad[0] + 1]!r} after {t[bad[0]]!r} on data row {bad[0] + 2}")
+            raise JsbnavError(f"{path}: time_s must increase, got {t[bad[0] + 1].item()!r} after {t[bad[0]].item()!r} "
+                              f"on data row {offset + bad[0] + 2}")
+        self._last_time = t[-1:]
 
 
 def _MAY_BE_MISSING(name: str) -> bool:
@@ -152,7 +171,7 @@ def monitor_run(run: RunFolder, spec: MonitorSpec, **design) -> tuple[list[float
     return alarms, stat, model
 
 
-def measured_samples(columns: dict[str, list[float]]) -> np.ndarray | None:
+def measured_samples(columns: dict[str, np.ndarray]) -> np.ndarray | None:
     """Which rows are measurements a monitor may use (None: all of them). A row is not one when the
     receiver had no fix (``receiver_state`` 2: it reported no speed, whatever the table's model
     column says the speed error was) or when either speed is missing (an empty field or NaN)."""

@@ -41,9 +41,10 @@ import numpy as np
 from ..errors import JsbnavError
 from ..records.summary import nearest_rank
 
-__all__ = ["Episode", "GroundTruth", "episodes", "score", "score_truth", "snap_to_samples", "read_alarm_csv", "read_alarm_tlog",
+__all__ = ["SCORE_COLUMNS", "Episode", "GroundTruth", "episodes", "score", "score_truth", "snap_to_samples", "read_alarm_csv", "read_alarm_tlog",
            "ALARM_NAME", "ALARM_TEXT"]
 
+SCORE_COLUMNS = ("time_s", "failure_indicator", "variance_state")  # what a score reads of a samples table
 ALARM_NAME = "sns_alarm"  # NAMED_VALUE_INT name, value 1
 ALARM_TEXT = "JSBNAV ALARM"  # STATUSTEXT prefix
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import fcntl
 import json
-import math
 import signal
 import subprocess
 import sys
@@ -26,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import JsbnavError
 from ..samples import Sample
-from .rowformat import COLUMNS, INTEGER_SUFFIXES, TRUTH, Layout
+from .rowformat import COLUMNS, TRUTH, Layout
 from .summary import write_json
 
 if TYPE_CHECKING:
@@ -252,14 +251,10 @@ class OfflineTelemetryLog:
 
 
 def read_samples(path: Path) -> dict[str, list[float]]:
-    """Read a samples table back into columns (for tests, plots and scoring). An empty float field
-    (a value missing, as a table exported from elsewhere may have) reads as NaN; an empty integer
-    field is a ValueError."""
-    with Path(path).open(encoding="ascii") as fh:
-        header = fh.readline().rstrip("\n").split(",")
-        columns: dict[str, list[float]] = {name: [] for name in header}
-        integer = [name.endswith(INTEGER_SUFFIXES) for name in header]
-        for line in fh:
-            for name, is_int, text in zip(header, integer, line.rstrip("\n").split(",")):
-                columns[name].append(int(text) if is_int else float(text) if text else math.nan)
-    return columns
+    """Every column of a samples table as Python lists (ints in the integer columns): a short table
+    at a glance, and tests. It holds a Python object per field; the readers of a run's table, of
+    any length, read numpy columns a block at a time (:func:`jsbnav.records.reading.read_columns`,
+    which this reads with). An empty float field reads as NaN; an empty integer field is a ValueError."""
+    from .reading import read_columns
+
+    return {name: values.tolist() for name, values in read_columns(path).items()}
