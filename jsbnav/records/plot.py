@@ -37,11 +37,12 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import JsbnavError
 from ..units import degrees_latitude_per_m, degrees_longitude_per_m
 from .decimate import Envelope, Spans
 from .reading import iter_blocks, last_row_time_s, table_header
 
-__all__ = ["plot_run", "plot_track", "PIXEL_COLUMNS", "BUCKETS"]
+__all__ = ["plot_run", "plot_track", "read_track", "autopilot_estimate", "PIXEL_COLUMNS", "BUCKETS"]
 
 PIXEL_COLUMNS = 1210  # the plots' width: 11 in at 110 dpi
 BUCKETS = 2 * PIXEL_COLUMNS  # envelope buckets along the time axis: two per pixel column
@@ -184,18 +185,16 @@ def plot_track(path: Path, title: str, samples: Path, tlog: Path | None = None,
     ``track_error`` when matplotlib could not draw it (said once through ``warn``, never fatal)."""
     path = Path(path)
     try:
-        header = table_header(samples)
-        receivers = _receivers(header)
-        if not receivers and tlog is None:
+        if not _receivers(table_header(samples)) and tlog is None:
             return {"track": None}
-        track = _read_track(samples, header, receivers)
+        track = read_track(samples)
         estimate = None
         if tlog is not None and Path(tlog).is_file() and track is not None:
             try:
                 estimate = autopilot_estimate(tlog, track["plane"], track["span_s"])
-            except Exception as exc:  # a log pymavlink cannot read is reported by the log's readers: the track goes on without it
+            except JsbnavError as exc:  # a log pymavlink cannot read (its readers say so too): the track goes on without it
                 warn(f"{tlog}: no autopilot estimate on the track ({type(exc).__name__}: {' '.join(str(exc).split())})")
-        if track is None or (not receivers and not estimate):
+        if track is None or (not track["measured"] and not estimate):
             return {"track": None}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -206,8 +205,13 @@ def plot_track(path: Path, title: str, samples: Path, tlog: Path | None = None,
     return {"track": path.name}
 
 
-def _read_track(samples: Path, header: Sequence[str], receivers: list[tuple[str, str]]) -> dict[str, Any] | None:
-    """The decimated true and measured tracks and the fault marks of a table (None: no rows)."""
+def read_track(samples: Path) -> dict[str, Any] | None:
+    """What track.png draws of a samples table, decimated (None: a table without rows): ``plane``
+    (its :class:`_Plane`), ``span_s`` (first to last sample), ``true`` (time_s, north_m, east_m),
+    ``measured`` and ``error`` (per receiver with a position error: (label, (time_s, north_m,
+    east_m)) and (label, (time_s, horizontal error m))), ``marks`` (the fault windows)."""
+    header = table_header(samples)
+    receivers = _receivers(header)
     fault_columns = {prefix: _failure_columns(header, prefix) for prefix in ("", _SECOND)}
     states = [n for n in (f"{p}receiver_state" for p in ("", _SECOND)) if n in header]
     names = ["time_s", "true_latitude_deg", "true_longitude_deg", *states, *fault_columns[""], *fault_columns[_SECOND],

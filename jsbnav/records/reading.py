@@ -110,10 +110,12 @@ def _parse(text: bytes, dtype: np.dtype, usecols: list[int], first_row: int, hea
     raise ValueError(f"data rows {first_row + 1} to {last}: not a samples table's rows")
 
 
-def iter_blocks(path: Path, names: Iterable[str] | None = None, block_bytes: int = BLOCK_BYTES) -> Iterator[tuple[int, Block]]:
+def iter_blocks(path: Path, names: Iterable[str] | None = None, block_bytes: int | None = None) -> Iterator[tuple[int, Block]]:
     """(index of the block's first data row, the block's columns), block after block, of the
-    columns ``names`` the table has (None: all of them). Only one block is held at a time."""
+    columns ``names`` the table has (None: all of them), about ``block_bytes`` of text a block
+    (None: :data:`BLOCK_BYTES`). Only one block is held at a time."""
     path = Path(path)
+    block_bytes = block_bytes or BLOCK_BYTES
     with path.open("rb") as fh:
         header = fh.readline().decode("ascii").rstrip("\r\n").split(",")
         wanted = header if names is None else [name for name in dict.fromkeys(names) if name in header]
