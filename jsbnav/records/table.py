@@ -1,4 +1,4 @@
-"""The run folder's samples table (CSV): its writer, an output of the run, and its reader.
+"""The run folder's samples table (CSV): its writer, an output of the run (read back by :mod:`jsbnav.records.reading`).
 
 The samples table has one row per receiver sample; its columns are :data:`SAMPLE_COLUMNS`
 (documented in README.md, "Output columns"). Floats are written with Python's ``repr``, the
