@@ -57,6 +57,7 @@ _EXPORTS = {
     "RunResult": "jsbnav.runner",
     "Flight": "jsbnav.sim.flight",
     "read_samples": "jsbnav.records.table",
+    "read_columns": "jsbnav.records.reading",
     # flights with a real autopilot's SITL binary
     "fly_ardupilot": "jsbnav.sitl",
     "fly_px4": "jsbnav.sitl",
@@ -104,6 +105,7 @@ if TYPE_CHECKING:  # for type checkers and editors: the same names, eagerly
     from .monitors.autopilot import read_autopilot_telemetry, score_autopilot
     from .monitors.detectors import MonitorSpec, ResidualModel
     from .monitors.score import episodes, score
+    from .records.reading import read_columns
     from .records.table import read_samples
     from .sitl import fly_ardupilot, fly_px4
     from .runner import RunResult, run_scenario
