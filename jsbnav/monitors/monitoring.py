@@ -44,8 +44,8 @@ from ..sns.channels import GROUND_SPEED, REFERENCE_SPEED
 from .detectors import LINK_QUANTUM_MPS, MonitorSpec, ResidualModel, make_monitor, params_from_resolved, run_monitor
 from .score import ALARM_NAME, ALARM_TEXT, SCORE_COLUMNS
 
-__all__ = ["RunFolder", "MONITOR_COLUMNS", "load_run", "model_for", "monitor_run", "measured_samples", "online_model", "write_alarms", "LinkMonitor",
-           "serve", "MONITOR_COMPONENT_ID"]
+__all__ = ["RunFolder", "MONITOR_COLUMNS", "load_run", "model_for", "monitor_run", "measured_samples", "online_model", "write_alarms",
+           "LinkMonitor", "serve", "MONITOR_COMPONENT_ID"]
 
 MONITOR_COMPONENT_ID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 
@@ -67,7 +67,7 @@ def load_run(folder: Path, columns: Iterable[str] | None = None) -> RunFolder:
     """A run folder's summary and the ``columns`` of its samples table that it has (None: all of
     them), as numpy arrays; a JsbnavError naming what is missing. The table is read a block of rows
     at a time (:func:`jsbnav.records.reading.read_columns`) and every column of every block is
-    checked (:func:`_check_block`) before the columns wanted are kept: what is held is those columns."""
+    checked (:class:`_BlockCheck`) before the columns wanted are kept: what is held is those columns."""
     from ..mavlink.stream import parse_utc
     from ..records.reading import read_columns
 
@@ -81,14 +81,14 @@ def load_run(folder: Path, columns: Iterable[str] | None = None) -> RunFolder:
         start = parse_utc(summary["scenario"]["mavlink"]["start_time_utc"])
     except (ValueError, KeyError, TypeError) as exc:
         raise JsbnavError(f"{summary_path}: not a jsbnav summary ({type(exc).__name__}: {exc})") from None
-    check = _BlockCheck(samples)
+    wanted = None if columns is None else tuple(columns)
     try:
-        cols = read_columns(samples, None if columns is None else ("time_s", *columns), check=check)
+        cols = read_columns(samples, None if wanted is None else ("time_s", *wanted), check=_BlockCheck(samples))
     except (ValueError, UnicodeDecodeError) as exc:
         raise JsbnavError(f"{samples}: not a jsbnav samples table ({type(exc).__name__}: {exc})") from None
     if "time_s" not in cols or cols["time_s"].size == 0:
         raise JsbnavError(f"{samples}: has no samples")
-    if columns is not None and "time_s" not in columns:
+    if wanted is not None and "time_s" not in wanted:
         del cols["time_s"]
     return RunFolder(folder, summary, cols, period, start)
 
