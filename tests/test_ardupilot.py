@@ -12,7 +12,6 @@ import struct
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
@@ -39,7 +38,7 @@ from jsbnav.scenario import load_scenario
 from jsbnav.mavlink.stream import parse_utc
 from jsbnav.units import FT_TO_M
 
-from .conftest import REPO, SCENARIOS, free_port
+from .helpers import AIR_SCRIPT, REPO, SCENARIOS, fly_with_peer, scenario_text
 
 
 @pytest.fixture(autouse=True)
@@ -51,74 +50,6 @@ def _no_arduplane_binary(monkeypatch):
 
 C172X_GNSS = PROJECT_AIRCRAFT_DIR / "c172x_gnss"
 START_US = round(parse_utc("2026-01-01T00:00:00Z") * 1e6)
-
-# c172x_gnss in the air (JSBSim's reset01: 100 kt at 4000 ft), engine running, nothing engaged:
-# the servos fly it. 400 Hz, so that 50 Hz frames are 8 whole steps.
-AIR_SCRIPT = """<?xml version="1.0"?>
-<runscript name="c172x_gnss in the air, for the JSON backend tests">
-  <use aircraft="c172x_gnss" initialize="reset01"/>
-  <run start="0.0" end="600" dt="0.0025">
-    <event name="Engine">
-      <condition> simulation/sim-time-sec ge 0.0 </condition>
-      <set name="fcs/mixture-cmd-norm" value="1.0"/>
-      <set name="propulsion/magneto_cmd" value="3"/>
-    </event>
-  </run>
-</runscript>
-"""
-
-
-def scenario_text(script: Path, duration_s: float, fault: str = "") -> str:
-    return f"""
-[flight]
-script = "{script}"
-duration_s = {duration_s}
-
-[sns.ground_speed]
-tau_s = 20.0
-
-[sns.ground_speed.variance]
-std_mps = [0.1]
-{fault}
-"""
-
-
-@pytest.fixture
-def air_script(tmp_path) -> Path:
-    path = tmp_path / "air.xml"
-    path.write_text(AIR_SCRIPT)
-    return path
-
-
-def fly_with_peer(tmp_path, scenario_path: Path, *peer_args: str, silence_report_s: float = 5.0, timeout_s: float = 5.0,
-                  lockstep: str = "strict", compiled: bool = True):
-    """jsbnav in this process, the ArduPilot stand-in in its own; (run result, peer report, jsbnav's lines).
-    The timeout ends the run when the peer has given up (a failed check) instead of waiting for ever.
-    ``compiled=False``: every frame through the backend's Python path (JsonBackendConfig.compiled)."""
-    mavlink_port = free_port(socket.SOCK_STREAM)
-    lines: list[str] = []
-    config = JsonBackendConfig(port=0, silence_report_s=silence_report_s, timeout_s=timeout_s, lockstep=lockstep,
-                               compiled=compiled)
-    if lockstep == "pipelined":
-        peer_args = (*peer_args, "--pipelined")
-    with ArduPilotJSON(config, lines.append) as backend:  # bound before the peer sends its first frame
-        peer = subprocess.Popen(
-            [sys.executable, "-m", "tests.peers.ardupilot_peer", "--json", f"127.0.0.1:{backend.address[1]}",
-             "--mavlink-port", str(mavlink_port), "--out", str(tmp_path / "peer.json"), *peer_args],
-            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        )
-        try:
-            assert peer.stdout.readline().strip() == "ready", peer.stderr.read()
-            scenario = load_scenario(scenario_path).with_mavlink([f"tcp:127.0.0.1:{mavlink_port}"], "ardupilot")
-            result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lines.append, driver=backend)
-            _, err = peer.communicate(timeout=60)
-        finally:
-            if peer.poll() is None:
-                peer.kill()
-                peer.wait()
-    assert peer.returncode == 0, err
-    return result, json.loads((tmp_path / "peer.json").read_text()), lines
-
 
 # -- the protocol's pieces ---------------------------------------------------------------------------
 

@@ -25,8 +25,7 @@ from jsbnav.cli import main
 from jsbnav.records.table import read_samples
 from jsbnav.units import degrees_latitude_per_m
 
-from .conftest import SCENARIOS
-from .test_arduplane_sitl import MISSION, arduPilot_messages
+from .helpers import ARDUPLANE_BOX_MISSION, SCENARIOS, arduPilot_messages
 
 GLITCH_M, GLITCH_START_S, GLITCH_END_S = 60.0, 74.0, 89.0  # GPS 1 only, once the takeoff is over (~69 s)
 OUTAGE_START_S, OUTAGE_END_S, TIME_TO_FIX_S = 94.0, 104.0, 2.0  # GPS 1 only
@@ -77,7 +76,7 @@ profile = "ardupilot"
 @pytest.fixture(scope="module")
 def flight(arduplane_binary, tmp_path_factory):
     folder = tmp_path_factory.mktemp("arduplane_receivers")
-    (folder / "box.waypoints").write_text(MISSION)
+    (folder / "box.waypoints").write_text(ARDUPLANE_BOX_MISSION)
     (folder / "receivers.toml").write_text(SCENARIO)
     # GPS 2 is a MAVLink GPS too (GPS_INPUT gps_id 1). Which GPS the EKF takes is ArduPilot's choice
     # (AP_GPS::update_primary): GPS_AUTO_SWITCH 4 keeps GPS_PRIMARY (GPS 1) while it has a 3D fix and

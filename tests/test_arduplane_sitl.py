@@ -22,26 +22,13 @@ from pymavlink import mavutil
 from jsbnav.autopilots.arduplane import read_waypoints
 from jsbnav.cli import main
 from jsbnav.errors import JsbnavError
-from jsbnav.mavlink.stream import parse_utc
 from jsbnav.records.table import read_samples
 
-from .conftest import SCENARIOS, processes_working_in
+from .helpers import ARDUPLANE_BOX_MISSION, SCENARIOS, arduPilot_messages, processes_working_in
 
-START_S = parse_utc("2026-01-01T00:00:00Z")
 ROLL_LIMIT_DEG = 30.0  # aircraft_configs/c172x_gnss/ardupilot.parm
 JUMP_MPS, JUMP_START_S, JUMP_END_S = 3.0, 165.0, 180.0
 DURATION_S = 185.0
-HOME = (29.7595260, -95.1638390)
-
-# A box from the runway at 100 m: north 2.5 km (takeoff on the way), east 1.5 km, back south.
-_D_LAT, _D_LON = 2500 / 110860.0, 1500 / 96740.0
-MISSION = "\n".join(["QGC WPL 110",
-                     f"0\t1\t0\t16\t0\t0\t0\t0\t{HOME[0]:.7f}\t{HOME[1]:.7f}\t1.31\t1",
-                     f"1\t0\t3\t22\t10\t0\t0\t0\t{HOME[0] + 0.004:.7f}\t{HOME[1]:.7f}\t60\t1",
-                     f"2\t0\t3\t16\t0\t0\t0\t0\t{HOME[0] + _D_LAT:.7f}\t{HOME[1]:.7f}\t100\t1",
-                     f"3\t0\t3\t16\t0\t0\t0\t0\t{HOME[0] + _D_LAT:.7f}\t{HOME[1] + _D_LON:.7f}\t100\t1",
-                     f"4\t0\t3\t16\t0\t0\t0\t0\t{HOME[0]:.7f}\t{HOME[1] + _D_LON:.7f}\t100\t1",
-                     "5\t0\t0\t177\t2\t-1\t0\t0\t0\t0\t0\t1", ""])
 
 SCENARIO = f"""
 [scenario]
@@ -69,21 +56,10 @@ profile = "ardupilot"
 """
 
 
-def arduPilot_messages(tlog: Path) -> list:
-    """ArduPilot's own messages in the run's log, each with ``t`` its run time (s)."""
-    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    out = []
-    while (msg := log.recv_match()) is not None:
-        if (msg.get_srcSystem(), msg.get_srcComponent()) == (1, 1):
-            msg.t = msg._timestamp - START_S
-            out.append(msg)
-    return out
-
-
 @pytest.fixture(scope="module")
 def flight(arduplane_binary, tmp_path_factory):
     folder = tmp_path_factory.mktemp("arduplane")
-    (folder / "box.waypoints").write_text(MISSION)
+    (folder / "box.waypoints").write_text(ARDUPLANE_BOX_MISSION)
     (folder / "box.toml").write_text(SCENARIO)
     code = main(["ardupilot", str(folder / "box.toml"), "--arduplane", str(arduplane_binary), "--mission",
                  str(folder / "box.waypoints"), "--out", str(folder / "run"), "--no-plot", "--quiet"])
@@ -195,9 +171,9 @@ def test_a_missing_or_crashing_binary_is_one_line_and_the_rows_are_kept(tmp_path
 
 def test_a_mission_file_is_checked_line_by_line(tmp_path):
     path = tmp_path / "m.waypoints"
-    path.write_text(MISSION)
+    path.write_text(ARDUPLANE_BOX_MISSION)
     assert [item.command for item in read_waypoints(path)] == [16, 22, 16, 16, 16, 177]
-    path.write_text(MISSION.replace("\t100\t1\n", "\tx\t1\n", 1))
+    path.write_text(ARDUPLANE_BOX_MISSION.replace("\t100\t1\n", "\tx\t1\n", 1))
     with pytest.raises(JsbnavError, match=r"m.waypoints:4: a field that is not a number"):
         read_waypoints(path)
     path.write_text("QGC WPL 100\n")
@@ -239,7 +215,7 @@ def test_the_gps_link_and_the_ground_station_keep_to_arduPilots_time_at_any_spee
     the GPS link's retries and the ground station's are counted in the flight's time. (Counted on
     the wall clock, a second of retry was 5 s of this flight and 30-70 s of the other.)"""
     _, fast, _, _ = flight
-    (tmp_path / "box.waypoints").write_text(MISSION)
+    (tmp_path / "box.waypoints").write_text(ARDUPLANE_BOX_MISSION)
     (tmp_path / "box.toml").write_text(SCENARIO.replace(f"duration_s = {DURATION_S}", "duration_s = 28.0"))
     code = main(["ardupilot", str(tmp_path / "box.toml"), "--arduplane", str(arduplane_binary), "--mission",
                  str(tmp_path / "box.waypoints"), "--speedup", "5", "--out", str(tmp_path / "run"), "--no-plot", "--quiet"])

@@ -14,7 +14,7 @@ from jsbnav.campaigns.campaign import CampaignConfig, run_campaign
 from jsbnav.cli import main
 from jsbnav.monitors.detectors import MonitorSpec
 
-from .conftest import CRUISE_SCRIPT
+from .helpers import CRUISE_SCRIPT, REPO, SCENARIOS
 
 SCENARIO = f"""
 [scenario]
@@ -142,7 +142,6 @@ def test_sigterm_stops_a_big_campaign_at_once(tmp_path):
     import sys
     import time
 
-    from .conftest import REPO, SCENARIOS
 
     proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "campaign", str(SCENARIOS / "monitor_comparison.toml"), "--runs", "1000000",
                              "--model-only", "--workers", "2", "--out", str(tmp_path / "out"), "--quiet"],

@@ -10,10 +10,9 @@ from pymavlink import mavutil
 from jsbnav.errors import ScenarioError
 from jsbnav.sns.model import simulate
 from jsbnav.records.table import read_samples
-from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 
-from .conftest import MINIMAL
+from .helpers import MINIMAL
 
 EXTRA = MINIMAL + """
 [sns.vertical_speed]
@@ -50,21 +49,7 @@ jump_mps = -2.0
 """
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    d = tmp_path_factory.mktemp("channels")
-    (d / "extra.toml").write_text(EXTRA)
-    (d / "plain.toml").write_text(MINIMAL)
-    extra = run_scenario(load_scenario(d / "extra.toml"), d / "extra", plot=False)
-    plain = run_scenario(load_scenario(d / "plain.toml"), d / "plain", plot=False)
-    return extra, plain
-
-
-@pytest.fixture(scope="module")
-def reference_run(tmp_path_factory, runs):
-    d = tmp_path_factory.mktemp("reference")
-    (d / "ref.toml").write_text(REFERENCE)
-    return run_scenario(load_scenario(d / "ref.toml"), d / "ref", plot=False), runs[1]
+RUNS = {"extra": EXTRA, "plain": MINIMAL, "ref": REFERENCE}  # the runs fixture (conftest.py)
 
 
 def _messages(run_dir):
@@ -75,12 +60,12 @@ def _messages(run_dir):
     return out
 
 
-def test_the_reference_speed_is_its_own_meter_and_leaves_the_gnss_alone(reference_run):
-    ref, plain = reference_run
+def test_the_reference_speed_is_its_own_meter_and_leaves_the_gnss_alone(runs):
+    ref, plain = runs["ref"], runs["plain"]
     a, b = read_samples(ref.samples_path), read_samples(plain.samples_path)
     for column in b:  # the GNSS channel and the truth: bit for bit the same with a reference meter or without
         assert a[column] == b[column], column
-    scenario = load_scenario(ref.run_dir.parent / "ref.toml")
+    scenario = load_scenario(ref.run_dir.parent / "scenario.toml")
     trace = simulate(scenario.sns["reference_speed"], len(a["time_s"]), 1, seed=scenario.seed, channel="reference_speed")
     assert np.array_equal(trace.error[:, 0], a["reference_speed_error_mps"])
     assert np.array_equal(np.array(a["measured_reference_speed_mps"]),
@@ -101,11 +86,11 @@ def test_the_reference_speed_is_its_own_meter_and_leaves_the_gnss_alone(referenc
 
 
 def test_each_channel_is_its_own_model_and_leaves_the_others_alone(runs):
-    extra, plain = runs
+    extra, plain = runs["extra"], runs["plain"]
     a, b = read_samples(extra.samples_path), read_samples(plain.samples_path)
     for column in b:  # every ground-speed and truth column: the same numbers, channels or not
         assert a[column] == b[column], column
-    scenario = load_scenario(extra.run_dir.parent / "extra.toml")
+    scenario = load_scenario(extra.run_dir.parent / "scenario.toml")
     n = len(a["time_s"])
     for name, unit in (("vertical_speed", "mps"), ("altitude", "m")):
         trace = simulate(scenario.sns[name], n, 1, seed=scenario.seed, channel=name)
@@ -116,7 +101,7 @@ def test_each_channel_is_its_own_model_and_leaves_the_others_alone(runs):
 
 
 def test_measured_values_and_labels_of_the_extra_channels(runs):
-    extra, _ = runs
+    extra = runs["extra"]
     a = read_samples(extra.samples_path)
     assert np.array_equal(np.array(a["measured_v_down_mps"]), np.array(a["true_v_down_mps"]) + np.array(a["vertical_speed_error_mps"]))
     assert np.array_equal(np.array(a["measured_altitude_msl_m"]), np.array(a["true_altitude_msl_m"]) + np.array(a["altitude_error_m"]))
@@ -132,7 +117,7 @@ def test_measured_values_and_labels_of_the_extra_channels(runs):
 
 
 def test_the_messages_carry_the_channels_and_their_ground_truth(runs):
-    extra, _ = runs
+    extra = runs["extra"]
     a = read_samples(extra.samples_path)
     log = mavutil.mavlink_connection(str(extra.run_dir / "telemetry.tlog"), dialect="common")
     raw, pos, truth = [], [], {}

@@ -11,7 +11,7 @@ import pytest
 from jsbnav.cli import main
 from jsbnav.records.table import read_samples
 
-from .conftest import MINIMAL, REPO, SCENARIOS
+from .helpers import MINIMAL, REPO, SCENARIOS
 
 
 def test_run_with_seed_and_out(tmp_path, write_scenario, capsys):

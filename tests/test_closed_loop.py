@@ -19,7 +19,7 @@ from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 from jsbnav.units import FT_TO_M
 
-from .conftest import CRUISE_SCRIPT, MINIMAL, REPO, SCENARIOS
+from .helpers import CRUISE_SCRIPT, MINIMAL, REPO, SCENARIOS
 
 SPEED_HOLD = SCENARIOS / "closed_loop_speed_hold.toml"
 VARIANT = REPO / "aircraft_configs" / "c172x_gnss"

@@ -14,6 +14,8 @@ from jsbnav.samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX, BodyState, ErrorS
 from jsbnav.sns.channels import CHANNELS
 from jsbnav.sns.receiver import ReceiverConfig
 
+from .helpers import MINIMAL, REPO, SECOND_RECEIVER
+
 START = 1767225600.0  # 2026-01-01T00:00:00Z
 MESSAGES = (mavlink2.MAVLink_heartbeat_message, mavlink2.MAVLink_system_time_message, mavlink2.MAVLink_gps_raw_int_message,
             mavlink2.MAVLink_gps2_raw_message, mavlink2.MAVLink_gps_input_message, mavlink2.MAVLink_hil_gps_message,
@@ -233,11 +235,8 @@ def test_a_live_udp_stream_sends_pymavlinks_bytes(tmp_path, write_scenario):
     import subprocess
     import sys
 
-    from .conftest import MINIMAL, REPO
-    from .test_two_receivers import SECOND
-
     reference = "\n[sns.reference_speed]\ntau_s = 50.0\n[sns.reference_speed.variance]\nstd_mps = [0.05]\n"
-    path = write_scenario(MINIMAL + reference + SECOND)
+    path = write_scenario(MINIMAL + reference + SECOND_RECEIVER)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as listener:
         listener.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         listener.bind(("127.0.0.1", 0))

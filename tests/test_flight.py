@@ -13,7 +13,7 @@ from jsbnav.errors import FlightError
 from jsbnav.sim.flight import Flight, find_aircraft, resolve_script, script_aircraft
 from jsbnav.units import FT_TO_M
 
-from .conftest import CRUISE_SCRIPT
+from .helpers import CRUISE_SCRIPT
 
 
 def fly(script, rate_hz=10.0, tmp_path=None, **kw):

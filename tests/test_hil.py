@@ -25,7 +25,7 @@ from jsbnav.scenario import load_scenario
 from jsbnav.sim.sensors import SensorModel, SensorNoise, magnetic_field_ned_gauss
 from jsbnav.mavlink.stream import Streamer
 
-from .conftest import REPO, SCENARIOS, free_port
+from .helpers import REPO, SCENARIOS, free_port
 
 HIL_SCRIPT = SCENARIOS / "scripts" / "c172x_hil_cruise.xml"
 FDM_HZ = 120.0

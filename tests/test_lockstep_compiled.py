@@ -26,7 +26,7 @@ from jsbnav.autopilots.ardupilot_json import LOCKSTEP_MODES, Origin, StateEncode
 from jsbnav.errors import FlightError
 from jsbnav.records.table import read_samples
 
-from .test_ardupilot import air_script, fly_with_peer, scenario_text  # noqa: F401 (air_script: a fixture)
+from .helpers import fly_with_peer, scenario_text
 
 _lockstep = ardupilot_json._lockstep
 if _lockstep is None and os.environ.get("JSBNAV_REQUIRE_COMPILED") == "1":
@@ -43,7 +43,7 @@ COUNTS = ("frames", "replies", "fdm_steps", "frame_rates_hz", "duplicate_frames"
 
 @pytest.mark.parametrize("channels", [16, 32])
 @pytest.mark.parametrize("lockstep", LOCKSTEP_MODES)
-def test_the_compiled_frames_are_the_python_frames_to_the_byte(tmp_path, air_script, lockstep, channels):  # noqa: F811
+def test_the_compiled_frames_are_the_python_frames_to_the_byte(tmp_path, air_script, lockstep, channels):
     path = tmp_path / "s.toml"
     path.write_text(scenario_text(air_script, 5.0))
     runs = {}

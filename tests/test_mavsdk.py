@@ -16,7 +16,7 @@ import pytest
 from jsbnav.records.table import read_samples
 from jsbnav.mavlink.stream import parse_utc
 
-from .conftest import MINIMAL, REPO, free_port
+from .helpers import MINIMAL, REPO, free_port
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore", FutureWarning)  # mavsdk 3.x announces its rename; the API is the one we use

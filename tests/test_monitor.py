@@ -19,7 +19,7 @@ from jsbnav.monitors.detectors import (MonitorSpec, ResidualModel, alarm_events,
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 
-from .conftest import MINIMAL, REPO, free_port
+from .helpers import MINIMAL, REPO, free_port
 
 DT = 0.1
 REFERENCE = SNSErrorParams(DT, 5.0, (0.05**2,))

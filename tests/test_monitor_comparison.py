@@ -29,7 +29,7 @@ import pytest
 from jsbnav.campaigns.campaign import CampaignConfig, run_campaign
 from jsbnav.monitors.detectors import MonitorSpec
 
-from .conftest import SCENARIOS
+from .helpers import SCENARIOS
 
 
 @pytest.fixture(scope="module")

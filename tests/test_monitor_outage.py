@@ -17,7 +17,7 @@ from jsbnav.monitors.monitoring import load_run, monitor_run
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 
-from .conftest import SCENARIOS
+from .helpers import SCENARIOS
 
 OUTAGE_S, FIX_AGAIN_S = 120.0, 158.0  # the outage [120, 150) s and 8 s to fix
 JUMP_START_S, JUMP_END_S = 130.0, 175.0  # +3 m/s: starts without a fix, seen only when it returns

@@ -8,12 +8,11 @@ import pytest
 from pymavlink import mavutil
 
 from jsbnav.records.table import read_samples
-from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 from jsbnav.sns.model import SNSErrorModel
 from jsbnav.units import degrees_latitude_per_m, degrees_longitude_per_m
 
-from .conftest import MINIMAL
+from .helpers import MINIMAL
 
 GLITCH = MINIMAL + """
 [sns.north_position]
@@ -33,14 +32,7 @@ mean_dwell_s = [6.0, 3.0]
 """
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    d = tmp_path_factory.mktemp("position")
-    (d / "glitch.toml").write_text(GLITCH)
-    (d / "plain.toml").write_text(MINIMAL)
-    glitch = run_scenario(load_scenario(d / "glitch.toml"), d / "glitch", plot=False)
-    plain = run_scenario(load_scenario(d / "plain.toml"), d / "plain", plot=False)
-    return glitch, plain
+RUNS = {"glitch": GLITCH, "plain": MINIMAL}  # the runs fixture (conftest.py)
 
 
 def test_radii_of_curvature_match_the_wgs84_tables():
@@ -56,8 +48,8 @@ def test_radii_of_curvature_match_the_wgs84_tables():
 
 
 def test_the_position_errors_are_the_model_and_move_the_fix_by_that_many_metres(runs):
-    glitch, _ = runs
-    scenario = load_scenario(glitch.run_dir.parent / "glitch.toml")
+    glitch = runs["glitch"]
+    scenario = load_scenario(glitch.run_dir.parent / "scenario.toml")
     c = {k: np.array(v) for k, v in read_samples(glitch.samples_path).items()}
     for name, coordinate, per_m in (("north_position", "latitude", degrees_latitude_per_m),
                                     ("east_position", "longitude", degrees_longitude_per_m)):
@@ -69,7 +61,7 @@ def test_the_position_errors_are_the_model_and_move_the_fix_by_that_many_metres(
 
 
 def test_a_scheduled_jump_of_the_north_position_is_a_glitch(runs):
-    glitch, _ = runs
+    glitch = runs["glitch"]
     c = {k: np.array(v) for k, v in read_samples(glitch.samples_path).items()}
     t = c["time_s"]
     inside = (t >= 8.0 - 1e-9) & (t < 14.0 - 1e-9)
@@ -81,14 +73,14 @@ def test_a_scheduled_jump_of_the_north_position_is_a_glitch(runs):
 
 
 def test_adding_position_channels_changes_no_other_number(runs):
-    glitch, plain = runs
+    glitch, plain = runs["glitch"], runs["plain"]
     a, b = read_samples(glitch.samples_path), read_samples(plain.samples_path)
     for column in b:
         assert a[column] == b[column], column
 
 
 def test_every_message_carries_the_corrupted_position_and_its_ground_truth(runs):
-    glitch, _ = runs
+    glitch = runs["glitch"]
     c = read_samples(glitch.samples_path)
     log = mavutil.mavlink_connection(str(glitch.run_dir / "telemetry.tlog"), dialect="common")
     raw, position, truth = [], [], {}

@@ -10,11 +10,10 @@ import pytest
 from pymavlink import mavutil
 
 from jsbnav.records.table import read_samples
-from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 from jsbnav.units import degrees_latitude_per_m, degrees_longitude_per_m
 
-from .conftest import MINIMAL
+from .helpers import MINIMAL
 
 JUMP = MINIMAL + """
 [[sns.ground_speed.scheduled_failure]]
@@ -30,18 +29,11 @@ std_m = [1.5]
 DRIFTING = JUMP + "\n[receiver]\nposition_follows_velocity = true\n"
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    d = tmp_path_factory.mktemp("drift")
-    (d / "plain.toml").write_text(JUMP)
-    (d / "drift.toml").write_text(DRIFTING)
-    plain = run_scenario(load_scenario(d / "plain.toml"), d / "plain", plot=False)
-    drift = run_scenario(load_scenario(d / "drift.toml"), d / "drift", plot=False)
-    return plain, drift
+RUNS = {"plain": JUMP, "drift": DRIFTING}  # the runs fixture (conftest.py)
 
 
 def test_the_drift_integrates_the_speed_error_along_the_true_track(runs):
-    _, drift = runs
+    drift = runs["drift"]
     c = read_samples(drift.samples_path)
     dt = drift.summary["flight"]["receiver_period_s"]
     n, e = c["north_drift_m"], c["east_drift_m"]
@@ -58,7 +50,7 @@ def test_the_drift_integrates_the_speed_error_along_the_true_track(runs):
 
 
 def test_the_fix_carries_the_drift_beside_the_position_channels_error(runs):
-    _, drift = runs
+    drift = runs["drift"]
     c = read_samples(drift.samples_path)
     log = mavutil.mavlink_connection(str(drift.run_dir / "telemetry.tlog"), dialect="common")
     raw = []
@@ -75,7 +67,7 @@ def test_the_fix_carries_the_drift_beside_the_position_channels_error(runs):
 
 
 def test_without_it_every_number_is_the_same(runs):
-    plain, drift = runs
+    plain, drift = runs["plain"], runs["drift"]
     p, d = read_samples(plain.samples_path), read_samples(drift.samples_path)
     assert "north_drift_m" not in p and set(d) - set(p) == {"north_drift_m", "east_drift_m"}
     for name, values in p.items():

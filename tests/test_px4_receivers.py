@@ -21,8 +21,7 @@ from pymavlink import mavutil
 from jsbnav.scenario import load_scenario
 from jsbnav.sitl import fly_px4
 
-from .conftest import SCENARIOS
-from .test_px4_sitl import px4_links_and_logger, tlog
+from .helpers import SCENARIOS, px4_links_and_logger, px4_tlog
 
 GLITCH_M, GLITCH_START_S, GLITCH_END_S = 60.0, 60.0, 75.0  # GPS 1 only, on the mission's first leg
 OUTAGE_START_S, OUTAGE_END_S, TIME_TO_FIX_S = 85.0, 95.0, 2.0  # GPS 1 only
@@ -70,7 +69,7 @@ def flight(px4_binary, tmp_path_factory):
     started = time.monotonic()
     result = fly_px4(load_scenario(tmp / "px4_receivers.toml"), tmp / "run", binary=px4_binary, plot=False)
     assert result.summary["status"] == "completed", result.summary["error"]
-    msgs = tlog(result.run_dir / "telemetry.tlog")
+    msgs = px4_tlog(result.run_dir / "telemetry.tlog")
     px4_id = result.summary["px4"]["system_id"]
     own = {k: [m for m in v if m.get_srcSystem() == px4_id and m.get_srcComponent() == 1] for k, v in msgs.items()}
     # what jsbnav sent (PX4's own messages are those of its autopilot component)

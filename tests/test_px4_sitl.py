@@ -10,7 +10,6 @@ speed's mean over [JUMP_START_S, JUMP_END_S).
 
 from __future__ import annotations
 
-import calendar
 import json
 import math
 import os
@@ -31,7 +30,7 @@ from jsbnav.records.table import read_samples
 from jsbnav.scenario import load_scenario
 from jsbnav.sitl import fly_px4
 
-from .conftest import REPO, SCENARIOS
+from .helpers import REPO, SCENARIOS, px4_links_and_logger, px4_tlog
 
 DURATION_S = 125.0
 JUMP_START_S, JUMP_END_S, JUMP_MPS = 60.0, 85.0, 3.0
@@ -52,25 +51,13 @@ def px4_scenario(tmp_path: Path, duration_s: float = DURATION_S) -> Path:
     return path
 
 
-def tlog(path: Path) -> dict[str, list]:
-    """Messages by type, each with ._t: the simulated time it was logged at."""
-    start = load_scenario(SCENARIOS / "px4_runway.toml").mavlink.start_time_utc
-    start_unix = calendar.timegm(time.strptime(start, "%Y-%m-%dT%H:%M:%SZ"))
-    conn = mavutil.mavlink_connection(str(path), dialect="common")
-    out: dict[str, list] = {}
-    while (msg := conn.recv_match()) is not None:
-        msg._t = msg._timestamp - start_unix
-        out.setdefault(msg.get_type(), []).append(msg)
-    return out
-
-
 @pytest.fixture(scope="module")
 def flight(px4_binary, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("px4")
     started = time.monotonic()
     result = fly_px4(load_scenario(px4_scenario(tmp)), tmp / "run", binary=px4_binary, plot=False)
     wall_s = time.monotonic() - started
-    msgs = tlog(result.run_dir / "telemetry.tlog")
+    msgs = px4_tlog(result.run_dir / "telemetry.tlog")
     px4_id = result.summary["px4"]["system_id"]
     own = {k: [m for m in v if m.get_srcSystem() == px4_id and m.get_srcComponent() == 1] for k, v in msgs.items()}
     return result, own, read_samples(result.samples_path), wall_s
@@ -124,16 +111,6 @@ def test_px4_held_its_bank_limit(flight):
     # 0.3 it reached 59 deg (95th percentile 56): that fails here.
     assert roll_deg.max() < FW_R_LIM_DEG + 10.0
     assert np.percentile(roll_deg, 95) < FW_R_LIM_DEG + 5.0
-
-
-def px4_links_and_logger(run_dir: Path) -> tuple[list[tuple[str, int]], bool]:
-    """The MAVLink links PX4 started (mode, its UDP port) and whether it wrote a ULog, from its own
-    output ("[mavlink] mode: Normal, data rate: ... on udp port 18570 ...") and its rootfs."""
-    log = (run_dir / "px4" / "px4.log").read_text()
-    started = re.findall(r"\[mavlink\] mode: (\w+), data rate: \d+ B/s on udp port (\d+)", log)
-    links = [(mode, int(port)) for mode, port in started]
-    ulog = "[logger]" in log or any((run_dir / "px4" / "rootfs").rglob("*.ulg"))
-    return links, ulog
 
 
 def test_px4_ran_its_ground_station_link_only_and_no_logger(flight):

@@ -11,13 +11,12 @@ from pymavlink import mavutil
 
 from jsbnav.errors import ScenarioError
 from jsbnav.records.table import read_samples
-from jsbnav.runner import run_scenario
 from jsbnav.samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX, RECEIVER_NOMINAL, ErrorSample, Sample, TruthSample
 from jsbnav.scenario import load_scenario
 from jsbnav.sim.flight import GNSS_PROPERTIES, FixPublisher, Flight
 from jsbnav.sns.receiver import OutageChain, Receiver, ReceiverConfig, ReceiverEvent
 
-from .conftest import CRUISE_SCRIPT, MINIMAL
+from .helpers import CRUISE_SCRIPT, MINIMAL
 
 EVENTS = MINIMAL + """
 [[receiver.event]]
@@ -35,16 +34,12 @@ hdop = 4.5
 """
 
 
-def _runs(tmp_path_factory, name, text, profile="generic"):
-    d = tmp_path_factory.mktemp(name)
-    (d / "s.toml").write_text(text + f'\n[mavlink]\nprofile = "{profile}"\n' if "[mavlink]" not in text else text)
-    return run_scenario(load_scenario(d / "s.toml"), d / "run", plot=False)
+def _with_profile(text, profile="generic"):
+    return text + f'\n[mavlink]\nprofile = "{profile}"\n'
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    return {profile: _runs(tmp_path_factory, profile, EVENTS, profile) for profile in ("generic", "ardupilot", "px4")} | {
-        "plain": _runs(tmp_path_factory, "plain", MINIMAL)}
+RUNS = {profile: _with_profile(EVENTS, profile) for profile in ("generic", "ardupilot", "px4")} | {
+    "plain": _with_profile(MINIMAL)}  # the runs fixture (conftest.py)
 
 
 def _messages(run, kind):
@@ -125,8 +120,8 @@ def test_hil_gps_carries_the_fix_type(runs):
     assert all((m.lat, m.vel, m.eph) == (0, 65535, 65535) for m, s in zip(gps, state) if s == RECEIVER_NO_FIX)
 
 
-def test_latency_reports_the_state_of_that_long_before(tmp_path_factory, runs):
-    delayed = _runs(tmp_path_factory, "latency", MINIMAL + "\n[receiver]\nlatency_ms = 150\n")
+def test_latency_reports_the_state_of_that_long_before(fly_scenario, runs):
+    delayed = fly_scenario(_with_profile(MINIMAL + "\n[receiver]\nlatency_ms = 150\n"))
     c = read_samples(delayed.samples_path)
     plain = read_samples(runs["plain"].samples_path)
     assert c == plain  # the table's truth stays at the sample's own time

@@ -18,7 +18,7 @@ from jsbnav.records.table import read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 
-from .conftest import SCENARIOS
+from .helpers import SCENARIOS
 
 # Every bundled scenario that flies without an autopilot, and the benchmark's every receiver feature
 # on, each capped where it has shown what it has (the events of receiver_everything end at 2100 s).

@@ -9,7 +9,7 @@ import pytest
 
 from jsbnav.cli import main
 
-from .conftest import REPO, SCENARIOS
+from .helpers import REPO, SCENARIOS
 
 FAILING = f"""
 [suite]

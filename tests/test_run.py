@@ -18,7 +18,7 @@ from jsbnav.records.table import SAMPLE_COLUMNS, read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 
-from .conftest import MINIMAL, REPO, SCENARIOS
+from .helpers import MINIMAL, REPO, SCENARIOS, free_port
 
 CRUISE = SCENARIOS / "cruise_mean_jump.toml"
 
@@ -207,8 +207,6 @@ def test_a_reader_of_stderr_that_has_gone_does_not_end_the_run(tmp_path, monkeyp
     import socket
 
     from jsbnav.runner import warn_stderr
-
-    from .conftest import free_port
 
     read_end, write_end = os.pipe()
     os.close(read_end)

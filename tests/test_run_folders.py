@@ -7,7 +7,7 @@ import json
 from jsbnav.cli import main
 from jsbnav.records.table import read_samples
 
-from .conftest import SCENARIOS
+from .helpers import MINIMAL, SCENARIOS
 
 
 def _variant_scenario(tmp_path, seconds: float = 2.0):
@@ -31,8 +31,6 @@ def test_an_aircraft_variant_flies_into_a_relative_and_the_default_run_folder(tm
 
 
 def test_a_reused_run_folder_holds_nothing_of_the_earlier_run(tmp_path, write_scenario, capsys):
-    from .conftest import MINIMAL
-
     path, run = write_scenario(MINIMAL), tmp_path / "run"
     assert main(["run", str(path), "--out", str(run), "--quiet"]) == 0
     assert (run / "ground_speed.png").is_file()
@@ -51,8 +49,6 @@ def test_a_failure_during_setup_leaves_a_summary_and_no_scratch_in_the_temp_dir(
     from jsbnav.runner import run_scenario
     from jsbnav.scenario import load_scenario
 
-    from .conftest import MINIMAL
-
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
     (tmp_path / "tmp").mkdir()
     scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", 'duration_s = 20.0\n[flight.properties]\n"fcs/no-such" = 1.0')))
@@ -69,8 +65,6 @@ def test_a_failure_during_setup_leaves_a_summary_and_no_scratch_in_the_temp_dir(
 
 
 def test_the_occupancies_add_up_to_the_sampled_time_one_period_past_the_simulated(tmp_path, write_scenario, capsys):
-    from .conftest import MINIMAL
-
     assert main(["run", str(write_scenario(MINIMAL)), "--out", str(tmp_path / "run"), "--quiet", "--no-plot"]) == 0
     gt = json.loads((tmp_path / "run" / "summary.json").read_text())["ground_truth"]
     assert gt["samples"] == 201 and gt["simulated_s"] == 20.0 and abs(gt["sampled_s"] - 20.1) < 1e-12

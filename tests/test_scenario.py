@@ -9,7 +9,7 @@ from jsbnav.errors import ScenarioError
 from jsbnav.sns.model import ScheduledFailure, ScheduledVariance, simulate
 from jsbnav.scenario import load_scenario
 
-from .conftest import MINIMAL, SCENARIOS
+from .helpers import MINIMAL, SCENARIOS
 
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.name)

@@ -10,7 +10,7 @@ from jsbnav.cli import main
 from jsbnav.errors import JsbnavError
 from jsbnav.monitors.score import Episode, episodes, score
 
-from .conftest import MINIMAL
+from .helpers import MINIMAL
 
 T = [k / 10 for k in range(100)]  # 10 s at 10 Hz
 

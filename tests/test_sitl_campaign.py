@@ -26,7 +26,7 @@ from jsbnav.cli import main
 from jsbnav.monitors.detectors import MonitorSpec
 from jsbnav.records.table import read_samples
 
-from .conftest import SCENARIOS, processes_working_in
+from .helpers import SCENARIOS, processes_working_in
 
 JUMP_KEY = "sns.ground_speed.scheduled_failure.0.jump_mps"
 JUMPS_MPS = (1.0, 5.0)
@@ -61,9 +61,18 @@ def _run_dir(files, point_index: int, jump: float, seed: int) -> Path:
     return files["table"].parent / "runs" / f"{point_index:03d}-{JUMP_KEY}={jump}" / f"seed{seed}"
 
 
-@pytest.mark.parametrize("which", ["ardupilot", "px4"])
-def test_every_flight_completed_and_was_scored(which, request):
-    summary, files, outcomes = request.getfixturevalue(which)
+# Each campaign is an argument of the tests that read it (never request.getfixturevalue): the
+# tests that fly a SITL binary are marked sitl from their fixtures (conftest.py), which a fixture
+# asked for in the test's body would hide.
+def test_every_ardupilot_flight_completed_and_was_scored(ardupilot):
+    _every_flight_completed_and_was_scored("ardupilot", *ardupilot)
+
+
+def test_every_px4_flight_completed_and_was_scored(px4):
+    _every_flight_completed_and_was_scored("px4", *px4)
+
+
+def _every_flight_completed_and_was_scored(which, summary, files, outcomes):
     assert [o.status for o in outcomes] == ["completed"] * (SEEDS * len(JUMPS_MPS))
     for o in outcomes:
         assert {f"{which}:velocity", f"{which}:any", "cusum"} <= set(o.scores)
@@ -98,9 +107,15 @@ def test_both_autopilots_flew_the_same_faults(ardupilot, px4, tmp_path):
     assert out.stat().st_size > 0
 
 
-@pytest.mark.parametrize("which", ["ardupilot", "px4"])
-def test_the_campaign_says_what_the_rules_say_on_each_flights_own_telemetry(which, request, capsys):
-    summary, files, outcomes = request.getfixturevalue(which)
+def test_the_ardupilot_campaign_says_what_the_rules_say_on_each_flights_own_telemetry(ardupilot, capsys):
+    _the_campaign_says_what_the_rules_say_on_each_flights_own_telemetry("ardupilot", *ardupilot, capsys)
+
+
+def test_the_px4_campaign_says_what_the_rules_say_on_each_flights_own_telemetry(px4, capsys):
+    _the_campaign_says_what_the_rules_say_on_each_flights_own_telemetry("px4", *px4, capsys)
+
+
+def _the_campaign_says_what_the_rules_say_on_each_flights_own_telemetry(which, summary, files, outcomes, capsys):
     o = outcomes[-1]
     run = _run_dir(files, len(JUMPS_MPS) - 1, JUMPS_MPS[-1], o.seed)
     assert main(["score", str(run), "--autopilot"]) == 0

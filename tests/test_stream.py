@@ -22,7 +22,7 @@ from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 from jsbnav.mavlink.stream import parse_utc
 
-from .conftest import MINIMAL, REPO, free_port
+from .helpers import MINIMAL, REPO, free_port
 
 START = parse_utc("2026-01-01T00:00:00Z")
 JUMP = MINIMAL + """

@@ -8,52 +8,17 @@ from pymavlink import mavutil
 
 from jsbnav.errors import ScenarioError
 from jsbnav.records.table import read_samples
-from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 from jsbnav.sns.model import SNSErrorModel
 
-from .conftest import MINIMAL
+from .helpers import MINIMAL, SECOND_RECEIVER
 
-SECOND = """
-[receiver2]
-satellites = 9
-hdop = 1.1
-
-[receiver2.sns.ground_speed]
-tau_s = 10.0
-[receiver2.sns.ground_speed.variance]
-std_mps = [0.2]
-[[receiver2.sns.ground_speed.scheduled_failure]]
-start_s = 6.0
-end_s = 12.0
-jump_mps = 5.0
-
-[receiver2.sns.north_position]
-tau_s = 30.0
-[receiver2.sns.north_position.variance]
-std_m = [1.0]
-
-[[receiver2.event]]
-kind = "outage"
-start_s = 15.0
-end_s = 17.0
-"""
-
-
-def _run(d, name, text):
-    (d / f"{name}.toml").write_text(text)
-    return run_scenario(load_scenario(d / f"{name}.toml"), d / name, plot=False)
-
-
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    d = tmp_path_factory.mktemp("two")
-    return {
-        "generic": _run(d, "generic", MINIMAL + SECOND),
-        "ardupilot": _run(d, "ardupilot", MINIMAL + SECOND + '\n[mavlink]\nprofile = "ardupilot"\n'),
-        "px4": _run(d, "px4", MINIMAL + SECOND + '\n[mavlink]\nprofile = "px4"\n'),
-        "one": _run(d, "one", MINIMAL),
-    }
+RUNS = {  # the runs fixture (conftest.py)
+    "generic": MINIMAL + SECOND_RECEIVER,
+    "ardupilot": MINIMAL + SECOND_RECEIVER + '\n[mavlink]\nprofile = "ardupilot"\n',
+    "px4": MINIMAL + SECOND_RECEIVER + '\n[mavlink]\nprofile = "px4"\n',
+    "one": MINIMAL,
+}
 
 
 def _messages(run):
@@ -68,7 +33,7 @@ def test_the_second_receiver_is_its_own_model_and_leaves_the_first_alone(runs):
     two, one = read_samples(runs["generic"].samples_path), read_samples(runs["one"].samples_path)
     for column in one:
         assert two[column] == one[column], column  # the first receiver's table as without a second
-    scenario = load_scenario(runs["generic"].run_dir.parent / "generic.toml")
+    scenario = load_scenario(runs["generic"].run_dir.parent / "scenario.toml")
     for name, column in (("ground_speed", "gps2_error_mps"), ("north_position", "gps2_north_position_error_m")):
         model = SNSErrorModel(scenario.second_receiver.sns[name], scenario.seed, channel=f"receiver2.{name}")
         assert two[column] == [model.step().error for _ in two["time_s"]]
