@@ -75,24 +75,32 @@ def test_a_binary_that_cannot_start_is_an_autopilot_error(tmp_path):
 
 
 def test_free_instance_skips_an_instance_with_a_port_taken():
+    """Only ports this test holds are taken, and only port 0 is free (binding it asks the kernel for
+    any free port, which always succeeds): what each instance finds does not depend on what else runs
+    on the machine. (A port next to an ephemeral one may be any other process's at any moment.)"""
     import socket
 
     from jsbnav.autopilots.process import free_instance, port_free
 
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as held:
-        held.bind(("127.0.0.1", 0))
-        held.listen()
-        taken = held.getsockname()[1]
-        assert not port_free(taken, socket.SOCK_STREAM)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as tcp, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+        tcp.bind(("127.0.0.1", 0))
+        tcp.listen()
+        udp.bind(("127.0.0.1", 0))
+        taken_tcp, taken_udp = tcp.getsockname()[1], udp.getsockname()[1]
+        assert not port_free(taken_tcp, socket.SOCK_STREAM) and not port_free(taken_udp, socket.SOCK_DGRAM)
+        assert port_free(0, socket.SOCK_STREAM) and port_free(0, socket.SOCK_DGRAM)
+        ports = {0: [(taken_tcp, socket.SOCK_STREAM)],  # taken
+                 1: [(0, socket.SOCK_DGRAM), (taken_udp, socket.SOCK_DGRAM)],  # its second port taken
+                 2: [(0, socket.SOCK_STREAM), (0, socket.SOCK_DGRAM)],  # free
+                 3: [(0, socket.SOCK_STREAM)]}  # free
 
-        def ports_of(n):  # instance n uses taken + n (TCP) and, for n = 2, the taken port again
-            return [(taken + n, socket.SOCK_STREAM)] + ([(taken, socket.SOCK_STREAM)] if n == 2 else [])
-
-        free = [n for n in range(1, 4) if port_free(taken + n, socket.SOCK_STREAM)]
-        assert free_instance(ports_of, 4, "test") == min(free)
-        assert free_instance(ports_of, 4, "test", start=2) != 2
-        with pytest.raises(AutopilotError, match="no test instance among 0..0 has its ports free"):
-            free_instance(ports_of, 1, "test")
+        assert free_instance(ports.__getitem__, 4, "test") == 2  # the first free one
+        assert free_instance(ports.__getitem__, 4, "test", start=3) == 3  # from start on
+        assert free_instance(ports.__getitem__, 3, "test", start=1) == 2
+        # round the count: from 3 on, 3 is taken here, then 0 and 1, then 2 is free
+        assert free_instance({**ports, 3: ports[0]}.__getitem__, 4, "test", start=3) == 2
+        with pytest.raises(AutopilotError, match="no test instance among 0..1 has its ports free"):
+            free_instance(ports.__getitem__, 2, "test")
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
