@@ -16,7 +16,9 @@ Markers (registered in pyproject.toml, ``--strict-markers``):
 
 from __future__ import annotations
 
+import contextlib
 import os
+import socket
 import textwrap
 from pathlib import Path
 
@@ -25,7 +27,7 @@ import pytest
 from jsbnav.runner import RunResult, run_scenario
 from jsbnav.scenario import load_scenario
 
-from .helpers import AIR_SCRIPT
+from .helpers import AIR_SCRIPT, reserved_port
 
 SITL_FIXTURES = frozenset({"arduplane_binary", "px4_binary"})
 
@@ -56,6 +58,15 @@ def write_scenario(tmp_path):
     return write
 
 
+@pytest.fixture
+def reserve_port():
+    """``reserve_port(kind=socket.SOCK_DGRAM) -> int``: a loopback port held for the test
+    (helpers.reserved_port): nobody answers on it, and no other process takes it, until a server of
+    the test's binds it."""
+    with contextlib.ExitStack() as held:
+        yield lambda kind=socket.SOCK_DGRAM: held.enter_context(reserved_port(kind))
+
+
 @pytest.fixture(scope="session")
 def fly_scenario(tmp_path_factory):
     """``fly_scenario(text) -> RunResult``: the scenario whose TOML is ``text`` run (no plot), once a session:
@@ -79,7 +90,7 @@ def runs(request, fly_scenario) -> dict[str, RunResult]:
     :func:`fly_scenario` (once a session, shared with every module that flies the same text)."""
     scenarios = getattr(request.module, "RUNS", None)
     if not isinstance(scenarios, dict):
-        raise pytest.UsageError(f"{request.module.__name__}: the runs fixture needs a module-level RUNS = {{name: scenario TOML text}}")
+        pytest.fail(f"{request.module.__name__}: the runs fixture needs a module-level RUNS = {{name: scenario TOML text}}", pytrace=False)
     return {name: fly_scenario(text) for name, text in scenarios.items()}
 
 

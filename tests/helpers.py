@@ -12,6 +12,8 @@ import re
 import socket
 import subprocess
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from pymavlink import mavutil
@@ -66,11 +68,30 @@ end_s = 17.0
 
 
 def free_port(kind=socket.SOCK_DGRAM) -> int:
-    """A loopback port free a moment ago (bind-then-close: another process could take it first,
-    which on a test machine does not happen in practice)."""
+    """A loopback port free a moment ago (bind-then-close). Any other process may take it before it
+    is used, so this is for a server in this process that binds it at once and cannot share it
+    (jsbnav's udpin). A server of the test's own binds port 0 and says which port it got; a port a
+    server started later takes, or one nobody may answer on, is :func:`reserved_port`'s."""
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+@contextmanager
+def reserved_port(kind=socket.SOCK_DGRAM) -> Iterator[int]:
+    """A loopback port that is the test's for the block, held by a socket that answers nothing:
+    TCP, bound and never listening (a connection is refused, ECONNREFUSED); UDP, bound and
+    connected to port 9 (a datagram from anyone else finds no socket: port unreachable). No other
+    process's bind, and no connection's automatic port, can take it meanwhile; a server that binds
+    with SO_REUSEADDR (pymavlink's tcpin and udpin, jsbnav's tcpin) binds it beside the hold,
+    whenever it starts, and is then the one that answers. (Linux semantics; tests/conftest.py's
+    ``reserve_port`` fixture holds one for a test.)"""
+    with socket.socket(socket.AF_INET, kind) as hold:
+        hold.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        hold.bind(("127.0.0.1", 0))
+        if kind == socket.SOCK_DGRAM:
+            hold.connect(("127.0.0.1", 9))
+        yield hold.getsockname()[1]
 
 
 def processes_working_in(folder: Path) -> dict[int, Path]:
@@ -176,7 +197,6 @@ def fly_with_peer(tmp_path, scenario_path: Path, *peer_args: str, silence_report
     """jsbnav in this process, the ArduPilot stand-in in its own; (run result, peer report, jsbnav's lines).
     The timeout ends the run when the peer has given up (a failed check) instead of waiting for ever.
     ``compiled=False``: every frame through the backend's Python path (JsonBackendConfig.compiled)."""
-    mavlink_port = free_port(socket.SOCK_STREAM)
     lines: list[str] = []
     config = JsonBackendConfig(port=0, silence_report_s=silence_report_s, timeout_s=timeout_s, lockstep=lockstep,
                                compiled=compiled)
@@ -185,11 +205,13 @@ def fly_with_peer(tmp_path, scenario_path: Path, *peer_args: str, silence_report
     with ArduPilotJSON(config, lines.append) as backend:  # bound before the peer sends its first frame
         peer = subprocess.Popen(
             [sys.executable, "-m", "tests.peers.ardupilot_peer", "--json", f"127.0.0.1:{backend.address[1]}",
-             "--mavlink-port", str(mavlink_port), "--out", str(tmp_path / "peer.json"), *peer_args],
+             "--out", str(tmp_path / "peer.json"), *peer_args],
             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )
         try:
-            assert peer.stdout.readline().strip() == "ready", peer.stderr.read()
+            said, _, port = peer.stdout.readline().partition(" ")
+            assert said == "ready", peer.stderr.read()
+            mavlink_port = int(port)  # the stand-in's SERIAL1, bound by it (no port chosen here and taken there later)
             scenario = load_scenario(scenario_path).with_mavlink([f"tcp:127.0.0.1:{mavlink_port}"], "ardupilot")
             result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lines.append, driver=backend)
             _, err = peer.communicate(timeout=60)

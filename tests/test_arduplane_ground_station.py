@@ -17,7 +17,6 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from jsbnav.autopilots.arduplane import PLANE_MODE_AUTO, GroundStation, MissionItem
 from jsbnav.autopilots.process import AutopilotError
 
-from .helpers import free_port
 
 MISSION = [MissionItem(0, 16, (0.0, 0.0, 0.0, 0.0), 29.75, -95.16, 1.3, 1),
            MissionItem(3, 16, (0.0, 0.0, 0.0, 0.0), 29.78, -95.16, 100.0, 1)]
@@ -33,9 +32,8 @@ class StandIn:
 
     def __init__(self):
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.port = free_port(socket.SOCK_STREAM)
-        self.server.bind(("127.0.0.1", self.port))
+        self.server.bind(("127.0.0.1", 0))  # the kernel's choice: no port chosen first and taken meanwhile
+        self.port = self.server.getsockname()[1]
         self.server.listen(1)
         self.conn: socket.socket | None = None
         self.queued = b""
@@ -178,9 +176,9 @@ def test_the_count_is_said_again_when_arduPilot_does_not_ask_for_an_item(peer):
     station.close()
 
 
-def test_what_it_cannot_do_by_its_timeout_of_flight_time_is_one_line(peer):
+def test_what_it_cannot_do_by_its_timeout_of_flight_time_is_one_line(peer, reserve_port):
     # Nobody listens: the connection is retried every second of the flight's time, quietly
-    quiet = GroundStation(free_port(socket.SOCK_STREAM), MISSION, lambda line: None, timeout_s=5.0)
+    quiet = GroundStation(reserve_port(socket.SOCK_STREAM), MISSION, lambda line: None, timeout_s=5.0)
     for k in range(51):
         step(quiet, k * 0.1)
     with pytest.raises(AutopilotError, match=r"^jsbnav's ground station on tcp:127\.0\.0\.1:\d+: could not hear ArduPilot "
@@ -209,11 +207,11 @@ def test_a_request_for_an_item_the_mission_does_not_have_is_one_line(peer):
     station.close()
 
 
-def test_a_station_closed_before_any_sample_or_connection_is_quiet():
+def test_a_station_closed_before_any_sample_or_connection_is_quiet(reserve_port):
     """A campaign's Ctrl-C can end a flight before its ground station has had a sample, or while it
     still tries SERIAL0: closing it then raises nothing."""
-    GroundStation(free_port(socket.SOCK_STREAM), MISSION, lambda line: None, timeout_s=5.0).close()
-    station = GroundStation(free_port(socket.SOCK_STREAM), MISSION, lambda line: None, timeout_s=5.0)
+    GroundStation(reserve_port(socket.SOCK_STREAM), MISSION, lambda line: None, timeout_s=5.0).close()
+    station = GroundStation(reserve_port(socket.SOCK_STREAM), MISSION, lambda line: None, timeout_s=5.0)
     started = time.monotonic()
     for k in range(30):
         step(station, k * 0.1)  # refused, retried each second of flight time; never blocks

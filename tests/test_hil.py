@@ -25,7 +25,7 @@ from jsbnav.scenario import load_scenario
 from jsbnav.sim.sensors import SensorModel, SensorNoise, magnetic_field_ned_gauss
 from jsbnav.mavlink.stream import Streamer
 
-from .helpers import REPO, SCENARIOS, free_port
+from .helpers import REPO, SCENARIOS, free_port, reserved_port
 
 HIL_SCRIPT = SCENARIOS / "scripts" / "c172x_hil_cruise.xml"
 FDM_HZ = 120.0
@@ -85,17 +85,17 @@ def tlog_messages(path) -> dict[str, list]:
 def flown(tmp_path_factory):
     """Three minutes of lockstep at 120 Hz with a +3 m/s GNSS fault over [60, 120) s."""
     tmp_path = tmp_path_factory.mktemp("hil")
-    port = free_port(socket.SOCK_STREAM)
 
     def write(text):
         path = tmp_path / "scenario.toml"
         path.write_text(text)
         return path
 
-    scenario = hil_scenario(write, port, 180.0)
-    proc = controller(port, tmp_path)
-    result = run_scenario(scenario, tmp_path / "run", plot=False)
-    report = finish(proc, tmp_path)
+    with reserved_port(socket.SOCK_STREAM) as port:
+        scenario = hil_scenario(write, port, 180.0)
+        proc = controller(port, tmp_path)
+        result = run_scenario(scenario, tmp_path / "run", plot=False)
+        report = finish(proc, tmp_path)
     return scenario, result, report, tmp_path
 
 
@@ -112,11 +112,11 @@ def test_the_reference_controller_flies_in_lockstep_within_bounds(flown):
     assert report["altitude_err_max_m"] < 10.0
 
 
-def test_pipelined_lockstep_flies_the_reference_controller_with_every_frame_answered(tmp_path, write_scenario):
+def test_pipelined_lockstep_flies_the_reference_controller_with_every_frame_answered(tmp_path, write_scenario, reserve_port):
     """hil.pipelined: each frame's sensors go out and the flight steps at once; the answer to them is
     taken before the next frame. The controller then flies with one frame of actuator delay, within
     the same bounds, and every answer is to the frame it was waited for."""
-    port = free_port(socket.SOCK_STREAM)
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = hil_scenario(write_scenario, port, 60.0, "pipelined = true")
     proc = controller(port, tmp_path)
     result = run_scenario(scenario, tmp_path / "run", plot=False)
@@ -179,8 +179,8 @@ def test_the_telemetry_log_holds_the_sensors_and_the_answers(flown):
     assert 0 <= len(gps_times) - len(cols["time_s"]) <= hil["frames_resent_to_new_controllers"]
 
 
-def test_a_controller_that_stops_answering_ends_the_run_with_the_data_kept(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_a_controller_that_stops_answering_ends_the_run_with_the_data_kept(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     path = hil_scenario(write_scenario, port, 60.0).path
     proc = controller(port, tmp_path, "--silent-at", "12.0")
     out = subprocess.run([sys.executable, "-m", "jsbnav", "run", str(path), "--out", str(tmp_path / "run"), "--quiet", "--no-plot"],
@@ -196,8 +196,8 @@ def test_a_controller_that_stops_answering_ends_the_run_with_the_data_kept(tmp_p
     assert t[-1] == pytest.approx(12.0)  # every sample up to the frame that was not answered
 
 
-def test_a_controller_that_connects_late_is_waited_for(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_a_controller_that_connects_late_is_waited_for(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = hil_scenario(write_scenario, port, 10.0)
     proc = controller(port, tmp_path, "--connect-after", "1.5")
     result = run_scenario(scenario, tmp_path / "run", plot=False)
@@ -211,10 +211,10 @@ def test_a_controller_that_connects_late_is_waited_for(tmp_path, write_scenario)
     assert report["gps_messages"] == 101  # it got the fix of t = 0 too, sent again when it connected
 
 
-def test_lockstep_starts_with_a_controller_that_answers_only_after_its_start_up(tmp_path, write_scenario):
+def test_lockstep_starts_with_a_controller_that_answers_only_after_its_start_up(tmp_path, write_scenario, reserve_port):
     """PX4 sends no HIL_ACTUATOR_CONTROLS until its clock has moved: frames go out at the wall clock's
     pace until its first answer, then in lockstep."""
-    port = free_port(socket.SOCK_STREAM)
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = hil_scenario(write_scenario, port, 10.0)
     proc = controller(port, tmp_path, "--start-up-s", "1.5")
     started = time.monotonic()
@@ -232,8 +232,8 @@ def test_lockstep_starts_with_a_controller_that_answers_only_after_its_start_up(
     assert len(read_samples(result.samples_path)["time_s"]) == 101
 
 
-def test_a_controller_that_connects_but_never_answers_is_a_clear_error(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_a_controller_that_connects_but_never_answers_is_a_clear_error(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = hil_scenario(write_scenario, port, 30.0)
     scenario = dataclasses.replace(scenario, hil=dataclasses.replace(scenario.hil, connect_timeout_s=1.0))
     proc = controller(port, tmp_path, "--start-up-s", "1000")
@@ -247,8 +247,8 @@ def test_a_controller_that_connects_but_never_answers_is_a_clear_error(tmp_path,
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "failed"
 
 
-def test_a_controller_that_disconnects_and_comes_back_continues_the_flight(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_a_controller_that_disconnects_and_comes_back_continues_the_flight(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = hil_scenario(write_scenario, port, 20.0)
     proc = controller(port, tmp_path, "--disconnect-at", "8.0", "--reconnect-after", "0.3")
     result = run_scenario(scenario, tmp_path / "run", plot=False)
@@ -262,7 +262,7 @@ def test_a_controller_that_disconnects_and_comes_back_continues_the_flight(tmp_p
 
 def test_any_link_serves_a_udp_controller_in_lockstep(tmp_path, write_scenario):
     """hil.url takes any connection string: here udpin, where the controller speaks first."""
-    port = free_port()
+    port = free_port()  # jsbnav's udpin binds without SO_REUSEADDR: its port can be chosen, not held for it
     scenario = hil_scenario(write_scenario, port, 10.0).with_hil(url=f"udpin:127.0.0.1:{port}")
     proc = controller(port, tmp_path, "--connect-after", "0.5", scheme="udp:")
     result = run_scenario(scenario, tmp_path / "run", plot=False)
@@ -272,8 +272,8 @@ def test_any_link_serves_a_udp_controller_in_lockstep(tmp_path, write_scenario):
     assert report["gps_messages"] == 101
 
 
-def test_a_controller_that_disconnects_for_good_ends_the_run(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_a_controller_that_disconnects_for_good_ends_the_run(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = hil_scenario(write_scenario, port, 30.0)
     proc = controller(port, tmp_path, "--disconnect-at", "5.0")
     with pytest.raises(FlightError, match=r"stopped answering at t = 5\.0\d* s: .*\(it disconnected and did not come back\)"):
@@ -282,16 +282,16 @@ def test_a_controller_that_disconnects_for_good_ends_the_run(tmp_path, write_sce
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "failed"
 
 
-def test_no_controller_at_all_is_a_clear_error(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_no_controller_at_all_is_a_clear_error(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = hil_scenario(write_scenario, port, 10.0)
     scenario = dataclasses.replace(scenario, hil=dataclasses.replace(scenario.hil, connect_timeout_s=0.5))
     with pytest.raises(FlightError, match=rf"no controller answered the first frame on tcpin:127.0.0.1:{port} within 0.5 s"):
         run_scenario(scenario, tmp_path / "run", plot=False)
 
 
-def test_free_running_goes_on_without_a_controller(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_free_running_goes_on_without_a_controller(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = hil_scenario(write_scenario, port, 5.0).with_hil(lockstep=False)
     result = run_scenario(scenario, tmp_path / "run", plot=False)
     assert result.summary["status"] == "completed"
@@ -304,12 +304,12 @@ def _mav_client(port: int) -> socket.socket:
     return sock
 
 
-def test_manual_control_and_rc_override_are_mapped_onto_the_controls(tmp_path, write_scenario):
+def test_manual_control_and_rc_override_are_mapped_onto_the_controls(tmp_path, write_scenario, reserve_port):
     """A ground station's joystick and RC override, through the aircraft's controls.toml, free-running."""
     from jsbnav.sim.flight import Flight
     from jsbnav.runner import _hil_controls
 
-    port = free_port(socket.SOCK_STREAM)
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = hil_scenario(write_scenario, port, 5.0).with_hil(lockstep=False)
     with Flight(scenario.flight.script, 10.0, output_dir=tmp_path, duration_s=5.0) as flight:
         streamer = Streamer(scenario.mavlink, scenario.receiver, 0.1, 10.0, tmp_path / "t.tlog", lambda line: None,
@@ -383,15 +383,16 @@ def test_free_run_without_hil_is_a_usage_error(tmp_path):
     assert out.returncode == 2 and "--free-run and --hil-timeout need --hil" in out.stderr
 
 
-def test_ctrl_c_while_waiting_for_the_controller_ends_cleanly(tmp_path, write_scenario):
+def test_ctrl_c_while_waiting_for_the_controller_ends_cleanly(tmp_path, write_scenario, reserve_port):
     import signal
 
-    port = free_port(socket.SOCK_STREAM)
+    port = reserve_port(socket.SOCK_STREAM)
     path = hil_scenario(write_scenario, port, 10.0).path
     proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "run", str(path), "--out", str(tmp_path / "run"), "--quiet", "--no-plot"],
                             stderr=subprocess.PIPE, text=True, cwd=REPO)
-    deadline = time.monotonic() + 20
-    while not (tmp_path / "run" / "samples.csv").exists() and time.monotonic() < deadline:
+    deadline = time.monotonic() + 120  # its start takes what the machine gives it
+    while not (tmp_path / "run" / "samples.csv").exists():
+        assert proc.poll() is None and time.monotonic() < deadline, "the run did not begin"
         time.sleep(0.05)
     time.sleep(0.5)  # waiting for a controller that never comes
     proc.send_signal(signal.SIGINT)
@@ -400,8 +401,8 @@ def test_ctrl_c_while_waiting_for_the_controller_ends_cleanly(tmp_path, write_sc
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == "interrupted"
 
 
-def test_free_running_with_realtime_paces_every_frame_once(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_free_running_with_realtime_paces_every_frame_once(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = hil_scenario(write_scenario, port, 2.0).with_hil(lockstep=False)
     started = time.perf_counter()
     result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=10.0)
@@ -414,7 +415,7 @@ def test_free_running_with_realtime_paces_every_frame_once(tmp_path, write_scena
     assert wall >= 2.0 / 10.0
 
 
-def test_lockstep_refuses_realtime(tmp_path, write_scenario):
-    scenario = hil_scenario(write_scenario, free_port(socket.SOCK_STREAM), 2.0)
+def test_lockstep_refuses_realtime(tmp_path, write_scenario, reserve_port):
+    scenario = hil_scenario(write_scenario, reserve_port(socket.SOCK_STREAM), 2.0)
     with pytest.raises(JsbnavError, match="a lockstep controller sets the pace of the run"):
         run_scenario(scenario, tmp_path / "run", plot=False, realtime=1.0)

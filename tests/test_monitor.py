@@ -182,9 +182,9 @@ def test_jsbnav_monitor_on_a_run_folder_and_its_bad_inputs(tmp_path, write_scena
     assert main(["monitor", "--monitor", "imm"]) == 2
 
 
-def test_the_live_monitor_reports_alarms_that_jsbnav_score_finds_in_the_telemetry_log(tmp_path, write_scenario, capsys):
+def test_the_live_monitor_reports_alarms_that_jsbnav_score_finds_in_the_telemetry_log(tmp_path, write_scenario, capsys, reserve_port):
     path = write_scenario(WITH_REFERENCE)
-    port = free_port(socket.SOCK_STREAM)
+    port = reserve_port(socket.SOCK_STREAM)
     proc = subprocess.Popen(
         [sys.executable, "-m", "jsbnav", "monitor", "--mavlink", f"tcpin:127.0.0.1:{port}", "--scenario", str(path),
          "--monitor", "imm", "--idle-s", "1.0"],
@@ -303,7 +303,7 @@ def test_monitor_and_score_refuse_a_samples_table_they_would_go_blind_on(tmp_pat
 
 def test_a_live_monitor_that_monitored_nothing_says_why(write_scenario):
     path = write_scenario(WITH_REFERENCE)
-    port = free_port()
+    port = free_port()  # jsbnav's udpin binds without SO_REUSEADDR: its port can be chosen, not held for it
     proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "monitor", "--mavlink", f"udpin:127.0.0.1:{port}", "--scenario", str(path),
                              "--monitor", "chi2", "--idle-s", "0.5"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

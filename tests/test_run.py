@@ -18,7 +18,7 @@ from jsbnav.records.table import SAMPLE_COLUMNS, read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 
-from .helpers import MINIMAL, REPO, SCENARIOS, free_port
+from .helpers import MINIMAL, REPO, SCENARIOS
 
 CRUISE = SCENARIOS / "cruise_mean_jump.toml"
 
@@ -200,7 +200,7 @@ def test_the_summary_counts_what_the_table_holds_for_a_stochastic_flight(tmp_pat
     assert scenario.seed == result.summary["seed"]
 
 
-def test_a_reader_of_stderr_that_has_gone_does_not_end_the_run(tmp_path, monkeypatch):
+def test_a_reader_of_stderr_that_has_gone_does_not_end_the_run(tmp_path, monkeypatch, reserve_port):
     """`jsbnav px4 2>&1 | head -2`: once head has its lines, every later line on stderr meets a
     closed pipe. The flight goes on and its summary is written. Here stderr is a pipe whose reader
     has closed, and a MAVLink output to a port nobody listens on makes jsbnav say things."""
@@ -214,7 +214,7 @@ def test_a_reader_of_stderr_that_has_gone_does_not_end_the_run(tmp_path, monkeyp
     monkeypatch.setattr(sys, "stderr", broken)
     path = tmp_path / "s.toml"
     path.write_text(MINIMAL)
-    scenario = load_scenario(path).with_mavlink([f"tcp:127.0.0.1:{free_port(socket.SOCK_STREAM)}"])
+    scenario = load_scenario(path).with_mavlink([f"tcp:127.0.0.1:{reserve_port(socket.SOCK_STREAM)}"])
     result = run_scenario(scenario, tmp_path / "run", plot=False, warn=warn_stderr)
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert result.summary["status"] == summary["status"] == "completed" and summary["ground_truth"]["samples"] == 201

@@ -57,8 +57,8 @@ def by_type(msgs, kind):
     return [m for m in msgs if m["msg"] == kind]
 
 
-def test_every_gps_field_matches_the_samples_table_over_tcp(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_every_gps_field_matches_the_samples_table_over_tcp(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl")
     scenario = load_scenario(write_scenario(JUMP)).with_mavlink([f"tcp:127.0.0.1:{port}"], "generic")
     result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lambda line: None)
@@ -110,8 +110,8 @@ def test_every_gps_field_matches_the_samples_table_over_tcp(tmp_path, write_scen
     assert [(m["time_unix_usec"], m["time_boot_ms"]) for m in times] == [(round((START + s) * 1e6), s * 1000) for s in range(21)]
 
 
-def test_ardupilot_profile_sends_gps_input_with_gps_time(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_ardupilot_profile_sends_gps_input_with_gps_time(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl")
     scenario = load_scenario(write_scenario(JUMP)).with_mavlink([f"tcp:127.0.0.1:{port}"], "ardupilot")
     result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lambda line: None)
@@ -144,8 +144,8 @@ def test_ardupilot_profile_sends_gps_input_with_gps_time(tmp_path, write_scenari
     assert min(jumped) > 3.0  # +4 m/s with xi of sigma 0.1
 
 
-def test_px4_profile_sends_hil_gps_with_cm_accuracies(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_px4_profile_sends_hil_gps_with_cm_accuracies(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl")
     scenario = load_scenario(write_scenario(MINIMAL)).with_mavlink([f"tcp:127.0.0.1:{port}"], "px4")
     run_scenario(scenario, tmp_path / "run", plot=False, warn=lambda line: None)
@@ -161,8 +161,8 @@ def test_px4_profile_sends_hil_gps_with_cm_accuracies(tmp_path, write_scenario):
         assert (m["time_usec"], m["fix_type"], m["satellites_visible"], m["id"], m["yaw"]) == (round((START + result_cols["time_s"][k]) * 1e6), 3, 12, 0, 0)
 
 
-def test_udp_in_real_time_with_replies_and_garbage(tmp_path, write_scenario):
-    port = free_port()
+def test_udp_in_real_time_with_replies_and_garbage(tmp_path, write_scenario, reserve_port):
+    port = reserve_port()
     proc = start_receiver(f"udpin:127.0.0.1:{port}", tmp_path / "rx.jsonl", "--reply")
     scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 4.0")))
     scenario = scenario.with_mavlink([f"udpout:127.0.0.1:{port}"])
@@ -187,10 +187,10 @@ def test_udp_in_real_time_with_replies_and_garbage(tmp_path, write_scenario):
     assert sum(s["mavlink"]["sent"].values()) + sum(s["mavlink"]["received"].values()) == len(kinds)
 
 
-def test_no_listener_is_reported_once_and_the_run_completes(tmp_path, write_scenario):
+def test_no_listener_is_reported_once_and_the_run_completes(tmp_path, write_scenario, reserve_port):
     lines = []
-    port = free_port()
-    tcp_port = free_port(socket.SOCK_STREAM)
+    port = reserve_port()
+    tcp_port = reserve_port(socket.SOCK_STREAM)
     scenario = load_scenario(write_scenario(MINIMAL)).with_mavlink([f"udpout:127.0.0.1:{port}", f"tcp:127.0.0.1:{tcp_port}"])
     result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lines.append)
     assert result.summary["status"] == "completed"
@@ -203,8 +203,8 @@ def test_no_listener_is_reported_once_and_the_run_completes(tmp_path, write_scen
     assert len(read_samples(result.samples_path)["time_s"]) == 201
 
 
-def test_a_late_tcp_consumer_gets_the_rest_of_the_stream(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_a_late_tcp_consumer_gets_the_rest_of_the_stream(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 16.0")))
     scenario = scenario.with_mavlink([f"tcp:127.0.0.1:{port}"])
     lines = []
@@ -256,10 +256,10 @@ def test_rates_go_by_time_up_to_the_receiver_rate(tmp_path, write_scenario):
     assert slow.mavlink.rates(0.5) == {"HEARTBEAT": 0.5, "SYSTEM_TIME": 0.5, "GPS_RAW_INT": 0.5, "GLOBAL_POSITION_INT": 0.5}
 
 
-def test_accuracy_follows_the_variance_state_when_asked_and_truth_can_be_switched_off(tmp_path, write_scenario):
+def test_accuracy_follows_the_variance_state_when_asked_and_truth_can_be_switched_off(tmp_path, write_scenario, reserve_port):
     text = MINIMAL.replace("std_mps = [0.1]", "std_mps = [0.1, 0.5]\ntransition_matrix = [[0.9, 0.1], [0.1, 0.9]]")
     text += "\n[receiver]\naccuracy_follows_variance = true\n\n[mavlink]\nground_truth = false\n"
-    port = free_port(socket.SOCK_STREAM)
+    port = reserve_port(socket.SOCK_STREAM)
     proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl")
     scenario = load_scenario(write_scenario(text)).with_mavlink([f"tcp:127.0.0.1:{port}"])
     result = run_scenario(scenario, tmp_path / "run", plot=False, warn=lambda line: None)
@@ -286,8 +286,8 @@ def test_negative_measured_speed_on_the_ground_is_sent_as_zero_and_counted(tmp_p
     assert vel == [round(max(w, 0.0) * 100) for w in cols["measured_ground_speed_mps"]]
 
 
-def test_a_tcp_consumer_that_leaves_and_comes_back_is_served_again(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_a_tcp_consumer_that_leaves_and_comes_back_is_served_again(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 24.0")))
     scenario = scenario.with_mavlink([f"tcp:127.0.0.1:{port}"])
     lines = []
@@ -315,8 +315,8 @@ def test_a_tcp_consumer_that_leaves_and_comes_back_is_served_again(tmp_path, wri
     assert problems["down"] >= 1 and problems["lost"] == 1
 
 
-def test_jsbnav_as_a_tcp_server_serves_a_late_client(tmp_path, write_scenario):
-    port = free_port(socket.SOCK_STREAM)
+def test_jsbnav_as_a_tcp_server_serves_a_late_client(tmp_path, write_scenario, reserve_port):
+    port = reserve_port(socket.SOCK_STREAM)
     scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 15.0")))
     scenario = scenario.with_mavlink([f"tcpin:127.0.0.1:{port}"])
     lines = []
@@ -365,10 +365,10 @@ def test_sigterm_while_streaming_keeps_table_and_telemetry_log_whole(tmp_path, w
     assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"
 
 
-def test_a_monitor_reporting_over_the_link_is_scored_from_the_telemetry_log(tmp_path, write_scenario, capsys):
+def test_a_monitor_reporting_over_the_link_is_scored_from_the_telemetry_log(tmp_path, write_scenario, capsys, reserve_port):
     from jsbnav.cli import main
 
-    port = free_port(socket.SOCK_STREAM)
+    port = reserve_port(socket.SOCK_STREAM)
     proc = start_receiver(f"tcpin:127.0.0.1:{port}", tmp_path / "rx.jsonl", "--alarm")
     scenario = load_scenario(write_scenario(JUMP)).with_mavlink([f"tcp:127.0.0.1:{port}"])
     result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=4.0, warn=lambda line: None)
@@ -487,10 +487,11 @@ if kind == "tcp":
     while data := conn.recv(65536):
         count += sum(m.get_type() == "GPS_RAW_INT" for m in mav.parse_buffer(data) or [])
 else:
-    sock.settimeout(3.0)
+    sock.settimeout(60.0)  # for the run to start (loading its flight takes what the machine gives it)
     try:
         while True:
             count += sum(m.get_type() == "GPS_RAW_INT" for m in mav.parse_buffer(sock.recv(65536)) or [])
+            sock.settimeout(3.0)  # then 3 s without a datagram: the run is over
     except TimeoutError:
         pass
 print(count, flush=True)
@@ -524,7 +525,7 @@ def peer_report(proc: subprocess.Popen) -> dict:
     return json.loads(out.splitlines()[-1])
 
 
-def test_a_paced_run_reads_a_flood_within_its_time_budget_and_telemetry_in_full(tmp_path, write_scenario):
+def test_a_paced_run_reads_a_flood_within_its_time_budget_and_telemetry_in_full(tmp_path, write_scenario, reserve_port):
     """A consumer floods a TCP and a UDP link from another process while an autopilot's telemetry
     comes in on a third, during a --realtime run: reading stays within the time budget the code
     keeps, the flood is said once a link, what it left unread or the kernel dropped is counted, the
@@ -532,7 +533,8 @@ def test_a_paced_run_reads_a_flood_within_its_time_budget_and_telemetry_in_full(
     from jsbnav.mavlink.stream import Streamer
     from jsbnav.mavlink.tlog import read_tlog
 
-    tcp_port, flood_port, telemetry_port = free_port(socket.SOCK_STREAM), free_port(), free_port()
+    # jsbnav's udpin binds without SO_REUSEADDR: those ports can be chosen, not held for it
+    tcp_port, flood_port, telemetry_port = reserve_port(socket.SOCK_STREAM), free_port(), free_port()
     urls = (f"udpin:127.0.0.1:{telemetry_port}", f"udpin:127.0.0.1:{flood_port}", f"tcpin:127.0.0.1:{tcp_port}")
     scenario = load_scenario(write_scenario(MINIMAL.replace("duration_s = 20.0", "duration_s = 4.0"))).with_mavlink(list(urls))
     lines = []
@@ -576,7 +578,7 @@ def test_a_paced_run_reads_a_flood_within_its_time_budget_and_telemetry_in_full(
     assert {kind: mav["received"].get(kind) for kind in telemetry_sent} == telemetry_sent == telemetry_logged
 
 
-def test_a_tcp_output_to_an_autopilot_in_lockstep_retries_in_the_flights_time():
+def test_a_tcp_output_to_an_autopilot_in_lockstep_retries_in_the_flights_time(reserve_port):
     """An autopilot in lockstep with the flight lives in the flight's time (jsbnav ardupilot: at 60x
     real time a wall second is a minute of its flight): a TCP output to it retries every second of
     that, whatever the wall clock says; any other TCP output retries every second of the wall clock."""
@@ -587,7 +589,7 @@ def test_a_tcp_output_to_an_autopilot_in_lockstep_retries_in_the_flights_time():
 
     wall = [0.0]  # the wall clock, as the Streamer reads it
     for in_flight_time in (True, False):
-        port = free_port(socket.SOCK_STREAM)
+        port = reserve_port(socket.SOCK_STREAM)
         lines = []
         wall[0] = 0.0
         streamer = Streamer(MavlinkConfig(outputs=(f"tcp:127.0.0.1:{port}",)), ReceiverConfig(), 0.1, 10.0, None, lines.append,
@@ -595,6 +597,7 @@ def test_a_tcp_output_to_an_autopilot_in_lockstep_retries_in_the_flights_time():
         streamer.poll(0.0)  # the first sample: refused, nobody listens yet
         assert len(lines) == 1
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as server:
+            server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # beside the port's hold
             server.bind(("127.0.0.1", port))
             server.listen(1)
             wall[0], t = (100.0, 0.9) if in_flight_time else (0.9, 100.0)

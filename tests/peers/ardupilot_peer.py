@@ -1,6 +1,6 @@
 """ArduPilot's side of the JSON SITL interface and of its MAVLink port, in its own process.
 
-    python -m tests.peers.ardupilot_peer --json HOST:PORT --mavlink-port PORT --out REPORT.json [options]
+    python -m tests.peers.ardupilot_peer --json HOST:PORT [--mavlink-port PORT] --out REPORT.json [options]
 
 Plays an ArduPilot SITL binary started with ``--model JSON:HOST``, as ArduPilot's
 ``libraries/SITL/SIM_JSON.cpp`` behaves, written independently of jsbnav (its own struct layout, its
@@ -27,7 +27,7 @@ own JSON checks), so that a mistake shared with jsbnav's code cannot hide:
   ``--garbage-at K`` sends two datagrams that are not servo packets before frame K; ``--pause-at K``
   stays silent ``--pause-s`` before frame K; ``--restart-at K`` restarts (a new socket, frame_count
   from 0) at frame K.
-- MAVLink side (TCP server on ``--mavlink-port``, as SITL's SERIAL1): reads what jsbnav sends and
+- MAVLink side (TCP server on ``--mavlink-port``, as SITL's SERIAL1; by default a port the kernel picks): reads what jsbnav sends and
   checks GPS_INPUT: one per sample at ``--gps-rate`` Hz of run time, GPS time advancing by exactly
   the period and standing in a fixed relation to the JSON timestamps (until a restart), and the
   horizontal speed sqrt(vn^2 + ve^2) equal to the JSON velocity's within ``--speed-tolerance``
@@ -38,7 +38,8 @@ own JSON checks), so that a mistake shared with jsbnav's code cannot hide:
 
 ``--replies FILE`` keeps every reply's JSON, one a line, in the order received.
 
-Prints "ready" once both sockets are open. Writes REPORT.json and exits 0 when every check held,
+Prints "ready PORT" once both sockets are open, PORT the MAVLink side's (taken by the peer itself, so
+that no other process can take it between a choice and its use). Writes REPORT.json and exits 0 when every check held,
 1 with one "FAIL: ..." line per failed check on stderr otherwise.
 """
 
@@ -150,7 +151,7 @@ class Mavlink:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--json", required=True, help="jsbnav's servo port, HOST:PORT")
-    ap.add_argument("--mavlink-port", type=int, required=True)
+    ap.add_argument("--mavlink-port", type=int, default=0, help="0: any free port (printed after ready)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--rate", type=int, default=50, help="frame_rate, Hz")
     ap.add_argument("--frames", type=int, default=100, help="frames that move the flight on")
@@ -183,7 +184,7 @@ def main() -> int:
     checks = Checks()
     link = Mavlink(a.mavlink_port)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    print("ready", flush=True)
+    print(f"ready {link.server.getsockname()[1]}", flush=True)
 
     replies: list[dict] = []  # one per reply: the run time of its state, the state
     raw: list[str] = []

@@ -3,7 +3,8 @@
     python -m tests.peers.hil_controller [udp:]HOST:PORT --report OUT.json [options]
 
 Connects to jsbnav's simulator link over TCP (retrying, as PX4 does), or with udp: sends a
-HEARTBEAT to a jsbnav listening on udpin so that it learns where to send, then answers every HIL_SENSOR with
+HEARTBEAT every 0.1 s to a jsbnav listening on udpin until it hears from it (so that it learns where
+to send, whenever it starts listening), then answers every HIL_SENSOR with
 one HIL_ACTUATOR_CONTROLS stamped with the sensor's time, in PX4's layout (:func:`px4_outputs`),
 and flies the aircraft (it answers from the first frame on; PX4 answers only after its start-up):
 
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import select
 import socket
 import sys
 import time
@@ -113,6 +115,25 @@ def connect(host: str, port: int, give_up_s: float = 60.0) -> socket.socket:
             time.sleep(0.05)
 
 
+def hello(sock: socket.socket, heartbeat: bytes, give_up_s: float = 60.0) -> None:
+    """UDP: a HEARTBEAT every 0.1 s until jsbnav sends something (its udpin learns where to send from
+    what it hears, and one sent before it listens is lost: its start takes what the machine gives it)."""
+    deadline = time.monotonic() + give_up_s
+    while True:
+        try:
+            sock.send(heartbeat)
+        except ConnectionRefusedError:
+            pass  # not listening yet
+        if select.select([sock], [], [], 0.1)[0]:
+            try:
+                sock.recv(1, socket.MSG_PEEK)  # left for the main loop to read
+                return
+            except ConnectionRefusedError:
+                pass  # the refusal of an earlier HEARTBEAT
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"jsbnav sent nothing in {give_up_s:g} s")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("address", help="HOST:PORT of jsbnav's HIL link (tcpin)")
@@ -136,8 +157,8 @@ def main() -> int:
     if udp:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.connect((host, int(port)))
-        sock.settimeout(2.0)  # UDP has no end of stream: silence this long is the end of the run
-        sock.send(mavlink2.MAVLink_heartbeat_message(1, 0, 0, 0, 4, 3).pack(mav))
+        hello(sock, mavlink2.MAVLink_heartbeat_message(1, 0, 0, 0, 4, 3).pack(mav))
+        sock.settimeout(2.0)  # UDP has no end of stream: silence this long, once it has begun, is the end of the run
     else:
         sock = connect(host, int(port))
     parser = mavlink2.MAVLink(None)
