@@ -27,6 +27,8 @@ from jsbnav.units import degrees_latitude_per_m
 
 from .helpers import ARDUPLANE_BOX_MISSION, SCENARIOS, arduPilot_messages
 
+pytestmark = pytest.mark.slow  # every test reads the one flight
+
 GLITCH_M, GLITCH_START_S, GLITCH_END_S = 60.0, 74.0, 89.0  # GPS 1 only, once the takeoff is over (~69 s)
 OUTAGE_START_S, OUTAGE_END_S, TIME_TO_FIX_S = 94.0, 104.0, 2.0  # GPS 1 only
 DURATION_S = 112.0

@@ -69,6 +69,7 @@ def flight(arduplane_binary, tmp_path_factory):
     return run, summary, arduPilot_messages(run / "telemetry.tlog"), read_samples(run / "samples.csv")
 
 
+@pytest.mark.slow  # the flight
 def test_jsbnav_starts_and_stops_arduplane_and_keeps_its_logs(flight):
     run, summary, _, cols = flight
     assert summary["status"] == "completed" and cols["time_s"][-1] == pytest.approx(DURATION_S)
@@ -82,6 +83,7 @@ def test_jsbnav_starts_and_stops_arduplane_and_keeps_its_logs(flight):
     assert summary["mavlink"]["ground_truth_on_links"] is False and summary["mavlink"]["sent"]["NAMED_VALUE_FLOAT"] > 0
 
 
+@pytest.mark.slow  # the flight
 def test_arduplane_uses_jsbnavs_gps_arms_and_flies_the_mission(flight):
     _, _, msgs, _ = flight
     texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
@@ -93,6 +95,7 @@ def test_arduplane_uses_jsbnavs_gps_arms_and_flies_the_mission(flight):
     assert reached[:3] == [1, 2, 3]  # the takeoff, the north corner, the east corner
 
 
+@pytest.mark.slow  # the flight
 def test_the_tune_holds_its_bank_limit_and_its_altitude(flight):
     _, _, msgs, _ = flight
     rolls = [(m.t, math.degrees(m.roll)) for m in msgs if m.get_type() == "ATTITUDE"]
@@ -108,6 +111,7 @@ def test_the_tune_holds_its_bank_limit_and_its_altitude(flight):
     assert len(leg) > 50 and max(abs(r) for r in leg) <= 10.0
 
 
+@pytest.mark.slow  # the flight
 def test_arduplanes_gps_is_jsbnavs_measured_speed_and_its_ekf_sees_the_jump(flight):
     _, _, msgs, cols = flight
     times, measured, true = cols["time_s"], cols["measured_ground_speed_mps"], cols["true_ground_speed_mps"]
@@ -209,6 +213,7 @@ def test_ctrl_c_stops_arduplane_and_keeps_the_rows(tmp_path, arduplane_binary):
     assert len(read_samples(run / "samples.csv")["time_s"]) == summary["ground_truth"]["samples"] > 1
 
 
+@pytest.mark.slow  # the flight
 def test_the_gps_link_and_the_ground_station_keep_to_arduPilots_time_at_any_speed(flight, arduplane_binary, tmp_path):
     """ArduPlane held to 5x real time (--speedup 5) gets jsbnav's GPS, takes the mission and arms at
     the same points of its flight as the flight above, which ran as fast as this machine allows:

@@ -157,6 +157,7 @@ def test_scenario_properties_are_set_and_unknown_ones_refused(tmp_path, write_sc
         Flight(CRUISE_SCRIPT, 10.0, output_dir=tmp_path, duration_s=1.0, properties=[("fcs/no-such-thing", 1.0)])
 
 
+@pytest.mark.slow
 def test_the_aircraft_holds_the_measured_speed_and_the_mean_jump_moves_the_true_one(tmp_path):
     """Issue 4's figure: a +X m/s mean jump leaves the measured speed on the command and settles the
     true speed X m/s below it; the aircraft comes back after the failure. All figures come from

@@ -99,6 +99,7 @@ def flown(tmp_path_factory):
     return scenario, result, report, tmp_path
 
 
+@pytest.mark.slow  # the flown fixture: 180 s of lockstep
 def test_the_reference_controller_flies_in_lockstep_within_bounds(flown):
     scenario, result, report, _ = flown
     s = result.summary
@@ -112,6 +113,7 @@ def test_the_reference_controller_flies_in_lockstep_within_bounds(flown):
     assert report["altitude_err_max_m"] < 10.0
 
 
+@pytest.mark.slow
 def test_pipelined_lockstep_flies_the_reference_controller_with_every_frame_answered(tmp_path, write_scenario, reserve_port):
     """hil.pipelined: each frame's sensors go out and the flight steps at once; the answer to them is
     taken before the next frame. The controller then flies with one frame of actuator delay, within
@@ -130,6 +132,7 @@ def test_pipelined_lockstep_flies_the_reference_controller_with_every_frame_answ
     assert report["heading_err_max_deg"] < 5.0 and report["altitude_err_max_m"] < 10.0
 
 
+@pytest.mark.slow  # the flown fixture
 def test_the_hil_gps_the_controller_receives_carries_the_fault_and_is_what_the_table_records(flown):
     scenario, result, report, tmp_path = flown
     cols = {k: np.asarray(v) for k, v in read_samples(result.samples_path).items()}
@@ -149,6 +152,7 @@ def test_the_hil_gps_the_controller_receives_carries_the_fault_and_is_what_the_t
     assert abs(offset[~inside].mean()) < 0.4
 
 
+@pytest.mark.slow  # the flown fixture
 def test_the_telemetry_log_holds_the_sensors_and_the_answers(flown):
     _, result, _, _ = flown
     msgs = tlog_messages(result.run_dir / "telemetry.tlog")

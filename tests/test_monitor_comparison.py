@@ -31,6 +31,8 @@ from jsbnav.monitors.detectors import MonitorSpec
 
 from .helpers import SCENARIOS
 
+pytestmark = pytest.mark.slow  # every test reads the comparison campaign
+
 
 @pytest.fixture(scope="module")
 def comparison(tmp_path_factory):

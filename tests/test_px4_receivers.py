@@ -23,6 +23,8 @@ from jsbnav.sitl import fly_px4
 
 from .helpers import SCENARIOS, px4_links_and_logger, px4_tlog
 
+pytestmark = pytest.mark.slow  # every test reads the one flight
+
 GLITCH_M, GLITCH_START_S, GLITCH_END_S = 60.0, 60.0, 75.0  # GPS 1 only, on the mission's first leg
 OUTAGE_START_S, OUTAGE_END_S, TIME_TO_FIX_S = 85.0, 95.0, 2.0  # GPS 1 only
 DURATION_S = 105.0

@@ -63,6 +63,7 @@ def flight(px4_binary, tmp_path_factory):
     return result, own, read_samples(result.samples_path), wall_s
 
 
+@pytest.mark.slow  # the flight
 def test_px4_armed_took_off_and_climbed_to_the_takeoff_altitude(flight):
     result, own, cols, wall_s = flight
     s = result.summary
@@ -86,6 +87,7 @@ def test_px4_armed_took_off_and_climbed_to_the_takeoff_altitude(flight):
     assert (s["driver"]["sensor_rate_hz"], s["driver"]["fdm_steps_per_frame"]) == (100.0, 1)
 
 
+@pytest.mark.slow  # the flight
 def test_px4_passed_its_waypoints(flight):
     result, own, cols, _ = flight
     reached = sorted({m.seq: m._t for m in own.get("MISSION_ITEM_REACHED", [])}.items())
@@ -101,6 +103,7 @@ def test_px4_passed_its_waypoints(flight):
         assert np.hypot(north - n, east - e).min() < 20.0, (n, e)
 
 
+@pytest.mark.slow  # the flight
 def test_px4_held_its_bank_limit(flight):
     _, own, _, _ = flight
     roll_deg = np.degrees([abs(m.roll) for m in own["ATTITUDE"]])
@@ -113,6 +116,7 @@ def test_px4_held_its_bank_limit(flight):
     assert np.percentile(roll_deg, 95) < FW_R_LIM_DEG + 5.0
 
 
+@pytest.mark.slow  # the flight
 def test_px4_ran_its_ground_station_link_only_and_no_logger(flight):
     """The defaults (px4.ulog = false, gcs_link_only = true): PX4's onboard, payload and gimbal
     MAVLink links and its ULog logger cost it CPU every lockstep frame and serve no one here; PX4
@@ -123,6 +127,7 @@ def test_px4_ran_its_ground_station_link_only_and_no_logger(flight):
     assert px4_links_and_logger(result.run_dir) == ([("Normal", proc["ports"]["gcs_udp"])], False)
 
 
+@pytest.mark.slow  # the flight
 def test_px4s_gps_speed_is_the_tables_measured_speed(flight):
     _, own, cols, _ = flight
     t = np.asarray(cols["time_s"])
@@ -140,6 +145,7 @@ def test_px4s_gps_speed_is_the_tables_measured_speed(flight):
     assert np.mean(diff == 0.0) > 0.5
 
 
+@pytest.mark.slow  # the flight
 def test_during_the_jump_px4_rejects_gnss_velocity_while_the_truth_is_untouched(flight):
     _, own, cols, _ = flight
     status = own["ESTIMATOR_STATUS"]

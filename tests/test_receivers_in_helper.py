@@ -32,6 +32,7 @@ STANDALONE = {
     "two_receivers.toml": None,
     "../benchmarks/receiver_everything.toml": 2200.0,
 }
+SLOW = {"long_stochastic_failures.toml", "../benchmarks/receiver_everything.toml"}  # > ~20 s each, flown twice
 
 
 def _scenario(name: str, duration_s: float | None):
@@ -48,7 +49,7 @@ def _summary(run_dir) -> dict:
     return summary
 
 
-@pytest.mark.parametrize("name", STANDALONE)
+@pytest.mark.parametrize("name", [pytest.param(name, marks=[pytest.mark.slow] if name in SLOW else []) for name in STANDALONE])
 def test_the_helper_makes_the_same_run_as_the_run_process(tmp_path, name):
     scenario = _scenario(name, STANDALONE[name])
     helper = run_scenario(scenario, tmp_path / "helper", plot=False, warn=lambda line: None)

@@ -157,6 +157,7 @@ def test_an_unwritable_run_folder_is_one_clear_error(tmp_path, write_scenario):
         run_scenario(scenario, blocked)
 
 
+@pytest.mark.slow
 def test_progress_is_shown_on_a_terminal(tmp_path):
     import pty
 

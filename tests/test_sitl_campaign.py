@@ -28,6 +28,8 @@ from jsbnav.records.table import read_samples
 
 from .helpers import SCENARIOS, processes_working_in
 
+pytestmark = pytest.mark.slow  # campaigns of real autopilot flights, and stopping one
+
 JUMP_KEY = "sns.ground_speed.scheduled_failure.0.jump_mps"
 JUMPS_MPS = (1.0, 5.0)
 SEEDS = 2
