@@ -14,7 +14,7 @@ from jsbnav.cli import main
 from jsbnav.records.table import read_samples
 from jsbnav.scenario import BUNDLED_SCENARIOS_DIR
 
-from .conftest import MINIMAL, REPO, SCENARIOS
+from .helpers import MINIMAL, REPO, SCENARIOS
 
 
 def test_run_with_seed_and_out(tmp_path, write_scenario, capsys):

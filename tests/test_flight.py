@@ -16,7 +16,7 @@ from jsbnav.sim.flight import Flight
 from jsbnav.sim.script import resolve_script, script_aircraft
 from jsbnav.units import FT_TO_M
 
-from .conftest import CRUISE_SCRIPT
+from .helpers import CRUISE_SCRIPT
 
 
 def fly(script, rate_hz=10.0, tmp_path=None, **kw):

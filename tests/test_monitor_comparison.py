@@ -29,7 +29,9 @@ import pytest
 from jsbnav.campaigns.campaign import CampaignConfig, run_campaign
 from jsbnav.monitors.detectors import MonitorSpec
 
-from .conftest import SCENARIOS
+from .helpers import SCENARIOS
+
+pytestmark = pytest.mark.slow  # every test reads the comparison campaign
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from jsbnav.records.table import read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 
-from .conftest import SCENARIOS
+from .helpers import SCENARIOS
 
 # Every bundled scenario that flies without an autopilot, and the benchmark's every receiver feature
 # on, each capped where it has shown what it has (the events of receiver_everything end at 2100 s).
@@ -32,6 +32,7 @@ STANDALONE = {
     "two_receivers.toml": None,
     "../benchmarks/receiver_everything.toml": 2200.0,
 }
+SLOW = {"long_stochastic_failures.toml", "../benchmarks/receiver_everything.toml"}  # > ~20 s each, flown twice
 
 
 def _scenario(name: str, duration_s: float | None):
@@ -48,7 +49,7 @@ def _summary(run_dir) -> dict:
     return summary
 
 
-@pytest.mark.parametrize("name", STANDALONE)
+@pytest.mark.parametrize("name", [pytest.param(name, marks=[pytest.mark.slow] if name in SLOW else []) for name in STANDALONE])
 def test_the_helper_makes_the_same_run_as_the_run_process(tmp_path, name):
     scenario = _scenario(name, STANDALONE[name])
     helper = run_scenario(scenario, tmp_path / "helper", plot=False, warn=lambda line: None)
