@@ -17,7 +17,6 @@ Markers (registered in pyproject.toml, ``--strict-markers``):
 from __future__ import annotations
 
 import contextlib
-import os
 import socket
 import textwrap
 from pathlib import Path
@@ -27,7 +26,7 @@ import pytest
 from jsbnav.runner import RunResult, run_scenario
 from jsbnav.scenario import load_scenario
 
-from .helpers import AIR_SCRIPT, reserved_port
+from .helpers import AIR_SCRIPT, reserved_port, sitl_binary
 
 SITL_FIXTURES = frozenset({"arduplane_binary", "px4_binary"})
 
@@ -99,22 +98,6 @@ def air_script(tmp_path) -> Path:
     """helpers.AIR_SCRIPT written into tmp_path: c172x_gnss in the air, for the JSON backend's stand-in."""
     path = tmp_path / "air.xml"
     path.write_text(AIR_SCRIPT)
-    return path
-
-
-def sitl_binary(env_var: str, what: str) -> Path:
-    """The autopilot binary a test flies, from ``env_var``. Unset: the test skips, naming the variable,
-    unless JSBNAV_REQUIRE_SITL=1 (CI), where it fails; set to something that is not an executable
-    file: it fails (a misconfigured run must not pass as a skip)."""
-    value = os.environ.get(env_var)
-    if not value:
-        reason = f"${env_var} is not set: no {what} to test against (CI sets it from ../shared/sitl)"
-        if os.environ.get("JSBNAV_REQUIRE_SITL") == "1":
-            pytest.fail(f"{reason}, and JSBNAV_REQUIRE_SITL=1 requires it")
-        pytest.skip(reason)
-    path = Path(value)
-    if not (path.is_file() and os.access(path, os.X_OK)):
-        pytest.fail(f"${env_var} = {value}: not an executable {what}")
     return path
 
 

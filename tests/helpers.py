@@ -16,6 +16,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import pytest
 from pymavlink import mavutil
 
 from jsbnav.autopilots.ardupilot_json import ArduPilotJSON, JsonBackendConfig
@@ -221,3 +222,19 @@ def fly_with_peer(tmp_path, scenario_path: Path, *peer_args: str, silence_report
                 peer.wait()
     assert peer.returncode == 0, err
     return result, json.loads((tmp_path / "peer.json").read_text()), lines
+
+
+def sitl_binary(env_var: str, what: str) -> Path:
+    """The autopilot binary a test flies, from ``env_var``. Unset: the test skips, naming the variable,
+    unless JSBNAV_REQUIRE_SITL=1 (CI), where it fails; set to something that is not an executable
+    file: it fails (a misconfigured run must not pass as a skip)."""
+    value = os.environ.get(env_var)
+    if not value:
+        reason = f"${env_var} is not set: no {what} to test against (CI sets it from ../shared/sitl)"
+        if os.environ.get("JSBNAV_REQUIRE_SITL") == "1":
+            pytest.fail(f"{reason}, and JSBNAV_REQUIRE_SITL=1 requires it")
+        pytest.skip(reason)
+    path = Path(value)
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        pytest.fail(f"${env_var} = {value}: not an executable {what}")
+    return path

@@ -51,8 +51,6 @@ import math
 import os
 import re
 import shlex
-import subprocess
-import sys
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,7 +65,7 @@ from jsbnav.scenario import load_scenario
 from jsbnav.sns.channels import CHANNELS, REFERENCE_SPEED
 from jsbnav.tomltable import Table
 
-from .conftest import REPO, sitl_binary
+from .helpers import REPO, sitl_binary
 
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 MAX_SKIPS = 4

@@ -15,7 +15,7 @@ from jsbnav.autopilots import arduplane
 from jsbnav.scenario import load_scenario
 from jsbnav.sitl import fly_ardupilot
 
-from .conftest import SCENARIOS
+from .helpers import SCENARIOS
 
 pytestmark = pytest.mark.sitl
 
@@ -45,7 +45,7 @@ def test_the_printed_arduplane_command_flies(arduplane_binary, tmp_path):
             time.sleep(0.05)
         hint = next(line for line in lines if "start it in an empty folder" in line)
         command = shlex.split(hint.split("): ", 1)[1])
-        assert command[0] == "arduplane" and "--serial0" in command and f"-I" in command, hint
+        assert command[0] == "arduplane" and "--serial0" in command and "-I" in command, hint
         assert command[command.index("-I") + 1] == str(claim.number), hint
         folder = tmp_path / "by-hand"
         folder.mkdir()

@@ -32,7 +32,7 @@ from jsbnav.sim.aircraft import find_aircraft
 from jsbnav.sim.fdm import jsbsim_root
 from jsbnav.sim.script import read_script
 
-from .conftest import REPO
+from .helpers import REPO
 
 pytestmark = pytest.mark.slow
 

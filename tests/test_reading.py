@@ -23,7 +23,7 @@ from jsbnav.records.table import read_samples
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 
-from .conftest import CRUISE_SCRIPT, SCENARIOS
+from .helpers import CRUISE_SCRIPT, SCENARIOS
 
 # Everything a table can hold: a reference speed and random failures (a monitor to score), a
 # receiver with events (receiver_state, fix_type, satellites), position channels with a glitch.

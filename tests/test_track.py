@@ -13,7 +13,7 @@ from jsbnav.records.plot import BUCKETS, autopilot_estimate, plot_track, read_tr
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 
-from .conftest import MINIMAL, SCENARIOS
+from .helpers import MINIMAL, SCENARIOS
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

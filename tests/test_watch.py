@@ -28,7 +28,7 @@ from jsbnav.cli import main
 from jsbnav.records.table import read_samples
 from jsbnav.samples import Sample, TruthSample
 
-from .conftest import REPO, SCENARIOS, free_port
+from .helpers import REPO, SCENARIOS, free_port
 
 ARDUPILOT_S = 40.0  # simulated seconds: ArduPlane arms in AUTO at about 24 s
 PX4_S = 30.0  # PX4 takes its parameters and mission and arms at about 5 s, takes off at about 11 s
@@ -315,7 +315,6 @@ def test_the_forwarder_passes_packets_as_they_are_and_the_true_aircraft_answers_
     forwarder = GcsForwarder(f"udpin:127.0.0.1:{free_port()}", [f"udpout:127.0.0.1:{gcs.port}"], lines.append, open_now=True)
     ap = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     ground = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
-    parser = mavlink2.MAVLink(None)
     try:
         sent = _packets(ap)
         autopilot.sock.sendto(b"".join(sent), ("127.0.0.1", int(forwarder.autopilot_url.rsplit(":", 1)[1])))
