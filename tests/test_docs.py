@@ -68,7 +68,7 @@ from jsbnav.tomltable import Table
 from .helpers import REPO, sitl_binary
 
 DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
-MAX_SKIPS = 4
+MAX_SKIPS = 5  # the two install commands, the suite run without the binaries, ArduPlane by hand, the bench
 SKIP_MARK = re.compile(r"<!--\s*doc-test:\s*skip(?::\s*(?P<reason>.*?))?\s*-->")
 FENCE = re.compile(r"^```(?P<info>.*)$")
 
