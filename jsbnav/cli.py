@@ -123,7 +123,7 @@ def _ardupilot_parser(sub) -> None:
     ap.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
     ap.add_argument("--rate", action="append", type=_rate, metavar="MESSAGE=HZ", default=[],
                     help="override one message's rate, e.g. GPS_INPUT=5; repeatable")
-    ap.add_argument("--gcs", action="append", default=[], metavar="URL",
+    ap.add_argument("--gcs", action="append", default=[], type=_connection, metavar="URL",
                     help=GCS_HELP)
     ap.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     ap.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
@@ -145,7 +145,7 @@ def _px4_parser(sub) -> None:
     px4.add_argument("--no-takeoff", action="store_true", help="set the parameters but do not arm or take off")
     px4.add_argument("--seed", type=_seed, help="seed for every random stream (overrides the scenario's)")
     px4.add_argument("--out", type=_folder, help="run folder (default: the scenario's output.dir, else runs/NAME-seedN)")
-    px4.add_argument("--gcs", action="append", default=[], metavar="URL",
+    px4.add_argument("--gcs", action="append", default=[], type=_connection, metavar="URL",
                      help=GCS_HELP)
     px4.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     px4.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")

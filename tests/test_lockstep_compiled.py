@@ -75,6 +75,31 @@ def test_the_compiled_frames_are_the_python_frames_to_the_byte(tmp_path, air_scr
     assert read_samples(fast.samples_path)["time_s"][-1] == 5.0
 
 
+@pytest.mark.parametrize("lockstep", LOCKSTEP_MODES)
+def test_an_install_without_the_compiled_module_flies_the_same_frames(tmp_path, air_script, lockstep, monkeypatch):
+    """As installed without a C compiler: no _lockstep, the state PythonLockstepState, every frame in
+    Python; the same replies and table as the compiled path's, through the same trouble."""
+    path = tmp_path / "s.toml"
+    path.write_text(scenario_text(air_script, 3.0))
+    runs = {}
+    for built in (True, False):
+        if not built:
+            monkeypatch.setattr(ardupilot_json, "_lockstep", None)
+            monkeypatch.setattr(ardupilot_json, "LockstepState", ardupilot_json.PythonLockstepState)
+        folder = tmp_path / ("built" if built else "not-built")
+        folder.mkdir()
+        result, report, lines = fly_with_peer(folder, path, "--rate", "400", "--frames", "1200", *SERVOS, *TROUBLE[:8],
+                                              "--replies", str(folder / "replies.txt"), silence_report_s=0.2,
+                                              lockstep=lockstep)
+        assert report["failures"] == [], report["failures"]
+        runs[built] = result, (folder / "replies.txt").read_bytes(), lines
+    (fast, fast_replies, _), (slow, slow_replies, slow_lines) = runs[True], runs[False]
+    assert (fast.summary["driver"]["frame_path"], slow.summary["driver"]["frame_path"]) == ("compiled", "python")
+    assert any("installed without its compiled lockstep" in line for line in slow_lines), slow_lines
+    assert {k: fast.summary["driver"][k] for k in COUNTS} == {k: slow.summary["driver"][k] for k in COUNTS}
+    assert fast_replies == slow_replies and fast.samples_path.read_bytes() == slow.samples_path.read_bytes()
+
+
 def _python_encoder(readers, origin) -> StateEncoder:
     encoder = StateEncoder.__new__(StateEncoder)
     encoder.readers, encoder.origin = readers, origin

@@ -273,9 +273,9 @@ def test_gcs_needs_the_autopilot_jsbnav_starts_and_a_connection_string(command, 
     assert main([command, "--gcs", "udpout:127.0.0.1:14550", "--out", str(tmp_path / "r"), "--quiet"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("jsbnav: --gcs needs the ") and "jsbnav starts" in err[0]
-    assert main([command, "--gcs", "udpout:127.0.0.1", "--out", str(tmp_path / "r"), "--quiet"]) == 1
+    assert main([command, "--gcs", "udpout:127.0.0.1", "--out", str(tmp_path / "r"), "--quiet"]) == 2  # a usage error
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("jsbnav: --gcs: udpout:127.0.0.1: expected HOST:PORT"), err
+    assert len(err) == 1 and "--gcs" in err[0] and "udpout:127.0.0.1: expected HOST:PORT" in err[0], err
 
 
 class _Peer:

@@ -61,7 +61,7 @@ typedef struct {
     double scale[MAX_SERVOS], offset[MAX_SERVOS], low[MAX_SERVOS], high[MAX_SERVOS];
     PyObject *run;                   /* fdm.run */
     double spin_s, quick_wait_s, turn_weight;
-    /* The lockstep's state between frames: the Python path keeps it here too (ArduPilotJSON.state),
+    /* The lockstep's state between frames: the Python path keeps it here too (ArduPilotJSON._state),
        so that there is one of it, which both paths read and write (the members below). */
     double origin_lat, origin_lon, origin_alt;
     long long last_count;            /* -1: no frame yet */

@@ -165,7 +165,7 @@ class DeathWatch:
     process: all its threads, and SIGKILL too. The write end is non-inheritable and subprocess
     closes every other descriptor in its children, so no other child keeps the watch from firing;
     a child made by a bare ``os.fork`` (multiprocessing's fork start method) does hold it, and
-    the watch then fires when that child ends too.
+    the watch then fires only once jsbnav and every such child have ended.
 
     The watch is released as soon as the child has been reaped (:meth:`AutopilotProcess.stop`, or
     :meth:`~AutopilotProcess.check` finding it ended), so that it does not outlive the group it
@@ -187,7 +187,7 @@ class DeathWatch:
         if self._write_fd is not None:
             try:
                 os.write(self._write_fd, b"stopped\n")
-            except OSError:  # the watch was killed already (the child's group, by AutopilotProcess.stop)
+            except BrokenPipeError:  # the watch was killed already (the child's group, by AutopilotProcess.stop)
                 pass
             os.close(self._write_fd)
             self._write_fd = None

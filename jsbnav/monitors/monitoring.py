@@ -63,6 +63,11 @@ MONITOR_COLUMNS = (*SCORE_COLUMNS, GROUND_SPEED.measured_column, REFERENCE_SPEED
 """What a monitor on a run folder reads of its table (:func:`monitor_run`, :func:`measured_samples`) and scores it with."""
 
 
+_OPTIONAL_COLUMNS = ("receiver_state", REFERENCE_SPEED.measured_column)
+"""Columns only some runs have: a receiver with events, a reference speed (whose absence the
+monitor's design says in its own words, from the summary)."""
+
+
 def load_run(folder: Path, columns: Iterable[str] | None = None) -> RunFolder:
     """A run folder's summary and the ``columns`` of its samples table that it has (None: all of
     them), as numpy arrays; a JsbnavError naming what is missing. The table is read a block of rows
@@ -88,6 +93,9 @@ def load_run(folder: Path, columns: Iterable[str] | None = None) -> RunFolder:
         raise JsbnavError(f"{samples}: not a jsbnav samples table ({type(exc).__name__}: {exc})") from None
     if "time_s" not in cols or cols["time_s"].size == 0:
         raise JsbnavError(f"{samples}: has no samples")
+    missing = [name for name in wanted or () if name not in cols and name not in _OPTIONAL_COLUMNS]
+    if missing:
+        raise JsbnavError(f"{samples}: not a jsbnav samples table: no column {', '.join(missing)}")
     if wanted is not None and "time_s" not in wanted:
         del cols["time_s"]
     return RunFolder(folder, summary, cols, period, start)
@@ -166,6 +174,9 @@ def monitor_run(run: RunFolder, spec: MonitorSpec, **design) -> tuple[list[float
         raise JsbnavError(f"{run.path / 'summary.json'}: {exc}") from None
     model = model_for(ground, reference, kinds=(spec.kind,), label=f"{run.path}: ", **design)
     c = run.columns
+    if REFERENCE_SPEED.measured_column not in c:
+        raise JsbnavError(f"{run.path / 'samples.csv'}: not a jsbnav samples table: no column {REFERENCE_SPEED.measured_column}, "
+                          "though its summary's scenario has a reference speed")
     alarms, stat = run_monitor(spec, model, c["time_s"], c[GROUND_SPEED.measured_column], c[REFERENCE_SPEED.measured_column],
                                measured_samples(c))
     return alarms, stat, model

@@ -38,17 +38,19 @@ from typing import Any
 import numpy as np
 
 from ..errors import JsbnavError
+from ..samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX
 from ..units import degrees_latitude_per_m, degrees_longitude_per_m
 from .decimate import Envelope, Spans
 from .reading import iter_blocks, last_row_time_s, table_header
+from .rowformat import SECOND_PREFIX
 
 __all__ = ["plot_run", "plot_track", "read_track", "autopilot_estimate", "PIXEL_COLUMNS", "BUCKETS"]
 
 PIXEL_COLUMNS = 1210  # the plots' width: 11 in at 110 dpi
 BUCKETS = 2 * PIXEL_COLUMNS  # envelope buckets along the time axis: two per pixel column
 _DPI = 110
-_NO_FIX, _DEGRADED = 2, 1  # receiver_state (jsbnav.samples)
-_SECOND = "gps2_"  # the second receiver's columns (jsbnav.records.rowformat.SECOND_PREFIX)
+_NO_FIX, _DEGRADED = RECEIVER_NO_FIX, RECEIVER_DEGRADED  # receiver_state
+_SECOND = SECOND_PREFIX  # the second receiver's columns
 _MAX_LABELS = 12  # fault windows labelled with their start time on the track; more are marked, not labelled
 
 

@@ -153,6 +153,7 @@ def read_columns(path: Path, names: Iterable[str] | None = None,
         end = first + next(iter(block.values())).shape[0]
         for name in wanted:
             out[name][first:end] = block[name]
-    if end != rows:  # the file changed while it was read
-        raise ValueError(f"{path}: {rows} rows counted, {end} read")
+    if end != rows:  # blank lines (which the parser skips), or the file changed while it was read
+        raise ValueError(f"{path}: {rows} lines after the header but {end} rows: blank lines in the table, "
+                         "or it changed while it was read")
     return out

@@ -92,7 +92,7 @@ FIX_FIELDS = "ddddddddddd?" + "?" + "BBdddd" + "B"
 _NO_QUALITY = (0, 0, 0.0, 0.0, 0.0, 0.0)
 
 
-# The flight's truth at one sample, as a run whose receivers are in the helper sends it (--receivers):
+# The flight's truth at one sample, as a run whose receivers are in the helper sends it (HelperJob.receivers):
 # the TruthSample's fields in order, to the bit.
 TRUTH = struct.Struct("<" + "d" * len(TruthSample._fields))
 

@@ -48,7 +48,6 @@ SOURCES: dict[str, tuple[range, str]] = {
     "rc_override": (range(1, 19), "index"),
     "servo": (range(1, 33), "channel"),
 }
-MANUAL_CONTROL_AXES = ("x", "y", "z", "r")
 
 
 @dataclass(frozen=True)

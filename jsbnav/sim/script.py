@@ -1,7 +1,8 @@
 """What jsbnav knows of a JSBSim script before flying it: where it is, its aircraft, its run and
 FDM step, the receiver periods it can be sampled at, and the property names it mentions.
 
-Pure reading of the file (ElementTree): nothing here loads JSBSim.
+Pure reading of the file (ElementTree): nothing here runs JSBSim (its data folder is asked of
+:mod:`jsbnav.sim.fdm`, for a script named relative to it).
 """
 
 from __future__ import annotations
