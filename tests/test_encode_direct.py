@@ -18,6 +18,7 @@ START = 1767225600.0  # 2026-01-01T00:00:00Z
 MESSAGES = (mavlink2.MAVLink_heartbeat_message, mavlink2.MAVLink_system_time_message, mavlink2.MAVLink_gps_raw_int_message,
             mavlink2.MAVLink_gps2_raw_message, mavlink2.MAVLink_gps_input_message, mavlink2.MAVLink_hil_gps_message,
             mavlink2.MAVLink_global_position_int_message, mavlink2.MAVLink_named_value_float_message,
+            mavlink2.MAVLink_hil_sensor_message,
             mavlink2.MAVLink_hil_state_quaternion_message)  # the last: an array field, given element by element
 _INT_RANGES = {"int8_t": (-(2**7), 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": (-(2**15), 2**15 - 1), "uint16_t": (0, 2**16 - 1),
                "int32_t": (-(2**31), 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
@@ -77,7 +78,7 @@ def test_a_direct_packer_gives_pymavlinks_bytes_for_any_values(message_class):
 
 
 def test_a_signing_link_falls_back_to_pymavlinks_packing_and_is_signed():
-    """pack_v2 cannot sign: a MAVLink object that signs gets pymavlink's signed packet instead, the
+    """DirectPacker does not sign: a MAVLink object that signs gets pymavlink's signed packet instead, the
     same bytes (signature and its timestamp included) as pymavlink's own pack on a twin link."""
     key = bytes(range(32))
     ours, theirs = (mavlink2.MAVLink(None, srcSystem=1, srcComponent=220) for _ in range(2))
@@ -96,7 +97,7 @@ def test_a_signing_link_falls_back_to_pymavlinks_packing_and_is_signed():
 
 
 def test_the_ground_truth_of_a_signing_link_is_pymavlinks_signed_packets():
-    """The ground truth's own frames (one struct a frame) give way to pymavlink's packing, which
+    """The ground truth's frames (DirectPacker's, as every message's) give way to pymavlink's packing, which
     signs, when its component's MAVLink object signs; the values clamped and counted the same."""
     key = bytes(range(32))
     enc = Encoder(1, 220, START, ReceiverConfig())

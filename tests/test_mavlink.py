@@ -124,7 +124,7 @@ def test_float32_fields_are_clamped_and_counted_too(enc):
 
 
 def test_hil_sensor_is_the_packet_pymavlink_packs_for_any_reading(enc):
-    """HIL_SENSOR goes out every lockstep frame through jsbnav's own MAVLink 2 framing (pack_v2):
+    """HIL_SENSOR goes out every lockstep frame through jsbnav's one MAVLink 2 framing (DirectPacker):
     byte for byte pymavlink's packet, over the sequence number's wrap, with trailing zero bytes cut,
     out-of-range floats clamped and counted, NaN passed on."""
     import random
@@ -152,10 +152,9 @@ def test_hil_sensor_is_the_packet_pymavlink_packs_for_any_reading(enc):
     assert packet[1] == 8 + 13 * 4 + 2 and decode(packet).fields_updated == HIL_SENSOR_ALL_FIELDS
 
 
-def test_the_whole_frame_decoder_reads_any_stream_as_pymavlink_does():
-    """MessageReader decodes a chunk that is one whole MAVLink 2 frame without pymavlink's byte-wise
-    framing: on any stream, cut anywhere, with corrupt frames and noise, it gives the same messages
-    and garbage counts as pymavlink's parse_buffer."""
+def test_the_message_reader_reads_any_stream_as_pymavlink_does():
+    """MessageReader keeps one pymavlink parser per source: on any stream, cut anywhere, with corrupt
+    frames and noise, it gives the messages and garbage counts of pymavlink's parse_buffer."""
     import random
 
     from pymavlink.dialects.v20 import ardupilotmega

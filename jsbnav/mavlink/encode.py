@@ -48,8 +48,7 @@ __all__ = [
     "HIL_SENSOR_ALL_FIELDS",
     "Encoder",
     "pack_message",
-    "pack_v2",
-    "pack_named_value_float",
+    "DirectPacker",
 ]
 
 TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER1  # 25: jsbnav's ground-truth component
@@ -89,53 +88,37 @@ def pack_message(message, mav: mavlink2.MAVLink) -> bytes:
     return packet
 
 
-_V2_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: STX 0xFD, len, incompat, compat, seq, sysid, compid, msgid (24 bits)
+_V2_HEADER = struct.Struct("<BBBBBBHB")  # MAVLink 2 after STX 0xFD: len, incompat, compat, seq, sysid, compid, msgid (24 bits)
 _CRC = struct.Struct("<H")
 
 
-def _crc16_slow(data: bytes, initial: int) -> int:
-    if initial != _X25_INITIAL:
-        raise ValueError("pymavlink's x25crc starts from 0xFFFF only")
+def _crc16_slow(data: bytes) -> int:
     return mavlink2.x25crc(data).crc
 
 
-# MAVLink's CRC-16/MCRF4XX, called as _crc16(data, _X25_INITIAL): fastcrc's, as pymavlink uses when it
-# is installed (it is a dependency), called directly (no wrapper: every packet pays for one call)
-_X25_INITIAL = 0xFFFF
+# MAVLink's CRC-16/MCRF4XX (X.25, from 0xFFFF): fastcrc's, as pymavlink uses when it is installed (it
+# is a dependency), called directly (no wrapper: every packet pays for one call)
 _crc16 = mavlink2.mcrf4xx if mavlink2.mcrf4xx is not None else _crc16_slow
-
-
-def pack_v2(payload: bytes, msg_id: int, crc_extra: bytes, mav: mavlink2.MAVLink) -> bytes:
-    """A MAVLink 2 packet of ``payload`` (the message's fields packed in wire order) with ``mav``'s ids
-    and sequence number, advancing it: the bytes pymavlink's ``MAVLink_message._pack`` gives (the
-    payload's trailing zero bytes cut, at least one kept; X.25 CRC over the header after STX, the
-    payload and the message's CRC_EXTRA), without building a message object, for the messages sent
-    every lockstep frame or every sample. Unsigned: an outgoing signature needs pymavlink's own packing."""
-    if mav.signing.sign_outgoing:
-        raise ValueError("pack_v2 does not sign; use pymavlink's pack for a signing link")
-    return _frame(payload, msg_id, crc_extra, mav)
-
-
-def _frame(payload: bytes, msg_id: int, crc_extra: bytes, mav: mavlink2.MAVLink) -> bytes:
-    """:func:`pack_v2` once the link is known not to sign."""
-    payload = payload.rstrip(b"\x00") or payload[:1]
-    packet = _V2_HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16) + payload
-    mav.seq = (mav.seq + 1) % 256
-    return packet + _CRC.pack(_crc16(packet[1:] + crc_extra, _X25_INITIAL))
 
 
 class DirectPacker:
     """One message type packed as :func:`pack_message` packs it, byte for byte, without a message
     object: its fields go straight into the pymavlink class's ``unpacker`` in the class's
-    ``ordered_fieldnames`` order (wire order: by size, the MAVLink 2 extensions last), then into
-    :func:`pack_v2` with the class's ``crc_extra``. Building and packing a pymavlink object costs
-    several times more, and a run packs several such messages a sample (issue 13).
+    ``ordered_fieldnames`` order (wire order: by size, the MAVLink 2 extensions last), then into an
+    unsigned MAVLink 2 frame with the class's ``crc_extra``: the bytes pymavlink's
+    ``MAVLink_message._pack`` gives (the payload's trailing zero bytes cut, at least one kept; X.25
+    CRC over the header after STX, the payload and CRC_EXTRA). Building and packing a pymavlink
+    object costs several times more, and a run packs several such messages a sample (issue 13).
+
+    This is jsbnav's one MAVLink framing: every message sent every sample or every lockstep frame
+    goes through it, pymavlink's own packing (:func:`pack_message`) being its tested reference
+    (tests/test_encode_direct.py) and what a link that signs gets instead (pymavlink signs, jsbnav
+    does not).
 
     An array field (other than char[], which is one bytes value) is given element by element, as
-    the unpacker takes it: :attr:`fields` names each element (``attitude_quaternion[0]`` ...).
-    A link that signs falls back to pymavlink's own packing, which signs (not jsbnav's)."""
+    the unpacker takes it: :attr:`fields` names each element (``attitude_quaternion[0]`` ...)."""
 
-    __slots__ = ("_arrays", "_crc_extra", "_msg_id", "_pack_payload", "fields", "message_class")
+    __slots__ = ("_arrays", "_crc_extra", "_msg_id_high", "_msg_id_low", "_pack_payload", "fields", "message_class")
 
     def __init__(self, message_class: type):
         self.message_class = message_class
@@ -147,7 +130,7 @@ class DirectPacker:
         self._arrays = tuple(shape) if any(n for _, n in shape) else None
         self.fields = tuple(name if not n else f"{name}[{i}]" for name, n in shape for i in range(max(n, 1)))
         self._pack_payload = message_class.unpacker.pack
-        self._msg_id = message_class.id
+        self._msg_id_low, self._msg_id_high = message_class.id & 0xFFFF, message_class.id >> 16
         self._crc_extra = bytes([message_class.crc_extra])
 
     def pack(self, mav: mavlink2.MAVLink, *values) -> bytes:
@@ -155,7 +138,13 @@ class DirectPacker:
         ids and sequence number, which advances."""
         if mav.signing.sign_outgoing:
             return pack_message(self.message_class(**self._by_name(values)), mav)
-        return _frame(self._pack_payload(*values), self._msg_id, self._crc_extra, mav)
+        payload = self._pack_payload(*values).rstrip(b"\x00") or b"\x00"
+        seq = mav.seq
+        mav.seq = (seq + 1) & 255
+        # the header after STX: len, incompat and compat flags (none), seq, sysid, compid, msgid (24 bits)
+        frame = _V2_HEADER.pack(len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, self._msg_id_low,
+                                self._msg_id_high) + payload
+        return b"\xfd" + frame + _CRC.pack(_crc16(frame + self._crc_extra))
 
     def _by_name(self, values: tuple) -> dict:
         """The constructor's keyword arguments: arrays as lists."""
@@ -168,48 +157,19 @@ class DirectPacker:
         return fields
 
 
-_NAMED_VALUE_FLOAT = mavlink2.MAVLink_named_value_float_message
-_NAMED_VALUE_FLOAT_CRC_EXTRA = bytes([_NAMED_VALUE_FLOAT.crc_extra])
-
-
-def pack_named_value_float(mav: mavlink2.MAVLink, time_boot_ms: int, name: bytes, value: float) -> bytes:
-    """NAMED_VALUE_FLOAT packed as :func:`pack_message` packs it, byte for byte, without making a
-    message object (:func:`pack_v2`): the ground truth is most of what a run sends (four a channel a
-    sample), and pymavlink's general path costs several times more. Unsigned MAVLink 2, as jsbnav sends."""
-    if mav.signing.sign_outgoing:  # not jsbnav's: pymavlink signs
-        return pack_message(_NAMED_VALUE_FLOAT(time_boot_ms, name, value), mav)
-    return _frame(_NAMED_VALUE_FLOAT.unpacker.pack(time_boot_ms, value, name), _NAMED_VALUE_FLOAT.id,
-                  _NAMED_VALUE_FLOAT_CRC_EXTRA, mav)
-
-
-_NAMED_VALUE_FLOAT_ID = _NAMED_VALUE_FLOAT.id
-
-
-def _named_value_float_frame(name: bytes) -> struct.Struct:
-    """The whole unsigned MAVLink 2 frame after STX and before the CRC of a NAMED_VALUE_FLOAT of a
-    fixed ``name``, as one struct: header (len, incompat, compat, seq, sysid, compid, msgid), then
-    time_boot_ms, value, name. The name is the payload's last field and ends in a non-zero byte, so
-    MAVLink 2's cut of trailing zeros takes exactly its NUL padding: the frame's length is fixed
-    (the ground truth is most of what a run sends: four frames a channel a sample)."""
-    if not 0 < len(name) <= 10 or name[-1] == 0:
-        raise ValueError(f"NAMED_VALUE_FLOAT name {name!r}: 1 to 10 bytes, the last not NUL")
-    return struct.Struct(f"<BBBBBBHBIf{len(name)}s")
-
-
-# Per channel, (NAMED_VALUE_FLOAT name, the field as Encoder.clamped counts it, its frame, the payload's
-# length) of each of TRUTH_FIELDS, in order
-_TRUTH_NAMES_BYTES = {c.name: tuple((name, f"NAMED_VALUE_FLOAT.{c.truth_prefix}_{k}", _named_value_float_frame(name), 8 + len(name))
-                                    for k in TRUTH_FIELDS for name in [f"{c.truth_prefix}_{k}".encode("ascii")])
+# Per channel, the NAMED_VALUE_FLOAT names of its TRUTH_FIELDS, in order, and the fields as
+# Encoder.clamped counts them
+_TRUTH_NAMES_BYTES = {c.name: (tuple(f"{c.truth_prefix}_{k}".encode("ascii") for k in TRUTH_FIELDS),
+                               tuple(f"NAMED_VALUE_FLOAT.{c.truth_prefix}_{k}" for k in TRUTH_FIELDS))
                       for c in CHANNELS.values()}
-# The same, grouped for Encoder.ground_truth's four frames a channel: (frames' pack, names, payload lengths, fields)
-_TRUTH_FRAMES = {channel: (tuple(f.pack for _, _, f, _ in t), tuple(n for n, _, _, _ in t), tuple(n for _, _, _, n in t),
-                           tuple(f for _, f, _, _ in t)) for channel, t in _TRUTH_NAMES_BYTES.items()}
 
 
 # The messages sent every sample (and HEARTBEAT, SYSTEM_TIME), packed directly; each call site
 # passes the fields in the packer's (the class's ordered_fieldnames) order, tests/test_encode_direct.py
 # holds every one byte-identical to pymavlink's pack.
 _HEARTBEAT = DirectPacker(mavlink2.MAVLink_heartbeat_message)
+_NAMED_VALUE_FLOAT = DirectPacker(mavlink2.MAVLink_named_value_float_message)  # the ground truth: most of what a run sends
+_HIL_SENSOR = DirectPacker(mavlink2.MAVLink_hil_sensor_message)  # every lockstep frame of PX4's HIL
 _SYSTEM_TIME = DirectPacker(mavlink2.MAVLink_system_time_message)
 _GPS_RAW_INT = DirectPacker(mavlink2.MAVLink_gps_raw_int_message)
 _GPS2_RAW = DirectPacker(mavlink2.MAVLink_gps2_raw_message)
@@ -242,9 +202,8 @@ _GLOBAL_POSITION_INTS = _quantisation("GLOBAL_POSITION_INT", ("lat", _LAT_RANGE)
 
 
 HIL_SENSOR_ALL_FIELDS = 0x1FFF  # fields_updated: accel, gyro, mag (3 bits each), 2 pressures, altitude, temperature
-_HIL_SENSOR = mavlink2.MAVLink_hil_sensor_message
-_HIL_SENSOR_FLOATS = tuple(f"HIL_SENSOR.{name}" for name in _HIL_SENSOR.ordered_fieldnames[1:14])  # xacc .. temperature
-_HIL_SENSOR_CRC_EXTRA = bytes([_HIL_SENSOR.crc_extra])
+# xacc .. temperature
+_HIL_SENSOR_FLOATS = tuple(f"HIL_SENSOR.{name}" for name in mavlink2.MAVLink_hil_sensor_message.ordered_fieldnames[1:14])
 
 
 def quaternion_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
@@ -439,49 +398,32 @@ class Encoder:
         source = self._truth2 if second else self._truth
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         packets = []
-        f32 = self._f32
-        if source.signing.sign_outgoing:  # not jsbnav's: pymavlink signs
-            for channel, error in errors.items():
-                values = (float(error.failure_indicator), error.mean_jump, float(error.variance_state), error.error)
-                for (name, field, _, _), value in zip(_TRUTH_NAMES_BYTES[channel], values):
-                    packets.append(pack_named_value_float(source, boot_ms, name, f32(value, field)))
-            return packets
-        # pack_named_value_float's bytes, each frame in one struct call (_named_value_float_frame), the
-        # four of a channel written out (they are most of what a run sends)
-        system, component, seq, extra, crc, crc16 = source.srcSystem, source.srcComponent, source.seq, _NAMED_VALUE_FLOAT_CRC_EXTRA, _CRC.pack, _crc16
-        msg_id = _NAMED_VALUE_FLOAT_ID
+        pack = _NAMED_VALUE_FLOAT.pack  # fields in wire order: time_boot_ms, value, name
         for channel, error in errors.items():
-            (p0, p1, p2, p3), (n0, n1, n2, n3), (l0, l1, l2, l3), fields = _TRUTH_FRAMES[channel]
+            (n0, n1, n2, n3), fields = _TRUTH_NAMES_BYTES[channel]
             mean, eps = error.mean_jump, error.error  # lambda and the state index: small integers, always float32
             if not -_F32_MAX <= mean <= _F32_MAX:  # out of float32's range, or NaN (which _f32 passes on)
-                mean = f32(mean, fields[1])
+                mean = self._f32(mean, fields[1])
             if not -_F32_MAX <= eps <= _F32_MAX:
-                eps = f32(eps, fields[3])
-            b0 = p0(l0, 0, 0, seq, system, component, msg_id, 0, boot_ms, float(error.failure_indicator), n0)
-            b1 = p1(l1, 0, 0, (seq + 1) & 255, system, component, msg_id, 0, boot_ms, mean, n1)
-            b2 = p2(l2, 0, 0, (seq + 2) & 255, system, component, msg_id, 0, boot_ms, float(error.variance_state), n2)
-            b3 = p3(l3, 0, 0, (seq + 3) & 255, system, component, msg_id, 0, boot_ms, eps, n3)
-            seq = (seq + 4) & 255
-            packets += (b"\xfd" + b0 + crc(crc16(b0 + extra, _X25_INITIAL)), b"\xfd" + b1 + crc(crc16(b1 + extra, _X25_INITIAL)),
-                        b"\xfd" + b2 + crc(crc16(b2 + extra, _X25_INITIAL)), b"\xfd" + b3 + crc(crc16(b3 + extra, _X25_INITIAL)))
-        source.seq = seq
+                eps = self._f32(eps, fields[3])
+            packets += (pack(source, boot_ms, float(error.failure_indicator), n0), pack(source, boot_ms, mean, n1),
+                        pack(source, boot_ms, float(error.variance_state), n2), pack(source, boot_ms, eps, n3))
         return packets
 
     def receiver_truth(self, t_s: float, state: int, second: bool = False) -> bytes:
         """NAMED_VALUE_FLOAT rx_state: the receiver's state (0 nominal, 1 degraded, 2 no fix)."""
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
-        return pack_named_value_float(self._truth2 if second else self._truth, boot_ms, _RECEIVER_TRUTH_NAME_BYTES, float(state))
+        return _NAMED_VALUE_FLOAT.pack(self._truth2 if second else self._truth, boot_ms, float(state), _RECEIVER_TRUTH_NAME_BYTES)
 
     # -- the simulator side of PX4's HIL (jsbnav.autopilots.px4_hil) ------------------------------------------------
     def hil_sensor(self, time_usec: int, r: "SensorReading", sensor_id: int = 0) -> bytes:
         """HIL_SENSOR: accelerations m/s^2, rates rad/s, field gauss, pressures hPa, temperature degC.
         ``time_usec`` is the simulator's clock, which PX4 takes as its own (:mod:`jsbnav.autopilots.px4_hil`).
-        Sent every lockstep frame, so packed by :func:`pack_v2` (pymavlink's bytes, in a third of its time)."""
+        Sent every lockstep frame, so packed directly (:class:`DirectPacker`: pymavlink's bytes, in a third of its time)."""
         values = (*r.accel_mps2, *r.gyro_rad_s, *r.mag_gauss, r.abs_pressure_hpa, r.diff_pressure_hpa, r.pressure_alt_m, r.temperature_c)
         if not (-_F32_MAX <= min(values) and max(values) <= _F32_MAX):  # a NaN first also lands here; _f32 keeps it
             values = tuple(self._f32(v, name) for v, name in zip(values, _HIL_SENSOR_FLOATS))
-        payload = _HIL_SENSOR.unpacker.pack(time_usec, *values, HIL_SENSOR_ALL_FIELDS, sensor_id)
-        return pack_v2(payload, _HIL_SENSOR.id, _HIL_SENSOR_CRC_EXTRA, self._mav)
+        return _HIL_SENSOR.pack(self._mav, time_usec, *values, HIL_SENSOR_ALL_FIELDS, sensor_id)
 
     def hil_state_quaternion(self, time_usec: int, s: "BodyState") -> bytes:
         """HIL_STATE_QUATERNION: the true state (attitude quaternion w, x, y, z; NED cm/s; mG)."""
@@ -510,7 +452,7 @@ class Encoder:
         """The reference meter's measured ground speed: NAMED_VALUE_FLOAT ref_speed (m/s), from component 26."""
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         value = self._f32(speed_mps, f"NAMED_VALUE_FLOAT.{REFERENCE_NAME}")
-        return pack_named_value_float(self._reference, boot_ms, _REFERENCE_NAME_BYTES, value)
+        return _NAMED_VALUE_FLOAT.pack(self._reference, boot_ms, value, _REFERENCE_NAME_BYTES)
 
     def _cdeg(self, course_deg: float) -> int:
         q = round(course_deg * 100.0) % 36000  # 359.996 deg rounds to 36000, which is 0

@@ -149,9 +149,11 @@ class StreamStats:
 
 class MessageReader:
     """Decodes what arrives into MAVLink messages, with one robust parser per source (a link and a
-    peer on it), so that two streams never mix. The ardupilotmega dialect, a superset of common,
-    knows what autopilots send (EKF_STATUS_REPORT); frames that do not parse, and frames of ids it
-    does not know (whose CRC cannot be checked), are garbage."""
+    peer on it), so that two streams never mix: pymavlink's own framing (``MAVLink.parse_buffer`` of
+    a parser with ``robust_parsing``, which turns what is not MAVLink into BAD_DATA instead of
+    raising). The ardupilotmega dialect, a superset of common, knows what autopilots send
+    (EKF_STATUS_REPORT); frames that do not parse, and frames of ids it does not know (whose CRC
+    cannot be checked), are garbage."""
 
     def __init__(self):
         self._parsers: dict[object, Any] = {}
@@ -162,24 +164,10 @@ class MessageReader:
         if parser is None:
             parser = self._parsers[source] = mavlink2_received.MAVLink(None)
             parser.robust_parsing = True
-        messages = None
-        if len(data) >= 12 and data[0] == 0xFD and data[2] == 0 and len(data) == data[1] + 12 and not parser.buf_len():
-            # One whole unsigned MAVLink 2 frame and nothing pending: what a lockstep controller sends
-            # every frame (HIL_ACTUATOR_CONTROLS). Decoded as parse_buffer would (its framing finds
-            # exactly this frame and calls decode on it), without its byte-wise framing: half the cost.
-            try:
-                messages = [parser.decode(bytearray(data))]
-            except mavlink2_received.MAVError:
-                messages = None  # parse_buffer says what it is (BAD_DATA), from the same empty state
-            else:
-                parser.total_bytes_received += len(data)
-                parser.total_packets_received += 1
-                parser.have_prefix_error = False
-        if messages is None:
-            try:
-                messages = parser.parse_buffer(data) or []
-            except mavlink2_received.MAVError:
-                return [], len(data)
+        try:
+            messages = parser.parse_buffer(data) or ()
+        except mavlink2_received.MAVError:  # robust parsing makes BAD_DATA of what does not parse: not expected
+            return [], len(data)
         good, garbage = [], 0
         for msg in messages:
             kind = msg.get_type()
