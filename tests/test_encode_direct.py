@@ -18,8 +18,10 @@ START = 1767225600.0  # 2026-01-01T00:00:00Z
 MESSAGES = (mavlink2.MAVLink_heartbeat_message, mavlink2.MAVLink_system_time_message, mavlink2.MAVLink_gps_raw_int_message,
             mavlink2.MAVLink_gps2_raw_message, mavlink2.MAVLink_gps_input_message, mavlink2.MAVLink_hil_gps_message,
             mavlink2.MAVLink_global_position_int_message, mavlink2.MAVLink_named_value_float_message,
-            mavlink2.MAVLink_hil_sensor_message,
-            mavlink2.MAVLink_hil_state_quaternion_message)  # the last: an array field, given element by element
+            mavlink2.MAVLink_hil_sensor_message, mavlink2.MAVLink_param_value_message, mavlink2.MAVLink_mission_count_message,
+            mavlink2.MAVLink_command_ack_message,  # the answers to a ground station's requests (Encoder.answer)
+            mavlink2.MAVLink_file_transfer_protocol_message,  # and those with an array field, given element by element:
+            mavlink2.MAVLink_hil_state_quaternion_message)
 _INT_RANGES = {"int8_t": (-(2**7), 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": (-(2**15), 2**15 - 1), "uint16_t": (0, 2**16 - 1),
                "int32_t": (-(2**31), 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-(2**63), 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
 _F32_MAX = 3.4028234663852886e38

@@ -105,7 +105,7 @@ def test_every_gps_field_matches_the_samples_table_over_tcp(tmp_path, write_scen
     assert all(truth[round(cols["time_s"][k] * 1e3)]["gt_lambda"] == 1.0 for k in inside) and len(inside) == 50
     beats = by_type(msgs, "HEARTBEAT")
     assert len(beats) == 2 * 21  # 1 Hz from the vehicle and from the truth component
-    assert {(b["comp"], b["type"], b["autopilot"]) for b in beats} == {(1, 1, 0), (25, 18, 8)}  # fixed wing/generic; onboard controller/invalid
+    assert {(b["comp"], b["type"], b["autopilot"]) for b in beats} == {(1, 1, 8), (25, 18, 8)}  # fixed wing, onboard controller; no autopilot
     times = by_type(msgs, "SYSTEM_TIME")
     assert [(m["time_unix_usec"], m["time_boot_ms"]) for m in times] == [(round((START + s) * 1e6), s * 1000) for s in range(21)]
 
@@ -607,3 +607,83 @@ def test_a_tcp_output_to_an_autopilot_in_lockstep_retries_in_the_flights_time():
         streamer.close()
         unit = "s of flight time" if in_flight_time else "s"
         assert lines == [f"tcp:127.0.0.1:{port}: cannot connect (ECONNREFUSED); retrying every 1 {unit}"]
+
+
+# What tests/peers/gcs_peer.py asks, and what jsbnav answers: COMMAND_LONG command id by target,
+# then the requests sent to each of (1, 1), (1, 220), (1, 25) and (2, 1): (FTP seq, COMMAND_INT id)
+GCS_COMMANDS = {(1, 1): 512, (1, 220): 511, (1, 25): 520, (1, 0): 410, (0, 0): 519, (2, 1): 400, (1, 99): 401}
+GCS_ASKED = {(1, 1): (10, 176), (1, 220): (20, 177), (1, 25): (30, 178), (2, 1): (40, 179)}
+
+
+def expected_answers(component: int) -> list[tuple]:
+    """The answers of jsbnav speaking from ``component`` (the ground truth from 25, on the links):
+    to what is addressed to one of its components, and, as the aircraft (component 1), to what is
+    broadcast to its system; never to system 2 or to a component of system 1 that is not its."""
+    own = {component, 25}
+    answers = []
+    for (system, target), command in GCS_COMMANDS.items():
+        if system == 1 and target in own:
+            answers.append(("COMMAND_ACK", target, command))
+        elif component == 1 and system in (0, 1) and target == 0:
+            answers.append(("COMMAND_ACK", component, command))
+    for (system, target), (seq, command) in GCS_ASKED.items():
+        if system == 1 and target in own:
+            answers += [("PARAM_VALUE", target, 0, 65535), ("PARAM_VALUE", target, 0, 65535), ("MISSION_COUNT", target, 0, 1),
+                        ("COMMAND_ACK", target, command), ("FILE_TRANSFER_PROTOCOL", target, seq + 1, 3, 129, 1, 4, 7)]
+    return sorted(answers)
+
+
+def answer_key(m: dict) -> tuple:
+    """An answer as expected_answers writes it, from its fields (the peer's JSON or a decoded message)."""
+    component = int(m["source"].split(":")[1])
+    if m["msg"] == "PARAM_VALUE":
+        return "PARAM_VALUE", component, m["param_count"], m["param_index"]
+    if m["msg"] == "MISSION_COUNT":
+        assert (m["target_system"], m["target_component"]) == (255, 190)  # to the ground station that asked
+        return "MISSION_COUNT", component, m["count"], m["mission_type"]
+    assert (m["target_system"], m["target_component"]) == (255, 190)
+    if m["msg"] == "COMMAND_ACK":
+        assert m["result"] == 3  # MAV_RESULT_UNSUPPORTED
+        return "COMMAND_ACK", component, m["command"]
+    p = m["payload"]  # FTP: seq, session, opcode NAK, size 1, the request's opcode (OpenFileRO), the error (unknown command)
+    return "FILE_TRANSFER_PROTOCOL", component, p[0] | p[1] << 8, p[2], p[3], p[4], p[5], p[12]
+
+
+@pytest.mark.parametrize("profile, component", [("generic", 1), ("px4", 220)])
+def test_a_ground_stations_requests_get_a_sensors_answers_in_the_telemetry_log(tmp_path, write_scenario, profile, component):
+    """A ground station in another process (pymavlink) asks for parameters, the mission, files over
+    MAVLink FTP and commands, of jsbnav's components, of its system by broadcast, of another
+    component of its system and of another system: jsbnav answers as a sensor (no parameters, no
+    mission, FTP and commands refused) exactly what is its to answer, from the component asked,
+    addressed to the asker, on the same link; the answers are in the telemetry log, stamped with
+    their request's time, and counted as sent. Its HEARTBEATs say no autopilot (MAV_AUTOPILOT_INVALID):
+    mavutil, like MAVProxy, locks onto no vehicle."""
+    port = free_port()
+    peer = subprocess.Popen([sys.executable, "-m", "tests.peers.gcs_peer", str(port), str(tmp_path / "gcs.json")], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert peer.stdout.readline().strip() == "ready"
+    scenario = load_scenario(write_scenario(MINIMAL)).with_mavlink([f"udpout:127.0.0.1:{port}"], profile=profile)
+    result = run_scenario(scenario, tmp_path / "run", plot=False, realtime=2.0, warn=lambda line: None)
+    _, err = peer.communicate(timeout=60)
+    assert peer.returncode == 0, err
+    seen = json.loads((tmp_path / "gcs.json").read_text())
+    expected = expected_answers(component)
+    assert sorted(answer_key(m) for m in seen["answers"]) == expected
+    kind = mavutil.mavlink.MAV_TYPE_FIXED_WING if component == 1 else mavutil.mavlink.MAV_TYPE_GPS
+    assert seen["heartbeats"] == {f"1:{component}": [kind, mavutil.mavlink.MAV_AUTOPILOT_INVALID],
+                                  "1:25": [mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID]}
+    assert seen["target_system"] == 0  # pymavlink took no heartbeat of jsbnav's for a vehicle's autopilot
+    log = mavutil.mavlink_connection(str(result.run_dir / "telemetry.tlog"), dialect="common")
+    requests_at, logged = set(), []
+    while (m := log.recv_match()) is not None:
+        if m.get_srcSystem() == 255 and m.get_type() != "HEARTBEAT":
+            requests_at.add(m._timestamp)
+        elif m.get_srcSystem() == 1 and m.get_type() in ("PARAM_VALUE", "MISSION_COUNT", "COMMAND_ACK", "FILE_TRANSFER_PROTOCOL"):
+            assert m._timestamp in requests_at  # answered in the sample that read the request, logged after it
+            fields = m.to_dict()
+            logged.append(answer_key({**fields, "msg": m.get_type(), "source": f"1:{m.get_srcComponent()}",
+                                      "payload": list(fields.get("payload", []))}))
+    assert sorted(logged) == expected
+    sent = result.summary["mavlink"]["sent"]
+    assert {k: sent.get(k, 0) for k in ("PARAM_VALUE", "MISSION_COUNT", "COMMAND_ACK", "FILE_TRANSFER_PROTOCOL")} == {
+        k: sum(a[0] == k for a in expected) for k in ("PARAM_VALUE", "MISSION_COUNT", "COMMAND_ACK", "FILE_TRANSFER_PROTOCOL")}

@@ -49,6 +49,7 @@ __all__ = [
     "Encoder",
     "pack_message",
     "DirectPacker",
+    "ANSWERED",
 ]
 
 TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER1  # 25: jsbnav's ground-truth component
@@ -79,6 +80,15 @@ _GPS_INPUT_IGNORE_ALL = (mavlink2.GPS_INPUT_IGNORE_FLAG_ALT | mavlink2.GPS_INPUT
 _GPS_INPUT_IGNORE_2D = (mavlink2.GPS_INPUT_IGNORE_FLAG_ALT | mavlink2.GPS_INPUT_IGNORE_FLAG_VDOP | mavlink2.GPS_INPUT_IGNORE_FLAG_VEL_VERT
                         | mavlink2.GPS_INPUT_IGNORE_FLAG_VERTICAL_ACCURACY)
 _F32_MAX = 3.4028234663852886e38  # the largest finite float32
+# The requests of a ground station that jsbnav answers (Encoder.answer), as a sensor would
+# (request -> the message that answers it)
+ANSWERED = {"PARAM_REQUEST_LIST": "PARAM_VALUE", "PARAM_REQUEST_READ": "PARAM_VALUE", "MISSION_REQUEST_LIST": "MISSION_COUNT",
+            "COMMAND_LONG": "COMMAND_ACK", "COMMAND_INT": "COMMAND_ACK", "FILE_TRANSFER_PROTOCOL": "FILE_TRANSFER_PROTOCOL"}
+_NO_PARAM_INDEX = 65535  # PARAM_VALUE.param_index: -1 as uint16, no index (MAVProxy and QGroundControl read it so)
+# MAVLink FTP (mavlink.io/en/services/ftp.html): the payload's 12-byte header, its opcodes ACK and NAK, and the NAK
+# error "unknown command / opcode": what a component without an FTP server answers to every request
+_FTP_PAYLOAD_BYTES, _FTP_HEADER_BYTES = 251, 12
+_FTP_ACK, _FTP_NAK, _FTP_ERR_UNKNOWN_COMMAND = 128, 129, 7
 
 
 def pack_message(message, mav: mavlink2.MAVLink) -> bytes:
@@ -170,6 +180,11 @@ _TRUTH_NAMES_BYTES = {c.name: (tuple(f"{c.truth_prefix}_{k}".encode("ascii") for
 _HEARTBEAT = DirectPacker(mavlink2.MAVLink_heartbeat_message)
 _NAMED_VALUE_FLOAT = DirectPacker(mavlink2.MAVLink_named_value_float_message)  # the ground truth: most of what a run sends
 _HIL_SENSOR = DirectPacker(mavlink2.MAVLink_hil_sensor_message)  # every lockstep frame of PX4's HIL
+# The answers to a ground station's requests (Encoder.answer)
+_PARAM_VALUE = DirectPacker(mavlink2.MAVLink_param_value_message)
+_MISSION_COUNT = DirectPacker(mavlink2.MAVLink_mission_count_message)
+_COMMAND_ACK = DirectPacker(mavlink2.MAVLink_command_ack_message)
+_FILE_TRANSFER_PROTOCOL = DirectPacker(mavlink2.MAVLink_file_transfer_protocol_message)
 _SYSTEM_TIME = DirectPacker(mavlink2.MAVLink_system_time_message)
 _GPS_RAW_INT = DirectPacker(mavlink2.MAVLink_gps_raw_int_message)
 _GPS2_RAW = DirectPacker(mavlink2.MAVLink_gps2_raw_message)
@@ -234,6 +249,9 @@ class Encoder:
         self._truth = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=truth_component_id)
         self._reference = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=REFERENCE_COMPONENT_ID)
         self._truth2 = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=SECOND_TRUTH_COMPONENT_ID)
+        # Each component's MAVLink object by its id (the main one last: it wins if it shares an id)
+        self._sources = {truth_component_id: self._truth, REFERENCE_COMPONENT_ID: self._reference,
+                         SECOND_TRUTH_COMPONENT_ID: self._truth2, component_id: self._mav}
         self.start_unix_s = start_unix_s
         self._start_us = round(start_unix_s * 1e6)
         self.quality = quality
@@ -289,13 +307,14 @@ class Encoder:
 
     # -- messages -----------------------------------------------------------------------------
     def heartbeat(self) -> bytes:
-        """As the vehicle itself from component 1; as a GPS (not a second autopilot) from any other."""
-        if self._mav.srcComponent == mavlink2.MAV_COMP_ID_AUTOPILOT1:
-            kind, autopilot = mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_GENERIC
-        else:
-            kind, autopilot = mavlink2.MAV_TYPE_GPS, mavlink2.MAV_AUTOPILOT_INVALID
+        """As the aircraft from component 1, as a GPS from any other; never as a flight controller
+        (MAV_AUTOPILOT_INVALID, which MAVLink asks of every component that is not one): a ground
+        station shows the aircraft of component 1 (QGroundControl makes a vehicle of a component 1
+        that is not a GCS, onboard controller, gimbal or ADS-B receiver) without taking it for an
+        autopilot to configure (MAVProxy and pymavlink's mavutil lock onto no INVALID autopilot)."""
+        kind = mavlink2.MAV_TYPE_FIXED_WING if self._mav.srcComponent == mavlink2.MAV_COMP_ID_AUTOPILOT1 else mavlink2.MAV_TYPE_GPS
         # custom_mode, type, autopilot, base_mode, system_status, mavlink_version
-        return _HEARTBEAT.pack(self._mav, 0, kind, autopilot, 0, mavlink2.MAV_STATE_ACTIVE, 3)
+        return _HEARTBEAT.pack(self._mav, 0, kind, mavlink2.MAV_AUTOPILOT_INVALID, 0, mavlink2.MAV_STATE_ACTIVE, 3)
 
     def truth_heartbeat(self, second: bool = False) -> bytes:
         return _HEARTBEAT.pack(self._truth2 if second else self._truth, 0, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -414,6 +433,32 @@ class Encoder:
         """NAMED_VALUE_FLOAT rx_state: the receiver's state (0 nominal, 1 degraded, 2 no fix)."""
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
         return _NAMED_VALUE_FLOAT.pack(self._truth2 if second else self._truth, boot_ms, float(state), _RECEIVER_TRUTH_NAME_BYTES)
+
+    # -- answers to a ground station (jsbnav.mavlink.stream decides which requests are jsbnav's) --------------------
+    def answer(self, component_id: int, request) -> bytes | None:
+        """What ``component_id`` (one of jsbnav's) answers to ``request`` (a decoded pymavlink message
+        of :data:`ANSWERED`), as a sensor with no parameters, no mission, no files and no commands
+        would; None for what needs no answer (an FTP reply). The answer is addressed to the request's
+        sender and goes out with the component's own sequence number."""
+        mav = self._sources[component_id]
+        to_system, to_component = request.get_srcSystem(), request.get_srcComponent()
+        kind = request.get_type()
+        if kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ"):
+            # param_value, param_count 0, param_index 65535 (-1: no index), param_id "", param_type
+            return _PARAM_VALUE.pack(mav, 0.0, 0, _NO_PARAM_INDEX, b"", mavlink2.MAV_PARAM_TYPE_REAL32)
+        if kind == "MISSION_REQUEST_LIST":  # count 0 of the mission type asked for (mission, fence or rally points)
+            return _MISSION_COUNT.pack(mav, 0, to_system, to_component, request.mission_type)
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            # command, result, progress, result_param2, target_system, target_component
+            return _COMMAND_ACK.pack(mav, request.command, mavlink2.MAV_RESULT_UNSUPPORTED, 0, 0, to_system, to_component)
+        payload = bytes(request.payload)
+        if len(payload) < _FTP_HEADER_BYTES or payload[3] in (_FTP_ACK, _FTP_NAK):  # not a request: no answer (no ping-pong)
+            return None
+        # MAVLink FTP: seq + 1, the session, NAK, size 1, the request's opcode, burst_complete 0, padding, offset 0,
+        # then the error: no FTP server here, every opcode is unknown
+        nak = ((int.from_bytes(payload[0:2], "little") + 1) & 0xFFFF).to_bytes(2, "little") + bytes(
+            (payload[2], _FTP_NAK, 1, payload[3], 0, 0, 0, 0, 0, 0, _FTP_ERR_UNKNOWN_COMMAND))
+        return _FILE_TRANSFER_PROTOCOL.pack(mav, 0, to_system, to_component, *nak.ljust(_FTP_PAYLOAD_BYTES, b"\x00"))
 
     # -- the simulator side of PX4's HIL (jsbnav.autopilots.px4_hil) ------------------------------------------------
     def hil_sensor(self, time_usec: int, r: "SensorReading", sensor_id: int = 0) -> bytes:

@@ -18,6 +18,21 @@ and the parse of at most READ_PIECE bytes); what is left waits in the socket, wh
 drops UDP datagrams once its receive buffer is full (counted per link) and TCP holds the sender
 back. A run that is not paced (as fast as possible, lockstep) reads up to the byte budget: an
 autopilot's telemetry is never cut there.
+
+A ground station's standard requests get the answers a sensor gives (:meth:`Encoder.answer
+<jsbnav.mavlink.encode.Encoder.answer>`): PARAM_REQUEST_LIST and PARAM_REQUEST_READ one PARAM_VALUE
+with param_count 0 (no parameters), MISSION_REQUEST_LIST a MISSION_COUNT of 0 (of the mission type
+asked for), COMMAND_LONG and COMMAND_INT a COMMAND_ACK with MAV_RESULT_UNSUPPORTED (jsbnav carries
+out no command), FILE_TRANSFER_PROTOCOL a NAK with "unknown command" (no FTP server). A request is
+jsbnav's when its target is jsbnav's system and one of its components that send a HEARTBEAT on the
+links (the profile's component; the ground truth's 25, and 27 with a second receiver, when the truth
+goes on the links), which answers; speaking as the aircraft itself (component 1, the generic
+profile) jsbnav's system is its own, and what is broadcast to it (target system 0 or jsbnav's,
+target component 0) is answered by component 1. As a GPS inside an autopilot's system (component
+220: the ardupilot and px4 profiles) it answers only what is addressed to it: the autopilot answers
+for its system. Answers go out on the link the request came in on, at once (in the sample that read
+it: simulated time), and into the telemetry log after the request; nothing else is read on the HIL
+link. Without requests nothing of this runs: a sample's cost is what it was.
 """
 
 from __future__ import annotations
@@ -39,7 +54,7 @@ from ..errors import ConfigError
 from ..samples import RECEIVER_NO_FIX, ErrorSample, Fix, Sample, TruthSample
 from ..sns.channels import REFERENCE_SPEED
 from ..sns.receiver import ReceiverConfig, make_fix
-from .encode import Encoder
+from .encode import ANSWERED, SECOND_TRUTH_COMPONENT_ID, TRUTH_COMPONENT_ID, Encoder
 from .link import Link, LinkError, check_url, open_link
 from .tlog import TlogWriter
 
@@ -239,6 +254,12 @@ class Streamer:
         self._pending = [deque() for _ in self._all_links()]
         self._stepped = [-1] * len(self._pending)
         self._unread_bytes = [0] * len(self._pending)
+        # The components whose HEARTBEAT goes out on the links, which answer requests addressed to them; as the
+        # aircraft itself (component 1) jsbnav's system is its own and answers what is broadcast to it too
+        truth = config.ground_truth and config.truth_on_links
+        self._own_components = frozenset({component, *((TRUTH_COMPONENT_ID,) if truth else ()),
+                                          *((SECOND_TRUTH_COMPONENT_ID,) if truth and second_receiver is not None else ())})
+        self._answers_broadcasts = component == mavlink2.MAV_COMP_ID_AUTOPILOT1
         self._home_alt_msl_m: float | None = None
         self._logged: list[bytes] = []
         self._receiver_truth = receiver.has_events  # the receiver's events are ground truth too
@@ -471,8 +492,29 @@ class Streamer:
                     self.stats.received_not_logged += 1
                     link.problem("log_flood", f"a consumer sends more than jsbnav logs ({self.LOG_BUDGET // 1024} KiB per sample); "
                                               "the rest is counted (mavlink.received_not_logged), not logged")
-            if link is self.hil_link and self.on_hil_message is not None:
-                self.on_hil_message(msg)
+            if link is self.hil_link:
+                if self.on_hil_message is not None:
+                    self.on_hil_message(msg)
+            elif kind in ANSWERED:
+                self._answer(link, msg, stamp)
+
+    def _answer(self, link: Link, request: Any, stamp: int) -> None:
+        """Answer a ground station's request that is jsbnav's (the module docstring), on the link it
+        came in on, and log the answer as sent."""
+        system, component = request.target_system, request.target_component
+        if system == self.system_id and component in self._own_components:
+            source = component
+        elif self._answers_broadcasts and system in (0, self.system_id) and component == 0:
+            source = self.component_id
+        else:
+            return
+        packet = self.encoder.answer(source, request)
+        if packet is None:
+            return
+        link.send(packet)
+        if self.tlog is not None:
+            self.tlog.write(stamp, packet)
+        self.stats.sent[ANSWERED[request.get_type()]] += 1
 
     def mavlink_summary(self) -> dict[str, Any]:
         """The summary's ``mavlink`` section: what went out and came in, per message and link."""
