@@ -14,6 +14,13 @@ NAMED_VALUE_FLOAT messages (:data:`TRUTH_NAMES`), so a test can be scored from t
 A reference-speed meter (the ``reference_speed`` channel) speaks from a component of its own
 (:data:`REFERENCE_COMPONENT_ID`): NAMED_VALUE_FLOAT :data:`REFERENCE_NAME`, its measured ground
 speed in m/s, so that a monitor can take it without reading the ground truth.
+
+No HEARTBEAT of jsbnav's says it is an autopilot (MAV_AUTOPILOT_INVALID; :meth:`Encoder.heartbeat`),
+and what it answers to a ground station's requests, as a sensor would, is packed here too
+(:meth:`Encoder.answer`; which requests are jsbnav's to answer, :mod:`jsbnav.mavlink.stream` says).
+
+Every message goes through one MAVLink 2 framing, :class:`DirectPacker`, held byte for byte to
+pymavlink's own packing (:func:`pack_message`) by tests/test_encode_direct.py.
 """
 
 from __future__ import annotations
