@@ -56,6 +56,7 @@ from pymavlink.generator.mavcrc import x25crc
 
 from ..errors import JsbnavError
 from ..mavlink.link import Link, LinkError, open_link
+from ..mavlink.stream import text_field
 from ..samples import Sample, TruthSample
 
 __all__ = ["TRUTH_SYSTEM_ID", "TRUTH_COMPONENT_ID", "TRUTH_PARAMETER", "TRUTH_RATE_HZ", "TRUTH_LABEL", "DATAGRAM_BYTES",
@@ -192,18 +193,11 @@ class TruthVehicle:
         if kind == "MISSION_REQUEST_LIST":
             return [self._mav.mission_count_encode(*to, 0, msg.mission_type).pack(self._mav)]
         if kind == "PARAM_REQUEST_LIST" or kind == "PARAM_REQUEST_READ" and (
-                msg.param_index == 0 or msg.param_index < 0 and _text(msg.param_id) == TRUTH_PARAMETER) \
-                or kind == "PARAM_SET" and _text(msg.param_id) == TRUTH_PARAMETER:  # read-only: its value again
+                msg.param_index == 0 or msg.param_index < 0 and text_field(msg.param_id) == TRUTH_PARAMETER) \
+                or kind == "PARAM_SET" and text_field(msg.param_id) == TRUTH_PARAMETER:  # read-only: its value again
             return [self._mav.param_value_encode(TRUTH_PARAMETER.encode(), 1.0, dialect.MAV_PARAM_TYPE_REAL32, 1, 0)
                     .pack(self._mav)]
         return []
-
-
-def _text(value: bytes | str) -> str:
-    """A MAVLink char[] field as text (pymavlink gives bytes or str, NUL-padded)."""
-    if isinstance(value, bytes):
-        value = value.decode("utf-8", errors="replace")
-    return value.rstrip("\x00")
 
 
 def _cm_s(speed_mps: float) -> int:

@@ -49,7 +49,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from ..errors import JsbnavError
 from ..mavlink.encode import pack_message
 from ..mavlink.link import open_link
-from ..mavlink.stream import MessageReader, Streamer
+from ..mavlink.stream import MessageReader, Streamer, text_field
 from ..samples import Sample
 from .process import AutopilotError, AutopilotProcess, InstanceClaim, find_binary
 from .process import claim_instance as process_claim_instance
@@ -204,12 +204,6 @@ def _decode_param(value: float, param_type: int) -> float:
     if param_type in (mavlink2.MAV_PARAM_TYPE_REAL32,):
         return float(value)
     return float(struct.unpack("<i", struct.pack("<f", value))[0])
-
-
-def _text(value: bytes | str) -> str:
-    if isinstance(value, bytes):
-        value = value.decode("utf-8", errors="replace")
-    return value.rstrip("\x00")
 
 
 class Px4GroundStation:
@@ -426,12 +420,12 @@ class Px4GroundStation:
                 self.waypoints_reached[msg.seq] = t
                 self._event(t, f"PX4 reached waypoint {msg.seq}")
         elif kind == "PARAM_VALUE":
-            name = _text(msg.param_id)
+            name = text_field(msg.param_id)
             self.param_types[name] = msg.param_type
             self.param_values[name] = _decode_param(msg.param_value, msg.param_type)
         elif kind == "STATUSTEXT":
             if len(self.statustext) < 500:
-                self.statustext.append({"time_s": t, "severity": msg.severity, "text": _text(msg.text)})
+                self.statustext.append({"time_s": t, "severity": msg.severity, "text": text_field(msg.text)})
         elif kind == "COMMAND_ACK":
             if msg.command in self._commands_sent and len(self.acks) < 500:
                 self.acks.append({"time_s": t, "command": msg.command, "result": msg.result})

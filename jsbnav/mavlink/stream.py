@@ -58,7 +58,7 @@ from .encode import ANSWERED, SECOND_TRUTH_COMPONENT_ID, TRUTH_COMPONENT_ID, Enc
 from .link import Link, LinkError, check_url, open_link
 from .tlog import TlogWriter
 
-__all__ = ["PROFILES", "MESSAGES", "MavlinkConfig", "MessageReader", "Streamer", "parse_utc"]
+__all__ = ["PROFILES", "MESSAGES", "MavlinkConfig", "MessageReader", "Streamer", "parse_utc", "text_field"]
 
 RECEIVER_RATE = None  # in PROFILES: "at the receiver rate"
 PROFILES: dict[str, dict[str, float | None]] = {
@@ -482,7 +482,7 @@ class Streamer:
             self.stats.received[kind] += 1
             if kind == "STATUSTEXT" and len(self.stats.statustext) < self.STATUSTEXT_KEPT:
                 self.stats.statustext.append({"time_s": self._sim_t, "system": msg.get_srcSystem(), "severity": msg.severity,
-                                              "text": _text(msg.text)})
+                                              "text": text_field(msg.text)})
             if self.tlog is not None:
                 packet = msg.get_msgbuf()
                 if len(packet) <= self._log_budget:
@@ -556,7 +556,7 @@ class Streamer:
             self.tlog.close()
 
 
-def _text(value: bytes | str) -> str:
+def text_field(value: bytes | str) -> str:
     """A MAVLink char[] field as text (pymavlink gives bytes or str, NUL-padded)."""
     if isinstance(value, bytes):
         value = value.decode("utf-8", errors="replace")
