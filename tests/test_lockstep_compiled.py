@@ -70,6 +70,8 @@ def test_the_compiled_frames_are_the_python_frames_to_the_byte(tmp_path, air_scr
     assert fast.samples_path.read_bytes() == slow.samples_path.read_bytes()
     # What it said, said alike (the ports are each run's own, a silence's length the wall clock's).
     def said(lines):
+        # each run's ports, in the start hint too (-I N for a port of an instance's, else --sim-port-out PORT)
+        lines = [re.sub(r"(-I \d+|--sim-port-out \d+)", "--sim-port-out PORT", line) for line in lines]
         return [re.sub(r"(:|--sim-port-out )\d+", r"\1PORT", line.split(" after ")[0]) for line in lines]
     assert said(fast_lines) == said(slow_lines)
     assert read_samples(fast.samples_path)["time_s"][-1] == 5.0
