@@ -137,7 +137,7 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
 
 def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | None = None, romfs: Path | None = None,
             instance: int | None = None, params: Path | None = None, takeoff: bool = True, plot: bool | None = None,
-            gcs: Sequence[str] = (), progress: TextIO | None = None,
+            gcs: Sequence[str] = (), gps: str | None = None, progress: TextIO | None = None,
             warn: Callable[[str], None] = lambda line: None) -> RunResult:
     """``jsbnav px4``: fly ``scenario`` (it needs a lockstep [hil]) with PX4 SITL as its autopilot.
 
@@ -148,7 +148,10 @@ def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | No
     its ``params`` (default the aircraft's ``px4.params``); ``takeoff = False`` only sets them.
     ``gcs``: ground stations (connection strings, e.g. ``udpout:127.0.0.1:14550``) forwarded to and
     from a second MAVLink link of PX4's, which jsbnav starts for them, with the true aircraft beside
-    it (:mod:`jsbnav.autopilots.gcs_forward`); they need the PX4 jsbnav starts. Returns the run as :func:`run_scenario` does.
+    it (:mod:`jsbnav.autopilots.gcs_forward`); they need the PX4 jsbnav starts. ``gps``
+    (``--gps ubx|nmea``): PX4's own gps driver, started on a pseudo-terminal jsbnav makes, gets the
+    receiver's bytes in that protocol instead of HIL_GPS (:mod:`jsbnav.autopilots.gps_port`); it
+    needs the PX4 jsbnav starts. Returns the run as :func:`run_scenario` does.
     """
     if scenario.hil is None:
         raise JsbnavError(f"{scenario.path}: no [hil] table: PX4 SITL needs jsbnav as its simulator")
@@ -160,11 +163,19 @@ def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | No
         raise JsbnavError("--gcs needs the PX4 jsbnav starts (--px4 PATH or $JSBNAV_PX4); in a PX4 started by hand, start "
                           "a MAVLink link of its own for your ground station (in its shell: "
                           "mavlink start -u 18600 -o 14550 -t 127.0.0.1)")
+    if gps is not None:
+        gps_port.check_protocol(gps)
+        if found is None:
+            raise UsageError("--gps needs the PX4 jsbnav starts (--px4 PATH or $JSBNAV_PX4); in a PX4 started by hand, start "
+                             f"its driver on your receiver's device: {gps_port.px4_gps_start(gps, '/dev/ttyUSB0')}")
     claim = claim_instance() if found is not None and instance is None else None
+    pty = gps_port.PtyPort() if gps is not None else None
     try:
         return _fly_px4(scenario, run_dir, found, claim.number if claim is not None else instance or 0, romfs, params,
-                        takeoff, plot, tuple(gcs), progress, warn)
+                        takeoff, plot, tuple(gcs), progress, warn, gps, pty)
     finally:
+        if pty is not None:
+            pty.close()
         if claim is not None:
             claim.release()
 
@@ -188,9 +199,11 @@ def _check_gcs(urls: Sequence[str]) -> None:
             raise JsbnavError(f"--gcs: {exc}") from None
 
 
-def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, gcs, progress, warn) -> RunResult:
+def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, gcs, progress, warn, gps=None, pty=None) -> RunResult:
     ports = px4_ports(instance)
     scenario = scenario.with_hil(f"tcpin:127.0.0.1:{ports['simulator_tcp']}")
+    if gps is not None:  # its gps driver on the pty, HIL_GPS off
+        scenario = dataclasses.replace(scenario, hil=dataclasses.replace(scenario.hil, gps=False))
     base = scenario.px4 or Px4Config()
     if params is None and base.params_file is not None:
         params = Path(base.params_file)
@@ -205,7 +218,9 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
     forwarder = GcsForwarder(f"udpin:127.0.0.1:{ports['forward_peer_udp']}", gcs, warn, open_now=True) if gcs else None
     try:
         px4 = (Px4Sitl(found, run_dir, instance=instance, romfs=romfs, ulog=config.ulog, gcs_link_only=config.gcs_link_only,
-                       gcs_forward=forwarder is not None)
+                       gcs_forward=forwarder is not None,
+                       extra_rc=(f"\n# jsbnav --gps {gps}: PX4's gps driver on jsbnav's receiver (a pseudo-terminal)\n"
+                                 f"{gps_port.px4_gps_start(gps, pty.device)}\n") if gps is not None else "")
                if found is not None else None)
     except BaseException:
         if forwarder is not None:
@@ -228,6 +243,10 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
             companions.append(lambda streamer: px4)
         if forwarder is not None:
             companions.append(lambda streamer: forwarder)
+        if gps is not None:
+            companions.append(lambda streamer: gps_port.GpsPort(
+                gps, pty.device, lambda: pty, gps_port.encoder_for(gps, streamer.start_unix_s, streamer.receiver.nominal_quality),
+                gps_port.UbxConfigurationAnswers() if gps == "ubx" else None))
         return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn,
                             autopilot_check=check if px4 is not None else None, companions=companions)
     finally:

@@ -37,7 +37,8 @@ from ..errors import JsbnavError, UsageError
 from ..samples import Sample
 
 __all__ = ["GPS_PROTOCOLS", "ARDUPILOT_GPS_TYPE", "PROTOCOL_MESSAGES", "check_protocol", "encoder_for", "ardupilot_parameters",
-           "write_ardupilot_parameters", "GpsPort", "PtyPort"]
+           "write_ardupilot_parameters", "GpsPort", "PtyPort",
+           "UbxConfigurationAnswers", "px4_gps_start"]
 
 GPS_PROTOCOLS = ("ubx", "nmea")
 # ArduPilot's GPS1_TYPE for each (AP_GPS.h GPS_Type: 2 UBLOX, 5 NMEA)
@@ -85,6 +86,68 @@ def write_ardupilot_parameters(protocol: str, folder: Path) -> Path:
     return path
 
 
+def px4_gps_start(protocol: str, device: str) -> str:
+    """PX4's shell line that starts its gps driver on ``device`` (PX4 src/drivers/gps/gps.cpp:
+    ``gps start -d DEV -p ubx|nmea``; without ``-b`` it tries its baud rates in turn and configures
+    the receiver at each, which a pseudo-terminal takes at any rate)."""
+    return f"gps start -d {device} -p {check_protocol(protocol)}"
+
+
+class UbxConfigurationAnswers:
+    """A u-blox's answers to what a driver sends it at boot: ACK-ACK to every configuration message
+    (class 0x06: CFG-PRT, CFG-RATE, CFG-MSG, CFG-VALSET, ...), MON-VER to its poll (the identity of
+    :data:`jsbnav.gnss_protocols.ubx.MON_VER_IDENTITY`, a ZED-F9P of protocol 27.12), built with pyubx2.
+    Frames are found in the byte stream however the reads cut it; what is not a UBX frame with a
+    good checksum is counted in :attr:`unknown_bytes`, never fatal."""
+
+    _CFG, _MON, _MON_VER = 0x06, 0x0A, 0x04
+
+    def __init__(self):
+        from pyubx2 import GET, UBXMessage
+
+        from ..gnss_protocols.ubx import MON_VER_IDENTITY
+
+        software, hardware, extensions = MON_VER_IDENTITY
+        payload = software.encode().ljust(30, b"\0") + hardware.encode().ljust(10, b"\0") + b"".join(
+            e.encode().ljust(30, b"\0") for e in extensions)
+        self._mon_ver = UBXMessage(b"\x0a", b"\x04", GET, payload=payload).serialize()
+        self._ack = lambda cls, msg: UBXMessage("ACK", "ACK-ACK", GET, clsID=cls, msgID=msg).serialize()
+        self._buffer = b""
+        self.answered: dict[str, int] = {}
+        self.unknown_bytes = 0
+
+    def __call__(self, data: bytes) -> bytes:
+        from ..gnss_protocols.ubx import ubx_checksum
+
+        buf, out = self._buffer + data, []
+        while True:
+            start = buf.find(b"\xb5\x62")
+            if start < 0:
+                self.unknown_bytes += len(buf) - (1 if buf.endswith(b"\xb5") else 0)
+                buf = buf[-1:] if buf.endswith(b"\xb5") else b""
+                break
+            self.unknown_bytes += start
+            buf = buf[start:]
+            if len(buf) < 6:
+                break
+            length = int.from_bytes(buf[4:6], "little")
+            if len(buf) < 8 + length:
+                break
+            frame, buf = buf[:8 + length], buf[8 + length:]
+            if ubx_checksum(frame[2:6 + length]) != frame[6 + length:]:
+                self.unknown_bytes += len(frame)
+                continue
+            cls, msg = frame[2], frame[3]
+            if cls == self._CFG:
+                out.append(self._ack(cls, msg))
+                self.answered["ACK-ACK"] = self.answered.get("ACK-ACK", 0) + 1
+            elif (cls, msg) == (self._MON, self._MON_VER) and length == 0:
+                out.append(self._mon_ver)
+                self.answered["MON-VER"] = self.answered.get("MON-VER", 0) + 1
+        self._buffer = buf
+        return b"".join(out)
+
+
 class PtyPort:
     """A pseudo-terminal pair: jsbnav holds the master, the driver opens :attr:`device` (the
     slave's name). Raw, non-blocking; what the driver has not read yet waits in the kernel's buffer,
@@ -98,6 +161,7 @@ class PtyPort:
         self.device = os.ttyname(self._slave)
         tty.setraw(self._slave, termios.TCSANOW)  # no echo, no line discipline: the receiver's bytes as they are
         os.set_blocking(self._master, False)
+        self._fds = (self._master, self._slave)
         self.dropped_bytes = 0
 
     def send(self, data: bytes) -> None:
@@ -118,11 +182,10 @@ class PtyPort:
             return b""
 
     def close(self) -> None:
-        for fd in (self._master, self._slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass  # closed already: close() is called once more at the end of every run
+        """Closes both ends once (the run closes its outputs, and the flight closes it again)."""
+        fds, self._fds = self._fds, ()
+        for fd in fds:
+            os.close(fd)
 
 
 class GpsPort:
@@ -178,4 +241,6 @@ class GpsPort:
                              "epochs": self.epochs, "bytes_sent": self.bytes_sent, "bytes_received": self.bytes_received,
                              "answers_sent": self.answers_sent,
                              "first_bytes_received": self._first_received.hex(),
-                             "clamped": dict(getattr(self.encoder, "clamped", {}))}}
+                             "clamped": dict(getattr(self.encoder, "clamped", {})),
+                             "answered": dict(getattr(self._answer, "answered", {})),
+                             "unknown_bytes_received": getattr(self._answer, "unknown_bytes", None)}}

@@ -91,6 +91,7 @@ class HilConfig:
     controls: str | None = None  # a controls file; None: the aircraft's controls.toml
     noise: SensorNoise = field(default_factory=SensorNoise)
     magnetic_field_ned_gauss: tuple[float, float, float] | None = None  # None: IGRF-2020's dipole
+    gps: bool = True  # HIL_GPS at the receiver rate; False: PX4's GPS comes another way (jsbnav px4 --gps: its gps driver)
 
 
 def boot_time_us(t_s: float) -> int:
@@ -209,6 +210,8 @@ class HilSimulator:
     def consume(self, sample: Sample) -> None:
         """HIL_GPS with the receiver's fault-aware fix, at the receiver rate; it goes out with the
         frame that follows (in the same write), or with :meth:`flush` after the last sample."""
+        if not self.config.gps:
+            return
         fix = sample.fix
         packet = self.encoder.hil_gps(fix)
         self._pending.append(("HIL_GPS", packet))

@@ -479,7 +479,8 @@ class Px4Sitl:
     block stops it (SIGTERM, SIGKILL after the grace period: a hung PX4 ignores SIGTERM)."""
 
     def __init__(self, binary: Path, run_dir: Path, *, instance: int, romfs: Path | None = None,
-                 airframe: int = DEFAULT_AIRFRAME, ulog: bool = False, gcs_link_only: bool = True, gcs_forward: bool = False):
+                 airframe: int = DEFAULT_AIRFRAME, ulog: bool = False, gcs_link_only: bool = True, gcs_forward: bool = False,
+                 extra_rc: str = ""):
         romfs = Path(romfs) if romfs is not None else Path(binary).resolve().parent.parent / "etc"
         if not (romfs / "init.d-posix" / "rcS").is_file():
             raise AutopilotError(f"{romfs}: no PX4 ROMFS there (init.d-posix/rcS); give it with ${PX4_ROMFS_ENV} or --px4-romfs")
@@ -491,7 +492,7 @@ class Px4Sitl:
         env = {"PX4_SYS_AUTOSTART": str(airframe)}
         if not ulog:
             env.update(NO_ULOG_ENV)
-        if gcs_link_only or gcs_forward:  # jsbnav's px4-rc.mavlink: PX4's links as chosen (GCS_LINK_ONLY_RC, GCS_FORWARD_RC)
+        if gcs_link_only or gcs_forward or extra_rc:  # jsbnav's px4-rc.mavlink: PX4's links as chosen (GCS_LINK_ONLY_RC, GCS_FORWARD_RC)
             try:
                 links = (GCS_LINK_ONLY_RC if gcs_link_only
                          else (romfs / "init.d-posix" / "px4-rc.mavlink").read_text(encoding="utf-8"))
@@ -499,7 +500,8 @@ class Px4Sitl:
                 raise AutopilotError(f"{romfs}: cannot read PX4's init.d-posix/px4-rc.mavlink: {exc.strerror}") from None
             rc_dir = folder / "rc"
             rc_dir.mkdir(parents=True, exist_ok=True)
-            (rc_dir / "px4-rc.mavlink").write_text(links + (GCS_FORWARD_RC if gcs_forward else ""), encoding="utf-8")
+            (rc_dir / "px4-rc.mavlink").write_text(links + (GCS_FORWARD_RC if gcs_forward else "") + extra_rc,
+                                                     encoding="utf-8")
             env["PATH"] = os.pathsep.join([str(rc_dir), os.environ.get("PATH", os.defpath)])
         # px4 [-d] [-i instance] ROOTFS: -d without its interactive shell (PX4 platforms/posix/src/px4/common/main.cpp)
         self.process = AutopilotProcess("PX4 SITL", [self.binary, "-d", "-i", str(instance), romfs],
