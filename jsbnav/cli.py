@@ -75,6 +75,9 @@ def _run_parser(sub) -> None:
     run.add_argument("--mavlink", action="append", type=_connection, metavar="URL",
                      help="stream MAVLink to this connection string (repeatable; replaces the scenario's outputs): "
                           "udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, a serial device")
+    run.add_argument("--gps", action="append", type=_gps_spec, metavar="PROTOCOL[@HZ]:LINK",
+                     help="send the receiver in its own protocol (repeatable; replaces the scenario's [[gps_output]]): "
+                          "ubx:pty, nmea@5:tcpin:127.0.0.1:5780, ubx:/dev/ttyUSB0,115200 (docs/receiver-protocols.md)")
     run.add_argument("--profile", choices=tuple(PROFILES), help="the MAVLink message set (overrides the scenario's)")
     run.add_argument("--rate", action="append", type=_rate, metavar="MESSAGE=HZ", default=[],
                      help="override one message's rate, e.g. GPS_RAW_INT=5 or HEARTBEAT=0 (off); repeatable")
@@ -486,6 +489,18 @@ def _connection(text: str) -> str:
     return text
 
 
+def _gps_spec(text: str) -> str:
+    """A receiver output PROTOCOL[@HZ]:LINK (:func:`jsbnav.gnss_protocols.config.parse_gps_spec`)."""
+    from .errors import ConfigError
+    from .gnss_protocols.config import parse_gps_spec
+
+    try:
+        parse_gps_spec(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(exc.detail if exc.field == "--gps" else f"{text}: {exc.field} {exc.detail}") from None
+    return text
+
+
 def _seed(text: str) -> int:
     try:
         value = int(text, 10)
@@ -558,6 +573,8 @@ def _cmd_run(args) -> int:
         scenario = scenario.with_seed(args.seed)
     if args.mavlink or args.profile or args.rate:
         scenario = scenario.with_mavlink(args.mavlink, args.profile, args.rate)
+    if args.gps:
+        scenario = scenario.with_gps(args.gps)
     if (args.free_run or args.hil_timeout is not None) and args.hil is None and scenario.hil is None:
         raise UsageError("--free-run and --hil-timeout need --hil or a scenario with a [hil] table")
     if args.hil is not None or args.free_run or args.hil_timeout is not None:

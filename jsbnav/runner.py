@@ -36,6 +36,8 @@ from typing import Any, Protocol, TextIO
 
 from .autopilots.px4_hil import HilSimulator
 from .errors import JsbnavError, RunInterrupted
+from .gnss_protocols.output import open_outputs
+from .gnss_time import parse_utc
 from .mavlink.stream import Streamer
 from .pipeline import Consumer, Pacing, Pipeline, Progress, SampleCallback
 from .records.rowformat import scenario_layout
@@ -243,7 +245,7 @@ def outputs(
     """
     pipeline = Pipeline()
     rate_hz = flight.info.receiver_rate_hz
-    live = bool(scenario.mavlink.outputs) or scenario.hil is not None or driver is not None
+    live = bool(scenario.mavlink.outputs) or scenario.hil is not None or driver is not None or bool(scenario.gps_outputs)
     try:
         if receivers_in_helper and not live and not flight.info.reads_fix:
             pacing = pipeline.add(Pacing(realtime, stop_reason)) if realtime is not None else None
@@ -258,6 +260,10 @@ def outputs(
             streamer, driver = _live(pipeline, scenario, flight, run_dir, warn, realtime, driver, companions, autopilot_check)
         elif driver is not None:
             pipeline.add(driver, close=False)  # the caller's: it closes it
+        if scenario.gps_outputs:  # receivers in their own protocols (UBX, NMEA) on their links
+            pipeline.add(open_outputs(scenario.gps_outputs, rate_hz, parse_utc(scenario.mavlink.start_time_utc),
+                                      scenario.receiver.nominal_quality,
+                                      scenario.second_receiver.receiver.nominal_quality if scenario.second_receiver else None, warn))
         counts = _records(pipeline, scenario, run_dir, rate_hz, offline_log=streamer is None and scenario.mavlink.tlog)
         _add_watchers(pipeline, flight, progress, on_sample)
     except BaseException:

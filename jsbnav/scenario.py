@@ -20,6 +20,7 @@ from .autopilots.ardupilot_json import LOCKSTEP_MODES
 from .autopilots.px4_hil import HilConfig, steps_per_frame
 from .autopilots.px4_sitl import Px4Config
 from .errors import ConfigError, FlightError, ScenarioError, UsageError
+from .gnss_protocols.config import GpsOutputConfig, check_outputs, load_outputs, parse_gps_spec
 from .mavlink.stream import MESSAGES, MavlinkConfig
 from .samples import ReceiverQuality
 from .sim.aircraft import data_dir, find_aircraft
@@ -102,6 +103,7 @@ class Scenario:
     second_receiver: SecondReceiver | None = None
     px4: Px4Config | None = None  # [px4]: what jsbnav px4's ground station does (None: its defaults)
     ardupilot: ArduPilotConfig = ArduPilotConfig()
+    gps_outputs: tuple[GpsOutputConfig, ...] = ()  # [[gps_output]]: receivers in their own protocols (jsbnav.gnss_protocols)
 
     @property
     def ground_speed(self) -> SNSErrorParams:
@@ -138,6 +140,16 @@ class Scenario:
             option = {"outputs": "--mavlink", "profile": "--profile"}.get(exc.field.partition(".")[0], "--rate")
             raise UsageError(f"{option}: mavlink.{exc.field} {exc.detail}") from None
         return dataclasses.replace(self, mavlink=mavlink)
+
+    def with_gps(self, specs: list[str]) -> "Scenario":
+        """The command line's --gps PROTOCOL[@HZ]:LINK (replacing the scenario's [[gps_output]])."""
+        try:
+            outputs = tuple(parse_gps_spec(spec) for spec in specs)
+            check_outputs(outputs, self.flight.receiver_rate_hz, self.second_receiver is not None)
+        except ConfigError as exc:
+            detail = exc.detail if exc.field == "--gps" else f"{exc.field} {exc.detail}"
+            raise UsageError(f"--gps: {detail}") from None
+        return dataclasses.replace(self, gps_outputs=outputs)
 
     def with_hil(self, url: str | None = None, lockstep: bool | None = None, timeout_s: float | None = None) -> "Scenario":
         """The command line's --hil [URL], --free-run and --hil-timeout over the scenario's [hil]."""
@@ -181,6 +193,7 @@ class Scenario:
             "px4": None if self.px4 is None else dataclasses.asdict(self.px4),
             "ardupilot": {"mission": None if self.ardupilot.mission is None else str(self.ardupilot.mission),
                           "lockstep": self.ardupilot.lockstep},
+            "gps_output": [dataclasses.asdict(o) for o in self.gps_outputs],
         }
 
 
@@ -256,9 +269,10 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     px4_t = top.table("px4")
     px4 = _px4(px4_t, base_dir) if px4_t is not None else None
     ardupilot = _ardupilot(top.table("ardupilot") or Table({}, "ardupilot", label), base_dir)
+    gps_outputs = load_outputs(top.tables("gps_output"), flight.receiver_rate_hz, second is not None)
     top.done()
     return Scenario(path, name, description, seed, flight, sns, output, receiver, mavlink, hil, second_receiver=second, px4=px4,
-                    ardupilot=ardupilot)
+                    ardupilot=ardupilot, gps_outputs=gps_outputs)
 
 
 def _meta(meta: Table, default_name: str) -> tuple[str, str, int]:

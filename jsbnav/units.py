@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["FT_TO_M", "FPS_TO_MPS", "MPS_TO_FPS", "M_TO_FT", "RAD_TO_DEG", "DEG_TO_RAD", "PSF_TO_PA", "RANKINE_TO_K", "STANDARD_GRAVITY_MPS2",
+__all__ = ["FT_TO_M", "FPS_TO_MPS", "MPS_TO_FPS", "M_TO_FT", "RAD_TO_DEG", "DEG_TO_RAD", "PSF_TO_PA", "RANKINE_TO_K", "STANDARD_GRAVITY_MPS2", "KNOT_TO_MPS",
            "WGS84_A_M", "WGS84_E2", "degrees_latitude_per_m", "degrees_longitude_per_m"]
 
 FT_TO_M = 0.3048  # international foot, exact
@@ -17,6 +17,7 @@ LB_TO_KG = 0.45359237  # international avoirdupois pound, exact
 STANDARD_GRAVITY_MPS2 = 9.80665  # exact
 PSF_TO_PA = LB_TO_KG * STANDARD_GRAVITY_MPS2 / FT_TO_M**2  # pound-force per square foot
 RANKINE_TO_K = 5.0 / 9.0
+KNOT_TO_MPS = 1852.0 / 3600.0  # the international knot: one nautical mile (1852 m, exact) an hour
 
 WGS84_A_M = 6378137.0  # semi-major axis, exact by definition
 WGS84_E2 = 6.69437999014e-3  # first eccentricity squared, e^2 = f (2 - f), f = 1 / 298.257223563
