@@ -14,6 +14,11 @@ seeds, runs at most one monitor on each flight, and checks its ``[[case.expect]]
 - ``true_speed``: the true ground speed within ``tolerance_mps`` of ``value_mps``, or of the
   JSBSim property the scenario's ``[flight.properties]`` sets (``property``, e.g. the
   autothrottle's command), on the samples in [``from_s``, ``to_s``).
+- ``integrity``: one figure of the integrity scoring (docs/integrity.md), pooled over the case's
+  flights, of a ``source`` (receiver, autopilot, chi2) and ``axis`` (horizontal, vertical,
+  ground_speed): ``figure`` (:data:`INTEGRITY_FIGURES`) ``at_least`` or ``at_most`` a value,
+  against the case's ``[case.integrity]`` requirement (profile, hal_m, val_m, tta_s,
+  speed_al_mps, k_horizontal, k_vertical, p_md; default the lpv200 profile).
 
 Every expectation is one JUnit testcase; a flight that fails is an error in each of its case's
 expectations. The flights of all cases run together on the campaign's process pool.
@@ -40,8 +45,17 @@ from .campaign import CampaignConfig, RunOutcome, execute, plan, safe_name
 __all__ = ["Expectation", "Case", "Suite", "Check", "load_suite", "run_suite", "junit_xml", "write_junit", "KINDS"]
 
 KINDS = ("alarm_within", "no_alarm_before_onset", "no_false_alarms", "detection_probability", "false_alarms_per_hour",
-         "delay", "true_speed")
-_NEEDS_MONITOR = set(KINDS) - {"true_speed"}
+         "delay", "true_speed", "integrity")
+_NEEDS_MONITOR = set(KINDS) - {"true_speed", "integrity"}
+INTEGRITY_FIGURES = {  # figure -> how it is read from jsbnav.monitors.integrity.axis_figures
+    "availability": lambda r: r["availability"], "mi_rate": lambda r: r["mi_rate"], "hmi_rate": lambda r: r["hmi_rate"],
+    "hmi_rate_upper": lambda r: (r["hmi_rate_interval"] or [None, None])[1],  # its 95 % Clopper-Pearson bound
+    "mi_rate_upper": lambda r: (r["mi_rate_interval"] or [None, None])[1],
+    "mi": lambda r: r["counts"]["mi"], "hmi": lambda r: r["counts"]["hmi"], "unavailable": lambda r: r["counts"]["unavailable"],
+    "within_tta_share": lambda r: r["within_tta_share"], "missed_detection_probability": lambda r: r["missed_detection_probability"],
+    "false_alerts_per_hour": lambda r: r["false_alerts_per_hour"], "tta_max_s": lambda r: r["time_to_alert_s"]["max"],
+}
+_INTEGRITY_AXES = ("horizontal", "vertical", "ground_speed")
 _DELAY_STATISTICS = ("mean", "p95", "max")
 
 
@@ -134,7 +148,17 @@ def _case(t: Table, suite_path: Path) -> Case:
             raise t.error(f"{t.name(exc.field)} {exc.detail}") from None
     grace = t.number("grace_s", 0.0, minimum=0.0)
     settle = t.number("settle_s", 0.0, minimum=0.0)
+    integrity = _integrity(t.table("integrity"))
     expectations = tuple(_expectation(e, scenario) for e in t.tables("expect"))
+    if integrity is None and any(e.kind == "integrity" for e in expectations):
+        from ..monitors.integrity_run import IntegrityOptions
+
+        integrity = IntegrityOptions.from_values("lpv200")
+    if integrity is not None and model_only:
+        raise t.error(f"{t.name('integrity')}: integrity is scored on flights; {t.name('model_only')} flies none")
+    chi2_wanted = [e for e in expectations if e.kind == "integrity" and e.get("source") == "chi2"]
+    if chi2_wanted and kind != "chi2":
+        raise t.error(f"{t.key}: an integrity expectation on source 'chi2' needs {t.name('monitor')} = \"chi2\"")
     if not expectations:
         raise t.error(f"{t.key} has no [[{t.name('expect')}]]: a case must expect something")
     needs = [e for e in expectations if e.kind in _NEEDS_MONITOR]
@@ -144,10 +168,32 @@ def _case(t: Table, suite_path: Path) -> Case:
     try:
         config = CampaignConfig(scenario_path, runs, monitors, grid=tuple((k, (v,)) for k, v in overrides.items()),
                                 model_only=model_only, design=tuple((k, v) for k, v in design.items() if v is not None),
-                                grace_s=grace, settle_s=settle, first_seed=seed)
+                                grace_s=grace, settle_s=settle, first_seed=seed, integrity=integrity)
     except ConfigError as exc:
         raise t.error(f"{t.key}: {exc}") from None
     return Case(name, config, expectations)
+
+
+def _integrity(t: Table | None):
+    """The case's [case.integrity] requirement (IntegrityOptions), None without the table."""
+    if t is None:
+        return None
+    from ..errors import UsageError
+    from ..monitors.integrity import PROFILES
+    from ..monitors.integrity_run import IntegrityOptions
+
+    profile = t.string("profile", default="lpv200")
+    if profile not in PROFILES:
+        raise t.error(f"{t.name('profile')} must be one of {', '.join(PROFILES)}, got {profile!r}")
+    values = {"hal_m": t.number("hal_m", positive=True), "val_m": t.number("val_m", positive=True),
+              "tta_s": t.number("tta_s", positive=True), "speed_al_mps": t.number("speed_al_mps", positive=True),
+              "k_horizontal": t.number("k_horizontal", 6.0, positive=True), "k_vertical": t.number("k_vertical", 5.33, positive=True),
+              "p_md": t.number("p_md", 1e-3, positive=True)}
+    t.done()
+    try:
+        return IntegrityOptions.from_values(profile, **values)
+    except UsageError as exc:
+        raise t.error(str(exc)) from None
 
 
 def _expectation(e: Table, scenario) -> Expectation:
@@ -178,6 +224,25 @@ def _expectation(e: Table, scenario) -> Expectation:
         values["statistic"] = statistic
         values["at_most_s"] = e.number("at_most_s", required=True, minimum=0.0)
         text = f"detection delay {statistic} <= {values['at_most_s']:g} s"
+    elif kind == "integrity":
+        from ..monitors.integrity_run import SOURCES
+
+        values["source"] = e.string("source", required=True)
+        if values["source"] not in SOURCES:
+            raise e.error(f"{e.name('source')} must be one of {', '.join(SOURCES)}, got {values['source']!r}")
+        values["axis"] = e.string("axis", default="horizontal")
+        if values["axis"] not in _INTEGRITY_AXES:
+            raise e.error(f"{e.name('axis')} must be one of {', '.join(_INTEGRITY_AXES)}, got {values['axis']!r}")
+        values["figure"] = e.string("figure", required=True)
+        if values["figure"] not in INTEGRITY_FIGURES:
+            raise e.error(f"{e.name('figure')} must be one of {', '.join(INTEGRITY_FIGURES)}, got {values['figure']!r}")
+        which = e.exclusive("at_least", "at_most")
+        if which is None:
+            raise e.error(f"{e.key} needs at_least or at_most (a bound on {values['figure']})")
+        values["bound"] = which
+        values["value"] = e.number(which, required=True)
+        text = (f"integrity: {values['source']} {values['axis']} {values['figure']} "
+                f"{'>=' if which == 'at_least' else '<='} {values['value']:g}")
     else:  # true_speed
         values["tolerance_mps"] = e.number("tolerance_mps", required=True, minimum=0.0)
         which = e.exclusive("value_mps", "property")
@@ -205,8 +270,38 @@ def _expectation(e: Table, scenario) -> Expectation:
 
 # -- checking ----------------------------------------------------------------------------------
 
-def _check(e: Expectation, runs: Sequence[RunOutcome], monitor: str | None) -> tuple[bool, str]:
+def _check_integrity(e: Expectation, runs: Sequence[RunOutcome], options) -> tuple[bool, str]:
+    from .integrity import pooled_point
+
+    pooled = pooled_point(runs, options)
+    source, axis, figure = e.get("source"), e.get("axis"), e.get("figure")
+    if pooled["runs_not_scored"]:
+        first = pooled["runs_not_scored"][0]
+        return False, f"seed {first['seed']}: not scored: {first['error']}"
+    entry = pooled["sources"].get(source)
+    if entry is None or axis not in entry["axes"]:
+        return False, f"no {source} {axis} in the case's flights"
+    r = entry["axes"][axis]
+    if "unavailable" in r:
+        return False, f"{source} {axis}: unavailable: {r['unavailable']}"
+    value = INTEGRITY_FIGURES[figure](r)
+    if value is None:
+        return False, f"{source} {axis}: no {figure} (nothing to compute it from: no episode, no available epoch or no hour)"
+    interval = {"availability": "availability_interval", "mi_rate": "mi_rate_interval", "hmi_rate": "hmi_rate_interval",
+                "within_tta_share": "within_tta_interval", "missed_detection_probability": "missed_detection_interval",
+                "false_alerts_per_hour": "false_alerts_per_hour_interval"}.get(figure)
+    ci = f" (95 % interval [{r[interval][0]:.3g}, {r[interval][1]:.3g}])" if interval and r.get(interval) else ""
+    c = r["counts"]
+    ok = value >= e.get("value") if e.get("bound") == "at_least" else value <= e.get("value")
+    return ok, (f"{entry['name']} {axis} {figure} {value:.4g}{ci}, expected {'>=' if e.get('bound') == 'at_least' else '<='} "
+                f"{e.get('value'):g}; {c['nominal']} nominal, {c['mi']} MI, {c['hmi']} HMI, {c['unavailable']} unavailable "
+                f"of {r['epochs']} epochs at AL {r['alert_limit']:g} {r['unit']}")
+
+
+def _check(e: Expectation, runs: Sequence[RunOutcome], monitor: str | None, integrity=None) -> tuple[bool, str]:
     """(passed, message) of one expectation over the case's flights (all completed)."""
+    if e.kind == "integrity":
+        return _check_integrity(e, runs, integrity)
     if e.kind == "true_speed":
         tol, ref, lo, hi = e.get("tolerance_mps"), e.get("reference_mps"), e.get("from_s"), e.get("to_s")
         for o in runs:
@@ -292,7 +387,7 @@ def run_suite(suite: Suite, out_dir: Path | None = None, workers: int | None = N
             if broken:
                 checks.append(Check(case.name, e, "error", f"seed {broken[0].seed}: {broken[0].status}", seconds))
                 continue
-            passed, message = _check(e, runs, monitor)
+            passed, message = _check(e, runs, monitor, case.config.integrity)
             checks.append(Check(case.name, e, "passed" if passed else "failed", message, seconds))
     return checks
 
