@@ -178,6 +178,65 @@ AIR_SCRIPT = """<?xml version="1.0"?>
 """
 
 
+RUNWAY_SCRIPT = SCENARIOS / "scripts" / "c172x_gnss_runway.xml"
+
+
+def arduplane_runway(name: str, duration_s: float, *parts: str) -> str:
+    """A scenario ArduPlane flies from its runway (armed about 24 s in): seed 1, a 10 Hz receiver
+    with a 0.1 m/s speed error (tau 20 s), the ardupilot profile; ``parts`` (TOML) after that."""
+    return "\n".join([f"""
+[scenario]
+name = "{name}"
+seed = 1
+
+[flight]
+script = "{RUNWAY_SCRIPT}"
+receiver_rate_hz = 10.0
+duration_s = {duration_s}
+
+[sns.ground_speed]
+tau_s = 20.0
+[sns.ground_speed.variance]
+std_mps = [0.1]
+
+[mavlink]
+profile = "ardupilot"
+""", *parts])
+
+
+def north_glitch(start_s: float, end_s: float, jump_m: float, std_m: float = 0.3, table: str = "sns") -> str:
+    """A north position channel (tau 60 s) whose mean jumps by ``jump_m`` over [start_s, end_s)."""
+    return f"""
+[{table}.north_position]
+tau_s = 60.0
+[{table}.north_position.variance]
+std_m = [{std_m}]
+[[{table}.north_position.scheduled_failure]]
+start_s = {start_s}
+end_s = {end_s}
+jump_m = {jump_m}
+"""
+
+
+def receiver_outage(start_s: float, end_s: float, time_to_fix_s: float = 0.0) -> str:
+    return f"""
+[[receiver.event]]
+kind = "outage"
+start_s = {start_s}
+end_s = {end_s}
+time_to_fix_s = {time_to_fix_s}
+"""
+
+
+SPEED_ONLY_SECOND_RECEIVER = """
+[receiver2]
+[receiver2.sns.ground_speed]
+tau_s = 20.0
+[receiver2.sns.ground_speed.variance]
+std_mps = [0.1]
+"""
+
+
 def scenario_text(script: Path, duration_s: float, fault: str = "") -> str:
     return f"""
 [flight]

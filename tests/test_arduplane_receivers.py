@@ -25,7 +25,14 @@ from jsbnav.cli import main
 from jsbnav.records.table import read_samples
 from jsbnav.units import degrees_latitude_per_m
 
-from .helpers import ARDUPLANE_BOX_MISSION, SCENARIOS, arduPilot_messages
+from .helpers import (
+    ARDUPLANE_BOX_MISSION,
+    SPEED_ONLY_SECOND_RECEIVER,
+    arduPilot_messages,
+    arduplane_runway,
+    north_glitch,
+    receiver_outage,
+)
 
 pytestmark = pytest.mark.slow  # every test reads the one flight
 
@@ -34,45 +41,8 @@ OUTAGE_START_S, OUTAGE_END_S, TIME_TO_FIX_S = 94.0, 104.0, 2.0  # GPS 1 only
 DURATION_S = 112.0
 EKF_POS_HORIZ_ABS, EKF_GPS_GLITCHING = 16, 1 << 15  # MAVLink EKF_STATUS_FLAGS
 
-SCENARIO = f"""
-[scenario]
-name = "arduplane_receivers"
-seed = 1
-
-[flight]
-script = "{SCENARIOS / 'scripts' / 'c172x_gnss_runway.xml'}"
-receiver_rate_hz = 10.0
-duration_s = {DURATION_S}
-
-[sns.ground_speed]
-tau_s = 20.0
-[sns.ground_speed.variance]
-std_mps = [0.1]
-
-[sns.north_position]
-tau_s = 60.0
-[sns.north_position.variance]
-std_m = [0.3]
-[[sns.north_position.scheduled_failure]]
-start_s = {GLITCH_START_S}
-end_s = {GLITCH_END_S}
-jump_m = {GLITCH_M}
-
-[[receiver.event]]
-kind = "outage"
-start_s = {OUTAGE_START_S}
-end_s = {OUTAGE_END_S}
-time_to_fix_s = {TIME_TO_FIX_S}
-
-[receiver2]
-[receiver2.sns.ground_speed]
-tau_s = 20.0
-[receiver2.sns.ground_speed.variance]
-std_mps = [0.1]
-
-[mavlink]
-profile = "ardupilot"
-"""
+SCENARIO = arduplane_runway("arduplane_receivers", DURATION_S, north_glitch(GLITCH_START_S, GLITCH_END_S, GLITCH_M),
+                            receiver_outage(OUTAGE_START_S, OUTAGE_END_S, TIME_TO_FIX_S), SPEED_ONLY_SECOND_RECEIVER)
 
 
 @pytest.fixture(scope="module")

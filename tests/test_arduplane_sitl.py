@@ -24,36 +24,18 @@ from jsbnav.cli import main
 from jsbnav.errors import JsbnavError
 from jsbnav.records.table import read_samples
 
-from .helpers import ARDUPLANE_BOX_MISSION, SCENARIOS, arduPilot_messages, processes_working_in
+from .helpers import ARDUPLANE_BOX_MISSION, arduPilot_messages, arduplane_runway, processes_working_in
 
 ROLL_LIMIT_DEG = 30.0  # aircraft_configs/c172x_gnss/ardupilot.parm
 JUMP_MPS, JUMP_START_S, JUMP_END_S = 3.0, 165.0, 180.0
 DURATION_S = 185.0
 
-SCENARIO = f"""
-[scenario]
-name = "arduplane_box"
-seed = 1
-
-[flight]
-script = "{SCENARIOS / 'scripts' / 'c172x_gnss_runway.xml'}"
-receiver_rate_hz = 10.0
-duration_s = {DURATION_S}
-
-[sns.ground_speed]
-tau_s = 20.0
-
-[sns.ground_speed.variance]
-std_mps = [0.1]
-
+SCENARIO = arduplane_runway("arduplane_box", DURATION_S, f"""
 [[sns.ground_speed.scheduled_failure]]
 start_s = {JUMP_START_S}
 end_s = {JUMP_END_S}
 jump_mps = {JUMP_MPS}
-
-[mavlink]
-profile = "ardupilot"
-"""
+""")
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ from pymavlink import mavutil
 from jsbnav.scenario import load_scenario
 from jsbnav.sitl import fly_px4
 
-from .helpers import SCENARIOS, px4_links_and_logger, px4_tlog
+from .helpers import SCENARIOS, SPEED_ONLY_SECOND_RECEIVER, north_glitch, px4_links_and_logger, px4_tlog, receiver_outage
 
 pytestmark = pytest.mark.slow  # every test reads the one flight
 
@@ -30,29 +30,8 @@ OUTAGE_START_S, OUTAGE_END_S, TIME_TO_FIX_S = 85.0, 95.0, 2.0  # GPS 1 only
 DURATION_S = 105.0
 GLITCH_FLAG, POS_HORIZ_ABS = mavutil.mavlink.ESTIMATOR_GPS_GLITCH, mavutil.mavlink.ESTIMATOR_POS_HORIZ_ABS
 
-RECEIVERS = f"""
-[sns.north_position]
-tau_s = 60.0
-[sns.north_position.variance]
-std_m = [0.3]
-[[sns.north_position.scheduled_failure]]
-start_s = {GLITCH_START_S}
-end_s = {GLITCH_END_S}
-jump_m = {GLITCH_M}
-
-[[receiver.event]]
-kind = "outage"
-start_s = {OUTAGE_START_S}
-end_s = {OUTAGE_END_S}
-time_to_fix_s = {TIME_TO_FIX_S}
-
-[receiver2]
-[receiver2.sns.ground_speed]
-tau_s = 20.0
-[receiver2.sns.ground_speed.variance]
-std_mps = [0.1]
-
-[mavlink]"""
+RECEIVERS = (north_glitch(GLITCH_START_S, GLITCH_END_S, GLITCH_M) + receiver_outage(OUTAGE_START_S, OUTAGE_END_S, TIME_TO_FIX_S)
+             + SPEED_ONLY_SECOND_RECEIVER + "\n[mavlink]")
 
 
 @pytest.fixture(scope="module")

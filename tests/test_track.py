@@ -13,7 +13,7 @@ from jsbnav.records.plot import BUCKETS, autopilot_estimate, plot_track, read_tr
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
 
-from .helpers import MINIMAL, SCENARIOS
+from .helpers import MINIMAL, SCENARIOS, arduplane_runway, north_glitch
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -52,36 +52,9 @@ def test_the_glitch_is_on_the_track_where_and_when_it_was(tmp_path):
     assert failure.windows == 1 and failure.onsets[0][0] == 120.0 and failure.spans.spans() == [(120.0, 140.0)]
 
 
-GLITCH_UNDER_ARDUPILOT = f"""
-[scenario]
-name = "arduplane_glitch"
-seed = 1
-
-[flight]
-script = "{SCENARIOS / 'scripts' / 'c172x_gnss_runway.xml'}"
-receiver_rate_hz = 10.0
-duration_s = 75.0            # armed about 24 s in, airborne by the glitch
-
-[sns.ground_speed]
-tau_s = 20.0
-[sns.ground_speed.variance]
-std_mps = [0.1]
-
-[sns.north_position]
-tau_s = 60.0
-[sns.north_position.variance]
-std_m = [1.0]
-[[sns.north_position.scheduled_failure]]
-start_s = 55.0
-end_s = 65.0
-jump_m = 30.0
-
-[mavlink]
-profile = "ardupilot"
-
-[ardupilot]
-mission = "{SCENARIOS / 'ardupilot_box.waypoints'}"
-"""
+GLITCH_UNDER_ARDUPILOT = arduplane_runway(  # 75 s: armed about 24 s in, airborne by the glitch
+    "arduplane_glitch", 75.0, north_glitch(55.0, 65.0, 30.0, std_m=1.0),
+    f'[ardupilot]\nmission = "{SCENARIOS / "ardupilot_box.waypoints"}"\n')
 
 
 @pytest.mark.sitl

@@ -35,7 +35,7 @@ from jsbnav.cli import main
 from jsbnav.records.table import read_samples
 from jsbnav.samples import Sample, TruthSample
 
-from .helpers import REPO, SCENARIOS, free_port
+from .helpers import REPO, SCENARIOS, arduplane_runway, free_port
 
 ARDUPILOT_S = 40.0  # simulated seconds: ArduPlane arms in AUTO at about 24 s
 PX4_S = 30.0  # PX4 takes its parameters and mission and arms at about 5 s, takes off at about 11 s
@@ -166,28 +166,8 @@ def _assert_the_truth_is_jsbsims(heard: dict, run: Path):
     assert {"sys": TRUTH_SYSTEM_ID, "id": TRUTH_PARAMETER, "value": 1.0} in heard["params"]
 
 
-ARDUPILOT_SCENARIO = f"""
-[scenario]
-name = "arduplane_watched"
-seed = 1
-
-[flight]
-script = "{SCENARIOS / 'scripts' / 'c172x_gnss_runway.xml'}"
-receiver_rate_hz = 10.0
-duration_s = {ARDUPILOT_S}
-
-[sns.ground_speed]
-tau_s = 20.0
-
-[sns.ground_speed.variance]
-std_mps = [0.1]
-
-[mavlink]
-profile = "ardupilot"
-
-[ardupilot]
-mission = "{SCENARIOS / 'ardupilot_box.waypoints'}"
-"""
+ARDUPILOT_SCENARIO = arduplane_runway("arduplane_watched", ARDUPILOT_S,
+                                      f'[ardupilot]\nmission = "{SCENARIOS / "ardupilot_box.waypoints"}"\n')
 ARDUPILOT_EVENTS = ["uploaded the mission (7 items)", "armed in AUTO: ArduPilot flies the mission"]  # as without a GCS
 
 
