@@ -19,6 +19,12 @@ bearing_deg = 10.0
 speed_mps = 1.0
 """
 
+
+def time_fault(kind: str, *keys: str) -> str:
+    """A [[receiver.time_fault]] of ``kind`` over [1, 2) s, with ``keys`` ("name = value") added."""
+    return "\n".join(["", "[[receiver.time_fault]]", f'kind = "{kind}"', "start_s = 1.0", "end_s = 2.0", *keys, ""])
+
+
 BAD = {
     "nan speed": (PULL_OFF.replace("speed_mps = 1.0", "speed_mps = nan"), "receiver.spoofing[0].speed_mps must be a finite number"),
     "inf acceleration": (PULL_OFF.replace("speed_mps = 1.0", "acceleration_mps2 = inf"),
@@ -55,33 +61,10 @@ kind = "frozen"
 start_s = 8.0
 end_s = 12.0
 """, "receiver.time_fault[0].start_s = 8 s is inside receiver.spoofing[0]"),
-    "an unknown time fault": ("""
-[[receiver.time_fault]]
-kind = "slow"
-start_s = 1.0
-end_s = 2.0
-""", "receiver.time_fault[0].kind must be one of"),
-    "a rate above the receiver's": ("""
-[[receiver.time_fault]]
-kind = "rate_drop"
-start_s = 1.0
-end_s = 2.0
-rate_hz = 10.0
-""", "receiver.time_fault[0].rate_hz must be below the receiver rate (10 Hz)"),
-    "a zero week offset": ("""
-[[receiver.time_fault]]
-kind = "week_rollover"
-start_s = 1.0
-end_s = 2.0
-week_offset = 0
-""", "receiver.time_fault[0].week_offset must be a non-zero number of weeks"),
-    "a nan time jump": ("""
-[[receiver.time_fault]]
-kind = "time_jump"
-start_s = 1.0
-end_s = 2.0
-offset_s = nan
-""", "receiver.time_fault[0].offset_s must be a finite number"),
+    "an unknown time fault": (time_fault("slow"), "receiver.time_fault[0].kind must be one of"),
+    "a rate above the receiver's": (time_fault("rate_drop", "rate_hz = 10.0"), "receiver.time_fault[0].rate_hz must be below the receiver rate (10 Hz)"),
+    "a zero week offset": (time_fault("week_rollover", "week_offset = 0"), "receiver.time_fault[0].week_offset must be a non-zero number of weeks"),
+    "a nan time jump": (time_fault("time_jump", "offset_s = nan"), "receiver.time_fault[0].offset_s must be a finite number"),
     "a second receiver's bad bearing": ("""
 [receiver2.sns.ground_speed]
 tau_s = 10.0
