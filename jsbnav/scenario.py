@@ -168,7 +168,9 @@ class Scenario:
         return dataclasses.replace(self, hil=dataclasses.replace(hil, **changes))
 
     def resolved(self) -> dict[str, Any]:
-        """The scenario as the run uses it: paths resolved, chains as per-step matrices."""
+        """The scenario as the run uses it: paths resolved, chains as per-step matrices. Infinite
+        floats (a window without end, an offset without cap) stay floats: the run folder's
+        :func:`jsbnav.records.summary.write_json` spells them as JSON can."""
         return {
             "file": str(self.path),
             "name": self.name,
@@ -185,13 +187,13 @@ class Scenario:
             },
             "sns": {name: _params_dict(p, CHANNELS[name]) for name, p in self.sns.items()},
             "output": {"dir": self.output.dir, "plot": self.output.plot},
-            "receiver": _json_infinities(dataclasses.asdict(self.receiver)),
+            "receiver": dataclasses.asdict(self.receiver),
             "mavlink": {**dataclasses.asdict(self.mavlink), "rates_hz": dict(self.mavlink.rates_hz),
                         "effective_rates_hz": self.mavlink.rates(self.flight.receiver_rate_hz)},
             "hil": None if self.hil is None else dataclasses.asdict(self.hil),
             SECOND_RECEIVER: None if self.second_receiver is None else {
                 "sns": {name: _params_dict(p, CHANNELS[name]) for name, p in self.second_receiver.sns.items()},
-                "receiver": _json_infinities(dataclasses.asdict(self.second_receiver.receiver))},
+                "receiver": dataclasses.asdict(self.second_receiver.receiver)},
             "px4": None if self.px4 is None else dataclasses.asdict(self.px4),
             "ardupilot": {"mission": None if self.ardupilot.mission is None else str(self.ardupilot.mission),
                           "lockstep": self.ardupilot.lockstep},
@@ -221,27 +223,12 @@ def _params_dict(p: SNSErrorParams, c: Channel) -> dict[str, Any]:
             f"jump_std_{c.unit}": p.jump_intensity,
         },
         "scheduled_failure": [
-            {"start_s": w.start_s, "end_s": _json_time(w.end_s), f"jump_{c.unit}": w.jump} for w in p.schedule if isinstance(w, ScheduledFailure)
+            {"start_s": w.start_s, "end_s": w.end_s, f"jump_{c.unit}": w.jump} for w in p.schedule if isinstance(w, ScheduledFailure)
         ],
         "scheduled_variance": [
-            {"start_s": w.start_s, "end_s": _json_time(w.end_s), "state": w.state} for w in p.schedule if isinstance(w, ScheduledVariance)
+            {"start_s": w.start_s, "end_s": w.end_s, "state": w.state} for w in p.schedule if isinstance(w, ScheduledVariance)
         ],
     }
-
-
-def _json_infinities(value: Any) -> Any:
-    """``value`` with every infinite float as "inf", "-inf" (a window without end, an offset without cap)."""
-    if isinstance(value, dict):
-        return {k: _json_infinities(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_infinities(v) for v in value]
-    if isinstance(value, float) and math.isinf(value):
-        return "inf" if value > 0 else "-inf"
-    return value
-
-
-def _json_time(t: float) -> float | str:
-    return t if math.isfinite(t) else "inf"  # JSON has no infinity
 
 
 def _maybe_stationary(matrix: np.ndarray) -> list[float] | None:
