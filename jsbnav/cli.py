@@ -29,7 +29,7 @@ from .errors import JsbnavError, RunInterrupted, UsageError, WriteError
 from .mavlink.link import LinkError, check_url
 from .mavlink.stream import MESSAGES, PROFILES
 from .runner import warn_stderr
-from .scenario import BUNDLED_SCENARIOS_DIR, DEFAULT_RECEIVER_RATE_HZ, find_scenario, load_scenario
+from .scenario import BUNDLED_SCENARIOS_DIR, DEFAULT_RECEIVER_RATE_HZ, Scenario, find_scenario, load_scenario
 from .sim.aircraft import PROJECT_AIRCRAFT_DIR, available_aircraft
 
 __all__ = ["main", "DEFAULT_SCENARIO", "EXIT_ERROR", "EXIT_USAGE", "EXIT_WRITE_FAILED", "EXIT_INTERRUPTED"]
@@ -659,12 +659,16 @@ def _factor(text: str) -> float:
     return value
 
 
+def _scenario_of(args) -> Scenario:
+    """The scenario a flying command names, with its --seed."""
+    scenario = load_scenario(args.scenario)
+    return scenario if args.seed is None else scenario.with_seed(args.seed)
+
+
 def _cmd_run(args) -> int:
     from .runner import run_scenario
 
-    scenario = load_scenario(args.scenario)
-    if args.seed is not None:
-        scenario = scenario.with_seed(args.seed)
+    scenario = _scenario_of(args)
     if args.mavlink or args.profile or args.rate:
         scenario = scenario.with_mavlink(args.mavlink, args.profile, args.rate)
     if args.gps:
@@ -676,12 +680,8 @@ def _cmd_run(args) -> int:
     if scenario.px4 is not None:
         warn_stderr(f"{args.scenario}: its [px4] table is for jsbnav px4 (PX4's ground station: parameters, arming, "
                     "the mission); jsbnav run only serves the simulator link")
-    try:
-        result = run_scenario(scenario, args.out, plot=False if args.no_plot else None,
-                              progress=None if args.quiet else sys.stderr, realtime=args.realtime)
-    except RunInterrupted as exc:
-        print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    result = run_scenario(scenario, args.out, plot=False if args.no_plot else None,
+                          progress=None if args.quiet else sys.stderr, realtime=args.realtime)
     if not args.quiet:
         s = result.summary
         gt = s["ground_truth"]
@@ -697,20 +697,14 @@ def _cmd_ardupilot(args) -> int:
     from .autopilots.arduplane import ARDUPLANE_ENV
     from .sitl import fly_ardupilot
 
-    scenario = load_scenario(args.scenario)
-    if args.seed is not None:
-        scenario = scenario.with_seed(args.seed)
+    scenario = _scenario_of(args)
     binary = _binary(args.arduplane, ARDUPLANE_ENV, "ArduPlane SITL binary")
     defaults = _ardupilot_defaults(args.defaults) if binary else args.defaults  # without a binary none is loaded
-    try:
-        result = fly_ardupilot(scenario, args.out, binary=binary, defaults=defaults, mission=args.mission,
-                               speedup=args.speedup, listen=args.listen, mavlink=args.mavlink, rates=args.rate,
-                               timeout_s=args.timeout, connect_timeout_s=args.connect_timeout, controls=args.controls,
-                               lockstep=args.lockstep, gcs=args.gcs, gps=args.gps,
-                               plot=False if args.no_plot else None, progress=None if args.quiet else sys.stderr, warn=warn_stderr)
-    except RunInterrupted as exc:
-        print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    result = fly_ardupilot(scenario, args.out, binary=binary, defaults=defaults, mission=args.mission,
+                           speedup=args.speedup, listen=args.listen, mavlink=args.mavlink, rates=args.rate,
+                           timeout_s=args.timeout, connect_timeout_s=args.connect_timeout, controls=args.controls,
+                           lockstep=args.lockstep, gcs=args.gcs, gps=args.gps,
+                           plot=False if args.no_plot else None, progress=None if args.quiet else sys.stderr, warn=warn_stderr)
     if not args.quiet:
         s = result.summary
         gt, d = s["ground_truth"], s["driver"]
@@ -727,18 +721,12 @@ def _cmd_px4(args) -> int:
     from .autopilots.px4_sitl import PX4_ENV, PX4_ROMFS_ENV
     from .sitl import fly_px4
 
-    scenario = load_scenario(args.scenario)
-    if args.seed is not None:
-        scenario = scenario.with_seed(args.seed)
+    scenario = _scenario_of(args)
     binary = _binary(args.px4, PX4_ENV, "PX4 SITL binary")
     romfs = args.px4_romfs or (Path(os.environ[PX4_ROMFS_ENV]) if os.environ.get(PX4_ROMFS_ENV) else None)
-    try:
-        result = fly_px4(scenario, args.out, binary=binary, romfs=romfs, instance=args.instance, params=args.params,
-                         takeoff=not args.no_takeoff, plot=False if args.no_plot else None, gcs=args.gcs, gps=args.gps,
-                         progress=None if args.quiet else sys.stderr, warn=warn_stderr)
-    except RunInterrupted as exc:
-        print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    result = fly_px4(scenario, args.out, binary=binary, romfs=romfs, instance=args.instance, params=args.params,
+                     takeoff=not args.no_takeoff, plot=False if args.no_plot else None, gcs=args.gcs, gps=args.gps,
+                     progress=None if args.quiet else sys.stderr, warn=warn_stderr)
     if not args.quiet:
         s = result.summary
         gt, p = s["ground_truth"], s["px4"]
@@ -893,6 +881,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except KeyboardInterrupt:
         print("jsbnav: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except RunInterrupted as exc:  # a flight stopped by a signal: its folder holds what was recorded
+        print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)
         return EXIT_INTERRUPTED
     except UsageError as exc:  # a bad option value or combination, found after parsing: as argparse says its own
         print(_usage_line(f"jsbnav {args.command}", str(exc)), file=sys.stderr)
