@@ -285,6 +285,15 @@ class Streamer:
         self._logged += packets
         self.stats.sent[name] += len(packets)
 
+    def _send_output(self, fix: Fix, fix2: Fix | None, name: str, encode: Callable[[Fix], bytes],
+                     name2: str, encode2: Callable[[Fix], bytes]) -> None:
+        """A receiver message of each receiver's fix, the first receiver's as ``name`` and the second's
+        (if any) as ``name2``; a withheld fix (an output fault, jsbnav.sns.time_faults) sends none."""
+        if not fix.withheld:
+            self._send(name, encode(fix))
+        if fix2 is not None and not fix2.withheld:
+            self._send(name2, encode2(fix2))
+
     def _due(self, name: str, t_s: float) -> bool:
         """True on the first sample at or after the start of each of the message's periods."""
         n = self._sent_periods[name]
@@ -337,25 +346,13 @@ class Streamer:
             elif name == "SYSTEM_TIME":
                 self._send(name, enc.system_time(t), truth_on_links)
             elif name == "GPS_RAW_INT":
-                if not fix.withheld:
-                    self._send(name, enc.gps_raw_int(fix))
-                if fix2 is not None and not fix2.withheld:
-                    self._send("GPS2_RAW", enc.gps2_raw(fix2))
+                self._send_output(fix, fix2, name, enc.gps_raw_int, "GPS2_RAW", enc.gps2_raw)
             elif name == "GNSS_INTEGRITY":  # the second receiver's as id 1, as GPS2_RAW is its GPS_RAW_INT
-                if not fix.withheld:
-                    self._send(name, enc.gnss_integrity(fix))
-                if fix2 is not None and not fix2.withheld:
-                    self._send(name, enc.gnss_integrity(fix2, receiver_id=1))
+                self._send_output(fix, fix2, name, enc.gnss_integrity, name, lambda f: enc.gnss_integrity(f, receiver_id=1))
             elif name == "GPS_INPUT":
-                if not fix.withheld:
-                    self._send(name, enc.gps_input(fix))
-                if fix2 is not None and not fix2.withheld:
-                    self._send(name, enc.gps_input(fix2, gps_id=1))
+                self._send_output(fix, fix2, name, enc.gps_input, name, lambda f: enc.gps_input(f, gps_id=1))
             elif name == "HIL_GPS":
-                if not fix.withheld:
-                    self._send(name, enc.hil_gps(fix))
-                if fix2 is not None and not fix2.withheld:
-                    self._send(name, enc.hil_gps(fix2, gps_id=1))
+                self._send_output(fix, fix2, name, enc.hil_gps, name, lambda f: enc.hil_gps(f, gps_id=1))
             elif name == "GLOBAL_POSITION_INT":
                 if fix.state != RECEIVER_NO_FIX and not fix.withheld:  # no fix, no position to give
                     self._send(name, enc.global_position_int(fix, self._home_alt_msl_m))
