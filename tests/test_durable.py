@@ -265,10 +265,10 @@ def test_a_run_folder_made_read_only_mid_run_is_one_line_and_the_write_exit_code
     first file the run then makes there, its summary, fails: one line, the write's exit code."""
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "jsbnav", "run", str(write_scenario(MINIMAL.replace("20.0", "600.0", 1))),
-                             "--out", str(out), "--quiet", "--no-plot", "--realtime", "20"],
+                             "--out", str(out), "--quiet", "--no-plot", "--realtime", "60"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True)
     _STARTED.append(proc)
-    _wait_for_rows(proc, out, 2_000)
+    _wait_for_rows(proc, out, 2_000)  # 200 s of 600: at 60x at most, 6.7 s of wall time are left to lock the folder
     # root writes through a folder's mode: the immutable attribute stops root too (ext4, the suite's /tmp)
     lock = ["chattr", "+i", str(out)] if os.geteuid() == 0 else ["chmod", "555", str(out)]
     made = subprocess.run(lock, capture_output=True, text=True)
@@ -333,7 +333,7 @@ seed = 40
 
 [flight]
 script = "{SCENARIOS / 'scripts' / 'c172x_cruise_box.xml'}"
-duration_s = 900.0
+duration_s = 300.0  # long enough to catch a worker mid-flight (polled every 50 ms)
 
 [sns.ground_speed]
 tau_s = 20.0
