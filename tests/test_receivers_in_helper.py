@@ -21,7 +21,8 @@ from jsbnav.scenario import load_scenario
 from .helpers import SCENARIOS
 
 # Every bundled scenario that flies without an autopilot, and the benchmark's every receiver feature
-# on, each capped where it has shown what it has (the events of receiver_everything end at 2100 s).
+# on, each capped where it has shown what it has (receiver_everything's events moved from 1200 s and
+# 2000 s to 100 s and 200 s, so that 420 s show them all: EARLY_EVENTS).
 STANDALONE = {
     "cruise_mean_jump.toml": None,
     "climb_variance_switching.toml": None,
@@ -33,13 +34,25 @@ STANDALONE = {
     "spoofing_drag.toml": None,  # issue 26's receiver faults: their fixes shipped in the rows (FIX_FIELDS) when here
     "meaconing.toml": None,
     "time_faults.toml": None,
-    "../benchmarks/receiver_everything.toml": 2200.0,
+    "../benchmarks/receiver_everything.toml": 420.0,
 }
-SLOW = {"long_stochastic_failures.toml", "../benchmarks/receiver_everything.toml"}  # > ~20 s each, flown twice
+SLOW = {"long_stochastic_failures.toml"}  # > ~20 s, flown twice
+EARLY_EVENTS = {"../benchmarks/receiver_everything.toml": {
+    "start_s = 1200.0\nend_s = 1230.0": "start_s = 100.0\nend_s = 130.0",  # the outage
+    "start_s = 2000.0\nend_s = 2100.0": "start_s = 200.0\nend_s = 260.0",  # the degraded spell
+}}
 
 
-def _scenario(name: str, duration_s: float | None):
-    scenario = load_scenario(SCENARIOS / name)
+def _scenario(name: str, duration_s: float | None, folder=None):
+    path = SCENARIOS / name
+    if name in EARLY_EVENTS and folder is not None:  # else the file as it is
+        text = path.read_text().replace('script = "../scenarios/', f'script = "{SCENARIOS}/')
+        for was, now in EARLY_EVENTS[name].items():
+            assert was in text, was
+            text = text.replace(was, now)
+        path = folder / path.name
+        path.write_text(text)
+    scenario = load_scenario(path)
     if duration_s is not None:
         scenario = dataclasses.replace(scenario, flight=dataclasses.replace(scenario.flight, duration_s=duration_s))
     return scenario
@@ -54,7 +67,7 @@ def _summary(run_dir) -> dict:
 
 @pytest.mark.parametrize("name", [pytest.param(name, marks=[pytest.mark.slow] if name in SLOW else []) for name in STANDALONE])
 def test_the_helper_makes_the_same_run_as_the_run_process(tmp_path, name):
-    scenario = _scenario(name, STANDALONE[name])
+    scenario = _scenario(name, STANDALONE[name], tmp_path)
     helper = run_scenario(scenario, tmp_path / "helper", plot=False, warn=lambda line: None)
     here = run_scenario(scenario, tmp_path / "here", plot=False, warn=lambda line: None, receivers_in_helper=False)
     assert helper.summary["timing"]["receivers_in"] == "table helper" and helper.summary["flight"]["fix_read_by"] == []
