@@ -636,8 +636,9 @@ def _on_pool(tasks, workers, results, bar, journal=None, warn=lambda line: None)
 
 
 def _on_one_pool(tasks, workers, results, bar, journal) -> None:
+    import itertools
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
     workers = workers or os.cpu_count() or 1
@@ -645,17 +646,26 @@ def _on_one_pool(tasks, workers, results, bar, journal) -> None:
     # start), never from this one, whose threads (the progress bar's) a fork would not carry.
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(["jsbnav.campaigns.campaign", "jsbnav.runner"])
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context, initializer=_pool_worker_start) as pool:
+    workers = min(workers, len(tasks))
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_pool_worker_start) as pool:
+        # At most two tasks a worker submitted at a time (each has its next one queued): a million-flight
+        # campaign is 15,625 tasks, and submitting them all first took half a minute before a flight.
+        waiting = iter(tasks)
         futures = {}
-        try:  # from the first submission on: a signal while thousands are submitted must cancel them too
-            for t in tasks:
+        try:  # from the first submission on: a signal must stop the workers too
+            for t in itertools.islice(waiting, 2 * workers):
                 futures[pool.submit(_pool_task, t)] = t
-            for future in as_completed(futures):
-                t = futures[future]
-                results[t.index] = future.result()
-                if journal is not None:
-                    journal.record(t, results[t.index])
-                _done(bar, results[t.index])
+            while futures:
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for future in done:
+                    t = futures.pop(future)
+                    results[t.index] = future.result()
+                    if journal is not None:
+                        journal.record(t, results[t.index])
+                    _done(bar, results[t.index])
+                    following = next(waiting, None)
+                    if following is not None:
+                        futures[pool.submit(_pool_task, following)] = following
         except BrokenProcessPool:  # a worker died: the pool has stopped the others (_on_pool sorts it out)
             raise
         except BaseException:  # Ctrl-C, SIGTERM (main turns it into KeyboardInterrupt) or a failure

@@ -20,18 +20,25 @@ from typing import Any
 
 from ..errors import WriteError
 
-__all__ = ["JOURNAL_DIR", "Journal", "task_key"]
+__all__ = ["JOURNAL_DIR", "Journal", "scenario_digest", "task_key"]
 
 JOURNAL_DIR = "journal"
 
 
-def task_key(task: Any) -> str:
+def task_key(task: Any, scenario_digest: str | None = None) -> str:
     """What makes a task's outcomes the same: everything it flies and scores with (its index in
-    the plan aside: a grid grown by a value keeps the tasks it had)."""
-    what = [task.point, task.seeds, task.scenario.resolved(), [repr(m) for m in task.monitors], repr(task.model),
-            task.model_only, task.true_speed_mps, task.recorded_speed_mps, task.grace_s, task.settle_s, task.keep_series,
-            repr(task.autopilot)]
+    the plan aside: a grid grown by a value keeps the tasks it had). ``scenario_digest``: the
+    task's :func:`scenario_digest`, when the caller has it already."""
+    what = [task.point, task.seeds, scenario_digest or scenario_digest(task.scenario), [repr(m) for m in task.monitors],
+            repr(task.model), task.model_only, task.true_speed_mps, task.recorded_speed_mps, task.grace_s, task.settle_s,
+            task.keep_series, repr(task.autopilot)]
     return hashlib.sha256(json.dumps(what, default=repr, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def scenario_digest(scenario: Any) -> str:
+    """A digest of the scenario as resolved (every task of a grid point shares it: it is worked out
+    once a point, not once a task; a million-flight campaign has 15,625 tasks)."""
+    return hashlib.sha256(json.dumps(scenario.resolved(), default=repr, sort_keys=True).encode()).hexdigest()
 
 
 class Journal:
@@ -45,14 +52,26 @@ class Journal:
         except OSError as exc:
             raise WriteError.from_os_error(self.path, exc) from None
         self.resumed = 0  # tasks read back instead of flown
+        # The tasks recorded before this campaign began, by file name: one listing, so that a new
+        # campaign (none) starts its first flight without working out every task's key first.
+        self._recorded = {p.name for p in self.path.glob("task-*.pickle")}
+        self._digests: dict[int, tuple[Any, str]] = {}  # id(scenario) -> (the scenario, kept alive; its digest)
 
     def _file(self, task: Any) -> Path:
-        return self.path / f"task-{task_key(task)}.pickle"
+        known = self._digests.get(id(task.scenario))
+        if known is None:
+            known = self._digests[id(task.scenario)] = (task.scenario, scenario_digest(task.scenario))
+        return self.path / f"task-{task_key(task, known[1])}.pickle"
 
     def done(self, task: Any) -> list | None:
         """The task's outcomes from an earlier campaign into this folder; None: not done."""
+        if not self._recorded:
+            return None
+        path = self._file(task)
+        if path.name not in self._recorded:
+            return None
         try:
-            with self._file(task).open("rb") as fh:
+            with path.open("rb") as fh:
                 outcomes = pickle.load(fh)
         except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError, ValueError):
             return None
