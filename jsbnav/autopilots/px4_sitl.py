@@ -44,7 +44,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink2
+from pymavlink.dialects.v20 import development as mavlink2  # common and more (jsbnav.mavlink.encode)
 
 from ..errors import JsbnavError
 from ..mavlink.encode import pack_message

@@ -1,7 +1,8 @@
 """MAVLink 2 encoding of the receiver's fixes and of the ground truth: pure, no transport.
 
 Every builder returns the packed bytes of one message, built with pymavlink's MAVLink 2 dialect
-(``pymavlink.dialects.v20.common``, chosen here explicitly: MAVLink 1 has no extension fields).
+(``pymavlink.dialects.v20.development``, chosen here explicitly: MAVLink 1 has no extension fields;
+development is common, message for message and byte for byte, plus the messages still in review).
 SI values become MAVLink units right here, and only here (degE7, mm, cm/s, cdeg, us, ms).
 Integers are rounded to nearest (ties to even, Python's ``round``); a value outside its field's
 range is clamped to the range and counted in :attr:`Encoder.clamped` under "MESSAGE.field",
@@ -34,8 +35,7 @@ from collections import Counter
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
-from pymavlink.dialects.v20 import common as mavlink2
-from pymavlink.dialects.v20 import development as mavlink2_development
+from pymavlink.dialects.v20 import development as mavlink2  # common and GNSS_INTEGRITY: one dialect to import, not two
 
 from ..gnss_time import SECONDS_PER_WEEK, gps_week_and_ms
 from ..samples import (
@@ -146,14 +146,14 @@ _FTP_ACK, _FTP_NAK, _FTP_ERR_UNKNOWN_COMMAND = 128, 129, 7
 # sends them as GNSS_INTEGRITY): u-blox's "warning" (interference visible, fix still OK) is MAVLink's
 # MITIGATED, its "critical" (interference visible, no fix) DETECTED; MAVLink has no state for u-blox's
 # "spoofing indicated" and PX4 sends MITIGATED, "multiple indications" DETECTED.
-GNSS_INTEGRITY_JAMMING = {JAMMING_UNKNOWN: mavlink2_development.GPS_JAMMING_STATE_UNKNOWN,
-                          JAMMING_OK: mavlink2_development.GPS_JAMMING_STATE_NOT_JAMMED,
-                          JAMMING_WARNING: mavlink2_development.GPS_JAMMING_STATE_MITIGATED,
-                          JAMMING_CRITICAL: mavlink2_development.GPS_JAMMING_STATE_DETECTED}
-GNSS_INTEGRITY_SPOOFING = {SPOOFING_UNKNOWN: mavlink2_development.GPS_SPOOFING_STATE_UNKNOWN,
-                           SPOOFING_NONE: mavlink2_development.GPS_SPOOFING_STATE_NOT_SPOOFED,
-                           SPOOFING_INDICATED: mavlink2_development.GPS_SPOOFING_STATE_MITIGATED,
-                           SPOOFING_MULTIPLE: mavlink2_development.GPS_SPOOFING_STATE_DETECTED}
+GNSS_INTEGRITY_JAMMING = {JAMMING_UNKNOWN: mavlink2.GPS_JAMMING_STATE_UNKNOWN,
+                          JAMMING_OK: mavlink2.GPS_JAMMING_STATE_NOT_JAMMED,
+                          JAMMING_WARNING: mavlink2.GPS_JAMMING_STATE_MITIGATED,
+                          JAMMING_CRITICAL: mavlink2.GPS_JAMMING_STATE_DETECTED}
+GNSS_INTEGRITY_SPOOFING = {SPOOFING_UNKNOWN: mavlink2.GPS_SPOOFING_STATE_UNKNOWN,
+                           SPOOFING_NONE: mavlink2.GPS_SPOOFING_STATE_NOT_SPOOFED,
+                           SPOOFING_INDICATED: mavlink2.GPS_SPOOFING_STATE_MITIGATED,
+                           SPOOFING_MULTIPLE: mavlink2.GPS_SPOOFING_STATE_DETECTED}
 _NOT_AVAILABLE_U8 = 255  # GNSS_INTEGRITY's abstract quality values: "255 if not available"
 _FOM_RANGE = (0, _U16_UNKNOWN - 1)  # raim_hfom / raim_vfom, cm: UINT16_MAX is "unknown" (PX4 sends it so)
 
@@ -261,7 +261,7 @@ _GLOBAL_POSITION_INT = DirectPacker(mavlink2.MAVLink_global_position_int_message
 _HIL_STATE_QUATERNION = DirectPacker(mavlink2.MAVLink_hil_state_quaternion_message)  # every lockstep frame of PX4's HIL
 # GNSS_INTEGRITY (id 441) is in MAVLink's development dialect only (pymavlink 2.4.42 on); its frame is
 # packed with the common dialect's MAVLink objects all the same (ids, sequence number: the framing is one)
-_GNSS_INTEGRITY = DirectPacker(mavlink2_development.MAVLink_gnss_integrity_message)
+_GNSS_INTEGRITY = DirectPacker(mavlink2.MAVLink_gnss_integrity_message)
 _REFERENCE_NAME_BYTES = REFERENCE_NAME.encode("ascii")
 
 # Integer fields' ranges (lo, hi), for Encoder._int
@@ -502,9 +502,9 @@ class Encoder:
             hfom, vfom = self._ints((q.horizontal_accuracy_m * 100.0, q.vertical_accuracy_m * 100.0), _GNSS_INTEGRITY_INTS)
         # system_errors, raim_hfom, raim_vfom, id, authentication_state, jamming_state, spoofing_state, raim_state,
         # corrections_quality, system_status_summary, gnss_signal_quality, post_processing_quality
-        return _GNSS_INTEGRITY.pack(self._mav, 0, hfom, vfom, receiver_id, mavlink2_development.GPS_AUTHENTICATION_STATE_UNKNOWN,
+        return _GNSS_INTEGRITY.pack(self._mav, 0, hfom, vfom, receiver_id, mavlink2.GPS_AUTHENTICATION_STATE_UNKNOWN,
                                     GNSS_INTEGRITY_JAMMING[indicators.jamming_state], GNSS_INTEGRITY_SPOOFING[indicators.spoofing_state],
-                                    mavlink2_development.GPS_RAIM_STATE_UNKNOWN, _NOT_AVAILABLE_U8, _NOT_AVAILABLE_U8, _NOT_AVAILABLE_U8,
+                                    mavlink2.GPS_RAIM_STATE_UNKNOWN, _NOT_AVAILABLE_U8, _NOT_AVAILABLE_U8, _NOT_AVAILABLE_U8,
                                     _NOT_AVAILABLE_U8)
 
     def global_position_int(self, fix: Fix, home_altitude_msl_m: float) -> bytes:

@@ -47,7 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2_received
-from pymavlink.dialects.v20 import common as mavlink2
+from pymavlink.dialects.v20 import development as mavlink2  # common and more (jsbnav.mavlink.encode)
 
 from ..errors import ConfigError
 from ..gnss_time import DEFAULT_START_UTC, parse_utc

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink2
+from pymavlink.dialects.v20 import development as mavlink2  # common and more (jsbnav.mavlink.encode)
 
 from ..errors import ConfigError, JsbnavError
 from ..mavlink.encode import REFERENCE_COMPONENT_ID, REFERENCE_NAME, TRUTH_COMPONENT_ID, pack_message
