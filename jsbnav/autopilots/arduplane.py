@@ -265,10 +265,10 @@ class ArduPlaneLauncher:
 
     def start(self, home: str) -> None:
         defaults, gps_port = self.config.defaults, None
-        if self.config.gps is not None:  # its own driver: the protocol's parameters after the aircraft's
+        if self.config.gps is not None:  # its own driver: the last defaults file copied with the protocol's parameters after its own
             from .gps_port import write_ardupilot_parameters
 
-            defaults = (*defaults, write_ardupilot_parameters(self.config.gps, self.run_dir / SCRATCH_DIR))
+            defaults = (*defaults[:-1], write_ardupilot_parameters(self.config.gps, self.run_dir / SCRATCH_DIR, defaults[-1]))
             gps_port = self.ports.serial3_tcp
         argv = arduplane_argv(self.config.binary, home, self.instance, defaults, self.config.speedup, gps_port)
         self.process = AutopilotProcess("ArduPlane SITL", argv, cwd=self.run_dir / SCRATCH_DIR, log_path=self.run_dir / LOG_FILE)

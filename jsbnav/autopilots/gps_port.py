@@ -58,12 +58,19 @@ def ardupilot_parameters(protocol: str) -> dict[str, float]:
     return {"SIM_GPS1_ENABLE": 0, "GPS1_TYPE": ARDUPILOT_GPS_TYPE[check_protocol(protocol)], "GPS_AUTO_CONFIG": 0}
 
 
-def write_ardupilot_parameters(protocol: str, folder: Path) -> Path:
-    """The defaults file of :func:`ardupilot_parameters` in ``folder``, to be loaded after the
-    aircraft's (a later defaults file wins): the aircraft's ``GPS1_TYPE 14`` becomes the protocol's."""
+def write_ardupilot_parameters(protocol: str, folder: Path, last_defaults: Path | None = None) -> Path:
+    """The defaults file of :func:`ardupilot_parameters` in ``folder``: ``last_defaults`` (the
+    aircraft's ardupilot.parm, which it replaces on the command line) copied, then the protocol's
+    lines, so that they win (a later line wins): the aircraft's ``GPS1_TYPE 14`` becomes the protocol's.
+
+    One file, not a third one after the aircraft's: ArduPlane SITL (4.7-dev, 2025-10) then streamed
+    SERIAL1's telemetry at its built-in 1 Hz instead of the aircraft file's ``MAV2_*`` rates (measured:
+    any extra defaults file after the aircraft's did it, a GPS_INPUT flight's too, unless that last
+    file also named a ``MAVn_`` parameter; the parameters themselves read back as set)."""
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / PARAMETERS_FILE
-    lines = [f"# jsbnav --gps {protocol}: ArduPilot's own GPS driver on jsbnav's receiver bytes (SERIAL3)"]
+    lines = [last_defaults.read_text(encoding="utf-8").rstrip("\n")] if last_defaults is not None else []
+    lines += [f"# jsbnav --gps {protocol}: ArduPilot's own GPS driver on jsbnav's receiver bytes (SERIAL3)"]
     lines += [f"{name} {value:g}" for name, value in ardupilot_parameters(protocol).items()]
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
