@@ -29,7 +29,8 @@ OUTAGE_START_S, OUTAGE_END_S = 36.0, 41.0
 DEGRADED_START_S, DEGRADED_END_S = 45.0, 52.0
 DEGRADED_SATELLITES, DEGRADED_HDOP = 5, 3.0
 DURATION_S = 56.0
-SETTLE_S = 1.5  # GPS_RAW_INT after an event's edge: ArduPilot's streams go at 1-10 Hz of its clock
+SETTLE_S = 1.5  # GPS_RAW_INT after an event's edge: ArduPilot streams it at 10 Hz of its clock (MAV2_EXT_STAT)
+NMEA_SPEED_SPREAD_MPS = 0.06  # see _check_driver_flight
 
 SCENARIO = f"""
 [scenario]
@@ -109,9 +110,9 @@ def _position_matches(m, cols, j: int, position_1e7: int, alt_mm: float) -> bool
             and abs(m.alt - cols["true_altitude_msl_m"][j] * 1e3) <= alt_mm)
 
 
-def _speed_matches(m, cols, j: int, speed_low: tuple[float, float]) -> bool:
+def _speed_matches(m, cols, j: int, speed_low: tuple[float, float], above_mps: float = 0.001) -> bool:
     w = max(cols["measured_ground_speed_mps"][j], 0.0)
-    return (-speed_low[0] - speed_low[1] * w <= m.vel / 100.0 - w <= 0.001)
+    return (-speed_low[0] - speed_low[1] * w <= m.vel / 100.0 - w <= above_mps)
 
 
 def _check_driver_flight(flight, detected: str, position_1e7: int, alt_mm: float, speed_low: tuple[float, float], eph: int, h_acc: int | None,
@@ -125,15 +126,18 @@ def _check_driver_flight(flight, detected: str, position_1e7: int, alt_mm: float
     assert summary["mavlink"]["sent"].get("GPS_INPUT", 0) == 0
     gps = [m for m in msgs if m.get_type() == "GPS_RAW_INT"]
     nominal = [m for m in gps if m.fix_type >= 3 and _outside_events(m.t)]
-    assert len(nominal) >= 0.8 * (DURATION_S - 5.0 - (OUTAGE_END_S - OUTAGE_START_S) - (DEGRADED_END_S - DEGRADED_START_S) - 4 * SETTLE_S)
+    assert len(nominal) >= 0.8 * 10.0 * (DURATION_S - 5.0 - (OUTAGE_END_S - OUTAGE_START_S) - (DEGRADED_END_S - DEGRADED_START_S) - 4 * SETTLE_S)
     for m in nominal:  # the table's fix, to the protocol's resolution
         recent = _sent_before(cols, m.t)
         if one_sentence:  # UBX: NAV-PVT carries the position and the velocity of one epoch
             assert any(_matches(m, cols, j, position_1e7, alt_mm, speed_low) for j in recent), (m.t, m.lat, m.lon, m.alt, m.vel)
-        else:  # NMEA: GGA's position. Its speed is not checked here yet: while the aircraft accelerates on
-            # the runway AP_GPS_NMEA's GPS_RAW_INT vel was seen 0.3-0.5 m/s off every sample sent in the
-            # 0.6 s before (32 s: 6.37 m/s), which the resolutions above do not explain (unfinished)
+        else:  # NMEA: GGA's position, and RMC's (and VTG's) speed of a sample sent in the 0.6 s before, within
+            # NMEA_SPEED_SPREAD_MPS: at 10 Hz of telemetry 14 of 492 speeds (3 %) fell between two consecutive
+            # samples' (at most 0.046 m/s below the nearest, 0.035 above; AP_GPS_NMEA::_term_complete sets
+            # state.ground_speed from each RMC and VTG whole, so the decode does not make them: unexplained)
             assert any(_position_matches(m, cols, j, position_1e7, alt_mm) for j in recent), (m.t, m.lat, m.lon, m.alt)
+            assert any(_speed_matches(m, cols, j, (speed_low[0] + NMEA_SPEED_SPREAD_MPS, speed_low[1]), NMEA_SPEED_SPREAD_MPS)
+                       for j in recent), (m.t, m.vel, [cols["measured_ground_speed_mps"][j] for j in recent])
         assert (m.satellites_visible, m.eph) == (12, eph)
         if h_acc is not None:
             assert (m.h_acc, m.v_acc) == (h_acc, 2500)

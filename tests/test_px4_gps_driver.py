@@ -110,3 +110,15 @@ def test_px4s_gps_is_the_tables_fix_its_loss_and_its_degradation(flight):
     assert degraded and all((m.fix_type, m.satellites_visible) == (2, DEGRADED_SATELLITES) and abs(m.eph - 300) <= 1
                             for m in degraded), [(m._t, m.fix_type, m.satellites_visible, m.eph) for m in degraded]
     assert any(m.fix_type >= 3 for m in gps if m._t >= DEGRADED_END_S + SETTLE_S)
+
+
+def test_px4_sees_no_jamming_or_spoofing_in_a_flight_without_them(flight):
+    # the nominal control of tests/test_px4_gps_flags.py: an outage without jamming leaves SYS_STATUS's GPS
+    # healthy and present (EKF2 dead-reckons its 5 s) and PX4 says nothing of jamming or spoofing
+    _, own, _ = flight
+    assert not [m.text for m in own["STATUSTEXT"] if "jamming" in m.text or "spoof" in m.text]
+    status = [m for m in own["SYS_STATUS"] if m._t >= 10.0]
+    gps_bit = 32  # MAV_SYS_STATUS_SENSOR_GPS
+    assert status and all(m.onboard_control_sensors_health & gps_bit and m.onboard_control_sensors_present & gps_bit
+                          for m in status), [(m._t, hex(m.onboard_control_sensors_health)) for m in status]
+    assert all(m.flags & 512 for m in own["ESTIMATOR_STATUS"] if m._t >= 10.0)  # ESTIMATOR_PRED_POS_HORIZ_ABS
