@@ -20,6 +20,7 @@ import pytest
 
 from jsbnav.cli import main
 from jsbnav.records.table import read_samples
+from jsbnav.units import KNOT_TO_MPS
 
 from .helpers import ARDUPLANE_BOX_MISSION, SCENARIOS, arduPilot_messages
 
@@ -30,7 +31,6 @@ DEGRADED_START_S, DEGRADED_END_S = 45.0, 52.0
 DEGRADED_SATELLITES, DEGRADED_HDOP = 5, 3.0
 DURATION_S = 56.0
 SETTLE_S = 1.5  # GPS_RAW_INT after an event's edge: ArduPilot streams it at 10 Hz of its clock (MAV2_EXT_STAT)
-NMEA_SPEED_SPREAD_MPS = 0.06  # see _check_driver_flight
 
 SCENARIO = f"""
 [scenario]
@@ -110,9 +110,17 @@ def _position_matches(m, cols, j: int, position_1e7: int, alt_mm: float) -> bool
             and abs(m.alt - cols["true_altitude_msl_m"][j] * 1e3) <= alt_mm)
 
 
-def _speed_matches(m, cols, j: int, speed_low: tuple[float, float], above_mps: float = 0.001) -> bool:
+def _speed_matches(m, cols, j: int, speed_low: tuple[float, float]) -> bool:
     w = max(cols["measured_ground_speed_mps"][j], 0.0)
-    return (-speed_low[0] - speed_low[1] * w <= m.vel / 100.0 - w <= above_mps)
+    return (-speed_low[0] - speed_low[1] * w <= m.vel / 100.0 - w <= 0.001)
+
+
+def _ardupilot_nmea_speed_cms(speed_mps: float) -> int:
+    """GPS_RAW_INT vel (cm/s) of an RMC speed as jsbnav writes it (knots to 0.001) and AP_GPS_NMEA reads it:
+    ``_parse_decimal_100`` keeps two decimals (0.01 knot, truncated), ``_term_complete`` takes
+    ``knots x 100 x 514 / 1000`` in integer cm/s (0.514 m/s a knot: 0.086 % low)."""
+    whole, fraction = f"{max(speed_mps, 0.0) / KNOT_TO_MPS:.3f}".split(".")
+    return (int(whole) * 100 + int(fraction[:2])) * 514 // 1000
 
 
 def _check_driver_flight(flight, detected: str, position_1e7: int, alt_mm: float, speed_low: tuple[float, float], eph: int, h_acc: int | None,
@@ -131,13 +139,10 @@ def _check_driver_flight(flight, detected: str, position_1e7: int, alt_mm: float
         recent = _sent_before(cols, m.t)
         if one_sentence:  # UBX: NAV-PVT carries the position and the velocity of one epoch
             assert any(_matches(m, cols, j, position_1e7, alt_mm, speed_low) for j in recent), (m.t, m.lat, m.lon, m.alt, m.vel)
-        else:  # NMEA: GGA's position, and RMC's (and VTG's) speed of a sample sent in the 0.6 s before, within
-            # NMEA_SPEED_SPREAD_MPS: at 10 Hz of telemetry 14 of 492 speeds (3 %) fell between two consecutive
-            # samples' (at most 0.046 m/s below the nearest, 0.035 above; AP_GPS_NMEA::_term_complete sets
-            # state.ground_speed from each RMC and VTG whole, so the decode does not make them: unexplained)
+        else:  # NMEA: GGA's position and RMC's (and VTG's) speed, of one sample sent in the 0.6 s before
             assert any(_position_matches(m, cols, j, position_1e7, alt_mm) for j in recent), (m.t, m.lat, m.lon, m.alt)
-            assert any(_speed_matches(m, cols, j, (speed_low[0] + NMEA_SPEED_SPREAD_MPS, speed_low[1]), NMEA_SPEED_SPREAD_MPS)
-                       for j in recent), (m.t, m.vel, [cols["measured_ground_speed_mps"][j] for j in recent])
+            assert any(abs(m.vel - _ardupilot_nmea_speed_cms(cols["measured_ground_speed_mps"][j])) <= 1 for j in recent), \
+                (m.t, m.vel, [_ardupilot_nmea_speed_cms(cols["measured_ground_speed_mps"][j]) for j in recent])
         assert (m.satellites_visible, m.eph) == (12, eph)
         if h_acc is not None:
             assert (m.h_acc, m.v_acc) == (h_acc, 2500)
