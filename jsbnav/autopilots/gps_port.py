@@ -60,8 +60,8 @@ def ardupilot_parameters(protocol: str) -> dict[str, float]:
 
 def write_ardupilot_parameters(protocol: str, folder: Path, last_defaults: Path | None = None) -> Path:
     """The defaults file of :func:`ardupilot_parameters` in ``folder``: ``last_defaults`` (the
-    aircraft's ardupilot.parm, which it replaces on the command line) copied, then the protocol's
-    lines, so that they win (a later line wins): the aircraft's ``GPS1_TYPE 14`` becomes the protocol's.
+    aircraft's ardupilot.parm, which it replaces on the command line) copied without its lines for
+    these parameters (its ``GPS1_TYPE 14``), then the protocol's lines.
 
     One file, not a third one after the aircraft's: ArduPlane SITL (4.7-dev, 2025-10) then streamed
     SERIAL1's telemetry at its built-in 1 Hz instead of the aircraft file's ``MAV2_*`` rates (measured:
@@ -69,9 +69,13 @@ def write_ardupilot_parameters(protocol: str, folder: Path, last_defaults: Path 
     file also named a ``MAVn_`` parameter; the parameters themselves read back as set)."""
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / PARAMETERS_FILE
-    lines = [last_defaults.read_text(encoding="utf-8").rstrip("\n")] if last_defaults is not None else []
+    settings = ardupilot_parameters(protocol)
+    lines = []
+    if last_defaults is not None:  # its own lines for these names dropped: each parameter set once, here
+        lines = [line for line in last_defaults.read_text(encoding="utf-8").splitlines()
+                 if not line.split() or line.split()[0] not in settings]
     lines += [f"# jsbnav --gps {protocol}: ArduPilot's own GPS driver on jsbnav's receiver bytes (SERIAL3)"]
-    lines += [f"{name} {value:g}" for name, value in ardupilot_parameters(protocol).items()]
+    lines += [f"{name} {value:g}" for name, value in settings.items()]
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
 
