@@ -6,8 +6,9 @@ receiver at boot) against HIL_GPS: the bundled ``ardupilot_gnss_faults`` / ``px4
 (90 s from the runway, the same seed), each door flown ``--repeats`` times, interleaved (A B B A ...)
 so that both see the same load, side by side in one run. Per flight: simulated seconds per wall second
 of the flight (``timing.speedup_vs_real_time``: from the first sample to the last), the whole call's
-wall time (start, boot, flight, stop), and the autopilot's share (ArduPilot: ``driver.lockstep_peer_s``
-of the lockstep's wall; PX4: its CPU seconds).
+wall time (start, boot, flight, stop), the autopilot's share (ArduPilot: ``driver.lockstep_peer_s``
+of the lockstep's wall; PX4: its CPU seconds), and the CPU a simulated second of jsbnav's process and
+of its children (the autopilot, the table's helper), which depends less on what else the machine runs.
 
     JSBNAV_ARDUPLANE=... JSBNAV_ARDUPILOT_DEFAULTS=... JSBNAV_PX4=... python benchmarks/gps_door_speed.py [--repeats 2]
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -34,18 +36,25 @@ ENV = {"ardupilot": "JSBNAV_ARDUPLANE", "px4": "JSBNAV_PX4"}  # the library take
 
 def fly(kind: str, binary: str, gps: str | None, out: Path) -> dict[str, float]:
     scenario = load_scenario(SCENARIOS[kind])
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
     if kind == "ardupilot":
         result = fly_ardupilot(scenario, out, binary=binary, defaults=os.environ.get("JSBNAV_ARDUPILOT_DEFAULTS"), plot=False, gps=gps)
     else:
         result = fly_px4(scenario, out, binary=binary, plot=False, gps=gps)
     call_s = time.perf_counter() - started
+    own_after, children_after = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     s = result.summary
     if s["status"] != "completed":
         raise JsbnavError(f"{kind} --gps {gps}: {s['status']}: {s['error']}")
     peer_s = s["driver"].get("lockstep_peer_s") if kind == "ardupilot" else s["px4_process"].get("cpu_s")
+    simulated_s = s["timing"]["speedup_vs_real_time"] * s["timing"]["flight_wall_s"]
     return {"speed": s["timing"]["speedup_vs_real_time"], "flight_wall_s": s["timing"]["flight_wall_s"], "call_s": call_s,
-            "peer_s": peer_s if peer_s is not None else float("nan")}
+            "peer_s": peer_s if peer_s is not None else float("nan"),
+            # CPU a simulated second: this process (jsbnav's loop) and its children (the autopilot, the table's helper)
+            "own_cpu_ms": 1e3 * (own_after.ru_utime + own_after.ru_stime - own.ru_utime - own.ru_stime) / simulated_s,
+            "children_cpu_ms": 1e3 * (children_after.ru_utime + children_after.ru_stime - children.ru_utime - children.ru_stime)
+            / simulated_s}
 
 
 def main() -> int:
@@ -59,7 +68,8 @@ def main() -> int:
         return 1
     print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start")
     print(f"{'autopilot':10s} {'GPS door':10s} {'flights':>7s} {'sim s/wall s':>13s} {'flight wall s':>14s} {'call s':>7s} "
-          f"{'peer s':>7s}   (medians; peer: ArduPilot's lockstep turns, PX4's CPU)")
+          f"{'peer s':>7s} {'CPU ms/sim s':>13s} {'children':>9s}   (medians; peer: ArduPilot's lockstep turns, PX4's CPU;"
+          " CPU: jsbnav's process, its children: the autopilot and the table's helper)")
     try:
         for kind in kinds:
             doors = (None, "ubx")
@@ -76,8 +86,10 @@ def main() -> int:
                 name = MAVLINK_DOOR[kind] if door is None else f"--gps {door}"
                 each = ", ".join(f"{r['speed']:.1f}" for r in rows)
                 print(f"{kind:10s} {name:10s} {len(rows):7d} {med['speed']:13.1f} {med['flight_wall_s']:14.1f} {med['call_s']:7.1f} "
-                      f"{med['peer_s']:7.1f}   (each: {each})")
-            print(f"{kind:10s} --gps ubx / {MAVLINK_DOOR[kind]}: {speeds['ubx'] / speeds[None]:.2f} of the MAVLink door's speed")
+                      f"{med['peer_s']:7.1f} {med['own_cpu_ms']:13.0f} {med['children_cpu_ms']:9.0f}   (each: {each})")
+            cpu = {door: statistics.median(r["own_cpu_ms"] + r["children_cpu_ms"] for r in found[door]) for door in doors}
+            print(f"{kind:10s} --gps ubx / {MAVLINK_DOOR[kind]}: {speeds['ubx'] / speeds[None]:.2f} of the MAVLink door's speed, "
+                  f"{cpu['ubx'] / cpu[None]:.2f} of its CPU a simulated second")
     except JsbnavError as exc:
         print(f"jsbnav: {exc}", file=sys.stderr)
         return 1

@@ -9,9 +9,9 @@ nominal control.
 Where the flags go in PX4 (main of 2025-07, read in its sources; checked with the binary of shared/sitl):
 
 - the gps driver (src/drivers/gps/devices/src/ubx.cpp, ``GPSDriverUBX::payloadRxDone``): NAV-STATUS
-  spoofDetState (flags2 bits 3-4) -> sensor_gps.spoofing_state; SEC-SIG's jamming state (once a
-  SEC-SIG came; MON-RF's flags before) -> sensor_gps.jamming_state. jsbnav's receiver sends SEC-SIG
-  once every 10 epochs, every 2 s at the 5 Hz PX4 sets;
+  spoofDetState (flags2 bits 3-4) -> sensor_gps.spoofing_state; MON-RF's block flags (jammingState)
+  -> sensor_gps.jamming_state, and in later PX4-GPSDrivers SEC-SIG's jamming state once a SEC-SIG
+  came. jsbnav's receiver sends both, MON-RF every epoch, SEC-SIG every 10 (2 s at PX4's 5 Hz);
 - commander (src/modules/commander/HealthAndArmingChecks/checks/estimatorCheck.cpp,
   ``EstimatorChecks::checkGps``): jamming_state CRITICAL is an arming-check failure of
   health_component_t::gps, "GPS reports critical jamming state" (STATUSTEXT, MAV_SEVERITY_CRITICAL)
