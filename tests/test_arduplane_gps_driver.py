@@ -20,6 +20,7 @@ import pytest
 
 from jsbnav.cli import main
 from jsbnav.records.table import read_samples
+from jsbnav.units import KNOT_TO_MPS
 
 from .helpers import ARDUPLANE_BOX_MISSION, SCENARIOS, arduPilot_messages
 
@@ -29,7 +30,7 @@ OUTAGE_START_S, OUTAGE_END_S = 36.0, 41.0
 DEGRADED_START_S, DEGRADED_END_S = 45.0, 52.0
 DEGRADED_SATELLITES, DEGRADED_HDOP = 5, 3.0
 DURATION_S = 56.0
-SETTLE_S = 1.5  # GPS_RAW_INT after an event's edge: ArduPilot's streams go at 1-10 Hz of its clock
+SETTLE_S = 1.5  # GPS_RAW_INT after an event's edge: ArduPilot streams it at 10 Hz of its clock (MAV2_EXT_STAT)
 
 SCENARIO = f"""
 [scenario]
@@ -114,6 +115,14 @@ def _speed_matches(m, cols, j: int, speed_low: tuple[float, float]) -> bool:
     return (-speed_low[0] - speed_low[1] * w <= m.vel / 100.0 - w <= 0.001)
 
 
+def _ardupilot_nmea_speed_cms(speed_mps: float) -> int:
+    """GPS_RAW_INT vel (cm/s) of an RMC speed as jsbnav writes it (knots to 0.001) and AP_GPS_NMEA reads it:
+    ``_parse_decimal_100`` keeps two decimals (0.01 knot, truncated), ``_term_complete`` takes
+    ``knots x 100 x 514 / 1000`` in integer cm/s (0.514 m/s a knot: 0.086 % low)."""
+    whole, fraction = f"{max(speed_mps, 0.0) / KNOT_TO_MPS:.3f}".split(".")
+    return (int(whole) * 100 + int(fraction[:2])) * 514 // 1000
+
+
 def _check_driver_flight(flight, detected: str, position_1e7: int, alt_mm: float, speed_low: tuple[float, float], eph: int, h_acc: int | None,
                          one_sentence: bool = True, degraded_fix_type: int = 2):
     run, summary, msgs, cols = flight
@@ -125,15 +134,15 @@ def _check_driver_flight(flight, detected: str, position_1e7: int, alt_mm: float
     assert summary["mavlink"]["sent"].get("GPS_INPUT", 0) == 0
     gps = [m for m in msgs if m.get_type() == "GPS_RAW_INT"]
     nominal = [m for m in gps if m.fix_type >= 3 and _outside_events(m.t)]
-    assert len(nominal) >= 0.8 * (DURATION_S - 5.0 - (OUTAGE_END_S - OUTAGE_START_S) - (DEGRADED_END_S - DEGRADED_START_S) - 4 * SETTLE_S)
+    assert len(nominal) >= 0.8 * 10.0 * (DURATION_S - 5.0 - (OUTAGE_END_S - OUTAGE_START_S) - (DEGRADED_END_S - DEGRADED_START_S) - 4 * SETTLE_S)
     for m in nominal:  # the table's fix, to the protocol's resolution
         recent = _sent_before(cols, m.t)
         if one_sentence:  # UBX: NAV-PVT carries the position and the velocity of one epoch
             assert any(_matches(m, cols, j, position_1e7, alt_mm, speed_low) for j in recent), (m.t, m.lat, m.lon, m.alt, m.vel)
-        else:  # NMEA: GGA's position. Its speed is not checked here yet: while the aircraft accelerates on
-            # the runway AP_GPS_NMEA's GPS_RAW_INT vel was seen 0.3-0.5 m/s off every sample sent in the
-            # 0.6 s before (32 s: 6.37 m/s), which the resolutions above do not explain (unfinished)
+        else:  # NMEA: GGA's position and RMC's (and VTG's) speed, of one sample sent in the 0.6 s before
             assert any(_position_matches(m, cols, j, position_1e7, alt_mm) for j in recent), (m.t, m.lat, m.lon, m.alt)
+            assert any(abs(m.vel - _ardupilot_nmea_speed_cms(cols["measured_ground_speed_mps"][j])) <= 1 for j in recent), \
+                (m.t, m.vel, [_ardupilot_nmea_speed_cms(cols["measured_ground_speed_mps"][j]) for j in recent])
         assert (m.satellites_visible, m.eph) == (12, eph)
         if h_acc is not None:
             assert (m.h_acc, m.v_acc) == (h_acc, 2500)
