@@ -16,6 +16,7 @@ the excursions shorter than a step).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -85,8 +86,13 @@ def stationary_distribution(matrix: np.ndarray, field: str = "transition_matrix"
     reducible, e.g. the identity), because then "start stationary" means nothing and the caller
     must give the initial distribution.
     """
-    p = np.asarray(matrix, dtype=float)
-    n = p.shape[0]
+    p = np.ascontiguousarray(matrix, dtype=float)
+    return _stationary(p.tobytes(), p.shape[0], field).copy()  # a fresh array: the caller may change it
+
+
+@functools.lru_cache(maxsize=256)  # a scenario's few chains, asked for by its loader, its model and its summary
+def _stationary(matrix_bytes: bytes, n: int, field: str) -> np.ndarray:
+    p = np.frombuffer(matrix_bytes, dtype=float).reshape(n, n)
     # Solve (P^T - I) x = 0 together with 1^T x = 1 as one least-squares system.
     a = np.vstack([p.T - np.eye(n), np.ones((1, n))])
     b = np.zeros(n + 1)
