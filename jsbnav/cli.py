@@ -135,6 +135,10 @@ def _ardupilot_parser(sub) -> None:
     ap.add_argument("--gps", choices=GPS_PROTOCOLS,
                     help="ArduPlane's own GPS driver on SERIAL3 gets the receiver's bytes in this protocol instead of "
                          "GPS_INPUT (GPS1_TYPE 2 u-blox, 5 NMEA; needs --arduplane)")
+    ap.add_argument("--listen-address", choices=("127.0.0.1", "0.0.0.0"), default="127.0.0.1", metavar="ADDRESS",
+                    help="with --arduplane: 127.0.0.1 (default), its serial ports connect to jsbnav on loopback and it "
+                         "listens on no TCP port; 0.0.0.0, SITL's own TCP servers on every interface (SERIAL0 5760 + 10 N, "
+                         "SERIAL1, SERIAL2: anyone on the network can connect; docs/autopilots.md, What listens where)")
     ap.add_argument("--no-plot", action="store_true", help="skip the PNG plot")
     ap.add_argument("--quiet", action="store_true", help="no progress indicator, no closing line")
 
@@ -706,7 +710,7 @@ def _cmd_ardupilot(args) -> int:
         result = fly_ardupilot(scenario, args.out, binary=binary, defaults=defaults, mission=args.mission,
                                speedup=args.speedup, listen=args.listen, mavlink=args.mavlink, rates=args.rate,
                                timeout_s=args.timeout, connect_timeout_s=args.connect_timeout, controls=args.controls,
-                               lockstep=args.lockstep, gcs=args.gcs, gps=args.gps,
+                               lockstep=args.lockstep, gcs=args.gcs, gps=args.gps, listen_address=args.listen_address,
                                plot=False if args.no_plot else None, progress=None if args.quiet else sys.stderr, warn=warn_stderr)
     except RunInterrupted as exc:
         print(f"jsbnav: {exc}; the samples recorded so far are kept", file=sys.stderr)

@@ -56,6 +56,7 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
                   mavlink: list[str] | None = None, rates: list[tuple[str, float]] | tuple = (), timeout_s: float | None = None,
                   connect_timeout_s: float | None = None, controls: Path | None = None, lockstep: str | None = None,
                   plot: bool | None = None, gcs: Sequence[str] = (), gps: str | None = None,
+                  listen_address: str = arduplane.LOOPBACK,
                   progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
     """``jsbnav ardupilot``: fly ``scenario`` with ArduPlane SITL through jsbnav's JSON backend.
 
@@ -72,7 +73,9 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
     (:mod:`jsbnav.autopilots.gcs_forward`); they need the ArduPlane jsbnav starts. Returns the run as
     :func:`run_scenario` does. ``gps`` (``--gps ubx|nmea``): ArduPlane's own GPS driver on SERIAL3
     gets the receiver's bytes in that protocol instead of GPS_INPUT (:mod:`jsbnav.autopilots.gps_port`);
-    it needs the ArduPlane jsbnav starts.
+    it needs the ArduPlane jsbnav starts. ``listen_address`` (``--listen-address``): 127.0.0.1, the
+    ArduPlane jsbnav starts connects its serial ports to jsbnav on loopback and listens on none; 0.0.0.0,
+    SITL's own TCP servers on every interface (:func:`jsbnav.autopilots.arduplane.serial_args`).
     """
     _check_gcs(gcs)
     if gps is not None:
@@ -89,6 +92,14 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
     if gps is not None and launch is None:
         raise UsageError("--gps needs the ArduPlane jsbnav starts (--arduplane PATH or $JSBNAV_ARDUPLANE); for one started "
                          f"by hand, give it --serial3 tcp:5764 and GPS1_TYPE {gps_port.ARDUPILOT_GPS_TYPE[gps]}, SIM_GPS1_ENABLE 0")
+    arduplane.serial_args(0, listen_address)  # checked before anything starts
+    if launch is None and listen_address != arduplane.LOOPBACK:
+        raise UsageError("--listen-address is where the ArduPlane jsbnav starts has its serial ports (--arduplane PATH or "
+                         f"${arduplane.ARDUPLANE_ENV}); one started by hand listens where its own command line says")
+    if launch is not None:
+        launch = dataclasses.replace(launch, listen_address=listen_address, gcs=bool(gcs))
+    connect_out = launch is not None and listen_address == arduplane.LOOPBACK  # ArduPlane connects to jsbnav's listeners
+    scheme = "tcpin" if connect_out else "tcp"
     if gps is not None:
         launch = dataclasses.replace(launch, gps=gps)
         rates = [*rates, ("GPS_INPUT", 0.0)]  # its GPS is the driver's: SERIAL1 carries its telemetry only
@@ -103,7 +114,9 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
         claim = arduplane.claim_instance(first=os.getpid() % arduplane.INSTANCES)
         sitl = arduplane.ports(claim.number)
         host, port = "127.0.0.1", sitl.servo_udp
-        mavlink = mavlink or [f"tcp:127.0.0.1:{sitl.serial1_tcp}"]
+        own = f"{scheme}:127.0.0.1:{sitl.serial1_tcp}"  # SERIAL1
+        # SERIAL1 connecting to jsbnav must find it listening: the --mavlink URLs go beside it
+        mavlink = [own, *(url for url in mavlink or () if url != own)] if connect_out else mavlink or [own]
         launcher = arduplane.ArduPlaneLauncher(launch, run_dir, claim.number, warn)
         timeout_s = ARDUPILOT_TIMEOUT_S if timeout_s is None else timeout_s
         connect_timeout_s = ARDUPILOT_CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s
@@ -122,9 +135,10 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
                 station = launcher.station if launcher is not None else None
                 companions = [lambda streamer: station] if station is not None else []
                 if gps is not None:  # SERIAL3: GPS1, its own driver, opened at the first sample
-                    companions.append(lambda streamer: gps_port.GpsPort(scenario, gps, f"tcp:127.0.0.1:{sitl.serial3_tcp}", warn))
-                if gcs:  # SERIAL2: a link of its own, opened at the first sample (ArduPlane is up by then)
-                    companions.append(lambda streamer: GcsForwarder(f"tcp:127.0.0.1:{sitl.serial2_tcp}", gcs, warn))
+                    companions.append(lambda streamer: gps_port.GpsPort(scenario, gps, f"{scheme}:127.0.0.1:{sitl.serial3_tcp}", warn))
+                if gcs:  # SERIAL2: a link of its own, opened at the first sample (ArduPlane is up by then), or now if it listens
+                    companions.append(lambda streamer: GcsForwarder(f"{scheme}:127.0.0.1:{sitl.serial2_tcp}", gcs, warn,
+                                                                    open_now=connect_out))
                 return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn, driver=backend,
                                     companions=companions)
             finally:

@@ -22,6 +22,9 @@ import pytest
 
 from jsbnav.autopilots import arduplane, px4_sitl
 from jsbnav.autopilots.px4_hil import DEFAULT_HIL_URL
+from jsbnav.errors import UsageError
+from jsbnav.scenario import load_scenario
+from jsbnav.sitl import fly_ardupilot
 
 from .helpers import REPO, SCENARIOS, free_port, sitl_binary
 
@@ -139,6 +142,24 @@ def _port_free(port: int, kind=socket.SOCK_STREAM) -> bool:
     return True
 
 
+def test_arduplanes_serial_ports_connect_to_jsbnav_on_loopback_unless_the_network_is_asked_for():
+    p = arduplane.ports(3)
+    assert arduplane.serial_args(3) == ["--serial0", f"tcpclient:127.0.0.1:{p.serial0_tcp}",
+                                        "--serial1", f"tcpclient:127.0.0.1:{p.serial1_tcp}", "--serial2", "none"]
+    assert arduplane.serial_args(3, station=False, gcs=True, gps=True) == [
+        "--serial0", "none", "--serial1", f"tcpclient:127.0.0.1:{p.serial1_tcp}",
+        "--serial2", f"tcpclient:127.0.0.1:{p.serial2_tcp}", "--serial3", f"tcpclient:127.0.0.1:{p.serial3_tcp}"]
+    assert arduplane.serial_args(3, "0.0.0.0", gcs=True, gps=True) == ["--serial0", "tcp:0", "--serial3", f"tcp:{p.serial3_tcp}"]
+    with pytest.raises(UsageError, match=r"^--listen-address must be 127\.0\.0\.1 .* or 0\.0\.0\.0 .*got '192\.168\.1\.2'$"):
+        arduplane.serial_args(3, "192.168.1.2")
+
+
+def test_the_network_for_an_arduplane_started_by_hand_is_one_line(tmp_path):
+    with pytest.raises(UsageError, match=r"^--listen-address is where the ArduPlane jsbnav starts has its serial ports"):
+        fly_ardupilot(load_scenario(SCENARIOS / "ardupilot_runway.toml"), tmp_path / "run", listen_address="0.0.0.0")
+    assert not (tmp_path / "run").exists()
+
+
 def test_the_hil_default_is_loopback():
     assert DEFAULT_HIL_URL == "tcpin:127.0.0.1:4560"
 
@@ -158,14 +179,31 @@ def test_jsbnav_run_hil_listens_on_loopback_only(tmp_path):
     assert beyond_loopback(sockets) == set(), sorted(sockets)
 
 
+_RC_IN = range(arduplane.RC_IN_UDP_PORT, arduplane.RC_IN_UDP_PORT + 10 * arduplane.INSTANCES, 10)
+
+
+def _rc_in(sockets) -> int | None:
+    """The instance whose RC input port (UDP 5501 + 10 N, bound by ArduPlane at its start) is among ``sockets``."""
+    return next(((p - arduplane.RC_IN_UDP_PORT) // 10 for proto, _, p in sockets if proto == "udp" and p in _RC_IN), None)
+
+
 @pytest.mark.slow
-def test_jsbnav_ardupilot_opens_nothing_beyond_loopback_but_what_arduplane_cannot_restrict(tmp_path):
+@pytest.mark.parametrize("listen_address", [arduplane.LOOPBACK, arduplane.NETWORK])
+def test_jsbnav_ardupilot_opens_nothing_beyond_loopback_but_what_arduplane_cannot_restrict(tmp_path, listen_address):
+    """By default ArduPlane's serial ports connect to jsbnav's listeners on loopback (SERIAL0 its
+    ground station, SERIAL1 the run's link) and ArduPlane listens on no TCP port; --listen-address
+    0.0.0.0 gives SITL's own TCP servers on every interface."""
     binary = sitl_binary(arduplane.ARDUPLANE_ENV, "ArduPlane SITL binary")
-    sockets = _watch(["ardupilot", "--arduplane", str(binary), "--out", str(tmp_path / "run"), "--quiet", "--no-plot"],
-                     ready=lambda s: sum(proto == "tcp" for proto, _, _ in s) >= 3)
-    instance = {p for proto, _, p in sockets if proto == "tcp"}
-    n = (min(instance) - arduplane.ports(0).serial0_tcp) // 10
-    assert beyond_loopback(sockets) == set(arduplane.unrestricted_listeners(n)), sorted(sockets)
+    sockets = _watch(["ardupilot", "--arduplane", str(binary), "--listen-address", listen_address, "--out", str(tmp_path / "run"),
+                      "--quiet", "--no-plot"],
+                     ready=lambda s: _rc_in(s) is not None and sum(proto == "tcp" for proto, _, _ in s) >= (
+                         2 if listen_address == arduplane.LOOPBACK else 3))
+    n = _rc_in(sockets)
+    p = arduplane.ports(n)
+    if listen_address == arduplane.LOOPBACK:  # jsbnav's, which ArduPlane connected to
+        assert {("tcp", "127.0.0.1", p.serial0_tcp), ("tcp", "127.0.0.1", p.serial1_tcp)} <= sockets, sorted(sockets)
+        assert {port for proto, _, port in sockets if proto == "tcp"} == {p.serial0_tcp, p.serial1_tcp}, sorted(sockets)
+    assert beyond_loopback(sockets) == set(arduplane.unrestricted_listeners(n, listen_address)), sorted(sockets)
 
 
 @pytest.mark.slow

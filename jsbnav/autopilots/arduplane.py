@@ -16,7 +16,15 @@ Its command line (ArduPilot's ``libraries/AP_HAL_SITL/SITL_cmdline.cpp``)::
 - ``--serial0 tcp:0``: SERIAL0 does not wait for a ground station before the vehicle runs (without
   it SITL prints "Waiting for connection" and sends no frame); jsbnav's ground station connects there;
 - ``-w`` wipes the stored parameters, so the defaults files are what it flies with; ``--defaults``
-  takes paths as given, each made absolute here (a missing file is an ArduPilot PANIC).
+  takes paths as given, each made absolute here (a missing file is an ArduPilot PANIC);
+- its serial ports on loopback (``listen_address`` 127.0.0.1, the default: :func:`serial_args`):
+  SITL's ``tcp:N`` server binds every interface (AP_HAL_SITL ``UARTDriver::_tcp_start_connection``
+  leaves the address INADDR_ANY; the parser, ``UARTDriver::begin``, takes a port and ``wait``, no
+  address), so each port jsbnav uses connects out instead, ``--serialN tcpclient:127.0.0.1:PORT``
+  to jsbnav's listener on that port (``UARTDriver::_tcp_start_client``; ArduPlane 4.7 retries a
+  refused connect about once a second three times, then exits: jsbnav listens before it starts),
+  and the ports nobody uses are ``none`` (``Skipping port``). ``listen_address`` 0.0.0.0: SITL's
+  own servers on every interface, jsbnav connecting to them, as ``sim_vehicle.py`` runs it.
 
 The ground station (:class:`GroundStation`, an output of the run on SERIAL0, working in
 ArduPilot's time) turns SERIAL0's own streams off, uploads the mission (QGC WPL 110
@@ -53,6 +61,9 @@ __all__ = [
     "free_instance",
     "claim_instance",
     "arduplane_argv",
+    "serial_args",
+    "LOOPBACK",
+    "NETWORK",
     "defaults_files",
     "ArduPlaneConfig",
     "ArduPlaneLauncher",
@@ -159,19 +170,20 @@ def ports(instance: int) -> Ports:
 
 
 INSTANCES = 200
+LOOPBACK, NETWORK = "127.0.0.1", "0.0.0.0"  # where ArduPlane's serial ports are (listen_address, --listen-address)
+LISTEN_ADDRESSES = (LOOPBACK, NETWORK)  # SITL's TCP servers bind every interface or none: no other address
 
 
-def unrestricted_listeners(instance: int) -> tuple[tuple[str, int], ...]:
+def unrestricted_listeners(instance: int, listen_address: str = LOOPBACK) -> tuple[tuple[str, int], ...]:
     """What ArduPlane SITL instance ``instance``, as jsbnav starts it, listens on for every interface
-    (docs/autopilots.md, "What listens where"): its serial ports' TCP servers (AP_HAL_SITL
-    UARTDriver ``tcp:N`` binds INADDR_ANY; ``tcpclient:HOST:PORT`` would connect out instead, which
-    needs jsbnav listening before ArduPlane starts: not done yet), its RC input (SITL_State binds
-    UDP 0.0.0.0:5501 + 10 N, with no option for the address) and its JSON physics socket (SIM_JSON:
-    one unbound UDP socket that sends the servo frames, so the kernel gives it an ephemeral port on
-    every interface; port 0 here). (protocol, port) pairs."""
+    (docs/autopilots.md, "What listens where"): its RC input (SITL_State binds UDP 0.0.0.0:5501 +
+    10 N, with no option for the address) and its JSON physics socket (SIM_JSON: one unbound UDP
+    socket that sends the servo frames, so the kernel gives it an ephemeral port on every
+    interface; port 0 here); with ``listen_address`` 0.0.0.0 also its serial ports' TCP servers
+    (SERIAL0..2: :func:`serial_args`). (protocol, port) pairs."""
     p = ports(instance)
-    return (("tcp", p.serial0_tcp), ("tcp", p.serial1_tcp), ("tcp", p.serial2_tcp), ("udp", RC_IN_UDP_PORT + 10 * instance),
-            ("udp", 0))
+    servers = (("tcp", p.serial0_tcp), ("tcp", p.serial1_tcp), ("tcp", p.serial2_tcp)) if listen_address == NETWORK else ()
+    return (*servers, ("udp", RC_IN_UDP_PORT + 10 * instance), ("udp", 0))
 
 
 RC_IN_UDP_PORT = 5501  # SITL's RC input (--rc-in-port; + 10 N with -I N)
@@ -197,13 +209,38 @@ def claim_instance(first: int = 0, count: int = INSTANCES) -> InstanceClaim:
     return process_claim_instance("arduplane", _ports_of, count, _WHAT, start=first)
 
 
+def serial_args(instance: int, listen_address: str = LOOPBACK, *, station: bool = True, gcs: bool = False,
+                gps: bool = False) -> list[str]:
+    """ArduPlane's ``--serialN`` options for the ports jsbnav uses (:func:`ports`): SERIAL0
+    jsbnav's ground station (``station``: with a mission), SERIAL1 the run's MAVLink link,
+    SERIAL2 the user's ground stations (``gcs``), SERIAL3 GPS1 with ``gps`` (a receiver's bytes
+    instead of SITL's simulated receiver).
+
+    ``listen_address`` 127.0.0.1: each of them connects out to jsbnav's listener on its port
+    (``tcpclient:127.0.0.1:PORT``) and the ones not used are ``none``, so that ArduPlane listens on
+    no TCP port at all. 0.0.0.0: SITL's TCP servers on every interface, jsbnav connecting to them
+    (``tcp:0``: SERIAL0 does not wait for a ground station; SERIAL1 and 2 SITL's own ``tcp:N``;
+    ``tcp:PORT``, a port over 1000 taken as it is, not shifted by the instance: AP_HAL_SITL's UARTDriver)."""
+    if listen_address not in LISTEN_ADDRESSES:
+        raise UsageError(f"--listen-address must be {LOOPBACK} (ArduPlane's serial ports connect to jsbnav on loopback) or "
+                         f"{NETWORK} (SITL's TCP servers on every interface; it cannot bind one address), got {listen_address!r}")
+    p = ports(instance)
+    gps_arg = []
+    if listen_address == NETWORK:
+        if gps:
+            gps_arg = ["--serial3", f"tcp:{p.serial3_tcp}"]
+        return ["--serial0", "tcp:0", *gps_arg]
+    if gps:
+        gps_arg = ["--serial3", f"tcpclient:{LOOPBACK}:{p.serial3_tcp}"]
+    out = lambda used, port: f"tcpclient:{LOOPBACK}:{port}" if used else "none"  # noqa: E731
+    return ["--serial0", out(station, p.serial0_tcp), "--serial1", out(True, p.serial1_tcp),
+            "--serial2", out(gcs, p.serial2_tcp), *gps_arg]
+
+
 def arduplane_argv(binary: Path, home: str, instance: int, defaults: Sequence[Path], speedup: float,
-                   gps_port: int | None = None) -> list[str]:
-    """ArduPlane SITL's command line (module docstring); with ``gps_port``, SERIAL3 (GPS1) listens
-    on that TCP port for a receiver's bytes instead of SITL's simulated receiver (a port over 1000
-    is taken as it is, not shifted by the instance: AP_HAL_SITL's UARTDriver)."""
-    gps = ["--serial3", f"tcp:{gps_port}"] if gps_port is not None else []
-    return [str(binary), "--model", "JSON:127.0.0.1", "--serial0", "tcp:0", *gps, "--home", home,
+                   serial: Sequence[str] = ("--serial0", "tcp:0")) -> list[str]:
+    """ArduPlane SITL's command line (module docstring), its serial ports ``serial`` (:func:`serial_args`)."""
+    return [str(binary), "--model", "JSON:127.0.0.1", *serial, "--home", home,
             "--speedup", f"{speedup:g}", "--defaults", ",".join(str(Path(d).resolve()) for d in defaults),
             "-w", "-I", str(instance)]
 
@@ -226,6 +263,8 @@ class ArduPlaneConfig:
     speedup: float = 100.0  # SIM_SPEEDUP: how much faster than real time ArduPilot may run
     boot_timeout_s: float = 120.0  # simulated seconds for ArduPilot to take the mission and arm in AUTO
     gps: str | None = None  # --gps ubx|nmea: its own GPS driver on SERIAL3 (jsbnav.autopilots.gps_port); None: GPS_INPUT
+    listen_address: str = LOOPBACK  # its serial ports: connecting to jsbnav on loopback, or SITL's servers on 0.0.0.0 (serial_args)
+    gcs: bool = False  # --gcs: SERIAL2 is the user's ground stations' (jsbnav.autopilots.gcs_forward)
 
     @staticmethod
     def resolve(given_binary: str | Path | None, given_defaults: str | None, aircraft_parm: Path | None,
@@ -260,8 +299,8 @@ class ArduPlaneLauncher:
         self._report = report
         self.process: AutopilotProcess | None = None
         # With a mission, jsbnav's ground station: an output of the run (fly_ardupilot adds it), opened at its first sample
-        self.station = GroundStation(self.ports.serial0_tcp, config.mission, report, config.boot_timeout_s) \
-            if config.mission else None
+        self.station = GroundStation(self.ports.serial0_tcp, config.mission, report, config.boot_timeout_s,
+                                     listen=config.listen_address == LOOPBACK) if config.mission else None
 
     def start(self, home: str) -> None:
         defaults, gps_port = self.config.defaults, None
@@ -270,10 +309,16 @@ class ArduPlaneLauncher:
 
             defaults = (*defaults, write_ardupilot_parameters(self.config.gps, self.run_dir / SCRATCH_DIR))
             gps_port = self.ports.serial3_tcp
-        argv = arduplane_argv(self.config.binary, home, self.instance, defaults, self.config.speedup, gps_port)
+        if self.station is not None:
+            self.station.open()  # listening before ArduPlane connects to it (on loopback)
+        serial = serial_args(self.instance, self.config.listen_address, station=self.station is not None,
+                             gcs=self.config.gcs, gps=gps_port is not None)
+        argv = arduplane_argv(self.config.binary, home, self.instance, defaults, self.config.speedup, serial)
         self.process = AutopilotProcess("ArduPlane SITL", argv, cwd=self.run_dir / SCRATCH_DIR, log_path=self.run_dir / LOG_FILE)
+        where = "connecting to jsbnav on" if self.config.listen_address == LOOPBACK else "listening on"
         self._report(f"started {self.config.binary.name} (pid {self.process.pid}, -I {self.instance}: servo frames to udp "
-                     f"127.0.0.1:{self.ports.servo_udp}, SERIAL0 tcp:{self.ports.serial0_tcp}, SERIAL1 tcp:{self.ports.serial1_tcp}"
+                     f"127.0.0.1:{self.ports.servo_udp}, serial ports {where} {self.config.listen_address}: "
+                     f"SERIAL0 tcp:{self.ports.serial0_tcp}, SERIAL1 tcp:{self.ports.serial1_tcp}"
                      + (f", GPS1 ({self.config.gps}) on SERIAL3 tcp:{gps_port}" if gps_port is not None else "") + ") "
                      f"in {self.run_dir / SCRATCH_DIR}, its output in {self.run_dir / LOG_FILE}")
 
@@ -325,13 +370,17 @@ class GroundStation:
 
     COUNT_RETRY_S = 2.0  # simulated: MISSION_COUNT again when ArduPilot has not asked for an item
 
-    def __init__(self, port: int, mission: Sequence[MissionItem], report: Callable[[str], None], timeout_s: float):
+    def __init__(self, port: int, mission: Sequence[MissionItem], report: Callable[[str], None], timeout_s: float, *,
+                 listen: bool = False):
         from pymavlink.dialects.v20 import ardupilotmega as dialect
 
         from ..mavlink.stream import MessageReader
 
         self._dialect = dialect
-        self.url = f"tcp:127.0.0.1:{port}"
+        # listen: ArduPlane's SERIAL0 connects to it (serial_args, on loopback); the link is then kept to the
+        # end, read and dropped, since a SERIAL0 that loses it would connect again to nobody
+        self.url = f"tcpin:127.0.0.1:{port}" if listen else f"tcp:127.0.0.1:{port}"
+        self._keep = listen
         self.mission = list(mission)
         self._report = report
         self.timeout_s = timeout_s
@@ -357,14 +406,20 @@ class GroundStation:
         self.done = False
 
     # -- the run's output ---------------------------------------------------------------------------
-    def consume(self, sample) -> None:
-        if self.done:
-            return
-        t = self._t = sample.truth.time_s
-        if self.link is None:  # the first sample
+    def open(self) -> None:
+        """Open its link (at the first sample, or before ArduPlane starts when it connects to it)."""
+        if self.link is None:
             from ..mavlink.link import open_link
 
             self.link = open_link(self.url, lambda url, message: None, lambda: self._t, "s of flight time")
+
+    def consume(self, sample) -> None:
+        if self.done:
+            if self.link is not None:  # kept (listen): what ArduPlane still sends is read and dropped
+                self.link.receive()
+            return
+        t = self._t = sample.truth.time_s
+        self.open()
         self._beat = False
         self._read()
         if self.done:
@@ -421,8 +476,9 @@ class GroundStation:
             self._mode = msg.custom_mode
             if msg.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED and self._mode == PLANE_MODE_AUTO and self._uploaded:
                 self._say("armed in AUTO: ArduPilot flies the mission")
-                self.done = True  # it lets go: SERIAL0 is free for another ground station
-                self.close()
+                self.done = True  # it lets go: SERIAL0 is free for another ground station (kept to the end if it listens)
+                if not self._keep:
+                    self.close()
         elif kind == "STATUSTEXT" and msg.text.startswith(("PreArm", "Arm")):
             self._arm_refusal = msg.text  # why it does not arm yet: said if it never does
         elif self._target is None or self._uploaded or self._count_sent_s is None:
