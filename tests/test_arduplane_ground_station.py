@@ -235,3 +235,29 @@ def test_a_mission_arduPilot_keeps_refusing_is_one_line_with_its_answer(peer):
                                              r"by t = 3 s of flight time$"):
         step(station, 3.1, peer)
     station.close()
+
+
+
+def test_the_station_arduplane_connects_to_listens_before_it_starts(peer, reserve_port):
+    """On loopback ArduPlane's SERIAL0 connects to the station (``tcpclient:127.0.0.1:PORT``,
+    arduplane.serial_args): the station listens from ``open()`` on, before ArduPlane starts (it
+    gives up on a refused connection within seconds), and lets go after arming, as over SITL's server."""
+    port = reserve_port(socket.SOCK_STREAM)
+    station = GroundStation(port, MISSION[:1], lambda line: None, timeout_s=60.0, listen=True)
+    assert station.url == f"tcpin:127.0.0.1:{port}" and station.link is None
+    station.open()
+    peer.conn = socket.create_connection(("127.0.0.1", port), timeout=5.0)  # ArduPlane's side, as its tcpclient connects
+    peer.heartbeat()
+    step(station, 0.1, peer)
+    assert [m.get_type() for m in peer.received(2)] == ["REQUEST_DATA_STREAM", "MISSION_COUNT"]
+    peer.send(mav.MAVLink_mission_request_int_message(255, 190, 0, mav.MAV_MISSION_TYPE_MISSION))
+    step(station, 0.2, peer)
+    assert peer.received(1)[0].get_type() == "MISSION_ITEM_INT"
+    peer.send(mav.MAVLink_mission_ack_message(255, 190, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_MISSION))
+    peer.heartbeat(mode=PLANE_MODE_AUTO)
+    step(station, 0.3, peer)
+    assert peer.received(1)[0].command == mav.MAV_CMD_COMPONENT_ARM_DISARM
+    peer.heartbeat(mode=PLANE_MODE_AUTO, armed=True)
+    step(station, 0.4, peer)
+    assert station.done and peer.conn.recv(65536) == b""  # it let go of SERIAL0
+    station.close()

@@ -377,10 +377,8 @@ class GroundStation:
         from ..mavlink.stream import MessageReader
 
         self._dialect = dialect
-        # listen: ArduPlane's SERIAL0 connects to it (serial_args, on loopback); the link is then kept to the
-        # end, read and dropped, since a SERIAL0 that loses it would connect again to nobody
+        # listen: ArduPlane's SERIAL0 connects to it (serial_args, on loopback), so it is opened before ArduPlane starts
         self.url = f"tcpin:127.0.0.1:{port}" if listen else f"tcp:127.0.0.1:{port}"
-        self._keep = listen
         self.mission = list(mission)
         self._report = report
         self.timeout_s = timeout_s
@@ -415,8 +413,6 @@ class GroundStation:
 
     def consume(self, sample) -> None:
         if self.done:
-            if self.link is not None:  # kept (listen): what ArduPlane still sends is read and dropped
-                self.link.receive()
             return
         t = self._t = sample.truth.time_s
         self.open()
@@ -476,9 +472,8 @@ class GroundStation:
             self._mode = msg.custom_mode
             if msg.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED and self._mode == PLANE_MODE_AUTO and self._uploaded:
                 self._say("armed in AUTO: ArduPilot flies the mission")
-                self.done = True  # it lets go: SERIAL0 is free for another ground station (kept to the end if it listens)
-                if not self._keep:
-                    self.close()
+                self.done = True  # it lets go: SERIAL0 is free for another ground station (over SITL's own server)
+                self.close()  # (ArduPlane 4.7's tcpclient SERIAL0 says "Closed connection" and flies on, not reconnecting)
         elif kind == "STATUSTEXT" and msg.text.startswith(("PreArm", "Arm")):
             self._arm_refusal = msg.text  # why it does not arm yet: said if it never does
         elif self._target is None or self._uploaded or self._count_sent_s is None:
