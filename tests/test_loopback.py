@@ -189,27 +189,35 @@ def _rc_in(sockets) -> int | None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("listen_address", [arduplane.LOOPBACK, arduplane.NETWORK])
-def test_jsbnav_ardupilot_opens_nothing_beyond_loopback_but_what_arduplane_cannot_restrict(tmp_path, listen_address):
+def test_jsbnav_ardupilot_opens_nothing_beyond_loopback_but_what_arduplane_cannot_restrict(tmp_path, listen_address,
+                                                                                         reserve_port):
     """By default ArduPlane's serial ports connect to jsbnav's listeners on loopback (SERIAL0 its
     ground station, SERIAL1 the run's link) and ArduPlane listens on no TCP port; --listen-address
     0.0.0.0 gives SITL's own TCP servers on every interface."""
     binary = sitl_binary(arduplane.ARDUPLANE_ENV, "ArduPlane SITL binary")
-    sockets = _watch(["ardupilot", "--arduplane", str(binary), "--listen-address", listen_address, "--out", str(tmp_path / "run"),
-                      "--quiet", "--no-plot"],
-                     ready=lambda s: _rc_in(s) is not None and sum(proto == "tcp" for proto, _, _ in s) >= (
-                         2 if listen_address == arduplane.LOOPBACK else 3))
+    loopback = listen_address == arduplane.LOOPBACK
+    gcs = ["--gcs", f"udpout:127.0.0.1:{reserve_port()}"] if loopback else []  # SERIAL2 too, through the forwarder
+    sockets = _watch(["ardupilot", "--arduplane", str(binary), "--listen-address", listen_address, *gcs,
+                      "--out", str(tmp_path / "run"), "--quiet", "--no-plot"],
+                     ready=lambda s: _rc_in(s) is not None and sum(proto == "tcp" for proto, _, _ in s) >= 3)
     n = _rc_in(sockets)
     p = arduplane.ports(n)
-    if listen_address == arduplane.LOOPBACK:  # jsbnav's, which ArduPlane connected to
-        assert {("tcp", "127.0.0.1", p.serial0_tcp), ("tcp", "127.0.0.1", p.serial1_tcp)} <= sockets, sorted(sockets)
-        assert {port for proto, _, port in sockets if proto == "tcp"} == {p.serial0_tcp, p.serial1_tcp}, sorted(sockets)
+    if loopback:  # jsbnav's, which ArduPlane connected to: its ground station, the run's link, the forwarder
+        ours = {p.serial0_tcp, p.serial1_tcp, p.serial2_tcp}
+        assert {("tcp", "127.0.0.1", port) for port in ours} <= sockets, sorted(sockets)
+        assert {port for proto, _, port in sockets if proto == "tcp"} == ours, sorted(sockets)
     assert beyond_loopback(sockets) == set(arduplane.unrestricted_listeners(n, listen_address)), sorted(sockets)
 
 
 @pytest.mark.slow
-def test_jsbnav_px4_opens_nothing_beyond_loopback_but_what_px4_cannot_restrict(tmp_path):
+def test_jsbnav_px4_opens_nothing_beyond_loopback_but_what_px4_cannot_restrict(tmp_path, reserve_port):
+    """With --gcs: PX4's link for the user's ground stations listens on every interface too, jsbnav's forwarder on loopback."""
     binary = sitl_binary(px4_sitl.PX4_ENV, "PX4 SITL binary")
-    sockets = _watch(["px4", "--px4", str(binary), "--out", str(tmp_path / "run"), "--quiet", "--no-plot"],
-                     ready=lambda s: any(proto == "udp" and 18570 <= p < 18570 + px4_sitl.INSTANCES for proto, _, p in s))
-    n = next(p for proto, _, p in sockets if proto == "udp" and 18570 <= p < 18570 + px4_sitl.INSTANCES) - 18570
-    assert beyond_loopback(sockets) == set(px4_sitl.unrestricted_listeners(n)), sorted(sockets)
+    gcs = px4_sitl.GCS_UDP_PORT
+    sockets = _watch(["px4", "--px4", str(binary), "--gcs", f"udpout:127.0.0.1:{reserve_port()}", "--out", str(tmp_path / "run"),
+                      "--quiet", "--no-plot"],
+                     ready=lambda s: sum(proto == "udp" and gcs <= p < px4_sitl.FORWARD_UDP_PORT + px4_sitl.INSTANCES
+                                         for proto, _, p in s) >= 2)
+    n = min(p for proto, _, p in sockets if proto == "udp" and gcs <= p < gcs + px4_sitl.INSTANCES) - gcs
+    assert ("udp", "127.0.0.1", px4_sitl.px4_ports(n)["forward_peer_udp"]) in sockets, sorted(sockets)  # jsbnav's forwarder
+    assert beyond_loopback(sockets) == set(px4_sitl.unrestricted_listeners(n, gcs=True)), sorted(sockets)

@@ -109,12 +109,14 @@ def px4_ports(instance: int) -> dict[str, int]:
 INSTANCES = 250  # MAV_SYS_ID = N + 1 <= 250
 
 
-def unrestricted_listeners(instance: int) -> tuple[tuple[str, int], ...]:
+def unrestricted_listeners(instance: int, gcs: bool = False) -> tuple[tuple[str, int], ...]:
     """What PX4 SITL instance ``instance``, as jsbnav starts it, listens on for every interface
-    (docs/autopilots.md, "What listens where"): its ground-station MAVLink link's UDP port (the
-    mavlink module binds INADDR_ANY; -t sets only the partner it sends to, MAV_x_BROADCAST only
-    whether it broadcasts). Its simulator link is a TCP client of jsbnav's, on loopback. (protocol, port) pairs."""
-    return (("udp", GCS_UDP_PORT + instance),)
+    (docs/autopilots.md, "What listens where"): its ground-station MAVLink link's UDP port, and
+    with ``gcs`` (``--gcs``) the link it starts for the user's ground stations (``Mavlink::init_udp``
+    binds INADDR_ANY; ``mavlink start`` has no bind address: -t sets only the partner it sends to,
+    -p and MAV_x_BROADCAST only whether it broadcasts). Its simulator link is a TCP client of
+    jsbnav's, on loopback. (protocol, port) pairs."""
+    return (("udp", GCS_UDP_PORT + instance), *((("udp", FORWARD_UDP_PORT + instance),) if gcs else ()))
 NO_ULOG_ENV = {"PX4_PARAM_SDLOG_MODE": "-1"}  # rcS: param set SDLOG_MODE -1; rc.logging then starts no logger
 # What PX4's rcS sources as px4-rc.mavlink with gcs_link_only: the ground-station line of PX4's own
 # ROMFS init.d-posix/px4-rc.mavlink (same port, data rate, forwarding), and nothing else.
