@@ -315,10 +315,14 @@ class ArduPlaneLauncher:
                              gcs=self.config.gcs, gps=gps_port is not None)
         argv = arduplane_argv(self.config.binary, home, self.instance, defaults, self.config.speedup, serial)
         self.process = AutopilotProcess("ArduPlane SITL", argv, cwd=self.run_dir / SCRATCH_DIR, log_path=self.run_dir / LOG_FILE)
-        where = "connecting to jsbnav on" if self.config.listen_address == LOOPBACK else "listening on"
+        loopback = self.config.listen_address == LOOPBACK
+        used = [f"SERIAL{n} tcp:{port}" for n, port, on in (
+            (0, self.ports.serial0_tcp, self.station is not None or not loopback), (1, self.ports.serial1_tcp, True),
+            (2, self.ports.serial2_tcp, self.config.gcs)) if on]
         self._report(f"started {self.config.binary.name} (pid {self.process.pid}, -I {self.instance}: servo frames to udp "
-                     f"127.0.0.1:{self.ports.servo_udp}, serial ports {where} {self.config.listen_address}: "
-                     f"SERIAL0 tcp:{self.ports.serial0_tcp}, SERIAL1 tcp:{self.ports.serial1_tcp}"
+                     f"127.0.0.1:{self.ports.servo_udp}, serial ports "
+                     f"{'connecting to jsbnav on' if loopback else 'listening on'} {self.config.listen_address}: "
+                     + ", ".join(used)
                      + (f", GPS1 ({self.config.gps}) on SERIAL3 tcp:{gps_port}" if gps_port is not None else "") + ") "
                      f"in {self.run_dir / SCRATCH_DIR}, its output in {self.run_dir / LOG_FILE}")
 
