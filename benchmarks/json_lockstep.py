@@ -45,7 +45,16 @@ import time
 from pathlib import Path
 
 from jsbnav.autopilots.ardupilot_json import LOCKSTEP_MODES, ArduPilotJSON, JsonBackendConfig
-from jsbnav.autopilots.arduplane import ARDUPLANE_ENV, DEFAULTS_ENV, ArduPlaneConfig, ArduPlaneLauncher, free_instance, ports
+from jsbnav.autopilots.arduplane import (
+    ARDUPLANE_ENV,
+    DEFAULTS_ENV,
+    LOOPBACK,
+    NETWORK,
+    ArduPlaneConfig,
+    ArduPlaneLauncher,
+    free_instance,
+    ports,
+)
 from jsbnav.autopilots.process import find_binary
 from jsbnav.runner import run_scenario
 from jsbnav.scenario import load_scenario
@@ -162,14 +171,16 @@ class _TimedLauncher(ArduPlaneLauncher):
         super().stop()
 
 
-def arduplane_config(folder: Path, binary: Path, frame_rate_hz: int) -> ArduPlaneConfig:
+def arduplane_config(folder: Path, binary: Path, frame_rate_hz: int, listen_address: str = LOOPBACK) -> ArduPlaneConfig:
     """ArduPilot's own defaults (if given), the c172x_gnss parameters, SIM_RATE_HZ; SIM_SPEEDUP 1000,
-    so that ArduPlane's pacing (SIM_Aircraft::sync_frame_time) never sleeps."""
+    so that ArduPlane's pacing (SIM_Aircraft::sync_frame_time) never sleeps. ``listen_address``: its
+    serial ports connecting to jsbnav on loopback (as jsbnav ardupilot runs it), or SITL's own servers
+    (NETWORK: what a run nobody connects to needs, since a serial port connecting to nobody ends ArduPlane)."""
     parm = REPO / "aircraft_configs" / "c172x_gnss" / "ardupilot.parm"
     rate = folder / f"rate{frame_rate_hz}.parm"
     rate.write_text(f"SIM_RATE_HZ {frame_rate_hz}\n")
     own = [Path(p) for p in os.environ.get(DEFAULTS_ENV, "").split(",") if p.strip()]
-    return ArduPlaneConfig(binary, tuple(own) + (parm, rate), speedup=1000.0)
+    return ArduPlaneConfig(binary, tuple(own) + (parm, rate), speedup=1000.0, listen_address=listen_address)
 
 
 # The physics-free peer's reply: at rest on the ground, level, north; only the timestamp moves.
@@ -186,7 +197,7 @@ def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: flo
     instance = free_instance()
     run_dir = folder / f"alone{frame_rate_hz}{'ahead' if ahead else ''}"
     (run_dir / "arduplane").mkdir(parents=True)
-    launcher = ArduPlaneLauncher(arduplane_config(folder, binary, frame_rate_hz), run_dir, instance, lambda line: None)
+    launcher = ArduPlaneLauncher(arduplane_config(folder, binary, frame_rate_hz, NETWORK), run_dir, instance, lambda line: None)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", ports(instance).servo_udp))
     sock.settimeout(60.0)
@@ -225,7 +236,7 @@ def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int,
     run_dir = folder / f"arduplane{frame_rate_hz}{mode}{compiled}{where.replace(' ', '_')}"
     launcher = _TimedLauncher(config, run_dir, instance, lambda line: None)
     sc = load_scenario(scenario(folder, script, seconds, f"ap{frame_rate_hz}{mode}")).with_mavlink(
-        [f"tcp:127.0.0.1:{ports(instance).serial1_tcp}"], "ardupilot")
+        [f"tcpin:127.0.0.1:{ports(instance).serial1_tcp}"], "ardupilot")  # SERIAL1 connects to it (LOOPBACK)
     backend_config = JsonBackendConfig(port=ports(instance).servo_udp, timeout_s=10.0, connect_timeout_s=60.0, lockstep=mode,
                                        compiled=compiled)
     with ArduPilotJSON(backend_config, launcher.mark, launcher) as backend:
