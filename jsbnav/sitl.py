@@ -39,6 +39,7 @@ from .autopilots.px4_sitl import (
     px4_ports,
 )
 from .errors import JsbnavError, UsageError
+from .gnss_protocols.link import PtyLink
 from .mavlink.link import LinkError, check_url
 from .runner import RunResult, default_run_dir, run_scenario
 from .scenario import Scenario
@@ -222,17 +223,24 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
     if gps is not None:
         (run_dir / "px4").mkdir(parents=True, exist_ok=True)
         receiver = gps_port.GpsPort(scenario, gps, f"pty:{run_dir / 'px4' / 'gps1'}", warn)
+    # The PX4 jsbnav starts has its ground-station link on a pseudo-terminal (px4_sitl.GCS_PTY_RC), there before
+    # PX4 starts: on UDP it would listen on every interface and take MAVLink from anyone
+    gcs_pty = None
+    if found is not None and config.gcs_link_only:
+        (run_dir / "px4").mkdir(parents=True, exist_ok=True)
+        config = dataclasses.replace(config, gcs_url=f"pty:{run_dir / 'px4' / 'gcs'}")
+        gcs_pty = PtyLink(config.gcs_url, lambda url, message: warn(f"{url}: {message}"))
     try:
         px4 = (Px4Sitl(found, run_dir, instance=instance, romfs=romfs, ulog=config.ulog, gcs_link_only=config.gcs_link_only,
                        gcs_forward=forwarder is not None,
                        extra_rc=(f"\n# jsbnav --gps {gps}: PX4's gps driver on jsbnav's receiver (a pseudo-terminal)\n"
-                                 f"{gps_port.px4_gps_start(gps, receiver.device)}\n") if receiver is not None else "")
+                                 f"{gps_port.px4_gps_start(gps, receiver.device)}\n") if receiver is not None else "",
+                       gcs_device=gcs_pty.device if gcs_pty is not None else None)
                if found is not None else None)
     except BaseException:
-        if forwarder is not None:
-            forwarder.close()
-        if receiver is not None:
-            receiver.close()
+        for made in (forwarder, receiver, gcs_pty):
+            if made is not None:
+                made.close()
         raise
     try:
         if px4 is None:
@@ -244,9 +252,10 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
                                                ("its onboard, payload and gimbal MAVLink links (px4.gcs_link_only)", config.gcs_link_only)) if out]
             warn(f"started PX4 SITL {found} as instance {instance} (pid {px4.process.pid}); its output goes to {px4.log_path}"
                  + (f"; without {' and '.join(left_out)}" if left_out else "")
+                 + (f"; its ground-station link on the pseudo-terminal {gcs_pty.device}" if gcs_pty is not None else "")
                  + (f"; the ground stations' MAVLink link on UDP {ports['forward_udp']}" if forwarder is not None else ""))
         check = px4.check if px4 is not None else (lambda: None)
-        companions = [lambda streamer: Px4GroundStation(config, streamer, warn, check)]
+        companions = [lambda streamer: Px4GroundStation(config, streamer, warn, check, link=gcs_pty)]
         if px4 is not None:
             companions.append(lambda streamer: px4)
         if forwarder is not None:
@@ -258,6 +267,8 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
     finally:
         if px4 is not None:
             px4.stop()
+        if gcs_pty is not None:
+            gcs_pty.close()  # the ground station's, closed with it; here too if the run ended before it was made
         if forwarder is not None:
             forwarder.close()  # the run closes its outputs; not made into one when the run failed before them
         if receiver is not None:

@@ -150,12 +150,13 @@ def px4_tlog(path: Path) -> dict[str, list]:
     return out
 
 
-def px4_links_and_logger(run_dir: Path) -> tuple[list[tuple[str, int]], bool]:
-    """The MAVLink links PX4 started (mode, its UDP port) and whether it wrote a ULog, from its own
-    output ("[mavlink] mode: Normal, data rate: ... on udp port 18570 ...") and its rootfs."""
+def px4_links_and_logger(run_dir: Path) -> tuple[list[tuple[str, int | str]], bool]:
+    """The MAVLink links PX4 started (mode, its UDP port or its serial device) and whether it wrote a
+    ULog, from its own output ("[mavlink] mode: Normal, data rate: ... on udp port 18570 ...", or
+    "... on /dev/pts/3 @ 3000000B") and its rootfs."""
     log = (run_dir / "px4" / "px4.log").read_text()
-    started = re.findall(r"\[mavlink\] mode: (\w+), data rate: \d+ B/s on udp port (\d+)", log)
-    links = [(mode, int(port)) for mode, port in started]
+    started = re.findall(r"\[mavlink\] mode: (\w+), data rate: \d+ B/s on (?:udp port (\d+)|(/dev/\S+))", log)
+    links = [(mode, int(port) if port else device) for mode, port, device in started]
     ulog = "[logger]" in log or any((run_dir / "px4" / "rootfs").rglob("*.ulg"))
     return links, ulog
 

@@ -124,7 +124,11 @@ def test_px4_ran_its_ground_station_link_only_and_no_logger(flight):
     result, _, _, _ = flight
     proc = result.summary["px4_process"]
     assert proc["ulog"] is False and proc["gcs_link_only"] is True
-    assert px4_links_and_logger(result.run_dir) == ([("Normal", proc["ports"]["gcs_udp"])], False)
+    (links, ulog) = px4_links_and_logger(result.run_dir)
+    assert len(links) == 1 and links[0][0] == "Normal" and not ulog
+    # on jsbnav's pseudo-terminal (px4_sitl.GCS_PTY_RC), not on UDP 18570 + N: PX4 listens on no port for it
+    assert str(links[0][1]).startswith("/dev/pts/"), links
+    assert result.summary["px4"]["gcs_url"] == f"pty:{result.run_dir / 'px4' / 'gcs'}"
 
 
 @pytest.mark.slow  # the flight

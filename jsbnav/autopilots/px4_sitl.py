@@ -48,7 +48,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from ..errors import JsbnavError
 from ..mavlink.encode import pack_message
-from ..mavlink.link import open_link
+from ..mavlink.link import Link, open_link
 from ..mavlink.stream import MessageReader, Streamer, text_field
 from ..samples import Sample
 from .process import AutopilotError, AutopilotProcess, InstanceClaim, find_binary
@@ -110,13 +110,13 @@ INSTANCES = 250  # MAV_SYS_ID = N + 1 <= 250
 
 
 def unrestricted_listeners(instance: int, gcs: bool = False) -> tuple[tuple[str, int], ...]:
-    """What PX4 SITL instance ``instance``, as jsbnav starts it, listens on for every interface
-    (docs/autopilots.md, "What listens where"): its ground-station MAVLink link's UDP port, and
-    with ``gcs`` (``--gcs``) the link it starts for the user's ground stations (``Mavlink::init_udp``
-    binds INADDR_ANY; ``mavlink start`` has no bind address: -t sets only the partner it sends to,
-    -p and MAV_x_BROADCAST only whether it broadcasts). Its simulator link is a TCP client of
-    jsbnav's, on loopback. (protocol, port) pairs."""
-    return (("udp", GCS_UDP_PORT + instance), *((("udp", FORWARD_UDP_PORT + instance),) if gcs else ()))
+    """What PX4 SITL instance ``instance``, as jsbnav starts it (``gcs_link_only``, its ground-station
+    link on a pseudo-terminal: :data:`GCS_PTY_RC`), listens on for every interface (docs/autopilots.md,
+    "What listens where"): with ``gcs`` (``--gcs``), the UDP link it starts for the user's ground
+    stations (``Mavlink::init_udp`` binds INADDR_ANY; ``mavlink start`` has no bind address: -t sets
+    only the partner it sends to, -p and MAV_x_BROADCAST only whether it broadcasts). Its simulator
+    link is a TCP client of jsbnav's, on loopback. (protocol, port) pairs."""
+    return (("udp", FORWARD_UDP_PORT + instance),) if gcs else ()
 NO_ULOG_ENV = {"PX4_PARAM_SDLOG_MODE": "-1"}  # rcS: param set SDLOG_MODE -1; rc.logging then starts no logger
 # What PX4's rcS sources as px4-rc.mavlink with gcs_link_only: the ground-station line of PX4's own
 # ROMFS init.d-posix/px4-rc.mavlink (same port, data rate, forwarding), and nothing else.
@@ -128,6 +128,18 @@ GCS_LINK_ONLY_RC = """#!/bin/sh
 # partner: a ground station listening on 14550, where PX4 sends otherwise, would take the link).
 udp_gcs_port_local=$((18570+px4_instance))
 mavlink start -x -u $udp_gcs_port_local -r 4000000 -f -w
+"""
+# The same link on a pseudo-terminal jsbnav holds (the PX4 jsbnav starts): `mavlink start -d DEVICE`
+# is PX4's serial mode, so PX4 listens on no network port for it (on UDP, Mavlink::init_udp binds
+# INADDR_ANY and MavlinkReceiver takes MAVLink from every sender once it has a partner). A
+# pseudo-terminal has no line rate; -b is what PX4 sets and budgets its bytes by.
+GCS_PTY_BAUD = 3000000
+GCS_PTY_RC = """#!/bin/sh
+# jsbnav px4 (px4.gcs_link_only = true): PX4's ground-station MAVLink link only, on jsbnav's
+# pseudo-terminal {device} (serial mode: no network port); rcS sources the first px4-rc.mavlink on
+# its PATH, and jsbnav puts this folder first. Its streams are set by jsbnav over the link. -w:
+# nothing is sent before jsbnav's ground station speaks.
+mavlink start -x -d {device} -b {baud} -r 4000000 -f -w
 """
 # With --gcs (jsbnav.autopilots.gcs_forward), appended to the links above: PX4's link for the
 # user's ground stations, in normal mode with FTP, sending to jsbnav's forwarder from the start,
@@ -230,12 +242,14 @@ class Px4GroundStation:
     """jsbnav as PX4's ground station on its GCS link: an output of the run, stepped every sample."""
 
     def __init__(self, config: Px4Config, streamer: Streamer, report: Callable[[str], None],
-                 check: Callable[[], None] = lambda: None):
+                 check: Callable[[], None] = lambda: None, link: Link | None = None):
         self.config = config
         self.streamer = streamer
         self.report = report
         self.check = check  # raises when the PX4 process has ended (Px4Sitl.check)
-        self.link = open_link(config.gcs_url, lambda url, message: report(f"{url}: {message}"), time.monotonic)
+        # link: one opened before PX4 started (its pseudo-terminal, GCS_PTY_RC), else config.gcs_url's
+        self.link = link if link is not None else open_link(config.gcs_url, lambda url, message: report(f"{url}: {message}"),
+                                                            time.monotonic)
         self._mav = mavlink2.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
         self._reader = MessageReader()
         self.px4_system: int | None = None
@@ -498,7 +512,7 @@ class Px4Sitl:
 
     def __init__(self, binary: Path, run_dir: Path, *, instance: int, romfs: Path | None = None,
                  airframe: int = DEFAULT_AIRFRAME, ulog: bool = False, gcs_link_only: bool = True, gcs_forward: bool = False,
-                 extra_rc: str = ""):
+                 extra_rc: str = "", gcs_device: str | None = None):
         romfs = Path(romfs) if romfs is not None else Path(binary).resolve().parent.parent / "etc"
         if not (romfs / "init.d-posix" / "rcS").is_file():
             raise AutopilotError(f"{romfs}: no PX4 ROMFS there (init.d-posix/rcS); give it with ${PX4_ROMFS_ENV} or --px4-romfs")
@@ -512,8 +526,8 @@ class Px4Sitl:
             env.update(NO_ULOG_ENV)
         if gcs_link_only or gcs_forward or extra_rc:  # jsbnav's px4-rc.mavlink: PX4's links as chosen (GCS_LINK_ONLY_RC, GCS_FORWARD_RC)
             try:
-                links = (GCS_LINK_ONLY_RC if gcs_link_only
-                         else (romfs / "init.d-posix" / "px4-rc.mavlink").read_text(encoding="utf-8"))
+                links = ((GCS_PTY_RC.format(device=gcs_device, baud=GCS_PTY_BAUD) if gcs_device else GCS_LINK_ONLY_RC)
+                         if gcs_link_only else (romfs / "init.d-posix" / "px4-rc.mavlink").read_text(encoding="utf-8"))
             except OSError as exc:
                 raise AutopilotError(f"{romfs}: cannot read PX4's init.d-posix/px4-rc.mavlink: {exc.strerror}") from None
             rc_dir = folder / "rc"
