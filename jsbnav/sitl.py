@@ -216,8 +216,12 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
     config = dataclasses.replace(base, gcs_url=f"udpout:127.0.0.1:{ports['gcs_udp']}", params=values,
                                  params_file=str(params) if params is not None else None, takeoff=takeoff and base.takeoff)
     run_dir = Path(run_dir if run_dir is not None else default_run_dir(scenario)).resolve()
-    # The forwarder's end of PX4's link for the ground stations is bound before PX4 starts sending to it
-    forwarder = GcsForwarder(f"udpin:127.0.0.1:{ports['forward_peer_udp']}", gcs, warn, open_now=True) if gcs else None
+    # The forwarder's end of PX4's link for the ground stations, there before PX4 starts: a pseudo-terminal
+    # (px4_sitl.GCS_FORWARD_PTY_RC; on UDP, PX4's end would listen on every interface)
+    forwarder = None
+    if gcs:
+        (run_dir / "px4").mkdir(parents=True, exist_ok=True)
+        forwarder = GcsForwarder(f"pty:{run_dir / 'px4' / 'gcs-forward'}", gcs, warn, open_now=True)
     # Its receiver: a pseudo-terminal named in the run folder, there before PX4 starts its driver on it
     receiver = None
     if gps is not None:
@@ -235,7 +239,8 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
                        gcs_forward=forwarder is not None,
                        extra_rc=(f"\n# jsbnav --gps {gps}: PX4's gps driver on jsbnav's receiver (a pseudo-terminal)\n"
                                  f"{gps_port.px4_gps_start(gps, receiver.device)}\n") if receiver is not None else "",
-                       gcs_device=gcs_pty.device if gcs_pty is not None else None)
+                       gcs_device=gcs_pty.device if gcs_pty is not None else None,
+                       gcs_forward_device=forwarder.autopilot_device if forwarder is not None else None)
                if found is not None else None)
     except BaseException:
         for made in (forwarder, receiver, gcs_pty):
@@ -253,7 +258,8 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
             warn(f"started PX4 SITL {found} as instance {instance} (pid {px4.process.pid}); its output goes to {px4.log_path}"
                  + (f"; without {' and '.join(left_out)}" if left_out else "")
                  + (f"; its ground-station link on the pseudo-terminal {gcs_pty.device}" if gcs_pty is not None else "")
-                 + (f"; the ground stations' MAVLink link on UDP {ports['forward_udp']}" if forwarder is not None else ""))
+                 + (f"; the ground stations' MAVLink link on the pseudo-terminal {forwarder.autopilot_device}"
+                    if forwarder is not None else ""))
         check = px4.check if px4 is not None else (lambda: None)
         companions = [lambda streamer: Px4GroundStation(config, streamer, warn, check, link=gcs_pty)]
         if px4 is not None:

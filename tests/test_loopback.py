@@ -211,18 +211,18 @@ def test_jsbnav_ardupilot_opens_nothing_beyond_loopback_but_what_arduplane_canno
 
 @pytest.mark.slow
 def test_jsbnav_px4_opens_nothing_beyond_loopback_but_what_px4_cannot_restrict(tmp_path, reserve_port):
-    """PX4's ground-station link is on jsbnav's pseudo-terminal, no port; with --gcs, PX4's UDP link for
-    the user's ground stations listens on every interface (it cannot be told otherwise), jsbnav's
-    forwarder on loopback. Ready once PX4 has started that link, which its start-up script starts
-    after the ground-station one."""
+    """PX4's MAVLink links, the ground station's and with --gcs the user's ground stations', are on
+    jsbnav's pseudo-terminals: no port. Ready once its simulator link has connected to jsbnav's
+    (4560 + N) and its start-up script has had time for its links (PX4 starts them next)."""
     binary = sitl_binary(px4_sitl.PX4_ENV, "PX4 SITL binary")
-    forward = range(px4_sitl.FORWARD_UDP_PORT, px4_sitl.FORWARD_UDP_PORT + px4_sitl.INSTANCES)
-    sockets = _watch(["px4", "--px4", str(binary), "--gcs", f"udpout:127.0.0.1:{reserve_port()}", "--out", str(tmp_path / "run"),
+    sim = range(px4_sitl.SIM_TCP_PORT, px4_sitl.SIM_TCP_PORT + px4_sitl.INSTANCES)
+    run = tmp_path / "run"
+    sockets = _watch(["px4", "--px4", str(binary), "--gcs", f"udpout:127.0.0.1:{reserve_port()}", "--out", str(run),
                       "--quiet", "--no-plot"],
-                     ready=lambda s: any(proto == "udp" and p in forward for proto, _, p in s))
-    n = next(p for proto, _, p in sockets if proto == "udp" and p in forward) - px4_sitl.FORWARD_UDP_PORT
-    ports = px4_sitl.px4_ports(n)
-    assert ("udp", "127.0.0.1", ports["forward_peer_udp"]) in sockets, sorted(sockets)  # jsbnav's forwarder
-    assert ("tcp", "127.0.0.1", ports["simulator_tcp"]) in sockets, sorted(sockets)  # jsbnav's HIL link PX4 connects to
-    assert not any(p == ports["gcs_udp"] for _, _, p in sockets), sorted(sockets)
-    assert beyond_loopback(sockets) == set(px4_sitl.unrestricted_listeners(n, gcs=True)), sorted(sockets)
+                     ready=lambda s: any(proto == "tcp" and p in sim for proto, _, p in s)
+                     and (run / "px4" / "px4.log").is_file() and (run / "px4" / "px4.log").read_text().count("[mavlink] mode:") >= 2)
+    n = next(p for proto, _, p in sockets if proto == "tcp" and p in sim) - px4_sitl.SIM_TCP_PORT
+    assert ("tcp", "127.0.0.1", px4_sitl.px4_ports(n)["simulator_tcp"]) in sockets, sorted(sockets)  # jsbnav's HIL link
+    links = (run / "px4" / "px4.log").read_text()
+    assert links.count("B/s on /dev/pts/") == 2 and "udp port" not in links, links
+    assert beyond_loopback(sockets) == set(px4_sitl.unrestricted_listeners(n)) == set(), sorted(sockets)

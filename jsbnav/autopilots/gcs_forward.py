@@ -226,8 +226,9 @@ class GcsForwarder:
     beside it (module docstring): an output of the run, stepped at every receiver sample.
 
     ``autopilot_url`` is the autopilot's link of its own (a connection string of
-    :func:`~jsbnav.mavlink.link.open_link`), opened at the first sample unless ``open_now`` (a UDP
-    port the autopilot sends to must be bound before it starts); ``gcs_urls`` the ground stations,
+    :func:`~jsbnav.mavlink.link.open_link`, or ``pty:PATH``, a pseudo-terminal pair whose
+    :attr:`autopilot_device` the autopilot opens), opened at the first sample unless ``open_now`` (a UDP
+    port the autopilot sends to, or a pseudo-terminal, must be there before it starts); ``gcs_urls`` the ground stations,
     opened here, so that a bad one fails before the flight. ``report`` takes one line per problem.
     """
 
@@ -266,8 +267,16 @@ class GcsForwarder:
             raise
 
     def _open_autopilot(self) -> None:
-        # A TCP client to the autopilot retries every second of its time, which is the flight's
-        self._autopilot = open_link(self.autopilot_url, self._link_report, lambda: self._t, "s of flight time")
+        # A TCP client to the autopilot retries every second of its time, which is the flight's; pty:PATH is
+        # a pseudo-terminal pair the autopilot opens (autopilot_device), as a receiver link's
+        from ..gnss_protocols.link import open_receiver_link
+
+        self._autopilot = open_receiver_link(self.autopilot_url, self._link_report, lambda: self._t, "s of flight time")
+
+    @property
+    def autopilot_device(self) -> str | None:
+        """The device the autopilot opens, when its link is a pseudo-terminal (``pty:PATH``) opened already."""
+        return getattr(self._autopilot, "device", None)
 
     def _link_report(self, url: str, message: str) -> None:
         self._event(f"{url}: {message}", said=url != self.autopilot_url or self._autopilot_heard)

@@ -109,14 +109,14 @@ def px4_ports(instance: int) -> dict[str, int]:
 INSTANCES = 250  # MAV_SYS_ID = N + 1 <= 250
 
 
-def unrestricted_listeners(instance: int, gcs: bool = False) -> tuple[tuple[str, int], ...]:
-    """What PX4 SITL instance ``instance``, as jsbnav starts it (``gcs_link_only``, its ground-station
-    link on a pseudo-terminal: :data:`GCS_PTY_RC`), listens on for every interface (docs/autopilots.md,
-    "What listens where"): with ``gcs`` (``--gcs``), the UDP link it starts for the user's ground
-    stations (``Mavlink::init_udp`` binds INADDR_ANY; ``mavlink start`` has no bind address: -t sets
-    only the partner it sends to, -p and MAV_x_BROADCAST only whether it broadcasts). Its simulator
-    link is a TCP client of jsbnav's, on loopback. (protocol, port) pairs."""
-    return (("udp", FORWARD_UDP_PORT + instance),) if gcs else ()
+def unrestricted_listeners(instance: int) -> tuple[tuple[str, int], ...]:
+    """What PX4 SITL instance ``instance``, as jsbnav starts it, listens on for every interface
+    (docs/autopilots.md, "What listens where"): nothing. On UDP its MAVLink links would
+    (``Mavlink::init_udp`` binds INADDR_ANY; ``mavlink start`` has no bind address: -t sets only
+    the partner it sends to, -p and MAV_x_BROADCAST only whether it broadcasts), so jsbnav starts
+    them on pseudo-terminals of its own (:data:`GCS_PTY_RC`, :data:`GCS_FORWARD_PTY_RC`: PX4's
+    serial mode), and its simulator link is a TCP client of jsbnav's, on loopback. (protocol, port) pairs."""
+    return ()
 NO_ULOG_ENV = {"PX4_PARAM_SDLOG_MODE": "-1"}  # rcS: param set SDLOG_MODE -1; rc.logging then starts no logger
 # What PX4's rcS sources as px4-rc.mavlink with gcs_link_only: the ground-station line of PX4's own
 # ROMFS init.d-posix/px4-rc.mavlink (same port, data rate, forwarding), and nothing else.
@@ -147,6 +147,11 @@ mavlink start -x -d {device} -b {baud} -r 4000000 -f -w
 GCS_FORWARD_RC = f"""
 # jsbnav --gcs: the user's ground stations, through jsbnav's forwarder
 mavlink start -x -u $(({FORWARD_UDP_PORT}+px4_instance)) -o $(({FORWARD_PEER_UDP_PORT}+px4_instance)) -t 127.0.0.1 -r 4000000
+"""
+# The same on a pseudo-terminal of the forwarder's (the PX4 jsbnav starts): no network port either
+GCS_FORWARD_PTY_RC = """
+# jsbnav --gcs: the user's ground stations, through jsbnav's forwarder, on its pseudo-terminal {device}
+mavlink start -x -d {device} -b {baud} -r 4000000
 """
 _WHAT = "PX4 SITL (-i N: 4560 + N, 18570 + N, ...)"
 
@@ -512,7 +517,7 @@ class Px4Sitl:
 
     def __init__(self, binary: Path, run_dir: Path, *, instance: int, romfs: Path | None = None,
                  airframe: int = DEFAULT_AIRFRAME, ulog: bool = False, gcs_link_only: bool = True, gcs_forward: bool = False,
-                 extra_rc: str = "", gcs_device: str | None = None):
+                 extra_rc: str = "", gcs_device: str | None = None, gcs_forward_device: str | None = None):
         romfs = Path(romfs) if romfs is not None else Path(binary).resolve().parent.parent / "etc"
         if not (romfs / "init.d-posix" / "rcS").is_file():
             raise AutopilotError(f"{romfs}: no PX4 ROMFS there (init.d-posix/rcS); give it with ${PX4_ROMFS_ENV} or --px4-romfs")
@@ -532,7 +537,9 @@ class Px4Sitl:
                 raise AutopilotError(f"{romfs}: cannot read PX4's init.d-posix/px4-rc.mavlink: {exc.strerror}") from None
             rc_dir = folder / "rc"
             rc_dir.mkdir(parents=True, exist_ok=True)
-            (rc_dir / "px4-rc.mavlink").write_text(links + (GCS_FORWARD_RC if gcs_forward else "") + extra_rc,
+            forward = ((GCS_FORWARD_PTY_RC.format(device=gcs_forward_device, baud=GCS_PTY_BAUD) if gcs_forward_device
+                        else GCS_FORWARD_RC) if gcs_forward else "")
+            (rc_dir / "px4-rc.mavlink").write_text(links + forward + extra_rc,
                                                      encoding="utf-8")
             env["PATH"] = os.pathsep.join([str(rc_dir), os.environ.get("PATH", os.defpath)])
         # px4 [-d] [-i instance] ROOTFS: -d without its interactive shell (PX4 platforms/posix/src/px4/common/main.cpp)
