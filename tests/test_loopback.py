@@ -210,7 +210,7 @@ def test_jsbnav_ardupilot_opens_nothing_beyond_loopback_but_what_arduplane_canno
 
 
 @pytest.mark.slow
-def test_jsbnav_px4_opens_nothing_beyond_loopback_but_what_px4_cannot_restrict(tmp_path, reserve_port):
+def test_jsbnav_px4_opens_nothing_beyond_loopback(tmp_path, reserve_port):
     """PX4's MAVLink links, the ground station's and with --gcs the user's ground stations', are on
     jsbnav's pseudo-terminals: no port. Ready once its simulator link has connected to jsbnav's
     (4560 + N) and its start-up script has had time for its links (PX4 starts them next)."""

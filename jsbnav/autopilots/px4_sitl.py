@@ -14,13 +14,15 @@ Two parts, used by ``jsbnav px4`` (:func:`jsbnav.sitl.fly_px4`) with the HIL sim
   environment: ``rcS`` sets ``PX4_PARAM_<NAME>`` before the airframe, and ``rc.logging`` starts no
   logger at -1) and its onboard, payload and gimbal MAVLink links (``rcS`` sources the first
   ``px4-rc.mavlink`` on its PATH, "user defined mavlink streams for instances can be in PATH":
-  jsbnav's, in the run folder, starts only the ground-station link, as PX4's own does, except
-  that PX4 sends on it only once jsbnav's ground station has spoken: PX4 takes the first local
-  sender as its partner, and a ground station listening on 14550, where it sends otherwise, could
-  take the link from jsbnav). ``Px4Config.ulog`` and ``gcs_link_only`` bring them back. With
-  ``--gcs`` (``gcs_forward``), a second MAVLink link in normal mode is started for the user's
-  ground stations, through jsbnav's forwarder (:mod:`.gcs_forward`, ports ``forward_udp`` and
-  ``forward_peer_udp`` of :func:`px4_ports`), whatever ``gcs_link_only`` says.
+  jsbnav's, in the run folder, starts only the ground-station link, as PX4's own does but on a
+  pseudo-terminal jsbnav holds (``gcs_device``: :data:`GCS_PTY_RC`, PX4's serial mode), so that
+  PX4 listens on no network port for it, and sending only once jsbnav's ground station has
+  spoken). ``Px4Config.ulog`` and ``gcs_link_only`` bring them back (``gcs_link_only = false``:
+  PX4's own UDP links). With ``--gcs`` (``gcs_forward``), a second MAVLink link in normal mode is
+  started for the user's ground stations, through jsbnav's forwarder (:mod:`.gcs_forward`), on
+  its pseudo-terminal (``gcs_forward_device``: :data:`GCS_FORWARD_PTY_RC`; without one on UDP,
+  ports ``forward_udp`` and ``forward_peer_udp`` of :func:`px4_ports`), whatever
+  ``gcs_link_only`` says.
 - :class:`Px4GroundStation`, an output of the run: jsbnav as the ground station on PX4's GCS
   port. It sends the HEARTBEAT without which PX4 refuses to arm ("Preflight Fail: No connection
   to the GCS"), asks PX4 for its telemetry at useful rates (MAV_CMD_SET_MESSAGE_INTERVAL), sets
