@@ -176,8 +176,8 @@ LISTEN_ADDRESSES = (LOOPBACK, NETWORK)  # SITL's TCP servers bind every interfac
 
 def unrestricted_listeners(instance: int, listen_address: str = LOOPBACK) -> tuple[tuple[str, int], ...]:
     """What ArduPlane SITL instance ``instance``, as jsbnav starts it, listens on for every interface
-    (docs/autopilots.md, "What listens where"): its RC input (SITL_State binds UDP 0.0.0.0:5501 +
-    10 N, with no option for the address) and its JSON physics socket (SIM_JSON: one unbound UDP
+    (docs/autopilots.md, "What listens where"): its RC input (AP_RCProtocol_UDP::init, 4.6 and later,
+    binds UDP 0.0.0.0:5501 + 10 N, with no option for the address) and its JSON physics socket (SIM_JSON: one unbound UDP
     socket that sends the servo frames, so the kernel gives it an ephemeral port on every
     interface; port 0 here); with ``listen_address`` 0.0.0.0 also its serial ports' TCP servers
     (SERIAL0..2: :func:`serial_args`). (protocol, port) pairs."""
