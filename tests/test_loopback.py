@@ -22,6 +22,9 @@ import pytest
 
 from jsbnav.autopilots import arduplane, px4_sitl
 from jsbnav.autopilots.px4_hil import DEFAULT_HIL_URL
+from jsbnav.errors import UsageError
+from jsbnav.scenario import load_scenario
+from jsbnav.sitl import fly_ardupilot
 
 from .helpers import REPO, SCENARIOS, free_port, sitl_binary
 
@@ -139,6 +142,24 @@ def _port_free(port: int, kind=socket.SOCK_STREAM) -> bool:
     return True
 
 
+def test_arduplanes_serial_ports_connect_to_jsbnav_on_loopback_unless_the_network_is_asked_for():
+    p = arduplane.ports(3)
+    assert arduplane.serial_args(3) == ["--serial0", f"tcpclient:127.0.0.1:{p.serial0_tcp}",
+                                        "--serial1", f"tcpclient:127.0.0.1:{p.serial1_tcp}", "--serial2", "none"]
+    assert arduplane.serial_args(3, station=False, gcs=True, gps=True) == [
+        "--serial0", "none", "--serial1", f"tcpclient:127.0.0.1:{p.serial1_tcp}",
+        "--serial2", f"tcpclient:127.0.0.1:{p.serial2_tcp}", "--serial3", f"tcpclient:127.0.0.1:{p.serial3_tcp}"]
+    assert arduplane.serial_args(3, "0.0.0.0", gcs=True, gps=True) == ["--serial0", "tcp:0", "--serial3", f"tcp:{p.serial3_tcp}"]
+    with pytest.raises(UsageError, match=r"^--listen-address must be 127\.0\.0\.1 .* or 0\.0\.0\.0 .*got '192\.168\.1\.2'$"):
+        arduplane.serial_args(3, "192.168.1.2")
+
+
+def test_the_network_for_an_arduplane_started_by_hand_is_one_line(tmp_path):
+    with pytest.raises(UsageError, match=r"^--listen-address is where the ArduPlane jsbnav starts has its serial ports"):
+        fly_ardupilot(load_scenario(SCENARIOS / "ardupilot_runway.toml"), tmp_path / "run", listen_address="0.0.0.0")
+    assert not (tmp_path / "run").exists()
+
+
 def test_the_hil_default_is_loopback():
     assert DEFAULT_HIL_URL == "tcpin:127.0.0.1:4560"
 
@@ -158,20 +179,50 @@ def test_jsbnav_run_hil_listens_on_loopback_only(tmp_path):
     assert beyond_loopback(sockets) == set(), sorted(sockets)
 
 
+_RC_IN = range(arduplane.RC_IN_UDP_PORT, arduplane.RC_IN_UDP_PORT + 10 * arduplane.INSTANCES, 10)
+
+
+def _rc_in(sockets) -> int | None:
+    """The instance whose RC input port (UDP 5501 + 10 N, bound by ArduPlane at its start) is among ``sockets``."""
+    return next(((p - arduplane.RC_IN_UDP_PORT) // 10 for proto, _, p in sockets if proto == "udp" and p in _RC_IN), None)
+
+
 @pytest.mark.slow
-def test_jsbnav_ardupilot_opens_nothing_beyond_loopback_but_what_arduplane_cannot_restrict(tmp_path):
+@pytest.mark.parametrize("listen_address", [arduplane.LOOPBACK, arduplane.NETWORK])
+def test_jsbnav_ardupilot_opens_nothing_beyond_loopback_but_what_arduplane_cannot_restrict(tmp_path, listen_address,
+                                                                                         reserve_port):
+    """By default ArduPlane's serial ports connect to jsbnav's listeners on loopback (SERIAL0 its
+    ground station, SERIAL1 the run's link) and ArduPlane listens on no TCP port; --listen-address
+    0.0.0.0 gives SITL's own TCP servers on every interface."""
     binary = sitl_binary(arduplane.ARDUPLANE_ENV, "ArduPlane SITL binary")
-    sockets = _watch(["ardupilot", "--arduplane", str(binary), "--out", str(tmp_path / "run"), "--quiet", "--no-plot"],
-                     ready=lambda s: sum(proto == "tcp" for proto, _, _ in s) >= 3)
-    instance = {p for proto, _, p in sockets if proto == "tcp"}
-    n = (min(instance) - arduplane.ports(0).serial0_tcp) // 10
-    assert beyond_loopback(sockets) == set(arduplane.unrestricted_listeners(n)), sorted(sockets)
+    loopback = listen_address == arduplane.LOOPBACK
+    gcs = ["--gcs", f"udpout:127.0.0.1:{reserve_port()}"] if loopback else []  # SERIAL2 too, through the forwarder
+    sockets = _watch(["ardupilot", "--arduplane", str(binary), "--listen-address", listen_address, *gcs,
+                      "--out", str(tmp_path / "run"), "--quiet", "--no-plot"],
+                     ready=lambda s: _rc_in(s) is not None and sum(proto == "tcp" for proto, _, _ in s) >= 3)
+    n = _rc_in(sockets)
+    p = arduplane.ports(n)
+    if loopback:  # jsbnav's, which ArduPlane connected to: its ground station, the run's link, the forwarder
+        ours = {p.serial0_tcp, p.serial1_tcp, p.serial2_tcp}
+        assert {("tcp", "127.0.0.1", port) for port in ours} <= sockets, sorted(sockets)
+        assert {port for proto, _, port in sockets if proto == "tcp"} == ours, sorted(sockets)
+    assert beyond_loopback(sockets) == set(arduplane.unrestricted_listeners(n, listen_address)), sorted(sockets)
 
 
 @pytest.mark.slow
-def test_jsbnav_px4_opens_nothing_beyond_loopback_but_what_px4_cannot_restrict(tmp_path):
+def test_jsbnav_px4_opens_nothing_beyond_loopback(tmp_path, reserve_port):
+    """PX4's MAVLink links, the ground station's and with --gcs the user's ground stations', are on
+    jsbnav's pseudo-terminals: no port. Ready once its simulator link has connected to jsbnav's
+    (4560 + N) and its start-up script has had time for its links (PX4 starts them next)."""
     binary = sitl_binary(px4_sitl.PX4_ENV, "PX4 SITL binary")
-    sockets = _watch(["px4", "--px4", str(binary), "--out", str(tmp_path / "run"), "--quiet", "--no-plot"],
-                     ready=lambda s: any(proto == "udp" and 18570 <= p < 18570 + px4_sitl.INSTANCES for proto, _, p in s))
-    n = next(p for proto, _, p in sockets if proto == "udp" and 18570 <= p < 18570 + px4_sitl.INSTANCES) - 18570
-    assert beyond_loopback(sockets) == set(px4_sitl.unrestricted_listeners(n)), sorted(sockets)
+    sim = range(px4_sitl.SIM_TCP_PORT, px4_sitl.SIM_TCP_PORT + px4_sitl.INSTANCES)
+    run = tmp_path / "run"
+    sockets = _watch(["px4", "--px4", str(binary), "--gcs", f"udpout:127.0.0.1:{reserve_port()}", "--out", str(run),
+                      "--quiet", "--no-plot"],
+                     ready=lambda s: any(proto == "tcp" and p in sim for proto, _, p in s)
+                     and (run / "px4" / "px4.log").is_file() and (run / "px4" / "px4.log").read_text().count("[mavlink] mode:") >= 2)
+    n = next(p for proto, _, p in sockets if proto == "tcp" and p in sim) - px4_sitl.SIM_TCP_PORT
+    assert ("tcp", "127.0.0.1", px4_sitl.px4_ports(n)["simulator_tcp"]) in sockets, sorted(sockets)  # jsbnav's HIL link
+    links = (run / "px4" / "px4.log").read_text()
+    assert links.count("B/s on /dev/pts/") == 2 and "udp port" not in links, links
+    assert beyond_loopback(sockets) == set(px4_sitl.unrestricted_listeners(n)) == set(), sorted(sockets)
