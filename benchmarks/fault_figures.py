@@ -1,7 +1,7 @@
-"""The figures of docs/campaigns.md ("Faults on the real autopilots"), from campaigns flown with
-``jsbnav campaign --autopilot`` (their ``aggregate.json``, and for jamming their kept run folders).
+"""The figures of docs/faults.md and docs/campaigns.md ("Faults on the real autopilots"), from campaigns flown with
+``jsbnav campaign --autopilot`` (their ``aggregate.json`` and kept run folders, ``--keep-runs``).
 
-    python benchmarks/fault_figures.py spoofing runs/spoof-ekf3 runs/spoof-ekf2 --out docs/spoofing-ekf3-ekf2.png
+    python benchmarks/fault_figures.py spoofing runs/spoof-ekf3-a runs/spoof-ekf3-b runs/spoof-ekf2-a runs/spoof-ekf2-b --out docs/spoofing-ekf3-ekf2.png
     python benchmarks/fault_figures.py jamming runs/jam-ekf3 runs/jam-ekf2 --out docs/jamming-ekf3-ekf2.png
 
 **spoofing**: per autopilot and pull-off bearing (a grid key ending ``bearing_deg``, if any) against
@@ -227,7 +227,7 @@ def spoofing_figure(dirs: list[Path], out: Path) -> None:
         hi = np.array([r["interval"][1] for r in rows])
         offset = 1.0 + 0.02 * (len(lines) - 1.5)  # the series apart on the log axis, so that their intervals show
         noticed_ax.errorbar(x * offset, share, yerr=[share - lo, hi - share], fmt=st, color=c, capsize=2, lw=1,
-                            elinewidth=0.8, alpha=0.85, label=_series_label(kind, bearing))
+                            elinewidth=0.6, alpha=0.8, label=_series_label(kind, bearing))
         alarm_ax.plot(x, [r["onset_to_alarm_s"] if r["onset_to_alarm_s"] is not None else math.nan for r in rows], st, color=c)
         drag_ax.plot(x, [r["error_at_end_m"] or math.nan for r in rows], st, color=c)
         drag_ax.plot(x, [r["shift_m"] or math.nan for r in rows], st, color=c, alpha=0.45)
@@ -261,6 +261,9 @@ def spoofing_figure(dirs: list[Path], out: Path) -> None:
     noticed_ax.legend(fontsize=7, loc="center left")
     noticed_ax.set_title("shaded: the rate at or below which it never noticed", fontsize=9)
     alarm_ax.set_ylabel("onset to the first alarm in the attack (s)")
+    alarm_top = max((r["onset_to_alarm_s"] for rows in series.values() for r in rows if r["onset_to_alarm_s"] is not None),
+                    default=1.0)
+    alarm_ax.set_ylim(0.0, 1.25 * alarm_top)
     ratio_ax.axhline(REJECT_RATIO, color="k", lw=0.8)
     ratio_ax.set_ylabel("largest GNSS velocity test ratio in the attack\n(its square root, as both report it)")
     ratio_ax.set_title("at 1 the estimator rejects the velocity: the velocity rule's alarm", fontsize=9)
