@@ -11,7 +11,8 @@ Rules (``RULES``; each message held until the next of its kind, as a ground stat
 
 - ``velocity``: the GNSS velocity test ratio is at least 1. ArduPilot (EKF3): EKF_STATUS_REPORT
   ``velocity_variance``, which is sqrt(velTestRatio) of the primary core (AP_NavEKF3_Outputs.cpp
-  ``getVariances``). PX4 (EKF2): ESTIMATOR_STATUS ``vel_ratio``, the largest GNSS velocity test ratio.
+  ``getVariances``). PX4 (EKF2): ESTIMATOR_STATUS ``vel_ratio``, the square root of the largest
+  GNSS velocity test ratio (``Ekf::get_innovation_test_status``), as EKF3's is.
 - ``position``: the horizontal position test ratio is at least 1 (``pos_horiz_variance``;
   ``pos_horiz_ratio``).
 - ``glitch_flag``: the estimator's own "GNSS faulty" flag (``GLITCH_FLAGS``): EKF_STATUS_REPORT's
