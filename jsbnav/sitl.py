@@ -39,6 +39,7 @@ from .autopilots.px4_sitl import (
     px4_ports,
 )
 from .errors import JsbnavError, UsageError
+from .gnss_protocols.link import PtyLink
 from .mavlink.link import LinkError, check_url
 from .runner import RunResult, default_run_dir, run_scenario
 from .scenario import Scenario
@@ -56,6 +57,7 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
                   mavlink: list[str] | None = None, rates: list[tuple[str, float]] | tuple = (), timeout_s: float | None = None,
                   connect_timeout_s: float | None = None, controls: Path | None = None, lockstep: str | None = None,
                   plot: bool | None = None, gcs: Sequence[str] = (), gps: str | None = None,
+                  listen_address: str = arduplane.LOOPBACK,
                   progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
     """``jsbnav ardupilot``: fly ``scenario`` with ArduPlane SITL through jsbnav's JSON backend.
 
@@ -72,7 +74,9 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
     (:mod:`jsbnav.autopilots.gcs_forward`); they need the ArduPlane jsbnav starts. Returns the run as
     :func:`run_scenario` does. ``gps`` (``--gps ubx|nmea``): ArduPlane's own GPS driver on SERIAL3
     gets the receiver's bytes in that protocol instead of GPS_INPUT (:mod:`jsbnav.autopilots.gps_port`);
-    it needs the ArduPlane jsbnav starts.
+    it needs the ArduPlane jsbnav starts. ``listen_address`` (``--listen-address``): 127.0.0.1, the
+    ArduPlane jsbnav starts connects its serial ports to jsbnav on loopback and listens on none; 0.0.0.0,
+    SITL's own TCP servers on every interface (:func:`jsbnav.autopilots.arduplane.serial_args`).
     """
     _check_gcs(gcs)
     if gps is not None:
@@ -89,6 +93,14 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
     if gps is not None and launch is None:
         raise UsageError("--gps needs the ArduPlane jsbnav starts (--arduplane PATH or $JSBNAV_ARDUPLANE); for one started "
                          f"by hand, give it --serial3 tcp:5764 and GPS1_TYPE {gps_port.ARDUPILOT_GPS_TYPE[gps]}, SIM_GPS1_ENABLE 0")
+    arduplane.serial_args(0, listen_address)  # checked before anything starts
+    if launch is None and listen_address != arduplane.LOOPBACK:
+        raise UsageError("--listen-address is where the ArduPlane jsbnav starts has its serial ports (--arduplane PATH or "
+                         f"${arduplane.ARDUPLANE_ENV}); one started by hand listens where its own command line says")
+    if launch is not None:
+        launch = dataclasses.replace(launch, listen_address=listen_address, gcs=bool(gcs))
+    connect_out = launch is not None and listen_address == arduplane.LOOPBACK  # ArduPlane connects to jsbnav's listeners
+    scheme = "tcpin" if connect_out else "tcp"
     if gps is not None:
         launch = dataclasses.replace(launch, gps=gps)
         rates = [*rates, ("GPS_INPUT", 0.0)]  # its GPS is the driver's: SERIAL1 carries its telemetry only
@@ -103,7 +115,9 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
         claim = arduplane.claim_instance(first=os.getpid() % arduplane.INSTANCES)
         sitl = arduplane.ports(claim.number)
         host, port = "127.0.0.1", sitl.servo_udp
-        mavlink = mavlink or [f"tcp:127.0.0.1:{sitl.serial1_tcp}"]
+        own = f"{scheme}:127.0.0.1:{sitl.serial1_tcp}"  # SERIAL1
+        # SERIAL1 connecting to jsbnav must find it listening: the --mavlink URLs go beside it
+        mavlink = [own, *(url for url in mavlink or () if url != own)] if connect_out else mavlink or [own]
         launcher = arduplane.ArduPlaneLauncher(launch, run_dir, claim.number, warn)
         timeout_s = ARDUPILOT_TIMEOUT_S if timeout_s is None else timeout_s
         connect_timeout_s = ARDUPILOT_CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s
@@ -122,9 +136,10 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
                 station = launcher.station if launcher is not None else None
                 companions = [lambda streamer: station] if station is not None else []
                 if gps is not None:  # SERIAL3: GPS1, its own driver, opened at the first sample
-                    companions.append(lambda streamer: gps_port.GpsPort(scenario, gps, f"tcp:127.0.0.1:{sitl.serial3_tcp}", warn))
-                if gcs:  # SERIAL2: a link of its own, opened at the first sample (ArduPlane is up by then)
-                    companions.append(lambda streamer: GcsForwarder(f"tcp:127.0.0.1:{sitl.serial2_tcp}", gcs, warn))
+                    companions.append(lambda streamer: gps_port.GpsPort(scenario, gps, f"{scheme}:127.0.0.1:{sitl.serial3_tcp}", warn))
+                if gcs:  # SERIAL2: a link of its own, opened at the first sample (ArduPlane is up by then), or now if it listens
+                    companions.append(lambda streamer: GcsForwarder(f"{scheme}:127.0.0.1:{sitl.serial2_tcp}", gcs, warn,
+                                                                    open_now=connect_out))
                 return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn, driver=backend,
                                     companions=companions)
             finally:
@@ -201,24 +216,36 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
     config = dataclasses.replace(base, gcs_url=f"udpout:127.0.0.1:{ports['gcs_udp']}", params=values,
                                  params_file=str(params) if params is not None else None, takeoff=takeoff and base.takeoff)
     run_dir = Path(run_dir if run_dir is not None else default_run_dir(scenario)).resolve()
-    # The forwarder's end of PX4's link for the ground stations is bound before PX4 starts sending to it
-    forwarder = GcsForwarder(f"udpin:127.0.0.1:{ports['forward_peer_udp']}", gcs, warn, open_now=True) if gcs else None
+    # The forwarder's end of PX4's link for the ground stations, there before PX4 starts: a pseudo-terminal
+    # (px4_sitl.GCS_FORWARD_PTY_RC; on UDP, PX4's end would listen on every interface)
+    forwarder = None
+    if gcs:
+        (run_dir / "px4").mkdir(parents=True, exist_ok=True)
+        forwarder = GcsForwarder(f"pty:{run_dir / 'px4' / 'gcs-forward'}", gcs, warn, open_now=True)
     # Its receiver: a pseudo-terminal named in the run folder, there before PX4 starts its driver on it
     receiver = None
     if gps is not None:
         (run_dir / "px4").mkdir(parents=True, exist_ok=True)
         receiver = gps_port.GpsPort(scenario, gps, f"pty:{run_dir / 'px4' / 'gps1'}", warn)
+    # The PX4 jsbnav starts has its ground-station link on a pseudo-terminal (px4_sitl.GCS_PTY_RC), there before
+    # PX4 starts: on UDP it would listen on every interface and take MAVLink from anyone
+    gcs_pty = None
+    if found is not None and config.gcs_link_only:
+        (run_dir / "px4").mkdir(parents=True, exist_ok=True)
+        config = dataclasses.replace(config, gcs_url=f"pty:{run_dir / 'px4' / 'gcs'}")
+        gcs_pty = PtyLink(config.gcs_url, lambda url, message: warn(f"{url}: {message}"))
     try:
         px4 = (Px4Sitl(found, run_dir, instance=instance, romfs=romfs, ulog=config.ulog, gcs_link_only=config.gcs_link_only,
                        gcs_forward=forwarder is not None,
                        extra_rc=(f"\n# jsbnav --gps {gps}: PX4's gps driver on jsbnav's receiver (a pseudo-terminal)\n"
-                                 f"{gps_port.px4_gps_start(gps, receiver.device)}\n") if receiver is not None else "")
+                                 f"{gps_port.px4_gps_start(gps, receiver.device)}\n") if receiver is not None else "",
+                       gcs_device=gcs_pty.device if gcs_pty is not None else None,
+                       gcs_forward_device=forwarder.autopilot_device if forwarder is not None else None)
                if found is not None else None)
     except BaseException:
-        if forwarder is not None:
-            forwarder.close()
-        if receiver is not None:
-            receiver.close()
+        for made in (forwarder, receiver, gcs_pty):
+            if made is not None:
+                made.close()
         raise
     try:
         if px4 is None:
@@ -230,9 +257,11 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
                                                ("its onboard, payload and gimbal MAVLink links (px4.gcs_link_only)", config.gcs_link_only)) if out]
             warn(f"started PX4 SITL {found} as instance {instance} (pid {px4.process.pid}); its output goes to {px4.log_path}"
                  + (f"; without {' and '.join(left_out)}" if left_out else "")
-                 + (f"; the ground stations' MAVLink link on UDP {ports['forward_udp']}" if forwarder is not None else ""))
+                 + (f"; its ground-station link on the pseudo-terminal {gcs_pty.device}" if gcs_pty is not None else "")
+                 + (f"; the ground stations' MAVLink link on the pseudo-terminal {forwarder.autopilot_device}"
+                    if forwarder is not None else ""))
         check = px4.check if px4 is not None else (lambda: None)
-        companions = [lambda streamer: Px4GroundStation(config, streamer, warn, check)]
+        companions = [lambda streamer: Px4GroundStation(config, streamer, warn, check, link=gcs_pty)]
         if px4 is not None:
             companions.append(lambda streamer: px4)
         if forwarder is not None:
@@ -244,6 +273,8 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
     finally:
         if px4 is not None:
             px4.stop()
+        if gcs_pty is not None:
+            gcs_pty.close()  # the ground station's, closed with it; here too if the run ended before it was made
         if forwarder is not None:
             forwarder.close()  # the run closes its outputs; not made into one when the run failed before them
         if receiver is not None:
