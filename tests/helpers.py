@@ -229,6 +229,19 @@ time_to_fix_s = {time_to_fix_s}
 """
 
 
+def degraded_fix(start_s: float, end_s: float, satellites: int, hdop: float) -> str:
+    """A 2D fix of ``satellites`` at ``hdop`` over [start_s, end_s)."""
+    return f"""
+[[receiver.event]]
+kind = "degraded"
+start_s = {start_s}
+end_s = {end_s}
+fix_type = 2
+satellites = {satellites}
+hdop = {hdop}
+"""
+
+
 SPEED_ONLY_SECOND_RECEIVER = """
 [receiver2]
 [receiver2.sns.ground_speed]

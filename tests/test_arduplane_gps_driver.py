@@ -22,7 +22,7 @@ from jsbnav.cli import main
 from jsbnav.records.table import read_samples
 from jsbnav.units import KNOT_TO_MPS
 
-from .helpers import ARDUPLANE_BOX_MISSION, SCENARIOS, arduPilot_messages
+from .helpers import ARDUPLANE_BOX_MISSION, arduPilot_messages, arduplane_runway, degraded_fix, receiver_outage
 
 pytestmark = pytest.mark.slow  # the flights
 
@@ -32,38 +32,8 @@ DEGRADED_SATELLITES, DEGRADED_HDOP = 5, 3.0
 DURATION_S = 56.0
 SETTLE_S = 1.5  # GPS_RAW_INT after an event's edge: ArduPilot streams it at 10 Hz of its clock (MAV2_EXT_STAT)
 
-SCENARIO = f"""
-[scenario]
-name = "arduplane_gps_driver"
-seed = 1
-
-[flight]
-script = "{SCENARIOS / 'scripts' / 'c172x_gnss_runway.xml'}"
-receiver_rate_hz = 10.0
-duration_s = {DURATION_S}
-
-[sns.ground_speed]
-tau_s = 20.0
-[sns.ground_speed.variance]
-std_mps = [0.1]
-
-[[receiver.event]]
-kind = "outage"
-start_s = {OUTAGE_START_S}
-end_s = {OUTAGE_END_S}
-time_to_fix_s = 0.0
-
-[[receiver.event]]
-kind = "degraded"
-start_s = {DEGRADED_START_S}
-end_s = {DEGRADED_END_S}
-fix_type = 2
-satellites = {DEGRADED_SATELLITES}
-hdop = {DEGRADED_HDOP}
-
-[mavlink]
-profile = "ardupilot"
-"""
+SCENARIO = arduplane_runway("arduplane_gps_driver", DURATION_S, receiver_outage(OUTAGE_START_S, OUTAGE_END_S),
+                            degraded_fix(DEGRADED_START_S, DEGRADED_END_S, DEGRADED_SATELLITES, DEGRADED_HDOP))
 
 
 def _fly(protocol: str, arduplane_binary, folder):

@@ -23,7 +23,7 @@ from pymavlink import DFReader
 from jsbnav.cli import main
 from jsbnav.records.table import read_samples
 
-from .helpers import ARDUPLANE_BOX_MISSION, SCENARIOS, arduPilot_messages
+from .helpers import ARDUPLANE_BOX_MISSION, arduPilot_messages, arduplane_runway
 
 pytestmark = pytest.mark.slow  # the flight
 
@@ -32,21 +32,7 @@ JS_START_DB, JS_END_DB = 10.0, 32.0  # jamInd 5 -> about 120, a 3D fix all along
 DURATION_S = 50.0
 GPS_RAW_INT_HZ = 10.0  # MAV2_EXT_STAT of the aircraft's ardupilot.parm, on SERIAL1
 
-SCENARIO = f"""
-[scenario]
-name = "arduplane_gps_flags"
-seed = 1
-
-[flight]
-script = "{SCENARIOS / 'scripts' / 'c172x_gnss_runway.xml'}"
-receiver_rate_hz = 10.0
-duration_s = {DURATION_S}
-
-[sns.ground_speed]
-tau_s = 20.0
-[sns.ground_speed.variance]
-std_mps = [0.1]
-
+SCENARIO = arduplane_runway("arduplane_gps_flags", DURATION_S, f"""
 [receiver.jamming]
 time_to_fix_s = 2.0
 
@@ -55,10 +41,7 @@ start_s = {JAM_START_S}
 end_s = {JAM_END_S}
 js_db = {JS_START_DB}
 js_end_db = {JS_END_DB}
-
-[mavlink]
-profile = "ardupilot"
-"""
+""")
 
 
 @pytest.fixture(scope="module")

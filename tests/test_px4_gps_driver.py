@@ -22,7 +22,7 @@ from jsbnav.records.table import read_samples
 from jsbnav.scenario import load_scenario
 from jsbnav.sitl import fly_px4
 
-from .helpers import SCENARIOS, px4_tlog
+from .helpers import SCENARIOS, degraded_fix, px4_tlog, receiver_outage
 
 pytestmark = pytest.mark.slow  # the flight
 
@@ -32,21 +32,7 @@ DEGRADED_SATELLITES, DEGRADED_HDOP = 5, 3.0
 DURATION_S = 52.0
 SETTLE_S = 1.5  # GPS_RAW_INT after an event's edge (PX4 streams it at 5 Hz of its clock)
 
-EVENTS = f"""
-[[receiver.event]]
-kind = "outage"
-start_s = {OUTAGE_START_S}
-end_s = {OUTAGE_END_S}
-time_to_fix_s = 0.0
-
-[[receiver.event]]
-kind = "degraded"
-start_s = {DEGRADED_START_S}
-end_s = {DEGRADED_END_S}
-fix_type = 2
-satellites = {DEGRADED_SATELLITES}
-hdop = {DEGRADED_HDOP}
-"""
+EVENTS = receiver_outage(OUTAGE_START_S, OUTAGE_END_S) + degraded_fix(DEGRADED_START_S, DEGRADED_END_S, DEGRADED_SATELLITES, DEGRADED_HDOP)
 
 
 def _scenario(tmp_path: Path) -> Path:
