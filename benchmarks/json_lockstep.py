@@ -214,11 +214,13 @@ def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: flo
 
 
 def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int, seconds: float, mode: str,
-                   compiled: bool = True, where: str = "", bare_x: float | None = None) -> None:
+                   compiled: bool = True, where: str = "", bare_x: float | None = None, quiet: bool = False) -> dict:
     """One lockstep with the real ArduPlane; ``bare_x``: the bare loop's real-time factor on the same
     script just before, which the row is also given as a share of: how fast the machine was then
     (its speed moves by a third between minutes, and within one too: the shares of 2026-12-15
-    ranged 0.31-0.66)."""
+    ranged 0.31-0.66). Returns the figures (``x_real``: simulated seconds a wall second from the
+    first frame on; the run's ``timing``); ``quiet``: without the printed row
+    (benchmarks/sitl_campaign.py prints them beside a real flight's)."""
     config = arduplane_config(folder, binary, frame_rate_hz)
     instance = free_instance()
     label = f"real ArduPlane{' ' + where if where else ''}, SIM_RATE_HZ {frame_rate_hz}, {mode}{path_label(compiled)}"
@@ -236,9 +238,14 @@ def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int,
     d = result.summary["driver"]
     wall_s = d["lockstep_wall_s"]
     flown_s = d["fdm_steps"] * d["fdm_dt_s"]
+    figures = {"x_real": flown_s / wall_s, "frames": d["frames"], "flown_s": flown_s, "wall_s": wall_s,
+               "timing": result.summary["timing"]}
+    if quiet:
+        return figures
     print(f"{label:44s} {d['frames'] / wall_s:8.0f} frames/s  {flown_s / wall_s:6.1f}x real time  "
           f"({turns(d, 'ArduPlane')}; ArduPlane CPU {launcher.cpu_s / wall_s:4.0%}, {launcher.cpu_s / d['frames'] * 1e6:4.0f} us a frame; "
           f"{d['frames']} frames, {flown_s:g} s flown{'' if bare_x is None else f'; {flown_s / wall_s / bare_x:.2f} of the bare loop'})")
+    return figures
 
 
 def bare(script: Path, seconds: float, label: str = "bare fdm.run() loop, same script") -> float:

@@ -92,11 +92,13 @@ def cpu_self_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def fly(config: Config, seconds: float, binary: str | None, tmp: Path) -> dict:
+def fly(config: Config, seconds: float, binary: str | None, tmp: Path, takeoff: bool = True) -> dict:
+    """One flight of ``config``; ``takeoff`` False: PX4 up and given its parameters, not armed
+    (on the runway: the lockstep alone, as benchmarks/sitl_campaign.py sets it beside a real flight)."""
     folder = Path(tempfile.mkdtemp(dir=tmp))
     scenario = load_scenario(scenario_file(config, seconds, folder))
     self0 = cpu_self_s()
-    result = fly_px4(scenario, folder / "run", binary=binary, plot=False)
+    result = fly_px4(scenario, folder / "run", binary=binary, plot=False, takeoff=takeoff)
     jsbnav_cpu_s = cpu_self_s() - self0
     s = result.summary
     if s["status"] != "completed":

@@ -67,6 +67,10 @@ class Pipeline:
         """The per-sample calls, in order: what the run's loop calls for every sample."""
         return tuple(c.consume for c in self._consumers if c.consume is not None)
 
+    def named_consumers(self) -> tuple[tuple[str, Consumer], ...]:
+        """The consumers of :meth:`consumers`, each with its class name (the run's timing: :mod:`jsbnav.run_timing`)."""
+        return tuple((type(c).__name__, c) for c in self._consumers if c.consume is not None)
+
     def close(self) -> JsbnavError | None:
         """Close every consumer the run owns, in order, each one even when an earlier one failed
         (whatever the links did, the table gets its last rows); returns the first failure."""

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
+from . import run_timing
 from .autopilots.px4_hil import HilSimulator
 from .errors import JsbnavError, RunInterrupted, WriteError
 from .gnss_protocols.output import open_outputs
@@ -56,6 +57,7 @@ from .records.runfolder import (
 )
 from .records.summary import GroundTruthCounts, ground_truth_counts, package_versions, write_json
 from .records.table import HelperReceivers, SamplesWriter, telemetry_job
+from .run_timing import RunTiming
 from .samples import Sample, TruthSample
 from .scenario import Scenario
 from .sim.controls import BoundControls
@@ -365,6 +367,9 @@ def _add_watchers(pipeline: Pipeline, flight: Flight, progress: TextIO | None, o
         pipeline.add(SampleCallback(on_sample))
 
 
+_ACTIVITY = {"Streamer": run_timing.GPS_LINK}  # an output's name in the run's timing, where its class name is not enough
+
+
 def _truth_only(k: int, truth: TruthSample) -> Sample:
     """Sample k as the run's own process has it when its receivers are in the table's helper."""
     return Sample(k, truth, None, None)
@@ -427,13 +432,14 @@ def _status(exc: Exception) -> str:
 
 
 def _fly(flight: Flight, pipeline: Pipeline, driver: FrameDriver | None, pacing: Pacing | None, stage: ReceiverStage | None,
-         stop: _StopRequests) -> tuple[str, str | None, Exception | None]:
+         stop: _StopRequests, timing: RunTiming) -> tuple[str, str | None, Exception | None]:
     """The per-sample loop: every sample to every output, until the flight ends or something stops
     it (a signal, a failure :meth:`_StopRequests.fail` was told of); then the pipeline closed,
     whatever happened. Returns (status, error text, the exception to raise once the run folder is
-    written)."""
+    written). ``timing`` gets the wall time of each part (:mod:`jsbnav.run_timing`)."""
     stop_reason = lambda: stop.reason  # noqa: E731
     status, error_text, failure = "completed", None, None
+    loop = None
     try:
         frame, steps_per_frame = driver.start(flight, stop_reason) if driver is not None else (None, 1)
         # A driver's own loop over ordinary frames (ArduPilotJSON.batch_frames), unless every frame is paced.
@@ -441,15 +447,23 @@ def _fly(flight: Flight, pipeline: Pipeline, driver: FrameDriver | None, pacing:
         if pacing is not None and frame is not None:  # a free-running driver: the wall clock paces every frame
             frame = pacing.paced(frame, lambda: flight.time_s)
             batch = None
-        consumers = pipeline.consumers()
+        named = [(_ACTIVITY.get(name, name), c) for name, c in pipeline.named_consumers()]
+        counters = getattr(driver, "timing_counters", None)
+        loop = timing.loop(named, lambda: (flight.step_s + (counters()[0] if counters else 0.0),
+                                           counters()[1] if counters else 0.0))
+        consumers, clock, sample_done = loop.calls, run_timing.clock, loop.sample_done
         # The sample: the truth, each channel's error, the fix (the receivers in the helper: the truth alone)
         make_sample = stage.sample if stage is not None else _truth_only
         for k, truth in enumerate(flight.samples(frame, steps_per_frame, batch)):
+            loop.flight(clock())
             if (reason := stop_reason()) is not None:
                 raise RunInterrupted(reason)
             sample = make_sample(k, truth)
-            for consume in consumers:
+            loop.receivers(clock())
+            for index, consume in enumerate(consumers):
                 consume(sample)
+                loop.output(index, clock())
+            sample_done(truth.time_s)
         if driver is not None:
             driver.finish()
     except KeyboardInterrupt:
@@ -457,7 +471,12 @@ def _fly(flight: Flight, pipeline: Pipeline, driver: FrameDriver | None, pacing:
     except JsbnavError as exc:  # interrupted; JSBSim failed; a record could not be written (a full disk)
         failure = exc
     finally:
+        closing = loop.last if loop is not None else run_timing.clock()  # the flight's end and driver.finish() in it
+        if loop is None:
+            timing.add(run_timing.SETUP, closing - timing.started)
         closed = pipeline.close()  # whatever the links or the log did, the table gets its last rows
+        timing.ended = run_timing.clock()
+        timing.add(run_timing.CLOSE, timing.ended - closing)
     if stop.failure is not None:  # what stopped the run from outside its loop (the table's helper)
         failure = stop.failure
     failure = failure or closed  # the table or a link failed at the end
@@ -550,6 +569,7 @@ def run_scenario(
     companions: Sequence[Callable[[Streamer], Consumer]] = (),
     autopilot_check: Callable[[], None] | None = None,
     receivers_in_helper: bool = True,
+    timing: RunTiming | None = None,
 ) -> RunResult:
     """Fly ``scenario`` and write its run folder; returns the folder and the summary.
 
@@ -560,7 +580,9 @@ def run_scenario(
     ``driver`` flies the run in lockstep with an outside controller (:class:`FrameDriver`); the
     caller owns it (opens and closes it). ``companions``, ``autopilot_check`` and
     ``receivers_in_helper`` (False: the receivers in this process whatever the outputs; the
-    samples are the same): see :func:`outputs`.
+    samples are the same): see :func:`outputs`. ``timing``: where the wall time goes, filled in
+    (:class:`~jsbnav.run_timing.RunTiming`; a benchmark gives one with ``series=True`` for each
+    sample's parts); the summary's ``timing`` has its totals either way.
     """
     _check_run(scenario, realtime, driver)
     warn = warn or warn_stderr
@@ -570,7 +592,8 @@ def run_scenario(
     try:
         return _run(scenario, run_dir, plot=scenario.output.plot if plot is None else plot, progress=progress,
                     on_sample=on_sample, realtime=realtime, warn=warn, driver=driver, companions=companions,
-                    autopilot_check=autopilot_check, receivers_in_helper=receivers_in_helper)
+                    autopilot_check=autopilot_check, receivers_in_helper=receivers_in_helper,
+                    timing=timing if timing is not None else RunTiming())
     finally:
         release_reserve(run_dir)  # no scratch stays behind a run that ends
         lock.release()
@@ -579,10 +602,10 @@ def run_scenario(
 def _run(scenario: Scenario, run_dir: Path, *, plot: bool, progress: TextIO | None, on_sample: Callable[[int], None] | None,
          realtime: float | None, warn: Callable[[str], None], driver: FrameDriver | None,
          companions: Sequence[Callable[[Streamer], Consumer]], autopilot_check: Callable[[], None] | None,
-         receivers_in_helper: bool) -> RunResult:
+         receivers_in_helper: bool, timing: RunTiming) -> RunResult:
     """:func:`run_scenario` in its prepared folder, under its manifest."""
     params = scenario.ground_speed
-    started = time.perf_counter()
+    timing.started = started = run_timing.clock()
     try:
         flight = Flight(
             scenario.flight.script,
@@ -605,14 +628,15 @@ def _run(scenario: Scenario, run_dir: Path, *, plot: bool, progress: TextIO | No
         except JsbnavError as exc:  # a link that cannot be opened, a controls file that does not fit
             _write_setup_failure(run_dir, scenario, exc, flight)
             raise
-        status, error_text, failure = _fly(flight, pipeline, driver, pacing, stage, stop)
-        flown = time.perf_counter()
+        status, error_text, failure = _fly(flight, pipeline, driver, pacing, stage, stop, timing)
+        flown = timing.ended
         log_error = _write_jsbsim_log(run_dir, flight)
 
     simulated_s = max(counts.samples - 1, 0) * params.sample_period_s
     summary = _summary(scenario, flight, status, error_text, flown - started, simulated_s,
                        receivers_in="run" if stage is not None else "table helper")
     pipeline.summary(into=summary)
+    summary["timing"].update(timing.summary())  # where the wall time went (jsbnav.run_timing)
     if log_error is not None:
         summary["files"]["jsbsim_log"] = None
         summary["files"]["jsbsim_log_error"] = str(log_error)

@@ -40,6 +40,7 @@ from .autopilots.px4_sitl import (
 )
 from .errors import JsbnavError, UsageError
 from .mavlink.link import LinkError, check_url
+from .run_timing import RunTiming
 from .runner import RunResult, default_run_dir, run_scenario
 from .scenario import Scenario
 from .sim.aircraft import PROJECT_AIRCRAFT_DIR, find_aircraft
@@ -56,7 +57,8 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
                   mavlink: list[str] | None = None, rates: list[tuple[str, float]] | tuple = (), timeout_s: float | None = None,
                   connect_timeout_s: float | None = None, controls: Path | None = None, lockstep: str | None = None,
                   plot: bool | None = None, gcs: Sequence[str] = (), gps: str | None = None,
-                  progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None) -> RunResult:
+                  progress: TextIO | None = None, warn: Callable[[str], None] = lambda line: None,
+                  timing: RunTiming | None = None) -> RunResult:
     """``jsbnav ardupilot``: fly ``scenario`` with ArduPlane SITL through jsbnav's JSON backend.
 
     With ``binary`` jsbnav starts ArduPlane on a claimed instance, with ``defaults``
@@ -126,7 +128,7 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
                 if gcs:  # SERIAL2: a link of its own, opened at the first sample (ArduPlane is up by then)
                     companions.append(lambda streamer: GcsForwarder(f"tcp:127.0.0.1:{sitl.serial2_tcp}", gcs, warn))
                 return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn, driver=backend,
-                                    companions=companions)
+                                    companions=companions, timing=timing)
             finally:
                 if launcher is not None:
                     launcher.stop()
@@ -138,7 +140,7 @@ def fly_ardupilot(scenario: Scenario, run_dir: Path | None, *, binary: str | Pat
 def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | None = None, romfs: Path | None = None,
             instance: int | None = None, params: Path | None = None, takeoff: bool = True, plot: bool | None = None,
             gcs: Sequence[str] = (), gps: str | None = None, progress: TextIO | None = None,
-            warn: Callable[[str], None] = lambda line: None) -> RunResult:
+            warn: Callable[[str], None] = lambda line: None, timing: RunTiming | None = None) -> RunResult:
     """``jsbnav px4``: fly ``scenario`` (it needs a lockstep [hil]) with PX4 SITL as its autopilot.
 
     With ``binary`` jsbnav starts PX4 as instance ``instance`` (default: the first
@@ -171,7 +173,7 @@ def fly_px4(scenario: Scenario, run_dir: Path | None, *, binary: str | Path | No
     claim = claim_instance() if found is not None and instance is None else None
     try:
         return _fly_px4(scenario, run_dir, found, claim.number if claim is not None else instance or 0, romfs, params,
-                        takeoff, plot, tuple(gcs), progress, warn, gps)
+                        takeoff, plot, tuple(gcs), progress, warn, gps, timing)
     finally:
         if claim is not None:
             claim.release()
@@ -186,7 +188,8 @@ def _check_gcs(urls: Sequence[str]) -> None:
             raise JsbnavError(f"--gcs: {exc}") from None
 
 
-def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, gcs, progress, warn, gps=None) -> RunResult:
+def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, gcs, progress, warn, gps=None,
+             timing=None) -> RunResult:
     ports = px4_ports(instance)
     scenario = scenario.with_hil(f"tcpin:127.0.0.1:{ports['simulator_tcp']}")
     if gps is not None:  # its gps driver on the pty, HIL_GPS off
@@ -240,7 +243,7 @@ def _fly_px4(scenario, run_dir, found, instance, romfs, params, takeoff, plot, g
         if receiver is not None:
             companions.append(lambda streamer: receiver)
         return run_scenario(scenario, run_dir, plot=plot, progress=progress, warn=warn,
-                            autopilot_check=check if px4 is not None else None, companions=companions)
+                            autopilot_check=check if px4 is not None else None, companions=companions, timing=timing)
     finally:
         if px4 is not None:
             px4.stop()

@@ -71,6 +71,7 @@ typedef struct {
     double due;                      /* FrameClock._due */
     long long made;                  /* FrameClock.steps */
     double turn_s, replied_at, peer_s, idle_s, longest_silence_s;
+    double step_s;                   /* wall time in the frames' FDM steps (fdm.run), for the run's timing */
     long long frames, replies;       /* frames that moved the flight on (not resends), replies sent */
     PyObject *sent;                  /* the last reply sent */
     PyObject *peer;                  /* (host, port): who the frames come from and the replies go to */
@@ -415,7 +416,9 @@ static PyObject *FramePath_advance(FramePath *self, PyObject *arg)
                 if (!self->pipelined)
                     self->owed = 1;
                 done++;
+                double stepped_at = monotonic_s();
                 PyObject *r = PyObject_CallNoArgs(self->run); /* the frame's one FDM step */
+                self->step_s += monotonic_s() - stepped_at;
                 if (r == NULL)
                     return NULL;
                 int more = PyObject_IsTrue(r);
@@ -559,7 +562,7 @@ static PyMemberDef FramePath_members[] = {
     MEMBER(last_count, T_LONGLONG), MEMBER(rate, T_INT), MEMBER(owed, T_INT), MEMBER(ahead, T_INT),
     MEMBER(due, T_DOUBLE), MEMBER(made, T_LONGLONG),
     MEMBER(turn_s, T_DOUBLE), MEMBER(replied_at, T_DOUBLE), MEMBER(peer_s, T_DOUBLE), MEMBER(idle_s, T_DOUBLE),
-    MEMBER(longest_silence_s, T_DOUBLE), MEMBER(frames, T_LONGLONG), MEMBER(replies, T_LONGLONG),
+    MEMBER(longest_silence_s, T_DOUBLE), MEMBER(step_s, T_DOUBLE), MEMBER(frames, T_LONGLONG), MEMBER(replies, T_LONGLONG),
     MEMBER(sent, T_OBJECT_EX), MEMBER(peer, T_OBJECT_EX), MEMBER(pending, T_OBJECT_EX),
     MEMBER(send_errno, T_INT), MEMBER(recv_errno, T_INT),
     {NULL}};

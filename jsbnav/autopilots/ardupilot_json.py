@@ -279,14 +279,14 @@ class PythonLockstepState:
     otherwise (:data:`LockstepState`; tests/test_lockstep_compiled.py checks that the two agree)."""
 
     __slots__ = ("origin_lat", "origin_lon", "origin_alt", "last_count", "rate", "owed", "ahead", "due", "made",
-                 "turn_s", "replied_at", "peer_s", "idle_s", "longest_silence_s", "frames", "replies", "sent", "peer",
+                 "turn_s", "replied_at", "peer_s", "idle_s", "longest_silence_s", "step_s", "frames", "replies", "sent", "peer",
                  "pending", "send_errno", "recv_errno")
 
     def __init__(self):
         self.origin_lat = self.origin_lon = self.origin_alt = 0.0
         self.last_count = -1  # no frame yet
         self.rate = self.owed = self.ahead = self.made = self.frames = self.replies = self.send_errno = self.recv_errno = 0
-        self.due = self.turn_s = self.replied_at = self.peer_s = self.idle_s = self.longest_silence_s = 0.0
+        self.due = self.turn_s = self.replied_at = self.peer_s = self.idle_s = self.longest_silence_s = self.step_s = 0.0
         self.sent = b""
         self.peer = self.pending = None
 
@@ -425,6 +425,7 @@ class ArduPilotJSON:
         self._said: set[str] = set()
         self._said_silent = False
         self._first_frame_at: float | None = None
+        self._started_at: float | None = None
         self._first_frame_cpu_s = 0.0
         self._last_frame_cpu_s: float | None = None
         self._encoder: StateEncoder | None = None
@@ -490,6 +491,14 @@ class ArduPilotJSON:
             self._reply()
         elif self._pipelined and not self._state.ahead and self._state.peer is not None:
             self._send_ahead()
+
+    def timing_counters(self) -> tuple[float, float]:
+        """(s in the compiled frames' FDM steps, s waited for ArduPilot: its launch and boot to its
+        first frame, then each wait for a next frame) so far: the run's timing (:mod:`jsbnav.run_timing`)."""
+        state = self._state
+        first = self._first_frame_at if self._first_frame_at is not None else time.monotonic()
+        boot_s = first - self._started_at if self._started_at is not None else 0.0
+        return state.step_s, boot_s + state.idle_s
 
     def finish(self) -> None:
         """The flight has ended: answer the last frame, so that ArduPilot is not left waiting on it."""
@@ -658,6 +667,7 @@ class ArduPilotJSON:
         if self._announce is not None:  # the t = 0 sample is recorded by now
             self._report(self._announce)
             self._announce = None
+            self._started_at = time.monotonic()  # the wait for the first frame (ArduPlane's boot) starts here
         return self._receive()
 
     def _begin_steps(self, steps: int) -> None:

@@ -142,6 +142,7 @@ class HilSimulator:
         self.stale_answers = 0
         self.resent_frames = 0
         self.wait_s = array("d")  # lockstep: wall time each frame waited for its answer (8 bytes a frame)
+        self.waited_s = 0.0  # lockstep: all the wall time waited for the controller, its start-up included (timing_counters)
         self.locked_wait_s = 0.0  # lockstep: their sum over the frames after the start-up (the controller's share of the wall)
         self.events: list[dict[str, Any]] = []
         self._frame_usec = 0
@@ -205,7 +206,14 @@ class HilSimulator:
             else:
                 self._await_answer(t)
         else:
+            started = self.clock()
             self._start_up(t)
+            self.waited_s += self.clock() - started
+
+    def timing_counters(self) -> tuple[float, float]:
+        """(0: its FDM steps are the flight's own, s waited for the controller: its start-up at the
+        wall clock's pace, then each frame's answer) so far: the run's timing (:mod:`jsbnav.run_timing`)."""
+        return 0.0, self.waited_s
 
     def consume(self, sample: Sample) -> None:
         """HIL_GPS with the receiver's fault-aware fix, at the receiver rate; it goes out with the
@@ -292,6 +300,7 @@ class HilSimulator:
         waited = self.clock() - started
         self.wait_s.append(waited)
         self.locked_wait_s += waited
+        self.waited_s += waited
 
     def _peer_key(self) -> int:
         """Changes whenever a controller connects: accepted clients (TCP server), else peers."""

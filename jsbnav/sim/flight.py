@@ -9,6 +9,7 @@ units become SI right here (ft -> m, fps -> m/s, rad -> deg), so nothing downstr
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -151,6 +152,7 @@ class Flight:
         # A duration past the script's end means the script's end.
         self.duration_s = None if duration_s is None or duration_s >= script_info.end_s else duration_s
         self.log = JSBSimLog()
+        self.step_s = 0.0  # wall time in FDM steps made by samples() itself (a compiled lockstep counts its own)
         self._scratch: JSBSimScratch | None = None
         self.log.install()
         try:
@@ -292,7 +294,7 @@ class Flight:
         the period's frames with their steps itself and says how many, and whether the flight goes
         on; ``frame()`` and the steps make the next one, and ``batch`` is asked again.
         """
-        run = self.fdm.run
+        run, clock = self.fdm.run, time.monotonic  # the steps' wall time: two clock reads a frame (step_s)
         steps = self.info.steps_per_sample
         frames, rest = divmod(steps, steps_per_frame)
         if frame is not None and (steps_per_frame < 1 or rest):
@@ -306,9 +308,11 @@ class Flight:
         try:
             while last is None or k < last:
                 if frame is None:
+                    stepped_at = clock()
                     for _ in range(steps):
                         if not run():
                             return
+                    self.step_s += clock() - stepped_at
                 else:
                     left = frames
                     while left:
@@ -321,9 +325,11 @@ class Flight:
                                 break
                         if frame() is False:
                             return
+                        stepped_at = clock()
                         for _ in range(steps_per_frame):
                             if not run():
                                 return
+                        self.step_s += clock() - stepped_at
                         left -= 1
                 k += 1
                 yield self._truth(k)
