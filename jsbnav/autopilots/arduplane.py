@@ -264,7 +264,10 @@ class ArduPlaneLauncher:
             if config.mission else None
 
     def start(self, home: str) -> None:
-        defaults, gps_port = self.config.defaults, None
+        from .arduplane_telemetry import write_telemetry_files
+
+        # SERIAL1's telemetry: the messages jsbnav reads, at its rates (jsbnav.autopilots.arduplane_telemetry)
+        defaults, gps_port = (*self.config.defaults, write_telemetry_files(self.run_dir / SCRATCH_DIR)), None
         if self.config.gps is not None:  # its own driver: the protocol's parameters after the aircraft's
             from .gps_port import write_ardupilot_parameters
 

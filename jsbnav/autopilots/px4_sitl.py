@@ -49,6 +49,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from ..errors import JsbnavError
 from ..mavlink.encode import pack_message
 from ..mavlink.link import open_link
+from ..mavlink.packets import PacketSplitter, message_class, packet_header
 from ..mavlink.stream import MessageReader, Streamer, text_field
 from ..samples import Sample
 from .process import AutopilotError, AutopilotProcess, InstanceClaim, find_binary
@@ -236,6 +237,8 @@ class Px4GroundStation:
         self.link = open_link(config.gcs_url, lambda url, message: report(f"{url}: {message}"), time.monotonic)
         self._mav = mavlink2.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
         self._reader = MessageReader()
+        self._splitter = PacketSplitter()
+        self.telemetry_s = 0.0  # wall time reading and recording PX4's messages (jsbnav.run_timing)
         self.px4_system: int | None = None
         self.armed = False
         self.custom_mode = 0
@@ -384,20 +387,35 @@ class Px4GroundStation:
         if self.streamer.tlog is not None:
             self.streamer.tlog.write(self.streamer.encoder.unix_us(t), packet)
 
+    # What it reads of PX4's messages; the others (ESTIMATOR_STATUS, ATTITUDE, ...) are recorded undecoded
+    _READ = frozenset({"HEARTBEAT", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_ITEM_REACHED",
+                       "PARAM_VALUE", "STATUSTEXT", "COMMAND_ACK", "GLOBAL_POSITION_INT", "EXTENDED_SYS_STATE"})
+
     def _poll(self, t: float) -> None:
+        """PX4's messages recorded as they came (split into packets, not decoded: jsbnav.mavlink.packets),
+        and those it acts on decoded; its wall time is ``telemetry_s`` (jsbnav.run_timing)."""
+        started = time.perf_counter()
         stamp = self.streamer.encoder.unix_us(t)
         budget = 1 << 18
+        tlog, read, received = self.streamer.tlog, self._READ, self.received
         while budget > 0 and (data := self.link.receive()):
             budget -= len(data)
-            messages, _ = self._reader.decode("px4", data)
-            for msg in messages:
-                if self.streamer.tlog is not None:
-                    self.streamer.tlog.write(stamp, msg.get_msgbuf())
-                self._on_message(msg, t)
+            for packet in self._splitter.split(data):
+                known = message_class(packet_header(packet)[2])
+                if known is None:  # what pymavlink would not decode: not logged, as before
+                    continue
+                kind = known.msgname
+                received[kind] = received.get(kind, 0) + 1
+                if tlog is not None:
+                    tlog.write(stamp, packet)
+                if kind in read and not (kind == "GLOBAL_POSITION_INT" and self._climbed):
+                    messages, _ = self._reader.decode("px4", packet)
+                    for msg in messages:
+                        self._on_message(msg, t)
+        self.telemetry_s += time.perf_counter() - started
 
     def _on_message(self, msg, t: float) -> None:
         kind = msg.get_type()
-        self.received[kind] = self.received.get(kind, 0) + 1
         if kind == "HEARTBEAT" and msg.get_srcComponent() == mavlink2.MAV_COMP_ID_AUTOPILOT1 \
                 and msg.autopilot != mavlink2.MAV_AUTOPILOT_INVALID:
             if self.px4_system is None:

@@ -4,9 +4,12 @@ A profile chooses the message set (:data:`PROFILES`); each message's rate can be
 (0 turns it off). Rates are in Hz, at most the receiver rate: a message goes out on the first
 receiver sample at or after the start of each of its periods. Everything sent, and every valid message
 received from a consumer, goes into the run's ``telemetry.tlog`` with the simulated time as its
-timestamp. Received messages are parsed with pymavlink's ``ardupilotmega`` dialect (``common`` and
+timestamp. Received messages are known by pymavlink's ``ardupilotmega`` dialect (``common`` and
 ArduPilot's own messages, such as EKF_STATUS_REPORT), so an autopilot's telemetry is logged rather
-than counted as garbage. Bytes that do not parse as MAVLink are counted and reported once per link.
+than counted as garbage; what the outputs' consumers send is recorded without decoding (split into
+packets by their headers, CRC checked: :mod:`jsbnav.mavlink.packets`), and decoded only where
+jsbnav reads it (a STATUSTEXT for the summary, a request it answers); the HIL link's messages are
+decoded, for the HIL simulator reads them all. Bytes that do not parse as MAVLink are counted and reported once per link.
 
 What consumers send is read once a sample (:meth:`Streamer.poll`), in pieces of at most
 ``READ_PIECE`` bytes, at most ``READ_BUDGET`` bytes a link. A run paced to the wall clock
@@ -56,6 +59,7 @@ from ..sns.channels import REFERENCE_SPEED
 from ..sns.receiver import ReceiverConfig, make_fix
 from .encode import ANSWERED, SECOND_TRUTH_COMPONENT_ID, TRUTH_COMPONENT_ID, Encoder
 from .link import Link, LinkError, check_url, open_link
+from .packets import PacketSplitter, message_class, packet_header
 from .tlog import TlogWriter
 
 __all__ = ["PROFILES", "MESSAGES", "MavlinkConfig", "MessageReader", "Streamer", "text_field"]
@@ -238,6 +242,7 @@ class Streamer:
             self.close()
             raise
         self._reader = MessageReader()  # one parser per link and peer: streams never mix
+        self._splitters: dict[tuple[int, object], PacketSplitter] = {}  # the outputs' packets, per link and peer (_record)
         self._pending = [deque() for _ in self._all_links()]
         self._stepped = [-1] * len(self._pending)
         self._unread_bytes = [0] * len(self._pending)
@@ -248,6 +253,7 @@ class Streamer:
                                           *((SECOND_TRUTH_COMPONENT_ID,) if truth and second_receiver is not None else ())})
         self._answers_broadcasts = component == mavlink2.MAV_COMP_ID_AUTOPILOT1
         self._home_alt_msl_m: float | None = None
+        self.telemetry_s = 0.0  # wall time reading what the links sent, a sample at a time (jsbnav.run_timing)
         self._logged: list[bytes] = []
         self._receiver_truth = receiver.has_events  # the receiver's events are ground truth too
         self._second_truth = second_receiver is not None and second_receiver.has_events
@@ -299,7 +305,9 @@ class Streamer:
         without links, the log of the table's helper, has nothing to read)."""
         self.emit(sample.truth, sample.errors, sample.fix, sample.errors2, sample.fix2)
         if self._pending:
+            reading = time.perf_counter()
             self.poll(sample.truth.time_s)
+            self.telemetry_s += time.perf_counter() - reading
 
     def summary(self) -> dict[str, Any]:
         return {"mavlink": self.mavlink_summary()}
@@ -490,6 +498,9 @@ class Streamer:
                 stats.read_step_s_max = max(stats.read_step_s_max, step_s)
 
     def _parse(self, index: int, link: Link, peer: object, data: bytes, stamp: int) -> None:
+        if link is not self.hil_link:
+            self._record(index, link, peer, data, stamp)
+            return
         messages, garbage = self._reader.decode((index, peer), data)
         if garbage:
             self.stats.garbage_bytes += garbage
@@ -514,6 +525,52 @@ class Streamer:
                     self.on_hil_message(msg)
             elif kind in ANSWERED:
                 self._answer(link, msg, stamp)
+
+    def _record(self, index: int, link: Link, peer: object, data: bytes, stamp: int) -> None:
+        """What an output's consumer sent (an autopilot's telemetry), recorded without decoding: split
+        into whole packets by their headers, CRC checked (:class:`~jsbnav.mavlink.packets.PacketSplitter`),
+        counted by name and logged as received; only a STATUSTEXT kept for the summary and a request
+        jsbnav answers are decoded. What the dialect does not know is garbage, as in :meth:`_parse`'s
+        decoding (the HIL link's, whose every message the HIL simulator reads)."""
+        splitter = self._splitters.get((index, peer))
+        if splitter is None:
+            splitter = self._splitters[(index, peer)] = PacketSplitter()
+        before = splitter.garbage_bytes
+        stats = self.stats
+        garbage = 0
+        for packet in splitter.split(data):
+            known = message_class(packet_header(packet)[2])
+            if known is None:
+                garbage += len(packet)
+                continue
+            kind = known.msgname
+            stats.received[kind] += 1
+            if kind == "STATUSTEXT" and len(stats.statustext) < self.STATUSTEXT_KEPT:
+                msg = self._decode(index, packet)
+                if msg is not None:
+                    stats.statustext.append({"time_s": self._sim_t, "system": msg.get_srcSystem(), "severity": msg.severity,
+                                             "text": text_field(msg.text)})
+            if self.tlog is not None:
+                if len(packet) <= self._log_budget:
+                    self._log_budget -= len(packet)
+                    self.tlog.write(stamp, packet)
+                else:
+                    stats.received_not_logged += 1
+                    link.problem("log_flood", f"a consumer sends more than jsbnav logs ({self.LOG_BUDGET // 1024} KiB per sample); "
+                                              "the rest is counted (mavlink.received_not_logged), not logged")
+            if kind in ANSWERED:
+                msg = self._decode(index, packet)
+                if msg is not None:
+                    self._answer(link, msg, stamp)
+        garbage += splitter.garbage_bytes - before
+        if garbage:
+            stats.garbage_bytes += garbage
+            link.problem("garbage", "bytes that are not MAVLink arrived; ignoring them")
+
+    def _decode(self, index: int, packet: bytes) -> Any:
+        """One whole packet decoded (pymavlink), or None when its fields do not parse."""
+        messages, _ = self._reader.decode(("one packet", index), packet)
+        return messages[0] if messages else None
 
     def _answer(self, link: Link, request: Any, stamp: int) -> None:
         """Answer a ground station's request that is jsbnav's (the module docstring), on the link it
