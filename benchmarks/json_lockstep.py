@@ -214,13 +214,15 @@ def arduplane_alone(folder: Path, binary: Path, frame_rate_hz: int, seconds: flo
 
 
 def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int, seconds: float, mode: str,
-                   compiled: bool = True, where: str = "", bare_x: float | None = None, quiet: bool = False) -> dict:
+                   compiled: bool = True, where: str = "", bare_x: float | None = None, quiet: bool = False,
+                   timing=None) -> dict:
     """One lockstep with the real ArduPlane; ``bare_x``: the bare loop's real-time factor on the same
     script just before, which the row is also given as a share of: how fast the machine was then
     (its speed moves by a third between minutes, and within one too: the shares of 2026-12-15
     ranged 0.31-0.66). Returns the figures (``x_real``: simulated seconds a wall second from the
     first frame on; the run's ``timing``); ``quiet``: without the printed row
-    (benchmarks/sitl_campaign.py prints them beside a real flight's)."""
+    (benchmarks/sitl_campaign.py prints them beside a real flight's); ``timing``: a
+    :class:`jsbnav.run_timing.RunTiming` the run fills in."""
     config = arduplane_config(folder, binary, frame_rate_hz)
     instance = free_instance()
     label = f"real ArduPlane{' ' + where if where else ''}, SIM_RATE_HZ {frame_rate_hz}, {mode}{path_label(compiled)}"
@@ -232,7 +234,7 @@ def real_arduplane(folder: Path, binary: Path, script: Path, frame_rate_hz: int,
                                        compiled=compiled)
     with ArduPilotJSON(backend_config, launcher.mark, launcher) as backend:
         try:
-            result = run_scenario(sc, run_dir, plot=False, warn=lambda line: None, driver=backend)
+            result = run_scenario(sc, run_dir, plot=False, warn=lambda line: None, driver=backend, timing=timing)
         finally:
             launcher.stop()
     d = result.summary["driver"]

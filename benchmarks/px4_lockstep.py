@@ -92,13 +92,14 @@ def cpu_self_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def fly(config: Config, seconds: float, binary: str | None, tmp: Path, takeoff: bool = True) -> dict:
+def fly(config: Config, seconds: float, binary: str | None, tmp: Path, takeoff: bool = True, timing=None) -> dict:
     """One flight of ``config``; ``takeoff`` False: PX4 up and given its parameters, not armed
-    (on the runway: the lockstep alone, as benchmarks/sitl_campaign.py sets it beside a real flight)."""
+    (on the runway: the lockstep alone, as benchmarks/sitl_campaign.py sets it beside a real flight);
+    ``timing``: a :class:`jsbnav.run_timing.RunTiming` the run fills in."""
     folder = Path(tempfile.mkdtemp(dir=tmp))
     scenario = load_scenario(scenario_file(config, seconds, folder))
     self0 = cpu_self_s()
-    result = fly_px4(scenario, folder / "run", binary=binary, plot=False, takeoff=takeoff)
+    result = fly_px4(scenario, folder / "run", binary=binary, plot=False, takeoff=takeoff, timing=timing)
     jsbnav_cpu_s = cpu_self_s() - self0
     s = result.summary
     if s["status"] != "completed":
@@ -117,6 +118,7 @@ def fly(config: Config, seconds: float, binary: str | None, tmp: Path, takeoff: 
         "jsbnav_core": jsbnav_cpu_s / flight_wall_s, "jsbnav_us_frame": 1e6 * jsbnav_cpu_s / frames,
         "answer_us": 1e6 * d["answer_wait_total_s"] / locked,
         "turn_us": 1e6 * (locked_wall_s - d["answer_wait_total_s"]) / locked,
+        "locked_at_s": d["lockstep_started_at_s"],
     }
 
 

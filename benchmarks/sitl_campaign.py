@@ -90,20 +90,32 @@ def header() -> str:
 
 # -- the lockstep alone ------------------------------------------------------------------------
 
+def locked_parts(timing: RunTiming, locked_at_s: float) -> dict[str, float]:
+    """Each activity's wall time over the samples after ``locked_at_s`` (the lockstep's own pace:
+    the autopilot's boot and start-up left out, as the lockstep benchmarks time it)."""
+    keep = [k for k, t in enumerate(timing.sample_times_s) if t > locked_at_s + 1e-9]
+    return {name: sum(series[k] for k in keep) for name, series in timing.per_sample.items()}
+
+
 def alone_ardupilot(binary: Path, seconds: float, folder: Path) -> dict[str, dict]:
     """json_lockstep's real ArduPlane, pipelined at SIM_RATE_HZ 400: on the runway, in flight."""
     airborne = folder / "airborne.xml"
     airborne.write_text(json_lockstep.RUNWAY.read_text().replace('initialize="reset00"', 'initialize="reset01"'))
-    runway = json_lockstep.real_arduplane(folder, binary, json_lockstep.RUNWAY, 400, seconds, "pipelined", quiet=True)
-    flight = json_lockstep.real_arduplane(folder, binary, airborne, 400, seconds, "pipelined", where="in flight", quiet=True)
-    return {"runway": runway, "climb": flight, "cruise": flight}
+    out = {}
+    for where, script, label in (("runway", json_lockstep.RUNWAY, ""), ("in flight", airborne, "in flight")):
+        timing = RunTiming(series=True)
+        out[where] = json_lockstep.real_arduplane(folder, binary, script, 400, seconds, "pipelined", where=label, quiet=True,
+                                                  timing=timing)
+        out[where]["parts"] = locked_parts(timing, 0.1)  # its first frame comes in the first sample's
+    return {"runway": out["runway"], "climb": out["in flight"], "cruise": out["in flight"]}
 
 
 def alone_px4(binary: str, seconds: float, folder: Path) -> dict[str, dict]:
     """px4_lockstep's flight as shipped (100 Hz), not armed: PX4's lockstep alone, on the runway."""
     shipped = next(c for c in px4_lockstep.CONFIGS if c.name == "100 Hz, as shipped")
-    r = px4_lockstep.fly(shipped, seconds, binary, folder, takeoff=False)
-    figures = {"x_real": r["speed"], "timing": None}
+    timing = RunTiming(series=True)
+    r = px4_lockstep.fly(shipped, seconds, binary, folder, takeoff=False, timing=timing)
+    figures = {"x_real": r["speed"], "parts": locked_parts(timing, r["locked_at_s"])}
     return {"runway": figures, "climb": figures, "cruise": figures}
 
 
@@ -182,11 +194,10 @@ def print_flight(kind: str, phases: dict[str, dict], alone: dict[str, dict], tot
         print(f"{kind:10s} {phase:8s} {p['sim_s']:6.1f} {p['wall_s']:7.2f} {x:7.1f} {against}   {'':14s} {shares(p['parts'], p['wall_s'])}")
     print(f"{kind:10s} {'whole':8s} {sim_s:6.1f} {total_wall_s:7.2f} {sim_s / total_wall_s:7.1f}")
     for where in ("runway", "climb") if kind == "ardupilot" else ("runway",):
-        t = alone[where]["timing"]
-        if t is not None:
-            label = "alone, runway" if where == "runway" else "alone, in flight"
-            print(f"{kind:10s} {label:17s} {'':14s} {alone[where]['x_real']:7.1f}   {'':8s}{'':14s} "
-                  f"{shares(t['activities_s'], t['wall_s'])}")
+        parts = alone[where]["parts"]
+        label = "alone, runway" if where == "runway" else "alone, in flight"
+        print(f"{kind:10s} {label:17s} {'':14s} {alone[where]['x_real']:7.1f} {'':6s}   {'':14s} "
+              f"{shares(parts, sum(parts.values()))}")
     return ratios
 
 

@@ -238,3 +238,22 @@ def test_the_gps_link_and_the_ground_station_keep_to_arduPilots_time_at_any_spee
     uploaded, armed = (e["time_s"] for e in slow_station)
     assert uploaded == pytest.approx(fast_station[0]["time_s"], abs=1.0)
     assert armed == pytest.approx(fast_station[1]["time_s"], abs=2.0)  # at ArduPilot's HEARTBEATs, a second apart
+
+
+@pytest.mark.slow  # the flight
+def test_arduplane_sends_the_telemetry_asked_for_and_the_runs_time_adds_up(flight):
+    """SERIAL1 carries the messages of jsbnav.autopilots.arduplane_telemetry (and those sent without a
+    stream), the scored ones at 10 Hz; the run's activities add up to its wall time (jsbnav.run_timing)."""
+    from jsbnav import run_timing
+    from jsbnav.autopilots.arduplane_telemetry import TELEMETRY_RATES_HZ
+
+    _, summary, _, _ = flight
+    received = summary["mavlink"]["received"]
+    unasked = {"HEARTBEAT", "STATUSTEXT", "PARAM_VALUE", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "TIMESYNC", "MISSION_ITEM_REACHED",
+               "MISSION_CURRENT", "COMMAND_ACK"}  # sent without a stream: events, answers, the parameters at boot
+    assert set(received) - unasked == set(TELEMETRY_RATES_HZ)
+    for name in ("EKF_STATUS_REPORT", "GLOBAL_POSITION_INT", "GPS_RAW_INT"):
+        assert received[name] > 9.0 * (DURATION_S - 5.0)  # 10 Hz of ArduPilot's clock, from its first seconds
+    t = summary["timing"]
+    assert sum(t["activities_s"].values()) == pytest.approx(t["wall_s"], rel=1e-9)
+    assert all(t["activities_s"][name] > 0.0 for name in (run_timing.STEPS, run_timing.WAITS, run_timing.TELEMETRY))
