@@ -106,4 +106,5 @@ def test_arduplane_is_asked_for_the_messages_jsbnav_reads(tmp_path):
     assert intervals == {str(getattr(dialect, f"MAVLINK_MSG_ID_{name}")): str(round(1000 / hz)) for name, hz in TELEMETRY_RATES_HZ.items()}
     assert intervals["193"] == "100"  # EKF_STATUS_REPORT at the receiver rate: jsbnav score --autopilot
     settings = dict(line.split() for line in parm.read_text().splitlines() if not line.startswith("#"))
-    assert settings["MAV2_EXTRA3"] == settings["SR1_EXTRA3"] == "0" and len(settings) == 18
+    assert settings["MAV2_EXTRA3"] == settings["SR1_EXTRA3"] == "0" and len(settings) == 19
+    assert settings["LOG_FILE_RATEMAX"] == "10"  # its dataflash log at most at the receiver rate

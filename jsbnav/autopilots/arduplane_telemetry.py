@@ -1,4 +1,5 @@
-"""The telemetry ArduPlane sends on jsbnav's MAVLink port: the messages jsbnav reads, and no more.
+"""The telemetry ArduPlane sends on jsbnav's MAVLink port: the messages jsbnav reads, and no more;
+and its own dataflash log, at most at the receiver rate.
 
 An ArduPlane jsbnav starts sends on SERIAL1 (its MAVLink channel 1, ``MAV2_*``; the run's link,
 which jsbnav records in ``telemetry.tlog``) only the messages something of jsbnav reads, at the rates
@@ -22,6 +23,14 @@ working folder:
 
 HEARTBEAT, STATUSTEXT and MISSION_ITEM_REACHED are sent without a stream (on every channel); so are
 the answers to what the ground stations ask.
+
+``telemetry.parm`` also sets ``LOG_FILE_RATEMAX`` (:data:`DATAFLASH_RATE_MAX_HZ`, AP_Logger: the
+most a streaming message is written to the dataflash file a second; 0 would be no limit): ArduPlane
+logs from its arming on (LOG_DISARMED 0), and at SIM_RATE_HZ 400 its fast messages (ATT, IMU, RATE,
+...) made 5.5 MB in a 90 s flight and most of what an armed ArduPlane costs a lockstep frame beyond a
+disarmed one (measured: the armed phase at 1.7-3.1x real time with the whole log, 3.6-5.2x capped at
+10 Hz, 4-5.5x without a log, one machine at load 12). Every message type is still in
+``arduplane/logs/*.BIN``, each at most at 10 Hz (2.2 MB).
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
-__all__ = ["TELEMETRY_RATES_HZ", "STREAM_PARAMETERS", "INTERVALS_FILE", "PARAMETERS_FILE", "write_telemetry_files"]
+__all__ = ["TELEMETRY_RATES_HZ", "STREAM_PARAMETERS", "DATAFLASH_RATE_MAX_HZ", "INTERVALS_FILE", "PARAMETERS_FILE", "write_telemetry_files"]
 
 TELEMETRY_RATES_HZ = {
     "EKF_STATUS_REPORT": 10.0,  # EKF3's test ratios and flags: jsbnav score --autopilot, at the receiver rate
@@ -43,6 +52,7 @@ TELEMETRY_RATES_HZ = {
 # SERIAL1's stream groups (GCS_MAVLink_Parameters.cpp): MAV2_* in 4.7 (MAVn counts channels from 1), SR1_* in 4.6
 STREAMS = ("RAW_SENS", "EXT_STAT", "RC_CHAN", "RAW_CTRL", "POSITION", "EXTRA1", "EXTRA2", "EXTRA3", "ADSB")
 STREAM_PARAMETERS = tuple(f"{prefix}_{stream}" for prefix in ("MAV2", "SR1") for stream in STREAMS)
+DATAFLASH_RATE_MAX_HZ = 10.0  # LOG_FILE_RATEMAX: the receiver rate
 INTERVALS_FILE = "message-intervals-chan1.txt"
 PARAMETERS_FILE = "telemetry.parm"
 
@@ -56,5 +66,6 @@ def write_telemetry_files(folder: Path) -> Path:
     path = folder / PARAMETERS_FILE
     text = ["# jsbnav: SERIAL1's stream groups off; the messages jsbnav reads come at the rates of " + INTERVALS_FILE]
     text += [f"{name} 0" for name in STREAM_PARAMETERS]
+    text += ["# its dataflash log: each streaming message at most at the receiver rate", f"LOG_FILE_RATEMAX {DATAFLASH_RATE_MAX_HZ:g}"]
     path.write_text("\n".join(text) + "\n", encoding="ascii")
     return path
