@@ -27,7 +27,10 @@ Per autopilot, side by side in one run (the machine's load given before and afte
    on 1 worker and then on 2: flights per minute, simulated seconds per wall second, each flight's
    speed (its own run's wall time), and the 2-worker/1-worker ratio.
 
-    JSBNAV_ARDUPLANE=... JSBNAV_ARDUPILOT_DEFAULTS=... JSBNAV_PX4=... python benchmarks/sitl_campaign.py [--flights 4] [--seconds 30]
+With ``--rounds N`` the lockstep alone and the real flight alternate N times (the machine's load
+falls on both alike) and the per-phase ratios' medians close the autopilot's part.
+
+    JSBNAV_ARDUPLANE=... JSBNAV_ARDUPILOT_DEFAULTS=... JSBNAV_PX4=... python benchmarks/sitl_campaign.py [--flights 4] [--seconds 30] [--rounds 1]
 """
 
 from __future__ import annotations
@@ -228,6 +231,7 @@ def main() -> int:
     ap.add_argument("--flights", type=int, default=4, help="campaign flights per measurement (default 4; 0: no campaigns)")
     ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds of each lockstep-alone flight (default 30)")
     ap.add_argument("--flight-seconds", type=float, help="the real flight's length (default: the scenario's, 90 s)")
+    ap.add_argument("--rounds", type=int, default=1, help="lockstep alone and real flight, alternated this many times (default 1)")
     ap.add_argument("--autopilot", choices=("ardupilot", "px4"), action="append", help="default: each whose binary is set")
     ap.add_argument("--arduplane", help="default $JSBNAV_ARDUPLANE")
     ap.add_argument("--px4", help="default $JSBNAV_PX4")
@@ -242,17 +246,23 @@ def main() -> int:
             folder = Path(tmp)
             for kind in kinds:
                 binary = getattr(args, BINARY_OPTION[kind]) or os.environ.get(ENV[kind])
-                print(f"\n{kind}: the lockstep alone ({args.seconds:g} s each), then a real flight of "
-                      f"{SCENARIOS[kind].name}, {load()}")
-                alone = (alone_ardupilot(Path(binary), args.seconds, folder) if kind == "ardupilot"
-                         else alone_px4(binary, args.seconds, folder))
-                summary, timing, run_dir = real_flight(kind, binary, folder, args.flight_seconds)
-                period_s = 1.0 / summary["flight"]["receiver_rate_hz"]
-                phases = by_phase(timing, phase_of_samples(kind, summary, timing, run_dir), period_s)
-                print(header())
-                sim_s = (len(timing.sample_times_s) - 1) * period_s
-                ratios = print_flight(kind, phases, alone, timing.wall_s, sim_s)
-                print(f"{kind:10s} real / alone per phase: {', '.join(f'{r:.2f}' for r in ratios)} (target >= 0.8); {load()}")
+                every: list[list[float]] = []
+                for round_ in range(1, args.rounds + 1):
+                    print(f"\n{kind}, round {round_} of {args.rounds}: the lockstep alone ({args.seconds:g} s each), then a real "
+                          f"flight of {SCENARIOS[kind].name}, {load()}")
+                    alone = (alone_ardupilot(Path(binary), args.seconds, folder) if kind == "ardupilot"
+                             else alone_px4(binary, args.seconds, folder))
+                    summary, timing, run_dir = real_flight(kind, binary, folder, args.flight_seconds)
+                    period_s = 1.0 / summary["flight"]["receiver_rate_hz"]
+                    phases = by_phase(timing, phase_of_samples(kind, summary, timing, run_dir), period_s)
+                    print(header())
+                    sim_s = (len(timing.sample_times_s) - 1) * period_s
+                    ratios = print_flight(kind, phases, alone, timing.wall_s, sim_s)
+                    every.append(ratios)
+                    print(f"{kind:10s} real / alone per phase: {', '.join(f'{r:.2f}' for r in ratios)} (target >= 0.8); {load()}")
+                if args.rounds > 1:
+                    medians = [statistics.median(r[i] for r in every) for i in range(min(map(len, every)))]
+                    print(f"{kind:10s} real / alone per phase, median of {args.rounds} rounds: {', '.join(f'{r:.2f}' for r in medians)}")
                 if args.flights > 0:
                     print(f"{'autopilot':10s} {'workers':>7s} {'wall s':>8s} {'flights/min':>12s} {'sim s/wall s':>13s}  each flight x real")
                     rows = {w: measure(kind, binary, args.flights, w, folder) for w in (1, 2)}
