@@ -303,12 +303,17 @@ class ArduPlaneLauncher:
                                      listen=config.listen_address == LOOPBACK) if config.mission else None
 
     def start(self, home: str) -> None:
+        from .arduplane_telemetry import write_telemetry_files
+
         defaults, gps_port = self.config.defaults, None
         if self.config.gps is not None:  # its own driver: the last defaults file copied with the protocol's parameters after its own
             from .gps_port import write_ardupilot_parameters
 
             defaults = (*defaults[:-1], write_ardupilot_parameters(self.config.gps, self.run_dir / SCRATCH_DIR, defaults[-1]))
             gps_port = self.ports.serial3_tcp
+        # SERIAL1's telemetry: the messages jsbnav reads, at its rates (jsbnav.autopilots.arduplane_telemetry); loaded
+        # last, it names MAV2_* parameters, so it does not bring back SITL's 1 Hz streams (gps_port.write_ardupilot_parameters)
+        defaults = (*defaults, write_telemetry_files(self.run_dir / SCRATCH_DIR))
         if self.station is not None:
             self.station.open()  # listening before ArduPlane connects to it (on loopback)
         serial = serial_args(self.instance, self.config.listen_address, station=self.station is not None,
