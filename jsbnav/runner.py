@@ -36,7 +36,7 @@ from typing import Any, Protocol, TextIO
 
 from .autopilots.px4_hil import HilSimulator
 from .errors import JsbnavError, RunInterrupted, WriteError
-from .gnss_protocols.output import open_outputs
+from .gnss_protocols.output import ReceiverOutputs, can_hand_over, open_outputs
 from .gnss_time import parse_utc
 from .mavlink.stream import Streamer
 from .pipeline import Consumer, Pacing, Pipeline, Progress, SampleCallback
@@ -277,12 +277,21 @@ def outputs(
     """
     pipeline = Pipeline()
     rate_hz = flight.info.receiver_rate_hz
-    live = bool(scenario.mavlink.outputs) or scenario.hil is not None or driver is not None or bool(scenario.gps_outputs)
+    live = bool(scenario.mavlink.outputs) or scenario.hil is not None or driver is not None
+    # Receiver outputs on pseudo-terminals of a run that nobody paces go with the receivers to the
+    # table's helper (their bytes cost this loop nothing); on other links, or paced, they stay here.
+    handed_gps = realtime is None and can_hand_over(scenario.gps_outputs)
     try:
-        if receivers_in_helper and not live and not flight.info.reads_fix:
+        if receivers_in_helper and not live and not flight.info.reads_fix and (handed_gps or not scenario.gps_outputs):
             pacing = pipeline.add(Pacing(realtime, stop_reason)) if realtime is not None else None
-            counts = pipeline.add(HelperReceivers(run_dir / SAMPLES_FILE, scenario, rate_hz,
-                                                  run_dir / TLOG_FILE if scenario.mavlink.tlog else None, on_failure))
+            gps = _open_gps_outputs(scenario, rate_hz, warn) if scenario.gps_outputs else None
+            try:
+                counts = pipeline.add(HelperReceivers(run_dir / SAMPLES_FILE, scenario, rate_hz,
+                                                      run_dir / TLOG_FILE if scenario.mavlink.tlog else None, on_failure,
+                                                      gps=gps, warn=warn))
+            finally:
+                if gps is not None:
+                    gps.close()  # this process's copies of the pseudo-terminals: the helper has its own
             _add_watchers(pipeline, flight, progress, on_sample)
             return pipeline, None, counts, pacing, None
         pipeline.add(FixPublisher(flight, scenario.receiver.fix_type))  # the embedded closed loop: the aircraft's systems read jsbnav/gnss/*
@@ -293,9 +302,7 @@ def outputs(
         elif driver is not None:
             pipeline.add(driver, close=False)  # the caller's: it closes it
         if scenario.gps_outputs:  # receivers in their own protocols (UBX, NMEA) on their links
-            pipeline.add(open_outputs(scenario.gps_outputs, rate_hz, parse_utc(scenario.mavlink.start_time_utc),
-                                      scenario.receiver.nominal_quality,
-                                      scenario.second_receiver.receiver.nominal_quality if scenario.second_receiver else None, warn))
+            pipeline.add(_open_gps_outputs(scenario, rate_hz, warn))
         counts = _records(pipeline, scenario, run_dir, rate_hz, offline_log=streamer is None and scenario.mavlink.tlog,
                           on_failure=on_failure)
         _add_watchers(pipeline, flight, progress, on_sample)
@@ -303,6 +310,12 @@ def outputs(
         pipeline.close()
         raise
     return pipeline, driver, counts, pacing, ReceiverStage(scenario.receivers, rate_hz)
+
+
+def _open_gps_outputs(scenario: Scenario, rate_hz: float, warn: Callable[[str], None]) -> ReceiverOutputs:
+    """The scenario's receiver outputs, open (each named on stdout: :func:`~jsbnav.gnss_protocols.output.open_outputs`)."""
+    return open_outputs(scenario.gps_outputs, rate_hz, parse_utc(scenario.mavlink.start_time_utc), scenario.receiver.nominal_quality,
+                        scenario.second_receiver.receiver.nominal_quality if scenario.second_receiver else None, warn)
 
 
 def _live(pipeline: Pipeline, scenario: Scenario, flight: Flight, run_dir: Path, warn: Callable[[str], None],

@@ -22,6 +22,7 @@ from __future__ import annotations
 import errno
 import os
 import sys
+import time
 from collections.abc import Callable
 
 from ..mavlink.link import Link, LinkError, Report, open_link
@@ -33,6 +34,14 @@ BAUD_RATES = (4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 DEFAULT_BAUD = 38400  # a u-blox 9's UART1 default
 
 _NETWORK = ("tcp", "tcpin", "udpout", "udpin", "udp")
+
+FULL_PROBE_S = 0.5
+"""How long a pseudo-terminal found full is taken to stay full: its messages are dropped (and
+counted) without a write until then. Any system call on a full pty costs the caller milliseconds
+of wall time (Linux waits for the pty's flush worker: 1-3 ms a write with both cores busy, and a
+``poll`` as much, measured), which was most of a free-running run's time when nobody reads (issue
+27's benchmark, 36,000 writes an hour). A reader that drains it is found at the first write after
+this; a fix output at 2 Hz or slower tries every write, as before."""
 
 
 def link_kind(spec: str) -> str:
@@ -149,8 +158,14 @@ class PtyLink(Link):
     that is dropped whole and counted.
     """
 
-    def __init__(self, spec: str, report: Report):
+    def __init__(self, spec: str, report: Report, handles: tuple[int, int, str, str | None] | None = None):
+        """``handles``: (master, slave, device, symlink) of a pair another process made and
+        :meth:`hand_over` gave this one (the table's helper, :mod:`jsbnav.records.rowformat`)."""
         super().__init__(spec, report)
+        self._full_at: float | None = None  # when a write last found the buffer full (None: not full)
+        if handles is not None:
+            self._master, self._slave, self.device, self.symlink = handles
+            return
         if not hasattr(os, "openpty"):
             raise LinkError(f"{spec}: this platform has no pseudo-terminals (use a serial device or TCP)")
         import termios
@@ -176,17 +191,27 @@ class PtyLink(Link):
             self.symlink = path
 
     def send(self, data: bytes) -> None:
+        if self._full_at is not None and time.monotonic() - self._full_at < FULL_PROBE_S:
+            self._dropped()  # full a moment ago: no write (FULL_PROBE_S)
+            return
         try:
             taken = os.write(self._master, data)
         except BlockingIOError:
-            self.problem("full", "nobody is reading the pseudo-terminal and its buffer is full; dropping messages")
+            self._full_at = time.monotonic()
+            self._dropped()
             return
         except OSError as exc:
             self.problem("error", f"write failed: {exc.strerror}")
             return
         self.bytes_sent += taken
         if taken < len(data):  # the rest cannot wait: the next message must start whole
-            self.problem("full", "nobody is reading the pseudo-terminal and its buffer is full; dropping messages")
+            self._full_at = time.monotonic()
+            self._dropped()
+        else:
+            self._full_at = None
+
+    def _dropped(self) -> None:
+        self.problem("full", "nobody is reading the pseudo-terminal and its buffer is full; dropping messages")
 
     def receive(self, max_bytes: int = 65536) -> bytes:
         try:
@@ -203,6 +228,14 @@ class PtyLink(Link):
 
     def selectables(self) -> list:
         return [self._master]
+
+    def hand_over(self) -> tuple[int, int, str, str | None]:
+        """(master, slave, device, symlink) for another process that inherits the two descriptors
+        (``PtyLink(spec, report, handles)`` there), which then owns the pair and its symbolic link;
+        this side forgets them: :meth:`close` (after the other has them) closes only its copies."""
+        handles = (self._master, self._slave, self.device, self.symlink)
+        self.symlink = None
+        return handles
 
     def close(self) -> None:
         if self.symlink is not None:

@@ -15,20 +15,23 @@ within a frame). :class:`ReceiverOutputs` is the pipeline's consumer of all of a
 
 from __future__ import annotations
 
+import os
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
+from ..mavlink.link import Link
 from ..samples import Fix, ReceiverQuality, Sample
 from .config import GpsOutputConfig
 from .configuration import NmeaConfiguration, UbxConfiguration
 from .frames import FrameSplitter, NmeaSentence, UbxFrame
-from .link import open_receiver_link
+from .link import PtyLink, link_kind, open_receiver_link
 from .nmea import NMEA_SENTENCES, NmeaEncoder
 from .ubx import UBX_MESSAGES, UbxEncoder
 
-__all__ = ["ReceiverOutput", "ReceiverOutputs", "default_rates"]
+__all__ = ["ReceiverOutput", "ReceiverOutputs", "HandedOutputs", "default_rates", "can_hand_over"]
 
 _MONITORS = ("MON-RF", "MON-HW", "SEC-SIG")  # a u-blox's monitors: once a second, as drivers configure them
 
@@ -48,7 +51,9 @@ class ReceiverOutput:
 
     def __init__(self, config: GpsOutputConfig, receiver_rate_hz: float, start_unix_s: float, nominal: ReceiverQuality,
                  report: Callable[[str, str], None], announce: Callable[[str], None] | None = None,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, link: Link | None = None):
+        """``link``: the output's link, already open (a pseudo-terminal handed over to the table's
+        helper: :meth:`~jsbnav.gnss_protocols.link.PtyLink.hand_over`); None: opened here."""
         self.config = config
         self.receiver_rate_hz = receiver_rate_hz
         rate_hz = receiver_rate_hz / config.decimation(receiver_rate_hz)
@@ -71,7 +76,7 @@ class ReceiverOutput:
         self.sent = Counter()  # message name -> how many went out
         self.answers = Counter()  # "poll", "set", "refused", "unknown", "ignored"
         self._countdown = 0  # samples until the next epoch
-        self.link = open_receiver_link(config.link, report, clock)
+        self.link = link if link is not None else open_receiver_link(config.link, report, clock)
         device = getattr(self.link, "device", None)
         self.device = device if device is not None else config.link
         if announce is not None:
@@ -178,6 +183,60 @@ class ReceiverOutputs:
 
     def summary(self) -> dict[str, Any]:
         return {"gps_outputs": [o.summary() for o in self.outputs]}
+
+
+def can_hand_over(configs: Sequence[GpsOutputConfig]) -> bool:
+    """Whether these outputs can move to another process once open: every link a pseudo-terminal,
+    whose two descriptors are all of it (a socket or a serial port is an object of this process's)."""
+    return bool(configs) and all(link_kind(config.link) == "pty" for config in configs)
+
+
+@dataclass(frozen=True)
+class HandedOutputs:
+    """A run's receiver outputs, open, as the table's helper process takes them over (a run whose
+    fixes nothing in its own process needs: :class:`jsbnav.records.table.HelperReceivers`): what
+    :func:`open_outputs` was given, and each output's pseudo-terminal (:meth:`PtyLink.hand_over`),
+    whose descriptors the helper inherits (:attr:`fds`). The helper's outputs are those the run
+    opened and named: the same devices, the same bytes, sent as the helper makes the fixes."""
+
+    configs: tuple[GpsOutputConfig, ...]
+    receiver_rate_hz: float
+    start_unix_s: float
+    nominal: ReceiverQuality
+    nominal_second: ReceiverQuality | None
+    handles: tuple[tuple[int, int, str, str | None], ...]
+
+    @property
+    def fds(self) -> tuple[int, ...]:
+        return tuple(fd for master, slave, _, _ in self.handles for fd in (master, slave))
+
+    def remove_symlinks(self) -> None:
+        """The pseudo-terminals' symbolic links, removed: for a hand-over that did not happen."""
+        for _, _, _, symlink in self.handles:
+            if symlink is not None:
+                try:
+                    os.unlink(symlink)
+                except OSError:
+                    pass  # already gone
+
+    def open(self, report: Callable[[str], None]) -> ReceiverOutputs:
+        """The outputs again, on the inherited links (in the helper); ``report`` as :func:`open_outputs`' ``warn``."""
+        outputs = []
+        for config, handles in zip(self.configs, self.handles):
+            quality = self.nominal if config.receiver == 1 or self.nominal_second is None else self.nominal_second
+            problem = (lambda url, message: report(f"gps {url}: {message}"))
+            outputs.append(ReceiverOutput(config, self.receiver_rate_hz, self.start_unix_s, quality, problem,
+                                          link=PtyLink(config.link, problem, handles)))
+        return ReceiverOutputs(outputs)
+
+
+def hand_over(outputs: ReceiverOutputs, receiver_rate_hz: float, start_unix_s: float, nominal: ReceiverQuality,
+              nominal_second: ReceiverQuality | None) -> HandedOutputs:
+    """``outputs`` (of :func:`open_outputs`, before any sample, every link a pty: :func:`can_hand_over`)
+    as another process takes them over; this side closes only its copies of the descriptors, once
+    the other has them (``outputs.close()``)."""
+    return HandedOutputs(tuple(o.config for o in outputs.outputs), receiver_rate_hz, start_unix_s, nominal, nominal_second,
+                         tuple(o.link.hand_over() for o in outputs.outputs))
 
 
 def announce_stdout(line: str) -> None:

@@ -54,6 +54,7 @@ from ..samples import RECEIVER_NO_FIX, TruthSample
 from ..sns.channels import CHANNELS, Channel
 
 if TYPE_CHECKING:
+    from ..gnss_protocols.output import HandedOutputs
     from ..mavlink.stream import MavlinkConfig
     from ..sns.receiver import ReceiverConfig
     from ..sns.stage import Receivers
@@ -393,13 +394,16 @@ class HelperJob:
     """What the table's helper process is to do: write the table at ``path`` from packed rows of
     this ``layout`` (:class:`Layout`'s arguments), or, with ``receivers`` (a
     :class:`jsbnav.sns.stage.Receivers`, flown at ``receiver_rate_hz``), from the flight's truth
-    through those receivers; with ``telemetry``, the telemetry log too."""
+    through those receivers; with ``telemetry``, the telemetry log too; with ``gps``, the receivers'
+    fixes in their own protocols too, on the run's pseudo-terminals (what their links report comes
+    back in the summary's :data:`GPS_WARNINGS`, which the run says)."""
 
     path: str
     layout: dict[str, Any] | None = None
     telemetry: TelemetryJob | None = None
     receivers: Receivers | None = None
     receiver_rate_hz: float = 0.0
+    gps: HandedOutputs | None = None  # with receivers: the run's receiver outputs, on pseudo-terminals it inherits
 
     def encode(self) -> bytes:
         """The job as the helper's input starts with it."""
@@ -494,6 +498,7 @@ def _receivers(job: HelperJob, source) -> tuple[dict, int]:
     from .summary import ground_truth_counts
 
     receivers, rate_hz = job.receivers, job.receiver_rate_hz  # jsbnav.sns.stage.Receivers: none of jsbnav.scenario
+    warnings: list[str] = []
     layout = Layout(**scenario_layout(receivers))
     stage = ReceiverStage(receivers, rate_hz)
     with _TableOut(job.path) as out:
@@ -502,6 +507,8 @@ def _receivers(job: HelperJob, source) -> tuple[dict, int]:
         outputs: list = [table]  # in the order of the run's pipeline (jsbnav.pipeline), whose protocol they follow
         if job.telemetry is not None:
             outputs.append(job.telemetry.streamer())
+        if job.gps is not None:  # the receivers' own protocols on the run's pseudo-terminals (jsbnav.gnss_protocols)
+            outputs.append(job.gps.open(warnings.append))
         outputs += ground_truth_counts(receivers, rate_hz)
         consumers, make, truth_sample = tuple(o.consume for o in outputs), stage.sample, TruthSample._make
         records, k = _Records(source, TRUTH.size), 0
@@ -516,7 +523,7 @@ def _receivers(job: HelperJob, source) -> tuple[dict, int]:
         finally:
             for output in outputs:  # the table first: whatever else fails, it has every row
                 output.close()
-    summary: dict = {}
+    summary: dict = {GPS_WARNINGS: warnings} if job.gps is not None else {}
     for output in outputs:  # their sections are their own: none shares one
         summary.update(output.summary())
     return summary, records.left
@@ -603,6 +610,10 @@ class _Records:
                 pending = pending[whole:]
         self.left = len(pending)
 
+
+GPS_WARNINGS = "gps_warnings"
+"""The key of the helper's summary under which the receiver outputs it ran give their links'
+reports, one line each (the run says them and keeps them out of summary.json)."""
 
 WRITE_FAILED = 3
 """The helper's exit status when a record could not be written; its standard output then has

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import JsbnavError, WriteError
 from ..samples import Sample
-from .rowformat import COLUMNS, TRUTH, WRITE_FAILED, HelperJob, Layout, TelemetryJob
+from .rowformat import COLUMNS, GPS_WARNINGS, TRUTH, WRITE_FAILED, HelperJob, Layout, TelemetryJob
 
 if TYPE_CHECKING:
     from ..mavlink.stream import MavlinkConfig
@@ -60,7 +60,9 @@ class _TableHelper:
     safe to call twice. A helper that fails is a :class:`~jsbnav.errors.JsbnavError`.
     """
 
-    def __init__(self, path: Path, job: HelperJob, on_failure: Callable[[JsbnavError], None] | None = None):
+    def __init__(self, path: Path, job: HelperJob, on_failure: Callable[[JsbnavError], None] | None = None,
+                 pass_fds: tuple[int, ...] = ()):
+        """``pass_fds``: descriptors the helper inherits (the pseudo-terminals of receiver outputs it takes over)."""
         self.path = path
         self.rows = 0
         self.helper_summary: dict[str, Any] | None = None  # what the helper said at its end; None: it did not finish
@@ -82,6 +84,7 @@ class _TableHelper:
                 stderr=subprocess.PIPE,
                 cwd=_PACKAGE_PARENT,  # so that -m finds this jsbnav, installed or not
                 start_new_session=True,  # a Ctrl-C on the terminal must not reach it while it starts up
+                pass_fds=pass_fds,
             )
         except OSError as exc:
             raise JsbnavError(f"{path}: cannot start the table writer: {exc.strerror}") from None
@@ -246,14 +249,32 @@ class HelperReceivers(_TableHelper):
     """
 
     def __init__(self, path: Path, scenario, receiver_rate_hz: float, tlog_path: Path | None,
-                 on_failure: Callable[[JsbnavError], None] | None = None):
+                 on_failure: Callable[[JsbnavError], None] | None = None, gps=None, warn: Callable[[str], None] | None = None):
         """``scenario``: the run's :class:`jsbnav.scenario.Scenario`; ``receiver_rate_hz``: the rate flown;
-        ``tlog_path``: the telemetry log, if the run has one; ``on_failure``: as :class:`SamplesWriter`'s."""
+        ``tlog_path``: the telemetry log, if the run has one; ``on_failure``: as :class:`SamplesWriter`'s.
+        ``gps``: the run's receiver outputs, open on pseudo-terminals, for the helper to take over and
+        feed (:class:`jsbnav.gnss_protocols.output.HandedOutputs`; the caller then closes its copies);
+        what their links report is said to ``warn`` when the helper ends."""
         receivers = scenario.receivers
         telemetry = None if tlog_path is None else telemetry_job(tlog_path, scenario.mavlink, receivers, receiver_rate_hz)
         self._truth = TRUTH.pack
-        super().__init__(path, HelperJob(str(path.resolve()), telemetry=telemetry, receivers=receivers,
-                                         receiver_rate_hz=receiver_rate_hz), on_failure)
+        self._warn = warn
+        handed = None
+        if gps is not None:
+            from ..gnss_protocols.output import hand_over
+            from ..gnss_time import parse_utc
+
+            second = scenario.second_receiver
+            handed = hand_over(gps, receiver_rate_hz, parse_utc(scenario.mavlink.start_time_utc), scenario.receiver.nominal_quality,
+                               second.receiver.nominal_quality if second is not None else None)
+        try:
+            super().__init__(path, HelperJob(str(path.resolve()), telemetry=telemetry, receivers=receivers,
+                                             receiver_rate_hz=receiver_rate_hz, gps=handed), on_failure,
+                             pass_fds=handed.fds if handed is not None else ())
+        except BaseException:
+            if handed is not None:
+                handed.remove_symlinks()  # nobody took them over
+            raise
 
     def consume(self, sample: Sample) -> None:
         """The flight's truth of the sample (the sample has no errors and no fix in this process)."""
@@ -264,7 +285,11 @@ class HelperReceivers(_TableHelper):
         return self.rows
 
     def summary(self) -> dict[str, Any]:
-        return self.helper_summary or {}
+        summary = dict(self.helper_summary or {})
+        for line in summary.pop(GPS_WARNINGS, ()):  # what the receiver outputs' links reported in the helper
+            if self._warn is not None:
+                self._warn(line)
+        return summary
 
 
 def telemetry_job(tlog_path: Path, mavlink: "MavlinkConfig", receivers, receiver_rate_hz: float) -> TelemetryJob:
