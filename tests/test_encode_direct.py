@@ -10,7 +10,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.dialects.v20 import development  # GNSS_INTEGRITY's dialect, a superset of common
 
-from jsbnav.mavlink.encode import DirectPacker, Encoder, pack_message
+from jsbnav.mavlink.encode import DirectPacker, Encoder, NamedFloatPacker, named_float_names, pack_message
 from jsbnav.samples import RECEIVER_DEGRADED, RECEIVER_NO_FIX, BodyState, ErrorSample, Fix, ReceiverQuality
 from jsbnav.sns.channels import CHANNELS
 from jsbnav.sns.receiver import ReceiverConfig
@@ -273,3 +273,28 @@ def test_a_live_udp_stream_sends_pymavlinks_bytes(tmp_path, write_scenario):
         kinds.add(msg.get_type())
     assert kinds == {"HEARTBEAT", "SYSTEM_TIME", "GPS_RAW_INT", "GPS2_RAW", "GNSS_INTEGRITY", "GLOBAL_POSITION_INT", "NAMED_VALUE_FLOAT"}
     assert len(datagrams) > len(sent) // 2 and {(1, 1), (1, 25), (1, 26), (1, 27)} == set(twins)
+
+
+def test_the_named_float_packer_gives_pymavlinks_bytes_for_any_values_and_names():
+    """NamedFloatPacker (the ground truth, several packets a call): pymavlink's packets of the same
+    values, names of 1 to 10 characters (the shortest and a full char[10], whose payload has no zero
+    tail), float32's limits, NaN, infinities, zeros (whose bytes pymavlink would cut were no name
+    after them), the sequence running on across calls and wrapping at 255; names that cannot be
+    one refused."""
+    rng = random.Random(441)
+    packer, mav, twin = NamedFloatPacker(), mavlink2.MAVLink(None, srcSystem=7, srcComponent=25), mavlink2.MAVLink(None, srcSystem=7, srcComponent=25)
+    pool = ["x", "gt_lambda", "jam_js", "rx_spoof_n", "0123456789", "gs2_vstate"]
+    for _ in range(400):
+        n = rng.randint(0, 12)
+        names = named_float_names(rng.choice(pool) for _ in range(n))
+        values = [rng.choice([0.0, -0.0, math.nan, math.inf, -math.inf, _F32_MAX, -_F32_MAX, 1e-45, 1.0, rng.gauss(0.0, 1e3)])
+                  for _ in range(n)]
+        boot_ms = rng.choice([0, 1, 2**32 - 1, rng.randint(0, 2**32 - 1)])
+        got = packer.pack_many(mav, boot_ms, values, names)
+        expected = [pack_message(mavlink2.MAVLink_named_value_float_message(boot_ms, name, value), twin)
+                    for name, value in zip(names, values)]
+        assert got == expected
+    assert mav.seq == twin.seq
+    for bad in ("", "01234567890", "a\x00"):
+        with pytest.raises(ValueError):
+            named_float_names([bad])

@@ -81,6 +81,17 @@ __all__ = [
 TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER1  # 25: jsbnav's ground-truth component
 REFERENCE_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER2  # 26: the reference-speed meter
 SECOND_TRUTH_COMPONENT_ID = mavlink2.MAV_COMP_ID_USER3  # 27: the second receiver's ground truth (the same names)
+
+
+def named_float_names(names) -> tuple[bytes, ...]:
+    """``names`` (str) as NAMED_VALUE_FLOAT names for :class:`NamedFloatPacker`: ASCII, 1 to 10 bytes, no NUL."""
+    out = tuple(name.encode("ascii") for name in names)
+    for name in out:
+        if not 0 < len(name) <= 10 or b"\x00" in name:
+            raise ValueError(f"{name!r} cannot be a NAMED_VALUE_FLOAT name (1 to 10 ASCII characters, no NUL)")
+    return out
+
+
 REFERENCE_NAME = "ref_speed"  # its NAMED_VALUE_FLOAT: the measured reference ground speed, m/s
 TRUTH_FIELDS = {
     "lambda": "failure indicator lambda(k), 0 or 1 (7)",
@@ -104,8 +115,8 @@ TIME_FAULT_TRUTH_NAMES = {
                  "6 intermittent (jsbnav.sns.time_faults.KINDS)",
     "rx_tf_off": "the reported time stamp less the sample's epoch, s (frozen: minus the resent fix's age)",
 }
-_SPOOFING_TRUTH_NAMES_BYTES = tuple(name.encode("ascii") for name in SPOOFING_TRUTH_NAMES)
-_TIME_FAULT_TRUTH_NAMES_BYTES = tuple(name.encode("ascii") for name in TIME_FAULT_TRUTH_NAMES)
+_SPOOFING_TRUTH_NAMES_BYTES = named_float_names(SPOOFING_TRUTH_NAMES)
+_TIME_FAULT_TRUTH_NAMES_BYTES = named_float_names(TIME_FAULT_TRUTH_NAMES)
 # A jammed receiver's ground truth (jsbnav.sns.jamming), one NAMED_VALUE_FLOAT each a sample, in this order
 JAMMING_TRUTH_NAMES = {
     "jam_js": "the jammer-to-signal ratio J/S at the antenna, dB (-inf: no jammer)",
@@ -118,7 +129,7 @@ JAMMING_TRUTH_NAMES = {
     "jam_ve": "... to its east velocity, m/s",
     "jam_vd": "... to its down velocity, m/s",
 }
-_JAMMING_TRUTH_NAMES_BYTES = tuple(name.encode("ascii") for name in JAMMING_TRUTH_NAMES)
+_JAMMING_TRUTH_NAMES_BYTES = named_float_names(JAMMING_TRUTH_NAMES)
 
 _U16_UNKNOWN = 65535  # UINT16_MAX: "unknown" in GPS_RAW_INT and HIL_GPS
 GPS_FIX_TYPE_2D = mavlink2.GPS_FIX_TYPE_2D_FIX
@@ -234,9 +245,42 @@ class DirectPacker:
         return fields
 
 
+class NamedFloatPacker:
+    """NAMED_VALUE_FLOAT packets of one source and one time, several at once, byte for byte as
+    :class:`DirectPacker` packs each (and so pymavlink: tests/test_encode_direct.py): the ground
+    truth is most of what a run's telemetry log holds (45 a sample with jamming on both
+    receivers), and one struct call a packet for the header and the two numbers, the name
+    appended, is half the cost of the general packer. A name is 1 to 10 ASCII bytes with no NUL
+    (:func:`named_float_names`), so the payload's trailing zeros pymavlink cuts are exactly the
+    name's padding: the payload is the two numbers and the name."""
+
+    def __init__(self):
+        cls = mavlink2.MAVLink_named_value_float_message
+        if tuple(cls.ordered_fieldnames) != ("time_boot_ms", "value", "name") or cls.id >> 16:
+            raise RuntimeError("pymavlink's NAMED_VALUE_FLOAT is not the one NamedFloatPacker was written for")
+        # the header after STX (len, incompat and compat flags, seq, sysid, compid, msgid) and the payload's two numbers
+        self._head = struct.Struct("<BBBBBBHBIf").pack
+        self._msg_id = cls.id
+        self._crc_extra = bytes([cls.crc_extra])
+
+    def pack_many(self, mav: mavlink2.MAVLink, time_boot_ms: int, values, names) -> list[bytes]:
+        """One packet a (value, name) pair, in order, from ``mav``'s ids, its sequence advancing by one a packet."""
+        if mav.signing.sign_outgoing:
+            return [_NAMED_VALUE_FLOAT.pack(mav, time_boot_ms, value, name) for value, name in zip(values, names)]
+        head, crc, crc_pack, extra, msg_id = self._head, _crc16, _CRC.pack, self._crc_extra, self._msg_id
+        seq, system, component = mav.seq, mav.srcSystem, mav.srcComponent
+        packets = []
+        for value, name in zip(values, names):
+            frame = head(8 + len(name), 0, 0, seq, system, component, msg_id, 0, time_boot_ms, value) + name
+            packets.append(b"\xfd" + frame + crc_pack(crc(frame + extra)))
+            seq = (seq + 1) & 255
+        mav.seq = seq
+        return packets
+
+
 # Per channel, the NAMED_VALUE_FLOAT names of its TRUTH_FIELDS, in order, and the fields as
 # Encoder.clamped counts them
-_TRUTH_NAMES_BYTES = {c.name: (tuple(f"{c.truth_prefix}_{k}".encode("ascii") for k in TRUTH_FIELDS),
+_TRUTH_NAMES_BYTES = {c.name: (named_float_names(f"{c.truth_prefix}_{k}" for k in TRUTH_FIELDS),
                                tuple(f"NAMED_VALUE_FLOAT.{c.truth_prefix}_{k}" for k in TRUTH_FIELDS))
                       for c in CHANNELS.values()}
 
@@ -246,6 +290,7 @@ _TRUTH_NAMES_BYTES = {c.name: (tuple(f"{c.truth_prefix}_{k}".encode("ascii") for
 # holds every one byte-identical to pymavlink's pack.
 _HEARTBEAT = DirectPacker(mavlink2.MAVLink_heartbeat_message)
 _NAMED_VALUE_FLOAT = DirectPacker(mavlink2.MAVLink_named_value_float_message)  # the ground truth: most of what a run sends
+_NAMED_VALUE_FLOATS = NamedFloatPacker()  # the same, several a call
 _HIL_SENSOR = DirectPacker(mavlink2.MAVLink_hil_sensor_message)  # every lockstep frame of PX4's HIL
 # The answers to a ground station's requests (Encoder.answer)
 _PARAM_VALUE = DirectPacker(mavlink2.MAVLink_param_value_message)
@@ -520,18 +565,17 @@ class Encoder:
         component 27 instead of 25 for the second receiver."""
         source = self._truth2 if second else self._truth
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
-        packets = []
-        pack = _NAMED_VALUE_FLOAT.pack  # fields in wire order: time_boot_ms, value, name
+        values, names = [], []
         for channel, error in errors.items():
-            (n0, n1, n2, n3), fields = _TRUTH_NAMES_BYTES[channel]
+            channel_names, fields = _TRUTH_NAMES_BYTES[channel]
             mean, eps = error.mean_jump, error.error  # lambda and the state index: small integers, always float32
             if not -_F32_MAX <= mean <= _F32_MAX:  # out of float32's range, or NaN (which _f32 passes on)
                 mean = self._f32(mean, fields[1])
             if not -_F32_MAX <= eps <= _F32_MAX:
                 eps = self._f32(eps, fields[3])
-            packets += (pack(source, boot_ms, float(error.failure_indicator), n0), pack(source, boot_ms, mean, n1),
-                        pack(source, boot_ms, float(error.variance_state), n2), pack(source, boot_ms, eps, n3))
-        return packets
+            values += (float(error.failure_indicator), mean, float(error.variance_state), eps)
+            names += channel_names
+        return _NAMED_VALUE_FLOATS.pack_many(source, boot_ms, values, names)
 
     def receiver_truth(self, t_s: float, state: int, second: bool = False) -> bytes:
         """NAMED_VALUE_FLOAT rx_state: the receiver's state (0 nominal, 1 degraded, 2 no fix)."""
@@ -561,9 +605,9 @@ class Encoder:
         ``second``); an infinity goes as float32's own."""
         source = self._truth2 if second else self._truth
         boot_ms = self._int(t_s * 1e3, 0, 2**32 - 1, "NAMED_VALUE_FLOAT.time_boot_ms")
-        pack = _NAMED_VALUE_FLOAT.pack  # fields in wire order: time_boot_ms, value, name
-        return [pack(source, boot_ms, v if math.isinf(v) else self._f32(v, f"NAMED_VALUE_FLOAT.{name.decode()}"), name)
-                for v, name in zip(values, names)]
+        if not all(-_F32_MAX <= v <= _F32_MAX for v in values):  # the rare value beyond float32's finite range, or NaN
+            values = [v if math.isinf(v) else self._f32(v, f"NAMED_VALUE_FLOAT.{name.decode()}") for v, name in zip(values, names)]
+        return _NAMED_VALUE_FLOATS.pack_many(source, boot_ms, values, names)
 
     # -- answers to a ground station (jsbnav.mavlink.stream decides which requests are jsbnav's) --------------------
     def answer(self, component_id: int, request) -> bytes | None:
