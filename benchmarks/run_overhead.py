@@ -12,7 +12,9 @@ loops (issue 13: every receiver feature on, against the same target). Each run's
 beside its wall time: this process's (JSBSim, the flight's truth, and the receivers when they run
 here) and the table's helper's (the table, the telemetry log, and the receivers when nothing in
 the run needs their fixes: ``timing.receivers_in`` of the summary). On two cores the run takes
-about the longer of the two. Besides the medians it prints the fastest run over the fastest bare
+about the longer of the two: the run's time (``timing.flight_wall_s``) ends when the pipeline is
+closed, which waits for the helper to have written every row and the log, so a helper that falls
+behind lengthens it by as much. Besides the medians it prints the fastest run over the fastest bare
 loop (the least disturbed of each) and each round's ratio.
 """
 
