@@ -40,7 +40,7 @@ class TlogWriter:
         """Several packets of one time, in order: what as many :meth:`write` calls would write."""
         stamp = _STAMP.pack(unix_us)
         try:
-            self._fh.write(b"".join([stamp + packet for packet in packets]))
+            self._fh.write(stamp + stamp.join(packets) if packets else b"")  # each packet after the stamp, in one join
         except OSError as exc:
             raise WriteError.from_os_error(self.path, exc) from None
         self.records += len(packets)
