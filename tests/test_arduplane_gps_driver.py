@@ -130,9 +130,11 @@ def test_arduplanes_ublox_driver_reports_the_tables_fix_its_loss_and_its_degrada
 
 
 def test_arduplanes_nmea_driver_reports_the_tables_fix_its_loss_and_its_degradation(nmea_flight):
-    # Latitude and longitude in 1e-5 minute (1.7e-7 deg); GGA's altitude in 0.1 m, ArduPilot's cm; RMC's
+    # Latitude and longitude in 1e-5 minute (rounded: 0.83e-7 deg either way), which AP_GPS_NMEA's
+    # _parse_degrees truncates twice (whole minutes x 1e7 / 60 in integers, the fraction in float32):
+    # 2e-7 deg more below, so 3 of 1e-7 deg (2 seen once, at 33.7 s); GGA's altitude in 0.1 m, ArduPilot's cm; RMC's
     # speed in 0.001 knot, which AP_GPS_NMEA reads to 0.01 knot (truncated, 0.5 cm/s) and turns into cm/s
     # with 0.514 m/s a knot (0.514444: 0.09 % low), truncated;
     # HDOP 0.8 from GGA; NMEA carries no accuracies (h_acc 0)
-    _check_driver_flight(nmea_flight, "NMEA", 1, 60.0, (0.0101 + 0.0052, 0.001), 80, None, one_sentence=False,
+    _check_driver_flight(nmea_flight, "NMEA", 3, 60.0, (0.0101 + 0.0052, 0.001), 80, None, one_sentence=False,
                          degraded_fix_type=3)  # AP_GPS_NMEA: a 3D fix whenever GGA has a fix (GSA's 2D mode not read)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import bisect
 import json
+from pathlib import Path
 
 import pytest
 from pymavlink import DFReader
@@ -73,7 +74,7 @@ def test_arduplane_logs_the_receivers_jamming_indicator_as_sent(flight):
         k = bisect.bisect_right(t, logged_s + 0.05)
         assert any(sent[j] == m.jamInd for j in range(max(0, k - 4), k)), (logged_s, m.jamInd, sent[max(0, k - 4):k])
     before = [m.jamInd for m in ubx1 if m.TimeUS * 1e-6 < JAM_START_S - 0.5]  # logged within a frame of the sample: either side
-    during = [m.jamInd for m in ubx1 if JAM_START_S + 1.0 <= m.TimeUS * 1e-6 < JAM_END_S]
+    during = [m.jamInd for m in ubx1 if JAM_START_S + 1.0 <= m.TimeUS * 1e-6 < JAM_END_S - 0.5]  # (43.999 s: the end's)
     after = [m.jamInd for m in ubx1 if JAM_END_S + 1.0 <= m.TimeUS * 1e-6]
     assert before and set(before) == {0}
     assert during == sorted(during) and during[0] > 0 and during[-1] >= 90  # the ramp, as jsbnav's (J12) gave it
@@ -85,11 +86,12 @@ def test_only_the_dataflash_log_has_it_and_the_telemetry_keeps_its_rates(flight)
     summary, msgs, _, _ = flight
     texts = [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
     assert "GPS 1: detected u-blox" in texts and not [s for s in texts if "jam" in s.lower()]
-    # SERIAL1's streams at the aircraft file's rates with --gps too (its GPS lines go in a copy of that
-    # file: a third defaults file after it left ArduPlane SITL streaming at its built-in 1 Hz)
+    # SERIAL1's telemetry at jsbnav's rates with --gps too (its GPS lines go in a copy of the aircraft's
+    # file, then telemetry.parm: a third file naming no MAVn_ parameter left ArduPlane SITL streaming at 1 Hz)
     gps = [m for m in msgs if m.get_type() == "GPS_RAW_INT"]
     assert len(gps) >= 0.9 * GPS_RAW_INT_HZ * (DURATION_S - 5.0), len(gps)
     assert not [m for m in msgs if m.get_type() == "RAW_IMU"]  # MAV2_RAW_SENS 0
     argv = summary["driver"]["arduplane"]["argv"]
     defaults = argv[argv.index("--defaults") + 1].split(",")
-    assert defaults[-1].endswith("gps_port.parm") and not [d for d in defaults if d.endswith("ardupilot.parm")]
+    assert [Path(d).name for d in defaults[-2:]] == ["gps_port.parm", "telemetry.parm"], defaults
+    assert not [d for d in defaults if d.endswith("ardupilot.parm")]

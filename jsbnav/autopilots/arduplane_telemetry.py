@@ -45,6 +45,7 @@ TELEMETRY_RATES_HZ = {
     "EKF_STATUS_REPORT": 10.0,  # EKF3's test ratios and flags: jsbnav score --autopilot, at the receiver rate
     "GLOBAL_POSITION_INT": 10.0,  # EKF3's position and velocity: the leak, the drag, the track plot
     "GPS_RAW_INT": 10.0,  # the GPS as ArduPilot sees it: the gps_fix rule
+    "GPS2_RAW": 10.0,  # its second GPS, with a [receiver2] (ArduPilot sends none without one)
     "ATTITUDE": 10.0,  # roll, for the bank limit
     "NAV_CONTROLLER_OUTPUT": 10.0,  # altitude and cross-track errors
     "VFR_HUD": 5.0,  # airspeed, throttle, climb
