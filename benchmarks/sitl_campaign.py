@@ -16,7 +16,8 @@ Per autopilot, side by side in one run (the machine's load given before and afte
    its first answer), ``runway`` (to the ground station's arming), ``climb`` (armed: the takeoff
    roll and any sample climbing faster than 1 m/s) and ``cruise`` (airborne, climbing less). Each
    phase: simulated seconds, wall seconds, speed (x real time), the lockstep alone's speed for the
-   same phase and the ratio (target >= 0.8), and where its wall time went, as a share of it:
+   same phase (the runway's: the alone's first seconds, as many as the real flight's runway took,
+   :func:`first_seconds`) and the ratio (target >= 0.8), and where its wall time went, as a share of it:
    ``waits`` (for the autopilot: its boot, its turns), ``steps`` (JSBSim's own steps), ``frames``
    (the rest of the lockstep: controls in, state out), ``telem`` (the autopilot's telemetry read
    and recorded), ``gps`` (GPS_INPUT / HIL_GPS and the truth sent), ``gcs`` (jsbnav's ground
@@ -110,6 +111,7 @@ def alone_ardupilot(binary: Path, seconds: float, folder: Path) -> dict[str, dic
         out[where] = json_lockstep.real_arduplane(folder, binary, script, 400, seconds, "pipelined", where=label, quiet=True,
                                                   timing=timing)
         out[where]["parts"] = locked_parts(timing, 0.1)  # its first frame comes in the first sample's
+        out[where].update(timing=timing, locked_at_s=0.1)
     return {"runway": out["runway"], "climb": out["in flight"], "cruise": out["in flight"]}
 
 
@@ -118,8 +120,20 @@ def alone_px4(binary: str, seconds: float, folder: Path) -> dict[str, dict]:
     shipped = next(c for c in px4_lockstep.CONFIGS if c.name == "100 Hz, as shipped")
     timing = RunTiming(series=True)
     r = px4_lockstep.fly(shipped, seconds, binary, folder, takeoff=False, timing=timing)
-    figures = {"x_real": r["speed"], "parts": locked_parts(timing, r["locked_at_s"])}
+    figures = {"x_real": r["speed"], "parts": locked_parts(timing, r["locked_at_s"]), "timing": timing, "locked_at_s": r["locked_at_s"]}
     return {"runway": figures, "climb": figures, "cruise": figures}
+
+
+def first_seconds(figures: dict, sim_s: float, period_s: float) -> dict:
+    """The lockstep alone over its first ``sim_s`` simulated seconds after its start: the real flight's
+    runway phase is those seconds of the autopilot's life, from its first frame to its arming, and an
+    autopilot's first seconds are not its twentieth (PX4 initialises its estimator and checks in them:
+    alone, its first 4.4-4.8 s ran at 11.5-12.9x real time, its 20 s at 14.1-14.6x; 2026-12-25, load 1.5-2.2).
+    All of it if the alone flew less."""
+    timing, locked = figures["timing"], figures["locked_at_s"]
+    keep = [k for k, t in enumerate(timing.sample_times_s) if locked + 1e-9 < t <= locked + sim_s + 1e-9]
+    parts = {name: sum(series[k] for k in keep) for name, series in timing.per_sample.items()}
+    return {"x_real": len(keep) * period_s / sum(parts.values()), "parts": parts, "window_s": len(keep) * period_s}
 
 
 # -- a real flight, by phase -------------------------------------------------------------------
@@ -198,7 +212,7 @@ def print_flight(kind: str, phases: dict[str, dict], alone: dict[str, dict], tot
     print(f"{kind:10s} {'whole':8s} {sim_s:6.1f} {total_wall_s:7.2f} {sim_s / total_wall_s:7.1f}")
     for where in ("runway", "climb") if kind == "ardupilot" else ("runway",):
         parts = alone[where]["parts"]
-        label = "alone, runway" if where == "runway" else "alone, in flight"
+        label = f"alone, first {alone[where]['window_s']:.0f} s" if where == "runway" else "alone, in flight"
         print(f"{kind:10s} {label:17s} {'':14s} {alone[where]['x_real']:7.1f} {'':6s}   {'':14s} "
               f"{shares(parts, sum(parts.values()))}")
     return ratios
@@ -255,6 +269,11 @@ def main() -> int:
                     summary, timing, run_dir = real_flight(kind, binary, folder, args.flight_seconds)
                     period_s = 1.0 / summary["flight"]["receiver_rate_hz"]
                     phases = by_phase(timing, phase_of_samples(kind, summary, timing, run_dir), period_s)
+                    if "runway" in phases:  # the same seconds of the autopilot's life (first_seconds)
+                        whole = alone["runway"]
+                        alone = {**alone, "runway": first_seconds(whole, phases["runway"]["sim_s"], period_s)}
+                        print(f"{kind:10s} the lockstep alone on the runway: {alone['runway']['x_real']:.1f}x real time in its first "
+                              f"{alone['runway']['window_s']:.1f} s, {whole['x_real']:.1f}x over its {args.seconds:g} s")
                     print(header())
                     sim_s = (len(timing.sample_times_s) - 1) * period_s
                     ratios = print_flight(kind, phases, alone, timing.wall_s, sim_s)
