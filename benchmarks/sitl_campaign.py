@@ -127,9 +127,10 @@ def alone_px4(binary: str, seconds: float, folder: Path) -> dict[str, dict]:
 def first_seconds(figures: dict, sim_s: float, period_s: float) -> dict:
     """The lockstep alone over its first ``sim_s`` simulated seconds after its start: the real flight's
     runway phase is those seconds of the autopilot's life, from its first frame to its arming, and an
-    autopilot's first seconds are not its twentieth (PX4 initialises its estimator and checks in them:
-    alone, its first 4.4-4.8 s ran at 11.5-12.9x real time, its 20 s at 14.1-14.6x; 2026-12-25, load 1.5-2.2).
-    All of it if the alone flew less."""
+    autopilot's first seconds are not its twentieth (PX4 alone, 2026-12-25: its first 4.4-4.8 s at
+    11.5-12.9x real time against 14.1-14.6x over 20 s at load 1.5-2.2; its first 4.1-6.4 s at
+    18.4-30.5x against 9.6-12.2x over 20 s, at load 0.4-1.2, an hour later). All of it if the alone
+    flew less."""
     timing, locked = figures["timing"], figures["locked_at_s"]
     keep = [k for k, t in enumerate(timing.sample_times_s) if locked + 1e-9 < t <= locked + sim_s + 1e-9]
     parts = {name: sum(series[k] for k in keep) for name, series in timing.per_sample.items()}
