@@ -233,7 +233,7 @@ def test_arduplane_sends_the_telemetry_asked_for_and_the_runs_time_adds_up(fligh
     received = summary["mavlink"]["received"]
     unasked = {"HEARTBEAT", "STATUSTEXT", "PARAM_VALUE", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "TIMESYNC", "MISSION_ITEM_REACHED",
                "MISSION_CURRENT", "COMMAND_ACK"}  # sent without a stream: events, answers, the parameters at boot
-    assert set(received) - unasked == set(TELEMETRY_RATES_HZ)
+    assert set(received) - unasked == set(TELEMETRY_RATES_HZ) - {"GPS2_RAW"}  # asked for, sent only with a second GPS
     for name in ("EKF_STATUS_REPORT", "GLOBAL_POSITION_INT", "GPS_RAW_INT"):
         assert received[name] > 9.0 * (DURATION_S - 5.0)  # 10 Hz of ArduPilot's clock, from its first seconds
     t = summary["timing"]
