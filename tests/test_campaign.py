@@ -186,3 +186,13 @@ def test_the_progress_bar_says_flights_done_failed_the_rate_and_the_time_left(mo
     assert "flight/s" in shown or "s/flight" in shown  # the rate
     assert "<" in shown  # elapsed<left
     assert _progress(8, quiet=True).disable
+
+
+def test_a_tasks_key_is_the_same_with_its_scenarios_digest_given_or_worked_out(scenario):
+    from jsbnav.campaigns.campaign import parse_grid, plan
+    from jsbnav.campaigns.journal import scenario_digest, task_key
+
+    tasks = plan(CampaignConfig(scenario, 2, MONITORS, grid=parse_grid(["sns.ground_speed.failure.jump_std_mps=0.3,0.6"])))
+    keys = [task_key(t) for t in tasks]
+    assert keys == [task_key(t, scenario_digest(t.scenario)) for t in tasks]
+    assert len(set(keys)) == len(tasks)  # each point's scenario is its own: its key too

@@ -25,11 +25,11 @@ __all__ = ["JOURNAL_DIR", "Journal", "scenario_digest", "task_key"]
 JOURNAL_DIR = "journal"
 
 
-def task_key(task: Any, scenario_digest: str | None = None) -> str:
+def task_key(task: Any, digest: str | None = None) -> str:
     """What makes a task's outcomes the same: everything it flies and scores with (its index in
-    the plan aside: a grid grown by a value keeps the tasks it had). ``scenario_digest``: the
-    task's :func:`scenario_digest`, when the caller has it already."""
-    what = [task.point, task.seeds, scenario_digest or scenario_digest(task.scenario), [repr(m) for m in task.monitors],
+    the plan aside: a grid grown by a value keeps the tasks it had). ``digest``: the task's
+    :func:`scenario_digest`, when the caller has it already."""
+    what = [task.point, task.seeds, digest or scenario_digest(task.scenario), [repr(m) for m in task.monitors],
             repr(task.model), task.model_only, task.true_speed_mps, task.recorded_speed_mps, task.grace_s, task.settle_s,
             task.keep_series, repr(task.autopilot)]
     return hashlib.sha256(json.dumps(what, default=repr, sort_keys=True).encode()).hexdigest()[:24]
