@@ -47,7 +47,7 @@ import numpy as np
 from ..errors import ConfigError, JsbnavError, ScenarioError, UsageError
 from ..monitors.detectors import MonitorSpec, ResidualModel, statistic_alarms
 from ..monitors.score import GroundTruth, score_truth
-from ..records.summary import nearest_rank
+from ..records.summary import json_safe, nearest_rank
 from ..scenario import Scenario, load_scenario
 from ..sns.channels import GROUND_SPEED, REFERENCE_SPEED
 
@@ -636,7 +636,6 @@ def _on_pool(tasks, workers, results, bar, journal=None, warn=lambda line: None)
 
 
 def _on_one_pool(tasks, workers, results, bar, journal) -> None:
-    import itertools
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -807,7 +806,8 @@ def faults_fingerprint(scenario_path: Path, point: tuple[tuple[str, Any], ...]) 
     import json
 
     resolved = load_scenario(scenario_path, dict(point)).resolved()
-    text = json.dumps({"sns": resolved["sns"], "receiver_rate_hz": resolved["flight"]["receiver_rate_hz"]}, sort_keys=True)
+    # non-finite floats spelled as the run folder's JSON spells them ("inf"): the digest of earlier aggregates
+    text = json.dumps(json_safe({"sns": resolved["sns"], "receiver_rate_hz": resolved["flight"]["receiver_rate_hz"]}), sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
