@@ -557,12 +557,10 @@ def test_a_paced_run_reads_a_flood_within_its_time_budget_and_telemetry_in_full(
     assert 0 < inbound["read_stopped_samples"] <= samples  # the flood was cut, in samples the summary counts
     links = {link["url"]: link for link in mav["links"]}
     tcp, udp, normal = links[urls[2]], links[urls[1]], links[urls[0]]
-    for url in urls[1:]:  # said once a link the budget cut, counted every time
-        said = sum(line.startswith(f"{url}: a consumer sends more than jsbnav reads in its time budget") for line in lines)
-        assert said == (1 if links[url]["problems"].get("flood", 0) >= 1 else 0)
-    # The TCP flood has no end (the peer writes faster than a budget's reads): it is cut. The UDP one is
-    # bounded by the kernel's buffer, which a sample's reads may drain: cut or not is the scheduler's.
-    assert links[urls[2]]["problems"]["flood"] >= 1
+    for url in urls[1:]:  # said once a flooded link, counted every time: the time budget's line or, when a
+        # sample's reads reached READ_BUDGET's bytes first (the stream records packets undecoded), the bytes'
+        assert sum(line.startswith(f"{url}: a consumer sends more than jsbnav reads") for line in lines) == 1
+        assert links[url]["problems"]["flood"] >= 1
     # What the flood left: the kernel's drops on UDP (said once), the bytes waiting on TCP.
     assert udp["dropped_datagrams"] > 0 and udp["problems"]["dropped"] >= 1
     assert sum(line.startswith(f"{urls[1]}: the kernel dropped datagrams") for line in lines) == 1
