@@ -63,12 +63,9 @@ class Pipeline:
             self._owned.append(consumer)
         return consumer
 
-    def consumers(self) -> tuple[Callable[[Sample], None], ...]:
-        """The per-sample calls, in order: what the run's loop calls for every sample."""
-        return tuple(c.consume for c in self._consumers if c.consume is not None)
-
     def named_consumers(self) -> tuple[tuple[str, Consumer], ...]:
-        """The consumers of :meth:`consumers`, each with its class name (the run's timing: :mod:`jsbnav.run_timing`)."""
+        """The consumers with a per-sample call, in order (what the run's loop calls for every sample),
+        each with its class name (the run's timing: :mod:`jsbnav.run_timing`)."""
         return tuple((type(c).__name__, c) for c in self._consumers if c.consume is not None)
 
     def close(self) -> JsbnavError | None:

@@ -461,9 +461,15 @@ def _fly(flight: Flight, pipeline: Pipeline, driver: FrameDriver | None, pacing:
             frame = pacing.paced(frame, lambda: flight.time_s)
             batch = None
         named = [(_ACTIVITY.get(name, name), c) for name, c in pipeline.named_consumers()]
-        counters = getattr(driver, "timing_counters", None)
-        loop = timing.loop(named, lambda: (flight.step_s + (counters()[0] if counters else 0.0),
-                                           counters()[1] if counters else 0.0))
+        counters = getattr(driver, "timing_counters", None)  # a compiled lockstep's own (steps s, waits s)
+
+        def flight_counters() -> tuple[float, float]:  # once a sample: (steps s, waits s) so far
+            if counters is None:
+                return flight.step_s, 0.0
+            steps_s, waits_s = counters()
+            return flight.step_s + steps_s, waits_s
+
+        loop = timing.loop(named, flight_counters)
         consumers, clock, sample_done = loop.calls, run_timing.clock, loop.sample_done
         # The sample: the truth, each channel's error, the fix (the receivers in the helper: the truth alone)
         make_sample = stage.sample if stage is not None else _truth_only

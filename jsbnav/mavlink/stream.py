@@ -498,30 +498,39 @@ class Streamer:
         if link is not self.hil_link:
             self._record(index, link, peer, data, stamp)
             return
-        messages, garbage = self._reader.decode((index, peer), data)
+        messages, garbage = self._reader.decode((index, peer), data)  # the HIL simulator reads every message
         if garbage:
-            self.stats.garbage_bytes += garbage
-            link.problem("garbage", "bytes that are not MAVLink arrived; ignoring them")
+            self._garbage(link, garbage)
         for msg in messages:
             kind = msg.get_type()
             self.stats.received[kind] += 1
-            if kind == "STATUSTEXT" and len(self.stats.statustext) < self.STATUSTEXT_KEPT:
-                self.stats.statustext.append({"time_s": self._sim_t, "system": msg.get_srcSystem(), "severity": msg.severity,
-                                              "text": text_field(msg.text)})
-            if self.tlog is not None:
-                packet = msg.get_msgbuf()
-                if len(packet) <= self._log_budget:
-                    self._log_budget -= len(packet)
-                    self.tlog.write(stamp, packet)
-                else:
-                    self.stats.received_not_logged += 1
-                    link.problem("log_flood", f"a consumer sends more than jsbnav logs ({self.LOG_BUDGET // 1024} KiB per sample); "
-                                              "the rest is counted (mavlink.received_not_logged), not logged")
-            if link is self.hil_link:
-                if self.on_hil_message is not None:
-                    self.on_hil_message(msg)
-            elif kind in ANSWERED:
-                self._answer(link, msg, stamp)
+            if kind == "STATUSTEXT":
+                self._keep_statustext(msg)
+            self._log_received(link, stamp, msg.get_msgbuf())
+            if self.on_hil_message is not None:
+                self.on_hil_message(msg)
+
+    def _keep_statustext(self, msg: Any) -> None:
+        """A STATUSTEXT for the summary, the first STATUSTEXT_KEPT of them."""
+        if len(self.stats.statustext) < self.STATUSTEXT_KEPT:
+            self.stats.statustext.append({"time_s": self._sim_t, "system": msg.get_srcSystem(), "severity": msg.severity,
+                                          "text": text_field(msg.text)})
+
+    def _log_received(self, link: Link, stamp: int, packet: bytes) -> None:
+        """A received packet into the telemetry log, within the sample's LOG_BUDGET; past it, counted."""
+        if self.tlog is None:
+            return
+        if len(packet) <= self._log_budget:
+            self._log_budget -= len(packet)
+            self.tlog.write(stamp, packet)
+        else:
+            self.stats.received_not_logged += 1
+            link.problem("log_flood", f"a consumer sends more than jsbnav logs ({self.LOG_BUDGET // 1024} KiB per sample); "
+                                      "the rest is counted (mavlink.received_not_logged), not logged")
+
+    def _garbage(self, link: Link, count: int) -> None:
+        self.stats.garbage_bytes += count
+        link.problem("garbage", "bytes that are not MAVLink arrived; ignoring them")
 
     def _record(self, index: int, link: Link, peer: object, data: bytes, stamp: int) -> None:
         """What an output's consumer sent (an autopilot's telemetry), recorded without decoding: split
@@ -545,24 +554,15 @@ class Streamer:
             if kind == "STATUSTEXT" and len(stats.statustext) < self.STATUSTEXT_KEPT:
                 msg = self._decode(index, packet)
                 if msg is not None:
-                    stats.statustext.append({"time_s": self._sim_t, "system": msg.get_srcSystem(), "severity": msg.severity,
-                                             "text": text_field(msg.text)})
-            if self.tlog is not None:
-                if len(packet) <= self._log_budget:
-                    self._log_budget -= len(packet)
-                    self.tlog.write(stamp, packet)
-                else:
-                    stats.received_not_logged += 1
-                    link.problem("log_flood", f"a consumer sends more than jsbnav logs ({self.LOG_BUDGET // 1024} KiB per sample); "
-                                              "the rest is counted (mavlink.received_not_logged), not logged")
+                    self._keep_statustext(msg)
+            self._log_received(link, stamp, packet)
             if kind in ANSWERED:
                 msg = self._decode(index, packet)
                 if msg is not None:
                     self._answer(link, msg, stamp)
         garbage += splitter.garbage_bytes - before
         if garbage:
-            stats.garbage_bytes += garbage
-            link.problem("garbage", "bytes that are not MAVLink arrived; ignoring them")
+            self._garbage(link, garbage)
 
     def _decode(self, index: int, packet: bytes) -> Any:
         """One whole packet decoded (pymavlink), or None when its fields do not parse."""
