@@ -251,6 +251,36 @@ std_mps = [0.1]
 """
 
 
+def gps_output_scenario(folder: Path, outputs: str, duration_s: float = 30.0, events: str = "") -> Path:
+    """``gps.toml`` in ``folder``: a cruise of ``duration_s`` at 10 Hz (ground speed std 0.5 m/s) with
+    the receiver's ``events`` (``[[receiver.event]]`` tables) and its ``outputs`` (``[[gps_output]]``)."""
+    path = folder / "gps.toml"
+    path.write_text(f"""
+[scenario]
+name = "gps"
+[flight]
+script = "{CRUISE_SCRIPT}"
+duration_s = {duration_s}
+receiver_rate_hz = 10.0
+[sns.ground_speed]
+tau_s = 20.0
+[sns.ground_speed.variance]
+std_mps = [0.5]
+{events}{outputs}
+""")
+    return path
+
+
+def px4_runway(duration_s: float, jump: bool = True) -> str:
+    """scenarios/px4_runway.toml's text for a copy in a test's folder: its script's path absolute, its
+    ``duration_s`` replaced and, with ``jump`` False, its ground-speed jump left out."""
+    text = (SCENARIOS / "px4_runway.toml").read_text().replace('script = "scripts/', f'script = "{SCENARIOS}/scripts/')
+    text = re.sub(r"duration_s = [0-9.]+", f"duration_s = {duration_s}", text)
+    if not jump:
+        text = re.sub(r"\[\[sns\.ground_speed\.scheduled_failure\]\]\n(?:[a-z_]+ = [^\n]*\n)+", "", text)
+    return text
+
+
 def scenario_text(script: Path, duration_s: float, fault: str = "") -> str:
     return f"""
 [flight]

@@ -14,7 +14,7 @@ from jsbnav.campaigns.campaign import CampaignConfig, run_campaign
 from jsbnav.cli import main
 from jsbnav.monitors.detectors import MonitorSpec
 
-from .helpers import CRUISE_SCRIPT, REPO, SCENARIOS
+from .helpers import CRUISE_SCRIPT, REPO, SCENARIOS, scenario_text
 
 SCENARIO = f"""
 [scenario]
@@ -198,25 +198,19 @@ def test_a_tasks_key_is_the_same_with_its_scenarios_digest_given_or_worked_out(s
     assert len(set(keys)) == len(tasks)  # each point's scenario is its own: its key too
 
 
+ENDLESS_JUMP = """
+[[sns.ground_speed.scheduled_failure]]
+start_s = 20.0
+end_s = inf
+jump_mps = 2.0
+"""
+
+
 def test_a_points_faults_fingerprint_with_an_endless_window_is_the_one_earlier_aggregates_hold(tmp_path):
     """compare() pairs campaigns by this digest: an endless window's inf is spelled "inf" in it, as it
     was when end_s = inf became valid (the digest below is the tree at 2e693e8's, for this scenario)."""
     from jsbnav.campaigns.campaign import faults_fingerprint
 
     path = tmp_path / "endless.toml"
-    path.write_text(f"""
-[scenario]
-name = "endless"
-[flight]
-script = "{CRUISE_SCRIPT}"
-duration_s = 60.0
-[sns.ground_speed]
-tau_s = 20.0
-[sns.ground_speed.variance]
-std_mps = [0.1]
-[[sns.ground_speed.scheduled_failure]]
-start_s = 20.0
-end_s = inf
-jump_mps = 2.0
-""")
+    path.write_text(scenario_text(CRUISE_SCRIPT, 60.0, ENDLESS_JUMP))
     assert faults_fingerprint(path, ()) == "193d7234d73ceb56fb306b39661f28ae601368b8201947d4d4ced360a7ac3711"

@@ -37,8 +37,8 @@ from jsbnav.runner import run_scenario
 from jsbnav.samples import RECEIVER_NO_FIX, Fix, ReceiverIndicators, ReceiverQuality
 from jsbnav.scenario import load_scenario
 
-REPO = Path(__file__).resolve().parent.parent
-SCRIPT = REPO / "scenarios" / "scripts" / "c172x_cruise_box.xml"
+from .helpers import gps_output_scenario
+
 START = parse_utc("2026-01-01T00:00:00Z")
 QUALITY = ReceiverQuality(3, 12, 0.8, 1.2, 1.5, 2.5)
 
@@ -299,20 +299,7 @@ def test_the_rate_the_monitors_once_a_second_and_a_driver_that_changes_it():
         out.close()
 
 
-def scenario_file(tmp_path: Path, outputs: str, duration_s: float = 30.0) -> Path:
-    path = tmp_path / "gps.toml"
-    path.write_text(f"""
-[scenario]
-name = "gps"
-[flight]
-script = "{SCRIPT}"
-duration_s = {duration_s}
-receiver_rate_hz = 10.0
-[sns.ground_speed]
-tau_s = 20.0
-[sns.ground_speed.variance]
-std_mps = [0.5]
-[[receiver.event]]
+EVENTS = """[[receiver.event]]
 kind = "outage"
 start_s = 10.0
 end_s = 14.0
@@ -323,9 +310,11 @@ start_s = 18.0
 end_s = 22.0
 fix_type = 2
 satellites = 5
-{outputs}
-""")
-    return path
+"""
+
+
+def scenario_file(tmp_path: Path, outputs: str, duration_s: float = 30.0) -> Path:
+    return gps_output_scenario(tmp_path, outputs, duration_s, EVENTS)
 
 
 class Collector(threading.Thread):

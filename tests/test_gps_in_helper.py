@@ -10,7 +10,6 @@ import os
 import threading
 import time
 import tty
-from pathlib import Path
 
 from pyubx2 import POLL, UBXMessage, UBXReader
 
@@ -22,8 +21,8 @@ from jsbnav.runner import run_scenario
 from jsbnav.samples import Fix, ReceiverIndicators, ReceiverQuality
 from jsbnav.scenario import load_scenario
 
-REPO = Path(__file__).resolve().parent.parent
-SCRIPT = REPO / "scenarios" / "scripts" / "c172x_cruise_box.xml"
+from .helpers import gps_output_scenario
+
 START = parse_utc("2026-01-01T00:00:00Z")
 QUALITY = ReceiverQuality(3, 12, 0.8, 1.2, 1.5, 2.5)
 
@@ -75,27 +74,9 @@ def test_a_pty_handed_over_sends_the_bytes_the_runs_own_would(tmp_path):
     assert not link.exists()
 
 
-def scenario(tmp_path: Path, duration_s: float, outputs: str) -> Path:
-    path = tmp_path / "gps.toml"
-    path.write_text(f"""
-[scenario]
-name = "gps"
-[flight]
-script = "{SCRIPT}"
-duration_s = {duration_s}
-receiver_rate_hz = 10.0
-[sns.ground_speed]
-tau_s = 20.0
-[sns.ground_speed.variance]
-std_mps = [0.5]
-{outputs}
-""")
-    return path
-
-
 def test_an_unpaced_run_hands_its_pty_to_the_table_helper_which_answers_the_driver(tmp_path):
     link = tmp_path / "gps0"
-    path = scenario(tmp_path, 30.0, f'[[gps_output]]\nprotocol = "ubx"\nlink = "pty:{link}"\nrate_hz = 5.0\n')
+    path = gps_output_scenario(tmp_path, f'[[gps_output]]\nprotocol = "ubx"\nlink = "pty:{link}"\nrate_hz = 5.0\n', 30.0)
     got, lines = bytearray(), []
 
     def driver():
@@ -127,7 +108,7 @@ def test_an_unpaced_run_hands_its_pty_to_the_table_helper_which_answers_the_driv
 
 def test_what_the_helpers_links_report_is_said_by_the_run(tmp_path):
     """Nobody reads: the pseudo-terminal fills, the helper drops and counts, and the run says it."""
-    path = scenario(tmp_path, 60.0, '[[gps_output]]\nprotocol = "ubx"\nlink = "pty"\n')
+    path = gps_output_scenario(tmp_path, '[[gps_output]]\nprotocol = "ubx"\nlink = "pty"\n', 60.0)
     lines = []
     result = run_scenario(load_scenario(path), tmp_path / "run", plot=False, warn=lines.append)
     out = result.summary["gps_outputs"][0]

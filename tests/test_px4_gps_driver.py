@@ -12,7 +12,6 @@ as DOP x 100, h_acc/v_acc as the accuracies in mm, vel as the float ground speed
 from __future__ import annotations
 
 import bisect
-import re
 import time
 from pathlib import Path
 
@@ -22,7 +21,7 @@ from jsbnav.records.table import read_samples
 from jsbnav.scenario import load_scenario
 from jsbnav.sitl import fly_px4
 
-from .helpers import SCENARIOS, degraded_fix, px4_tlog, receiver_outage
+from .helpers import degraded_fix, px4_runway, px4_tlog, receiver_outage
 
 pytestmark = pytest.mark.slow  # the flight
 
@@ -36,12 +35,8 @@ EVENTS = receiver_outage(OUTAGE_START_S, OUTAGE_END_S) + degraded_fix(DEGRADED_S
 
 
 def _scenario(tmp_path: Path) -> Path:
-    text = (SCENARIOS / "px4_runway.toml").read_text()
-    text = text.replace('script = "scripts/', f'script = "{SCENARIOS}/scripts/')
-    text = re.sub(r"duration_s = [0-9.]+", f"duration_s = {DURATION_S}", text)
-    text = re.sub(r"\[\[sns\.ground_speed\.scheduled_failure\]\]\n(?:[a-z_]+ = [^\n]*\n)+", "", text)  # no jump: the events only
     path = tmp_path / "px4_gps.toml"
-    path.write_text(text + EVENTS)
+    path.write_text(px4_runway(DURATION_S, jump=False) + EVENTS)  # no jump: the events only
     return path
 
 

@@ -27,7 +27,6 @@ Where the flags go in PX4 (main of 2025-07, read in its sources; checked with th
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import pytest
@@ -36,7 +35,7 @@ from jsbnav.records.table import read_samples
 from jsbnav.scenario import load_scenario
 from jsbnav.sitl import fly_px4
 
-from .helpers import SCENARIOS, px4_tlog
+from .helpers import px4_runway, px4_tlog
 
 pytestmark = pytest.mark.slow  # the flight
 
@@ -77,12 +76,8 @@ detected_state = "multiple"
 
 
 def _scenario(tmp_path: Path) -> Path:
-    text = (SCENARIOS / "px4_runway.toml").read_text()
-    text = text.replace('script = "scripts/', f'script = "{SCENARIOS}/scripts/')
-    text = re.sub(r"duration_s = [0-9.]+", f"duration_s = {DURATION_S}", text)
-    text = re.sub(r"\[\[sns\.ground_speed\.scheduled_failure\]\]\n(?:[a-z_]+ = [^\n]*\n)+", "", text)  # the flags only
     path = tmp_path / "px4_gps_flags.toml"
-    path.write_text(text + EVENTS)
+    path.write_text(px4_runway(DURATION_S, jump=False) + EVENTS)  # the flags only
     return path
 
 

@@ -30,7 +30,7 @@ from jsbnav.records.table import read_samples
 from jsbnav.scenario import load_scenario
 from jsbnav.sitl import fly_px4
 
-from .helpers import REPO, SCENARIOS, px4_links_and_logger, px4_tlog
+from .helpers import REPO, px4_links_and_logger, px4_runway, px4_tlog
 
 DURATION_S = 125.0
 JUMP_START_S, JUMP_END_S, JUMP_MPS = 60.0, 85.0, 3.0
@@ -40,9 +40,7 @@ FW_R_LIM_DEG = PARAMS["FW_R_LIM"]  # PX4's roll limit, from px4.params
 
 
 def px4_scenario(tmp_path: Path, duration_s: float = DURATION_S) -> Path:
-    text = (SCENARIOS / "px4_runway.toml").read_text()
-    text = text.replace('script = "scripts/', f'script = "{SCENARIOS}/scripts/')
-    text = re.sub(r"duration_s = [0-9.]+", f"duration_s = {duration_s}", text)
+    text = px4_runway(duration_s)
     text = re.sub(r"start_s = [0-9.]+", f"start_s = {JUMP_START_S}", text)
     text = re.sub(r"end_s = [0-9.]+", f"end_s = {JUMP_END_S}", text)
     text = re.sub(r"waypoints_ne_m = .*", f"waypoints_ne_m = {WAYPOINTS_NE_M}", text)
