@@ -55,16 +55,19 @@ def flight(px4_binary, tmp_path_factory):
 
 
 def test_px4s_driver_configured_the_receiver_and_took_no_hil_gps(flight):
-    result, _, cols = flight
+    result, own, cols = flight
     log = (result.run_dir / "px4" / "px4.log").read_text()
     assert "u-blox module: ZED-F9P" in log and "u-blox protocol version: 27.12" in log
     port = result.summary["gps_port"]
     # CFG-VALSETs (protocol 27 on) and the MON-VER poll, each answered; no garbage on the line
     assert port["configuration"].get("MON-VER poll", 0) >= 1 and port["configuration"].get("CFG-VALSET set", 0) >= 5
     assert port["received"]["garbage_bytes"] == 0 and port["link_problems"] == {}
-    # PX4 sets the navigation rate to 5 Hz (CFG-RATE-MEAS 200 ms): an epoch every other 10 Hz sample from then on
+    # PX4 sets the navigation rate to 5 Hz (CFG-RATE-MEAS 200 ms): an epoch every other 10 Hz sample from then on.
+    # It does so in its configuration, which ends before its driver reads a fix (GPS::run: configure, then
+    # receive): at most the 10 Hz samples before PX4's first 3D fix came at 10 Hz (when is PX4's own doing)
     assert port["measurement_period_ms"] == 200
-    assert len(cols["time_s"]) / 2 <= port["epochs"] <= len(cols["time_s"]) / 2 + 20
+    first_fix_s = min(m._t for m in own["GPS_RAW_INT"] if m.fix_type >= 3)
+    assert len(cols["time_s"]) / 2 <= port["epochs"] <= len(cols["time_s"]) / 2 + 5.0 * first_fix_s + 1
     assert result.summary["mavlink"]["sent"].get("HIL_GPS", 0) == 0 and result.summary["px4"]["armed_at_s"] is not None
 
 
